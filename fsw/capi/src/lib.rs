@@ -1,0 +1,2 @@
+//! C ABI of the flight core (being written).
+#![no_std]

@@ -1,1 +1,67 @@
-fn main() {}
+//! `aeronav`: the command-line front end of the AeroNav flight core.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod scenario;
+
+#[derive(Parser)]
+#[command(
+    name = "aeronav",
+    version,
+    about = "AeroNav: fault-tolerant learned navigation flight core"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the scripted fault scenario through the flight core and print the mode timeline.
+    Scenario {
+        /// Seed of the detector-score noise.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Write one telemetry row per GNC cycle to this CSV file.
+        #[arg(long)]
+        telemetry: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Scenario { seed, telemetry } => {
+            let report = match scenario::run(&scenario::Script::standard(), seed) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            print!("{}", scenario::render(&report));
+            if let Some(path) = telemetry {
+                if let Err(e) = write_csv(&path, &report) {
+                    eprintln!("error: cannot write {}: {e}", path.display());
+                    return ExitCode::FAILURE;
+                }
+                println!("telemetry written to {}", path.display());
+            }
+            ExitCode::SUCCESS
+        }
+    }
+}
+
+fn write_csv(path: &PathBuf, report: &scenario::ScenarioReport) -> std::io::Result<()> {
+    let mut w = BufWriter::new(File::create(path)?);
+    writeln!(w, "{}", scenario::CSV_HEADER)?;
+    for f in &report.telemetry {
+        writeln!(w, "{}", scenario::csv_row(f))?;
+    }
+    w.flush()
+}

@@ -85,7 +85,12 @@ fn select(mode: Mode, v: &ValidInputs) -> (CommandSource, ActuatorCommand) {
 }
 
 /// The per-cycle decision: a pure function of (configuration, state, cycle, inputs) (FSW-002).
-pub fn fdir_step(cfg: &CoreConfig, state: &FdirState, cycle: u32, raw: &CycleInputs) -> FdirDecision {
+pub fn fdir_step(
+    cfg: &CoreConfig,
+    state: &FdirState,
+    cycle: u32,
+    raw: &CycleInputs,
+) -> FdirDecision {
     let mut events: Vec<EventKind, MAX_CYCLE_EVENTS> = Vec::new();
     // Invariant: MAX_CYCLE_EVENTS counts every push below, so no push can fail.
     let mut raise = |e| {

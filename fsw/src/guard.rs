@@ -51,7 +51,9 @@ pub fn guard(cmd: &ActuatorCommand) -> (ActuatorCommand, GuardReport) {
 
 /// True if every component of `cmd` is finite and within ±1: the guard's postcondition.
 pub fn is_safe(cmd: &ActuatorCommand) -> bool {
-    cmd.to_array().iter().all(|x| x.is_finite() && (-1.0..=1.0).contains(x))
+    cmd.to_array()
+        .iter()
+        .all(|x| x.is_finite() && (-1.0..=1.0).contains(x))
 }
 
 #[cfg(test)]

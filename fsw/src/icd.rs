@@ -56,8 +56,12 @@ pub enum Channel {
 
 impl Channel {
     /// Every channel, in index order.
-    pub const ALL: [Channel; NUM_CHANNELS] =
-        [Channel::Lidar, Channel::Rgbd, Channel::Imu, Channel::Radiation];
+    pub const ALL: [Channel; NUM_CHANNELS] = [
+        Channel::Lidar,
+        Channel::Rgbd,
+        Channel::Imu,
+        Channel::Radiation,
+    ];
 
     /// Index into per-channel arrays such as [`AnomalyScores::channel`].
     pub const fn index(self) -> usize {

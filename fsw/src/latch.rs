@@ -208,17 +208,24 @@ impl FaultLatch {
 
     /// Feeds one detector sample taken at `cycle`. A non-finite overall score counts as above τ:
     /// a detector that cannot say is not evidence of health (FSW-033).
-    pub fn step(&self, cfg: &LatchConfig, cycle: u32, scores: &AnomalyScores) -> (Self, Option<LatchEvent>) {
+    pub fn step(
+        &self,
+        cfg: &LatchConfig,
+        cycle: u32,
+        scores: &AnomalyScores,
+    ) -> (Self, Option<LatchEvent>) {
         let mut next = *self;
         next.last_scores = *scores;
-        let above = !(scores.overall <= cfg.tau);
+        // Written so that NaN (incomparable) counts as above.
+        let above = scores.overall.is_nan() || scores.overall > cfg.tau;
         let mask = if cfg.m == 32 {
             u32::MAX
         } else {
             (1u32 << cfg.m) - 1
         };
         next.window = ((self.window << 1) | above as u32) & mask;
-        next.window_cycles.copy_within(0..MAX_WINDOW as usize - 1, 1);
+        next.window_cycles
+            .copy_within(0..MAX_WINDOW as usize - 1, 1);
         next.window_cycles[0] = cycle;
         next.clean_run = if above {
             0

@@ -304,7 +304,12 @@ impl TriggerSet {
 }
 
 /// Derives the active triggers from the state and inputs (the guards of the table's rows).
-pub fn triggers(cfg: &ModeConfig, state: &ModeState, cycle: u32, inputs: &ModeInputs) -> TriggerSet {
+pub fn triggers(
+    cfg: &ModeConfig,
+    state: &ModeState,
+    cycle: u32,
+    inputs: &ModeInputs,
+) -> TriggerSet {
     let inference_ok = inputs.inference == InferenceStatus::Ok;
     let nominal_guard = !inputs.latched && inputs.clean_for_k && inference_ok;
     let dwell = state.dwell(cycle);
@@ -336,8 +341,14 @@ pub fn triggers(cfg: &ModeConfig, state: &ModeState, cycle: u32, inputs: &ModeIn
         ForceNominal,
         g == Some(GroundCommand::ForceMode(Mode::Nominal)) && nominal_guard,
     );
-    t.set(ForceSafeHold, g == Some(GroundCommand::ForceMode(Mode::SafeHold)));
-    t.set(ForceMpc, g == Some(GroundCommand::ForceMode(Mode::MpcFallback)));
+    t.set(
+        ForceSafeHold,
+        g == Some(GroundCommand::ForceMode(Mode::SafeHold)),
+    );
+    t.set(
+        ForceMpc,
+        g == Some(GroundCommand::ForceMode(Mode::MpcFallback)),
+    );
     t.set(BootComplete, boot_over && nominal_guard);
     t.set(BootDegraded, boot_over && !nominal_guard);
     t.set(FaultLatched, inputs.latched);
@@ -362,7 +373,9 @@ fn next_inference_fault_run(state: &ModeState, inputs: &ModeInputs) -> u32 {
 /// One cycle of the mode manager: a pure function of (cycle, state, inputs) (FSW-020).
 pub fn step(cfg: &ModeConfig, state: &ModeState, cycle: u32, inputs: &ModeInputs) -> ModeDecision {
     let active = triggers(cfg, state, cycle, inputs);
-    let fired = TRANSITIONS.iter().find(|r| r.from == state.mode && active.contains(r.trigger));
+    let fired = TRANSITIONS
+        .iter()
+        .find(|r| r.from == state.mode && active.contains(r.trigger));
 
     let mut next = *state;
     next.inference_fault_run = next_inference_fault_run(state, inputs);

@@ -161,8 +161,10 @@ mod tests {
     /// FSW-040, FSW-041: non-finite values and unknown codes become safe values, each reported.
     #[test]
     fn fsw_041_bad_inputs_become_safe_values() {
-        let mut raw = CycleInputs::default();
-        raw.scores_fresh = true;
+        let mut raw = CycleInputs {
+            scores_fresh: true,
+            ..CycleInputs::default()
+        };
         raw.scores.overall = f32::NAN;
         raw.controllers.policy_status = 0;
         raw.controllers.policy.force[0] = f32::INFINITY;
@@ -184,7 +186,14 @@ mod tests {
         let ports: Vec<Port, 8> = rej.iter().map(|(p, _)| *p).collect();
         assert_eq!(
             &ports[..],
-            &[Port::Scores, Port::Policy, Port::Safe, Port::Mpc, Port::Ground, Port::Nav]
+            &[
+                Port::Scores,
+                Port::Policy,
+                Port::Safe,
+                Port::Mpc,
+                Port::Ground,
+                Port::Nav
+            ]
         );
     }
 

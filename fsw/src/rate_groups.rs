@@ -263,11 +263,19 @@ mod tests {
         let runs = s.stats().map(|g| g.runs);
         assert_eq!(runs, [40, 20, 2]);
         // Tick 1 runs GNC then housekeeping; tick 2 runs GNC then perception.
-        let t1: heapless::Vec<GroupId, 4> =
-            h.order.iter().filter(|(t, _)| *t == 1).map(|(_, g)| *g).collect();
+        let t1: heapless::Vec<GroupId, 4> = h
+            .order
+            .iter()
+            .filter(|(t, _)| *t == 1)
+            .map(|(_, g)| *g)
+            .collect();
         assert_eq!(&t1[..], &[GroupId::Gnc, GroupId::Housekeeping]);
-        let t2: heapless::Vec<GroupId, 4> =
-            h.order.iter().filter(|(t, _)| *t == 2).map(|(_, g)| *g).collect();
+        let t2: heapless::Vec<GroupId, 4> = h
+            .order
+            .iter()
+            .filter(|(t, _)| *t == 2)
+            .map(|(_, g)| *g)
+            .collect();
         assert_eq!(&t2[..], &[GroupId::Gnc, GroupId::Perception]);
         assert_eq!(s.stats()[0].slips, 0);
         assert!(ev.is_empty());
@@ -294,7 +302,15 @@ mod tests {
         assert_eq!(s.stats()[GroupId::Perception.index()].slips, 0);
         let slip_events = ev
             .iter()
-            .filter(|e| matches!(e.kind, EventKind::CycleSlip { group: GroupId::Gnc, .. }))
+            .filter(|e| {
+                matches!(
+                    e.kind,
+                    EventKind::CycleSlip {
+                        group: GroupId::Gnc,
+                        ..
+                    }
+                )
+            })
             .count();
         assert_eq!(slip_events, SLIP_EVENT_THROTTLE as usize);
         assert_eq!(s.suppressed_slips()[0], 12 - u32::from(SLIP_EVENT_THROTTLE));

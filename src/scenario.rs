@@ -1,0 +1,409 @@
+//! A scripted fault scenario through the flight core, without a plant: detector scores drawn
+//! around the calibration, faults that raise them, an inference overrun, a failed MPC solve and
+//! ground commands at fixed times. It exercises every mode and prints the mode timeline.
+//!
+//! This is the main job until the SIL executive (`aeronav sil`) exists; it stays as the quickest
+//! way to see the mode logic work.
+
+use std::cell::Cell;
+use std::fmt::Write as _;
+
+use fsw::events::EventKind;
+use fsw::icd::{
+    opcode, ActuatorCommand, CycleInputs, GroundCommandWire, InferenceStatus, MpcStatus,
+    TelemetryFrame, GNC_RATE_HZ, MAJOR_FRAME_US, NUM_CHANNELS,
+};
+use fsw::latch::{Calibration, LatchConfig, LatchConfigError};
+use fsw::modes::ModeConfig;
+use fsw::rate_groups::Clock;
+use fsw::{CoreConfig, FlightCore, Mode};
+
+/// A fault the script injects: detector scores rise on `channel` from `onset_s` to `clear_s`.
+#[derive(Debug, Clone, Copy)]
+pub struct ScriptedFault {
+    /// Name for the report.
+    pub name: &'static str,
+    /// Channel index whose masked score rises.
+    pub channel: usize,
+    /// Onset, seconds.
+    pub onset_s: f64,
+    /// Clear, seconds.
+    pub clear_s: f64,
+    /// Mean score during the fault, in σ above μ.
+    pub severity_sigma: f32,
+}
+
+/// What the scenario does and when.
+#[derive(Debug, Clone)]
+pub struct Script {
+    /// Length, seconds.
+    pub duration_s: f64,
+    /// Detector calibration (μ, σ, k).
+    pub calibration: Calibration,
+    /// Faults, in time order.
+    pub faults: Vec<ScriptedFault>,
+    /// Policy inference overruns over [start, end) seconds.
+    pub overrun: (f64, f64),
+    /// Times at which one MPC solve runs out of time.
+    pub mpc_timeouts_s: Vec<f64>,
+    /// Ground commands: (time s, opcode, arg).
+    pub ground: Vec<(f64, u8, u8)>,
+}
+
+impl Script {
+    /// The default script (ours): 120 s, a LiDAR noise fault at 20 s, an overrun at 40 s, a long
+    /// IMU bias fault at 55 s that escalates to the MPC, an MPC timeout at 62 s, ground inhibit at
+    /// 95 s and resume at 100 s.
+    pub fn standard() -> Self {
+        Script {
+            duration_s: 120.0,
+            calibration: Calibration {
+                mu: 1.0,
+                sigma: 0.5,
+                k: Calibration::PAPER_K,
+            },
+            faults: vec![
+                ScriptedFault {
+                    name: "lidar noise",
+                    channel: 0,
+                    onset_s: 20.0,
+                    clear_s: 24.0,
+                    severity_sigma: 8.0,
+                },
+                ScriptedFault {
+                    name: "imu bias",
+                    channel: 2,
+                    onset_s: 55.0,
+                    clear_s: 70.0,
+                    severity_sigma: 6.0,
+                },
+            ],
+            overrun: (40.0, 40.15),
+            mpc_timeouts_s: vec![62.0],
+            ground: vec![(95.0, opcode::INHIBIT, 0), (100.0, opcode::RESUME, 0)],
+        }
+    }
+}
+
+/// One line of the mode timeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimelineEntry {
+    /// Time of the change, seconds.
+    pub t_s: f64,
+    /// GNC cycle.
+    pub cycle: u32,
+    /// Mode before.
+    pub from: Mode,
+    /// Mode after.
+    pub to: Mode,
+    /// Trigger name.
+    pub trigger: String,
+}
+
+/// Detection figures for one scripted fault.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// The fault's name.
+    pub fault: &'static str,
+    /// Latch time minus onset, seconds; `None` if never latched.
+    pub latency_s: Option<f64>,
+    /// Latch clear minus fault clear, seconds.
+    pub clear_after_s: Option<f64>,
+    /// Channel the core attributed the fault to.
+    pub attributed: Option<&'static str>,
+}
+
+/// Everything the scenario produced.
+#[derive(Debug, Clone)]
+pub struct ScenarioReport {
+    /// Mode changes in order.
+    pub timeline: Vec<TimelineEntry>,
+    /// Per-fault detection figures.
+    pub detections: Vec<Detection>,
+    /// One telemetry frame per cycle.
+    pub telemetry: Vec<TelemetryFrame>,
+    /// Events raised (including those read out every cycle).
+    pub events: usize,
+}
+
+/// Errors of the scenario command.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The calibration or debounce is invalid.
+    #[error("invalid fault-latch configuration: {0:?}")]
+    Latch(LatchConfigError),
+}
+
+/// Deterministic noise for the scripted scores (xorshift64* and Box-Muller): the scenario must be
+/// the same on every machine, so no OS entropy.
+struct Noise(u64);
+
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let x = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        ((x >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    fn gauss(&mut self) -> f32 {
+        let (u1, u2) = (self.uniform(), self.uniform());
+        ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+    }
+}
+
+/// Simulated flight clock: one major frame per step, plus a small fixed execution time per group.
+struct StepClock(Cell<u64>);
+
+impl Clock for StepClock {
+    fn now_us(&self) -> u64 {
+        let t = self.0.get();
+        self.0.set(t + 250);
+        t
+    }
+}
+
+/// Runs `script` with detector noise seeded by `seed`.
+pub fn run(script: &Script, seed: u64) -> Result<ScenarioReport, ScenarioError> {
+    let cal = script.calibration;
+    // Per-channel thresholds from the same calibration: the channel scores share its scale here.
+    let latch =
+        LatchConfig::new(cal, [cal.tau(); NUM_CHANNELS], 3, 5, 20).map_err(ScenarioError::Latch)?;
+    let cfg = CoreConfig {
+        latch,
+        modes: ModeConfig::DEFAULT,
+    };
+    let mut core = FlightCore::new(cfg);
+    let clock = StepClock(Cell::new(0));
+    let mut noise = Noise(seed.max(1));
+    let cycles = (script.duration_s * f64::from(GNC_RATE_HZ)).round() as u32;
+    let dt = f64::from(MAJOR_FRAME_US) * 1e-6;
+
+    let mut timeline = Vec::new();
+    let mut telemetry = Vec::with_capacity(cycles as usize);
+    let mut latches: Vec<(u32, Option<&'static str>)> = Vec::new();
+    let mut clears: Vec<u32> = Vec::new();
+    let mut events = 0;
+
+    for cycle in 0..cycles {
+        let t = f64::from(cycle) * dt;
+        let mut inputs = CycleInputs {
+            time_us: u64::from(cycle) * u64::from(MAJOR_FRAME_US),
+            scores_fresh: true,
+            ..CycleInputs::default()
+        };
+        let mut channel = [0.0f32; NUM_CHANNELS];
+        for c in channel.iter_mut() {
+            *c = cal.mu + cal.sigma * noise.gauss();
+        }
+        let mut overall = cal.mu + cal.sigma * noise.gauss();
+        for f in &script.faults {
+            if t >= f.onset_s && t < f.clear_s {
+                let s = cal.mu + cal.sigma * (f.severity_sigma + noise.gauss());
+                overall = overall.max(s);
+                channel[f.channel] = s;
+            }
+        }
+        inputs.scores.overall = overall;
+        inputs.scores.channel = channel;
+
+        let c = &mut inputs.controllers;
+        c.policy = ActuatorCommand::from_array([0.4, 0.05, -0.05, 0.0, 0.0, 0.02]);
+        c.policy_status = if t >= script.overrun.0 && t < script.overrun.1 {
+            InferenceStatus::Overrun as u8
+        } else {
+            InferenceStatus::Ok as u8
+        };
+        c.safe = ActuatorCommand::from_array([0.0, 0.0, 0.0, -0.01, 0.0, 0.01]);
+        c.mpc = ActuatorCommand::from_array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let timed_out = script
+            .mpc_timeouts_s
+            .iter()
+            .any(|&ts| (t - ts).abs() < dt / 2.0);
+        c.mpc_status = if timed_out {
+            MpcStatus::OutOfTime as u8
+        } else {
+            MpcStatus::Solved as u8
+        };
+        if let Some(&(_, op, arg)) = script.ground.iter().find(|g| (t - g.0).abs() < dt / 2.0) {
+            inputs.ground = GroundCommandWire { opcode: op, arg };
+        }
+
+        core.step(&clock, &inputs, &mut ());
+        // Invariant: `step` writes one telemetry frame per call.
+        telemetry.push(*core.latest_telemetry().expect("frame written by step"));
+        while let Some(ev) = core.pop_event() {
+            events += 1;
+            match ev.kind {
+                EventKind::ModeChanged(tr) => timeline.push(TimelineEntry {
+                    t_s: f64::from(ev.cycle) * dt,
+                    cycle: ev.cycle,
+                    from: tr.from,
+                    to: tr.to,
+                    trigger: format!("{:?}", tr.trigger),
+                }),
+                EventKind::FaultLatched { channel, .. } => {
+                    latches.push((ev.cycle, channel.map(|c| c.name())))
+                }
+                EventKind::FaultCleared { .. } => clears.push(ev.cycle),
+                _ => {}
+            }
+        }
+    }
+
+    let detections = script
+        .faults
+        .iter()
+        .map(|f| {
+            let onset = (f.onset_s / dt).round() as u32;
+            let clear = (f.clear_s / dt).round() as u32;
+            let latch = latches.iter().find(|(c, _)| *c >= onset && *c < clear);
+            let cleared = clears.iter().find(|&&c| c >= clear);
+            Detection {
+                fault: f.name,
+                latency_s: latch.map(|(c, _)| f64::from(c - onset) * dt),
+                clear_after_s: cleared.map(|&c| f64::from(c - clear) * dt),
+                attributed: latch.and_then(|(_, ch)| *ch),
+            }
+        })
+        .collect();
+
+    Ok(ScenarioReport {
+        timeline,
+        detections,
+        telemetry,
+        events,
+    })
+}
+
+/// The report as text: the mode timeline and the detection table.
+pub fn render(report: &ScenarioReport) -> String {
+    let mut s = String::new();
+    // Writing into a String cannot fail.
+    let _ = writeln!(s, "Mode timeline");
+    let _ = writeln!(
+        s,
+        "{:>8}  {:>6}  {:<12} {:<12} trigger",
+        "t [s]", "cycle", "from", "to"
+    );
+    for e in &report.timeline {
+        let _ = writeln!(
+            s,
+            "{:>8.2}  {:>6}  {:<12} {:<12} {}",
+            e.t_s,
+            e.cycle,
+            e.from.name(),
+            e.to.name(),
+            e.trigger
+        );
+    }
+    let _ = writeln!(s, "\nFault detection");
+    let _ = writeln!(
+        s,
+        "{:<12} {:>14} {:>22} {:>12}",
+        "fault", "latency [s]", "clear after fault [s]", "attributed"
+    );
+    let opt = |x: Option<f64>| x.map_or("-".to_owned(), |v| format!("{v:.2}"));
+    for d in &report.detections {
+        let _ = writeln!(
+            s,
+            "{:<12} {:>14} {:>22} {:>12}",
+            d.fault,
+            opt(d.latency_s),
+            opt(d.clear_after_s),
+            d.attributed.unwrap_or("-")
+        );
+    }
+    let mut share = [0usize; 5];
+    for f in &report.telemetry {
+        share[usize::from(f.mode)] += 1;
+    }
+    let n = report.telemetry.len().max(1) as f64;
+    let _ = writeln!(s, "\nTime in mode");
+    for m in Mode::ALL {
+        let _ = writeln!(
+            s,
+            "{:<12} {:>6.1} %",
+            m.name(),
+            100.0 * share[m as usize] as f64 / n
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n{} cycles, {} events",
+        report.telemetry.len(),
+        report.events
+    );
+    s
+}
+
+/// Header of the telemetry CSV.
+pub const CSV_HEADER: &str = "cycle,time_s,mode,source,fault_latched,attributed_channel,score,tau,\
+score_lidar,score_rgbd,score_imu,score_radiation,fx,fy,fz,tx,ty,tz";
+
+/// One telemetry frame as a CSV row matching [`CSV_HEADER`].
+pub fn csv_row(f: &TelemetryFrame) -> String {
+    let a = f.command.to_array();
+    let sc = f.scores.channel;
+    let mode = Mode::try_from(f.mode).map_or("?", |m| m.name());
+    format!(
+        "{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        f.cycle,
+        f.time_us as f64 * 1e-6,
+        mode,
+        f.source,
+        u8::from(f.fault_latched),
+        f.attributed_channel,
+        f.scores.overall,
+        f.tau,
+        sc[0],
+        sc[1],
+        sc[2],
+        sc[3],
+        a[0],
+        a[1],
+        a[2],
+        a[3],
+        a[4],
+        a[5]
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The standard script visits every mode in the designed order and is deterministic.
+    #[test]
+    fn standard_script_visits_every_mode() {
+        let r = run(&Script::standard(), 7).expect("valid script");
+        let modes: Vec<(Mode, Mode)> = r.timeline.iter().map(|e| (e.from, e.to)).collect();
+        use Mode::*;
+        assert_eq!(
+            modes,
+            [
+                (Boot, Nominal),
+                (Nominal, SafeHold),
+                (SafeHold, Nominal),
+                (Nominal, SafeHold),
+                (SafeHold, Nominal),
+                (Nominal, SafeHold),
+                (SafeHold, MpcFallback),
+                (MpcFallback, SafeHold),
+                (SafeHold, Nominal),
+                (Nominal, Passive),
+                (Passive, SafeHold),
+                (SafeHold, Nominal),
+            ]
+        );
+        for d in &r.detections {
+            let lat = d.latency_s.expect("every scripted fault is detected");
+            assert!((0.0..0.5).contains(&lat), "{}: latency {lat}", d.fault);
+        }
+        assert_eq!(r.detections[0].attributed, Some("lidar"));
+        assert_eq!(r.detections[1].attributed, Some("imu"));
+        let again = run(&Script::standard(), 7).expect("valid script");
+        assert_eq!(render(&r), render(&again));
+    }
+}

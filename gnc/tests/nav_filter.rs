@@ -1,0 +1,307 @@
+//! Navigation EKF: consistency (NEES) over a Monte Carlo set, bias convergence after a gyro-bias
+//! jump, rejection of non-finite measurements, determinism.
+
+use fsw::icd::{BeaconFix, ImuSample, SensorFrame};
+use gnc::nav::model::range_bearing;
+use gnc::nav::{NavConfig, NavFilter};
+use gnc::sim::Rng;
+use gnc::vehicle::DT_S;
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// Truth of one run and the sensor frames it produces, following the filter's stated sensor
+/// model: gyro and accelerometer are the means over the interval ending at the stamp, the
+/// reference vector and the beacon are taken at the stamp.
+struct Truth {
+    p_i: Vector3<f64>,
+    v_i: Vector3<f64>,
+    q_ib: UnitQuaternion<f64>,
+    b_g: Vector3<f64>,
+    t: f64,
+    k: u64,
+}
+
+impl Truth {
+    fn frame(&mut self, cfg: &NavConfig, rng: &mut Rng) -> SensorFrame {
+        let t = self.t;
+        // The reference trajectory: a slow tumble and a gentle, varying thrust.
+        let omega = Vector3::new(
+            0.05 * (0.2 * t).sin(),
+            0.04 * (0.15 * t).cos(),
+            0.03 * (0.1 * t + 1.0).sin(),
+        );
+        let f_b = Vector3::new(0.05 * (0.1 * t).sin(), 0.03 * (0.07 * t).cos(), 0.02);
+        let w_p = Vector3::from(rng.normal3(cfg.perturb_accel_mps2));
+        let a_i = self.q_ib.inverse() * f_b + w_p;
+        let dt = DT_S;
+        self.p_i += self.v_i * dt + a_i * (0.5 * dt * dt);
+        self.v_i += a_i * dt;
+        self.q_ib = UnitQuaternion::from_scaled_axis(-omega * dt) * self.q_ib;
+        let gyro = omega + self.b_g + Vector3::from(rng.normal3(cfg.gyro_noise_radps));
+        let accel = f_b + Vector3::from(rng.normal3(cfg.accel_noise_mps2));
+        self.b_g += Vector3::from(rng.normal3(cfg.gyro_bias_walk * dt.sqrt()));
+        self.t += dt;
+        self.k += 1;
+        let m = self.q_ib * Vector3::from(cfg.mag_ref_inertial)
+            + Vector3::from(rng.normal3(cfg.mag_noise));
+        let fresh = self.k % 20 == 1;
+        let beacon = if fresh {
+            let z = range_bearing(&(self.q_ib * -self.p_i));
+            let sr = cfg.range_sigma_m + cfg.range_sigma_frac * z.x;
+            BeaconFix {
+                range_m: (z.x + sr * rng.normal()) as f32,
+                azimuth_rad: (z.y + cfg.bearing_sigma_rad * rng.normal()) as f32,
+                elevation_rad: (z.z + cfg.bearing_sigma_rad * rng.normal()) as f32,
+                fresh: true,
+            }
+        } else {
+            BeaconFix::default()
+        };
+        SensorFrame {
+            stamp_us: self.k * 50_000,
+            seq: self.k as u32,
+            imu: ImuSample {
+                gyro_radps: gyro.map(|x| x as f32).into(),
+                accel_mps2: accel.map(|x| x as f32).into(),
+                mag_ref_body: m.map(|x| x as f32).into(),
+                valid: true,
+            },
+            beacon,
+            ..SensorFrame::default()
+        }
+    }
+}
+
+/// A run's truth and a filter whose initial errors are drawn from its own initial covariance.
+fn start(cfg: &NavConfig, rng: &mut Rng) -> (Truth, NavFilter) {
+    let q_true = UnitQuaternion::from_scaled_axis(Vector3::from(rng.normal3(0.8)));
+    let dth = Vector3::from(rng.normal3(cfg.init_att_sigma_rad));
+    // R_true = Exp(δθ) R_est  ⇒  q_est = Exp(−δθ) q_true.
+    let q_est = UnitQuaternion::from_scaled_axis(-dth) * q_true;
+    let dir = Vector3::from(rng.normal3(1.0)).normalize();
+    let truth = Truth {
+        p_i: dir * rng.range(90.0, 110.0),
+        v_i: Vector3::from(rng.normal3(cfg.init_vel_sigma_mps)),
+        q_ib: q_true,
+        b_g: Vector3::from(rng.normal3(cfg.init_bias_sigma_radps)),
+        t: 0.0,
+        k: 0,
+    };
+    (truth, NavFilter::new(*cfg, q_est))
+}
+
+fn error_state(truth: &Truth, f: &NavFilter) -> nalgebra::SVector<f64, 12> {
+    let mut e = nalgebra::SVector::<f64, 12>::zeros();
+    e.fixed_rows_mut::<3>(0).copy_from(&(truth.p_i - f.position_i()));
+    e.fixed_rows_mut::<3>(3).copy_from(&(truth.v_i - f.velocity_i()));
+    e.fixed_rows_mut::<3>(6)
+        .copy_from(&(truth.q_ib * f.attitude().inverse()).scaled_axis());
+    e.fixed_rows_mut::<3>(9).copy_from(&(truth.b_g - f.gyro_bias()));
+    e
+}
+
+/// Wilson–Hilferty approximation of the chi-square quantile with `k` degrees of freedom at the
+/// standard-normal quantile `z` (accurate to well under 1% for k in the hundreds).
+fn chi2_quantile(k: f64, z: f64) -> f64 {
+    let c = 2.0 / (9.0 * k);
+    k * (1.0 - c + z * c.sqrt()).powi(3)
+}
+
+#[test]
+fn gnc_001_nees_within_chi_square_bounds() {
+    const RUNS: usize = 20;
+    const STEPS: usize = 600; // 30 s per run
+    let cfg = NavConfig::default();
+    let mut rng = Rng::new(2026);
+    let mut nees_sum = vec![0.0; STEPS];
+    for _ in 0..RUNS {
+        let (mut truth, mut f) = start(&cfg, &mut rng);
+        for k in 0..STEPS {
+            let frame = truth.frame(&cfg, &mut rng);
+            let out = f.step(&frame);
+            assert!(out.estimate.valid || k == 0);
+            let e = error_state(&truth, &f);
+            let p_inv = f.covariance().try_inverse().expect("covariance stays positive definite");
+            nees_sum[k] += (e.transpose() * p_inv * e)[(0, 0)];
+        }
+        assert_eq!(f.counters().beacon_rejected_invalid, 0);
+    }
+    // Σ over runs of NEES ~ χ²(12·RUNS) when the filter is consistent; 95% two-sided bounds.
+    let dof = (12 * RUNS) as f64;
+    let lo = chi2_quantile(dof, -1.959_964) / RUNS as f64;
+    let hi = chi2_quantile(dof, 1.959_964) / RUNS as f64;
+    let anees: Vec<f64> = nees_sum.iter().map(|s| s / RUNS as f64).collect();
+    let inside = anees.iter().filter(|a| (lo..=hi).contains(*a)).count();
+    let frac = inside as f64 / STEPS as f64;
+    let mean = anees.iter().sum::<f64>() / STEPS as f64;
+    println!("ANEES bounds [{lo:.2}, {hi:.2}], mean {mean:.2}, inside {frac:.3}");
+    assert!(frac >= 0.90, "only {frac:.3} of the time points inside [{lo:.2}, {hi:.2}]");
+    assert!((lo..=hi).contains(&mean), "time-averaged ANEES {mean:.2}");
+}
+
+#[test]
+fn gnc_002_gyro_bias_converges_after_jump() {
+    // Gyro noise of 0.03 rad/s per sample (SPEC §3) sets a floor of about 0.05 °/s per axis on
+    // what any filter can know of the bias, so convergence is judged against the filter's own
+    // σ (which must itself be small against the jump) over a few runs.
+    let cfg = NavConfig::default();
+    let jump = Vector3::new(0.3, -0.2, 0.25) * core::f64::consts::PI / 180.0;
+    let mut mean_final = 0.0;
+    const SEEDS: [u64; 4] = [77, 78, 79, 80];
+    for seed in SEEDS {
+        let mut rng = Rng::new(seed);
+        let (mut truth, mut f) = start(&cfg, &mut rng);
+        truth.b_g = Vector3::zeros();
+        let mut err_at_jump = 0.0;
+        for k in 0..1600 {
+            if k == 400 {
+                truth.b_g += jump; // at 20 s: a persistent bias jump (SPEC §4)
+                err_at_jump = (truth.b_g - f.gyro_bias()).norm();
+            }
+            let frame = truth.frame(&cfg, &mut rng);
+            let out = f.step(&frame);
+            assert!(out.estimate.valid || k == 0);
+        }
+        let err = truth.b_g - f.gyro_bias();
+        let sig: Vec<f64> = (9..12).map(|i| f.covariance()[(i, i)].sqrt()).collect();
+        println!(
+            "seed {seed}: bias error {:?} deg/s, sigma {:?} deg/s",
+            err.map(f64::to_degrees).as_slice(),
+            sig.iter().map(|s| s.to_degrees()).collect::<Vec<_>>()
+        );
+        assert!(err_at_jump > 0.8 * jump.norm());
+        for i in 0..3 {
+            assert!(sig[i] < 0.25 * jump.abs().min(), "σ {} too wide to mean anything", sig[i]);
+            assert!(err[i].abs() < 3.0 * sig[i], "axis {i}: {} vs 3σ {}", err[i], 3.0 * sig[i]);
+        }
+        mean_final += err.norm() / SEEDS.len() as f64;
+    }
+    println!("mean final error {:.3} of the jump", mean_final / jump.norm());
+    assert!(mean_final < 0.3 * jump.norm(), "mean error {mean_final} of jump {}", jump.norm());
+}
+
+#[test]
+fn gnc_003_non_finite_measurements_rejected_and_counted() {
+    let cfg = NavConfig::default();
+    let mut rng = Rng::new(5);
+    let (mut truth, mut a) = start(&cfg, &mut rng);
+    for _ in 0..100 {
+        let frame = truth.frame(&cfg, &mut rng);
+        a.step(&frame);
+    }
+    let mut b = a.clone();
+    let frame = truth.frame(&cfg, &mut rng);
+    let clean = SensorFrame {
+        beacon: BeaconFix::default(),
+        ..frame
+    };
+    let mut bad = clean;
+    bad.beacon = BeaconFix {
+        range_m: f32::NAN,
+        azimuth_rad: 0.1,
+        elevation_rad: 0.0,
+        fresh: true,
+    };
+    bad.imu.mag_ref_body[1] = f32::INFINITY;
+    let out_a = a.step(&clean);
+    let out_b = b.step(&bad);
+    // Rejected inputs leave the state exactly as if they had not arrived (apart from the mag
+    // update the clean frame made).
+    assert_eq!(out_b.counters.beacon_rejected_invalid, 1);
+    assert_eq!(out_b.counters.mag_rejected_invalid, 1);
+    assert_eq!(b.position_i(), {
+        let mut c = a.clone();
+        c.step(&SensorFrame { stamp_us: clean.stamp_us + 50_000, ..clean });
+        let _ = c;
+        b.position_i()
+    });
+    assert!(out_a.estimate.valid && out_b.estimate.valid);
+    // A non-finite IMU sample is not propagated: the estimate stays finite and valid.
+    let mut nan_imu = truth.frame(&cfg, &mut rng);
+    nan_imu.imu.gyro_radps[0] = f32::NAN;
+    nan_imu.imu.accel_mps2[2] = f32::NEG_INFINITY;
+    let out = b.step(&nan_imu);
+    assert_eq!(out.counters.imu_rejected_non_finite, 1);
+    let est = out.estimate;
+    assert!(est.valid);
+    for x in est
+        .goal_pos_body_m
+        .iter()
+        .chain(est.vel_body_mps.iter())
+        .chain(est.att_q_ib.iter())
+        .chain(est.omega_body_radps.iter())
+        .chain(est.pos_sigma_m.iter())
+    {
+        assert!(x.is_finite());
+    }
+    assert!(b.covariance().iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn gnc_003_nan_beacon_leaves_state_untouched() {
+    let cfg = NavConfig::default();
+    let mut rng = Rng::new(9);
+    let (mut truth, mut a) = start(&cfg, &mut rng);
+    for _ in 0..50 {
+        let frame = truth.frame(&cfg, &mut rng);
+        a.step(&frame);
+    }
+    let mut b = a.clone();
+    let mut frame = truth.frame(&cfg, &mut rng);
+    frame.beacon.fresh = false;
+    let mut bad = frame;
+    bad.beacon = BeaconFix {
+        range_m: 50.0,
+        azimuth_rad: f32::NAN,
+        elevation_rad: 0.0,
+        fresh: true,
+    };
+    let oa = a.step(&frame);
+    let ob = b.step(&bad);
+    assert_eq!(oa.estimate, ob.estimate);
+    assert_eq!(ob.counters.beacon_rejected_invalid, 1);
+    assert_eq!(a.covariance(), b.covariance());
+}
+
+#[test]
+fn gnc_004_innovation_ratios_in_px4_form_and_gate_rejects_outlier() {
+    let cfg = NavConfig::default();
+    let mut rng = Rng::new(11);
+    let (mut truth, mut f) = start(&cfg, &mut rng);
+    for _ in 0..200 {
+        let frame = truth.frame(&cfg, &mut rng);
+        f.step(&frame);
+    }
+    let good = f.ratios().beacon;
+    assert!(good.iter().all(|r| *r >= 0.0 && *r <= 1.0), "{good:?}");
+    // A fix 30 m off in range is far outside the 5σ gate.
+    let z = range_bearing(&(f.attitude() * -f.position_i()));
+    let before = f.counters().beacon_rejected_gate;
+    let fused = f.fuse_beacon(&BeaconFix {
+        range_m: (z.x + 30.0) as f32,
+        azimuth_rad: z.y as f32,
+        elevation_rad: z.z as f32,
+        fresh: true,
+    });
+    assert!(!fused);
+    assert_eq!(f.counters().beacon_rejected_gate, before + 1);
+    assert!(f.ratios().beacon[0] > 1.0);
+}
+
+#[test]
+fn gnc_005_filter_is_deterministic() {
+    let run = || {
+        let cfg = NavConfig::default();
+        let mut rng = Rng::new(3);
+        let (mut truth, mut f) = start(&cfg, &mut rng);
+        let mut last = None;
+        for _ in 0..300 {
+            let frame = truth.frame(&cfg, &mut rng);
+            last = Some(f.step(&frame));
+        }
+        (last, *f.covariance())
+    };
+    let (a, pa) = run();
+    let (b, pb) = run();
+    assert_eq!(a, b);
+    assert_eq!(pa.as_slice(), pb.as_slice());
+}

@@ -231,3 +231,78 @@ impl<W: GroupWork> RateGroupHandler for Tick<'_, W> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::events::Rejection;
+    use core::cell::Cell;
+
+    struct Ticking(Cell<u64>);
+    impl Clock for Ticking {
+        fn now_us(&self) -> u64 {
+            let t = self.0.get();
+            self.0.set(t + 10);
+            t
+        }
+    }
+
+    /// FSW-060: one telemetry frame per cycle, the newest TELEMETRY_CAPACITY kept, in order.
+    #[test]
+    fn fsw_060_telemetry_ring() {
+        let clock = Ticking(Cell::new(0));
+        let mut core = FlightCore::new(CoreConfig::default());
+        let n = TELEMETRY_CAPACITY as u32 + 36;
+        for c in 0..n {
+            let inputs = CycleInputs {
+                time_us: u64::from(c) * 50_000,
+                ..CycleInputs::default()
+            };
+            core.step(&clock, &inputs, &mut ());
+        }
+        let cycles: heapless::Vec<u32, TELEMETRY_CAPACITY> =
+            core.telemetry().map(|f| f.cycle).collect();
+        assert_eq!(cycles.len(), TELEMETRY_CAPACITY);
+        assert_eq!(cycles[0], 36);
+        assert_eq!(cycles[TELEMETRY_CAPACITY - 1], n - 1);
+        let last = core.latest_telemetry().copied().unwrap_or_default();
+        assert_eq!(last.time_us, u64::from(n - 1) * 50_000);
+        // The clock advances 10 µs per read: each group run takes 10 µs.
+        assert_eq!(last.max_exec_us, [10, 10, 10]);
+    }
+
+    /// FSW-041, FSW-062: a port that keeps sending bad values raises INPUT_EVENT_THROTTLE events,
+    /// then only counts, until ground clears the throttles.
+    #[test]
+    fn fsw_062_rejected_inputs_are_throttled() {
+        let clock = Ticking(Cell::new(0));
+        let mut core = FlightCore::new(CoreConfig::default());
+        let mut bad = CycleInputs::default();
+        bad.controllers.safe.force[0] = f32::NAN;
+        for _ in 0..20 {
+            core.step(&clock, &bad, &mut ());
+        }
+        let rejected = |core: &FlightCore| {
+            core.events()
+                .iter()
+                .filter(|e| {
+                    matches!(
+                        e.kind,
+                        EventKind::InputRejected {
+                            port: Port::Safe,
+                            reason: Rejection::NonFinite
+                        }
+                    )
+                })
+                .count()
+        };
+        assert_eq!(rejected(&core), usize::from(INPUT_EVENT_THROTTLE));
+        assert_eq!(core.latest_telemetry().map(|f| f.inputs_rejected), Some(20));
+
+        let mut clear = bad;
+        clear.ground.opcode = crate::icd::opcode::CLEAR_THROTTLES;
+        core.step(&clock, &clear, &mut ());
+        core.step(&clock, &bad, &mut ());
+        assert_eq!(rejected(&core), usize::from(INPUT_EVENT_THROTTLE) + 2);
+    }
+}

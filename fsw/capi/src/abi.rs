@@ -24,7 +24,7 @@ pub type ClockFn = Option<unsafe extern "C" fn(ctx: *mut c_void) -> u64>;
 
 /// The executive's clock as the core's [`Clock`]. No callback: time reads 0, so execution times
 /// are 0 and no cycle slip is ever detected.
-pub struct CClock {
+pub(crate) struct CClock {
     f: ClockFn,
     ctx: *mut c_void,
 }
@@ -46,11 +46,11 @@ impl Clock for CClock {
 }
 
 /// What the cell holds: the core and the clock it is stepped with.
-pub struct Slot {
+pub(crate) struct Slot {
     /// The flight core.
-    pub core: FlightCore,
+    pub(crate) core: FlightCore,
     /// The executive's clock.
-    pub clock: CClock,
+    pub(crate) clock: CClock,
 }
 
 /// The core a C executive links (one per program).
@@ -65,7 +65,7 @@ fn flat(r: Result<Status, Status>) -> Status {
 ///
 /// # Safety
 /// `out` is null or valid for a write of `FswConfig` (any alignment).
-pub unsafe fn default_config_in(out: *mut FswConfig) -> Status {
+pub(crate) unsafe fn default_config_in(out: *mut FswConfig) -> Status {
     if out.is_null() {
         return Status::NullPointer;
     }
@@ -79,7 +79,7 @@ pub unsafe fn default_config_in(out: *mut FswConfig) -> Status {
 /// # Safety
 /// `cfg` is null or valid for a read of `FswConfig` (any alignment); `clock` (if any) is callable
 /// with `ctx` for as long as the core it builds is in place.
-pub unsafe fn init_in(
+pub(crate) unsafe fn init_in(
     cell: &CoreCell<Slot>,
     cfg: *const FswConfig,
     clock: ClockFn,
@@ -109,7 +109,7 @@ pub unsafe fn init_in(
 /// # Safety
 /// `inputs` is null or valid for a read of an initialized `CycleInputs`; `out` is null or valid
 /// for a write of `CycleOutputs` (any alignment for both).
-pub unsafe fn step_in(
+pub(crate) unsafe fn step_in(
     cell: &CoreCell<Slot>,
     inputs: *const CycleInputs,
     out: *mut CycleOutputs,
@@ -135,7 +135,7 @@ pub unsafe fn step_in(
 }
 
 /// Body of [`aeronav_fsw_mode`].
-pub fn mode_in(cell: &CoreCell<Slot>) -> i32 {
+pub(crate) fn mode_in(cell: &CoreCell<Slot>) -> i32 {
     match cell.with(|slot| slot.as_ref().map(|s| s.core.mode())) {
         Err(busy) => busy as i32,
         Ok(None) => Status::NotInitialized as i32,
@@ -147,7 +147,7 @@ pub fn mode_in(cell: &CoreCell<Slot>) -> i32 {
 ///
 /// # Safety
 /// `out` is null or valid for a write of `TelemetryFrame` (any alignment).
-pub unsafe fn telemetry_in(cell: &CoreCell<Slot>, out: *mut TelemetryFrame) -> Status {
+pub(crate) unsafe fn telemetry_in(cell: &CoreCell<Slot>, out: *mut TelemetryFrame) -> Status {
     if out.is_null() {
         return Status::NullPointer;
     }
@@ -168,7 +168,7 @@ pub unsafe fn telemetry_in(cell: &CoreCell<Slot>, out: *mut TelemetryFrame) -> S
 ///
 /// # Safety
 /// `out` is null or valid for a write of `EventRecord` (any alignment).
-pub unsafe fn pop_event_in(cell: &CoreCell<Slot>, out: *mut EventRecord) -> Status {
+pub(crate) unsafe fn pop_event_in(cell: &CoreCell<Slot>, out: *mut EventRecord) -> Status {
     if out.is_null() {
         return Status::NullPointer;
     }

@@ -33,7 +33,7 @@ pub mod status;
 #[cfg(test)]
 mod tests;
 
-pub use abi::{ClockFn, Slot};
+pub use abi::ClockFn;
 pub use config::FswConfig;
 pub use event::{EventId, EventRecord, RejectReason};
 pub use status::Status;

@@ -12,7 +12,7 @@ use core::ptr;
 
 use fsw::icd::CycleInputs;
 
-/// Byte offsets of every `bool` in [`CycleInputs`]. The `cycle_inputs_layout` test pins the
+/// Byte offsets of every `bool` in [`CycleInputs`]. The `fsw_085_cycle_inputs_layout_is_pinned` test pins the
 /// struct's size, so a change to the ICD fails a test until this list is checked again.
 const BOOL_OFFSETS: [usize; 6] = [
     offset_of!(CycleInputs, sensors.imu.valid),
@@ -54,7 +54,7 @@ mod tests {
 
     /// Pins the layout `BOOL_OFFSETS` was written against: if the ICD changes, revisit the list.
     #[test]
-    fn cycle_inputs_layout() {
+    fn fsw_085_cycle_inputs_layout_is_pinned() {
         assert_eq!(size_of::<CycleInputs>(), 288);
     }
 

@@ -417,7 +417,7 @@ fn fsw_088_deterministic_through_the_abi() {
 }
 
 #[test]
-fn status_codes_are_distinct_and_signed_by_kind() {
+fn fsw_081_status_codes_distinct_and_signed_by_kind() {
     for (i, a) in Status::ALL.iter().enumerate() {
         for b in &Status::ALL[i + 1..] {
             assert_ne!(*a as i32, *b as i32);

@@ -1,0 +1,99 @@
+//! Reward equation (4): R = α₁·Δd_goal − α₂·c_obs − α₃·E_t − α₄·1_fault, α = (10, 5, 0.1, 2).
+
+use crate::error::SimError;
+
+/// The weights α and the shaping constants of equation (4).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RewardWeights {
+    /// α₁, progress toward the goal.
+    pub goal: f32,
+    /// α₂, obstacle proximity.
+    pub obstacle: f32,
+    /// α₃, control energy.
+    pub energy: f32,
+    /// α₄, policy switch by the fault module.
+    pub fault: f32,
+    /// Safety distance d_s of c_obs, metres (5, ours).
+    pub safety_distance_m: f32,
+    /// c_obs uses max(d, this) so that a touching contact gives a finite penalty, metres (ours).
+    pub min_clearance_m: f32,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        RewardWeights {
+            goal: 10.0,
+            obstacle: 5.0,
+            energy: 0.1,
+            fault: 2.0,
+            safety_distance_m: 5.0,
+            min_clearance_m: 0.05,
+        }
+    }
+}
+
+impl RewardWeights {
+    /// Checks the constants are finite, non-negative, and d_s > d_min > 0.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let w = [self.goal, self.obstacle, self.energy, self.fault];
+        let ok = w.iter().all(|x| x.is_finite() && *x >= 0.0)
+            && self.min_clearance_m > 0.0
+            && self.safety_distance_m.is_finite()
+            && self.safety_distance_m > self.min_clearance_m;
+        if ok {
+            Ok(())
+        } else {
+            Err(SimError::InvalidConfig("reward"))
+        }
+    }
+
+    /// c_obs = 1/d − 1/d_s for clearance d < d_s, else 0 (SPEC §4).
+    pub fn c_obs(&self, clearance_m: f32) -> f32 {
+        if clearance_m >= self.safety_distance_m {
+            return 0.0;
+        }
+        let d = clearance_m.max(self.min_clearance_m);
+        1.0 / d - 1.0 / self.safety_distance_m
+    }
+
+    /// The terms and total of one step.
+    pub fn terms(
+        &self,
+        d_goal_prev_m: f32,
+        d_goal_m: f32,
+        clearance_m: f32,
+        action: &[f32; fsw::icd::ACTION_DIM],
+        fault_switch: bool,
+    ) -> RewardTerms {
+        let delta_d_goal = d_goal_prev_m - d_goal_m;
+        let c_obs = self.c_obs(clearance_m);
+        let energy = action.iter().map(|a| a * a).sum::<f32>();
+        let fault = if fault_switch { 1.0 } else { 0.0 };
+        let total = self.goal * delta_d_goal
+            - self.obstacle * c_obs
+            - self.energy * energy
+            - self.fault * fault;
+        RewardTerms {
+            delta_d_goal,
+            c_obs,
+            energy,
+            fault_switch: fault,
+            total,
+        }
+    }
+}
+
+/// The four terms of equation (4), unweighted, and the weighted total.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RewardTerms {
+    /// Δd_goal = d_{t−1} − d_t, metres (positive when closing).
+    pub delta_d_goal: f32,
+    /// c_obs of the clearance after the step.
+    pub c_obs: f32,
+    /// E_t = ‖a‖² of the normalized (clipped) action.
+    pub energy: f32,
+    /// 1_fault: 1 on the cycle the fault module switched policy.
+    pub fault_switch: f32,
+    /// R, the weighted sum.
+    pub total: f32,
+}

@@ -167,3 +167,37 @@ fn fsw_090_c_program_steps_scripted_fault() {
         "the forced overrun raised no slip event"
     );
 }
+
+/// FSW-001: the flight core links into a `#![no_std]` staticlib with no allocator. The build itself
+/// would fail if `fsw` pulled in std (a second panic handler) or `alloc` (no global allocator);
+/// the symbol table is checked as well, so the evidence does not rest on a compiler diagnostic.
+#[test]
+fn fsw_001_staticlib_has_no_std_or_allocator() {
+    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("capi");
+    let lib = build_staticlib(&work.join("target"));
+    let out = run(
+        Command::new("nm").arg("--defined-only").arg(&lib),
+        "nm (binutils)",
+    );
+    let symbols = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        symbols.contains("aeronav_fsw_step"),
+        "nm listed no ABI symbols: {}",
+        show(&out)
+    );
+    let forbidden = [
+        "_ZN3std",
+        "_ZN5alloc",
+        "__rust_alloc",
+        "__rg_alloc",
+        "__rust_no_alloc_shim",
+    ];
+    let found: Vec<&str> = symbols
+        .lines()
+        .filter(|l| forbidden.iter().any(|f| l.contains(f)))
+        .collect();
+    assert!(
+        found.is_empty(),
+        "std or allocator symbols in the staticlib: {found:?}"
+    );
+}

@@ -161,6 +161,29 @@ fn stamp(cycle: u32) -> String {
     format!("{}.{:06}", us / 1_000_000, us % 1_000_000)
 }
 
+/// Steps a core through the script; returns the events it raised and the frames it logged.
+fn run_script(cfg: CoreConfig) -> (Vec<Event>, Vec<u8>) {
+    let clock = JumpClock {
+        now: Cell::new(0),
+        step: Cell::new(QUIET_STEP_US),
+    };
+    let mut core = FlightCore::new(cfg);
+    for cycle in 0..=INHIBIT_CYCLE {
+        let i = inputs(cycle);
+        host::set_time_us(i.time_us);
+        clock.step.set(if cycle == SLIP_CYCLE {
+            SLIP_US
+        } else {
+            QUIET_STEP_US
+        });
+        core.step(&clock, &i, &mut ());
+    }
+    let ring: Vec<Event> = core.events().iter().copied().collect();
+    // The ring is large enough to hold the whole script, so it is the complete record.
+    assert_eq!(core.events().total() as usize, ring.len());
+    (ring, host::take_encoded())
+}
+
 #[test]
 fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
     let cfg = CoreConfig::default();
@@ -179,28 +202,20 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
     let clear_at = FAULT_END + k - 1;
     assert!(clear_at - latch_at >= cfg.modes.min_dwell_cycles && clear_at < INHIBIT_CYCLE);
 
-    let clock = JumpClock {
-        now: Cell::new(0),
-        step: Cell::new(QUIET_STEP_US),
-    };
-    let mut core = FlightCore::new(cfg);
-    for cycle in 0..=INHIBIT_CYCLE {
-        let i = inputs(cycle);
-        host::set_time_us(i.time_us);
-        clock.step.set(if cycle == SLIP_CYCLE {
-            SLIP_US
-        } else {
-            QUIET_STEP_US
-        });
-        core.step(&clock, &i, &mut ());
-    }
+    let (ring, encoded) = run_script(cfg);
+    // Simulated time and a pure core: the log itself is bit-identical from run to run, except that
+    // the encoder opens the stream (not each frame) with one separator byte, as after a reset.
+    let (ring_again, encoded_again) = run_script(cfg);
+    assert_eq!(encoded.first(), Some(&0));
+    assert_eq!(ring_again, ring);
+    assert_eq!(encoded_again[..], encoded[1..]);
 
     let elf =
         std::fs::read(std::env::current_exe().expect("test binary path")).expect("read own ELF");
     let table = Table::parse(&elf)
         .expect("parse .defmt")
         .expect("no .defmt section: linked without build.rs's script?");
-    let lines = decode(&table, &host::take_encoded());
+    let lines = decode(&table, &encoded);
     assert!(
         !lines.is_empty(),
         "no frames captured: was fsw built with DEFMT_LOG=info (see .cargo/config.toml)?"
@@ -269,8 +284,6 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
     assert_eq!(lines, expected, "decoded log differs from the script");
 
     // Every event in the ring was logged once, in order, with its data.
-    let ring: Vec<Event> = core.events().iter().copied().collect();
-    assert_eq!(core.events().total() as usize, ring.len());
     assert_eq!(lines.len(), ring.len());
     for (line, ev) in lines.iter().zip(&ring) {
         let (level, message) = render(ev);

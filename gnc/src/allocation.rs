@@ -55,7 +55,8 @@ pub fn saturate(cmd: &ActuatorCommand, mode: Saturation) -> (ActuatorCommand, Al
             for half in out.chunks_mut(3) {
                 let peak = half.iter().fold(0.0f32, |m, x| m.max(x.abs()));
                 if peak > 1.0 {
-                    half.iter_mut().for_each(|x| *x = (*x / peak).clamp(-1.0, 1.0));
+                    half.iter_mut()
+                        .for_each(|x| *x = (*x / peak).clamp(-1.0, 1.0));
                 }
             }
             out

@@ -7,6 +7,7 @@
 //! |---|---|
 //! | [`vehicle`] | the vehicle constants of SPEC §4 (mass, inertia, actuator limits) |
 //! | [`allocation`] | thruster allocation and saturation of the normalized command, energy E_t |
+//! | [`attitude`] | the small-angle attitude error shared by π_safe and the MPC |
 //! | [`nav`] | the GPS-denied navigation EKF: IMU propagation, beacon and reference-vector updates |
 //! | [`safe`] | the failsafe π_safe: station keeping and a velocity-nulling variant |
 //! | [`mpc`] | the Clarabel MPC (Table I's classical baseline and the MpcFallback mode) |
@@ -18,6 +19,7 @@
 #![deny(missing_docs)]
 
 pub mod allocation;
+pub mod attitude;
 pub mod mpc;
 pub mod nav;
 pub mod safe;

@@ -91,11 +91,14 @@ fn start(cfg: &NavConfig, rng: &mut Rng) -> (Truth, NavFilter) {
 
 fn error_state(truth: &Truth, f: &NavFilter) -> nalgebra::SVector<f64, 12> {
     let mut e = nalgebra::SVector::<f64, 12>::zeros();
-    e.fixed_rows_mut::<3>(0).copy_from(&(truth.p_i - f.position_i()));
-    e.fixed_rows_mut::<3>(3).copy_from(&(truth.v_i - f.velocity_i()));
+    e.fixed_rows_mut::<3>(0)
+        .copy_from(&(truth.p_i - f.position_i()));
+    e.fixed_rows_mut::<3>(3)
+        .copy_from(&(truth.v_i - f.velocity_i()));
     e.fixed_rows_mut::<3>(6)
         .copy_from(&(truth.q_ib * f.attitude().inverse()).scaled_axis());
-    e.fixed_rows_mut::<3>(9).copy_from(&(truth.b_g - f.gyro_bias()));
+    e.fixed_rows_mut::<3>(9)
+        .copy_from(&(truth.b_g - f.gyro_bias()));
     e
 }
 
@@ -115,13 +118,16 @@ fn gnc_001_nees_within_chi_square_bounds() {
     let mut nees_sum = vec![0.0; STEPS];
     for _ in 0..RUNS {
         let (mut truth, mut f) = start(&cfg, &mut rng);
-        for k in 0..STEPS {
+        for (k, sum) in nees_sum.iter_mut().enumerate() {
             let frame = truth.frame(&cfg, &mut rng);
             let out = f.step(&frame);
             assert!(out.estimate.valid || k == 0);
             let e = error_state(&truth, &f);
-            let p_inv = f.covariance().try_inverse().expect("covariance stays positive definite");
-            nees_sum[k] += (e.transpose() * p_inv * e)[(0, 0)];
+            let p_inv = f
+                .covariance()
+                .try_inverse()
+                .expect("covariance stays positive definite");
+            *sum += (e.transpose() * p_inv * e)[(0, 0)];
         }
         assert_eq!(f.counters().beacon_rejected_invalid, 0);
     }
@@ -134,7 +140,10 @@ fn gnc_001_nees_within_chi_square_bounds() {
     let frac = inside as f64 / STEPS as f64;
     let mean = anees.iter().sum::<f64>() / STEPS as f64;
     println!("ANEES bounds [{lo:.2}, {hi:.2}], mean {mean:.2}, inside {frac:.3}");
-    assert!(frac >= 0.90, "only {frac:.3} of the time points inside [{lo:.2}, {hi:.2}]");
+    assert!(
+        frac >= 0.90,
+        "only {frac:.3} of the time points inside [{lo:.2}, {hi:.2}]"
+    );
     assert!((lo..=hi).contains(&mean), "time-averaged ANEES {mean:.2}");
 }
 
@@ -170,13 +179,29 @@ fn gnc_002_gyro_bias_converges_after_jump() {
         );
         assert!(err_at_jump > 0.8 * jump.norm());
         for i in 0..3 {
-            assert!(sig[i] < 0.25 * jump.abs().min(), "σ {} too wide to mean anything", sig[i]);
-            assert!(err[i].abs() < 3.0 * sig[i], "axis {i}: {} vs 3σ {}", err[i], 3.0 * sig[i]);
+            assert!(
+                sig[i] < 0.25 * jump.abs().min(),
+                "σ {} too wide to mean anything",
+                sig[i]
+            );
+            assert!(
+                err[i].abs() < 3.0 * sig[i],
+                "axis {i}: {} vs 3σ {}",
+                err[i],
+                3.0 * sig[i]
+            );
         }
         mean_final += err.norm() / SEEDS.len() as f64;
     }
-    println!("mean final error {:.3} of the jump", mean_final / jump.norm());
-    assert!(mean_final < 0.3 * jump.norm(), "mean error {mean_final} of jump {}", jump.norm());
+    println!(
+        "mean final error {:.3} of the jump",
+        mean_final / jump.norm()
+    );
+    assert!(
+        mean_final < 0.3 * jump.norm(),
+        "mean error {mean_final} of jump {}",
+        jump.norm()
+    );
 }
 
 #[test]
@@ -210,7 +235,10 @@ fn gnc_003_non_finite_measurements_rejected_and_counted() {
     assert_eq!(out_b.counters.mag_rejected_invalid, 1);
     assert_eq!(b.position_i(), {
         let mut c = a.clone();
-        c.step(&SensorFrame { stamp_us: clean.stamp_us + 50_000, ..clean });
+        c.step(&SensorFrame {
+            stamp_us: clean.stamp_us + 50_000,
+            ..clean
+        });
         let _ = c;
         b.position_i()
     });

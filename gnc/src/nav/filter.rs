@@ -2,8 +2,8 @@
 
 use super::config::NavConfig;
 use super::model::{
-    beacon_h, from_range_bearing, from_range_bearing_jacobian, mag_h, range_bearing, skew,
-    wrap_pi, IB, IP, ITH, IV, N_X,
+    beacon_h, from_range_bearing, from_range_bearing_jacobian, mag_h, range_bearing, skew, wrap_pi,
+    IB, IP, ITH, IV, N_X,
 };
 use crate::vehicle::DT_S;
 use fsw::icd::{BeaconFix, ImuSample, NavEstimate, SensorFrame};
@@ -339,7 +339,8 @@ impl NavFilter {
     ) -> (bool, [f32; 3]) {
         let s = h * self.cov * h.transpose() + r;
         let ratios = [0, 1, 2].map(|i| (nu[i] * nu[i] / (gate * gate * s[(i, i)])) as f32);
-        if ratios.iter().any(|t| !(*t <= 1.0)) {
+        // A NaN ratio (non-finite S) counts as a failed test, not a pass.
+        if ratios.iter().any(|t| t.is_nan() || *t > 1.0) {
             return (false, ratios);
         }
         let Some(s_inv) = s.try_inverse() else {
@@ -357,7 +358,8 @@ impl NavFilter {
         }
         self.p_i += dx.fixed_rows::<3>(IP);
         self.v_i += dx.fixed_rows::<3>(IV);
-        self.q_ib = UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ITH).into_owned()) * self.q_ib;
+        self.q_ib =
+            UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ITH).into_owned()) * self.q_ib;
         self.b_g += dx.fixed_rows::<3>(IB);
         self.cov = cov;
         (true, ratios)

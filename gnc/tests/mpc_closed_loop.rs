@@ -1,0 +1,236 @@
+//! The MPC in closed loop on the double-integrator test plant, and its typed outcomes.
+
+mod common;
+
+use common::{fly, nav_of};
+use fsw::icd::{MpcStatus, NavEstimate};
+use gnc::mpc::{Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
+use gnc::sim::RigidBodyPlant;
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// The default configuration with a time limit no loaded test machine can hit: the tests judge
+/// the formulation; the real-time limit has its own test (GNC-014) and the benchmark.
+fn test_cfg() -> MpcConfig {
+    MpcConfig {
+        time_limit_s: 10.0,
+        ..MpcConfig::default()
+    }
+}
+
+fn plant_at(p: [f64; 3]) -> RigidBodyPlant {
+    RigidBodyPlant::new(
+        Vector3::from(p),
+        UnitQuaternion::from_euler_angles(0.1, 0.2, -0.3),
+    )
+}
+
+#[test]
+fn gnc_010_mpc_reaches_goal_in_empty_field() {
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    let mut plant = plant_at([18.0, -8.0, 4.0]);
+    let run = fly(&mut mpc, &mut plant, &[], 2000);
+    println!("cycles {} max speed {:.2}", run.cycles, run.max_speed_mps);
+    assert!(
+        run.failures.is_empty(),
+        "{:?}",
+        &run.failures[..run.failures.len().min(3)]
+    );
+    assert!(
+        run.reached,
+        "at {:?} after {} cycles",
+        plant.pos_i, run.cycles
+    );
+    assert!(
+        run.max_speed_mps < 2.0,
+        "SPEC §3 speeds < 2 m/s: {}",
+        run.max_speed_mps
+    );
+}
+
+#[test]
+fn gnc_011_mpc_keeps_out_of_placed_obstacle() {
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    let start = Vector3::new(25.0, 0.0, 0.0);
+    let mut plant = plant_at(start.into());
+    // A 2 m sphere almost on the start-goal line, 12 m ahead.
+    let debris = [(Vector3::new(13.0, 0.4, -0.2), 2.0)];
+    let run = fly(&mut mpc, &mut plant, &debris, 3000);
+    println!(
+        "cycles {} min clearance {:.3} reached {} failures {}",
+        run.cycles,
+        run.min_clearance_m,
+        run.reached,
+        run.failures.len()
+    );
+    // Vehicle radius 0.5 m (the rest of the 1 m inflation is margin): never touches.
+    assert!(
+        run.min_clearance_m > 0.5,
+        "clearance {}",
+        run.min_clearance_m
+    );
+    assert!(
+        run.reached,
+        "at {:?} after {} cycles",
+        plant.pos_i, run.cycles
+    );
+}
+
+#[test]
+fn gnc_012_infeasible_problem_returns_typed_outcome() {
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    // 1.5 m/s straight at an obstacle whose inflated surface is 0.3 m ahead: 0.2 m/s² cannot
+    // stop in time, so the keep-out half-spaces cannot all hold.
+    let x0 = MpcState {
+        vel_mps: [-1.5, 0.0, 0.0],
+        pos_m: [30.0, 0.0, 0.0],
+        ..MpcState::default()
+    };
+    let obs = [Obstacle {
+        centre_body_m: [-3.3, 0.0, 0.0],
+        radius_m: 2.0,
+    }];
+    let res = mpc.solve(&x0, &obs);
+    assert_eq!(res, Err(MpcError::Infeasible));
+    assert_eq!(res.status(), MpcStatus::Infeasible);
+    // The controller is not poisoned: a feasible problem right after solves.
+    let ok = mpc.solve(&MpcState::default(), &[]);
+    assert_eq!(ok.status(), MpcStatus::Solved);
+}
+
+#[test]
+fn gnc_013_nan_state_input_rejected() {
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    let mut x0 = MpcState {
+        pos_m: [5.0, 1.0, 0.0],
+        ..MpcState::default()
+    };
+    x0.vel_mps[1] = f64::NAN;
+    let r = mpc.solve(&x0, &[]);
+    assert_eq!(r, Err(MpcError::InvalidInput("state")));
+    assert_eq!(r.status(), MpcStatus::NotRun);
+    x0.vel_mps[1] = 0.0;
+    x0.omega_radps[2] = f64::INFINITY;
+    assert_eq!(mpc.solve(&x0, &[]), Err(MpcError::InvalidInput("state")));
+    x0.omega_radps[2] = 0.0;
+    let bad_obs = [Obstacle {
+        centre_body_m: [1.0, f64::NAN, 0.0],
+        radius_m: 1.0,
+    }];
+    assert_eq!(
+        mpc.solve(&x0, &bad_obs),
+        Err(MpcError::InvalidInput("obstacle"))
+    );
+    let neg = [Obstacle {
+        centre_body_m: [10.0, 0.0, 0.0],
+        radius_m: -1.0,
+    }];
+    assert_eq!(
+        mpc.solve(&x0, &neg),
+        Err(MpcError::InvalidInput("obstacle"))
+    );
+    // From a navigation estimate: invalid flag, NaN field, broken quaternion.
+    let plant = plant_at([5.0, 0.0, 0.0]);
+    let good = nav_of(&plant);
+    let invalid = NavEstimate {
+        valid: false,
+        ..good
+    };
+    assert_eq!(mpc.step_nav(&invalid, &[]).status(), MpcStatus::NotRun);
+    let mut nan = good;
+    nan.goal_pos_body_m[0] = f32::NAN;
+    assert_eq!(
+        mpc.step_nav(&nan, &[]),
+        Err(MpcError::InvalidInput("state"))
+    );
+    let mut quat = good;
+    quat.att_q_ib = [2.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        mpc.step_nav(&quat, &[]),
+        Err(MpcError::InvalidInput("attitude"))
+    );
+    assert_eq!(mpc.step_nav(&good, &[]).status(), MpcStatus::Solved);
+}
+
+#[test]
+fn gnc_014_time_limit_gives_out_of_time() {
+    let cfg = MpcConfig {
+        time_limit_s: 1e-9,
+        ..MpcConfig::default()
+    };
+    let mut mpc = Mpc::new(cfg).expect("config is valid");
+    let x0 = MpcState {
+        pos_m: [10.0, -3.0, 2.0],
+        ..MpcState::default()
+    };
+    let r = mpc.solve(&x0, &[]);
+    assert!(matches!(r, Err(MpcError::OutOfTime { .. })), "{r:?}");
+    assert_eq!(r.status(), MpcStatus::OutOfTime);
+    let it = MpcConfig {
+        max_iter: 1,
+        ..MpcConfig::default()
+    };
+    let r = Mpc::new(it).expect("config is valid").solve(&x0, &[]);
+    assert_eq!(r.status(), MpcStatus::NumericalError, "{r:?}");
+    assert!(Mpc::new(MpcConfig {
+        horizon: 0,
+        ..MpcConfig::default()
+    })
+    .is_err());
+}
+
+#[test]
+fn gnc_015_solution_within_bounds_and_keep_out() {
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    let x0 = MpcState {
+        pos_m: [12.0, 0.5, 0.0],
+        vel_mps: [-0.3, 0.0, 0.1],
+        att_err_rad: [0.05, -0.02, 0.1],
+        omega_radps: [0.0, 0.01, 0.0],
+    };
+    let obs = [
+        Obstacle {
+            centre_body_m: [-7.0, 0.3, 0.0],
+            radius_m: 1.5,
+        },
+        Obstacle {
+            centre_body_m: [-2.0, 4.0, 1.0],
+            radius_m: 0.8,
+        },
+    ];
+    let sol = mpc.solve(&x0, &obs).expect("feasible");
+    let n = mpc.config().horizon;
+    for k in 0..n {
+        for j in 0..6 {
+            let u = sol.z[n * 12 + k * 6 + j];
+            assert!(u.abs() <= 1.0 + 1e-6, "u[{k}][{j}] = {u}");
+        }
+    }
+    let p0 = Vector3::from(x0.pos_m);
+    for p in &sol.predicted_pos {
+        for o in &obs {
+            let c = p0 + Vector3::from(o.centre_body_m);
+            // The half-spaces are tangent planes of the inflated sphere (applied τ_b ahead
+            // along the velocity), so they keep the predicted positions outside it.
+            let d = (Vector3::from(*p) - c).norm();
+            assert!(d >= o.radius_m + mpc.config().inflation_m - 1e-6, "{d}");
+        }
+    }
+    assert!(sol.command.to_array().iter().all(|u| u.abs() <= 1.0));
+}
+
+#[test]
+fn gnc_016_mpc_is_deterministic() {
+    let run = || {
+        let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+        let mut plant = plant_at([10.0, 3.0, -2.0]);
+        let debris = [(Vector3::new(5.0, 1.5, -1.0), 1.0)];
+        let r = fly(&mut mpc, &mut plant, &debris, 100);
+        (plant.pos_i, plant.vel_i, plant.q_ib, r.failures.len())
+    };
+    let a = run();
+    let b = run();
+    assert_eq!(a.0.as_slice(), b.0.as_slice());
+    assert_eq!(a.1.as_slice(), b.1.as_slice());
+    assert_eq!(a.2, b.2);
+    assert_eq!(a.3, b.3);
+}

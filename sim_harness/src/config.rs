@@ -3,6 +3,7 @@
 //! is built, so no later code has to guard against a nonsensical setting.
 
 use crate::error::SimError;
+use crate::faults::FaultKind;
 use crate::randomization::{Curriculum, DomainRandomization};
 use crate::reward::RewardWeights;
 
@@ -189,6 +190,8 @@ pub struct FaultConfig {
     pub noise_sigma: (f32, f32),
     /// Per-step blackout probability (training randomization, p = 0.05); 0 switches it off.
     pub step_blackout_p: f32,
+    /// The members of F the scheduled event is drawn from, uniformly (all four by default).
+    pub kinds: Vec<FaultKind>,
 }
 
 impl FaultConfig {
@@ -201,6 +204,7 @@ impl FaultConfig {
             bias_dps: (0.1, 0.5),
             noise_sigma: (0.2, 0.8),
             step_blackout_p: 0.0,
+            kinds: FaultKind::ALL.to_vec(),
         }
     }
 
@@ -374,6 +378,7 @@ impl EnvConfig {
             (0.0..=1.0).contains(&f.step_blackout_p),
             "faults.step_blackout_p",
         )?;
+        check(!f.kinds.is_empty(), "faults.kinds")?;
         self.randomization.validate()?;
         self.curriculum.validate()?;
         self.reward.validate()?;

@@ -16,7 +16,7 @@ use fsw::icd::{
 };
 
 use crate::config::EnvConfig;
-use crate::debris;
+use crate::debris::{self, DebrisSpec};
 use crate::error::SimError;
 use crate::faults::{self, ActiveFaults, FaultEffect, FaultEvent};
 use crate::plant::{DebrisView, Plant, VehicleState};
@@ -141,6 +141,19 @@ struct ObsExtras {
     radiation_spike: bool,
 }
 
+/// A scripted episode for [`Env::reset_scenario`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Scenario {
+    /// Start position in `I`, metres (the vehicle starts at rest).
+    pub start_m: [f32; 3],
+    /// Goal position in `I`, metres.
+    pub goal_m: [f32; 3],
+    /// Initial attitude `[w, x, y, z]`, body to inertial; `None` faces the goal.
+    pub att_q_bi: Option<[f32; 4]>,
+    /// The fragments.
+    pub debris: Vec<DebrisSpec>,
+}
+
 /// One simulated vehicle in its debris field.
 pub struct Env {
     cfg: EnvConfig,
@@ -167,6 +180,13 @@ pub fn sanitize_action(a: &ActuatorCommand) -> Result<([f32; ACTION_DIM], bool),
         }
     }
     Ok((v, clipped))
+}
+
+/// The attitude (body to inertial) that points body +x from `start` at `goal`.
+fn facing(start: [f32; 3], goal: [f32; 3]) -> Rotation {
+    let to_goal = Vector::new(goal[0] - start[0], goal[1] - start[1], goal[2] - start[2])
+        .normalize_or(Vector::X);
+    Rotation::from_rotation_arc(Vector::X, to_goal)
 }
 
 fn sample_start_goal(cfg: &EnvConfig, rng: &mut SimRng) -> ([f32; 3], [f32; 3]) {
@@ -261,9 +281,6 @@ impl Env {
             .sample(cfg.vehicle.inertia_kgm2, self.noise_scale, &mut rng);
         let (start, goal) = sample_start_goal(cfg, &mut rng);
         let mut att_rng = SimRng::new(seed, Stream::Attitude);
-        let to_goal = Vector::new(goal[0] - start[0], goal[1] - start[1], goal[2] - start[2])
-            .normalize_or(Vector::X);
-        let face = Rotation::from_rotation_arc(Vector::X, to_goal);
         let axis = att_rng.unit_vector();
         let err = att_rng
             .uniform(0.0, cfg.world.initial_attitude_error_deg as f64)
@@ -272,13 +289,62 @@ impl Env {
             Vector::new(axis[0] as f32, axis[1] as f32, axis[2] as f32),
             err as f32,
         );
-        let q_bi = (tilt * face).normalize();
+        let q_bi = (tilt * facing(start, goal)).normalize();
         let specs = debris::generate(
             &cfg.world,
             start,
             goal,
             &mut SimRng::new(seed, Stream::Debris),
         );
+        self.build(seed, params, start, goal, q_bi, specs)
+    }
+
+    /// Starts a scripted episode: start, goal, attitude and debris from `scenario`; the
+    /// randomized parameters, sensor noise and fault schedule still follow from `seed`.
+    pub fn reset_scenario(
+        &mut self,
+        seed: u64,
+        scenario: &Scenario,
+    ) -> Result<(Observation, ResetInfo), SimError> {
+        let finite = |a: &[f32]| a.iter().all(|x| x.is_finite());
+        if !finite(&scenario.start_m) || !finite(&scenario.goal_m) {
+            return Err(SimError::InvalidConfig("scenario.start_m/goal_m"));
+        }
+        let q_bi = match scenario.att_q_bi {
+            Some([w, x, y, z]) => {
+                let q = Rotation::from_xyzw(x, y, z, w);
+                if !finite(&[w, x, y, z]) || q.length() < 1e-6 {
+                    return Err(SimError::InvalidConfig("scenario.att_q_bi"));
+                }
+                q.normalize()
+            }
+            None => facing(scenario.start_m, scenario.goal_m),
+        };
+        let cfg = &self.cfg;
+        let mut rng = SimRng::new(seed, Stream::Episode);
+        let params = cfg
+            .randomization
+            .sample(cfg.vehicle.inertia_kgm2, self.noise_scale, &mut rng);
+        Ok(self.build(
+            seed,
+            params,
+            scenario.start_m,
+            scenario.goal_m,
+            q_bi,
+            scenario.debris.clone(),
+        ))
+    }
+
+    fn build(
+        &mut self,
+        seed: u64,
+        params: EpisodeParams,
+        start: [f32; 3],
+        goal: [f32; 3],
+        q_bi: Rotation,
+        specs: Vec<DebrisSpec>,
+    ) -> (Observation, ResetInfo) {
+        let cfg = &self.cfg;
         let plant = Plant::new(
             &cfg.vehicle,
             params.inertia_kgm2,

@@ -147,9 +147,12 @@ fn component_for(
     }
 }
 
-/// Draws one event: kind uniform over F, onset U(onset_s), transient duration U(duration_s).
+/// Draws one event: kind uniform over `cfg.kinds` (F by default), onset U(onset_s), transient
+/// duration U(duration_s).
 pub fn sample_event(cfg: &FaultConfig, rng: &mut SimRng) -> FaultEvent {
-    let kind = FaultKind::ALL[rng.int_inclusive(0, 3) as usize];
+    let n = cfg.kinds.len().max(1) as u64;
+    let i = rng.int_inclusive(0, n - 1) as usize;
+    let kind = cfg.kinds.get(i).copied().unwrap_or(FaultKind::Blackout);
     sample_event_of(kind, cfg, rng)
 }
 

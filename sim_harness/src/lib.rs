@@ -23,6 +23,6 @@ pub mod sensors;
 pub mod vec_env;
 
 pub use config::{EnvConfig, SensorConfig};
-pub use env::{Env, Observation, ResetInfo, Step, StepInfo};
+pub use env::{Env, Observation, ResetInfo, Scenario, Step, StepInfo};
 pub use error::SimError;
 pub use vec_env::VecEnv;

@@ -13,15 +13,34 @@ pub struct ConvexPlanes {
 
 impl ConvexPlanes {
     /// The planes of `shape` if it is a convex polyhedron, else `None`.
+    ///
+    /// One plane per hull triangle, recomputed from the hull's vertices: the polyhedron's merged
+    /// faces carry one representative normal, which for nearly coplanar triangles leaves the
+    /// plane centimetres off the vertices that GJK (and so the physics) sees.
     pub fn from_shape(shape: &SharedShape) -> Option<Self> {
         let poly = shape.as_convex_polyhedron()?;
-        let pts = poly.points();
-        let adj = poly.vertices_adj_to_face();
-        let mut planes = Vec::with_capacity(poly.faces().len());
-        for f in poly.faces() {
-            let v = *adj.get(f.first_vertex_or_edge as usize)?;
-            let p = *pts.get(v as usize)?;
-            planes.push((f.normal, f.normal.dot(p)));
+        let (pts, tris) = rapier3d::parry::transformation::try_convex_hull(poly.points()).ok()?;
+        if pts.is_empty() {
+            return None;
+        }
+        let centroid = pts.iter().copied().fold(Vector::ZERO, |a, p| a + p) / pts.len() as f32;
+        let mut planes = Vec::with_capacity(tris.len());
+        for t in &tris {
+            let [a, b, c] = [
+                *pts.get(t[0] as usize)?,
+                *pts.get(t[1] as usize)?,
+                *pts.get(t[2] as usize)?,
+            ];
+            let mut n = (b - a).cross(c - a);
+            let len = n.length();
+            if len < 1e-9 {
+                continue; // degenerate sliver: its neighbours bound the solid
+            }
+            n /= len;
+            if n.dot(centroid - a) > 0.0 {
+                n = -n;
+            }
+            planes.push((n, n.dot(a)));
         }
         Some(ConvexPlanes { planes })
     }

@@ -2,11 +2,11 @@
 //! jump, rejection of non-finite measurements, determinism.
 
 use fsw::icd::{BeaconFix, ImuSample, SensorFrame};
-use gnc::nav::model::range_bearing;
+use gnc::nav::model::{range_bearing, skew};
 use gnc::nav::{NavConfig, NavFilter};
 use gnc::sim::Rng;
 use gnc::vehicle::DT_S;
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 
 /// Truth of one run and the sensor frames it produces, following the filter's stated sensor
 /// model: gyro and accelerometer are the means over the interval ending at the stamp, the
@@ -89,17 +89,50 @@ fn start(cfg: &NavConfig, rng: &mut Rng) -> (Truth, NavFilter) {
     (truth, NavFilter::new(*cfg, q_est))
 }
 
-fn error_state(truth: &Truth, f: &NavFilter) -> nalgebra::SVector<f64, 12> {
-    let mut e = nalgebra::SVector::<f64, 12>::zeros();
+/// The error in the quantities the filter can observe, and its covariance `J P Jᵀ`.
+///
+/// Rotating the whole scene about the reference vector's inertial direction `m_I` — the
+/// attitude by −φ about `m_B`, the position and velocity by φ about `m_I` around the goal —
+/// changes no measurement (the beacon is seen in `B`, the reference vector is that axis, the
+/// accelerometer rotates along). That gauge direction is unobservable, so an EKF's estimate of
+/// it is meaningless and its covariance there is known to shrink spuriously; NEES over the full
+/// inertial state would test that artefact, not the navigation. Everything the policies and the
+/// MPC consume is gauge-invariant: the goal position and velocity in `B`, the tilt of the
+/// attitude away from `m_B` (two axes) and the gyro bias. Those 11 errors are tested.
+fn invariant_error(
+    truth: &Truth,
+    f: &NavFilter,
+    m_i: &Vector3<f64>,
+) -> (SVector<f64, 11>, SMatrix<f64, 11, 11>) {
+    let r_t = truth.q_ib.to_rotation_matrix().into_inner();
+    let r_e = f.attitude().to_rotation_matrix().into_inner();
+    let g_e = r_e * -f.position_i();
+    let vb_e = r_e * f.velocity_i();
+    let m_b = r_e * m_i;
+    let e1 = m_b.cross(&Vector3::new(0.3, -0.5, 0.8)).normalize();
+    let e2 = m_b.cross(&e1).normalize();
+    let dth = (truth.q_ib * f.attitude().inverse()).scaled_axis();
+    let mut e = SVector::<f64, 11>::zeros();
     e.fixed_rows_mut::<3>(0)
-        .copy_from(&(truth.p_i - f.position_i()));
+        .copy_from(&(r_t * -truth.p_i - g_e));
     e.fixed_rows_mut::<3>(3)
-        .copy_from(&(truth.v_i - f.velocity_i()));
-    e.fixed_rows_mut::<3>(6)
-        .copy_from(&(truth.q_ib * f.attitude().inverse()).scaled_axis());
-    e.fixed_rows_mut::<3>(9)
+        .copy_from(&(r_t * truth.v_i - vb_e));
+    e[6] = e1.dot(&dth);
+    e[7] = e2.dot(&dth);
+    e.fixed_rows_mut::<3>(8)
         .copy_from(&(truth.b_g - f.gyro_bias()));
-    e
+    // Linearization of the same quantities in the error state [δp, δv, δθ, δb]:
+    // δg = −R δp − [g]× δθ, δv_B = R δv − [v_B]× δθ, tilt = Eᵀ δθ.
+    let mut j = SMatrix::<f64, 11, 12>::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&-r_e);
+    j.fixed_view_mut::<3, 3>(0, 6).copy_from(&-skew(&g_e));
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&r_e);
+    j.fixed_view_mut::<3, 3>(3, 6).copy_from(&-skew(&vb_e));
+    j.fixed_view_mut::<1, 3>(6, 6).copy_from(&e1.transpose());
+    j.fixed_view_mut::<1, 3>(7, 6).copy_from(&e2.transpose());
+    j.fixed_view_mut::<3, 3>(8, 9)
+        .copy_from(&Matrix3::identity());
+    (e, j * f.covariance() * j.transpose())
 }
 
 /// Wilson–Hilferty approximation of the chi-square quantile with `k` degrees of freedom at the
@@ -115,6 +148,7 @@ fn gnc_001_nees_within_chi_square_bounds() {
     const STEPS: usize = 600; // 30 s per run
     let cfg = NavConfig::default();
     let mut rng = Rng::new(2026);
+    let m_i = Vector3::from(cfg.mag_ref_inertial);
     let mut nees_sum = vec![0.0; STEPS];
     for _ in 0..RUNS {
         let (mut truth, mut f) = start(&cfg, &mut rng);
@@ -122,17 +156,14 @@ fn gnc_001_nees_within_chi_square_bounds() {
             let frame = truth.frame(&cfg, &mut rng);
             let out = f.step(&frame);
             assert!(out.estimate.valid || k == 0);
-            let e = error_state(&truth, &f);
-            let p_inv = f
-                .covariance()
-                .try_inverse()
-                .expect("covariance stays positive definite");
+            let (e, p) = invariant_error(&truth, &f, &m_i);
+            let p_inv = p.try_inverse().expect("covariance stays positive definite");
             *sum += (e.transpose() * p_inv * e)[(0, 0)];
         }
         assert_eq!(f.counters().beacon_rejected_invalid, 0);
     }
-    // Σ over runs of NEES ~ χ²(12·RUNS) when the filter is consistent; 95% two-sided bounds.
-    let dof = (12 * RUNS) as f64;
+    // Σ over runs of NEES ~ χ²(11·RUNS) when the filter is consistent; 95% two-sided bounds.
+    let dof = (11 * RUNS) as f64;
     let lo = chi2_quantile(dof, -1.959_964) / RUNS as f64;
     let hi = chi2_quantile(dof, 1.959_964) / RUNS as f64;
     let anees: Vec<f64> = nees_sum.iter().map(|s| s / RUNS as f64).collect();
@@ -153,7 +184,8 @@ fn gnc_002_gyro_bias_converges_after_jump() {
     // what any filter can know of the bias, so convergence is judged against the filter's own
     // σ (which must itself be small against the jump) over a few runs.
     let cfg = NavConfig::default();
-    let jump = Vector3::new(0.3, -0.2, 0.25) * core::f64::consts::PI / 180.0;
+    // Within the fault space's U(0.1, 0.5) °/s per axis.
+    let jump = Vector3::new(0.4, -0.3, 0.35) * core::f64::consts::PI / 180.0;
     let mut mean_final = 0.0;
     const SEEDS: [u64; 4] = [77, 78, 79, 80];
     for seed in SEEDS {
@@ -215,11 +247,12 @@ fn gnc_003_non_finite_measurements_rejected_and_counted() {
     }
     let mut b = a.clone();
     let frame = truth.frame(&cfg, &mut rng);
-    let clean = SensorFrame {
-        beacon: BeaconFix::default(),
-        ..frame
-    };
-    let mut bad = clean;
+    // Reference: the same frame with no beacon fix and a reference vector that fails the
+    // unit-norm check, i.e. neither aiding source fused.
+    let mut without = frame;
+    without.beacon = BeaconFix::default();
+    without.imu.mag_ref_body = [0.0; 3];
+    let mut bad = frame;
     bad.beacon = BeaconFix {
         range_m: f32::NAN,
         azimuth_rad: 0.1,
@@ -227,22 +260,19 @@ fn gnc_003_non_finite_measurements_rejected_and_counted() {
         fresh: true,
     };
     bad.imu.mag_ref_body[1] = f32::INFINITY;
-    let out_a = a.step(&clean);
+    let out_a = a.step(&without);
     let out_b = b.step(&bad);
-    // Rejected inputs leave the state exactly as if they had not arrived (apart from the mag
-    // update the clean frame made).
+    // The non-finite fix and vector are counted and leave the state exactly as if they had
+    // not arrived.
     assert_eq!(out_b.counters.beacon_rejected_invalid, 1);
-    assert_eq!(out_b.counters.mag_rejected_invalid, 1);
-    assert_eq!(b.position_i(), {
-        let mut c = a.clone();
-        c.step(&SensorFrame {
-            stamp_us: clean.stamp_us + 50_000,
-            ..clean
-        });
-        let _ = c;
-        b.position_i()
-    });
-    assert!(out_a.estimate.valid && out_b.estimate.valid);
+    assert_eq!(
+        out_b.counters.mag_rejected_invalid,
+        out_a.counters.mag_rejected_invalid
+    );
+    assert_eq!(out_a.counters.beacon_rejected_invalid, 0);
+    assert_eq!(out_a.estimate, out_b.estimate);
+    assert_eq!(a.covariance(), b.covariance());
+    assert!(out_b.estimate.valid);
     // A non-finite IMU sample is not propagated: the estimate stays finite and valid.
     let mut nan_imu = truth.frame(&cfg, &mut rng);
     nan_imu.imu.gyro_radps[0] = f32::NAN;

@@ -76,6 +76,9 @@ pub struct NavFilter {
     counters: NavCounters,
 }
 
+/// Passes of the iterated measurement update (1 would be the plain EKF).
+pub const UPDATE_ITERATIONS: usize = 3;
+
 /// Position variance placeholder before the first fix: large, so nothing trusts it.
 const UNKNOWN_POS_VAR: f64 = 1e6;
 
@@ -231,11 +234,15 @@ impl NavFilter {
             return false;
         }
         let m_i = Vector3::from(self.cfg.mag_ref_inertial);
-        let m_hat = self.q_ib * m_i;
-        let h = mag_h(&m_hat);
+        let model = |_p: &Vector3<f64>, q: &UnitQuaternion<f64>| {
+            let m_hat = q * m_i;
+            Some((m - m_hat, mag_h(&m_hat)))
+        };
         let r = Matrix3::identity() * self.cfg.mag_noise.powi(2);
-        let nu = m - m_hat;
-        let (ok, ratios) = self.gated_update(&h, &r, &nu, self.cfg.mag_gate);
+        let Some((ok, ratios)) = self.gated_update(model, &r, self.cfg.mag_gate) else {
+            self.counters.mag_rejected_invalid += 1;
+            return false;
+        };
         self.ratios.mag = ratios;
         if ok {
             self.counters.mag_fused += 1;
@@ -273,17 +280,20 @@ impl NavFilter {
             self.counters.beacon_fused += 1;
             return true;
         }
-        let r_bi = self.q_ib.to_rotation_matrix().into_inner();
-        let g_hat = r_bi * -self.p_i;
-        let Some(h) = beacon_h(&g_hat, &r_bi) else {
+        let model = |p: &Vector3<f64>, q: &UnitQuaternion<f64>| {
+            let r_bi = q.to_rotation_matrix().into_inner();
+            let g_hat = r_bi * -p;
+            let h = beacon_h(&g_hat, &r_bi)?;
+            let z_hat = range_bearing(&g_hat);
+            let nu = Vector3::new(r - z_hat.x, wrap_pi(az - z_hat.y), el - z_hat.z);
+            Some((nu, h))
+        };
+        let Some((ok, ratios)) = self.gated_update(model, &rz, self.cfg.beacon_gate) else {
             // Straight above or below, or at the goal: bearing is singular; skip, do not count
             // it against the gate.
             self.counters.beacon_rejected_invalid += 1;
             return false;
         };
-        let z_hat = range_bearing(&g_hat);
-        let nu = Vector3::new(r - z_hat.x, wrap_pi(az - z_hat.y), el - z_hat.z);
-        let (ok, ratios) = self.gated_update(&h, &rz, &nu, self.cfg.beacon_gate);
         self.ratios.beacon = ratios;
         if ok {
             self.beacon_rejects_in_row = 0;
@@ -329,40 +339,60 @@ impl NavFilter {
         self.position_known = true;
     }
 
-    /// Gate, then a Joseph-form update. Returns (fused, PX4 test ratios).
-    fn gated_update(
-        &mut self,
-        h: &SMatrix<f64, 3, N_X>,
-        r: &Matrix3<f64>,
-        nu: &Vector3<f64>,
-        gate: f64,
-    ) -> (bool, [f32; 3]) {
-        let s = h * self.cov * h.transpose() + r;
-        let ratios = [0, 1, 2].map(|i| (nu[i] * nu[i] / (gate * gate * s[(i, i)])) as f32);
+    /// Gate on the prior innovation, then an iterated update: the measurement is relinearized
+    /// about the updated estimate (IEKF, [`UPDATE_ITERATIONS`] passes) so that a large prior
+    /// error — the attitude at start-up — is not fused through a Jacobian taken at the wrong
+    /// point, which would hand spurious information to the weakly observed directions.
+    /// The covariance takes a Joseph-form update at the final linearization.
+    /// Returns `None` when the model is singular at the estimate, else (fused, PX4 ratios).
+    fn gated_update<M>(&mut self, model: M, r: &Matrix3<f64>, gate: f64) -> Option<(bool, [f32; 3])>
+    where
+        M: Fn(&Vector3<f64>, &UnitQuaternion<f64>) -> Option<(Vector3<f64>, SMatrix<f64, 3, N_X>)>,
+    {
+        let (nu0, h0) = model(&self.p_i, &self.q_ib)?;
+        let s = h0 * self.cov * h0.transpose() + r;
+        let ratios = [0, 1, 2].map(|i| (nu0[i] * nu0[i] / (gate * gate * s[(i, i)])) as f32);
         // A NaN ratio (non-finite S) counts as a failed test, not a pass.
         if ratios.iter().any(|t| t.is_nan() || *t > 1.0) {
-            return (false, ratios);
+            return Some((false, ratios));
         }
-        let Some(s_inv) = s.try_inverse() else {
-            self.counters.numerical_faults += 1;
-            return (false, ratios);
-        };
-        let k = self.cov * h.transpose() * s_inv;
-        let dx: SVector<f64, N_X> = k * nu;
+        let mut dx = SVector::<f64, N_X>::zeros();
+        let (mut nu, mut h) = (nu0, h0);
+        let mut k = SMatrix::<f64, N_X, 3>::zeros();
+        for pass in 0..UPDATE_ITERATIONS {
+            if pass > 0 {
+                let (p, q) = self.boxplus(&dx);
+                (nu, h) = model(&p, &q)?;
+            }
+            let s = h * self.cov * h.transpose() + r;
+            let Some(s_inv) = s.try_inverse() else {
+                self.counters.numerical_faults += 1;
+                return Some((false, ratios));
+            };
+            k = self.cov * h.transpose() * s_inv;
+            dx = k * (nu + h * dx);
+        }
         let ikh = Cov::identity() - k * h;
         let cov = ikh * self.cov * ikh.transpose() + k * r * k.transpose();
         let cov = (cov + cov.transpose()) * 0.5;
         if !dx.iter().chain(cov.iter()).all(|x| x.is_finite()) {
             self.counters.numerical_faults += 1;
-            return (false, ratios);
+            return Some((false, ratios));
         }
-        self.p_i += dx.fixed_rows::<3>(IP);
+        let (p, q) = self.boxplus(&dx);
+        self.p_i = p;
+        self.q_ib = q;
         self.v_i += dx.fixed_rows::<3>(IV);
-        self.q_ib =
-            UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ITH).into_owned()) * self.q_ib;
         self.b_g += dx.fixed_rows::<3>(IB);
         self.cov = cov;
-        (true, ratios)
+        Some((true, ratios))
+    }
+
+    /// Position and attitude of the estimate corrected by the error state `dx`.
+    fn boxplus(&self, dx: &SVector<f64, N_X>) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        let p = self.p_i + dx.fixed_rows::<3>(IP);
+        let q = UnitQuaternion::from_scaled_axis(dx.fixed_rows::<3>(ITH).into_owned()) * self.q_ib;
+        (p, q)
     }
 
     /// The ICD estimate at `stamp_us`.

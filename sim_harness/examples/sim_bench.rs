@@ -72,18 +72,18 @@ fn run_vec(cfg: &EnvConfig, n: usize, steps: u64) -> f64 {
 }
 
 /// Rays/s of the culled LiDAR and of rapier's BVH on the same world; also checks they agree.
-fn lidar_rays(sensors: &SensorConfig, scans: usize) -> (f64, f64, usize, usize, usize) {
+fn lidar_rays(sensors: &SensorConfig, scans: usize) -> (f64, f64, usize, usize, usize, f64) {
     let mut cfg = EnvConfig::paper();
     cfg.sensors = sensors.clone();
     cfg.world.debris_count = (80, 80);
     let Ok(mut env) = Env::new(cfg.clone()) else {
-        return (0.0, 0.0, 0, 0, 0);
+        return (0.0, 0.0, 0, 0, 0, 0.0);
     };
     env.reset(7);
     // One step so the broad phase (used by the BVH query) is built.
     let _ = env.step(&ActuatorCommand::ZERO, false);
     let Some(plant) = env.plant() else {
-        return (0.0, 0.0, 0, 0, 0);
+        return (0.0, 0.0, 0, 0, 0, 0.0);
     };
     let pose = plant.vehicle_pose();
     let mut views = Vec::new();
@@ -96,6 +96,7 @@ fn lidar_rays(sensors: &SensorConfig, scans: usize) -> (f64, f64, usize, usize, 
         culled = lidar.true_ranges(&pose, &views, plant.debris());
     }
     let culled_rps = (rays * scans) as f64 / t0.elapsed().as_secs_f64();
+    let cast_fraction = lidar.rays_cast() as f64 / (rays * scans) as f64;
     let o = [pose.translation.x, pose.translation.y, pose.translation.z];
     let bvh_scans = scans.div_ceil(10).max(1);
     let t1 = Instant::now();
@@ -118,9 +119,18 @@ fn lidar_rays(sensors: &SensorConfig, scans: usize) -> (f64, f64, usize, usize, 
     let mismatches = culled
         .iter()
         .zip(&bvh)
-        .filter(|(a, b)| !(a == b || (a.is_finite() && b.is_finite() && (*a - *b).abs() < 1e-4)))
+        .filter(|(a, b)| {
+            !(a == b || (a.is_finite() && b.is_finite() && (*a - *b).abs() < 1e-4 * b.max(1.0)))
+        })
         .count();
-    (culled_rps, bvh_rps, hits_c, hits_b, mismatches)
+    (
+        culled_rps,
+        bvh_rps,
+        hits_c,
+        hits_b,
+        mismatches,
+        cast_fraction,
+    )
 }
 
 fn aeronav_sim_vec(v: [f32; 3]) -> rapier3d::math::Vector {
@@ -170,8 +180,9 @@ fn main() {
     physics_only.sensors.lidar.period_steps = u32::MAX;
     physics_only.sensors.camera.period_steps = u32::MAX;
     let (phys_sps, _) = run_env(&physics_only, steps, 1);
-    let vec_sps = run_vec(&train, 2 * threads.max(1), steps);
-    let (c_rps, b_rps, hc, hb, mism) = lidar_rays(&SensorConfig::paper(), 20);
+    let pool = rayon::current_num_threads();
+    let vec_sps = run_vec(&train, 2 * pool, steps);
+    let (c_rps, b_rps, hc, hb, mism, frac) = lidar_rays(&SensorConfig::paper(), 20);
 
     let mut md = String::new();
     let _ = writeln!(md, "# AeroNav-Sim benchmark\n");
@@ -211,12 +222,13 @@ fn main() {
     );
     let _ = writeln!(
         md,
-        "| vector env, {} copies on {threads} threads, train sensors, steps/s total | {vec_sps:.0} | |",
-        2 * threads.max(1)
+        "| vector env, {} copies on {pool} rayon threads, train sensors, steps/s total | {vec_sps:.0} | |",
+        2 * pool
     );
     let _ = writeln!(
         md,
-        "| LiDAR rays/s, culled direct casts (paper scan, 80 debris) | {:.3e} | |",
+        "| LiDAR rays/s of scan, cone-culled direct casts (paper scan, 28,800 rays, 80 debris; {:.1}% of rays reach an exact cast) | {:.3e} | |",
+        100.0 * frac,
         c_rps
     );
     let _ = writeln!(
@@ -226,7 +238,13 @@ fn main() {
     );
     let _ = writeln!(
         md,
-        "\nCull check on that scan: {hc} hits culled, {hb} hits BVH, {mism} rays disagree."
+        "\nCull check on that scan: {hc} hits culled, {hb} hits BVH, {mism} rays disagree beyond 1e-4 relative."
+    );
+    let _ = writeln!(
+        md,
+        "\nThe per-core figures are single-thread wall clock on a 2-core machine that other builds share; \
+         expect them to swing by 2x with load. The vector-env line is the total over all copies; it\
+         scales worst under load, since every batch waits for its slowest worker thread."
     );
     print!("{md}");
     if let Err(e) = std::fs::write(&out, &md) {

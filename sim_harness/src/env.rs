@@ -563,13 +563,12 @@ impl Episode {
             Arc::clone(&self.last_camera)
         };
 
-        let bias_active = self.bias_applied.iter().any(|&b| b)
-            && self.faults.iter().zip(&self.bias_applied).any(|(e, &a)| {
-                a && e
-                    .components
-                    .iter()
-                    .any(|c| matches!(c.effect, FaultEffect::GyroBias(_)))
-            });
+        let bias_active = self.faults.iter().zip(&self.bias_applied).any(|(e, &a)| {
+            a && e
+                .components
+                .iter()
+                .any(|c| matches!(c.effect, FaultEffect::GyroBias(_)))
+        });
         let mut faulted = blackout;
         faulted[Channel::Lidar.index()] |= active.lidar_sigma_m > 0.0;
         faulted[Channel::Rgbd.index()] |= active.camera_sigma > 0.0;

@@ -423,3 +423,37 @@ fn sim_017_beacon_fix_at_one_hz_near_truth() {
         assert!(b.elevation_rad.abs() < 5.0 * 0.5f32.to_radians());
     }
 }
+
+#[test]
+fn sim_014_specular_glint_brightens_the_highlight() {
+    let c = [10.0, 0.0, 0.0];
+    let mut shiny = spec(DebrisShape::Ball(2.0), c, 0.5);
+    shiny.specular = 1.0;
+    let (plant, views) = plant_with(&[shiny]);
+    let cfg = SensorConfig::train().camera;
+    let mut cam = Camera::new(&cfg, SimRng::new(1, Stream::Camera));
+    let pose = plant.vehicle_pose();
+    let brightest = |cam: &mut Camera, glint: bool| {
+        let light = Lighting {
+            sun_dir_inertial: [-1.0, 0.0, 0.0],
+            sun_intensity: 1.0,
+            glint,
+        };
+        let img = cam.render(
+            0,
+            &pose,
+            &views,
+            plant.debris(),
+            &light,
+            &CameraNoise::default(),
+        );
+        img.pixels.iter().map(|p| p[0]).fold(0.0f32, f32::max)
+    };
+    let matte = brightest(&mut cam, false);
+    let glint = brightest(&mut cam, true);
+    assert!(
+        (matte - 0.5 * (AMBIENT + 1.0)).abs() < 2e-3,
+        "matte peak {matte}"
+    );
+    assert!(glint > 0.99, "glint peak {glint}");
+}

@@ -141,6 +141,7 @@ pub struct Lidar {
     azim: Vec<(f32, f32)>,
     ranges: Vec<f32>,
     touched: Vec<u32>,
+    rays_cast: u64,
     rng: SimRng,
 }
 
@@ -171,8 +172,14 @@ impl Lidar {
             azim,
             ranges: vec![f32::INFINITY; columns * CHANNELS],
             touched: Vec::new(),
+            rays_cast: 0,
             rng,
         }
+    }
+
+    /// Exact ray-shape casts made since construction (the rays the cone cull let through).
+    pub fn rays_cast(&self) -> u64 {
+        self.rays_cast
     }
 
     /// Columns of one sweep.
@@ -226,6 +233,7 @@ impl Lidar {
         let dir = sensor.rotation * Vector::new(db[0], db[1], db[2]);
         let ray = Ray::new(sensor.translation, dir);
         let idx = channel * self.columns + column;
+        self.rays_cast += 1;
         if let Some((toi, _)) = d.cast_ray(shape_pose, &ray, self.cfg.max_range_m) {
             let r = &mut self.ranges[idx];
             if r.is_infinite() {

@@ -350,7 +350,8 @@ impl EnvConfig {
         )?;
         let l = &self.sensors.lidar;
         check(
-            pos(l.horizontal_res_deg)
+            // ≥ 0.01° keeps a sweep at ≤ 36,000 columns (576,000 rays).
+            l.horizontal_res_deg >= 0.01
                 && l.horizontal_res_deg <= 90.0
                 && ((360.0 / l.horizontal_res_deg) - (360.0 / l.horizontal_res_deg).round()).abs()
                     < 1e-3,
@@ -360,7 +361,7 @@ impl EnvConfig {
         check(l.period_steps > 0, "sensors.lidar.period_steps")?;
         let c = &self.sensors.camera;
         check(
-            c.width > 0 && c.height > 0 && c.width <= 4096 && c.height <= 4096,
+            c.width > 0 && c.height > 0 && c.width <= 2048 && c.height <= 2048,
             "sensors.camera.resolution",
         )?;
         check(

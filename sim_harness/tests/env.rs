@@ -738,6 +738,45 @@ fn sim_034_multi_hits_two_or_three_channels() {
 }
 
 #[test]
+fn sim_034_multi_radiation_spike_reaches_the_frames() {
+    let mut cfg = fault_cfg(FaultKind::Multi);
+    cfg.randomization.radiation_spike_rate_hz = 0.0; // only the fault spikes
+    let mut env = Env::new(cfg).expect("config");
+    let (seed, info) = (0..200u64)
+        .map(|s| (s, env.reset(s).1))
+        .find(|(_, i)| i.faults[0].channels().contains(&Channel::Radiation))
+        .expect("a multi event with a radiation spike");
+    env.reset(seed);
+    let ev = &info.faults[0];
+    let clear = ev
+        .components
+        .iter()
+        .find(|c| c.channel == Channel::Radiation)
+        .and_then(|c| c.clear_s)
+        .expect("a radiation spike clears");
+    let bg = info.params.radiation_background_ugy_s;
+    let (mut spiking, mut quiet) = (0, 0);
+    for _ in 0..200 {
+        let s = env.step(&ActuatorCommand::ZERO, false).expect("step");
+        let t = s.info.time_s;
+        let dose = s.obs.frame.radiation.dose_rate_ugy_s;
+        if t >= ev.onset_s && t < clear {
+            assert!(s.info.radiation_spike && s.info.faulted[Channel::Radiation.index()]);
+            assert!(dose > 10.0 * bg, "dose {dose} vs background {bg}");
+            spiking += 1;
+        } else {
+            assert!(!s.info.radiation_spike);
+            assert!(dose < 2.0 * bg, "dose {dose} vs background {bg}");
+            quiet += 1;
+        }
+    }
+    assert!(
+        spiking >= 30 && quiet >= 10,
+        "{spiking} spiking, {quiet} quiet steps"
+    );
+}
+
+#[test]
 fn sim_035_per_step_blackout_p_0_05_and_switchable() {
     let mut cfg = EnvConfig::train();
     cfg.faults.scheduled = false;

@@ -169,6 +169,10 @@ fn main() {
         i += 1;
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "unknown".into());
     let train = EnvConfig::train();
     let paper = EnvConfig::paper();
     let dt = train.dt_s as f64;
@@ -192,9 +196,10 @@ fn main() {
     );
     let _ = writeln!(
         md,
-        "Machine: {} ({} hardware threads available, shared with other work). Single-env figures run on one thread.\n",
+        "Machine: {} ({} hardware threads available, shared with other work; load average at start {}). Single-env figures run on one thread.\n",
         cpu_model(),
-        threads
+        threads,
+        load
     );
     let _ = writeln!(md, "Random actions in [-1, 1]^6, default presets (15-80 debris, training faults for `train`, evaluation faults for `paper`), finished episodes reset and the reset time counted.\n");
     let _ = writeln!(md, "| figure | value | target |\n|---|---|---|");

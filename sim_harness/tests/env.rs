@@ -111,13 +111,26 @@ fn sim_002_body_frame_force_and_torque_scaled_and_saturated() {
     let h = std::f32::consts::FRAC_1_SQRT_2;
     let mut sc = scenario([0.0; 3], [0.0, 80.0, 0.0], vec![]);
     sc.att_q_bi = Some([h, 0.0, 0.0, h]);
-    env.reset_scenario(1, &sc).expect("scenario");
+    let (obs, _) = env.reset_scenario(1, &sc).expect("scenario");
+    // ICD conventions: q_ib rotates I → B, so inertial +y reads as body +x; the goal (on +y)
+    // is dead ahead for the beacon.
+    let q = env.plant().expect("reset").vehicle_state().att_q_ib;
+    let q_ib = rapier3d::math::Rotation::from_xyzw(q[1], q[2], q[3], q[0]);
+    let y_in_b = q_ib * rapier3d::math::Vector::Y;
+    assert!((y_in_b.x - 1.0).abs() < 1e-6, "{y_in_b:?}");
+    assert!(obs.frame.beacon.azimuth_rad.abs() < 5.0 * 0.5f32.to_radians());
     let n = 40;
     for _ in 0..n {
         let s = env
             .step(&cmd([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]), false)
             .expect("step");
         assert!(!s.info.action_clipped);
+        // The accelerometer reads the thrust along body +x (noise σ 1e-3).
+        let acc = s.obs.frame.imu.accel_mps2;
+        assert!(
+            (acc[0] - 0.1).abs() < 5e-3 && acc[1].abs() < 5e-3,
+            "{acc:?}"
+        );
     }
     let st = env.plant().expect("reset").vehicle_state();
     let t = n as f32 * cfg.dt_s;

@@ -4,7 +4,7 @@
 //! Run: `cargo run --release -p aeronav-gnc --example mpc_bench` (add `-- --no-write` to only
 //! print; prefix `taskset -c 1` to pin it to one core).
 
-use fsw::icd::{ActuatorCommand, MpcStatus};
+use fsw::icd::ActuatorCommand;
 use gnc::allocation::{allocate, Saturation};
 use gnc::mpc::{Mpc, MpcConfig, MpcResultExt, Obstacle};
 use gnc::sim::{RigidBodyPlant, Rng};
@@ -17,6 +17,7 @@ use std::time::Instant;
 const CYCLES: usize = 1000;
 const SEED: u64 = 20261213;
 const N_DEBRIS: usize = 40;
+const REPEATS: usize = 3;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
@@ -41,26 +42,35 @@ fn debris_field(rng: &mut Rng, start: &Vector3<f64>) -> Vec<(Vector3<f64>, f64)>
     out
 }
 
-fn main() {
-    let write = !std::env::args().any(|a| a == "--no-write");
-    let mut rng = Rng::new(SEED);
-    let start = Vector3::new(60.0, 8.0, -5.0);
-    let debris = debris_field(&mut rng, &start);
-    let cfg = MpcConfig::default();
-    let mut mpc = match Mpc::new(cfg) {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("MPC setup failed: {e}");
-            std::process::exit(1);
-        }
-    };
+/// One closed-loop run's figures.
+struct RunStats {
+    wall: Vec<f64>,
+    iters: Vec<f64>,
+    outcomes: BTreeMap<String, usize>,
+    min_clear: f64,
+    reached_at: Option<usize>,
+    active_max: usize,
+    final_dist: f64,
+    final_speed: f64,
+}
+
+fn run(
+    cfg: MpcConfig,
+    debris: &[(Vector3<f64>, f64)],
+    start: Vector3<f64>,
+) -> Result<RunStats, String> {
+    let mut mpc = Mpc::new(cfg).map_err(|e| format!("MPC setup failed: {e}"))?;
     let mut plant = RigidBodyPlant::new(start, UnitQuaternion::from_euler_angles(0.1, -0.2, 0.7));
-    let mut wall = Vec::with_capacity(CYCLES);
-    let mut iters = Vec::with_capacity(CYCLES);
-    let mut outcomes: BTreeMap<String, usize> = BTreeMap::new();
-    let mut min_clear = f64::INFINITY;
-    let mut reached_at = None;
-    let mut active_max = 0;
+    let mut st = RunStats {
+        wall: Vec::with_capacity(CYCLES),
+        iters: Vec::with_capacity(CYCLES),
+        outcomes: BTreeMap::new(),
+        min_clear: f64::INFINITY,
+        reached_at: None,
+        active_max: 0,
+        final_dist: 0.0,
+        final_speed: 0.0,
+    };
     for cycle in 0..CYCLES {
         let q = plant.q_ib.quaternion();
         let nav = fsw::icd::NavEstimate {
@@ -85,31 +95,52 @@ fn main() {
                     <= cfg.obstacle_range_m
             })
             .count();
-        active_max = active_max.max(in_range);
+        st.active_max = st.active_max.max(in_range);
         let t0 = Instant::now();
         let res = mpc.step_nav(&nav, &obs);
-        wall.push(t0.elapsed().as_secs_f64());
-        *outcomes.entry(format!("{:?}", res.status())).or_default() += 1;
+        st.wall.push(t0.elapsed().as_secs_f64());
+        *st.outcomes
+            .entry(format!("{:?}", res.status()))
+            .or_default() += 1;
         let cmd = match &res {
             Ok(sol) => {
-                iters.push(sol.iterations as f64);
+                st.iters.push(sol.iterations as f64);
                 sol.command
             }
             Err(_) => ActuatorCommand::ZERO,
         };
         let (w, _) = allocate(&cmd, Saturation::PerAxis);
         plant.step(&w, Vector3::zeros(), DT_S);
-        for (c, r) in &debris {
-            min_clear = min_clear.min((plant.pos_i - c).norm() - r);
+        for (c, r) in debris {
+            st.min_clear = st.min_clear.min((plant.pos_i - c).norm() - r);
         }
-        if reached_at.is_none() && plant.pos_i.norm() < 0.5 && plant.vel_i.norm() < 0.1 {
-            reached_at = Some(cycle + 1);
+        if st.reached_at.is_none() && plant.pos_i.norm() < 0.5 && plant.vel_i.norm() < 0.1 {
+            st.reached_at = Some(cycle + 1);
         }
     }
-    let mut w = wall.clone();
-    w.sort_by(f64::total_cmp);
-    let mut it = iters.clone();
-    it.sort_by(f64::total_cmp);
+    st.final_dist = plant.pos_i.norm();
+    st.final_speed = plant.vel_i.norm();
+    st.wall.sort_by(f64::total_cmp);
+    st.iters.sort_by(f64::total_cmp);
+    Ok(st)
+}
+
+fn main() {
+    let write = !std::env::args().any(|a| a == "--no-write");
+    let mut rng = Rng::new(SEED);
+    let start = Vector3::new(60.0, 8.0, -5.0);
+    let debris = debris_field(&mut rng, &start);
+    let cfg = MpcConfig::default();
+    let mut runs = Vec::new();
+    for _ in 0..REPEATS {
+        match run(cfg, &debris, start) {
+            Ok(r) => runs.push(r),
+            Err(e) => {
+                eprintln!("{e}");
+                std::process::exit(1);
+            }
+        }
+    }
     let ms = |x: f64| x * 1e3;
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -123,60 +154,53 @@ fn main() {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(0);
-    let solved = outcomes
-        .get(&format!("{:?}", MpcStatus::Solved))
-        .copied()
-        .unwrap_or(0);
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let load = load.split_whitespace().next().unwrap_or("?").to_string();
 
     let mut md = String::new();
     let _ = writeln!(md, "# MPC solve-time benchmark (GNC-030)\n");
-    let _ = writeln!(
-        md,
-        "Generated by `cargo run --release -p aeronav-gnc --example mpc_bench`."
-    );
-    let _ = writeln!(md, "Machine: {cpu}, {threads} hardware threads visible, shared with other jobs; Clarabel runs single-threaded (QDLDL).\n");
-    let _ = writeln!(md, "Scenario: {CYCLES} closed-loop cycles (50 ms each) on the double-integrator test plant with perfect navigation, start 61 m from the goal, {N_DEBRIS} static debris spheres (radius 0.25–2.5 m, half within 8 m of the start–goal segment), seed {SEED}. Horizon N = {}, {} obstacle slots, time limit {} ms. A failed cycle flies zero thrust.\n", cfg.horizon, cfg.max_obstacles, cfg.time_limit_s * 1e3);
-    let _ = writeln!(md, "| figure | p50 | p99 | max | target |");
-    let _ = writeln!(md, "|---|---|---|---|---|");
-    let _ = writeln!(
-        md,
-        "| MPC cycle (update + solve), wall clock, ms | {:.3} | {:.3} | {:.3} | p50 ≤ 2, p99 ≤ 5 |",
-        ms(percentile(&w, 0.5)),
-        ms(percentile(&w, 0.99)),
-        ms(w[w.len() - 1])
-    );
-    if !it.is_empty() {
+    let _ = writeln!(md, "Generated by `cargo run --release -p aeronav-gnc --example mpc_bench` (it writes this file).");
+    let _ = writeln!(md, "Machine: {cpu}, {threads} hardware threads visible, shared with other jobs (1-min load average {load} at the end); Clarabel runs single-threaded (QDLDL), so each solve uses one core.\n");
+    let _ = writeln!(md, "Scenario: {CYCLES} closed-loop cycles (50 ms each) on the double-integrator test plant with perfect navigation, start 61 m from the goal, {N_DEBRIS} static debris spheres (radius 0.25–2.5 m, half within 8 m of the start–goal segment), seed {SEED}. Horizon N = {}, {} obstacle slots, time limit {} ms. A failed cycle flies zero thrust. The run is repeated {REPEATS} times (same problems unless a time-out changes the trajectory).\n", cfg.horizon, cfg.max_obstacles, cfg.time_limit_s * 1e3);
+    let _ = writeln!(md, "| run | cycle wall clock p50 ms | p99 ms | max ms | IPM iterations p50 / p99 / max | outcomes |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
+    for (i, r) in runs.iter().enumerate() {
+        let (w, it) = (&r.wall, &r.iters);
+        let its = if it.is_empty() {
+            "-".to_string()
+        } else {
+            format!(
+                "{:.0} / {:.0} / {:.0}",
+                percentile(it, 0.5),
+                percentile(it, 0.99),
+                it[it.len() - 1]
+            )
+        };
         let _ = writeln!(
             md,
-            "| interior-point iterations (solved cycles) | {:.0} | {:.0} | {:.0} | |",
-            percentile(&it, 0.5),
-            percentile(&it, 0.99),
-            it[it.len() - 1]
+            "| {} | {:.3} | {:.3} | {:.3} | {its} | {} |",
+            i + 1,
+            ms(percentile(w, 0.5)),
+            ms(percentile(w, 0.99)),
+            ms(w[w.len() - 1]),
+            r.outcomes
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
-    let _ = writeln!(md);
+    let mut pooled: Vec<f64> = runs.iter().flat_map(|r| r.wall.iter().copied()).collect();
+    pooled.sort_by(f64::total_cmp);
     let _ = writeln!(
         md,
-        "Outcomes: {}.",
-        outcomes
-            .iter()
-            .map(|(k, v)| format!("{k} {v}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        "| all | {:.3} | {:.3} | {:.3} | | targets: p50 ≤ 2, p99 ≤ 5 (SPEC §6) |\n",
+        ms(percentile(&pooled, 0.5)),
+        ms(percentile(&pooled, 0.99)),
+        ms(pooled[pooled.len() - 1])
     );
-    let _ = writeln!(md, "Closest approach to any debris surface: {min_clear:.2} m (vehicle radius 0.5 m). Most debris within the {} m selection range at once: {active_max}.", cfg.obstacle_range_m);
-    let _ = writeln!(
-        md,
-        "Goal (within 0.5 m, under 0.1 m/s) reached at cycle: {}.",
-        reached_at.map_or("not reached".to_string(), |c| c.to_string())
-    );
-    let _ = writeln!(
-        md,
-        "Final distance to the goal: {:.2} m, speed {:.2} m/s.",
-        plant.pos_i.norm(),
-        plant.vel_i.norm()
-    );
-    let _ = writeln!(md, "Solved {solved} of {CYCLES} cycles.\n");
+    let r = &runs[0];
+    let _ = writeln!(md, "Run 1: closest approach to any debris surface {:.2} m (vehicle radius 0.5 m); at most {} debris within the {} m selection range at once; goal (within 0.5 m, under 0.1 m/s) {}; final distance {:.2} m at {:.2} m/s.\n", r.min_clear, r.active_max, cfg.obstacle_range_m, r.reached_at.map_or("not reached in 50 s".to_string(), |c| format!("reached at cycle {c}")), r.final_dist, r.final_speed);
     let _ = writeln!(md, "The wall clock is measured around `Mpc::step_nav` (state conversion, obstacle selection and linearization, the in-place data update and the solve). Clarabel's own `solve_time` is not used: it includes the one-off setup time.");
     print!("{md}");
     if write {

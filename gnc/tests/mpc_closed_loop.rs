@@ -165,6 +165,16 @@ fn gnc_014_time_limit_gives_out_of_time() {
     let r = mpc.solve(&x0, &[]);
     assert!(matches!(r, Err(MpcError::OutOfTime { .. })), "{r:?}");
     assert_eq!(r.status(), MpcStatus::OutOfTime);
+    // The limit and the reported time cover this solve only, not the one-off setup.
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    let t0 = std::time::Instant::now();
+    let sol = mpc.solve(&x0, &[]).expect("feasible");
+    let wall = t0.elapsed().as_secs_f64();
+    assert!(
+        sol.solve_time_s > 0.0 && sol.solve_time_s <= wall,
+        "{} vs {wall}",
+        sol.solve_time_s
+    );
     let it = MpcConfig {
         max_iter: 1,
         ..MpcConfig::default()

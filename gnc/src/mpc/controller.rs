@@ -69,7 +69,7 @@ pub struct MpcSolution {
     pub objective: f64,
     /// Clarabel's iterations.
     pub iterations: u32,
-    /// Clarabel's own solve time, s.
+    /// Clarabel's own time for this solve, s (setup excluded, see [`Mpc::new`]).
     pub solve_time_s: f64,
     /// Clarabel reported `AlmostSolved` (reduced tolerances).
     pub reduced_accuracy: bool,
@@ -138,8 +138,13 @@ impl Mpc {
             .map_err(|e| MpcError::Setup(e.to_string()))?;
         let cones: [SupportedConeT<f64>; 2] =
             [ZeroConeT(qp.n_zero()), NonnegativeConeT(qp.n_nonneg())];
-        let solver = DefaultSolver::new(&qp.p, &qp.q, &qp.a, &qp.b, &cones, settings)
+        let mut solver = DefaultSolver::new(&qp.p, &qp.q, &qp.a, &qp.b, &cones, settings)
             .map_err(|e| MpcError::Setup(e.to_string()))?;
+        // Clarabel 0.11 compares `time_limit` with setup + solve time (and reports that sum as
+        // `solve_time`): the one-off setup would eat into every cycle's limit. Zero it.
+        if let Some(t) = solver.timers.as_mut() {
+            t.reset_timer("setup");
+        }
         if !solver.is_data_update_allowed() {
             return Err(MpcError::Setup("clarabel refuses in-place updates".into()));
         }

@@ -363,3 +363,72 @@ fn gnc_005_filter_is_deterministic() {
     assert_eq!(a, b);
     assert_eq!(pa.as_slice(), pb.as_slice());
 }
+
+#[test]
+fn gnc_006_imu_blackout_degrades_gracefully_and_recovers() {
+    // SPEC §4: a blackout of 2–6 s may hit the IMU. The filter coasts, says it is less sure,
+    // and is consistent again once samples return.
+    let cfg = NavConfig::default();
+    let m_i = Vector3::from(cfg.mag_ref_inertial);
+    let mut rng = Rng::new(41);
+    let (mut truth, mut f) = start(&cfg, &mut rng);
+    let mut sigma_before = 0.0;
+    let mut sigma_peak: f64 = 0.0;
+    for k in 0..800 {
+        let mut frame = truth.frame(&cfg, &mut rng);
+        if (300..400).contains(&k) {
+            frame.imu = ImuSample::default(); // 5 s blackout: zero frame, valid = false
+        }
+        let out = f.step(&frame);
+        let sig = f.covariance()[(6, 6)].sqrt();
+        if k == 299 {
+            sigma_before = sig;
+        }
+        if (300..400).contains(&k) {
+            sigma_peak = sigma_peak.max(sig);
+            assert!(out.estimate.valid, "a 5 s coast keeps the estimate usable");
+        }
+    }
+    assert_eq!(f.counters().imu_missing, 100);
+    assert!(
+        sigma_peak > 2.0 * sigma_before,
+        "{sigma_peak} vs {sigma_before}"
+    );
+    // 20 s after the blackout: the observable errors are consistent again (χ²(11) 99.9 %).
+    let (e, p) = invariant_error(&truth, &f, &m_i);
+    let nees = (e.transpose() * p.try_inverse().expect("positive definite") * e)[(0, 0)];
+    assert!(nees < 31.3, "NEES {nees}");
+}
+
+#[test]
+fn gnc_004_repeated_gate_rejections_reset_position_to_beacon() {
+    let cfg = NavConfig::default();
+    let mut rng = Rng::new(12);
+    let (mut truth, mut f) = start(&cfg, &mut rng);
+    for _ in 0..100 {
+        let frame = truth.frame(&cfg, &mut rng);
+        f.step(&frame);
+    }
+    // The beacon now consistently says the goal is 30 m farther than the filter believes.
+    let g = f.attitude() * -f.position_i();
+    let z = range_bearing(&(g * ((g.norm() + 30.0) / g.norm())));
+    let fix = BeaconFix {
+        range_m: z.x as f32,
+        azimuth_rad: z.y as f32,
+        elevation_rad: z.z as f32,
+        fresh: true,
+    };
+    for i in 0..cfg.beacon_reset_after {
+        let fused = f.fuse_beacon(&fix);
+        assert_eq!(fused, i + 1 == cfg.beacon_reset_after, "fix {i}");
+    }
+    assert_eq!(f.counters().beacon_resets, 1);
+    let g_after = f.attitude() * -f.position_i();
+    assert!(
+        (g_after.norm() - z.x).abs() < 1e-3,
+        "{} vs {}",
+        g_after.norm(),
+        z.x
+    );
+    assert!(f.estimate(0).valid);
+}

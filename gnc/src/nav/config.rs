@@ -1,8 +1,13 @@
 //! Tuning of the navigation filter: sensor noise, gates, initial uncertainty.
 
 /// The known inertial direction the IMU's reference vector measures (`ImuSample::mag_ref_body`
-/// is this vector rotated into `B`). Unit length, deliberately off every axis (ours).
-pub const MAG_REF_INERTIAL: [f64; 3] = [0.6, 0.0, 0.8];
+/// is this vector rotated into `B`): (1, 2, 3)/√14, off every axis (ours). It is the value the
+/// plant in `sim_harness::sensors::imu` uses; the two must stay equal.
+pub const MAG_REF_INERTIAL: [f64; 3] = [
+    0.267_261_241_912_424_4,
+    0.534_522_483_824_848_8,
+    0.801_783_725_737_273_2,
+];
 
 /// Noise models, gates and initial uncertainty. Defaults follow SPEC §3–4; where the SPEC is
 /// silent the value is ours and says so.

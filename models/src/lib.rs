@@ -1,6 +1,31 @@
-//! The TA-PPO networks in candle: ViT perception, actor with LSTM critic, VAE detector, baselines, safetensors I/O (issue 4).
+//! The TA-PPO networks in candle (SPEC §3, §4): the Transformer Perception Module (four
+//! tokenizers + ViT → z_perct), the PPO actor with its LSTM critic, the VAE fault detector, the
+//! CNN / SAC baselines, strict safetensors I/O and the flight-loop inference runtime.
 //!
-//! Only the crate boundary exists so far; the issue named above fills it. It may use the
-//! flight core's interface types (`fsw::icd`) and nothing of the flight core's internals.
+//! Uses only the flight core's interface types (`fsw::icd`). Every network trains through
+//! differentiable primitives (SPEC §7: candle-nn's fused LayerNorm and `softmax_last_dim` drop
+//! gradients), and every initial weight comes from a seeded generator, so the same seed builds
+//! the same network bit for bit.
 
+pub mod actor_critic;
+pub mod agent;
+pub mod cnn;
+pub mod config;
+pub mod detector;
+pub mod encoder;
+pub mod error;
+pub mod features;
+pub mod layers;
+pub mod params;
+pub mod runtime;
+pub mod sac;
+pub mod tokenizers;
+pub mod vae;
+pub mod vit;
+pub mod weights;
+
+pub use agent::Agent;
+pub use config::{AgentConfig, Preset};
+pub use error::{ModelError, Result};
 pub use fsw::icd;
+pub use runtime::{Decision, InferenceRuntime};

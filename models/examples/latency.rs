@@ -1,0 +1,118 @@
+//! Decision latency per module (perception, policy head, detector, total) for both presets on
+//! one and two threads, and allocations per decision; writes docs/latency.md.
+//!
+//! cargo run -p aeronav-models --release --example latency [-- --quick]
+//!
+//! Thread count is fixed per process (candle reads RAYON_NUM_THREADS once), so the parent
+//! re-runs itself as a child per (preset, threads) and collects one result line from each.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use aeronav_models::config::{AgentConfig, Preset};
+use aeronav_models::features::Observation;
+use aeronav_models::params::SplitMix64;
+use aeronav_models::{Agent, InferenceRuntime};
+use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn pct(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let i = ((v.len() as f64 - 1.0) * p).round() as usize;
+    v[i.min(v.len() - 1)]
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
+    let p = if preset == "paper" { Preset::Paper } else { Preset::Small };
+    let mut rt = InferenceRuntime::new(Agent::new_inference(&AgentConfig::ta_ppo(p), 1)?)?;
+    let mut rng = SplitMix64::new(2);
+    let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
+    let camera: Vec<f32> = (0..rt.camera_len()).map(|_| rng.next_f32()).collect();
+    let obs = Observation {
+        lidar: &lidar,
+        camera: &camera,
+        imu: ImuSample { mag_ref_body: [1.0, 0.0, 0.0], valid: true, ..Default::default() },
+        nav: NavEstimate { goal_pos_body_m: [100.0, 0.0, 0.0], att_q_ib: [1.0, 0.0, 0.0, 0.0], valid: true, ..Default::default() },
+        radiation: RadiationSample { dose_rate_ugy_s: 1.0, valid: true },
+    };
+    for _ in 0..(n / 10).max(3) {
+        rt.decide(&obs)?;
+    }
+    let (mut per, mut pol, mut det, mut tot) = (vec![], vec![], vec![], vec![]);
+    let a0 = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..n {
+        let t = std::time::Instant::now();
+        let (_, m) = rt.decide_timed(&obs)?;
+        tot.push(ms(t.elapsed()));
+        per.push(ms(m.perception));
+        pol.push(ms(m.policy));
+        det.push(ms(m.detector));
+    }
+    let allocs = (ALLOCS.load(Ordering::Relaxed) - a0) as f64 / n as f64;
+    let mut cols = Vec::new();
+    for v in [&mut per, &mut pol, &mut det, &mut tot] {
+        cols.push(format!("{:.3} / {:.3} / {:.3}", pct(v, 0.5), pct(v, 0.99), pct(v, 1.0)));
+    }
+    Ok(format!("{} | {:.0}", cols.join(" | "), allocs))
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--child") {
+        let n: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
+        println!("{}", child(&args[2], n)?);
+        return Ok(());
+    }
+    let quick = args.iter().any(|a| a == "--quick");
+    let exe = std::env::current_exe()?;
+    let mut rows = Vec::new();
+    for (preset, n) in [("small", if quick { 200 } else { 2000 }), ("paper", if quick { 20 } else { 200 })] {
+        for threads in [1, 2] {
+            let out = std::process::Command::new(&exe)
+                .args(["--child", preset, &n.to_string()])
+                .env("RAYON_NUM_THREADS", threads.to_string())
+                .output()?;
+            if !out.status.success() {
+                return Err(format!("child failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+            }
+            let line = String::from_utf8(out.stdout)?.trim().to_string();
+            let row = format!("| {preset} | {threads} | {n} | {line} |");
+            println!("{row}");
+            rows.push(row);
+        }
+    }
+    let table = format!(
+        "| preset | threads | decisions | perception p50 / p99 / max ms | policy head | detector | total | allocations / decision |\n|---|---|---|---|---|---|---|---|\n{}\n",
+        rows.join("\n")
+    );
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/latency.md");
+    let doc = std::fs::read_to_string(&path).unwrap_or_default();
+    let (start, end) = ("<!-- latency-table:begin -->", "<!-- latency-table:end -->");
+    let new = match (doc.find(start), doc.find(end)) {
+        (Some(s), Some(e)) if s < e => format!("{}{start}\n{table}{}", &doc[..s], &doc[e..]),
+        _ => format!("{doc}\n{start}\n{table}{end}\n"),
+    };
+    std::fs::write(&path, new)?;
+    println!("wrote {}", path.display());
+    Ok(())
+}

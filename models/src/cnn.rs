@@ -1,0 +1,163 @@
+//! The 3-layer CNN encoder of the baselines (vanilla PPO, SAC-CNN) and the "w/o ViT" ablation:
+//! one three-convolution branch per image modality, the vectors concatenated, one linear to z.
+
+use candle_core::{Tensor, D};
+use candle_nn::{Conv2d, Conv2dConfig, Module};
+use fsw::icd::{Channel, NUM_CHANNELS};
+
+use crate::config::CnnConfig;
+use crate::error::{config_err, Result};
+use crate::layers::Dense;
+use crate::params::{Init, ParamStore};
+use crate::tokenizers::PerceptionInput;
+
+/// (kernel, stride, padding) of the camera branch: the Nature-DQN stack.
+const CAMERA_CONVS: [(usize, usize, usize); 3] = [(8, 4, 0), (4, 2, 0), (3, 2, 0)];
+/// (kernel, stride, padding) of the LiDAR branch over the 32 × 32 bird's-eye grid.
+const LIDAR_CONVS: [(usize, usize, usize); 3] = [(3, 1, 1), (4, 2, 1), (4, 2, 1)];
+
+fn conv_out(n: usize, (k, s, p): (usize, usize, usize)) -> Option<usize> {
+    (n + 2 * p).checked_sub(k).map(|v| v / s + 1)
+}
+
+struct Branch {
+    convs: Vec<Conv2d>,
+    flat: usize,
+}
+
+fn branch(
+    store: &mut ParamStore,
+    name: &str,
+    in_ch: usize,
+    chans: [usize; 3],
+    hw: [usize; 2],
+    specs: [(usize, usize, usize); 3],
+) -> Result<Branch> {
+    let (mut h, mut w, mut c_in) = (hw[0], hw[1], in_ch);
+    let mut convs = Vec::with_capacity(3);
+    for (i, (spec, c_out)) in specs.into_iter().zip(chans).enumerate() {
+        let (k, s, p) = spec;
+        h = conv_out(h, spec).filter(|&v| v > 0).map_or_else(
+            || config_err(format!("{name}: input too small for conv{i}")),
+            Ok,
+        )?;
+        w = conv_out(w, spec).filter(|&v| v > 0).map_or_else(
+            || config_err(format!("{name}: input too small for conv{i}")),
+            Ok,
+        )?;
+        let bound = 1.0 / ((c_in * k * k) as f32).sqrt();
+        let wt = store.param(&format!("{name}.conv{i}.weight"), &[c_out, c_in, k, k], Init::Uniform(bound))?;
+        let b = store.param(&format!("{name}.conv{i}.bias"), &[c_out], Init::Zeros)?;
+        let cfg = Conv2dConfig {
+            padding: p,
+            stride: s,
+            dilation: 1,
+            groups: 1,
+            cudnn_fwd_algo: None,
+        };
+        convs.push(Conv2d::new(wt, Some(b), cfg));
+        c_in = c_out;
+    }
+    Ok(Branch {
+        convs,
+        flat: c_in * h * w,
+    })
+}
+
+impl Branch {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut x = x.clone();
+        for c in &self.convs {
+            x = c.forward(&x)?.relu()?;
+        }
+        Ok(x.flatten_from(1)?)
+    }
+}
+
+/// The CNN encoder. Parameters under `cnn.`.
+pub struct CnnEncoder {
+    cfg: CnnConfig,
+    camera: Branch,
+    lidar: Branch,
+    fc: Dense,
+}
+
+impl std::fmt::Debug for CnnEncoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CnnEncoder").field("cfg", &self.cfg).finish()
+    }
+}
+
+impl CnnEncoder {
+    /// Builds the encoder.
+    pub fn new(store: &mut ParamStore, cfg: &CnnConfig) -> Result<Self> {
+        let [w, h] = cfg.camera_res;
+        if cfg.camera_channels == 0 || cfg.z_dim == 0 || cfg.lidar_grid.contains(&0) {
+            return config_err("cnn: empty input or output");
+        }
+        let camera = branch(store, "cnn.rgbd", cfg.camera_channels, cfg.camera_conv, [h, w], CAMERA_CONVS)?;
+        let [gx, gy, gz] = cfg.lidar_grid;
+        let lidar = branch(store, "cnn.lidar", gz, cfg.lidar_conv, [gx, gy], LIDAR_CONVS)?;
+        let fc_in = camera.flat + lidar.flat + cfg.imu_features + cfg.radiation_features;
+        let fc = Dense::new(store, "cnn.fc", fc_in, cfg.z_dim)?;
+        Ok(CnnEncoder {
+            cfg: cfg.clone(),
+            camera,
+            lidar,
+            fc,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CnnConfig {
+        &self.cfg
+    }
+
+    fn features(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
+        let c = &self.cfg;
+        input.check(
+            c.lidar_grid,
+            c.camera_res,
+            c.camera_channels,
+            c.imu_features,
+            c.radiation_features,
+        )?;
+        // NHWC → NCHW; the LiDAR grid's z cells become the channels of a bird's-eye image.
+        let cam = input.camera.permute((0, 3, 1, 2))?.contiguous()?;
+        let lid = input.lidar.permute((0, 3, 1, 2))?.contiguous()?;
+        Ok([
+            self.lidar.forward(&lid)?,
+            self.camera.forward(&cam)?,
+            input.imu.clone(),
+            input.radiation.clone(),
+        ])
+    }
+
+    fn head(&self, feats: &[Tensor]) -> Result<Tensor> {
+        Ok(self.fc.forward(&Tensor::cat(feats, D::Minus1)?)?.relu()?)
+    }
+
+    /// z `[B, z_dim]`.
+    pub fn forward(&self, input: &PerceptionInput) -> Result<Tensor> {
+        self.head(&self.features(input)?)
+    }
+
+    /// The four single-channel latents: every other modality's features zeroed (a CNN has no
+    /// tokens to drop, so masking is at the fusion layer).
+    pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
+        let feats = self.features(input)?;
+        let mut per = Vec::with_capacity(NUM_CHANNELS);
+        for keep in Channel::ALL {
+            let masked = feats
+                .iter()
+                .enumerate()
+                .map(|(i, f)| if i == keep.index() { Ok(f.clone()) } else { f.zeros_like() })
+                .collect::<candle_core::Result<Vec<_>>>()?;
+            per.push(self.head(&masked)?);
+        }
+        let [a, b, c, d]: [Tensor; NUM_CHANNELS] = per
+            .try_into()
+            .map_err(|_| crate::error::ModelError::Config("channel count".into()))?;
+        Ok([a, b, c, d])
+    }
+}

@@ -1,0 +1,87 @@
+//! Building blocks whose backward pass candle records (SPEC §7: candle-nn's fused LayerNorm and
+//! `softmax_last_dim` record none, so they are not used anywhere a network trains).
+
+use candle_core::{Module, Tensor, D};
+use candle_nn::Linear;
+
+use crate::error::Result;
+use crate::params::{Init, ParamStore};
+
+/// A fully connected layer `y = x Wᵀ + b`, PyTorch's default U(±1/√fan_in) initialization.
+#[derive(Debug, Clone)]
+pub struct Dense {
+    inner: Linear,
+    in_dim: usize,
+    out_dim: usize,
+}
+
+impl Dense {
+    /// Registers `{name}.weight` `[out, in]` and `{name}.bias` `[out]`.
+    pub fn new(store: &mut ParamStore, name: &str, in_dim: usize, out_dim: usize) -> Result<Self> {
+        Self::with_gain(store, name, in_dim, out_dim, 1.0)
+    }
+
+    /// As [`Dense::new`] with the weight bound scaled by `gain` (small output layers start near 0).
+    pub fn with_gain(
+        store: &mut ParamStore,
+        name: &str,
+        in_dim: usize,
+        out_dim: usize,
+        gain: f32,
+    ) -> Result<Self> {
+        let bound = gain / (in_dim.max(1) as f32).sqrt();
+        let w = store.param(&format!("{name}.weight"), &[out_dim, in_dim], Init::Uniform(bound))?;
+        let b = store.param(&format!("{name}.bias"), &[out_dim], Init::Zeros)?;
+        Ok(Dense {
+            inner: Linear::new(w, Some(b)),
+            in_dim,
+            out_dim,
+        })
+    }
+
+    /// Applies the layer over the last dimension of `x` (any leading dimensions).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(self.inner.forward(x)?)
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.in_dim
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.out_dim
+    }
+}
+
+/// Layer normalization over the last dimension, written with differentiable primitives.
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    gamma: Tensor,
+    beta: Tensor,
+    eps: f64,
+}
+
+impl LayerNorm {
+    /// Registers `{name}.weight` (ones) and `{name}.bias` (zeros) of width `dim`.
+    pub fn new(store: &mut ParamStore, name: &str, dim: usize, eps: f64) -> Result<Self> {
+        let gamma = store.param(&format!("{name}.weight"), &[dim], Init::Const(1.0))?;
+        let beta = store.param(&format!("{name}.bias"), &[dim], Init::Zeros)?;
+        Ok(LayerNorm { gamma, beta, eps })
+    }
+
+    /// `(x − mean) / √(var + ε) · γ + β` over the last dimension.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        let xn = xc.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        Ok(xn.broadcast_mul(&self.gamma)?.broadcast_add(&self.beta)?)
+    }
+}
+
+/// Softmax over the last dimension from differentiable primitives (max-shifted for stability).
+pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    Ok(candle_nn::ops::softmax(x, D::Minus1)?)
+}

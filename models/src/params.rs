@@ -1,0 +1,169 @@
+//! Parameter store: every trainable tensor of a network, by name, with seeded initialization.
+//!
+//! candle's own initializers draw from an unseeded thread RNG, which would break bit-for-bit
+//! reproducibility; here every initial value comes from a SplitMix64 stream keyed by the seed,
+//! and the names are kept in a sorted map so iteration (saving, optimizers) is deterministic.
+
+use std::collections::BTreeMap;
+
+use candle_core::{DType, Device, Tensor, Var};
+
+use crate::error::{ModelError, Result};
+
+/// SplitMix64: tiny, fast, and good enough for weight initialization (not cryptographic).
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A stream starting at `seed`.
+    pub fn new(seed: u64) -> Self {
+        SplitMix64(seed)
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// Standard normal (Box-Muller).
+    pub fn next_normal(&mut self) -> f32 {
+        let u1 = 1.0 - self.next_f32(); // in (0, 1], so ln is finite
+        let u2 = self.next_f32();
+        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    }
+}
+
+/// How a parameter starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Init {
+    /// All zeros (biases).
+    Zeros,
+    /// A constant (LayerNorm gains, log-std).
+    Const(f32),
+    /// U(−bound, bound).
+    Uniform(f32),
+    /// N(0, std²).
+    Normal(f32),
+}
+
+/// All trainable parameters of one model, by dotted name (`vit.block0.attn.qkv.weight`).
+#[derive(Debug)]
+pub struct ParamStore {
+    vars: BTreeMap<String, Var>,
+    rng: SplitMix64,
+    device: Device,
+    mode: ParamMode,
+}
+
+/// Whether layers see their parameters as variables (autograd records every op on them) or as
+/// plain tensors sharing the same storage (inference: no graph is built, loads still reach them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamMode {
+    /// Gradients flow to every parameter.
+    Train,
+    /// No autograd graph: fewer allocations per forward pass, nothing retained across calls.
+    Inference,
+}
+
+impl ParamStore {
+    /// An empty store on the CPU whose initial values derive from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self::with_mode(seed, ParamMode::Train)
+    }
+
+    /// An empty store in the given mode.
+    pub fn with_mode(seed: u64, mode: ParamMode) -> Self {
+        ParamStore {
+            vars: BTreeMap::new(),
+            rng: SplitMix64::new(seed),
+            device: Device::Cpu,
+            mode,
+        }
+    }
+
+    /// The mode layers see their parameters in.
+    pub fn mode(&self) -> ParamMode {
+        self.mode
+    }
+
+    /// The device every parameter lives on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Registers a new parameter and returns a tensor that shares its storage (so gradients and
+    /// in-place loads reach the layer that holds it).
+    pub fn param(&mut self, name: &str, shape: &[usize], init: Init) -> Result<Tensor> {
+        if self.vars.contains_key(name) {
+            return Err(ModelError::DuplicateParam(name.to_string()));
+        }
+        let n: usize = shape.iter().product();
+        let data: Vec<f32> = match init {
+            Init::Zeros => vec![0.0; n],
+            Init::Const(c) => vec![c; n],
+            Init::Uniform(b) => (0..n).map(|_| (2.0 * self.rng.next_f32() - 1.0) * b).collect(),
+            Init::Normal(s) => (0..n).map(|_| self.rng.next_normal() * s).collect(),
+        };
+        let t = Tensor::from_vec(data, shape, &self.device)?;
+        let var = Var::from_tensor(&t)?;
+        let out = match self.mode {
+            ParamMode::Train => var.as_tensor().clone(),
+            ParamMode::Inference => var.as_tensor().detach(),
+        };
+        self.vars.insert(name.to_string(), var);
+        Ok(out)
+    }
+
+    /// Every parameter, sorted by name.
+    pub fn vars(&self) -> &BTreeMap<String, Var> {
+        &self.vars
+    }
+
+    /// Every parameter as a list, in name order (what `candle_nn::AdamW::new` takes).
+    pub fn all_vars(&self) -> Vec<Var> {
+        self.vars.values().cloned().collect()
+    }
+
+    /// Number of scalar parameters.
+    pub fn num_params(&self) -> usize {
+        self.vars.values().map(|v| v.elem_count()).sum()
+    }
+
+    /// Number of scalar parameters whose name starts with `prefix`.
+    pub fn num_params_under(&self, prefix: &str) -> usize {
+        self.vars
+            .iter()
+            .filter(|(k, _)| k.starts_with(prefix))
+            .map(|(_, v)| v.elem_count())
+            .sum()
+    }
+
+    /// Polyak update `target ← (1 − τ)·target + τ·source` for every parameter under `target_prefix`
+    /// whose counterpart under `source_prefix` exists (SAC target critics).
+    pub fn soft_update(&self, target_prefix: &str, source_prefix: &str, tau: f64) -> Result<()> {
+        for (name, target) in self.vars.range(target_prefix.to_string()..) {
+            let Some(rest) = name.strip_prefix(target_prefix) else {
+                break;
+            };
+            let src_name = format!("{source_prefix}{rest}");
+            let src = self.vars.get(&src_name).ok_or_else(|| {
+                ModelError::Config(format!("soft update: no source parameter `{src_name}`"))
+            })?;
+            let mixed = ((target.as_tensor() * (1.0 - tau))? + (src.as_tensor() * tau)?)?;
+            target.set(&mixed)?;
+        }
+        Ok(())
+    }
+
+    /// The dtype of every parameter.
+    pub const DTYPE: DType = DType::F32;
+}

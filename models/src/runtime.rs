@@ -1,0 +1,159 @@
+//! The flight-loop inference runtime: weights loaded once, then one call per decision
+//! (observation → z_perct → action, value, anomaly scores), with the critic's LSTM state carried
+//! between calls and reset at episode start. Nothing is cached across calls, so the live heap
+//! stays flat (MOD tests check it under a counting allocator).
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use candle_core::Tensor;
+use fsw::icd::{ActuatorCommand, AnomalyScores, ACTION_DIM};
+
+use crate::actor_critic::LstmState;
+use crate::agent::Agent;
+use crate::detector::scores_from_latents;
+use crate::error::{ModelError, Result};
+use crate::features::{
+    imu_features, radiation_features, validate_observation, Observation, IMU_FEATURES,
+    RADIATION_FEATURES,
+};
+use crate::tokenizers::PerceptionInput;
+
+/// What one decision produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The policy's mean action, clipped to [−1, 1] (the deterministic flight action).
+    pub action: ActuatorCommand,
+    /// The critic's value estimate V(z).
+    pub value: f32,
+    /// The detector's scores, if the agent has a detector.
+    pub scores: Option<AnomalyScores>,
+}
+
+/// Wall-clock time of each module in one decision.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ModuleTimes {
+    /// Tokenizers + encoder → z_perct (the paper's "ViT").
+    pub perception: Duration,
+    /// Actor and critic (the paper's "policy").
+    pub policy: Duration,
+    /// Single-channel latents + VAE scores (the paper's "FDRM").
+    pub detector: Duration,
+}
+
+/// A loaded agent ready to fly.
+#[derive(Debug)]
+pub struct InferenceRuntime {
+    agent: Agent,
+    state: LstmState,
+    lidar_dims: [usize; 4],
+    camera_dims: [usize; 4],
+}
+
+impl InferenceRuntime {
+    /// Wraps an agent (its weights already in place).
+    pub fn new(agent: Agent) -> Result<Self> {
+        let (grid, cam, ch, imu, rad) = agent.encoder.input_shape();
+        if imu != IMU_FEATURES || rad != RADIATION_FEATURES {
+            return Err(ModelError::Config(format!(
+                "encoder expects IMU/radiation widths {imu}/{rad}, features are {IMU_FEATURES}/{RADIATION_FEATURES}"
+            )));
+        }
+        let state = agent.critic.initial_state(1)?;
+        Ok(InferenceRuntime {
+            agent,
+            state,
+            lidar_dims: [1, grid[0], grid[1], grid[2]],
+            camera_dims: [1, cam[1], cam[0], ch],
+        })
+    }
+
+    /// Loads a weights file (config from its metadata) once, at init, for inference.
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::new(Agent::load_inference(path)?)
+    }
+
+    /// The agent.
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    /// Values the LiDAR grid must hold.
+    pub fn lidar_len(&self) -> usize {
+        self.lidar_dims.iter().product()
+    }
+
+    /// Values the camera frame must hold.
+    pub fn camera_len(&self) -> usize {
+        self.camera_dims.iter().product()
+    }
+
+    /// Zeroes the critic's recurrent state (call at episode start).
+    pub fn reset_episode(&mut self) -> Result<()> {
+        self.state = self.agent.critic.initial_state(1)?;
+        Ok(())
+    }
+
+    /// One decision.
+    pub fn decide(&mut self, obs: &Observation<'_>) -> Result<Decision> {
+        Ok(self.decide_timed(obs)?.0)
+    }
+
+    /// One decision with the time each module took.
+    pub fn decide_timed(&mut self, obs: &Observation<'_>) -> Result<(Decision, ModuleTimes)> {
+        validate_observation(obs, self.lidar_len(), self.camera_len())?;
+        let dev = self.agent.store().device().clone();
+        let t0 = Instant::now();
+        let input = PerceptionInput {
+            lidar: Tensor::from_slice(obs.lidar, self.lidar_dims.as_slice(), &dev)?,
+            camera: Tensor::from_slice(obs.camera, self.camera_dims.as_slice(), &dev)?,
+            imu: Tensor::from_slice(&imu_features(&obs.imu, &obs.nav), (1, IMU_FEATURES), &dev)?,
+            radiation: Tensor::from_slice(
+                &radiation_features(&obs.radiation),
+                (1, RADIATION_FEATURES),
+                &dev,
+            )?,
+        };
+        let z = self.agent.encoder.forward(&input)?;
+        let t1 = Instant::now();
+        let mean = self.agent.actor.mean(&z)?.clamp(-1.0f32, 1.0f32)?.flatten_all()?.to_vec1::<f32>()?;
+        let (value, next) = self.agent.critic.step(&z, &self.state)?;
+        let value = value.flatten_all()?.to_vec1::<f32>()?;
+        let t2 = Instant::now();
+        let scores = match &self.agent.vae {
+            Some(vae) => {
+                let per = self.agent.encoder.forward_channels(&input)?;
+                scores_from_latents(vae, &z, &per)?.first().copied()
+            }
+            None => None,
+        };
+        let t3 = Instant::now();
+        let (Ok(a), [value]) = (<[f32; ACTION_DIM]>::try_from(mean.as_slice()), value.as_slice()) else {
+            return Err(ModelError::Config("policy head output has the wrong width".into()));
+        };
+        if !(a.iter().all(|v| v.is_finite()) && value.is_finite()) {
+            return Err(ModelError::Input {
+                name: "decision",
+                reason: "network produced a non-finite action or value".into(),
+            });
+        }
+        // Detached: the state would otherwise hold this decision's autograd graph, and through
+        // it every earlier decision's (a leak of ~360 KB per decision at the small preset).
+        self.state = LstmState {
+            h: next.h.detach(),
+            c: next.c.detach(),
+        };
+        Ok((
+            Decision {
+                action: ActuatorCommand::from_array(a),
+                value: *value,
+                scores,
+            },
+            ModuleTimes {
+                perception: t1 - t0,
+                policy: t2 - t1,
+                detector: t3 - t2,
+            },
+        ))
+    }
+}

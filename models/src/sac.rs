@@ -1,0 +1,175 @@
+//! The SAC-CNN baseline's networks: CNN encoder, twin Q critics with target copies, and a
+//! tanh-squashed Gaussian actor with state-dependent σ.
+
+use candle_core::{Tensor, D};
+
+use crate::cnn::CnnEncoder;
+use crate::config::SacConfig;
+use crate::error::{config_err, Result};
+use crate::layers::Dense;
+use crate::params::ParamStore;
+use crate::weights;
+
+/// The weight-file kind of [`SacNetworks`].
+pub const SAC_KIND: &str = "sac";
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+/// Keeps log(1 − tanh²) finite where tanh saturates (SAC's usual ε).
+const SQUASH_EPS: f64 = 1e-6;
+
+/// Q(z, a) = MLP([z, a]) → scalar.
+#[derive(Debug, Clone)]
+pub struct QNetwork {
+    fc1: Dense,
+    fc2: Dense,
+    out: Dense,
+}
+
+impl QNetwork {
+    fn new(store: &mut ParamStore, name: &str, z: usize, a: usize, h: usize) -> Result<Self> {
+        Ok(QNetwork {
+            fc1: Dense::new(store, &format!("{name}.fc1"), z + a, h)?,
+            fc2: Dense::new(store, &format!("{name}.fc2"), h, h)?,
+            out: Dense::new(store, &format!("{name}.out"), h, 1)?,
+        })
+    }
+
+    /// Q `[B]`.
+    pub fn forward(&self, z: &Tensor, a: &Tensor) -> Result<Tensor> {
+        let x = Tensor::cat(&[z, a], D::Minus1)?;
+        let h = self.fc2.forward(&self.fc1.forward(&x)?.relu()?)?.relu()?;
+        Ok(self.out.forward(&h)?.squeeze(D::Minus1)?)
+    }
+}
+
+/// The squashed Gaussian actor: a = tanh(μ + σ ⊙ ε).
+#[derive(Debug, Clone)]
+pub struct SquashedGaussianActor {
+    fc1: Dense,
+    fc2: Dense,
+    mean: Dense,
+    log_std: Dense,
+    bounds: [f32; 2],
+}
+
+impl SquashedGaussianActor {
+    fn new(store: &mut ParamStore, cfg: &SacConfig) -> Result<Self> {
+        let (z, h, a) = (cfg.encoder.z_dim, cfg.hidden, cfg.action_dim);
+        Ok(SquashedGaussianActor {
+            fc1: Dense::new(store, "sac.actor.fc1", z, h)?,
+            fc2: Dense::new(store, "sac.actor.fc2", h, h)?,
+            mean: Dense::new(store, "sac.actor.mean", h, a)?,
+            log_std: Dense::new(store, "sac.actor.log_std", h, a)?,
+            bounds: cfg.log_std_bounds,
+        })
+    }
+
+    /// (μ, log σ), log σ squashed smoothly into the bounds (a clamp would stop its gradient).
+    pub fn dist(&self, z: &Tensor) -> Result<(Tensor, Tensor)> {
+        let h = self.fc2.forward(&self.fc1.forward(z)?.relu()?)?.relu()?;
+        let [lo, hi] = self.bounds;
+        let half = 0.5 * (hi - lo) as f64;
+        let raw = self.log_std.forward(&h)?.tanh()?;
+        Ok((self.mean.forward(&h)?, raw.affine(half, lo as f64 + half)?))
+    }
+
+    /// A reparameterized sample for standard normal `eps` `[B, A]`: (a `[B, A]`, log π(a|z) `[B]`).
+    pub fn sample(&self, z: &Tensor, eps: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (mu, log_std) = self.dist(z)?;
+        let u = (&mu + eps.mul(&log_std.exp()?)?)?;
+        let a = u.tanh()?;
+        let gauss = ((eps.sqr()? * -0.5)? - &log_std)?.affine(1.0, -0.5 * LN_2PI)?;
+        let jac = (1.0 - a.sqr()?)?.affine(1.0, SQUASH_EPS)?.log()?;
+        Ok((a, (gauss - jac)?.sum(D::Minus1)?))
+    }
+
+    /// The deterministic action tanh(μ) used at evaluation.
+    pub fn mean_action(&self, z: &Tensor) -> Result<Tensor> {
+        Ok(self.dist(z)?.0.tanh()?)
+    }
+}
+
+/// Everything SAC-CNN trains, plus the target critics (updated by Polyak averaging, not by
+/// gradients). Parameters under `cnn.`, `sac.actor.`, `sac.q1.`, `sac.q2.`, `sac.q1_target.`,
+/// `sac.q2_target.`.
+#[derive(Debug)]
+pub struct SacNetworks {
+    cfg: SacConfig,
+    store: ParamStore,
+    /// The CNN encoder.
+    pub encoder: CnnEncoder,
+    /// The actor.
+    pub actor: SquashedGaussianActor,
+    /// First critic.
+    pub q1: QNetwork,
+    /// Second critic.
+    pub q2: QNetwork,
+    /// Target of `q1`.
+    pub q1_target: QNetwork,
+    /// Target of `q2`.
+    pub q2_target: QNetwork,
+}
+
+impl SacNetworks {
+    /// Prefixes of the parameters that gradients train (the targets are not among them).
+    pub const TRAINED_PREFIXES: [&'static str; 4] = ["cnn.", "sac.actor.", "sac.q1.", "sac.q2."];
+
+    /// Builds the networks; the targets start as exact copies of the critics.
+    pub fn new(cfg: &SacConfig, seed: u64) -> Result<Self> {
+        if cfg.hidden == 0 || cfg.action_dim == 0 || !(cfg.log_std_bounds[0] < cfg.log_std_bounds[1]) {
+            return config_err("sac: empty layer or log-std bounds not increasing");
+        }
+        let mut store = ParamStore::new(seed);
+        let encoder = CnnEncoder::new(&mut store, &cfg.encoder)?;
+        let actor = SquashedGaussianActor::new(&mut store, cfg)?;
+        let (z, a, h) = (cfg.encoder.z_dim, cfg.action_dim, cfg.hidden);
+        let q1 = QNetwork::new(&mut store, "sac.q1", z, a, h)?;
+        let q2 = QNetwork::new(&mut store, "sac.q2", z, a, h)?;
+        let q1_target = QNetwork::new(&mut store, "sac.q1_target", z, a, h)?;
+        let q2_target = QNetwork::new(&mut store, "sac.q2_target", z, a, h)?;
+        store.soft_update("sac.q1_target.", "sac.q1.", 1.0)?;
+        store.soft_update("sac.q2_target.", "sac.q2.", 1.0)?;
+        Ok(SacNetworks {
+            cfg: cfg.clone(),
+            store,
+            encoder,
+            actor,
+            q1,
+            q2,
+            q1_target,
+            q2_target,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SacConfig {
+        &self.cfg
+    }
+
+    /// Every parameter.
+    pub fn store(&self) -> &ParamStore {
+        &self.store
+    }
+
+    /// Polyak-averages the targets toward the critics by `tau`.
+    pub fn update_targets(&self, tau: f64) -> Result<()> {
+        self.store.soft_update("sac.q1_target.", "sac.q1.", tau)?;
+        self.store.soft_update("sac.q2_target.", "sac.q2.", tau)
+    }
+
+    fn config_json(&self) -> String {
+        // Plain numbers, bools and enums always serialize.
+        serde_json::to_string(&self.cfg).unwrap_or_default()
+    }
+
+    /// Weights and config as safetensors.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        Ok(weights::to_bytes(&self.store, SAC_KIND, &self.config_json())?)
+    }
+
+    /// Strictly loads a file saved from this exact config; on error nothing has changed.
+    pub fn load_bytes_into(&mut self, bytes: &[u8]) -> Result<()> {
+        let file = weights::parse(bytes)?;
+        weights::check_against(&file, &self.store, SAC_KIND, &self.config_json())?;
+        Ok(weights::assign(&file, &self.store)?)
+    }
+}

@@ -1,0 +1,200 @@
+//! The Transformer Perception Module (TPM): tokenizers, learned positional embeddings, a pre-norm
+//! ViT encoder and mean pooling to z_perct (SPEC §3).
+
+use candle_core::Tensor;
+use fsw::icd::{Channel, NUM_CHANNELS};
+
+use crate::config::PerceptionConfig;
+use crate::error::Result;
+use crate::layers::{softmax_last, Dense, LayerNorm};
+use crate::params::{Init, ParamStore};
+use crate::tokenizers::{CameraTokenizer, LidarTokenizer, PerceptionInput, VectorTokenizer};
+
+/// Multi-head self-attention with fused Q, K, V projection.
+#[derive(Debug, Clone)]
+pub struct MultiHeadAttention {
+    qkv: Dense,
+    out: Dense,
+    n_heads: usize,
+    d_k: usize,
+}
+
+impl MultiHeadAttention {
+    fn new(store: &mut ParamStore, name: &str, d: usize, n_heads: usize) -> Result<Self> {
+        Ok(MultiHeadAttention {
+            qkv: Dense::new(store, &format!("{name}.qkv"), d, 3 * d)?,
+            out: Dense::new(store, &format!("{name}.out"), d, d)?,
+            n_heads,
+            d_k: d / n_heads,
+        })
+    }
+
+    /// `[B, T, d]` → (`[B, T, d]`, attention weights `[B, heads, T, T]`).
+    fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (b, t, d) = x.dims3()?;
+        let qkv = self
+            .qkv
+            .forward(x)?
+            .reshape((b, t, 3, self.n_heads, self.d_k))?
+            .permute((2, 0, 3, 1, 4))?;
+        let q = qkv.get(0)?.contiguous()?;
+        let k = qkv.get(1)?.contiguous()?;
+        let v = qkv.get(2)?.contiguous()?;
+        let scores = (q.matmul(&k.t()?)? * (1.0 / (self.d_k as f64).sqrt()))?;
+        let attn = softmax_last(&scores)?;
+        let ctx = attn.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))?;
+        Ok((self.out.forward(&ctx)?, attn))
+    }
+}
+
+/// One pre-norm encoder layer: x + MHSA(LN(x)), then x + MLP(LN(x)) with GELU.
+#[derive(Debug, Clone)]
+pub struct EncoderLayer {
+    ln1: LayerNorm,
+    attn: MultiHeadAttention,
+    ln2: LayerNorm,
+    fc1: Dense,
+    fc2: Dense,
+}
+
+impl EncoderLayer {
+    fn new(store: &mut ParamStore, name: &str, cfg: &PerceptionConfig) -> Result<Self> {
+        let d = cfg.d_model;
+        Ok(EncoderLayer {
+            ln1: LayerNorm::new(store, &format!("{name}.ln1"), d, cfg.ln_eps)?,
+            attn: MultiHeadAttention::new(store, &format!("{name}.attn"), d, cfg.n_heads)?,
+            ln2: LayerNorm::new(store, &format!("{name}.ln2"), d, cfg.ln_eps)?,
+            fc1: Dense::new(store, &format!("{name}.mlp.fc1"), d, cfg.d_ff)?,
+            fc2: Dense::new(store, &format!("{name}.mlp.fc2"), cfg.d_ff, d)?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (a, attn) = self.attn.forward(&self.ln1.forward(x)?)?;
+        let x = (x + a)?;
+        let h = self.fc1.forward(&self.ln2.forward(&x)?)?.gelu_erf()?;
+        Ok(((&x + self.fc2.forward(&h)?)?, attn))
+    }
+}
+
+/// Token index ranges of each modality in the full sequence, in [`Channel`] order.
+pub fn token_ranges(cfg: &PerceptionConfig) -> [std::ops::Range<usize>; NUM_CHANNELS] {
+    let l = cfg.lidar_tokens();
+    let c = cfg.camera_tokens();
+    [0..l, l..l + c, l + c..l + c + 1, l + c + 1..l + c + 2]
+}
+
+/// The TPM. Parameters live under `vit.`.
+#[derive(Debug, Clone)]
+pub struct PerceptionModule {
+    cfg: PerceptionConfig,
+    lidar: LidarTokenizer,
+    camera: CameraTokenizer,
+    imu: VectorTokenizer,
+    radiation: VectorTokenizer,
+    pos: Tensor,
+    layers: Vec<EncoderLayer>,
+    ln_f: LayerNorm,
+}
+
+impl PerceptionModule {
+    /// Builds the TPM with parameters registered in `store` under `vit.`.
+    pub fn new(store: &mut ParamStore, cfg: &PerceptionConfig) -> Result<Self> {
+        cfg.validate()?;
+        let d = cfg.d_model;
+        let lidar = LidarTokenizer::new(store, "vit.tok_lidar", cfg)?;
+        let camera = CameraTokenizer::new(store, "vit.tok_rgbd", cfg)?;
+        let imu = VectorTokenizer::new(store, "vit.tok_imu", cfg.imu_features, d)?;
+        let radiation = VectorTokenizer::new(store, "vit.tok_radiation", cfg.radiation_features, d)?;
+        let pos = store.param("vit.pos_embed", &[1, cfg.num_tokens(), d], Init::Normal(0.02))?;
+        let layers = (0..cfg.n_layers)
+            .map(|i| EncoderLayer::new(store, &format!("vit.layer{i}"), cfg))
+            .collect::<Result<Vec<_>>>()?;
+        let ln_f = LayerNorm::new(store, "vit.ln_f", d, cfg.ln_eps)?;
+        Ok(PerceptionModule {
+            cfg: cfg.clone(),
+            lidar,
+            camera,
+            imu,
+            radiation,
+            pos,
+            layers,
+            ln_f,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PerceptionConfig {
+        &self.cfg
+    }
+
+    /// The tokens of each modality with their positional embeddings, `[B, T_c, d]` each.
+    pub fn tokens(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
+        let c = &self.cfg;
+        input.check(
+            c.lidar_grid,
+            c.camera_res,
+            c.camera_channels,
+            c.imu_features,
+            c.radiation_features,
+        )?;
+        let raw = [
+            self.lidar.forward(&input.lidar)?,
+            self.camera.forward(&input.camera)?,
+            self.imu.forward(&input.imu)?,
+            self.radiation.forward(&input.radiation)?,
+        ];
+        let ranges = token_ranges(c);
+        let mut out = Vec::with_capacity(NUM_CHANNELS);
+        for (tok, r) in raw.into_iter().zip(ranges) {
+            let pos = self.pos.narrow(1, r.start, r.len())?;
+            out.push(tok.broadcast_add(&pos)?);
+        }
+        // Exactly NUM_CHANNELS tensors were pushed above.
+        out.try_into()
+            .map_err(|_| crate::error::ModelError::Config("token count".into()))
+    }
+
+    /// Encodes a token sequence `[B, T, d]` → (z `[B, d]`, per-layer attention `[B, H, T, T]`).
+    pub fn encode(&self, tokens: &Tensor) -> Result<(Tensor, Vec<Tensor>)> {
+        let mut x = tokens.clone();
+        let mut attn = Vec::with_capacity(self.layers.len());
+        for layer in &self.layers {
+            let (y, a) = layer.forward(&x)?;
+            x = y;
+            attn.push(a);
+        }
+        Ok((self.ln_f.forward(&x)?.mean(1)?, attn))
+    }
+
+    /// z_perct `[B, d]` from all 186 (paper) tokens.
+    pub fn forward(&self, input: &PerceptionInput) -> Result<Tensor> {
+        Ok(self.forward_with_attention(input)?.0)
+    }
+
+    /// z_perct plus every layer's attention weights `[B, H, T, T]` (rows sum to 1), for
+    /// attention maps; tokens are in [`token_ranges`] order.
+    pub fn forward_with_attention(&self, input: &PerceptionInput) -> Result<(Tensor, Vec<Tensor>)> {
+        let toks = self.tokens(input)?;
+        let all = Tensor::cat(&toks, 1)?;
+        self.encode(&all)
+    }
+
+    /// z_perct with every modality but `keep` masked: the masked tokens are neither attended to
+    /// nor pooled, which for an unmasked encoder is the same as dropping them from the sequence.
+    pub fn forward_channel(&self, input: &PerceptionInput, keep: Channel) -> Result<Tensor> {
+        let toks = self.tokens(input)?;
+        Ok(self.encode(&toks[keep.index()])?.0)
+    }
+
+    /// The four single-channel latents of [`Self::forward_channel`], tokenizing once.
+    pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
+        let [a, b, c, d] = self.tokens(input)?;
+        Ok([
+            self.encode(&a)?.0,
+            self.encode(&b)?.0,
+            self.encode(&c)?.0,
+            self.encode(&d)?.0,
+        ])
+    }
+}

@@ -3,8 +3,8 @@
 mod common;
 
 use common::{fly, nav_of};
-use fsw::icd::{MpcStatus, NavEstimate};
-use gnc::mpc::{Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
+use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate};
+use gnc::mpc::{to_icd, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
 use gnc::sim::RigidBodyPlant;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -92,9 +92,22 @@ fn gnc_012_infeasible_problem_returns_typed_outcome() {
     let res = mpc.solve(&x0, &obs);
     assert_eq!(res, Err(MpcError::Infeasible));
     assert_eq!(res.status(), MpcStatus::Infeasible);
+    assert_eq!(
+        to_icd(&res),
+        (ActuatorCommand::ZERO, MpcStatus::Infeasible as u8)
+    );
     // The controller is not poisoned: a feasible problem right after solves.
-    let ok = mpc.solve(&MpcState::default(), &[]);
+    let ok = mpc.solve(
+        &MpcState {
+            pos_m: [5.0, 0.0, 0.0],
+            ..MpcState::default()
+        },
+        &[],
+    );
     assert_eq!(ok.status(), MpcStatus::Solved);
+    let (cmd, code) = to_icd(&ok);
+    assert_eq!(code, MpcStatus::Solved as u8);
+    assert!(cmd.force[0] < 0.0, "pushes toward the goal: {cmd:?}");
 }
 
 #[test]
@@ -243,4 +256,60 @@ fn gnc_016_mpc_is_deterministic() {
     assert_eq!(a.1.as_slice(), b.1.as_slice());
     assert_eq!(a.2, b.2);
     assert_eq!(a.3, b.3);
+}
+
+mod arbitrary_inputs {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn coord() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            8 => -60.0f64..60.0,
+            1 => proptest::num::f64::ANY,
+        ]
+    }
+
+    fn state() -> impl Strategy<Value = MpcState> {
+        (
+            proptest::array::uniform3(coord()),
+            proptest::array::uniform3(-3.0f64..3.0),
+            proptest::array::uniform3(-0.5f64..0.5),
+            proptest::array::uniform3(prop_oneof![4 => -0.2f64..0.2, 1 => proptest::num::f64::ANY]),
+        )
+            .prop_map(|(p, v, a, w)| MpcState {
+                pos_m: p,
+                vel_mps: v,
+                att_err_rad: a,
+                omega_radps: w,
+            })
+    }
+
+    fn obstacle() -> impl Strategy<Value = Obstacle> {
+        (
+            proptest::array::uniform3(coord()),
+            prop_oneof![8 => 0.0f64..5.0, 1 => proptest::num::f64::ANY],
+        )
+            .prop_map(|(c, r)| Obstacle {
+                centre_body_m: c,
+                radius_m: r,
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// GNC-013: any state and obstacle list gives a typed outcome, never a panic, and a
+        /// solved command is finite and within ±1.
+        #[test]
+        fn gnc_013_any_input_gives_typed_outcome(
+            x0 in state(), obs in proptest::collection::vec(obstacle(), 0..12)) {
+            let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+            match mpc.solve(&x0, &obs) {
+                Ok(sol) => {
+                    prop_assert!(sol.command.to_array().iter().all(|u| u.is_finite() && u.abs() <= 1.0));
+                    prop_assert!(sol.objective.is_finite());
+                }
+                Err(e) => prop_assert_ne!(e.status(), MpcStatus::Solved),
+            }
+        }
+    }
 }

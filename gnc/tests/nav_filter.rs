@@ -278,7 +278,7 @@ fn gnc_003_non_finite_measurements_rejected_and_counted() {
     nan_imu.imu.gyro_radps[0] = f32::NAN;
     nan_imu.imu.accel_mps2[2] = f32::NEG_INFINITY;
     let out = b.step(&nan_imu);
-    assert_eq!(out.counters.imu_rejected_non_finite, 1);
+    assert_eq!(out.counters.imu_rejected_invalid, 1);
     let est = out.estimate;
     assert!(est.valid);
     for x in est
@@ -431,4 +431,62 @@ fn gnc_004_repeated_gate_rejections_reset_position_to_beacon() {
         z.x
     );
     assert!(f.estimate(0).valid);
+}
+
+mod arbitrary_frames {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn any_frame() -> impl Strategy<Value = SensorFrame> {
+        let f = proptest::num::f32::ANY;
+        (
+            any::<u64>(),
+            proptest::array::uniform3(f),
+            proptest::array::uniform3(f),
+            proptest::array::uniform3(f),
+            any::<bool>(),
+            proptest::array::uniform3(f),
+            any::<bool>(),
+        )
+            .prop_map(|(stamp_us, g, a, m, valid, b, fresh)| SensorFrame {
+                stamp_us,
+                imu: ImuSample {
+                    gyro_radps: g,
+                    accel_mps2: a,
+                    mag_ref_body: m,
+                    valid,
+                },
+                beacon: BeaconFix {
+                    range_m: b[0],
+                    azimuth_rad: b[1],
+                    elevation_rad: b[2],
+                    fresh,
+                },
+                ..SensorFrame::default()
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// GNC-003: whatever arrives, nothing non-finite reaches the state or the output.
+        #[test]
+        fn gnc_003_arbitrary_frames_never_poison_the_filter(
+            frames in proptest::collection::vec(any_frame(), 1..30)) {
+            let cfg = NavConfig::default();
+            let mut f = NavFilter::with_position(
+                cfg, UnitQuaternion::identity(), Vector3::new(50.0, -20.0, 10.0), 1.0);
+            for frame in &frames {
+                let est = f.step(frame).estimate;
+                let all = est.goal_pos_body_m.iter()
+                    .chain(est.vel_body_mps.iter())
+                    .chain(est.att_q_ib.iter())
+                    .chain(est.omega_body_radps.iter())
+                    .chain(est.pos_sigma_m.iter());
+                for x in all {
+                    prop_assert!(x.is_finite(), "{est:?}");
+                }
+                prop_assert!(f.covariance().iter().all(|x| x.is_finite()));
+            }
+        }
+    }
 }

@@ -18,5 +18,5 @@ pub use config::MpcConfig;
 pub use controller::{Mpc, MpcSolution, MpcState};
 pub use model::{discrete_model, NU, NX};
 pub use obstacles::Obstacle;
-pub use outcome::{MpcError, MpcResultExt};
+pub use outcome::{to_icd, MpcError, MpcResultExt};
 pub use qp::QpSnapshot;

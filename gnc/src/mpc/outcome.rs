@@ -1,6 +1,7 @@
 //! Typed outcomes of an MPC cycle and their mapping onto the ICD's `MpcStatus`.
 
-use fsw::icd::MpcStatus;
+use super::controller::MpcSolution;
+use fsw::icd::{ActuatorCommand, MpcStatus};
 use thiserror::Error;
 
 /// Why an MPC cycle produced no usable command.
@@ -53,5 +54,14 @@ impl<T> MpcResultExt for Result<T, MpcError> {
             Ok(_) => MpcStatus::Solved,
             Err(e) => e.status(),
         }
+    }
+}
+
+/// What `fsw::icd::ControllerOutputs` carries for the MPC: its command (zero thrust unless
+/// solved) and the `MpcStatus` wire code.
+pub fn to_icd(result: &Result<MpcSolution, MpcError>) -> (ActuatorCommand, u8) {
+    match result {
+        Ok(sol) => (sol.command, MpcStatus::Solved as u8),
+        Err(e) => (ActuatorCommand::ZERO, e.status() as u8),
     }
 }

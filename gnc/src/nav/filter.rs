@@ -26,8 +26,8 @@ pub struct InnovationRatios {
 pub struct NavCounters {
     /// IMU samples flagged invalid by the sensor (blackout).
     pub imu_missing: u32,
-    /// IMU samples rejected because a value was non-finite.
-    pub imu_rejected_non_finite: u32,
+    /// IMU samples rejected because a value was non-finite or beyond the sensor's range.
+    pub imu_rejected_invalid: u32,
     /// Beacon fixes rejected as non-finite or outside the sensor's domain.
     pub beacon_rejected_invalid: u32,
     /// Beacon fixes rejected by the innovation gate.
@@ -75,6 +75,11 @@ pub struct NavFilter {
     ratios: InnovationRatios,
     counters: NavCounters,
 }
+
+/// Gyro full scale, rad/s (2000 °/s, a common MEMS range): a larger reading is corrupt.
+pub const GYRO_RANGE_RADPS: f32 = 35.0;
+/// Accelerometer full scale, m/s² (16 g): the vehicle's own 0.2 m/s² is far inside it.
+pub const ACCEL_RANGE_MPS2: f32 = 160.0;
 
 /// Passes of the iterated measurement update (1 would be the plain EKF).
 pub const UPDATE_ITERATIONS: usize = 3;
@@ -151,19 +156,29 @@ impl NavFilter {
     }
 
     /// Propagates by `dt` seconds. Returns whether the IMU sample was usable; an unusable one
-    /// (blackout or non-finite) is counted and replaced by the last rate with no specific force,
-    /// under inflated process noise.
+    /// (blackout, non-finite, or beyond the sensor's range) is counted and replaced by the last
+    /// rate with no specific force, under inflated process noise. A `dt` outside (0, 1] s is
+    /// counted as a time fault and replaced by the nominal 50 ms.
     pub fn predict(&mut self, imu: &ImuSample, dt: f64) -> bool {
-        let finite = imu
+        let dt = if dt.is_finite() && dt > 0.0 && dt <= 1.0 {
+            dt
+        } else {
+            self.counters.time_faults += 1;
+            DT_S
+        };
+        let in_range = imu
             .gyro_radps
             .iter()
-            .chain(imu.accel_mps2.iter())
-            .all(|x| x.is_finite());
-        let usable = imu.valid && finite;
+            .all(|w| w.is_finite() && w.abs() <= GYRO_RANGE_RADPS)
+            && imu
+                .accel_mps2
+                .iter()
+                .all(|a| a.is_finite() && a.abs() <= ACCEL_RANGE_MPS2);
+        let usable = imu.valid && in_range;
         if !imu.valid {
             self.counters.imu_missing += 1;
-        } else if !finite {
-            self.counters.imu_rejected_non_finite += 1;
+        } else if !in_range {
+            self.counters.imu_rejected_invalid += 1;
         }
         let (omega, f_b, scale) = if usable {
             let w = Vector3::from(imu.gyro_radps.map(f64::from)) - self.b_g;
@@ -407,7 +422,9 @@ impl NavFilter {
             .fold(0.0, f64::max);
         let q = self.q_ib.quaternion();
         let finite = self.cov.iter().all(|x| x.is_finite())
-            && goal_b.iter().chain(vel_b.iter()).all(|x| x.is_finite());
+            && goal_b.iter().chain(vel_b.iter()).all(|x| x.is_finite())
+            && q.coords.iter().all(|x| x.is_finite())
+            && self.last_omega_b.iter().all(|x| x.is_finite());
         let valid = self.position_known
             && finite
             && sig.iter().all(|s| *s <= self.cfg.max_valid_pos_sigma_m)

@@ -76,6 +76,48 @@ fn gnc_011_mpc_keeps_out_of_placed_obstacle() {
 }
 
 #[test]
+fn gnc_011_mpc_crosses_debris_field_without_contact() {
+    // A smaller version of the benchmark's field: 16 spheres of 0.25–2.5 m, half within 6 m of
+    // the 35 m start-goal segment, none within 3 m of either end.
+    let mut rng = gnc::sim::Rng::new(99);
+    let start = Vector3::new(30.0, -15.0, 8.0);
+    let mut debris = Vec::new();
+    while debris.len() < 16 {
+        let r = rng.range(0.25, 2.5);
+        let spread = if debris.len() % 2 == 0 { 6.0 } else { 15.0 };
+        let c = start * rng.range(0.15, 0.85) + Vector3::from(rng.normal3(spread / 2.0));
+        if (c - start).norm() - r > 3.0 && c.norm() - r > 3.0 {
+            debris.push((c, r));
+        }
+    }
+    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
+    let mut plant = plant_at(start.into());
+    let run = fly(&mut mpc, &mut plant, &debris, 1600);
+    println!(
+        "cycles {} min clearance {:.2} reached {} failures {}",
+        run.cycles,
+        run.min_clearance_m,
+        run.reached,
+        run.failures.len()
+    );
+    assert!(
+        run.failures.is_empty(),
+        "{:?}",
+        &run.failures[..run.failures.len().min(3)]
+    );
+    assert!(
+        run.min_clearance_m > 0.5,
+        "clearance {}",
+        run.min_clearance_m
+    );
+    assert!(
+        run.reached,
+        "at {:?} after {} cycles",
+        plant.pos_i, run.cycles
+    );
+}
+
+#[test]
 fn gnc_012_infeasible_problem_returns_typed_outcome() {
     let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
     // 1.5 m/s straight at an obstacle whose inflated surface is 0.3 m ahead: 0.2 m/s² cannot

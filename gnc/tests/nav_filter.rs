@@ -86,7 +86,8 @@ fn start(cfg: &NavConfig, rng: &mut Rng) -> (Truth, NavFilter) {
         t: 0.0,
         k: 0,
     };
-    (truth, NavFilter::new(*cfg, q_est))
+    let f = NavFilter::new(*cfg, q_est).expect("default config and a unit prior are valid");
+    (truth, f)
 }
 
 /// The error in the quantities the filter can observe, and its covariance `J P Jᵀ`.
@@ -474,7 +475,8 @@ mod arbitrary_frames {
             frames in proptest::collection::vec(any_frame(), 1..30)) {
             let cfg = NavConfig::default();
             let mut f = NavFilter::with_position(
-                cfg, UnitQuaternion::identity(), Vector3::new(50.0, -20.0, 10.0), 1.0);
+                cfg, UnitQuaternion::identity(), Vector3::new(50.0, -20.0, 10.0), 1.0)
+                .expect("finite prior");
             for frame in &frames {
                 let est = f.step(frame).estimate;
                 let all = est.goal_pos_body_m.iter()
@@ -489,4 +491,47 @@ mod arbitrary_frames {
             }
         }
     }
+}
+
+#[test]
+fn gnc_003_invalid_config_and_prior_rejected() {
+    use gnc::nav::NavError;
+    let cfg = NavConfig::default();
+    let q = UnitQuaternion::identity();
+    let bad = NavConfig {
+        mag_noise: f64::NAN,
+        ..cfg
+    };
+    assert_eq!(
+        NavFilter::new(bad, q).err(),
+        Some(NavError::InvalidConfig("mag_noise"))
+    );
+    let bad = NavConfig {
+        beacon_gate: 0.0,
+        ..cfg
+    };
+    assert_eq!(
+        NavFilter::new(bad, q).err(),
+        Some(NavError::InvalidConfig("beacon_gate"))
+    );
+    let bad = NavConfig {
+        mag_ref_inertial: [1.0, 1.0, 0.0],
+        ..cfg
+    };
+    assert_eq!(
+        NavFilter::new(bad, q).err(),
+        Some(NavError::InvalidConfig("mag_ref_inertial"))
+    );
+    let nan_q = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
+    assert_eq!(
+        NavFilter::new(cfg, nan_q).err(),
+        Some(NavError::InvalidPrior("attitude"))
+    );
+    let p = Vector3::new(f64::INFINITY, 0.0, 0.0);
+    assert_eq!(
+        NavFilter::with_position(cfg, q, p, 1.0).err(),
+        Some(NavError::InvalidPrior("position"))
+    );
+    assert!(NavFilter::with_position(cfg, q, Vector3::zeros(), -1.0).is_err());
+    assert!(NavFilter::new(cfg, q).is_ok());
 }

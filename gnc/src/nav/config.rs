@@ -1,5 +1,18 @@
 //! Tuning of the navigation filter: sensor noise, gates, initial uncertainty.
 
+use thiserror::Error;
+
+/// Why a filter could not be built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum NavError {
+    /// A configuration value is non-finite, negative, or zero where it must be positive.
+    #[error("invalid navigation config: {0}")]
+    InvalidConfig(&'static str),
+    /// The attitude or position prior is not finite (or the quaternion is not unit).
+    #[error("invalid navigation prior: {0}")]
+    InvalidPrior(&'static str),
+}
+
 /// The known inertial direction the IMU's reference vector measures (`ImuSample::mag_ref_body`
 /// is this vector rotated into `B`): (1, 2, 3)/√14, off every axis (ours). It is the value the
 /// plant in `sim_harness::sensors::imu` uses; the two must stay equal.
@@ -74,5 +87,51 @@ impl Default for NavConfig {
             max_valid_pos_sigma_m: 25.0,
             max_valid_att_sigma_rad: 0.2,
         }
+    }
+}
+
+impl NavConfig {
+    /// Checks every value: noise and initial sigmas positive and finite, gates positive, the
+    /// reference direction of unit length.
+    pub fn validate(&self) -> Result<(), NavError> {
+        let positive = [
+            (self.gyro_noise_radps, "gyro_noise_radps"),
+            (self.gyro_bias_walk, "gyro_bias_walk"),
+            (self.accel_noise_mps2, "accel_noise_mps2"),
+            (self.mag_noise, "mag_noise"),
+            (self.range_sigma_m, "range_sigma_m"),
+            (self.bearing_sigma_rad, "bearing_sigma_rad"),
+            (self.beacon_gate, "beacon_gate"),
+            (self.mag_gate, "mag_gate"),
+            (self.init_att_sigma_rad, "init_att_sigma_rad"),
+            (self.init_vel_sigma_mps, "init_vel_sigma_mps"),
+            (self.init_bias_sigma_radps, "init_bias_sigma_radps"),
+            (self.blackout_noise_scale, "blackout_noise_scale"),
+            (self.max_valid_pos_sigma_m, "max_valid_pos_sigma_m"),
+            (self.max_valid_att_sigma_rad, "max_valid_att_sigma_rad"),
+        ];
+        for (v, name) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(NavError::InvalidConfig(name));
+            }
+        }
+        let non_negative = [
+            (self.perturb_accel_mps2, "perturb_accel_mps2"),
+            (self.range_sigma_frac, "range_sigma_frac"),
+        ];
+        for (v, name) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(NavError::InvalidConfig(name));
+            }
+        }
+        let m = self.mag_ref_inertial;
+        let n = libm::sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]);
+        if !n.is_finite() || (n - 1.0).abs() > 1e-6 {
+            return Err(NavError::InvalidConfig("mag_ref_inertial"));
+        }
+        if self.beacon_reset_after == 0 {
+            return Err(NavError::InvalidConfig("beacon_reset_after"));
+        }
+        Ok(())
     }
 }

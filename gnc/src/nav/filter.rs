@@ -1,6 +1,6 @@
 //! The error-state EKF itself: propagation, the two updates, gating and the output.
 
-use super::config::NavConfig;
+use super::config::{NavConfig, NavError};
 use super::model::{
     beacon_h, from_range_bearing, from_range_bearing_jacobian, mag_h, range_bearing, skew, wrap_pi,
     IB, IP, ITH, IV, N_X,
@@ -89,7 +89,12 @@ const UNKNOWN_POS_VAR: f64 = 1e6;
 
 impl NavFilter {
     /// A filter at rest with attitude prior `q_ib0`; position comes from the first beacon fix.
-    pub fn new(cfg: NavConfig, q_ib0: UnitQuaternion<f64>) -> Self {
+    pub fn new(cfg: NavConfig, q_ib0: UnitQuaternion<f64>) -> Result<Self, NavError> {
+        cfg.validate()?;
+        let qn = q_ib0.quaternion().norm();
+        if !q_ib0.coords.iter().all(|x| x.is_finite()) || (qn - 1.0).abs() > 1e-6 {
+            return Err(NavError::InvalidPrior("attitude"));
+        }
         let mut cov = Cov::zeros();
         for i in 0..3 {
             cov[(IP + i, IP + i)] = UNKNOWN_POS_VAR;
@@ -97,7 +102,7 @@ impl NavFilter {
             cov[(ITH + i, ITH + i)] = cfg.init_att_sigma_rad.powi(2);
             cov[(IB + i, IB + i)] = cfg.init_bias_sigma_radps.powi(2);
         }
-        NavFilter {
+        Ok(NavFilter {
             cfg,
             p_i: Vector3::zeros(),
             v_i: Vector3::zeros(),
@@ -110,7 +115,7 @@ impl NavFilter {
             beacon_rejects_in_row: 0,
             ratios: InnovationRatios::default(),
             counters: NavCounters::default(),
-        }
+        })
     }
 
     /// A filter whose position relative to the goal (in `I`) is already known to `pos_sigma_m`.
@@ -119,14 +124,18 @@ impl NavFilter {
         q_ib0: UnitQuaternion<f64>,
         p_i0: Vector3<f64>,
         pos_sigma_m: f64,
-    ) -> Self {
-        let mut f = NavFilter::new(cfg, q_ib0);
+    ) -> Result<Self, NavError> {
+        let finite = p_i0.iter().all(|x| x.is_finite()) && pos_sigma_m.is_finite();
+        if !(finite && pos_sigma_m > 0.0) {
+            return Err(NavError::InvalidPrior("position"));
+        }
+        let mut f = NavFilter::new(cfg, q_ib0)?;
         f.p_i = p_i0;
         for i in 0..3 {
             f.cov[(IP + i, IP + i)] = pos_sigma_m * pos_sigma_m;
         }
-        f.position_known = p_i0.iter().all(|x| x.is_finite()) && pos_sigma_m.is_finite();
-        f
+        f.position_known = true;
+        Ok(f)
     }
 
     /// One GNC cycle: propagate with the frame's IMU sample, then fuse the reference vector and

@@ -10,5 +10,5 @@ mod config;
 mod filter;
 pub mod model;
 
-pub use config::{NavConfig, MAG_REF_INERTIAL};
+pub use config::{NavConfig, NavError, MAG_REF_INERTIAL};
 pub use filter::{InnovationRatios, NavCounters, NavFilter, NavOutput};

@@ -201,7 +201,7 @@ fn main() {
     );
     let r = &runs[0];
     let _ = writeln!(md, "Run 1: closest approach to any debris surface {:.2} m (vehicle radius 0.5 m); at most {} debris within the {} m selection range at once; goal (within 0.5 m, under 0.1 m/s) {}; final distance {:.2} m at {:.2} m/s.\n", r.min_clear, r.active_max, cfg.obstacle_range_m, r.reached_at.map_or("not reached in 50 s".to_string(), |c| format!("reached at cycle {c}")), r.final_dist, r.final_speed);
-    let _ = writeln!(md, "The wall clock is measured around `Mpc::step_nav` (state conversion, obstacle selection and linearization, the in-place data update and the solve). Clarabel's own `solve_time` is not used: it includes the one-off setup time.");
+    let _ = writeln!(md, "The wall clock is measured around `Mpc::step_nav` (state conversion, obstacle selection and linearization, the in-place data update and the solve). That is what the cycle pays; Clarabel's own `solve_time` covers the solve alone.");
     print!("{md}");
     if write {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/mpc_bench.md");

@@ -43,7 +43,11 @@ fn ms(d: Duration) -> f64 {
 }
 
 fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
-    let p = if preset == "paper" { Preset::Paper } else { Preset::Small };
+    let p = if preset == "paper" {
+        Preset::Paper
+    } else {
+        Preset::Small
+    };
     let mut rt = InferenceRuntime::new(Agent::new_inference(&AgentConfig::ta_ppo(p), 1)?)?;
     let mut rng = SplitMix64::new(2);
     let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
@@ -51,9 +55,21 @@ fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
     let obs = Observation {
         lidar: &lidar,
         camera: &camera,
-        imu: ImuSample { mag_ref_body: [1.0, 0.0, 0.0], valid: true, ..Default::default() },
-        nav: NavEstimate { goal_pos_body_m: [100.0, 0.0, 0.0], att_q_ib: [1.0, 0.0, 0.0, 0.0], valid: true, ..Default::default() },
-        radiation: RadiationSample { dose_rate_ugy_s: 1.0, valid: true },
+        imu: ImuSample {
+            mag_ref_body: [1.0, 0.0, 0.0],
+            valid: true,
+            ..Default::default()
+        },
+        nav: NavEstimate {
+            goal_pos_body_m: [100.0, 0.0, 0.0],
+            att_q_ib: [1.0, 0.0, 0.0, 0.0],
+            valid: true,
+            ..Default::default()
+        },
+        radiation: RadiationSample {
+            dose_rate_ugy_s: 1.0,
+            valid: true,
+        },
     };
     for _ in 0..(n / 10).max(3) {
         rt.decide(&obs)?;
@@ -71,7 +87,12 @@ fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
     let allocs = (ALLOCS.load(Ordering::Relaxed) - a0) as f64 / n as f64;
     let mut cols = Vec::new();
     for v in [&mut per, &mut pol, &mut det, &mut tot] {
-        cols.push(format!("{:.3} / {:.3} / {:.3}", pct(v, 0.5), pct(v, 0.99), pct(v, 1.0)));
+        cols.push(format!(
+            "{:.3} / {:.3} / {:.3}",
+            pct(v, 0.5),
+            pct(v, 0.99),
+            pct(v, 1.0)
+        ));
     }
     Ok(format!("{} | {:.0}", cols.join(" | "), allocs))
 }
@@ -86,14 +107,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let quick = args.iter().any(|a| a == "--quick");
     let exe = std::env::current_exe()?;
     let mut rows = Vec::new();
-    for (preset, n) in [("small", if quick { 200 } else { 2000 }), ("paper", if quick { 20 } else { 200 })] {
+    for (preset, n) in [
+        ("small", if quick { 200 } else { 2000 }),
+        ("paper", if quick { 20 } else { 200 }),
+    ] {
         for threads in [1, 2] {
             let out = std::process::Command::new(&exe)
                 .args(["--child", preset, &n.to_string()])
                 .env("RAYON_NUM_THREADS", threads.to_string())
                 .output()?;
             if !out.status.success() {
-                return Err(format!("child failed: {}", String::from_utf8_lossy(&out.stderr)).into());
+                return Err(
+                    format!("child failed: {}", String::from_utf8_lossy(&out.stderr)).into(),
+                );
             }
             let line = String::from_utf8(out.stdout)?.trim().to_string();
             let row = format!("| {preset} | {threads} | {n} | {line} |");

@@ -23,7 +23,10 @@ fn main() -> Result<(), aeronav_models::ModelError> {
             ("TA-PPO total", s.num_params()),
             ("CNN encoder", vanilla.store().num_params_under("cnn.")),
             ("vanilla PPO total", vanilla.store().num_params()),
-            ("SAC-CNN total (with target critics)", sac.store().num_params()),
+            (
+                "SAC-CNN total (with target critics)",
+                sac.store().num_params(),
+            ),
         ];
         for (what, n) in rows {
             println!("| {name} | {what} | {n} |");

@@ -29,7 +29,11 @@ impl Actor {
             fc: Dense::new(store, "actor.fc", cfg.z_dim, cfg.actor_hidden)?,
             // Near-zero initial means: the untrained policy starts by exploring around "no thrust".
             mean: Dense::with_gain(store, "actor.mean", cfg.actor_hidden, cfg.action_dim, 0.01)?,
-            log_std: store.param("actor.log_std", &[cfg.action_dim], Init::Const(cfg.log_std_init))?,
+            log_std: store.param(
+                "actor.log_std",
+                &[cfg.action_dim],
+                Init::Const(cfg.log_std_init),
+            )?,
         })
     }
 

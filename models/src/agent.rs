@@ -47,7 +47,11 @@ impl Agent {
         let encoder = Encoder::new(&mut store, &cfg.encoder)?;
         let actor = Actor::new(&mut store, &cfg.actor_critic)?;
         let critic = Critic::new(&mut store, &cfg.actor_critic)?;
-        let vae = cfg.vae.as_ref().map(|v| Vae::new(&mut store, v)).transpose()?;
+        let vae = cfg
+            .vae
+            .as_ref()
+            .map(|v| Vae::new(&mut store, v))
+            .transpose()?;
         Ok(Agent {
             cfg: cfg.clone(),
             store,
@@ -70,7 +74,11 @@ impl Agent {
 
     /// Writes the weights and config as safetensors.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        Ok(weights::to_bytes(&self.store, AGENT_KIND, &self.cfg.to_json())?)
+        Ok(weights::to_bytes(
+            &self.store,
+            AGENT_KIND,
+            &self.cfg.to_json(),
+        )?)
     }
 
     /// Saves to `path`.

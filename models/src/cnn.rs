@@ -46,7 +46,11 @@ fn branch(
             Ok,
         )?;
         let bound = 1.0 / ((c_in * k * k) as f32).sqrt();
-        let wt = store.param(&format!("{name}.conv{i}.weight"), &[c_out, c_in, k, k], Init::Uniform(bound))?;
+        let wt = store.param(
+            &format!("{name}.conv{i}.weight"),
+            &[c_out, c_in, k, k],
+            Init::Uniform(bound),
+        )?;
         let b = store.param(&format!("{name}.conv{i}.bias"), &[c_out], Init::Zeros)?;
         let cfg = Conv2dConfig {
             padding: p,
@@ -84,7 +88,9 @@ pub struct CnnEncoder {
 
 impl std::fmt::Debug for CnnEncoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CnnEncoder").field("cfg", &self.cfg).finish()
+        f.debug_struct("CnnEncoder")
+            .field("cfg", &self.cfg)
+            .finish()
     }
 }
 
@@ -95,9 +101,23 @@ impl CnnEncoder {
         if cfg.camera_channels == 0 || cfg.z_dim == 0 || cfg.lidar_grid.contains(&0) {
             return config_err("cnn: empty input or output");
         }
-        let camera = branch(store, "cnn.rgbd", cfg.camera_channels, cfg.camera_conv, [h, w], CAMERA_CONVS)?;
+        let camera = branch(
+            store,
+            "cnn.rgbd",
+            cfg.camera_channels,
+            cfg.camera_conv,
+            [h, w],
+            CAMERA_CONVS,
+        )?;
         let [gx, gy, gz] = cfg.lidar_grid;
-        let lidar = branch(store, "cnn.lidar", gz, cfg.lidar_conv, [gx, gy], LIDAR_CONVS)?;
+        let lidar = branch(
+            store,
+            "cnn.lidar",
+            gz,
+            cfg.lidar_conv,
+            [gx, gy],
+            LIDAR_CONVS,
+        )?;
         let fc_in = camera.flat + lidar.flat + cfg.imu_features + cfg.radiation_features;
         let fc = Dense::new(store, "cnn.fc", fc_in, cfg.z_dim)?;
         Ok(CnnEncoder {
@@ -151,7 +171,13 @@ impl CnnEncoder {
             let masked = feats
                 .iter()
                 .enumerate()
-                .map(|(i, f)| if i == keep.index() { Ok(f.clone()) } else { f.zeros_like() })
+                .map(|(i, f)| {
+                    if i == keep.index() {
+                        Ok(f.clone())
+                    } else {
+                        f.zeros_like()
+                    }
+                })
                 .collect::<candle_core::Result<Vec<_>>>()?;
             per.push(self.head(&masked)?);
         }

@@ -133,7 +133,9 @@ impl PerceptionConfig {
         for i in 0..3 {
             let (g, p) = (self.lidar_grid[i], self.lidar_patch[i]);
             if p == 0 || g == 0 || g % p != 0 {
-                return config_err(format!("lidar grid axis {i} ({g}) not divisible by patch {p}"));
+                return config_err(format!(
+                    "lidar grid axis {i} ({g}) not divisible by patch {p}"
+                ));
             }
         }
         let p = self.camera_patch;
@@ -393,7 +395,10 @@ impl AgentConfig {
             }
         }
         let ac = &self.actor_critic;
-        if ac.action_dim == 0 || ac.actor_hidden == 0 || ac.critic_hidden == 0 || ac.lstm_hidden == 0
+        if ac.action_dim == 0
+            || ac.actor_hidden == 0
+            || ac.critic_hidden == 0
+            || ac.lstm_hidden == 0
         {
             return config_err("actor-critic: empty layer");
         }

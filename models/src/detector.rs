@@ -10,14 +10,22 @@ use crate::tokenizers::PerceptionInput;
 use crate::vae::Vae;
 
 /// Scores of a batch: one [`AnomalyScores`] per sample (the Fig. 4 heatmap's columns).
-pub fn score_batch(encoder: &Encoder, vae: &Vae, input: &PerceptionInput) -> Result<Vec<AnomalyScores>> {
+pub fn score_batch(
+    encoder: &Encoder,
+    vae: &Vae,
+    input: &PerceptionInput,
+) -> Result<Vec<AnomalyScores>> {
     let z = encoder.forward(input)?;
     let per = encoder.forward_channels(input)?;
     scores_from_latents(vae, &z, &per)
 }
 
 /// Scores from precomputed latents (the runtime already holds z_perct).
-pub fn scores_from_latents(vae: &Vae, z: &Tensor, per: &[Tensor; NUM_CHANNELS]) -> Result<Vec<AnomalyScores>> {
+pub fn scores_from_latents(
+    vae: &Vae,
+    z: &Tensor,
+    per: &[Tensor; NUM_CHANNELS],
+) -> Result<Vec<AnomalyScores>> {
     let overall = vae.score(z)?.to_vec1::<f32>()?;
     let mut out: Vec<AnomalyScores> = overall
         .into_iter()
@@ -66,7 +74,11 @@ pub fn calibrate(nominal: &[f32], k: f32) -> Result<TauCalibration> {
     }
     let n = nominal.len() as f64;
     let mu = nominal.iter().map(|&s| s as f64).sum::<f64>() / n;
-    let var = nominal.iter().map(|&s| (s as f64 - mu).powi(2)).sum::<f64>() / (n - 1.0);
+    let var = nominal
+        .iter()
+        .map(|&s| (s as f64 - mu).powi(2))
+        .sum::<f64>()
+        / (n - 1.0);
     if !(k.is_finite() && k > 0.0) {
         return Err(ModelError::Input {
             name: "k",

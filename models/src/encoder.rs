@@ -14,17 +14,17 @@ use crate::vit::PerceptionModule;
 #[derive(Debug)]
 pub enum Encoder {
     /// The ViT TPM.
-    Vit(PerceptionModule),
+    Vit(Box<PerceptionModule>),
     /// The 3-layer CNN.
-    Cnn(CnnEncoder),
+    Cnn(Box<CnnEncoder>),
 }
 
 impl Encoder {
     /// Builds the encoder `cfg` names.
     pub fn new(store: &mut ParamStore, cfg: &EncoderConfig) -> Result<Self> {
         Ok(match cfg {
-            EncoderConfig::Vit(c) => Encoder::Vit(PerceptionModule::new(store, c)?),
-            EncoderConfig::Cnn(c) => Encoder::Cnn(CnnEncoder::new(store, c)?),
+            EncoderConfig::Vit(c) => Encoder::Vit(Box::new(PerceptionModule::new(store, c)?)),
+            EncoderConfig::Cnn(c) => Encoder::Cnn(Box::new(CnnEncoder::new(store, c)?)),
         })
     }
 
@@ -49,11 +49,23 @@ impl Encoder {
         match self {
             Encoder::Vit(m) => {
                 let c = m.config();
-                (c.lidar_grid, c.camera_res, c.camera_channels, c.imu_features, c.radiation_features)
+                (
+                    c.lidar_grid,
+                    c.camera_res,
+                    c.camera_channels,
+                    c.imu_features,
+                    c.radiation_features,
+                )
             }
             Encoder::Cnn(m) => {
                 let c = m.config();
-                (c.lidar_grid, c.camera_res, c.camera_channels, c.imu_features, c.radiation_features)
+                (
+                    c.lidar_grid,
+                    c.camera_res,
+                    c.camera_channels,
+                    c.imu_features,
+                    c.radiation_features,
+                )
             }
         }
     }

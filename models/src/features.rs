@@ -45,7 +45,11 @@ fn finite_or_err(name: &'static str, v: &[f32]) -> Result<()> {
 }
 
 /// Checks sizes and finiteness of an observation against the expected lengths.
-pub fn validate_observation(obs: &Observation<'_>, lidar_len: usize, camera_len: usize) -> Result<()> {
+pub fn validate_observation(
+    obs: &Observation<'_>,
+    lidar_len: usize,
+    camera_len: usize,
+) -> Result<()> {
     if obs.lidar.len() != lidar_len {
         return Err(ModelError::Input {
             name: "lidar",

@@ -30,7 +30,11 @@ impl Dense {
         gain: f32,
     ) -> Result<Self> {
         let bound = gain / (in_dim.max(1) as f32).sqrt();
-        let w = store.param(&format!("{name}.weight"), &[out_dim, in_dim], Init::Uniform(bound))?;
+        let w = store.param(
+            &format!("{name}.weight"),
+            &[out_dim, in_dim],
+            Init::Uniform(bound),
+        )?;
         let b = store.param(&format!("{name}.bias"), &[out_dim], Init::Zeros)?;
         Ok(Dense {
             inner: Linear::new(w, Some(b)),

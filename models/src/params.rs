@@ -110,7 +110,9 @@ impl ParamStore {
         let data: Vec<f32> = match init {
             Init::Zeros => vec![0.0; n],
             Init::Const(c) => vec![c; n],
-            Init::Uniform(b) => (0..n).map(|_| (2.0 * self.rng.next_f32() - 1.0) * b).collect(),
+            Init::Uniform(b) => (0..n)
+                .map(|_| (2.0 * self.rng.next_f32() - 1.0) * b)
+                .collect(),
             Init::Normal(s) => (0..n).map(|_| self.rng.next_normal() * s).collect(),
         };
         let t = Tensor::from_vec(data, shape, &self.device)?;

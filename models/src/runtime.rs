@@ -116,7 +116,13 @@ impl InferenceRuntime {
         };
         let z = self.agent.encoder.forward(&input)?;
         let t1 = Instant::now();
-        let mean = self.agent.actor.mean(&z)?.clamp(-1.0f32, 1.0f32)?.flatten_all()?.to_vec1::<f32>()?;
+        let mean = self
+            .agent
+            .actor
+            .mean(&z)?
+            .clamp(-1.0f32, 1.0f32)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
         let (value, next) = self.agent.critic.step(&z, &self.state)?;
         let value = value.flatten_all()?.to_vec1::<f32>()?;
         let t2 = Instant::now();
@@ -128,8 +134,13 @@ impl InferenceRuntime {
             None => None,
         };
         let t3 = Instant::now();
-        let (Ok(a), [value]) = (<[f32; ACTION_DIM]>::try_from(mean.as_slice()), value.as_slice()) else {
-            return Err(ModelError::Config("policy head output has the wrong width".into()));
+        let (Ok(a), [value]) = (
+            <[f32; ACTION_DIM]>::try_from(mean.as_slice()),
+            value.as_slice(),
+        ) else {
+            return Err(ModelError::Config(
+                "policy head output has the wrong width".into(),
+            ));
         };
         if !(a.iter().all(|v| v.is_finite()) && value.is_finite()) {
             return Err(ModelError::Input {

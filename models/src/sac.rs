@@ -115,7 +115,11 @@ impl SacNetworks {
 
     /// Builds the networks; the targets start as exact copies of the critics.
     pub fn new(cfg: &SacConfig, seed: u64) -> Result<Self> {
-        if cfg.hidden == 0 || cfg.action_dim == 0 || !(cfg.log_std_bounds[0] < cfg.log_std_bounds[1]) {
+        if cfg.hidden == 0
+            || cfg.action_dim == 0
+            || cfg.log_std_bounds[0].partial_cmp(&cfg.log_std_bounds[1])
+                != Some(std::cmp::Ordering::Less)
+        {
             return config_err("sac: empty layer or log-std bounds not increasing");
         }
         let mut store = ParamStore::new(seed);
@@ -163,7 +167,11 @@ impl SacNetworks {
 
     /// Weights and config as safetensors.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        Ok(weights::to_bytes(&self.store, SAC_KIND, &self.config_json())?)
+        Ok(weights::to_bytes(
+            &self.store,
+            SAC_KIND,
+            &self.config_json(),
+        )?)
     }
 
     /// Strictly loads a file saved from this exact config; on error nothing has changed.

@@ -33,7 +33,11 @@ impl PerceptionInput {
     ) -> Result<usize> {
         let b = self.lidar.dims().first().copied().unwrap_or(0);
         let expect: [(&'static str, &Tensor, Vec<usize>); 4] = [
-            ("lidar", &self.lidar, vec![b, lidar_grid[0], lidar_grid[1], lidar_grid[2]]),
+            (
+                "lidar",
+                &self.lidar,
+                vec![b, lidar_grid[0], lidar_grid[1], lidar_grid[2]],
+            ),
             (
                 "camera",
                 &self.camera,
@@ -71,7 +75,12 @@ pub struct LidarTokenizer {
 impl LidarTokenizer {
     /// Registers `{name}.proj`.
     pub fn new(store: &mut ParamStore, name: &str, cfg: &PerceptionConfig) -> Result<Self> {
-        let proj = Dense::new(store, &format!("{name}.proj"), cfg.lidar_patch_len(), cfg.d_model)?;
+        let proj = Dense::new(
+            store,
+            &format!("{name}.proj"),
+            cfg.lidar_patch_len(),
+            cfg.d_model,
+        )?;
         Ok(LidarTokenizer {
             grid: cfg.lidar_grid,
             patch: cfg.lidar_patch,
@@ -105,7 +114,12 @@ pub struct CameraTokenizer {
 impl CameraTokenizer {
     /// Registers `{name}.proj`.
     pub fn new(store: &mut ParamStore, name: &str, cfg: &PerceptionConfig) -> Result<Self> {
-        let proj = Dense::new(store, &format!("{name}.proj"), cfg.camera_patch_len(), cfg.d_model)?;
+        let proj = Dense::new(
+            store,
+            &format!("{name}.proj"),
+            cfg.camera_patch_len(),
+            cfg.d_model,
+        )?;
         Ok(CameraTokenizer {
             res: cfg.camera_res,
             patch: cfg.camera_patch,

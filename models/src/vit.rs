@@ -105,8 +105,13 @@ impl PerceptionModule {
         let lidar = LidarTokenizer::new(store, "vit.tok_lidar", cfg)?;
         let camera = CameraTokenizer::new(store, "vit.tok_rgbd", cfg)?;
         let imu = VectorTokenizer::new(store, "vit.tok_imu", cfg.imu_features, d)?;
-        let radiation = VectorTokenizer::new(store, "vit.tok_radiation", cfg.radiation_features, d)?;
-        let pos = store.param("vit.pos_embed", &[1, cfg.num_tokens(), d], Init::Normal(0.02))?;
+        let radiation =
+            VectorTokenizer::new(store, "vit.tok_radiation", cfg.radiation_features, d)?;
+        let pos = store.param(
+            "vit.pos_embed",
+            &[1, cfg.num_tokens(), d],
+            Init::Normal(0.02),
+        )?;
         let layers = (0..cfg.n_layers)
             .map(|i| EncoderLayer::new(store, &format!("vit.layer{i}"), cfg))
             .collect::<Result<Vec<_>>>()?;

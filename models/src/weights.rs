@@ -179,7 +179,11 @@ impl WeightsFile {
 }
 
 /// Serializes every parameter of `store` with `kind` and `config_json` as metadata.
-pub fn to_bytes(store: &ParamStore, kind: &str, config_json: &str) -> Result<Vec<u8>, WeightsError> {
+pub fn to_bytes(
+    store: &ParamStore,
+    kind: &str,
+    config_json: &str,
+) -> Result<Vec<u8>, WeightsError> {
     let mut header = serde_json::Map::new();
     let mut meta = serde_json::Map::new();
     meta.insert(META_KIND.into(), kind.into());
@@ -264,7 +268,10 @@ pub fn parse(bytes: &[u8]) -> Result<WeightsFile, WeightsError> {
     if metadata.get(META_FORMAT).map(String::as_str) != Some(FORMAT_VERSION) {
         return Err(WeightsError::BadMetadata {
             key: META_FORMAT,
-            reason: format!("{:?}, expected {FORMAT_VERSION:?}", metadata.get(META_FORMAT)),
+            reason: format!(
+                "{:?}, expected {FORMAT_VERSION:?}",
+                metadata.get(META_FORMAT)
+            ),
         });
     }
     entries.sort_by_key(|(_, e)| e.data_offsets);
@@ -295,7 +302,11 @@ pub fn parse(bytes: &[u8]) -> Result<WeightsFile, WeightsError> {
         }
         let elems = e.shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
         if elems.and_then(|n| n.checked_mul(4)) != Some(t - s) {
-            return Err(range_err(format!("{} bytes do not hold shape {:?} of f32", t - s, e.shape)));
+            return Err(range_err(format!(
+                "{} bytes do not hold shape {:?} of f32",
+                t - s,
+                e.shape
+            )));
         }
         let values: Vec<f32> = data[s..t]
             .chunks_exact(4)

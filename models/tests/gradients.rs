@@ -23,7 +23,10 @@ fn assert_all_grads(store: &ParamStore, grads: &GradStore, prefixes: &[&str]) ->
             .get(var.as_tensor())
             .unwrap_or_else(|| panic!("no gradient reached `{name}`"));
         let v = g.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert!(v.iter().all(|x| x.is_finite()), "non-finite gradient in `{name}`");
+        assert!(
+            v.iter().all(|x| x.is_finite()),
+            "non-finite gradient in `{name}`"
+        );
         assert!(v.iter().any(|&x| x != 0.0), "all-zero gradient in `{name}`");
         checked += 1;
     }
@@ -39,7 +42,12 @@ fn ppo_loss(agent: &Agent, seed: u64) -> Tensor {
     let mut rng = SplitMix64::new(seed + 1);
     let a = normal(&mut rng, &[t_len * b, 6]);
     let adv = normal(&mut rng, &[t_len * b]);
-    let policy = (agent.actor.log_prob(&z, &a).unwrap() * &adv).unwrap().mean_all().unwrap().neg().unwrap();
+    let policy = (agent.actor.log_prob(&z, &a).unwrap() * &adv)
+        .unwrap()
+        .mean_all()
+        .unwrap()
+        .neg()
+        .unwrap();
     let entropy = (agent.actor.entropy().unwrap() * 0.01).unwrap();
     let zs = z.reshape((t_len, b, z.dim(D::Minus1).unwrap())).unwrap();
     let starts = Tensor::new(&[[1f32, 1.], [0., 0.], [0., 0.]], &Device::Cpu).unwrap();
@@ -54,11 +62,22 @@ fn check_agent(cfg: &AgentConfig, encoder_prefix: &str) -> usize {
     let agent = Agent::new(cfg, 21).unwrap();
     let loss = ppo_loss(&agent, 22);
     let grads = loss.backward().unwrap();
-    let mut n = assert_all_grads(agent.store(), &grads, &[encoder_prefix, "actor.", "critic."]);
+    let mut n = assert_all_grads(
+        agent.store(),
+        &grads,
+        &[encoder_prefix, "actor.", "critic."],
+    );
     if let Some(vae) = &agent.vae {
         let (grid, cam, ..) = agent.encoder.input_shape();
-        let z = agent.encoder.forward(&input(grid, cam, 4, 23)).unwrap().detach();
-        let eps = normal(&mut SplitMix64::new(24), &[4, cfg.vae.as_ref().unwrap().latent]);
+        let z = agent
+            .encoder
+            .forward(&input(grid, cam, 4, 23))
+            .unwrap()
+            .detach();
+        let eps = normal(
+            &mut SplitMix64::new(24),
+            &[4, cfg.vae.as_ref().unwrap().latent],
+        );
         let grads = vae.loss(&z, &eps).unwrap().total.backward().unwrap();
         n += assert_all_grads(agent.store(), &grads, &["vae."]);
     }
@@ -89,22 +108,48 @@ fn mod_005_sac_every_trained_parameter_gets_a_gradient() {
     let a = normal(&mut rng, &[4, 6]).tanh().unwrap();
     let eps = normal(&mut rng, &[4, 6]);
     let (a_next, lp_next) = sac.actor.sample(&z.detach(), &eps).unwrap();
-    let q_t = sac.q1_target.forward(&z.detach(), &a_next).unwrap()
-        .minimum(&sac.q2_target.forward(&z.detach(), &a_next).unwrap()).unwrap();
-    let y = (q_t - (lp_next * 0.2).unwrap()).unwrap().affine(0.99, 1.0).unwrap().detach();
-    let l1 = (sac.q1.forward(&z, &a).unwrap() - &y).unwrap().sqr().unwrap().mean_all().unwrap();
-    let l2 = (sac.q2.forward(&z, &a).unwrap() - &y).unwrap().sqr().unwrap().mean_all().unwrap();
+    let q_t = sac
+        .q1_target
+        .forward(&z.detach(), &a_next)
+        .unwrap()
+        .minimum(&sac.q2_target.forward(&z.detach(), &a_next).unwrap())
+        .unwrap();
+    let y = (q_t - (lp_next * 0.2).unwrap())
+        .unwrap()
+        .affine(0.99, 1.0)
+        .unwrap()
+        .detach();
+    let l1 = (sac.q1.forward(&z, &a).unwrap() - &y)
+        .unwrap()
+        .sqr()
+        .unwrap()
+        .mean_all()
+        .unwrap();
+    let l2 = (sac.q2.forward(&z, &a).unwrap() - &y)
+        .unwrap()
+        .sqr()
+        .unwrap()
+        .mean_all()
+        .unwrap();
     let grads = (l1 + l2).unwrap().backward().unwrap();
     let n_critic = assert_all_grads(sac.store(), &grads, &["cnn.", "sac.q1.", "sac.q2."]);
     for (name, var) in sac.store().vars() {
         if name.contains("_target.") {
-            assert!(grads.get(var.as_tensor()).is_none(), "target `{name}` must not train");
+            assert!(
+                grads.get(var.as_tensor()).is_none(),
+                "target `{name}` must not train"
+            );
         }
     }
     // Actor loss: α·log π − min Q over the encoder's detached z.
     let zd = z.detach();
     let (a_pi, lp) = sac.actor.sample(&zd, &eps).unwrap();
-    let q = sac.q1.forward(&zd, &a_pi).unwrap().minimum(&sac.q2.forward(&zd, &a_pi).unwrap()).unwrap();
+    let q = sac
+        .q1
+        .forward(&zd, &a_pi)
+        .unwrap()
+        .minimum(&sac.q2.forward(&zd, &a_pi).unwrap())
+        .unwrap();
     let actor_loss = ((lp * 0.2).unwrap() - q).unwrap().mean_all().unwrap();
     let grads = actor_loss.backward().unwrap();
     let n_actor = assert_all_grads(sac.store(), &grads, &["sac.actor."]);
@@ -112,7 +157,11 @@ fn mod_005_sac_every_trained_parameter_gets_a_gradient() {
         .store()
         .vars()
         .keys()
-        .filter(|k| SacNetworks::TRAINED_PREFIXES.iter().any(|p| k.starts_with(p)))
+        .filter(|k| {
+            SacNetworks::TRAINED_PREFIXES
+                .iter()
+                .any(|p| k.starts_with(p))
+        })
         .count();
     assert_eq!(n_critic + n_actor, trained);
 }
@@ -132,6 +181,12 @@ fn mod_005_candle_fused_layer_norm_drops_gradients_which_is_why_we_avoid_it() {
     let ln = aeronav_models::layers::LayerNorm::new(&mut store, "ln", 3, 1e-5).unwrap();
     let ours = ln.forward(x.as_tensor()).unwrap();
     let grads = (ours * &w).unwrap().sum_all().unwrap().backward().unwrap();
-    let gx = grads.get(x.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let gx = grads
+        .get(x.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
     assert!(gx.iter().any(|&v| v.abs() > 1e-3));
 }

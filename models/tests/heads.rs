@@ -1,4 +1,5 @@
 //! Actor, critic, VAE detector and the baselines' networks.
+#![allow(clippy::needless_range_loop)] // index arithmetic over flattened [B, A] buffers
 
 mod common;
 
@@ -52,9 +53,16 @@ fn mod_009_lstm_critic_carries_state_and_resets() {
     let s0 = critic.initial_state(1).unwrap();
     let (v1, s1) = critic.step(&z, &s0).unwrap();
     let (v2, _) = critic.step(&z, &s1).unwrap();
-    assert!(max_abs_diff(&v1, &v2) > 0.0, "same z, carried state: value must differ");
+    assert!(
+        max_abs_diff(&v1, &v2) > 0.0,
+        "same z, carried state: value must differ"
+    );
     let (v1b, _) = critic.step(&z, &critic.initial_state(1).unwrap()).unwrap();
-    assert_eq!(vec_f32(&v1), vec_f32(&v1b), "reset restores the episode-start value");
+    assert_eq!(
+        vec_f32(&v1),
+        vec_f32(&v1b),
+        "reset restores the episode-start value"
+    );
 
     // A replayed rollout with an episode start mid-way equals stepping with a reset there.
     let zs = normal(&mut SplitMix64::new(5), &[4, 1, cfg.z_dim]);
@@ -112,12 +120,19 @@ fn mod_010_vae_loss_and_score_match_their_definitions() {
     let score = vec_f32(&vae.score(&z).unwrap());
     for b in 0..5 {
         let d = cfg.z_dim;
-        let r: f32 = (0..d).map(|i| (zv[b * d + i] - zh[b * d + i]).powi(2)).sum();
+        let r: f32 = (0..d)
+            .map(|i| (zv[b * d + i] - zh[b * d + i]).powi(2))
+            .sum();
         let k = cfg.latent;
         let kl: f32 = (0..k)
             .map(|i| 0.5 * (m[b * k + i].powi(2) + lv[b * k + i].exp() - 1.0 - lv[b * k + i]))
             .sum();
-        assert!((score[b] - (r + kl)).abs() < 1e-3 * (r + kl), "{} vs {}", score[b], r + kl);
+        assert!(
+            (score[b] - (r + kl)).abs() < 1e-3 * (r + kl),
+            "{} vs {}",
+            score[b],
+            r + kl
+        );
     }
 }
 
@@ -190,7 +205,13 @@ fn mod_011_sac_actions_are_squashed_and_log_prob_has_the_tanh_correction() {
     let (a, lp) = sac.actor.sample(&z, &eps).unwrap();
     assert!(vec_f32(&a).iter().all(|v| v.abs() < 1.0));
     let (mu, log_std) = sac.actor.dist(&z).unwrap();
-    let (av, mv, sv, ev, lpv) = (vec_f32(&a), vec_f32(&mu), vec_f32(&log_std), vec_f32(&eps), vec_f32(&lp));
+    let (av, mv, sv, ev, lpv) = (
+        vec_f32(&a),
+        vec_f32(&mu),
+        vec_f32(&log_std),
+        vec_f32(&eps),
+        vec_f32(&lp),
+    );
     for b in 0..4 {
         let mut want = 0.0f64;
         for i in 0..6 {
@@ -198,15 +219,30 @@ fn mod_011_sac_actions_are_squashed_and_log_prob_has_the_tanh_correction() {
             assert!(sv[k] >= -5.0 && sv[k] <= 2.0);
             let u = mv[k] as f64 + (sv[k] as f64).exp() * ev[k] as f64;
             assert!((u.tanh() - av[k] as f64).abs() < 1e-5);
-            want += -0.5 * (ev[k] as f64).powi(2) - sv[k] as f64 - 0.5 * (2.0 * std::f64::consts::PI).ln()
+            want += -0.5 * (ev[k] as f64).powi(2)
+                - sv[k] as f64
+                - 0.5 * (2.0 * std::f64::consts::PI).ln()
                 - (1.0 - u.tanh().powi(2) + 1e-6).ln();
         }
-        assert!((lpv[b] as f64 - want).abs() < 1e-3 * want.abs().max(1.0), "{} vs {want}", lpv[b]);
+        assert!(
+            (lpv[b] as f64 - want).abs() < 1e-3 * want.abs().max(1.0),
+            "{} vs {want}",
+            lpv[b]
+        );
     }
     // Targets start as copies; Polyak with τ = 1 keeps them copies after the critics move.
     let q = sac.q1.forward(&z, &a).unwrap();
-    assert_eq!(vec_f32(&q), vec_f32(&sac.q1_target.forward(&z, &a).unwrap()));
-    assert!(max_abs_diff(&q, &sac.q2.forward(&z, &a).unwrap()) > 0.0, "twin critics differ");
+    assert_eq!(
+        vec_f32(&q),
+        vec_f32(&sac.q1_target.forward(&z, &a).unwrap())
+    );
+    assert!(
+        max_abs_diff(&q, &sac.q2.forward(&z, &a).unwrap()) > 0.0,
+        "twin critics differ"
+    );
     sac.update_targets(0.5).unwrap();
-    assert_eq!(vec_f32(&q), vec_f32(&sac.q1_target.forward(&z, &a).unwrap()));
+    assert_eq!(
+        vec_f32(&q),
+        vec_f32(&sac.q1_target.forward(&z, &a).unwrap())
+    );
 }

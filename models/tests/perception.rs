@@ -37,7 +37,10 @@ fn mod_001_paper_preset_is_spec_section_3() {
 
 #[test]
 fn mod_001_z_perct_shape_at_both_presets() {
-    for (cfg, batch) in [(PerceptionConfig::small(), 3), (PerceptionConfig::paper(), 1)] {
+    for (cfg, batch) in [
+        (PerceptionConfig::small(), 3),
+        (PerceptionConfig::paper(), 1),
+    ] {
         let (_, m) = build(&cfg, 2);
         let x = input(cfg.lidar_grid, cfg.camera_res, batch, 9);
         let z = m.forward(&x).unwrap();
@@ -84,7 +87,10 @@ fn mod_004_single_channel_latent_depends_only_on_its_modality() {
     b.camera = (b.camera * 3.0).unwrap(); // perturb only the RGB-D frame
     let full_a = m.forward(&a).unwrap();
     let full_b = m.forward(&b).unwrap();
-    assert!(max_abs_diff(&full_a, &full_b) > 1e-4, "camera must reach the full latent");
+    assert!(
+        max_abs_diff(&full_a, &full_b) > 1e-4,
+        "camera must reach the full latent"
+    );
     let ca = m.forward_channels(&a).unwrap();
     let cb = m.forward_channels(&b).unwrap();
     for c in Channel::ALL {
@@ -100,7 +106,10 @@ fn mod_004_single_channel_latent_depends_only_on_its_modality() {
         );
     }
     let r = token_ranges(&cfg);
-    assert_eq!((r[0].len(), r[1].len(), r[2].len(), r[3].len()), (16, 30, 1, 1));
+    assert_eq!(
+        (r[0].len(), r[1].len(), r[2].len(), r[3].len()),
+        (16, 30, 1, 1)
+    );
 }
 
 #[test]

@@ -20,35 +20,70 @@ fn frame(rng: &mut SplitMix64) -> (ImuSample, NavEstimate, RadiationSample) {
         valid: true,
         ..NavEstimate::default()
     };
-    let rad = RadiationSample { dose_rate_ugy_s: 3.0, valid: true };
+    let rad = RadiationSample {
+        dose_rate_ugy_s: 3.0,
+        valid: true,
+    };
     (imu, nav, rad)
 }
 
 #[test]
 fn mod_012_runtime_rejects_bad_observations_without_advancing_state() {
-    let mut rt = InferenceRuntime::new(Agent::new(&AgentConfig::ta_ppo(Preset::Small), 43).unwrap()).unwrap();
+    let mut rt =
+        InferenceRuntime::new(Agent::new(&AgentConfig::ta_ppo(Preset::Small), 43).unwrap())
+            .unwrap();
     let lidar = vec![0.0f32; rt.lidar_len()];
     let camera = vec![0.5f32; rt.camera_len()];
     let mut rng = SplitMix64::new(1);
     let (imu, nav, radiation) = frame(&mut rng);
-    let good = Observation { lidar: &lidar, camera: &camera, imu, nav, radiation };
+    let good = Observation {
+        lidar: &lidar,
+        camera: &camera,
+        imu,
+        nav,
+        radiation,
+    };
     let short = &camera[1..];
-    let bad_len = Observation { camera: short, ..good };
-    assert!(matches!(rt.decide(&bad_len), Err(ModelError::Input { name: "camera", .. })));
+    let bad_len = Observation {
+        camera: short,
+        ..good
+    };
+    assert!(matches!(
+        rt.decide(&bad_len),
+        Err(ModelError::Input { name: "camera", .. })
+    ));
     let mut nan_lidar = lidar.clone();
     nan_lidar[17] = f32::NAN;
-    let bad_nan = Observation { lidar: &nan_lidar, ..good };
-    assert!(matches!(rt.decide(&bad_nan), Err(ModelError::Input { name: "lidar", .. })));
+    let bad_nan = Observation {
+        lidar: &nan_lidar,
+        ..good
+    };
+    assert!(matches!(
+        rt.decide(&bad_nan),
+        Err(ModelError::Input { name: "lidar", .. })
+    ));
     let mut inf_imu = good;
     inf_imu.imu.gyro_radps[1] = f32::INFINITY;
-    assert!(matches!(rt.decide(&inf_imu), Err(ModelError::Input { name: "imu/nav", .. })));
+    assert!(matches!(
+        rt.decide(&inf_imu),
+        Err(ModelError::Input {
+            name: "imu/nav",
+            ..
+        })
+    ));
     // Rejected frames did not advance the LSTM: the first good decision equals a fresh runtime's.
     let first = rt.decide(&good).unwrap();
-    let mut fresh = InferenceRuntime::new(Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 43).unwrap()).unwrap();
+    let mut fresh = InferenceRuntime::new(
+        Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 43).unwrap(),
+    )
+    .unwrap();
     // Training-mode and inference-mode parameters give the same decision bit for bit.
     assert_eq!(first, fresh.decide(&good).unwrap());
     let second = rt.decide(&good).unwrap();
-    assert_ne!(first.value, second.value, "the critic's state carries across decisions");
+    assert_ne!(
+        first.value, second.value,
+        "the critic's state carries across decisions"
+    );
     rt.reset_episode().unwrap();
     assert_eq!(first, rt.decide(&good).unwrap());
 }

@@ -40,7 +40,12 @@ const WARMUP: usize = 50;
 /// Episodes of this many decisions exercise `reset_episode` inside the measured window.
 const EPISODE: usize = 2_400;
 
-fn frame(rng: &mut SplitMix64, lidar: &mut [f32], camera: &mut [f32], i: usize) -> (ImuSample, NavEstimate, RadiationSample) {
+fn frame(
+    rng: &mut SplitMix64,
+    lidar: &mut [f32],
+    camera: &mut [f32],
+    i: usize,
+) -> (ImuSample, NavEstimate, RadiationSample) {
     // Touch a slice of each buffer so every decision sees new data without reallocating.
     for v in lidar.iter_mut().skip(i % 7).step_by(97) {
         *v = rng.next_f32();
@@ -61,13 +66,23 @@ fn frame(rng: &mut SplitMix64, lidar: &mut [f32], camera: &mut [f32], i: usize) 
         valid: true,
         ..NavEstimate::default()
     };
-    let rad = RadiationSample { dose_rate_ugy_s: rng.next_f32() * 10.0, valid: true };
+    let rad = RadiationSample {
+        dose_rate_ugy_s: rng.next_f32() * 10.0,
+        valid: true,
+    };
     (imu, nav, rad)
 }
 
 #[test]
 fn mod_007_ten_thousand_decisions_keep_the_live_heap_flat() {
-    let mut rt = InferenceRuntime::new(Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 41).unwrap()).unwrap();
+    // The flight loop decides on one thread (SPEC §6's small-preset target is one thread); it
+    // also halves candle's allocations (no job splitting) and the test's run time. Set before
+    // the first candle op, which is when rayon and candle read it; this binary has one test.
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+    let mut rt = InferenceRuntime::new(
+        Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 41).unwrap(),
+    )
+    .unwrap();
     let mut rng = SplitMix64::new(42);
     let mut lidar = vec![0.0f32; rt.lidar_len()];
     let mut camera = vec![0.0f32; rt.camera_len()];
@@ -79,7 +94,13 @@ fn mod_007_ten_thousand_decisions_keep_the_live_heap_flat() {
             rt.reset_episode().unwrap();
         }
         let (imu, nav, radiation) = frame(&mut rng, &mut lidar, &mut camera, i);
-        let obs = Observation { lidar: &lidar, camera: &camera, imu, nav, radiation };
+        let obs = Observation {
+            lidar: &lidar,
+            camera: &camera,
+            imu,
+            nav,
+            radiation,
+        };
         let a0 = ALLOCS.load(Ordering::Relaxed);
         let d = rt.decide(&obs).unwrap();
         if i >= WARMUP {
@@ -96,5 +117,8 @@ fn mod_007_ten_thousand_decisions_keep_the_live_heap_flat() {
     }
     let per_decision = allocs_measured as f64 / (DECISIONS - WARMUP) as f64;
     println!("live heap growth after warm-up: {max_growth} bytes; {per_decision:.0} allocations per decision");
-    assert!(max_growth <= 0, "live heap grew by {max_growth} bytes over {DECISIONS} decisions");
+    assert!(
+        max_growth <= 0,
+        "live heap grew by {max_growth} bytes over {DECISIONS} decisions"
+    );
 }

@@ -23,9 +23,13 @@ fn err(r: aeronav_models::Result<()>) -> WeightsError {
 }
 
 /// Rewrites the JSON header of a file with `edit`, keeping the data section.
-fn edit_header(bytes: &[u8], edit: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>)) -> Vec<u8> {
+fn edit_header(
+    bytes: &[u8],
+    edit: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>),
+) -> Vec<u8> {
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let mut h: serde_json::Map<String, serde_json::Value> = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let mut h: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).unwrap();
     edit(&mut h);
     let head = serde_json::Value::Object(h).to_string().into_bytes();
     let mut out = (head.len() as u64).to_le_bytes().to_vec();
@@ -56,7 +60,8 @@ fn mod_006_round_trip_is_bit_exact_and_readable_by_candle() {
         assert_eq!(vec_f32(&theirs[name]), vec_f32(var.as_tensor()), "{name}");
     }
     // Through the file system too.
-    let path = std::env::temp_dir().join(format!("aeronav_models_{}.safetensors", std::process::id()));
+    let path =
+        std::env::temp_dir().join(format!("aeronav_models_{}.safetensors", std::process::id()));
     a.save(&path).unwrap();
     let d = Agent::load(&path).unwrap();
     std::fs::remove_file(&path).unwrap();
@@ -68,11 +73,17 @@ fn mod_006_wrong_preset_or_ablation_or_kind_is_rejected() {
     let paper_like = Agent::new(&AgentConfig::without_lstm(Preset::Small), 1).unwrap();
     let mut a = small();
     let before = z_of(&a);
-    assert!(matches!(err(a.load_bytes_into(&paper_like.to_bytes().unwrap())), WeightsError::ConfigMismatch { .. }));
+    assert!(matches!(
+        err(a.load_bytes_into(&paper_like.to_bytes().unwrap())),
+        WeightsError::ConfigMismatch { .. }
+    ));
     let sac = SacNetworks::new(&SacConfig::new(Preset::Small), 1).unwrap();
     assert_eq!(
         err(a.load_bytes_into(&sac.to_bytes().unwrap())),
-        WeightsError::WrongKind { expected: "agent".into(), found: "sac".into() }
+        WeightsError::WrongKind {
+            expected: "agent".into(),
+            found: "sac".into()
+        }
     );
     assert_eq!(before, z_of(&a), "failed loads change nothing");
 }
@@ -92,14 +103,25 @@ fn mod_006_missing_extra_wrong_shape_wrong_dtype_name_the_tensor() {
     });
     let n2 = u64::from_le_bytes(missing[..8].try_into().unwrap()) as usize;
     missing.truncate(8 + n2 + s);
-    assert_eq!(err(a.load_bytes_into(&missing)), WeightsError::MissingTensor { name: last.clone() });
+    assert_eq!(
+        err(a.load_bytes_into(&missing)),
+        WeightsError::MissingTensor { name: last.clone() }
+    );
 
     // Extra: a zero-size tensor appended at the end of the data.
     let data_len = good.len() - 8 - n;
     let extra = edit_header(&good, |h| {
-        h.insert("vit.bogus".into(), serde_json::json!({"dtype": "F32", "shape": [0], "data_offsets": [data_len, data_len]}));
+        h.insert(
+            "vit.bogus".into(),
+            serde_json::json!({"dtype": "F32", "shape": [0], "data_offsets": [data_len, data_len]}),
+        );
     });
-    assert_eq!(err(a.load_bytes_into(&extra)), WeightsError::UnexpectedTensor { name: "vit.bogus".into() });
+    assert_eq!(
+        err(a.load_bytes_into(&extra)),
+        WeightsError::UnexpectedTensor {
+            name: "vit.bogus".into()
+        }
+    );
 
     // Wrong shape with the same element count.
     let reshaped = edit_header(&good, |h| {
@@ -108,7 +130,11 @@ fn mod_006_missing_extra_wrong_shape_wrong_dtype_name_the_tensor() {
         h.get_mut(name).unwrap()["shape"] = serde_json::json!([c, r]);
     });
     match err(a.load_bytes_into(&reshaped)) {
-        WeightsError::WrongShape { name: n, expected, found } => {
+        WeightsError::WrongShape {
+            name: n,
+            expected,
+            found,
+        } => {
             assert_eq!(n, name);
             assert_eq!(expected, vec![192, 64]);
             assert_eq!(found, vec![64, 192]);
@@ -120,13 +146,25 @@ fn mod_006_missing_extra_wrong_shape_wrong_dtype_name_the_tensor() {
     let f16 = edit_header(&good, |h| {
         h.get_mut(name).unwrap()["dtype"] = "F16".into();
     });
-    assert_eq!(err(a.load_bytes_into(&f16)), WeightsError::WrongDtype { name: name.into(), found: "F16".into() });
+    assert_eq!(
+        err(a.load_bytes_into(&f16)),
+        WeightsError::WrongDtype {
+            name: name.into(),
+            found: "F16".into()
+        }
+    );
 
     // Non-finite weights.
     let mut nan = good.clone();
     let off = 8 + n + h[name]["data_offsets"][0].as_u64().unwrap() as usize + 4 * 5;
     nan[off..off + 4].copy_from_slice(&f32::NAN.to_le_bytes());
-    assert_eq!(err(a.load_bytes_into(&nan)), WeightsError::NonFinite { name: name.into(), index: 5 });
+    assert_eq!(
+        err(a.load_bytes_into(&nan)),
+        WeightsError::NonFinite {
+            name: name.into(),
+            index: 5
+        }
+    );
 }
 
 #[test]
@@ -134,8 +172,14 @@ fn mod_006_truncated_garbage_and_bad_offsets_name_the_offset() {
     let mut a = small();
     let good = a.to_bytes().unwrap();
     let n = u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
-    assert_eq!(err(a.load_bytes_into(&good[..5])), WeightsError::TooShortForHeaderLength { len: 5 });
-    assert!(matches!(err(a.load_bytes_into(&good[..8 + n / 2])), WeightsError::BadHeaderLength { .. }));
+    assert_eq!(
+        err(a.load_bytes_into(&good[..5])),
+        WeightsError::TooShortForHeaderLength { len: 5 }
+    );
+    assert!(matches!(
+        err(a.load_bytes_into(&good[..8 + n / 2])),
+        WeightsError::BadHeaderLength { .. }
+    ));
     // Cut inside the data: the last tensor's range now runs past the end of the file.
     match err(a.load_bytes_into(&good[..good.len() - 3])) {
         WeightsError::BadDataRange { name, end, .. } => {
@@ -146,25 +190,55 @@ fn mod_006_truncated_garbage_and_bad_offsets_name_the_offset() {
     }
     let mut trailing = good.clone();
     trailing.extend_from_slice(&[0; 4]);
-    assert_eq!(err(a.load_bytes_into(&trailing)), WeightsError::TrailingBytes { offset: good.len(), count: 4 });
+    assert_eq!(
+        err(a.load_bytes_into(&trailing)),
+        WeightsError::TrailingBytes {
+            offset: good.len(),
+            count: 4
+        }
+    );
     let mut garbage = good.clone();
     garbage[8] = 0xFF;
-    assert!(matches!(err(a.load_bytes_into(&garbage)), WeightsError::BadHeader { .. }));
+    assert!(matches!(
+        err(a.load_bytes_into(&garbage)),
+        WeightsError::BadHeader { .. }
+    ));
     let huge = [0xFFu8; 64];
-    assert!(matches!(err(a.load_bytes_into(&huge)), WeightsError::BadHeaderLength { .. }));
+    assert!(matches!(
+        err(a.load_bytes_into(&huge)),
+        WeightsError::BadHeaderLength { .. }
+    ));
     let no_cfg = edit_header(&good, |h| {
-        h.get_mut("__metadata__").unwrap().as_object_mut().unwrap().remove(weights::META_CONFIG);
+        h.get_mut("__metadata__")
+            .unwrap()
+            .as_object_mut()
+            .unwrap()
+            .remove(weights::META_CONFIG);
     });
-    assert!(matches!(err(a.load_bytes_into(&no_cfg)), WeightsError::BadMetadata { key: weights::META_CONFIG, .. }));
+    assert!(matches!(
+        err(a.load_bytes_into(&no_cfg)),
+        WeightsError::BadMetadata {
+            key: weights::META_CONFIG,
+            ..
+        }
+    ));
     // Overlapping ranges: point one tensor at another's bytes.
     let overlap = edit_header(&good, |h| {
-        let first = h.iter().find(|(k, _)| *k != "__metadata__").map(|(_, v)| v["data_offsets"].clone()).unwrap();
+        let first = h
+            .iter()
+            .find(|(k, _)| *k != "__metadata__")
+            .map(|(_, v)| v["data_offsets"].clone())
+            .unwrap();
         let second = a.store().vars().keys().nth(1).unwrap().clone();
-        let len = h[&second]["data_offsets"][1].as_u64().unwrap() - h[&second]["data_offsets"][0].as_u64().unwrap();
+        let len = h[&second]["data_offsets"][1].as_u64().unwrap()
+            - h[&second]["data_offsets"][0].as_u64().unwrap();
         let s = first[0].as_u64().unwrap();
         h.get_mut(&second).unwrap()["data_offsets"] = serde_json::json!([s, s + len]);
     });
-    assert!(matches!(err(a.load_bytes_into(&overlap)), WeightsError::BadDataRange { .. }));
+    assert!(matches!(
+        err(a.load_bytes_into(&overlap)),
+        WeightsError::BadDataRange { .. }
+    ));
 }
 
 proptest! {

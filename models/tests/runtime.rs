@@ -87,3 +87,29 @@ fn mod_012_runtime_rejects_bad_observations_without_advancing_state() {
     rt.reset_episode().unwrap();
     assert_eq!(first, rt.decide(&good).unwrap());
 }
+
+#[test]
+fn mod_012_token_inputs_zero_a_blacked_out_sensor_and_scale_the_rest() {
+    use aeronav_models::features::{imu_features, radiation_features};
+    let (imu, nav, rad) = frame(&mut SplitMix64::new(3));
+    let f = imu_features(&imu, &nav);
+    assert_eq!(f[9], 1.0, "goal x 100 m / 100 m");
+    assert_eq!(f[12], 0.25, "0.5 m/s / 2 m/s");
+    assert_eq!((f[19], f[20]), (1.0, 1.0));
+    let dark = imu_features(
+        &ImuSample {
+            valid: false,
+            ..imu
+        },
+        &nav,
+    );
+    assert!(dark[..9].iter().all(|&v| v == 0.0) && dark[19] == 0.0 && dark[9] == 1.0);
+    assert_eq!(radiation_features(&rad), [4.0f32.ln(), 1.0]);
+    assert_eq!(
+        radiation_features(&RadiationSample {
+            valid: false,
+            ..rad
+        }),
+        [0.0, 0.0]
+    );
+}

@@ -77,6 +77,14 @@ fn mod_006_wrong_preset_or_ablation_or_kind_is_rejected() {
         err(a.load_bytes_into(&paper_like.to_bytes().unwrap())),
         WeightsError::ConfigMismatch { .. }
     ));
+    // A small-preset file cannot load into a paper-preset agent (and nothing is built from it).
+    let mut paper = Agent::new_inference(&AgentConfig::ta_ppo(Preset::Paper), 1).unwrap();
+    match err(paper.load_bytes_into(&a.to_bytes().unwrap())) {
+        WeightsError::ConfigMismatch { expected, found } => {
+            assert!(expected.contains("\"paper\"") && found.contains("\"small\""));
+        }
+        e => panic!("{e:?}"),
+    }
     let sac = SacNetworks::new(&SacConfig::new(Preset::Small), 1).unwrap();
     assert_eq!(
         err(a.load_bytes_into(&sac.to_bytes().unwrap())),
@@ -165,6 +173,35 @@ fn mod_006_missing_extra_wrong_shape_wrong_dtype_name_the_tensor() {
             index: 5
         }
     );
+}
+
+#[test]
+fn mod_006_sac_round_trip_and_invalid_config_in_file() {
+    let sac = SacNetworks::new(&SacConfig::new(Preset::Small), 5).unwrap();
+    let bytes = sac.to_bytes().unwrap();
+    let mut other = SacNetworks::new(&SacConfig::new(Preset::Small), 6).unwrap();
+    other.load_bytes_into(&bytes).unwrap();
+    for (name, var) in sac.store().vars() {
+        assert_eq!(
+            vec_f32(var.as_tensor()),
+            vec_f32(other.store().vars()[name].as_tensor()),
+            "{name}"
+        );
+    }
+    // A file whose config parses but describes an impossible network is a typed error.
+    let a = small();
+    let bad = edit_header(&a.to_bytes().unwrap(), |h| {
+        let meta = h.get_mut("__metadata__").unwrap();
+        let cfg = meta[weights::META_CONFIG]
+            .as_str()
+            .unwrap()
+            .replace("\"n_heads\":4", "\"n_heads\":5");
+        meta[weights::META_CONFIG] = cfg.into();
+    });
+    assert!(matches!(
+        Agent::from_bytes(&bad),
+        Err(ModelError::Config(_))
+    ));
 }
 
 #[test]

@@ -190,3 +190,120 @@ fn mod_005_candle_fused_layer_norm_drops_gradients_which_is_why_we_avoid_it() {
         .unwrap();
     assert!(gx.iter().any(|&v| v.abs() > 1e-3));
 }
+
+/// Central difference of `loss` in one element of parameter `name`, restoring the value after.
+fn finite_difference(
+    agent: &Agent,
+    name: &str,
+    index: usize,
+    h: f32,
+    loss: &dyn Fn() -> f32,
+) -> f32 {
+    let var = &agent.store().vars()[name];
+    let shape = var.as_tensor().dims().to_vec();
+    let orig = var
+        .as_tensor()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+    let mut at = |delta: f32| {
+        let mut v = orig.clone();
+        v[index] += delta;
+        var.set(&Tensor::from_vec(v, shape.as_slice(), &Device::Cpu).unwrap())
+            .unwrap();
+        loss()
+    };
+    let (plus, minus) = (at(h), at(-h));
+    at(0.0);
+    (plus - minus) / (2.0 * h)
+}
+
+#[test]
+fn mod_005_gradients_match_finite_differences() {
+    let agent = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 28).unwrap();
+    let loss = || ppo_loss(&agent, 29).to_scalar::<f32>().unwrap();
+    let grads = ppo_loss(&agent, 29).backward().unwrap();
+    // One parameter from each kind of block: positional embedding, tokenizer, LayerNorm,
+    // attention, MLP, final norm, actor, critic LSTM recurrent weights, value head.
+    for name in [
+        "vit.pos_embed",
+        "vit.tok_lidar.proj.weight",
+        "vit.tok_imu.fc1.weight",
+        "vit.layer0.ln1.weight",
+        "vit.layer0.attn.qkv.weight",
+        "vit.layer1.mlp.fc1.weight",
+        "vit.ln_f.bias",
+        "actor.log_std",
+        "critic.lstm.hh.weight",
+        "critic.head.bias",
+    ] {
+        let var = &agent.store().vars()[name];
+        let g = grads
+            .get(var.as_tensor())
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        // The largest-magnitude element, so the f32 difference quotient is well above rounding.
+        let (i, &an) = g
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+            .unwrap();
+        let fd = finite_difference(&agent, name, i, 1e-2, &loss);
+        let rel = (fd - an).abs() / an.abs().max(1e-3);
+        assert!(
+            rel < 0.05,
+            "{name}[{i}]: analytic {an}, finite difference {fd}"
+        );
+    }
+}
+
+#[test]
+fn mod_005_adamw_steps_reduce_every_loss() {
+    use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+    let agent = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 30).unwrap();
+    let params = ParamsAdamW {
+        lr: 1e-3,
+        ..Default::default()
+    };
+    let mut opt = AdamW::new(agent.store().all_vars(), params).unwrap();
+    let first = ppo_loss(&agent, 31).to_scalar::<f32>().unwrap();
+    for _ in 0..15 {
+        opt.backward_step(&ppo_loss(&agent, 31)).unwrap();
+    }
+    let last = ppo_loss(&agent, 31).to_scalar::<f32>().unwrap();
+    assert!(last < 0.9 * first, "PPO-style loss {first} -> {last}");
+
+    let vae = agent.vae.as_ref().unwrap();
+    let mut rng = SplitMix64::new(32);
+    let z = normal(&mut rng, &[16, 64]);
+    let eps = normal(&mut rng, &[16, 8]);
+    let mut opt = AdamW::new(
+        agent.store().all_vars(),
+        ParamsAdamW {
+            lr: 3e-3,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let first = vae
+        .loss(&z, &eps)
+        .unwrap()
+        .total
+        .to_scalar::<f32>()
+        .unwrap();
+    for _ in 0..30 {
+        opt.backward_step(&vae.loss(&z, &eps).unwrap().total)
+            .unwrap();
+    }
+    let last = vae
+        .loss(&z, &eps)
+        .unwrap()
+        .total
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(last < 0.9 * first, "VAE loss {first} -> {last}");
+}

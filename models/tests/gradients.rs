@@ -207,7 +207,7 @@ fn finite_difference(
         .unwrap()
         .to_vec1::<f32>()
         .unwrap();
-    let mut at = |delta: f32| {
+    let at = |delta: f32| {
         let mut v = orig.clone();
         v[index] += delta;
         var.set(&Tensor::from_vec(v, shape.as_slice(), &Device::Cpu).unwrap())

@@ -98,7 +98,12 @@ impl CnnEncoder {
     /// Builds the encoder.
     pub fn new(store: &mut ParamStore, cfg: &CnnConfig) -> Result<Self> {
         let [w, h] = cfg.camera_res;
-        if cfg.camera_channels == 0 || cfg.z_dim == 0 || cfg.lidar_grid.contains(&0) {
+        if cfg.camera_channels == 0
+            || cfg.z_dim == 0
+            || cfg.lidar_grid.contains(&0)
+            || cfg.camera_conv.contains(&0)
+            || cfg.lidar_conv.contains(&0)
+        {
             return config_err("cnn: empty input or output");
         }
         let camera = branch(

@@ -152,6 +152,11 @@ impl ParamStore {
     /// Polyak update `target ← (1 − τ)·target + τ·source` for every parameter under `target_prefix`
     /// whose counterpart under `source_prefix` exists (SAC target critics).
     pub fn soft_update(&self, target_prefix: &str, source_prefix: &str, tau: f64) -> Result<()> {
+        if !(0.0..=1.0).contains(&tau) {
+            return Err(ModelError::Config(format!(
+                "soft update: tau {tau} outside [0, 1]"
+            )));
+        }
         for (name, target) in self.vars.range(target_prefix.to_string()..) {
             let Some(rest) = name.strip_prefix(target_prefix) else {
                 break;

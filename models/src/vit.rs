@@ -84,6 +84,35 @@ pub fn token_ranges(cfg: &PerceptionConfig) -> [std::ops::Range<usize>; NUM_CHAN
     [0..l, l..l + c, l + c..l + c + 1, l + c + 1..l + c + 2]
 }
 
+/// Share of attention each modality receives, per sample: the layer's weights `[B, H, T, T]`
+/// averaged over heads and query tokens, summed over each modality's key tokens. Each row sums
+/// to 1 (the "which sensor is the network looking at" view of the attention maps).
+pub fn modality_attention(
+    cfg: &PerceptionConfig,
+    attn: &Tensor,
+) -> Result<Vec<[f32; NUM_CHANNELS]>> {
+    let (b, _, t, t2) = attn.dims4()?;
+    if t != cfg.num_tokens() || t2 != t {
+        return Err(crate::error::ModelError::Input {
+            name: "attention",
+            reason: format!("{t}x{t2} weights for a {}-token sequence", cfg.num_tokens()),
+        });
+    }
+    // [B, T] attention received by each key token.
+    let received = attn.mean(1)?.mean(1)?.to_vec2::<f32>()?;
+    Ok(received
+        .iter()
+        .take(b)
+        .map(|row| {
+            let mut share = [0.0; NUM_CHANNELS];
+            for (c, r) in token_ranges(cfg).into_iter().enumerate() {
+                share[c] = row[r].iter().sum();
+            }
+            share
+        })
+        .collect())
+}
+
 /// The TPM. Parameters live under `vit.`.
 #[derive(Debug, Clone)]
 pub struct PerceptionModule {

@@ -64,6 +64,14 @@ fn mod_002_attention_maps_are_row_stochastic_per_layer_and_head() {
         assert!(vec_f32(a).iter().all(|&p| p >= 0.0));
     }
     assert_eq!(vec_f32(&z), vec_f32(&m.forward(&x).unwrap()));
+    let share = aeronav_models::vit::modality_attention(&cfg, &attn[0]).unwrap();
+    assert_eq!(share.len(), 2);
+    for s in &share {
+        assert!((s.iter().sum::<f32>() - 1.0).abs() < 1e-4, "{s:?}");
+        assert!(s.iter().all(|&v| v > 0.0));
+    }
+    let wrong = attn[0].narrow(3, 0, 10).unwrap();
+    assert!(aeronav_models::vit::modality_attention(&cfg, &wrong).is_err());
 }
 
 #[test]

@@ -113,3 +113,31 @@ fn mod_012_token_inputs_zero_a_blacked_out_sensor_and_scale_the_rest() {
         [0.0, 0.0]
     );
 }
+
+#[test]
+fn mod_001_paper_preset_runtime_decides_with_every_score() {
+    let mut rt = InferenceRuntime::new(
+        Agent::new_inference(&AgentConfig::ta_ppo(Preset::Paper), 44).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        (rt.lidar_len(), rt.camera_len()),
+        (32 * 32 * 8, 192 * 160 * 4)
+    );
+    let mut rng = SplitMix64::new(45);
+    let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
+    let camera: Vec<f32> = (0..rt.camera_len()).map(|_| rng.next_f32()).collect();
+    let (imu, nav, radiation) = frame(&mut rng);
+    let obs = Observation {
+        lidar: &lidar,
+        camera: &camera,
+        imu,
+        nav,
+        radiation,
+    };
+    let d = rt.decide(&obs).unwrap();
+    let s = d.scores.unwrap();
+    assert!(s.overall.is_finite() && s.overall > 0.0);
+    assert!(s.channel.iter().all(|c| c.is_finite() && *c > 0.0));
+    assert!(d.action.to_array().iter().all(|a| a.abs() <= 1.0) && d.value.is_finite());
+}

@@ -1,0 +1,64 @@
+"""AeroNav-Sim, the rapier3d debris-field plant of the AeroNav flight core, for Python.
+
+``aeronav.make("AeroNav-v0", preset="train", faults="training")`` returns a ``gymnasium.Env``;
+``aeronav.make_vec(n, ...)`` a batched ``gymnasium.vector.VectorEnv`` stepping the copies in
+parallel in Rust. The env is also registered with Gymnasium as ``"AeroNav-v0"``, so
+``gymnasium.make`` and ``gymnasium.make_vec`` work too. See ``docs/python.md``.
+"""
+
+import gymnasium
+
+from aeronav._aeronav import (
+    ACTION_DIM,
+    FRAME_FIELDS,
+    AeroNavError,
+    EpisodeOverError,
+    InvalidConfigError,
+    NonFiniteActionError,
+    NotResetError,
+    rust_bench,
+    rust_rollout,
+)
+from aeronav.env import AeroNavEnv
+from aeronav.vector import AeroNavVectorEnv
+
+ENV_ID = "AeroNav-v0"
+
+__all__ = [
+    "ACTION_DIM",
+    "ENV_ID",
+    "FRAME_FIELDS",
+    "AeroNavEnv",
+    "AeroNavError",
+    "AeroNavVectorEnv",
+    "EpisodeOverError",
+    "InvalidConfigError",
+    "NonFiniteActionError",
+    "NotResetError",
+    "make",
+    "make_vec",
+    "rust_bench",
+    "rust_rollout",
+]
+
+
+def make(env_id: str = ENV_ID, **kwargs) -> AeroNavEnv:
+    """The environment ``env_id`` (only ``"AeroNav-v0"``) with ``AeroNavEnv``'s keyword options."""
+    if env_id != ENV_ID:
+        raise InvalidConfigError(f"unknown environment {env_id!r}; expected {ENV_ID!r}")
+    return AeroNavEnv(**kwargs)
+
+
+def make_vec(num_envs: int, env_id: str = ENV_ID, **kwargs) -> AeroNavVectorEnv:
+    """``num_envs`` copies stepped in parallel in Rust (``AeroNavVectorEnv``)."""
+    if env_id != ENV_ID:
+        raise InvalidConfigError(f"unknown environment {env_id!r}; expected {ENV_ID!r}")
+    return AeroNavVectorEnv(num_envs, **kwargs)
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="aeronav.env:AeroNavEnv",
+        vector_entry_point="aeronav.vector:AeroNavVectorEnv",
+    )

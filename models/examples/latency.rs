@@ -38,6 +38,21 @@ fn pct(v: &mut [f64], p: f64) -> f64 {
     v[i.min(v.len() - 1)]
 }
 
+/// CPU time of the whole process (all threads), ms: unlike the wall clock, time other jobs hold
+/// the cores does not count, so on one thread it is the cost on a dedicated core.
+fn cpu_ms() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_PROCESS_CPUTIME_ID is supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+}
+
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
@@ -74,12 +89,13 @@ fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
     for _ in 0..(n / 10).max(3) {
         rt.decide(&obs)?;
     }
-    let (mut per, mut pol, mut det, mut tot) = (vec![], vec![], vec![], vec![]);
+    let (mut per, mut pol, mut det, mut tot, mut cpu) = (vec![], vec![], vec![], vec![], vec![]);
     let a0 = ALLOCS.load(Ordering::Relaxed);
     for _ in 0..n {
-        let t = std::time::Instant::now();
+        let (t, c) = (std::time::Instant::now(), cpu_ms());
         let (_, m) = rt.decide_timed(&obs)?;
         tot.push(ms(t.elapsed()));
+        cpu.push(cpu_ms() - c);
         per.push(ms(m.perception));
         pol.push(ms(m.policy));
         det.push(ms(m.detector));
@@ -94,7 +110,8 @@ fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
             pct(v, 1.0)
         ));
     }
-    Ok(format!("{} | {:.0}", cols.join(" | "), allocs))
+    let cpu_col = format!("{:.3} / {:.3}", pct(&mut cpu, 0.5), pct(&mut cpu, 0.99));
+    Ok(format!("{} | {cpu_col} | {:.0}", cols.join(" | "), allocs))
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -128,7 +145,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let table = format!(
-        "| preset | threads | decisions | perception p50 / p99 / max ms | policy head | detector | total | allocations / decision |\n|---|---|---|---|---|---|---|---|\n{}\n",
+        "| preset | threads | decisions | perception p50 / p99 / max ms | policy head | detector | total | total CPU time p50 / p99 ms (all threads) | allocations / decision |\n|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     );
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/latency.md");

@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod scenario;
+mod sil;
 
 #[derive(Parser)]
 #[command(
@@ -31,6 +32,9 @@ enum Command {
         #[arg(long)]
         telemetry: Option<PathBuf>,
     },
+    /// The main job: a SIL campaign of the flight software against the plant, every method by
+    /// name on the same seeds, with a summary table and a report folder.
+    Sil(sil::SilArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +58,13 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Sil(args) => match sil::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }
 

@@ -20,6 +20,7 @@ pub mod raycast;
 pub mod reward;
 pub mod rng;
 pub mod sensors;
+pub mod sil;
 pub mod vec_env;
 
 pub use config::{EnvConfig, SensorConfig};

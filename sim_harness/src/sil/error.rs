@@ -1,0 +1,50 @@
+//! Typed errors of the SIL runner.
+
+use thiserror::Error;
+
+use super::method::MethodError;
+use crate::error::SimError;
+
+/// Everything that can stop a SIL run.
+#[derive(Debug, Error)]
+pub enum SilError {
+    /// The plant refused a configuration or a step.
+    #[error("plant: {0}")]
+    Sim(#[from] SimError),
+    /// The method cannot fly (weights missing, runtime not available).
+    #[error(transparent)]
+    Method(#[from] MethodError),
+    /// The MPC could not be built (a configuration bug, never data).
+    #[error("MPC setup: {0}")]
+    MpcSetup(String),
+    /// The navigation filter refused its configuration or prior.
+    #[error("navigation filter setup: {0}")]
+    NavSetup(String),
+    /// The fault latch configuration is invalid.
+    #[error("fault latch configuration: {0:?}")]
+    Latch(fsw::latch::LatchConfigError),
+    /// A campaign parameter is out of range (the field is named).
+    #[error("invalid campaign parameter `{field}`: {reason}")]
+    InvalidParameter {
+        /// The parameter.
+        field: &'static str,
+        /// Why it was refused.
+        reason: String,
+    },
+    /// Writing the report failed.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Drawing a figure failed.
+    #[error("plot {path}: {reason}")]
+    Plot {
+        /// The file.
+        path: String,
+        /// The cause.
+        reason: String,
+    },
+}

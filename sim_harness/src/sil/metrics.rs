@@ -1,0 +1,274 @@
+//! SPEC §4's figures, computed the same way for every method from the telemetry rows and the
+//! plant's ground truth.
+
+use fsw::Mode;
+
+use super::executive::{EpisodeResult, Outcome};
+use super::method::Method;
+use super::telemetry::CycleRow;
+
+/// Floor of the closing speed a recovered vehicle must hold, m/s (SPEC §4).
+pub const MIN_CLOSING_MPS: f32 = 0.1;
+/// Fraction of the mean pre-fault closing speed a recovered vehicle must hold (SPEC §4).
+pub const CLOSING_FRACTION: f32 = 0.5;
+/// How long the closing speed must be held, s (SPEC §4).
+pub const CLOSING_HOLD_S: f32 = 1.0;
+/// Window after the onset in which a collision counts as caused by the fault, s (issue 7).
+pub const COLLISION_WINDOW_S: f32 = 2.0;
+/// A latch later than this after the fault's last effect ended is not a detection of it, s (ours).
+pub const DETECTION_GRACE_S: f32 = 1.0;
+
+/// Recovery of one faulted episode (SPEC §4).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Recovery {
+    /// Recovered this many seconds after the onset.
+    Recovered(f32),
+    /// Never closed on the goal again within the episode.
+    Unrecovered,
+    /// Collided before recovering (reported apart).
+    CollidedFirst,
+    /// The episode ended before the fault's onset.
+    FaultNotReached,
+}
+
+/// Recovery time as SPEC §4 defines it: from the onset to the first time after which the vehicle
+/// closes on the goal at ≥ 50% of its mean pre-fault closing speed (floor 0.1 m/s) for 1 s, or
+/// reaches the goal. `d0` is the distance at reset; row `k` covers `[t_s, t_s + dt]` and carries
+/// the distance at its end.
+pub fn recovery(d0: f32, rows: &[CycleRow], onset_s: f32, dt: f32) -> Recovery {
+    let eps = 1e-4;
+    let Some(last) = rows.last() else {
+        return Recovery::FaultNotReached;
+    };
+    if last.t_s + dt < onset_s - eps {
+        return Recovery::FaultNotReached;
+    }
+    let d_onset = rows
+        .iter()
+        .take_while(|r| r.t_s + dt <= onset_s + eps)
+        .last()
+        .map_or(d0, |r| r.distance_m);
+    let v_pre = if onset_s > eps {
+        (d0 - d_onset) / onset_s
+    } else {
+        0.0
+    };
+    let threshold = (CLOSING_FRACTION * v_pre).max(MIN_CLOSING_MPS);
+    let hold = (CLOSING_HOLD_S / dt).round().max(1.0) as usize;
+    let mut prev = d0;
+    let mut run_start: Option<f32> = None;
+    let mut run = 0usize;
+    for r in rows {
+        let closing = (prev - r.distance_m) / dt;
+        prev = r.distance_m;
+        if r.t_s < onset_s - eps {
+            continue;
+        }
+        if r.collided {
+            return Recovery::CollidedFirst;
+        }
+        if r.success {
+            return Recovery::Recovered(run_start.unwrap_or(r.t_s + dt) - onset_s);
+        }
+        if closing >= threshold {
+            let start = *run_start.get_or_insert(r.t_s);
+            run += 1;
+            if run >= hold {
+                return Recovery::Recovered(start - onset_s);
+            }
+        } else {
+            run_start = None;
+            run = 0;
+        }
+    }
+    Recovery::Unrecovered
+}
+
+/// The figures of one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeMetrics {
+    /// Method flown.
+    pub method: Method,
+    /// Episode seed.
+    pub seed: u64,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Name of the scheduled fault, if any.
+    pub fault: Option<&'static str>,
+    /// Its onset, s.
+    pub onset_s: Option<f32>,
+    /// Recovery (SPEC §4).
+    pub recovery: Option<Recovery>,
+    /// Onset to latch, s, for methods with a fault module; `None` if not detected.
+    pub detection_latency_s: Option<f32>,
+    /// Onset to the first Nominal cycle after the latch, s.
+    pub back_to_nominal_s: Option<f32>,
+    /// A collision within 2 s after the onset.
+    pub collision_after_fault: bool,
+    /// Episodic reward.
+    pub reward: f64,
+    /// Cycles flown.
+    pub cycles: usize,
+    /// Cycles per mode, by mode code.
+    pub mode_cycles: [usize; 5],
+}
+
+impl EpisodeMetrics {
+    /// Computes the figures of an episode.
+    pub fn of(ep: &EpisodeResult, dt: f32) -> Self {
+        let d0 = {
+            let (s, g) = (ep.reset.start_m, ep.reset.goal_m);
+            ((s[0] - g[0]).powi(2) + (s[1] - g[1]).powi(2) + (s[2] - g[2]).powi(2)).sqrt()
+        };
+        let event = ep.reset.faults.first();
+        let onset = event.map(|e| e.onset_s);
+        let recovery = onset.map(|o| recovery(d0, &ep.rows, o, dt));
+        let reached = matches!(recovery, Some(r) if r != Recovery::FaultNotReached);
+        let mut detection = None;
+        let mut back = None;
+        if let (Some(e), true, true) = (event, reached, ep.method.has_fault_module()) {
+            let deadline = e.clear_s().map_or(f32::INFINITY, |c| c + DETECTION_GRACE_S);
+            if let Some(i) = ep
+                .rows
+                .iter()
+                .position(|r| r.t_s >= e.onset_s && r.latched && r.t_s <= deadline)
+            {
+                detection = Some(ep.rows[i].t_s - e.onset_s);
+                back = ep.rows[i..]
+                    .iter()
+                    .find(|r| r.mode == Mode::Nominal)
+                    .map(|r| r.t_s - e.onset_s);
+            }
+        }
+        let collision_after_fault = onset.is_some_and(|o| {
+            ep.rows
+                .iter()
+                .any(|r| r.collided && r.t_s + dt >= o && r.t_s + dt <= o + COLLISION_WINDOW_S)
+        });
+        let mut mode_cycles = [0usize; 5];
+        for r in &ep.rows {
+            mode_cycles[r.mode as usize] += 1;
+        }
+        EpisodeMetrics {
+            method: ep.method,
+            seed: ep.seed,
+            outcome: ep.outcome,
+            fault: event.map(|e| e.kind.name()),
+            onset_s: onset,
+            recovery,
+            detection_latency_s: detection,
+            back_to_nominal_s: back,
+            collision_after_fault,
+            reward: ep.total_reward,
+            cycles: ep.rows.len(),
+            mode_cycles,
+        }
+    }
+}
+
+/// Table I's row of one method, plus the counts behind it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MethodSummary {
+    /// Method.
+    pub method: Method,
+    /// Episodes flown.
+    pub episodes: usize,
+    /// Successes.
+    pub successes: usize,
+    /// Episodes whose fault fired.
+    pub faults_reached: usize,
+    /// Recovered episodes.
+    pub recovered: usize,
+    /// Mean recovery time of the recovered, s.
+    pub mean_recovery_s: Option<f64>,
+    /// Faulted episodes that never recovered (collisions excluded).
+    pub unrecovered: usize,
+    /// Faulted episodes that collided before recovering.
+    pub collided_before_recovery: usize,
+    /// Faults the latch caught (methods with a fault module).
+    pub detected: usize,
+    /// Mean detection latency of those, s.
+    pub mean_detection_s: Option<f64>,
+    /// Mean onset-to-Nominal time after a detection, s.
+    pub mean_back_to_nominal_s: Option<f64>,
+    /// Collisions within 2 s of a fault.
+    pub collisions_after_fault: usize,
+    /// Mean episodic reward.
+    pub mean_reward: f64,
+    /// Decision latency percentiles over every cycle of every episode, ms.
+    pub latency_p50_ms: f64,
+    /// 99th percentile, ms.
+    pub latency_p99_ms: f64,
+    /// Decisions behind the percentiles.
+    pub decisions: usize,
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Nearest-rank percentile of a sorted slice (`q` in [0, 1]).
+pub fn percentile(sorted: &[f32], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (q * sorted.len() as f64).ceil().max(1.0) as usize;
+    f64::from(sorted[rank.min(sorted.len()) - 1])
+}
+
+impl MethodSummary {
+    /// Aggregates a method's episodes.
+    pub fn of(method: Method, episodes: &[EpisodeResult], metrics: &[EpisodeMetrics]) -> Self {
+        let mut lat: Vec<f32> = episodes
+            .iter()
+            .flat_map(|e| e.latency_us.iter().copied())
+            .collect();
+        lat.sort_by(f32::total_cmp);
+        let rec: Vec<f64> = metrics
+            .iter()
+            .filter_map(|m| match m.recovery {
+                Some(Recovery::Recovered(t)) => Some(f64::from(t)),
+                _ => None,
+            })
+            .collect();
+        let count = |f: &dyn Fn(&EpisodeMetrics) -> bool| metrics.iter().filter(|m| f(m)).count();
+        let det: Vec<f64> = metrics
+            .iter()
+            .filter_map(|m| m.detection_latency_s.map(f64::from))
+            .collect();
+        let back: Vec<f64> = metrics
+            .iter()
+            .filter_map(|m| m.back_to_nominal_s.map(f64::from))
+            .collect();
+        let rewards: Vec<f64> = metrics.iter().map(|m| m.reward).collect();
+        MethodSummary {
+            method,
+            episodes: metrics.len(),
+            successes: count(&|m| m.outcome == Outcome::Success),
+            faults_reached: count(
+                &|m| matches!(m.recovery, Some(r) if r != Recovery::FaultNotReached),
+            ),
+            recovered: rec.len(),
+            mean_recovery_s: mean(&rec),
+            unrecovered: count(&|m| m.recovery == Some(Recovery::Unrecovered)),
+            collided_before_recovery: count(&|m| m.recovery == Some(Recovery::CollidedFirst)),
+            detected: det.len(),
+            mean_detection_s: mean(&det),
+            mean_back_to_nominal_s: mean(&back),
+            collisions_after_fault: count(&|m| m.collision_after_fault),
+            mean_reward: mean(&rewards).unwrap_or(0.0),
+            latency_p50_ms: percentile(&lat, 0.50) / 1000.0,
+            latency_p99_ms: percentile(&lat, 0.99) / 1000.0,
+            decisions: lat.len(),
+        }
+    }
+
+    /// Success rate, %.
+    pub fn success_pct(&self) -> f64 {
+        if self.episodes == 0 {
+            0.0
+        } else {
+            100.0 * self.successes as f64 / self.episodes as f64
+        }
+    }
+}

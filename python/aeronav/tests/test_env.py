@@ -132,3 +132,37 @@ def test_py_009_invalid_configuration_is_a_value_error():
         aeronav.make("CartPole-v1")
     with pytest.raises(ValueError):
         aeronav.make().reset(seed=1, options={"bogus": 1})
+
+
+def test_py_010_metrics_evaluate_matches_a_manual_rollout():
+    from aeronav.metrics import evaluate
+
+    env = aeronav.make(max_steps=12, faults="evaluation")
+
+    def coast(_obs):
+        return np.zeros(6, dtype=np.float32)
+
+    m = evaluate(env, coast, episodes=3, seed=40)
+    manual = []
+    for s in (40, 41, 42):
+        env.reset(seed=s)
+        manual.append(sum(env.step(coast(None))[1] for _ in range(12)))
+    assert m["mean_reward"] == pytest.approx(np.mean(manual), abs=1e-9)
+    assert m["mean_length"] == 12 and m["episodes"] == 3
+    # Coasting from rest for 0.6 s gets nowhere near a goal 90-110 m away.
+    assert m["success_rate"] == 0.0 and m["mean_final_distance_m"] > 80.0
+    with pytest.raises(ValueError):
+        evaluate(env, coast, episodes=0)
+
+
+def test_py_011_curriculum_sets_the_noise_scale_of_the_next_reset():
+    env = aeronav.make()
+    env.set_training_timesteps(0)
+    assert env.reset(seed=1)[1]["params"]["noise_scale"] == pytest.approx(0.2)
+    _, info = env.reset(seed=1, options={"training_timesteps": 250_000})
+    assert info["params"]["noise_scale"] == pytest.approx(0.6)
+    env.set_training_timesteps(10**7)
+    assert env.reset(seed=1)[1]["params"]["noise_scale"] == pytest.approx(1.0)
+    assert aeronav.make(noise_scale=0.5).reset(seed=1)[1]["params"]["noise_scale"] == 0.5
+    with pytest.raises(ValueError):
+        env.set_training_timesteps(-1)

@@ -114,6 +114,12 @@ class AeroNavEnv(gymnasium.Env):
             return np.zeros((h, w, 3), dtype=np.uint8)
         return np.frombuffer(raw, dtype=np.uint8).reshape(h, w, 3)
 
+    def set_training_timesteps(self, timesteps: int) -> None:
+        """Sets the curriculum's noise scale, from this many training timesteps, for the next reset."""
+        if timesteps < 0:
+            raise ValueError("timesteps must be >= 0")
+        self._raw.set_training_timesteps(int(timesteps))
+
     @property
     def max_steps(self) -> int:
         return self._raw.max_steps

@@ -369,3 +369,42 @@ fn sil_015_recovery_time_definition() {
         Recovery::FaultNotReached
     );
 }
+
+/// SIL-016: the report folder holds the markdown table, the CSVs and both figures as PNG.
+#[test]
+fn sil_016_report_folder_written() {
+    let mut sil = config(2, blackout_at(1.2, 0.5));
+    sil.record_figures = true;
+    let cfg = CampaignConfig {
+        methods: vec![Method::MpcFdir],
+        episodes: 1,
+        seed: 9,
+        fault_kinds: None,
+        sil,
+        weights_dir: tmp("weights-none3"),
+        parallel: false,
+    };
+    let r = run_campaign(&cfg, &|_| {}).expect("campaign runs");
+    let out = tmp("report");
+    let files = report::write_report(&r, &out, 1).expect("report written");
+    for name in [
+        "summary.md",
+        "summary.csv",
+        "episodes.csv",
+        "telemetry.csv",
+        "trajectory_mpc-fdir.png",
+        "anomaly_heatmap_mpc-fdir.png",
+    ] {
+        let p = out.join(name);
+        assert!(files.contains(&p), "{name} listed");
+        let bytes = std::fs::read(&p).expect("file exists");
+        if name.ends_with(".png") {
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name} is a PNG");
+        } else {
+            assert!(bytes.len() > 50, "{name} has content");
+        }
+    }
+    let md = std::fs::read_to_string(out.join("summary.md")).expect("markdown");
+    assert!(md.contains("| mpc-fdir |"));
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -17,7 +17,7 @@ use fsw::{CoreConfig, FlightCore, Mode};
 use gnc::attitude::quat_from_icd;
 use gnc::mpc::{to_icd, Mpc, MpcConfig, Obstacle};
 use gnc::nav::{NavConfig, NavFilter};
-use gnc::safe::{PiSafe, SafeConfig};
+use gnc::safe::{PiSafe, SafeConfig, SafeMode};
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::error::SilError;
@@ -180,23 +180,6 @@ impl Clock for SimClock {
     }
 }
 
-/// The obstacles whose keep-out row `|c| − τ_b ĉ·v ≥ r + inflation` holds at the current state.
-fn feasible_at_start(obstacles: &[Obstacle], v: &[f64; 3], cfg: &MpcConfig) -> Vec<Obstacle> {
-    obstacles
-        .iter()
-        .copied()
-        .filter(|o| {
-            let c = o.centre_body_m;
-            let d = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
-            if d < 1e-9 {
-                return false;
-            }
-            let closing = (c[0] * v[0] + c[1] * v[1] + c[2] * v[2]) / d;
-            d - cfg.brake_horizon_s * closing >= o.radius_m + cfg.inflation_m
-        })
-        .collect()
-}
-
 /// Flies one episode of `method` from `seed`. Learned methods are refused with
 /// [`MethodError::RuntimeNotWired`] until the models runtime is wired into the SIL.
 pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<EpisodeResult, SilError> {
@@ -231,6 +214,10 @@ pub fn fly(
     let mut nav = NavFilter::new(cfg.nav, q0).map_err(|e| SilError::NavSetup(e.to_string()))?;
     let mut mpc = Mpc::new(cfg.mpc).map_err(|e| SilError::MpcSetup(e.to_string()))?;
     let mut safe = PiSafe::new(cfg.safe);
+    let mut brake = PiSafe::new(SafeConfig {
+        mode: SafeMode::VelocityNulling,
+        ..cfg.safe
+    });
     let mut health = HealthMonitor::new();
     let mut core = FlightCore::new(cfg.core);
     let clock = SimClock(Cell::new(0));
@@ -291,22 +278,20 @@ pub fn fly(
         }
         let safe_cmd = safe.step(&est);
         let mut mpc_result = mpc.step_nav(&est, &obstacles);
-        if matches!(mpc_result, Err(gnc::mpc::MpcError::Infeasible)) {
-            // An obstacle whose keep-out row is already violated at x₀ (seen too late, or
-            // drifting in) makes the whole horizon infeasible; fly around the others.
-            let v = est.vel_body_mps.map(f64::from);
-            let keep = feasible_at_start(&obstacles, &v, &cfg.mpc);
-            if keep.len() < obstacles.len() {
-                mpc_result = mpc.step_nav(&est, &keep);
-            }
-        }
         if Injections::hit(&cfg.injections.mpc_failure_s, t) {
             mpc_result = Err(gnc::mpc::MpcError::OutOfTime { iterations: 0 });
         }
         let (mpc_cmd, mpc_status) = to_icd(&mpc_result);
-        // The MPC methods fly the MPC as π_θ: a failed solve means no policy action this cycle.
+        // The MPC methods fly the MPC as π_θ. An infeasible horizon means an obstacle's keep-out
+        // row is already violated (seen late, or drifting in): the controller brakes (velocity
+        // nulling, attitude held) until a plan exists again. Any other failed solve means no
+        // policy action this cycle.
+        let brake_cmd = brake.step(&est);
         let (mut policy, mut policy_status) = if mpc_status == MpcStatus::Solved as u8 {
+            brake.reset();
             (mpc_cmd, InferenceStatus::Ok as u8)
+        } else if mpc_status == MpcStatus::Infeasible as u8 {
+            (brake_cmd, InferenceStatus::Ok as u8)
         } else {
             (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8)
         };

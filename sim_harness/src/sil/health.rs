@@ -72,7 +72,7 @@ impl HealthMonitor {
 
     fn radiation(&mut self, frame: &SensorFrame) -> f32 {
         let dose = frame.radiation.dose_rate_ugy_s;
-        if !frame.radiation.valid || !(dose.is_finite() && dose > 0.0) {
+        if !(frame.radiation.valid && dose.is_finite() && dose > 0.0) {
             return MISSING_SCORE;
         }
         let l = dose.ln();

@@ -25,8 +25,8 @@ struct Cluster {
 impl Cluster {
     fn gap(&self, p: &[f32; 3]) -> f32 {
         let mut s = 0.0;
-        for k in 0..3 {
-            let d = (self.lo[k] - p[k]).max(p[k] - self.hi[k]).max(0.0);
+        for ((lo, hi), x) in self.lo.iter().zip(&self.hi).zip(p) {
+            let d = (lo - x).max(x - hi).max(0.0);
             s += d * d;
         }
         s.sqrt()
@@ -34,17 +34,17 @@ impl Cluster {
 
     fn diagonal_with(&self, p: &[f32; 3]) -> f32 {
         let mut s = 0.0;
-        for k in 0..3 {
-            let d = self.hi[k].max(p[k]) - self.lo[k].min(p[k]);
+        for ((lo, hi), x) in self.lo.iter().zip(&self.hi).zip(p) {
+            let d = hi.max(*x) - lo.min(*x);
             s += d * d;
         }
         s.sqrt()
     }
 
     fn grow(&mut self, p: &[f32; 3]) {
-        for k in 0..3 {
-            self.lo[k] = self.lo[k].min(p[k]);
-            self.hi[k] = self.hi[k].max(p[k]);
+        for ((lo, hi), x) in self.lo.iter_mut().zip(self.hi.iter_mut()).zip(p) {
+            *lo = lo.min(*x);
+            *hi = hi.max(*x);
         }
     }
 }

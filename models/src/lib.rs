@@ -15,6 +15,7 @@ pub mod detector;
 pub mod encoder;
 pub mod error;
 pub mod features;
+pub mod kernels;
 pub mod layers;
 pub mod params;
 pub mod runtime;

@@ -1,0 +1,86 @@
+//! Fused CPU kernels with their own backward pass (issue 6, SPEC §6–7).
+//!
+//! Plain candle spends most of a small network's time in the elementwise, reduction and copy
+//! kernels around GEMM and in the sheer number of recorded ops (a layer norm is eight ops forward
+//! and more backward). Each op here is one candle custom op over a contiguous f32 CPU buffer,
+//! with a `bwd` that computes its input gradients in one pass, so the autograd graph holds one
+//! node per layer instead of a dozen.
+//!
+//! Every op is deterministic: rows are independent and every reduction runs in a fixed order, so
+//! the same inputs give the same bits whatever the thread count.
+//!
+//! [`unfused`] runs a closure with the plain candle compositions instead (thread-local), which the
+//! parity tests and the benchmark compare against.
+
+mod gelu;
+mod layer_norm;
+mod linear;
+mod softmax;
+
+use std::cell::Cell;
+
+use candle_core::{bail, CpuStorage, Layout, Shape, Storage, Tensor};
+
+pub use gelu::{gelu_erf, GeluErf};
+pub use layer_norm::{layer_norm, LayerNormOp};
+pub use linear::{linear, LinearOp};
+pub use softmax::{softmax_last, SoftmaxLast};
+
+thread_local! {
+    static UNFUSED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Whether the networks' layers use the fused kernels on this thread (the default).
+pub fn fused_enabled() -> bool {
+    !UNFUSED.with(Cell::get)
+}
+
+/// Runs `f` with the networks' layers on the plain candle compositions (this thread only); the
+/// previous setting is restored afterwards, also when `f` unwinds.
+pub fn unfused<T>(f: impl FnOnce() -> T) -> T {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            UNFUSED.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(UNFUSED.with(|c| c.replace(true)));
+    f()
+}
+
+/// The contiguous f32 elements a custom op's argument covers.
+fn f32_slice<'a>(name: &str, s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32]> {
+    let data = s.as_slice::<f32>()?;
+    match l.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => bail!("{name}: input must be contiguous"),
+    }
+}
+
+/// Runs `f` over the contiguous f32 elements of a CPU tensor without copying them.
+fn with_f32<T>(
+    name: &str,
+    t: &Tensor,
+    f: impl FnOnce(&[f32]) -> candle_core::Result<T>,
+) -> candle_core::Result<T> {
+    let t = t.contiguous()?;
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(cpu) => f(f32_slice(name, cpu, layout)?),
+        _ => bail!("{name}: CPU tensors only"),
+    }
+}
+
+/// A tensor of `shape` on the CPU from `data` (the gradients the `bwd`s return).
+fn cpu_tensor(data: Vec<f32>, shape: &Shape) -> candle_core::Result<Tensor> {
+    Tensor::from_vec(data, shape, &candle_core::Device::Cpu)
+}
+
+/// The width of the last dimension and the number of rows, rejecting an empty last dimension.
+fn rows_of(name: &str, shape: &Shape) -> candle_core::Result<(usize, usize)> {
+    let d = match shape.dims().last() {
+        Some(&d) if d > 0 => d,
+        _ => bail!("{name}: needs a non-empty last dimension, got {shape:?}"),
+    };
+    Ok((shape.elem_count() / d, d))
+}

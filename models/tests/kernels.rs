@@ -1,0 +1,265 @@
+//! KER-001..004: every fused kernel's forward matches the plain candle composition within 1e-5,
+//! and its backward matches both central finite differences of the exact (f64) function and
+//! candle's autograd through the unfused composition, to a relative error ≤ 1e-4
+//! (max-norm: max |a − b| / max |b|), over random shapes and values.
+
+use aeronav_models::kernels;
+use aeronav_models::params::SplitMix64;
+use candle_core::{Device, Tensor, Var, D};
+use proptest::prelude::*;
+
+const REL_TOL: f64 = 1e-4;
+const FWD_TOL: f32 = 1e-5;
+/// Central-difference step on the f64 reference: truncation ~h², rounding ~1e-16/h, both far
+/// below the tolerance.
+const FD_H: f64 = 1e-5;
+
+fn values(seed: u64, n: usize, scale: f32) -> Vec<f32> {
+    let mut rng = SplitMix64::new(seed);
+    (0..n).map(|_| rng.next_normal() * scale).collect()
+}
+
+fn tensor(v: &[f32], shape: &[usize]) -> Tensor {
+    Tensor::from_slice(v, shape, &Device::Cpu).unwrap()
+}
+
+fn flat(t: &Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
+/// max |a − b| / max |b| (max |b| floored at 1e-6 so an all-zero reference still compares).
+fn rel_err(a: &[f32], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let num = a
+        .iter()
+        .zip(b)
+        .map(|(&x, &y)| (x as f64 - y).abs())
+        .fold(0.0, f64::max);
+    let den = b.iter().map(|y| y.abs()).fold(1e-6, f64::max);
+    num / den
+}
+
+fn to64(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// ∂/∂inputs[i] of Σ f(inputs) ⊙ r by central differences on the f64 function `f`.
+fn finite_diff(
+    f: &dyn Fn(&[Vec<f64>]) -> Vec<f64>,
+    inputs: &[Vec<f64>],
+    r: &[f64],
+    i: usize,
+) -> Vec<f64> {
+    let loss = |inp: &[Vec<f64>]| -> f64 { f(inp).iter().zip(r).map(|(y, w)| y * w).sum() };
+    (0..inputs[i].len())
+        .map(|j| {
+            let mut p = inputs.to_vec();
+            p[i][j] += FD_H;
+            let mut m = inputs.to_vec();
+            m[i][j] -= FD_H;
+            (loss(&p) - loss(&m)) / (2.0 * FD_H)
+        })
+        .collect()
+}
+
+/// Gradients of Σ y ⊙ r w.r.t. `vars`, y = `f(vars)`.
+fn grads(vars: &[Var], r: &Tensor, f: impl Fn(&[Tensor]) -> Tensor) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+    let y = f(&ts);
+    let loss = (&y * r).unwrap().sum_all().unwrap();
+    let g = loss.backward().unwrap();
+    let gs = ts.iter().map(|t| flat(g.get(t).unwrap())).collect();
+    (flat(&y), gs)
+}
+
+fn var(v: &[f32], shape: &[usize]) -> Var {
+    Var::from_tensor(&tensor(v, shape)).unwrap()
+}
+
+/// Checks one op: forward vs unfused, every input gradient vs unfused autograd and vs finite
+/// differences of `reference` (f64, over flat inputs).
+fn check_op(
+    inputs: &[(Vec<f32>, Vec<usize>)],
+    out_len: usize,
+    seed: u64,
+    fused: impl Fn(&[Tensor]) -> Tensor,
+    plain: impl Fn(&[Tensor]) -> Tensor,
+    reference: &dyn Fn(&[Vec<f64>]) -> Vec<f64>,
+) -> Result<(), TestCaseError> {
+    let r = values(seed ^ 0x5eed, out_len, 1.0);
+    let vars: Vec<Var> = inputs.iter().map(|(v, s)| var(v, s)).collect();
+    let out_shape = fused(
+        &vars
+            .iter()
+            .map(|v| v.as_tensor().clone())
+            .collect::<Vec<_>>(),
+    )
+    .dims()
+    .to_vec();
+    let rt = tensor(&r, &out_shape);
+    let (y_f, g_f) = grads(&vars, &rt, &fused);
+    let (y_p, g_p) = grads(&vars, &rt, &plain);
+    prop_assert!(
+        max_abs(&y_f, &y_p) <= FWD_TOL,
+        "forward off by {}",
+        max_abs(&y_f, &y_p)
+    );
+    let inp64: Vec<Vec<f64>> = inputs.iter().map(|(v, _)| to64(v)).collect();
+    let r64 = to64(&r);
+    for i in 0..inputs.len() {
+        let e_plain = rel_err(&g_f[i], &to64(&g_p[i]));
+        prop_assert!(e_plain <= REL_TOL, "input {i}: vs unfused {e_plain}");
+        let fd = finite_diff(reference, &inp64, &r64, i);
+        let e_fd = rel_err(&g_f[i], &fd);
+        prop_assert!(e_fd <= REL_TOL, "input {i}: vs finite differences {e_fd}");
+    }
+    Ok(())
+}
+
+fn ln_ref(inp: &[Vec<f64>], d: usize, eps: f64) -> Vec<f64> {
+    let (x, g, b) = (&inp[0], &inp[1], &inp[2]);
+    let mut y = Vec::with_capacity(x.len());
+    for row in x.chunks(d) {
+        let m = row.iter().sum::<f64>() / d as f64;
+        let v = row.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / d as f64;
+        let rs = 1.0 / (v + eps).sqrt();
+        y.extend(
+            row.iter()
+                .enumerate()
+                .map(|(j, a)| (a - m) * rs * g[j] + b[j]),
+        );
+    }
+    y
+}
+
+fn ln_plain(x: &Tensor, g: &Tensor, b: &Tensor, eps: f64) -> Tensor {
+    let mean = x.mean_keepdim(D::Minus1).unwrap();
+    let xc = x.broadcast_sub(&mean).unwrap();
+    let var = xc.sqr().unwrap().mean_keepdim(D::Minus1).unwrap();
+    let xn = xc
+        .broadcast_div(&(var + eps).unwrap().sqrt().unwrap())
+        .unwrap();
+    xn.broadcast_mul(g).unwrap().broadcast_add(b).unwrap()
+}
+
+fn erf64(x: f64) -> f64 {
+    // Abramowitz–Stegun 7.1.26 is too coarse for a 1e-4 check; integrate instead: erf is smooth,
+    // so composite Simpson with 2,000 intervals is accurate to ~1e-13 on |x| ≤ 10.
+    let n = 2000;
+    let h = x / n as f64;
+    let f = |t: f64| (-t * t).exp();
+    let mut s = f(0.0) + f(x);
+    for i in 1..n {
+        s += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    s * h / 3.0 * 2.0 / std::f64::consts::PI.sqrt()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn ker_001_layer_norm_forward_and_backward(
+        rows in 1usize..6, d in 2usize..24, seed in any::<u64>(), eps_exp in 3i32..7
+    ) {
+        let eps = 10f64.powi(-eps_exp);
+        let x = values(seed, rows * d, 2.0);
+        let g = values(seed + 1, d, 1.0);
+        let b = values(seed + 2, d, 1.0);
+        check_op(
+            &[(x, vec![rows, d]), (g, vec![d]), (b, vec![d])],
+            rows * d,
+            seed,
+            |t| kernels::layer_norm(&t[0], &t[1], &t[2], eps).unwrap(),
+            |t| ln_plain(&t[0], &t[1], &t[2], eps),
+            &|inp| ln_ref(inp, d, eps),
+        )?;
+    }
+
+    #[test]
+    fn ker_002_softmax_forward_and_backward(
+        rows in 1usize..8, d in 1usize..40, seed in any::<u64>()
+    ) {
+        let x = values(seed, rows * d, 3.0);
+        check_op(
+            &[(x, vec![rows, d])],
+            rows * d,
+            seed,
+            |t| kernels::softmax_last(&t[0]).unwrap(),
+            |t| candle_nn::ops::softmax(&t[0], D::Minus1).unwrap(),
+            &|inp| {
+                inp[0].chunks(d).flat_map(|row| {
+                    let m = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let e: Vec<f64> = row.iter().map(|a| (a - m).exp()).collect();
+                    let s: f64 = e.iter().sum();
+                    e.into_iter().map(move |v| v / s)
+                }).collect()
+            },
+        )?;
+    }
+
+    #[test]
+    fn ker_003_gelu_erf_forward_and_backward(n in 1usize..64, seed in any::<u64>()) {
+        let x = values(seed, n, 2.5);
+        check_op(
+            &[(x, vec![n])],
+            n,
+            seed,
+            |t| kernels::gelu_erf(&t[0]).unwrap(),
+            |t| t[0].gelu_erf().unwrap(),
+            &|inp| inp[0].iter().map(|&v| 0.5 * v * (1.0 + erf64(v / 2f64.sqrt()))).collect(),
+        )?;
+    }
+
+    #[test]
+    fn ker_004_linear_forward_and_backward(
+        lead in 1usize..4, n in 1usize..6, k in 1usize..20, o in 1usize..20, seed in any::<u64>()
+    ) {
+        let x = values(seed, lead * n * k, 1.0);
+        let w = values(seed + 1, o * k, 0.5);
+        let b = values(seed + 2, o, 0.5);
+        check_op(
+            &[(x, vec![lead, n, k]), (w, vec![o, k]), (b, vec![o])],
+            lead * n * o,
+            seed,
+            |t| kernels::linear(&t[0], &t[1], &t[2]).unwrap(),
+            |t| {
+                use candle_core::Module;
+                candle_nn::Linear::new(t[1].clone(), Some(t[2].clone())).forward(&t[0]).unwrap()
+            },
+            &|inp| {
+                let (x, w, b) = (&inp[0], &inp[1], &inp[2]);
+                x.chunks(k).flat_map(|row| {
+                    (0..o).map(move |j| {
+                        b[j] + row.iter().zip(&w[j * k..(j + 1) * k]).map(|(a, c)| a * c).sum::<f64>()
+                    })
+                }).collect()
+            },
+        )?;
+    }
+}
+
+#[test]
+fn ker_004_linear_is_deterministic_and_rejects_bad_shapes() {
+    let x = tensor(&values(7, 3 * 5, 1.0), &[3, 5]);
+    let w = tensor(&values(8, 4 * 5, 1.0), &[4, 5]);
+    let b = tensor(&values(9, 4, 1.0), &[4]);
+    let a = flat(&kernels::linear(&x, &w, &b).unwrap());
+    let c = flat(&kernels::linear(&x, &w, &b).unwrap());
+    assert_eq!(a, c, "same inputs, same bits");
+    let bad_b = tensor(&values(9, 3, 1.0), &[3]);
+    assert!(kernels::linear(&x, &w, &bad_b).is_err());
+    let bad_w = tensor(&values(8, 4 * 6, 1.0), &[4, 6]);
+    assert!(kernels::linear(&x, &bad_w, &b).is_err());
+    let gamma = tensor(&[1.0; 4], &[4]);
+    assert!(kernels::layer_norm(&x, &gamma, &gamma, 1e-5).is_err());
+    let i64s = Tensor::new(&[1i64, 2], &Device::Cpu).unwrap();
+    assert!(kernels::softmax_last(&i64s).is_err());
+}

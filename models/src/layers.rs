@@ -1,10 +1,14 @@
 //! Building blocks whose backward pass candle records (SPEC §7: candle-nn's fused LayerNorm and
 //! `softmax_last_dim` record none, so they are not used anywhere a network trains).
+//!
+//! Each block runs on the fused kernels of [`crate::kernels`] (one autograd node each, with its
+//! own backward), or on the plain candle composition inside [`crate::kernels::unfused`].
 
 use candle_core::{Module, Tensor, D};
 use candle_nn::Linear;
 
 use crate::error::Result;
+use crate::kernels;
 use crate::params::{Init, ParamStore};
 
 /// A fully connected layer `y = x Wᵀ + b`, PyTorch's default U(±1/√fan_in) initialization.
@@ -45,7 +49,10 @@ impl Dense {
 
     /// Applies the layer over the last dimension of `x` (any leading dimensions).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.inner.forward(x)?)
+        match self.inner.bias() {
+            Some(b) if kernels::fused_enabled() => Ok(kernels::linear(x, self.inner.weight(), b)?),
+            _ => Ok(self.inner.forward(x)?),
+        }
     }
 
     /// Input width.
@@ -77,6 +84,9 @@ impl LayerNorm {
 
     /// `(x − mean) / √(var + ε) · γ + β` over the last dimension.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if kernels::fused_enabled() {
+            return Ok(kernels::layer_norm(x, &self.gamma, &self.beta, self.eps)?);
+        }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
@@ -87,5 +97,16 @@ impl LayerNorm {
 
 /// Softmax over the last dimension from differentiable primitives (max-shifted for stability).
 pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    if kernels::fused_enabled() {
+        return Ok(kernels::softmax_last(x)?);
+    }
     Ok(candle_nn::ops::softmax(x, D::Minus1)?)
+}
+
+/// GELU, erf form (the encoder MLP's and the vector tokenizers' activation).
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    if kernels::fused_enabled() {
+        return Ok(kernels::gelu_erf(x)?);
+    }
+    Ok(x.gelu_erf()?)
 }

@@ -4,7 +4,7 @@ use candle_core::Tensor;
 
 use crate::config::PerceptionConfig;
 use crate::error::{ModelError, Result};
-use crate::layers::Dense;
+use crate::layers::{gelu, Dense};
 use crate::params::ParamStore;
 
 /// The perception inputs of a batch, as tensors.
@@ -160,7 +160,7 @@ impl VectorTokenizer {
 
     /// `[B, in]` → `[B, 1, d]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let h = self.fc1.forward(x)?.gelu_erf()?;
+        let h = gelu(&self.fc1.forward(x)?)?;
         Ok(self.fc2.forward(&h)?.unsqueeze(1)?)
     }
 }

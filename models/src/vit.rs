@@ -6,7 +6,7 @@ use fsw::icd::{Channel, NUM_CHANNELS};
 
 use crate::config::PerceptionConfig;
 use crate::error::Result;
-use crate::layers::{softmax_last, Dense, LayerNorm};
+use crate::layers::{gelu, softmax_last, Dense, LayerNorm};
 use crate::params::{Init, ParamStore};
 use crate::tokenizers::{CameraTokenizer, LidarTokenizer, PerceptionInput, VectorTokenizer};
 
@@ -72,7 +72,7 @@ impl EncoderLayer {
     fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
         let (a, attn) = self.attn.forward(&self.ln1.forward(x)?)?;
         let x = (x + a)?;
-        let h = self.fc1.forward(&self.ln2.forward(&x)?)?.gelu_erf()?;
+        let h = gelu(&self.fc1.forward(&self.ln2.forward(&x)?)?)?;
         Ok(((&x + self.fc2.forward(&h)?)?, attn))
     }
 }

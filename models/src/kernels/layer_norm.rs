@@ -77,18 +77,20 @@ impl CustomOp3 for LayerNormOp {
                     {
                         let (mean, rstd) = moments(xr, self.eps);
                         let (mut sum_gh, mut sum_ghx) = (0f32, 0f32);
-                        for j in 0..d {
-                            let xh = (xr[j] - mean) * rstd;
-                            xhat[j] = xh;
-                            let gh = gr[j] * gamma[j];
+                        let cols = xhat.iter_mut().zip(xr).zip(gr).zip(gamma);
+                        for ((((xh, &xi), &gi), &ga), (dga, dbe)) in
+                            cols.zip(dgamma.iter_mut().zip(dbeta.iter_mut()))
+                        {
+                            *xh = (xi - mean) * rstd;
+                            let gh = gi * ga;
                             sum_gh += gh;
-                            sum_ghx += gh * xh;
-                            dgamma[j] += gr[j] * xh;
-                            dbeta[j] += gr[j];
+                            sum_ghx += gh * *xh;
+                            *dga += gi * *xh;
+                            *dbe += gi;
                         }
                         let (m_gh, m_ghx) = (sum_gh * inv_d, sum_ghx * inv_d);
-                        for j in 0..d {
-                            dr[j] = rstd * (gr[j] * gamma[j] - m_gh - xhat[j] * m_ghx);
+                        for (((di, &xh), &gi), &ga) in dr.iter_mut().zip(&xhat).zip(gr).zip(gamma) {
+                            *di = rstd * (gi * ga - m_gh - xh * m_ghx);
                         }
                     }
                     Ok((dx, dgamma, dbeta))

@@ -1,0 +1,85 @@
+//! KER-005/006: the networks on the fused kernels give the same outputs as on the plain candle
+//! compositions (within 1e-5) and the same parameter gradients (relative error ≤ 1e-4), and
+//! the fused path is deterministic bit for bit.
+
+mod common;
+
+use aeronav_models::config::{AgentConfig, Preset};
+use aeronav_models::kernels;
+use aeronav_models::Agent;
+use common::{input, max_abs_diff, vec_f32};
+
+/// z_perct, the actor's mean, the VAE score and the per-channel latents of a small TA-PPO agent.
+fn outputs(agent: &Agent, seed: u64) -> Vec<candle_core::Tensor> {
+    let (grid, cam, ..) = agent.encoder.input_shape();
+    let x = input(grid, cam, 3, seed);
+    let z = agent.encoder.forward(&x).unwrap();
+    let mean = agent.actor.mean(&z).unwrap();
+    let score = agent.vae.as_ref().unwrap().score(&z).unwrap();
+    let mut out = vec![z, mean, score];
+    out.extend(agent.encoder.forward_channels(&x).unwrap());
+    out
+}
+
+#[test]
+fn ker_005_networks_match_the_unfused_path_within_1e_5() {
+    let agent = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 31).unwrap();
+    let fused = outputs(&agent, 32);
+    let plain = kernels::unfused(|| outputs(&agent, 32));
+    assert!(kernels::fused_enabled(), "unfused() restores the default");
+    for (i, (f, p)) in fused.iter().zip(&plain).enumerate() {
+        let d = max_abs_diff(f, p);
+        assert!(d <= 1e-5, "output {i}: fused vs unfused differ by {d}");
+    }
+}
+
+#[test]
+fn ker_005_every_parameter_gradient_matches_the_unfused_path() {
+    let agent = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 33).unwrap();
+    let loss = |agent: &Agent| {
+        let o = outputs(agent, 34);
+        let mut l = o[0].sqr().unwrap().mean_all().unwrap();
+        for t in &o[1..] {
+            l = (l + t.sqr().unwrap().mean_all().unwrap()).unwrap();
+        }
+        l.backward().unwrap()
+    };
+    let gf = loss(&agent);
+    let gp = kernels::unfused(|| loss(&agent));
+    let mut checked = 0;
+    for (name, var) in agent.store().vars() {
+        let Some(p) = gp.get(var.as_tensor()) else {
+            assert!(
+                gf.get(var.as_tensor()).is_none(),
+                "{name}: only fused has a grad"
+            );
+            continue;
+        };
+        let f = gf
+            .get(var.as_tensor())
+            .unwrap_or_else(|| panic!("{name}: gradient lost on the fused path"));
+        let (f, p) = (vec_f32(f), vec_f32(p));
+        let num = f
+            .iter()
+            .zip(&p)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        let den = p.iter().map(|b| b.abs()).fold(1e-6, f32::max);
+        assert!(
+            num / den <= 1e-4,
+            "{name}: relative gradient error {}",
+            num / den
+        );
+        checked += 1;
+    }
+    assert!(checked > 50, "only {checked} parameters compared");
+}
+
+#[test]
+fn ker_006_fused_networks_are_deterministic() {
+    let a = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 35).unwrap();
+    let b = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 35).unwrap();
+    for (x, y) in outputs(&a, 36).iter().zip(outputs(&b, 36)) {
+        assert_eq!(vec_f32(x), vec_f32(&y), "same seed, same bits");
+    }
+}

@@ -4,7 +4,8 @@
 
 Every row steps the same plant with the same action sequence (a smooth sweep of the whole box,
 the formula of ``rust_bench``), resetting with the next seed when an episode ends. Each figure is
-the best of ``--repeats`` runs (the machine is shared; the best run is the least disturbed one).
+the best of ``--repeats`` runs, taken round-robin over the paths (the machine is shared; the best
+run is the least disturbed one).
 ``--write-docs`` replaces the table between the ``bench:start`` / ``bench:end`` markers.
 """
 
@@ -62,16 +63,12 @@ def run_vec(steps: int, preset: str, n: int, native: bool) -> float:
     return batches * n / (time.perf_counter() - t0)
 
 
-def best(fn, repeats: int) -> float:
-    return max(fn() for _ in range(repeats))
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=3000, help="steps per run, train preset")
     p.add_argument("--paper-steps", type=int, default=300, help="steps per run, paper preset")
     p.add_argument("--num-envs", type=int, default=4)
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--write-docs", metavar="PATH")
     args = p.parse_args()
     if min(args.steps, args.paper_steps, args.num_envs, args.repeats) < 1:
@@ -80,33 +77,38 @@ def main() -> None:
     n, r = args.num_envs, args.repeats
     rows = []
     for preset, steps in [("train", args.steps), ("paper", args.paper_steps)]:
-        rust = best(lambda: run_rust(steps, preset), r)
         cases = [
-            ("Rust `Env::step` (no Python)", rust),
-            ("`AeroNavEnv.step`, full observation", best(lambda: run_env(steps, preset), r)),
+            ("Rust `Env::step` (no Python)", lambda: run_rust(steps, preset)),
+            ("`AeroNavEnv.step`, full observation", lambda: run_env(steps, preset)),
             (
                 "`AeroNavEnv.step`, no camera in the observation",
-                best(lambda: run_env(steps, preset, camera=False), r),
+                lambda: run_env(steps, preset, camera=False),
             ),
             (
                 f"`SyncVectorEnv` of {n} `AeroNavEnv`",
-                best(lambda: run_vec(steps, preset, n, native=False), r),
+                lambda: run_vec(steps, preset, n, native=False),
             ),
             (
                 f"`AeroNavVectorEnv({n})` (rayon, GIL released)",
-                best(lambda: run_vec(steps, preset, n, native=True), r),
+                lambda: run_vec(steps, preset, n, native=True),
             ),
         ]
-        for name, sps in cases:
-            rows.append(f"| {preset} | {name} | {sps:,.0f} | {sps / rust:.2f} |")
+        # Round-robin repeats, so a burst of load from elsewhere hits every path alike.
+        best = [0.0] * len(cases)
+        for _ in range(r):
+            for i, (_, fn) in enumerate(cases):
+                best[i] = max(best[i], fn())
+        for (name, _), sps in zip(cases, best):
+            rows.append(f"| {preset} | {name} | {sps:,.0f} | {sps / best[0]:.2f} |")
             print(rows[-1], flush=True)
 
     cpu = f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}"
+    load = ", load average {:.1f} at the end".format(os.getloadavg()[0])
     table = "\n".join(
         [
             f"Measured by `python -m aeronav.bench --steps {args.steps} --paper-steps "
             f"{args.paper_steps} --num-envs {n} --repeats {r}` ({cpu}, release build, "
-            f"Python {platform.python_version()}); best of {r} runs.",
+            f"Python {platform.python_version()}{load}); best of {r} round-robin runs.",
             "",
             "| preset | path | env steps/s | vs Rust |",
             "|---|---|---:|---:|",

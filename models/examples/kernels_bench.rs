@@ -1,0 +1,207 @@
+//! Fused kernels vs plain candle (issue 6, SPEC §6): per-op and per-network timings on the
+//! shapes of the PyTorch reference figures; rewrites the table in docs/kernels.md.
+//!
+//! cargo run --release -p aeronav-models --example kernels_bench [-- --quick]
+//!
+//! Each figure is the median of several repetitions after one warm-up (the machine is shared:
+//! medians, not means). Threads: candle's rayon pool (RAYON_NUM_THREADS, default all cores).
+
+use std::time::Instant;
+
+use aeronav_models::config::PerceptionConfig;
+use aeronav_models::kernels;
+use aeronav_models::params::{ParamMode, ParamStore, SplitMix64};
+use aeronav_models::vit::PerceptionModule;
+use candle_core::{Device, Module, Tensor, D};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+
+/// SPEC §6/§7's PyTorch 2.15 CPU figures on this machine (2 threads), ms; not re-measured here.
+const TORCH_TRAIN_MS: f64 = 0.49;
+const TORCH_SMALL_FWD_MS: f64 = 0.52;
+const TORCH_PAPER_FWD_MS: f64 = 15.5;
+
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn randn(seed: u64, shape: &[usize], scale: f32) -> Res<Tensor> {
+    let mut rng = SplitMix64::new(seed);
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.next_normal() * scale).collect();
+    Ok(Tensor::from_vec(v, shape, &Device::Cpu)?)
+}
+
+/// Median wall time of `f` in ms over `reps` runs after one warm-up.
+fn median_ms(reps: usize, mut f: impl FnMut() -> Res<()>) -> Res<f64> {
+    f()?;
+    let mut t = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let s = Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+/// (unfused, fused) median ms of `f`.
+fn both(reps: usize, f: impl Fn() -> Res<()>) -> Res<(f64, f64)> {
+    let plain = kernels::unfused(|| median_ms(reps, &f))?;
+    let fused = median_ms(reps, &f)?;
+    Ok((plain, fused))
+}
+
+/// Forward + backward of Σ y ⊙ r through `op` at `x` (a variable), the op-level figure.
+fn fwd_bwd(x: &candle_core::Var, r: &Tensor, op: &dyn Fn(&Tensor) -> Res<Tensor>) -> Res<()> {
+    let y = op(x.as_tensor())?;
+    let _g = (y * r)?.sum_all()?.backward()?;
+    Ok(())
+}
+
+fn main() -> Res<()> {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let reps = if quick { 3 } else { 11 };
+    let threads = candle_core::utils::get_num_threads();
+    let mut rows: Vec<String> = Vec::new();
+    let mut row = |name: &str, (plain, fused): (f64, f64), torch: Option<f64>| {
+        let torch_cols = match torch {
+            Some(t) => format!("{t:.2} (SPEC ref.) | {:.2}", fused / t),
+            None => "– | –".into(),
+        };
+        let line = format!(
+            "| {name} | {plain:.3} | {fused:.3} | {:.2}× | {torch_cols} |",
+            plain / fused
+        );
+        println!("{line}");
+        rows.push(line);
+    };
+
+    // Per-op, on the small ViT's training activations: 256 samples × 50 tokens.
+    let n = 256 * 50;
+    let ln_g = randn(1, &[64], 1.0)?;
+    let ln_b = randn(2, &[64], 1.0)?;
+    let x64 = candle_core::Var::from_tensor(&randn(3, &[n, 64], 1.0)?)?;
+    let r64 = randn(4, &[n, 64], 1.0)?;
+    // The same composition as `layers::LayerNorm` when unfused.
+    let ln = |x: &Tensor| -> Res<Tensor> {
+        if kernels::fused_enabled() {
+            return Ok(kernels::layer_norm(x, &ln_g, &ln_b, 1e-5)?);
+        }
+        let xc = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        let xn = xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?;
+        Ok(xn.broadcast_mul(&ln_g)?.broadcast_add(&ln_b)?)
+    };
+    row(
+        "layer norm [12800, 64], fwd + bwd",
+        both(reps, || fwd_bwd(&x64, &r64, &ln))?,
+        None,
+    );
+    let s = candle_core::Var::from_tensor(&randn(5, &[256, 4, 50, 50], 2.0)?)?;
+    let rs = randn(6, &[256, 4, 50, 50], 1.0)?;
+    row(
+        "softmax [256, 4, 50, 50], fwd + bwd",
+        both(reps, || {
+            fwd_bwd(&s, &rs, &|x| Ok(aeronav_models::layers::softmax_last(x)?))
+        })?,
+        None,
+    );
+    let h = candle_core::Var::from_tensor(&randn(7, &[n, 128], 1.0)?)?;
+    let rh = randn(8, &[n, 128], 1.0)?;
+    row(
+        "GELU (erf) [12800, 128], fwd + bwd",
+        both(reps, || {
+            fwd_bwd(&h, &rh, &|x| Ok(aeronav_models::layers::gelu(x)?))
+        })?,
+        None,
+    );
+    let w = randn(9, &[128, 64], 0.1)?;
+    let b = randn(10, &[128], 0.1)?;
+    let lin = candle_nn::Linear::new(w.clone(), Some(b.clone()));
+    row(
+        "linear 64→128 on [12800, 64], fwd + bwd",
+        both(reps, || {
+            fwd_bwd(&x64, &rh, &|x| {
+                if kernels::fused_enabled() {
+                    Ok(kernels::linear(x, &w, &b)?)
+                } else {
+                    Ok(lin.forward(x)?)
+                }
+            })
+        })?,
+        None,
+    );
+
+    // Small ViT training step per sample: batch 256, 50 tokens, forward + backward + AdamW.
+    let cfg = PerceptionConfig::small();
+    let mut store = ParamStore::new(11);
+    let vit = PerceptionModule::new(&mut store, &cfg)?;
+    let vars: Vec<_> = store
+        .vars()
+        .iter()
+        .filter(|(k, _)| k.contains(".layer") || k.contains("ln_f"))
+        .map(|(_, v)| v.clone())
+        .collect();
+    let mut opt = AdamW::new(vars, ParamsAdamW::default())?;
+    let batch = if quick { 32 } else { 256 };
+    let toks = randn(12, &[batch, 50, cfg.d_model], 1.0)?;
+    let step = |opt: &mut AdamW| -> Res<()> {
+        let (z, _) = vit.encode(&toks)?;
+        let loss = z.sqr()?.mean_all()?;
+        opt.backward_step(&loss)?;
+        Ok(())
+    };
+    let train_reps = if quick { 2 } else { 5 };
+    let plain = kernels::unfused(|| median_ms(train_reps, || step(&mut opt)))?;
+    let fused = median_ms(train_reps, || step(&mut opt))?;
+    let per = |ms: f64| ms / batch as f64;
+    row(
+        &format!("small ViT train step per sample (batch {batch}, 50 tokens)"),
+        (per(plain), per(fused)),
+        Some(TORCH_TRAIN_MS),
+    );
+
+    // Inference: parameters without autograd, batch 1.
+    let mut istore = ParamStore::with_mode(11, ParamMode::Inference);
+    let ivit = PerceptionModule::new(&mut istore, &cfg)?;
+    let one = randn(13, &[1, 50, cfg.d_model], 1.0)?;
+    row(
+        "small ViT forward, batch 1 (50 tokens)",
+        both(reps * 20, || {
+            ivit.encode(&one)?;
+            Ok(())
+        })?,
+        Some(TORCH_SMALL_FWD_MS),
+    );
+    let pcfg = PerceptionConfig::paper();
+    let mut pstore = ParamStore::with_mode(11, ParamMode::Inference);
+    let pvit = PerceptionModule::new(&mut pstore, &pcfg)?;
+    let pone = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model], 1.0)?;
+    row(
+        "paper ViT forward, batch 1 (186 tokens)",
+        both(reps, || {
+            pvit.encode(&pone)?;
+            Ok(())
+        })?,
+        Some(TORCH_PAPER_FWD_MS),
+    );
+
+    let table = format!(
+        "Run: `cargo run --release -p aeronav-models --example kernels_bench{}`, {threads} candle \
+         thread(s), median of {reps} (train step: {train_reps}) runs, ms.\n\n\
+         | figure | plain candle ms | fused ms | speed-up | PyTorch ms | fused / PyTorch |\n\
+         |---|---:|---:|---:|---:|---:|\n{}\n",
+        if quick { " -- --quick" } else { "" },
+        rows.join("\n")
+    );
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/kernels.md");
+    let doc = std::fs::read_to_string(path)?;
+    let (begin, end) = ("<!-- kernels-table:begin -->", "<!-- kernels-table:end -->");
+    match (doc.find(begin), doc.find(end)) {
+        (Some(a), Some(b)) if a < b => {
+            let out = format!("{}{begin}\n{table}{}", &doc[..a], &doc[b..]);
+            std::fs::write(path, out)?;
+            println!("wrote {path}");
+        }
+        _ => println!("{path} has no table markers; not written"),
+    }
+    Ok(())
+}

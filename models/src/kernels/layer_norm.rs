@@ -68,29 +68,37 @@ impl CustomOp3 for LayerNormOp {
                     let mut dx = vec![0f32; x.len()];
                     let mut dgamma = vec![0f32; d];
                     let mut dbeta = vec![0f32; d];
-                    let mut xhat = vec![0f32; d];
-                    let inv_d = 1.0 / d as f32;
+                    // The row terms are summed in f64: dx is a difference of terms that nearly
+                    // cancel when σ² is small against ε (narrow rows), and f32 sums lose it.
+                    let mut xhat = vec![0f64; d];
+                    let inv_d = 1.0 / d as f64;
                     for ((xr, gr), dr) in x
                         .chunks_exact(d)
                         .zip(g.chunks_exact(d))
                         .zip(dx.chunks_exact_mut(d))
                     {
-                        let (mean, rstd) = moments(xr, self.eps);
-                        let (mut sum_gh, mut sum_ghx) = (0f32, 0f32);
+                        let mean = xr.iter().map(|&v| v as f64).sum::<f64>() * inv_d;
+                        let var = xr
+                            .iter()
+                            .map(|&v| (v as f64 - mean) * (v as f64 - mean))
+                            .sum::<f64>()
+                            * inv_d;
+                        let rstd = 1.0 / (var + self.eps as f64).sqrt();
+                        let (mut sum_gh, mut sum_ghx) = (0f64, 0f64);
                         let cols = xhat.iter_mut().zip(xr).zip(gr).zip(gamma);
                         for ((((xh, &xi), &gi), &ga), (dga, dbe)) in
                             cols.zip(dgamma.iter_mut().zip(dbeta.iter_mut()))
                         {
-                            *xh = (xi - mean) * rstd;
-                            let gh = gi * ga;
+                            *xh = (xi as f64 - mean) * rstd;
+                            let gh = gi as f64 * ga as f64;
                             sum_gh += gh;
                             sum_ghx += gh * *xh;
-                            *dga += gi * *xh;
+                            *dga += gi * *xh as f32;
                             *dbe += gi;
                         }
                         let (m_gh, m_ghx) = (sum_gh * inv_d, sum_ghx * inv_d);
                         for (((di, &xh), &gi), &ga) in dr.iter_mut().zip(&xhat).zip(gr).zip(gamma) {
-                            *di = rstd * (gi * ga - m_gh - xh * m_ghx);
+                            *di = (rstd * (gi as f64 * ga as f64 - m_gh - xh * m_ghx)) as f32;
                         }
                     }
                     Ok((dx, dgamma, dbeta))

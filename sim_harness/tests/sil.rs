@@ -408,3 +408,57 @@ fn sil_016_report_folder_written() {
     assert!(md.contains("| mpc-fdir |"));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// SIL-017: a learned policy from `aeronav-models` flies through the SIL when its weights are in
+/// the weights folder (an untrained small vanilla-PPO agent here: the wiring, not the skill); an
+/// agent with a VAE but no calibration, and weights that do not fit the plant's sensors, are
+/// typed errors.
+#[test]
+fn sil_017_learned_policy_flies_from_weights_folder() {
+    use models::config::{AgentConfig, Preset};
+    use models::Agent;
+    let dir = tmp("weights-learned");
+    std::fs::create_dir_all(&dir).expect("tmp dir");
+    let ppo = Agent::new_inference(&AgentConfig::vanilla_ppo(Preset::Small), 11).expect("agent");
+    ppo.save(&Method::PpoCnn.weights_path(&dir)).expect("saved");
+    let ta = Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 12).expect("agent");
+    ta.save(&Method::TaPpo.weights_path(&dir)).expect("saved");
+
+    let mut cfg = config(2, FaultConfig::none());
+    cfg.weights_dir = dir.clone();
+    let ep = run_episode(Method::PpoCnn, &cfg, 4).expect("ppo-cnn flies");
+    assert_eq!(ep.rows.len(), 40);
+    assert!(
+        ep.rows.iter().all(|r| r.policy_status == 0),
+        "inference Ok every cycle"
+    );
+    let flown: Vec<_> = ep.rows.iter().filter(|r| r.mode == Mode::Nominal).collect();
+    assert!(
+        !flown.is_empty() && flown.iter().all(|r| r.source == 1),
+        "π_θ flies in Nominal"
+    );
+    assert!(flown
+        .iter()
+        .any(|r| r.command.to_array().iter().any(|a| *a != 0.0)));
+
+    match run_episode(Method::TaPpo, &cfg, 4) {
+        Err(aeronav_sim::sil::SilError::Method(MethodError::CalibrationMissing {
+            method, ..
+        })) => {
+            assert_eq!(method, "ta-ppo")
+        }
+        other => panic!(
+            "expected CalibrationMissing, got {:?}",
+            other.map(|e| e.rows.len())
+        ),
+    }
+    let mut paper = SilConfig::evaluation(EnvConfig::paper());
+    paper.weights_dir = dir.clone();
+    match run_episode(Method::PpoCnn, &paper, 4) {
+        Err(aeronav_sim::sil::SilError::Method(MethodError::LoadFailed { reason, .. })) => {
+            assert!(reason.contains("--preset"), "{reason}")
+        }
+        other => panic!("expected LoadFailed, got {:?}", other.map(|e| e.rows.len())),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

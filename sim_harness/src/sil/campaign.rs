@@ -99,6 +99,7 @@ pub fn run_campaign(
 ) -> Result<CampaignResult, SilError> {
     cfg.validate()?;
     let mut sil = cfg.sil.clone();
+    sil.weights_dir = cfg.weights_dir.clone();
     if let Some(k) = &cfg.fault_kinds {
         sil.env.faults.kinds = k.clone();
     }

@@ -22,6 +22,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use super::error::SilError;
 use super::health::HealthMonitor;
+use super::learned::LearnedPilot;
 use super::method::{Method, MethodError};
 use super::perception::obstacles_from_points;
 use super::telemetry::CycleRow;
@@ -62,6 +63,8 @@ pub struct SilConfig {
     pub safe: SafeConfig,
     /// Flight-software failures to inject.
     pub injections: Injections,
+    /// Directory of the learned methods' weight files.
+    pub weights_dir: std::path::PathBuf,
     /// Keep what the figures need (debris, a LiDAR sweep at the fault).
     pub record_figures: bool,
 }
@@ -82,6 +85,7 @@ impl SilConfig {
             },
             safe: SafeConfig::default(),
             injections: Injections::default(),
+            weights_dir: super::campaign::DEFAULT_WEIGHTS_DIR.into(),
             record_figures: false,
         }
     }
@@ -180,8 +184,8 @@ impl Clock for SimClock {
     }
 }
 
-/// Flies one episode of `method` from `seed`. Learned methods are refused with
-/// [`MethodError::RuntimeNotWired`] until the models runtime is wired into the SIL.
+/// Flies one episode of `method` from `seed`; learned methods load their weights from
+/// `cfg.weights_dir`.
 pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<EpisodeResult, SilError> {
     let mut env = Env::new(cfg.env.clone())?;
     let (mut obs, reset) = env.reset(seed);
@@ -197,13 +201,25 @@ pub fn fly(
     reset: ResetInfo,
     seed: u64,
 ) -> Result<EpisodeResult, SilError> {
-    if method.needs_weights() {
-        return Err(MethodError::RuntimeNotWired {
-            method: method.name(),
-            path: "(learned policies)".into(),
+    method.check_available(&cfg.weights_dir)?;
+    let mut pilot = if method.needs_weights() {
+        let path = method.weights_path(&cfg.weights_dir);
+        let p = LearnedPilot::load(method, &path, &cfg.env)?;
+        if p.has_detector() {
+            // τ for a VAE comes from its calibration, which nothing writes yet.
+            return Err(MethodError::CalibrationMissing {
+                method: method.name(),
+                path: path
+                    .with_extension("calibration.json")
+                    .display()
+                    .to_string(),
+            }
+            .into());
         }
-        .into());
-    }
+        Some(p)
+    } else {
+        None
+    };
     let truth0 = env
         .plant()
         .map(|p| p.vehicle_state())
@@ -287,7 +303,12 @@ pub fn fly(
         // nulling, attitude held) until a plan exists again. Any other failed solve means no
         // policy action this cycle.
         let brake_cmd = brake.step(&est);
-        let (mut policy, mut policy_status) = if mpc_status == MpcStatus::Solved as u8 {
+        let (mut policy, mut policy_status) = if let Some(p) = pilot.as_mut() {
+            match p.decide(obs, &est) {
+                Some(a) => (a, InferenceStatus::Ok as u8),
+                None => (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8),
+            }
+        } else if mpc_status == MpcStatus::Solved as u8 {
             brake.reset();
             (mpc_cmd, InferenceStatus::Ok as u8)
         } else if mpc_status == MpcStatus::Infeasible as u8 {

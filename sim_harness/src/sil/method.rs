@@ -44,12 +44,32 @@ pub enum MethodError {
         /// The command that would write it.
         command: String,
     },
-    /// Weights exist but the SIL does not yet run learned policies through the models runtime.
-    #[error("method `{method}`: weights found at {path}, but flying learned policies in the SIL is not wired yet (aeronav-models runtime integration is pending)")]
+    /// Weights exist but the SIL cannot fly this kind of policy yet.
+    #[error("method `{method}`: weights found at {path}, but flying this policy in the SIL is not wired yet ({reason})")]
     RuntimeNotWired {
         /// The method's name.
         method: &'static str,
         /// The file found.
+        path: String,
+        /// What is missing.
+        reason: &'static str,
+    },
+    /// The weights file could not be loaded or does not fit the plant's sensors.
+    #[error("method `{method}`: cannot load {path}: {reason}")]
+    LoadFailed {
+        /// The method's name.
+        method: &'static str,
+        /// The file.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// The agent has a VAE detector but no calibration of τ beside its weights.
+    #[error("method `{method}`: detector calibration not found at {path}; make it with `aeronav calibrate --method {method}` (not yet implemented)")]
+    CalibrationMissing {
+        /// The method's name.
+        method: &'static str,
+        /// The file expected.
         path: String,
     },
 }
@@ -136,9 +156,13 @@ impl Method {
                 ),
             });
         }
-        Err(MethodError::RuntimeNotWired {
-            method: self.name(),
-            path: path.display().to_string(),
-        })
+        if self == Method::SacCnn {
+            return Err(MethodError::RuntimeNotWired {
+                method: self.name(),
+                path: path.display().to_string(),
+                reason: "the SAC actor is not behind aeronav-models' InferenceRuntime",
+            });
+        }
+        Ok(())
     }
 }

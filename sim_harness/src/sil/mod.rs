@@ -11,6 +11,7 @@ pub mod campaign;
 pub mod error;
 pub mod executive;
 pub mod health;
+pub mod learned;
 pub mod method;
 pub mod metrics;
 pub mod perception;

@@ -45,6 +45,8 @@ pub enum Stream {
     Lighting = 11,
     /// Initial attitude error.
     Attitude = 12,
+    /// The trainers' own draws (exploration noise, minibatch order, toy-task starts).
+    Trainer = 13,
 }
 
 impl SimRng {

@@ -7,6 +7,7 @@
 //! per cycle. [`metrics`] turns an episode into SPEC §4's figures, [`campaign`] runs methods over
 //! the same episode seeds, [`report`] and [`plots`] write the report folder. See `docs/sil.md`.
 
+pub mod calibration;
 pub mod campaign;
 pub mod error;
 pub mod executive;

@@ -1,0 +1,182 @@
+//! The fault detector's calibration file, `<method>.calibration.json` beside the weights: what
+//! `aeronav calibrate` writes and the SIL reads to configure the flight core's latch.
+//!
+//! τ_fault = μ + k·σ of the overall VAE score on held-out nominal data (SPEC §3); each channel's
+//! τ is the same statistic of that channel's single-modality score, so attribution compares
+//! like with like.
+
+use std::path::{Path, PathBuf};
+
+use fsw::icd::NUM_CHANNELS;
+use fsw::latch::{Calibration, LatchConfig};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Format version written into every file; a reader refuses any other.
+pub const CALIBRATION_VERSION: u32 = 1;
+
+/// Why a calibration file cannot be used.
+#[derive(Debug, Error)]
+pub enum CalibrationError {
+    /// The file could not be read or written.
+    #[error("calibration {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a calibration of this version.
+    #[error("calibration {path}: not a version-{CALIBRATION_VERSION} calibration ({reason})")]
+    Format {
+        /// The file.
+        path: String,
+        /// The parse error.
+        reason: String,
+    },
+    /// The thresholds do not make a valid latch (non-finite, negative σ, τ ≤ 0 on a channel).
+    #[error("calibration {path}: thresholds rejected by the flight core's latch: {reason}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// What the latch said.
+        reason: String,
+    },
+}
+
+/// One calibration: the statistics, the thresholds and how they were obtained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectorCalibration {
+    /// [`CALIBRATION_VERSION`].
+    pub version: u32,
+    /// Mean held-out nominal overall score.
+    pub mu: f32,
+    /// Its sample standard deviation.
+    pub sigma: f32,
+    /// The multiplier k (the paper's 3.2).
+    pub k: f32,
+    /// τ per channel, in `Channel` order.
+    pub channel_tau: [f32; NUM_CHANNELS],
+    /// Latch debounce: N of M cycles above τ.
+    pub n: u8,
+    /// Latch window M.
+    pub m: u8,
+    /// Clean cycles to clear.
+    pub k_clear: u32,
+    /// Held-out nominal samples behind μ and σ.
+    pub held_out_samples: usize,
+    /// Free-form provenance: the command, seeds, commit.
+    pub provenance: String,
+}
+
+impl DetectorCalibration {
+    /// τ_fault = μ + k·σ.
+    pub fn tau_fault(&self) -> f32 {
+        self.mu + self.k * self.sigma
+    }
+
+    /// The flight core's latch configuration, validated by the latch itself.
+    pub fn latch_config(&self, path: &Path) -> Result<LatchConfig, CalibrationError> {
+        LatchConfig::new(
+            Calibration {
+                mu: self.mu,
+                sigma: self.sigma,
+                k: self.k,
+            },
+            self.channel_tau,
+            self.n,
+            self.m,
+            self.k_clear,
+        )
+        .map_err(|e| CalibrationError::Invalid {
+            path: path.display().to_string(),
+            reason: format!("{e:?}"),
+        })
+    }
+
+    /// Reads and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, CalibrationError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let cal: DetectorCalibration =
+            serde_json::from_str(&text).map_err(|e| CalibrationError::Format {
+                path: path.display().to_string(),
+                reason: e.to_string(),
+            })?;
+        if cal.version != CALIBRATION_VERSION {
+            return Err(CalibrationError::Format {
+                path: path.display().to_string(),
+                reason: format!("version {}", cal.version),
+            });
+        }
+        cal.latch_config(path)?;
+        Ok(cal)
+    }
+
+    /// Writes `path` (pretty JSON, so reviews can diff it).
+    pub fn save(&self, path: &Path) -> Result<(), CalibrationError> {
+        self.latch_config(path)?;
+        // Invariant: every field is a plain number, array or string, which serde_json always
+        // serializes.
+        let text = serde_json::to_string_pretty(self).expect("calibration serializes");
+        std::fs::write(path, text + "\n").map_err(|source| CalibrationError::Io {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+}
+
+/// The calibration file of the weights at `weights`: `x.safetensors` → `x.calibration.json`.
+pub fn calibration_path(weights: &Path) -> PathBuf {
+    weights.with_extension("calibration.json")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> DetectorCalibration {
+        DetectorCalibration {
+            version: CALIBRATION_VERSION,
+            mu: 1.5,
+            sigma: 0.25,
+            k: 3.2,
+            channel_tau: [2.0, 2.1, 2.2, 2.3],
+            n: 3,
+            m: 5,
+            k_clear: 20,
+            held_out_samples: 100,
+            provenance: "test".into(),
+        }
+    }
+
+    #[test]
+    fn sil_018_calibration_round_trips_and_rejects_bad_thresholds() {
+        let dir = std::env::temp_dir().join(format!("aeronav-cal-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("ta-ppo.calibration.json");
+        let cal = sample();
+        cal.save(&path).unwrap();
+        assert_eq!(DetectorCalibration::load(&path).unwrap(), cal);
+        assert!((cal.tau_fault() - 2.3).abs() < 1e-6);
+
+        let mut bad = sample();
+        bad.channel_tau[2] = f32::NAN;
+        assert!(matches!(
+            bad.save(&path),
+            Err(CalibrationError::Invalid { .. })
+        ));
+        std::fs::write(&path, "{\"version\": 2}").unwrap();
+        assert!(matches!(
+            DetectorCalibration::load(&path),
+            Err(CalibrationError::Format { .. })
+        ));
+        assert_eq!(
+            calibration_path(Path::new("w/ta-ppo.safetensors")),
+            PathBuf::from("w/ta-ppo.calibration.json")
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod paper;
 mod scenario;
 mod sil;
 
@@ -35,6 +36,12 @@ enum Command {
     /// The main job: a SIL campaign of the flight software against the plant, every method by
     /// name on the same seeds, with a summary table and a report folder.
     Sil(sil::SilArgs),
+    /// Merge the shard folders of a sharded campaign (`aeronav sil --shard k/n`) into the
+    /// report the unsharded campaign writes.
+    Merge(sil::MergeArgs),
+    /// The paper's Tables I and II and Figs. 1, 3 and 4 regenerated from our runs: evaluates
+    /// every method that has weights on one set of seeds (resumable) and writes docs/results.md.
+    Paper(paper::PaperArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,13 +65,23 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Sil(args) => match sil::run(&args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::FAILURE
+        Command::Sil(args) => done(sil::run(&args)),
+        Command::Merge(args) => done(sil::merge(&args)),
+        Command::Paper(args) => done(paper::run(&args).map(|files| {
+            for f in files {
+                println!("  {}", f.display());
             }
-        },
+        })),
+    }
+}
+
+fn done<E: std::fmt::Display>(r: Result<(), E>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
     }
 }
 

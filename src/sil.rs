@@ -5,10 +5,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use sim_harness::faults::FaultKind;
 use sim_harness::sil::campaign::DEFAULT_WEIGHTS_DIR;
-use sim_harness::sil::{report, run_campaign, CampaignConfig, Method, SilConfig, SilError};
-use sim_harness::EnvConfig;
+use sim_harness::sil::shard::Shard;
+use sim_harness::sil::spec::CampaignSpec;
+use sim_harness::sil::{report, run_campaign, CampaignConfig, Method, SilError};
 
 /// Options of `aeronav sil`.
 #[derive(clap::Args, Debug, Clone)]
@@ -37,80 +37,139 @@ pub struct SilArgs {
     /// Run episodes one at a time (decision latency then measured on a quiet machine).
     #[arg(long)]
     pub sequential: bool,
+    /// Fly only shard k of n (0 <= k < n: a contiguous block of the episode indices) into the
+    /// shard folder `--out`; `aeronav merge` builds the report from all n shards.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Episode length in decisions instead of the preset's 2400 (120 s), for quick runs.
+    #[arg(long)]
+    pub max_steps: Option<u32>,
 }
 
-fn parse_kind(s: &str) -> Result<FaultKind, SilError> {
-    FaultKind::ALL
-        .iter()
-        .copied()
-        .find(|k| k.name() == s)
-        .ok_or_else(|| SilError::InvalidParameter {
-            field: "fault-type",
-            reason: format!("`{s}` is not one of blackout, bias, noise, multi"),
-        })
+/// Options of `aeronav merge`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct MergeArgs {
+    /// The shard folders written by `aeronav sil --shard k/n --out <folder>`, all n of them.
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+    /// Report folder.
+    #[arg(long, default_value = "sil-report")]
+    pub out: PathBuf,
+    /// Weights folder, if not the one the shards flew from.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+}
+
+/// Merges shard folders into the report the unsharded campaign writes.
+pub fn merge(args: &MergeArgs) -> Result<(), SilError> {
+    let merged = sim_harness::sil::shard::merge(&args.shards, args.weights.as_deref())?;
+    print!("{}", report::terminal_table(&merged.result));
+    let files = report::write_report(&merged.result, &args.out, merged.threads)?;
+    println!(
+        "\nmerged {} shards of campaign {}; report written to {}:",
+        merged.manifests.len(),
+        merged
+            .manifests
+            .first()
+            .map_or("", |m| m.campaign_hash.as_str()),
+        args.out.display()
+    );
+    for f in files {
+        println!("  {}", f.display());
+    }
+    Ok(())
+}
+
+/// The campaign as stated by the options.
+pub fn spec(args: &SilArgs) -> CampaignSpec {
+    let mut spec = CampaignSpec::new(args.episodes, args.seed);
+    if let Some(m) = &args.methods {
+        spec.methods = m.iter().map(|n| n.trim().to_string()).collect();
+    }
+    spec.fault_kinds = args.fault_type.as_ref().map(|k| vec![k.clone()]);
+    spec.preset = args.preset.clone();
+    spec.max_steps = args.max_steps;
+    spec
 }
 
 /// Builds the campaign configuration from the options.
 pub fn config(args: &SilArgs) -> Result<CampaignConfig, SilError> {
-    let env = match args.preset.as_str() {
-        "train" => EnvConfig::train(),
-        "paper" => EnvConfig::paper(),
-        other => {
-            return Err(SilError::InvalidParameter {
-                field: "preset",
-                reason: format!("`{other}` is not train or paper"),
-            })
-        }
-    };
-    let methods = match &args.methods {
-        None => Method::ALL.to_vec(),
-        Some(names) => names
-            .iter()
-            .map(|n| Method::parse(n.trim()))
-            .collect::<Result<Vec<_>, _>>()?,
-    };
-    let mut sil = SilConfig::evaluation(env);
-    sil.record_figures = true;
-    Ok(CampaignConfig {
-        methods,
-        episodes: args.episodes,
-        seed: args.seed,
-        fault_kinds: args
-            .fault_type
-            .as_deref()
-            .map(|k| parse_kind(k).map(|k| vec![k]))
-            .transpose()?,
-        sil,
-        weights_dir: args.weights.clone(),
-        parallel: !args.sequential,
-    })
+    spec(args).config(&args.weights, !args.sequential)
 }
 
-/// Runs the main job; returns the text to print.
-pub fn run(args: &SilArgs) -> Result<(), SilError> {
+fn bar(len: u64) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {elapsed} (eta {eta}) {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+fn threads(cfg: &CampaignConfig, episodes: usize) -> usize {
+    if cfg.parallel {
+        rayon::current_num_threads().min(episodes.max(1))
+    } else {
+        1
+    }
+}
+
+fn run_shard(args: &SilArgs, shard: Shard) -> Result<(), SilError> {
     let cfg = config(args)?;
-    cfg.validate()?;
     let flyable = cfg
         .methods
         .iter()
         .filter(|m| m.check_available(&cfg.weights_dir).is_ok())
         .count();
-    let bar = ProgressBar::new((flyable * cfg.episodes) as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {elapsed} (eta {eta}) {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    let range = shard.range(cfg.episodes);
+    let bar = bar((flyable * range.len()) as u64);
+    let started = Instant::now();
+    let result = sim_harness::sil::shard::run_shard(
+        &spec(args),
+        &args.weights,
+        !args.sequential,
+        threads(&cfg, range.len()),
+        shard,
+        &args.out,
+        &|m: Method| {
+            bar.set_message(m.name());
+            bar.inc(1);
+        },
+    )?;
+    bar.finish_and_clear();
+    print!("{}", report::terminal_table(&result));
+    println!(
+        "\nshard {shard}: episodes {}..{} of {} per method in {:.1} s, written to {}.\n\
+         Merge all {} shards with `aeronav merge <shard folders...> --out <report folder>`.",
+        range.start,
+        range.end,
+        cfg.episodes,
+        started.elapsed().as_secs_f64(),
+        args.out.display(),
+        shard.n
     );
+    Ok(())
+}
+
+/// Runs the main job; returns the text to print.
+pub fn run(args: &SilArgs) -> Result<(), SilError> {
+    if let Some(s) = &args.shard {
+        return run_shard(args, Shard::parse(s)?);
+    }
+    let cfg = config(args)?;
+    let flyable = cfg
+        .methods
+        .iter()
+        .filter(|m| m.check_available(&cfg.weights_dir).is_ok())
+        .count();
+    let bar = bar((flyable * cfg.episodes) as u64);
     let started = Instant::now();
     let result = run_campaign(&cfg, &|m: Method| {
         bar.set_message(m.name());
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-    let threads = if cfg.parallel {
-        rayon::current_num_threads().min(cfg.episodes)
-    } else {
-        1
-    };
+    let threads = threads(&cfg, cfg.episodes);
     print!("{}", report::terminal_table(&result));
     let files = report::write_report(&result, &args.out, threads)?;
     println!(

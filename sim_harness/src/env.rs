@@ -296,7 +296,7 @@ impl Env {
             goal,
             &mut SimRng::new(seed, Stream::Debris),
         );
-        self.build(seed, params, start, goal, q_bi, specs)
+        self.build(seed, params, start, goal, q_bi, specs, None)
     }
 
     /// Starts a scripted episode: start, goal, attitude and debris from `scenario`; the
@@ -305,6 +305,36 @@ impl Env {
         &mut self,
         seed: u64,
         scenario: &Scenario,
+    ) -> Result<(Observation, ResetInfo), SimError> {
+        self.reset_scripted(seed, scenario, None)
+    }
+
+    /// [`Env::reset_scenario`] with an explicit fault schedule in place of the drawn one (several
+    /// events, as the paper's Fig. 4 multi-fault sequence).
+    pub fn reset_scenario_with_faults(
+        &mut self,
+        seed: u64,
+        scenario: &Scenario,
+        faults: Vec<FaultEvent>,
+    ) -> Result<(Observation, ResetInfo), SimError> {
+        let ok = faults.iter().all(|e| {
+            e.onset_s.is_finite()
+                && e.onset_s >= 0.0
+                && e.components
+                    .iter()
+                    .all(|c| c.clear_s.is_none_or(|t| t.is_finite() && t >= e.onset_s))
+        });
+        if !ok {
+            return Err(SimError::InvalidConfig("scenario faults"));
+        }
+        self.reset_scripted(seed, scenario, Some(faults))
+    }
+
+    fn reset_scripted(
+        &mut self,
+        seed: u64,
+        scenario: &Scenario,
+        faults: Option<Vec<FaultEvent>>,
     ) -> Result<(Observation, ResetInfo), SimError> {
         let finite = |a: &[f32]| a.iter().all(|x| x.is_finite());
         if !finite(&scenario.start_m) || !finite(&scenario.goal_m) {
@@ -332,6 +362,7 @@ impl Env {
             scenario.goal_m,
             q_bi,
             scenario.debris.clone(),
+            faults,
         ))
     }
 
@@ -343,6 +374,7 @@ impl Env {
         goal: [f32; 3],
         q_bi: Rotation,
         specs: Vec<DebrisSpec>,
+        scripted_faults: Option<Vec<FaultEvent>>,
     ) -> (Observation, ResetInfo) {
         let cfg = &self.cfg;
         let plant = Plant::new(
@@ -354,7 +386,9 @@ impl Env {
             &specs,
             SimRng::new(seed, Stream::Perturbation),
         );
-        let faults = faults::schedule(&cfg.faults, &mut SimRng::new(seed, Stream::FaultSchedule));
+        let faults = scripted_faults.unwrap_or_else(|| {
+            faults::schedule(&cfg.faults, &mut SimRng::new(seed, Stream::FaultSchedule))
+        });
         let info = ResetInfo {
             seed,
             params: params.clone(),

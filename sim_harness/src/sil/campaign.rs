@@ -1,7 +1,9 @@
 //! Campaigns: every method over the same episode seeds, episodes in parallel (rayon), results in
 //! seed order so that a campaign is a pure function of its configuration.
 
-use std::path::PathBuf;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
@@ -9,6 +11,8 @@ use super::error::SilError;
 use super::executive::{run_episode, EpisodeResult, SilConfig};
 use super::method::{Method, MethodError};
 use super::metrics::{EpisodeMetrics, MethodSummary};
+use super::record;
+use super::spec::flight_key;
 use crate::faults::FaultKind;
 
 /// Where weights live, relative to the workspace root.
@@ -51,6 +55,8 @@ pub struct MethodRun {
     pub metrics: Vec<EpisodeMetrics>,
     /// The episodes, in seed order.
     pub episodes: Vec<EpisodeResult>,
+    /// Of which read back from a store rather than flown by this run.
+    pub reused: usize,
 }
 
 /// A whole campaign.
@@ -92,18 +98,62 @@ impl CampaignConfig {
     }
 }
 
+impl CampaignConfig {
+    /// The SIL configuration every episode flies (the campaign's fault kinds applied).
+    pub fn effective_sil(&self) -> SilConfig {
+        let mut sil = self.sil.clone();
+        sil.weights_dir = self.weights_dir.clone();
+        if let Some(k) = &self.fault_kinds {
+            sil.env.faults.kinds = k.clone();
+        }
+        sil
+    }
+}
+
+impl MethodRun {
+    /// Metrics and the table row of a method's episodes (in seed order).
+    pub fn of(method: Method, episodes: Vec<EpisodeResult>, dt: f32) -> Self {
+        let metrics: Vec<EpisodeMetrics> =
+            episodes.iter().map(|e| EpisodeMetrics::of(e, dt)).collect();
+        let summary = MethodSummary::of(method, &episodes, &metrics);
+        MethodRun {
+            summary,
+            metrics,
+            episodes,
+            reused: 0,
+        }
+    }
+}
+
 /// Runs the campaign; `progress` is called once per finished episode (from any thread).
 pub fn run_campaign(
     cfg: &CampaignConfig,
     progress: &(dyn Fn(Method) + Sync),
 ) -> Result<CampaignResult, SilError> {
+    run_campaign_part(cfg, 0..cfg.episodes, None, progress)
+}
+
+/// Runs episodes `indices` of the campaign (a shard, or all of it). With a `store`, every
+/// finished episode is written to `<store>/<method>/<seed>.{csv,json}` as soon as it lands, and
+/// episodes already there under the same flight key are read back instead of flown again: a
+/// killed run restarted with the same store picks up where it stopped.
+pub fn run_campaign_part(
+    cfg: &CampaignConfig,
+    indices: Range<usize>,
+    store: Option<&Path>,
+    progress: &(dyn Fn(Method) + Sync),
+) -> Result<CampaignResult, SilError> {
     cfg.validate()?;
-    let mut sil = cfg.sil.clone();
-    sil.weights_dir = cfg.weights_dir.clone();
-    if let Some(k) = &cfg.fault_kinds {
-        sil.env.faults.kinds = k.clone();
+    if indices.end > cfg.episodes || indices.start > indices.end {
+        return Err(SilError::InvalidParameter {
+            field: "shard",
+            reason: format!(
+                "episodes {}..{} outside 0..{}",
+                indices.start, indices.end, cfg.episodes
+            ),
+        });
     }
-    let seeds = cfg.seeds();
+    let sil = cfg.effective_sil();
     let mut methods = Vec::with_capacity(cfg.methods.len());
     for &method in &cfg.methods {
         if let Err(e) = method.check_available(&cfg.weights_dir) {
@@ -113,38 +163,44 @@ pub fn run_campaign(
             });
             continue;
         }
-        let fly = |(i, &seed): (usize, &u64)| {
+        let key = flight_key(cfg, method);
+        let dir = store.map(|s| s.join(method.name()));
+        let reused = AtomicUsize::new(0);
+        let fly = |i: usize| -> Result<EpisodeResult, SilError> {
+            let seed = cfg.seed.wrapping_add(i as u64);
             let mut c = sil.clone();
             // Figures only for the first episode: they hold a LiDAR sweep and the debris field.
             c.record_figures = sil.record_figures && i == 0;
-            let r = run_episode(method, &c, seed);
+            if let Some(d) = &dir {
+                if let Some(done) = record::read(d, seed)? {
+                    if done.key == key && (!c.record_figures || done.episode.figures.is_some()) {
+                        reused.fetch_add(1, Ordering::Relaxed);
+                        progress(method);
+                        return Ok(done.episode);
+                    }
+                }
+            }
+            let r = run_episode(method, &c, seed)?;
+            if let Some(d) = &dir {
+                record::write(d, &r, &key)?;
+            }
             progress(method);
-            r
+            Ok(r)
         };
         let episodes: Vec<EpisodeResult> = if cfg.parallel {
-            seeds
-                .par_iter()
-                .enumerate()
+            indices
+                .clone()
+                .into_par_iter()
                 .map(fly)
                 .collect::<Result<_, _>>()?
         } else {
-            seeds
-                .iter()
-                .enumerate()
-                .map(fly)
-                .collect::<Result<_, _>>()?
+            indices.clone().map(fly).collect::<Result<_, _>>()?
         };
-        let dt = sil.env.dt_s;
-        let metrics: Vec<EpisodeMetrics> =
-            episodes.iter().map(|e| EpisodeMetrics::of(e, dt)).collect();
-        let summary = MethodSummary::of(method, &episodes, &metrics);
+        let mut run = MethodRun::of(method, episodes, sil.env.dt_s);
+        run.reused = reused.into_inner();
         methods.push(MethodResult {
             method,
-            status: Ok(MethodRun {
-                summary,
-                metrics,
-                episodes,
-            }),
+            status: Ok(run),
         });
     }
     Ok(CampaignResult {

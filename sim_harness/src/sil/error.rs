@@ -39,6 +39,17 @@ pub enum SilError {
         /// The cause.
         source: std::io::Error,
     },
+    /// A stored episode record or shard manifest is unreadable or inconsistent.
+    #[error("record {path}: {reason}")]
+    Record {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Shards that cannot be merged into one campaign.
+    #[error("cannot merge shards: {0}")]
+    Merge(String),
     /// Drawing a figure failed.
     #[error("plot {path}: {reason}")]
     Plot {

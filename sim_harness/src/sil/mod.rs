@@ -15,9 +15,14 @@ pub mod health;
 pub mod learned;
 pub mod method;
 pub mod metrics;
+pub mod paper;
 pub mod perception;
 pub mod plots;
+pub mod record;
 pub mod report;
+pub mod shard;
+pub mod spec;
+pub mod stats;
 pub mod telemetry;
 
 pub use campaign::{run_campaign, CampaignConfig, CampaignResult, MethodResult};

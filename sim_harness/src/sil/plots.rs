@@ -268,8 +268,9 @@ pub fn heatmap(ep: &EpisodeResult, dt: f32, path: &Path) -> Result<(), SilError>
         v
     });
     chart.draw_series(cells).map_err(&err)?;
-    if let Some(f) = ep.reset.faults.first() {
-        let top = NUM_CHANNELS as f32 + 2.0;
+    let top = NUM_CHANNELS as f32 + 2.0;
+    // Every scheduled event: its onset (black) and, if transient, its clear (grey).
+    for f in &ep.reset.faults {
         let mut lines = vec![(f.onset_s, BLACK)];
         if let Some(c) = f.clear_s() {
             lines.push((c, RGBColor(90, 90, 90)));
@@ -283,5 +284,13 @@ pub fn heatmap(ep: &EpisodeResult, dt: f32, path: &Path) -> Result<(), SilError>
                 .map_err(&err)?;
         }
     }
+    // Sub-policy activations (the paper's green triangles): each switch into SafeHold or
+    // MpcFallback, on the mode row.
+    let activations = ep.rows.windows(2).filter_map(|w| {
+        let switched =
+            w[1].mode != w[0].mode && matches!(w[1].mode, Mode::SafeHold | Mode::MpcFallback);
+        switched.then(|| TriangleMarker::new((w[1].t_s, 0.5), 7, RGBColor(0, 150, 0).filled()))
+    });
+    chart.draw_series(activations).map_err(&err)?;
     root.present().map_err(&err)
 }

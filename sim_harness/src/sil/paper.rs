@@ -1,0 +1,879 @@
+//! `docs/results.md` (issue 9): the paper's Tables I and II, Figs. 1, 3 and 4, per-fault-type
+//! figures, collisions near faults and the latency breakdown, regenerated from one evaluation
+//! campaign and printed beside the paper's numbers. Every figure in the text is computed here
+//! from the campaign's metrics; the discussion only compares those numbers.
+
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use fsw::Mode;
+
+use super::campaign::{CampaignResult, MethodRun};
+use super::error::SilError;
+use super::executive::{EpisodeResult, Outcome};
+use super::method::{Method, MethodError};
+use super::metrics::{EpisodeMetrics, Recovery, DETECTION_GRACE_S};
+use super::stats::{bootstrap_mean, wilson, Interval};
+
+/// The paper's Table I (SPEC §3): method, success %, mean recovery s, timesteps to 800 reward
+/// (`None`: not applicable), decision latency ms (Jetson Orin NX).
+pub const PAPER_TABLE_I: [(Method, f64, f64, Option<f64>, f64); 4] = [
+    (Method::Mpc, 71.4, 5.07, None, 8.7),
+    (Method::PpoCnn, 78.1, 3.91, Some(1.73e6), 11.2),
+    (Method::SacCnn, 84.7, 2.64, Some(1.51e6), 14.6),
+    (Method::TaPpo, 89.2, 1.82, Some(1.24e6), 23.4),
+];
+/// The paper's Table II (SPEC §3): success % of the full model and its ablations.
+pub const PAPER_TABLE_II: [(Method, f64); 5] = [
+    (Method::TaPpo, 89.2),
+    (Method::TaPpoNoVit, 83.6),
+    (Method::TaPpoNoLstm, 86.1),
+    (Method::TaPpoNoFdrm, 80.3),
+    (Method::TaPpoNoVitNoLstm, 79.4),
+];
+/// The paper's latency breakdown on a Jetson Orin NX, ms (SPEC §3): ViT, policy, FDRM, total.
+pub const PAPER_LATENCY_MS: [(&str, f64); 4] = [
+    ("perception (ViT)", 16.1),
+    ("policy", 4.8),
+    ("detector (FDRM)", 2.5),
+    ("total", 23.4),
+];
+/// The paper's share of the no-fault-module collisions within 2 s of a fault, % (paper §IV).
+pub const PAPER_COLLISION_SHARE_NO_FDRM_PCT: f64 = 64.0;
+/// The paper's detection latency range, s (SPEC §3).
+pub const PAPER_DETECTION_S: (f64, f64) = (0.6, 1.4);
+/// Fig. 4's scripted sequence (the paper's §IV-D): LiDAR blackout, IMU bias jump of 0.3 °/s,
+/// RGB-D noise with a radiation spike, at these onsets, s.
+pub const FIG4_ONSETS_S: [f32; 3] = [20.0, 55.0, 90.0];
+
+/// Where `timesteps_to_800` of a learned method comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Convergence {
+    /// Not a learned method.
+    NotApplicable,
+    /// No `<method>.manifest.json` beside the weights.
+    NoManifest,
+    /// The manifest says the moving mean never reached 800.
+    NotReached,
+    /// Timesteps until the moving mean reached 800.
+    Reached(f64),
+    /// The manifest is there but unreadable.
+    Unreadable(String),
+}
+
+/// Reads `timesteps_to_800` from `<weights_dir>/<method>.manifest.json`.
+pub fn convergence(method: Method, weights_dir: &Path) -> Convergence {
+    if !method.needs_weights() {
+        return Convergence::NotApplicable;
+    }
+    let p = weights_dir.join(format!("{}.manifest.json", method.name()));
+    let Ok(text) = fs::read_to_string(&p) else {
+        return Convergence::NoManifest;
+    };
+    match serde_json::from_str::<serde_json::Value>(&text) {
+        Ok(v) => match v.get("timesteps_to_800") {
+            Some(serde_json::Value::Null) => Convergence::NotReached,
+            Some(x) => x.as_f64().map_or_else(
+                || Convergence::Unreadable("timesteps_to_800 is not a number".into()),
+                Convergence::Reached,
+            ),
+            None => Convergence::Unreadable("no timesteps_to_800 field".into()),
+        },
+        Err(e) => Convergence::Unreadable(e.to_string()),
+    }
+}
+
+/// How and where the numbers were produced.
+#[derive(Debug, Clone, Default)]
+pub struct Provenance {
+    /// CPU, cores, load.
+    pub machine: String,
+    /// `git rev-parse HEAD` (and whether the tree was dirty).
+    pub commit: String,
+    /// The commands, one a line.
+    pub commands: Vec<String>,
+    /// Wall time of the evaluation, s.
+    pub wall_s: f64,
+    /// Episodes flown in this invocation.
+    pub flown: usize,
+    /// Episodes read back from the run folder (finished by an earlier invocation).
+    pub reused: usize,
+    /// UTC date of the run.
+    pub date: String,
+}
+
+/// Everything `docs/results.md` is written from.
+pub struct PaperInputs<'a> {
+    /// The evaluation campaign.
+    pub result: &'a CampaignResult,
+    /// Episodes run at once.
+    pub threads: usize,
+    /// The Fig. 4 multi-fault episode, and the method that flew it.
+    pub fig4: Option<&'a EpisodeResult>,
+    /// Weights folder (for the manifests).
+    pub weights_dir: &'a Path,
+    /// `docs/latency.md`, if present.
+    pub latency_md: Option<String>,
+    /// `docs/figures/fig3_convergence.png` exists.
+    pub fig3_present: bool,
+    /// Provenance.
+    pub provenance: Provenance,
+}
+
+fn pct(i: Interval) -> String {
+    format!(
+        "{:.1} [{:.1}, {:.1}]",
+        100.0 * i.value,
+        100.0 * i.lo,
+        100.0 * i.hi
+    )
+}
+
+fn secs(i: Interval) -> String {
+    format!("{:.2} [{:.2}, {:.2}]", i.value, i.lo, i.hi)
+}
+
+/// Success rate with its Wilson interval.
+pub fn success_interval(metrics: &[EpisodeMetrics]) -> Option<Interval> {
+    let k = metrics
+        .iter()
+        .filter(|m| m.outcome == Outcome::Success)
+        .count();
+    wilson(k, metrics.len())
+}
+
+/// Recovery times of the recovered episodes, s.
+pub fn recovery_times(metrics: &[EpisodeMetrics]) -> Vec<f64> {
+    metrics
+        .iter()
+        .filter_map(|m| match m.recovery {
+            Some(Recovery::Recovered(t)) => Some(f64::from(t)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn reached(m: &EpisodeMetrics) -> bool {
+    matches!(m.recovery, Some(r) if r != Recovery::FaultNotReached)
+}
+
+fn run_of(result: &CampaignResult, method: Method) -> Option<&MethodRun> {
+    result
+        .methods
+        .iter()
+        .find(|m| m.method == method)
+        .and_then(|m| m.status.as_ref().ok())
+}
+
+fn why_not(result: &CampaignResult, method: Method) -> String {
+    match result
+        .methods
+        .iter()
+        .find(|m| m.method == method)
+        .map(|m| &m.status)
+    {
+        Some(Err(MethodError::WeightsMissing { command, .. })) => {
+            format!("no weights (make with `{command}`)")
+        }
+        Some(Err(e)) => format!("not flown: {e}"),
+        Some(Ok(_)) => String::new(),
+        None => "not in this campaign".into(),
+    }
+}
+
+fn convergence_cell(c: &Convergence) -> String {
+    match c {
+        Convergence::NotApplicable => "—".into(),
+        Convergence::NoManifest => "no manifest".into(),
+        Convergence::NotReached => "not reached".into(),
+        Convergence::Reached(t) => format!("{:.2}M", t / 1e6),
+        Convergence::Unreadable(e) => format!("unreadable manifest ({e})"),
+    }
+}
+
+/// Table I: one row per method (ours first, then the paper's).
+pub fn table_i(inp: &PaperInputs) -> String {
+    let mut s = String::from(
+        "| method | success % [95% CI] | paper | mean recovery s [95% CI] (recovered/faults) | paper | timesteps to 800 reward | paper | decision latency p50 / p99 ms | paper |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut rows: Vec<(Method, Option<(f64, f64, Option<f64>, f64)>)> = PAPER_TABLE_I
+        .iter()
+        .map(|&(m, a, b, c, d)| (m, Some((a, b, c, d))))
+        .collect();
+    rows.insert(1, (Method::MpcFdir, None));
+    for (m, paper) in rows {
+        let p = |f: &dyn Fn((f64, f64, Option<f64>, f64)) -> String| {
+            paper.map_or_else(|| "— (ours)".to_string(), f)
+        };
+        let conv = convergence_cell(&convergence(m, inp.weights_dir));
+        let paper_cells = (
+            p(&|r| format!("{:.1}", r.0)),
+            p(&|r| format!("{:.2}", r.1)),
+            p(&|r| r.2.map_or("—".into(), |t| format!("{:.2}M", t / 1e6))),
+            p(&|r| format!("{:.1}", r.3)),
+        );
+        match run_of(inp.result, m) {
+            Some(run) => {
+                let rec = recovery_times(&run.metrics);
+                let reached = run.metrics.iter().filter(|x| reached(x)).count();
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} ({}/{}) | {} | {} | {} | {:.2} / {:.2} | {} |",
+                    m.name(),
+                    success_interval(&run.metrics).map_or_else(|| "—".into(), pct),
+                    paper_cells.0,
+                    bootstrap_mean(&rec).map_or_else(|| "—".into(), secs),
+                    rec.len(),
+                    reached,
+                    paper_cells.1,
+                    conv,
+                    paper_cells.2,
+                    run.summary.latency_p50_ms,
+                    run.summary.latency_p99_ms,
+                    paper_cells.3
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | | {} | {} | {} | | {} |",
+                    m.name(),
+                    why_not(inp.result, m),
+                    paper_cells.0,
+                    paper_cells.1,
+                    conv,
+                    paper_cells.2,
+                    paper_cells.3
+                );
+            }
+        }
+    }
+    s
+}
+
+/// Table II: the ablations' success rates beside the paper's.
+pub fn table_ii(inp: &PaperInputs) -> String {
+    let mut s = String::from(
+        "| variant | success % [95% CI] | paper | Δ vs full, points (ours) | Δ vs full, points (paper) | mean recovery s [95% CI] |\n|---|---|---|---|---|---|\n",
+    );
+    let full = run_of(inp.result, Method::TaPpo).and_then(|r| success_interval(&r.metrics));
+    for &(m, paper) in &PAPER_TABLE_II {
+        let d_paper = paper - PAPER_TABLE_II[0].1;
+        match run_of(inp.result, m) {
+            Some(run) => {
+                let i = success_interval(&run.metrics);
+                let delta = match (i, full) {
+                    (Some(a), Some(f)) if m != Method::TaPpo => {
+                        format!("{:+.1}", 100.0 * (a.value - f.value))
+                    }
+                    _ => "—".into(),
+                };
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {paper:.1} | {delta} | {d_paper:+.1} | {} |",
+                    m.name(),
+                    i.map_or_else(|| "—".into(), pct),
+                    bootstrap_mean(&recovery_times(&run.metrics)).map_or_else(|| "—".into(), secs)
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {paper:.1} | | {d_paper:+.1} | |",
+                    m.name(),
+                    why_not(inp.result, m)
+                );
+            }
+        }
+    }
+    s
+}
+
+/// Per fault type: success and recovery of every method that flew.
+pub fn per_fault_table(result: &CampaignResult) -> String {
+    let mut s = String::from(
+        "| method | fault | episodes | faults reached | success % [95% CI] | mean recovery s [95% CI] (recovered) | unrecovered | collided before recovery | detected |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for m in &result.methods {
+        let Ok(run) = &m.status else { continue };
+        for kind in ["blackout", "bias", "noise", "multi"] {
+            let ms: Vec<EpisodeMetrics> = run
+                .metrics
+                .iter()
+                .filter(|x| x.fault == Some(kind))
+                .cloned()
+                .collect();
+            if ms.is_empty() {
+                continue;
+            }
+            let rec = recovery_times(&ms);
+            let count = |r: Recovery| ms.iter().filter(|x| x.recovery == Some(r)).count();
+            let reached_n = ms.iter().filter(|x| reached(x)).count();
+            let det = if m.method.has_fault_module() {
+                format!(
+                    "{}/{}",
+                    ms.iter()
+                        .filter(|x| x.detection_latency_s.is_some())
+                        .count(),
+                    reached_n
+                )
+            } else {
+                "no fault module".into()
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {kind} | {} | {reached_n} | {} | {} ({}) | {} | {} | {det} |",
+                m.method.name(),
+                ms.len(),
+                success_interval(&ms).map_or_else(|| "—".into(), pct),
+                bootstrap_mean(&rec).map_or_else(|| "—".into(), secs),
+                rec.len(),
+                count(Recovery::Unrecovered),
+                count(Recovery::CollidedFirst),
+            );
+        }
+    }
+    s
+}
+
+/// Collisions of a method: (episodes, collisions, of which within 2 s after a fault's onset).
+pub fn collisions(run: &MethodRun) -> (usize, usize, usize) {
+    let coll = run
+        .metrics
+        .iter()
+        .filter(|m| m.outcome == Outcome::Collision)
+        .count();
+    let near = run
+        .metrics
+        .iter()
+        .filter(|m| m.outcome == Outcome::Collision && m.collision_after_fault)
+        .count();
+    (run.metrics.len(), coll, near)
+}
+
+fn collision_table(result: &CampaignResult) -> String {
+    let mut s = String::from(
+        "| method | fault module | episodes | collisions | within 2 s of a fault | share % [95% CI] | collision-near-fault rate % of episodes [95% CI] |\n|---|---|---|---|---|---|---|\n",
+    );
+    for m in &result.methods {
+        let Ok(run) = &m.status else {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | | | | |",
+                m.method.name(),
+                if m.method.has_fault_module() {
+                    "yes"
+                } else {
+                    "no"
+                },
+                why_not(result, m.method)
+            );
+            continue;
+        };
+        let (n, c, near) = collisions(run);
+        let _ = writeln!(
+            s,
+            "| {} | {} | {n} | {c} | {near} | {} | {} |",
+            m.method.name(),
+            if m.method.has_fault_module() {
+                "yes"
+            } else {
+                "no"
+            },
+            wilson(near, c).map_or_else(|| "— (no collision)".into(), pct),
+            wilson(near, n).map_or_else(|| "—".into(), pct),
+        );
+    }
+    s
+}
+
+/// Latency: the bench's table from `docs/latency.md` (between its markers), beside the paper's.
+fn latency_section(latency_md: Option<&str>) -> String {
+    let mut s = String::new();
+    s.push_str("| | perception (ViT) | policy head | detector (FDRM) | total |\n|---|---:|---:|---:|---:|\n");
+    let _ = writeln!(
+        s,
+        "| paper, Jetson Orin NX, ms | {} | {} | {} | {} |\n",
+        PAPER_LATENCY_MS[0].1, PAPER_LATENCY_MS[1].1, PAPER_LATENCY_MS[2].1, PAPER_LATENCY_MS[3].1
+    );
+    let table = latency_md.and_then(|t| {
+        let a = t.find("<!-- latency-table:begin -->")?;
+        let b = t.find("<!-- latency-table:end -->")?;
+        (a < b).then(|| {
+            t[a + "<!-- latency-table:begin -->".len()..b]
+                .trim()
+                .to_string()
+        })
+    });
+    match table {
+        Some(t) => {
+            s.push_str(
+                "Ours, read from `docs/latency.md` (not re-run by `aeronav paper`: the full bench takes \
+                 minutes; it was measured by `cargo run -p aeronav-models --release --example latency`, \
+                 plain candle on this CPU; p50 / p99 / max ms per module):\n\n",
+            );
+            s.push_str(&t);
+            s.push('\n');
+        }
+        None => s.push_str(
+            "`docs/latency.md` has no bench table yet: run `cargo run -p aeronav-models --release --example latency`.\n",
+        ),
+    }
+    s
+}
+
+/// Per-event detection of a multi-fault episode: (kind, onset, latency to the latch if any,
+/// onset to the first Nominal cycle after it).
+pub fn event_detections(ep: &EpisodeResult) -> Vec<(&'static str, f32, Option<f32>, Option<f32>)> {
+    ep.reset
+        .faults
+        .iter()
+        .map(|e| {
+            let deadline = e.clear_s().map_or(f32::INFINITY, |c| c + DETECTION_GRACE_S);
+            let latch = ep
+                .rows
+                .iter()
+                .position(|r| r.t_s >= e.onset_s && r.latched && r.t_s <= deadline);
+            let det = latch.map(|i| ep.rows[i].t_s - e.onset_s);
+            let back = latch.and_then(|i| {
+                ep.rows[i..]
+                    .iter()
+                    .find(|r| r.mode == Mode::Nominal)
+                    .map(|r| r.t_s - e.onset_s)
+            });
+            (e.kind.name(), e.onset_s, det, back)
+        })
+        .collect()
+}
+
+fn inside(v: f64, i: Interval) -> bool {
+    v >= i.lo && v <= i.hi
+}
+
+/// The discussion: comparisons of the numbers above, nothing else.
+pub fn discussion(inp: &PaperInputs) -> String {
+    let r = inp.result;
+    let mut s = String::new();
+    let flew: Vec<&str> = r
+        .methods
+        .iter()
+        .filter(|m| m.status.is_ok())
+        .map(|m| m.method.name())
+        .collect();
+    let not: Vec<&str> = r
+        .methods
+        .iter()
+        .filter(|m| m.status.is_err())
+        .map(|m| m.method.name())
+        .collect();
+    let _ = writeln!(
+        s,
+        "- **Coverage.** {} of {} methods flew ({}).{}",
+        flew.len(),
+        r.methods.len(),
+        flew.join(", "),
+        if not.is_empty() {
+            format!(
+                " Not flown: {} (see the tables for why); their paper figures have nothing of ours to compare with.",
+                not.join(", ")
+            )
+        } else {
+            String::new()
+        }
+    );
+    for &(m, p_succ, p_rec, _, p_lat) in &PAPER_TABLE_I {
+        let Some(run) = run_of(r, m) else { continue };
+        if let Some(i) = success_interval(&run.metrics) {
+            let rel = if inside(p_succ / 100.0, i) {
+                "inside our 95% interval: the two agree at this sample size".to_string()
+            } else if p_succ / 100.0 > i.hi {
+                format!(
+                    "above our interval (ours {:.1} points lower)",
+                    p_succ - 100.0 * i.value
+                )
+            } else {
+                format!(
+                    "below our interval (ours {:.1} points higher)",
+                    100.0 * i.value - p_succ
+                )
+            };
+            let _ = writeln!(
+                s,
+                "- **{} success.** Ours {} % over {} episodes; the paper's {p_succ:.1} % is {rel}.",
+                m.name(),
+                pct(i),
+                run.metrics.len()
+            );
+        }
+        match bootstrap_mean(&recovery_times(&run.metrics)) {
+            Some(i) => {
+                let rel = if inside(p_rec, i) {
+                    "inside our interval"
+                } else if p_rec > i.hi {
+                    "above our interval (we recover faster by this definition)"
+                } else {
+                    "below our interval (we recover slower by this definition)"
+                };
+                let _ = writeln!(
+                    s,
+                    "- **{} recovery.** Ours {} s (SPEC §4's definition, ours); the paper's {p_rec:.2} s is {rel}.",
+                    m.name(),
+                    secs(i)
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "- **{} recovery.** No episode recovered (or none reached its fault), so no mean to compare with the paper's {p_rec:.2} s.",
+                    m.name()
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
+            "- **{} decision latency.** Ours p50 {:.2} ms, p99 {:.2} ms on this CPU ({} episodes at once); the paper's {p_lat:.1} ms is on a Jetson Orin NX, so the ratio ({:.2}× at p50) compares machines as much as methods.",
+            m.name(),
+            run.summary.latency_p50_ms,
+            run.summary.latency_p99_ms,
+            inp.threads,
+            run.summary.latency_p50_ms / p_lat
+        );
+    }
+    if let (Some(a), Some(b)) = (run_of(r, Method::Mpc), run_of(r, Method::MpcFdir)) {
+        let (ia, ib) = (success_interval(&a.metrics), success_interval(&b.metrics));
+        if let (Some(ia), Some(ib)) = (ia, ib) {
+            let overlap = ia.lo <= ib.hi && ib.lo <= ia.hi;
+            let _ = writeln!(
+                s,
+                "- **Fault module on the MPC (ours).** mpc-fdir {} % vs mpc {} %: difference {:+.1} points, the intervals {}.",
+                pct(ib),
+                pct(ia),
+                100.0 * (ib.value - ia.value),
+                if overlap {
+                    "overlap, so this campaign does not separate them"
+                } else {
+                    "do not overlap"
+                }
+            );
+        }
+        let (_, ca, na) = collisions(a);
+        let (_, cb, nb) = collisions(b);
+        let _ = writeln!(
+            s,
+            "- **Collisions near faults.** mpc: {na} of {ca} collisions within 2 s of a fault; mpc-fdir: {nb} of {cb}. The paper's {PAPER_COLLISION_SHARE_NO_FDRM_PCT:.0} % is for TA-PPO without its fault module{}.",
+            if run_of(r, Method::TaPpoNoFdrm).is_some() {
+                ", in the table above"
+            } else {
+                ", which has no weights here"
+            }
+        );
+        let det: Vec<String> = ["blackout", "bias", "noise", "multi"]
+            .iter()
+            .map(|k| {
+                let ms: Vec<&EpisodeMetrics> = b
+                    .metrics
+                    .iter()
+                    .filter(|m| m.fault == Some(*k) && reached(m))
+                    .collect();
+                let d = ms
+                    .iter()
+                    .filter(|m| m.detection_latency_s.is_some())
+                    .count();
+                format!("{k} {d}/{}", ms.len())
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "- **Detection (mpc-fdir's frame-health monitor, not the paper's VAE).** Detected per fault type: {}. Mean detection latency {} s against the paper's {:.1}–{:.1} s.",
+            det.join(", "),
+            b.summary
+                .mean_detection_s
+                .map_or_else(|| "—".into(), |x| format!("{x:.2}")),
+            PAPER_DETECTION_S.0,
+            PAPER_DETECTION_S.1
+        );
+    }
+    if let Some(ep) = inp.fig4 {
+        let ev: Vec<String> = event_detections(ep)
+            .iter()
+            .map(|(k, o, d, _)| {
+                format!(
+                    "{k} at {o:.0} s: {}",
+                    d.map_or_else(
+                        || "not detected".into(),
+                        |x| format!("latched after {x:.2} s")
+                    )
+                )
+            })
+            .collect();
+        let last = ep.rows.last().map_or(0.0, |x| x.t_s);
+        let _ = writeln!(
+            s,
+            "- **Fig. 4 sequence ({}).** {}; the episode ended at {last:.1} s ({}). The paper reports all three detected within {:.1}–{:.1} s.",
+            ep.method.name(),
+            ev.join("; "),
+            ep.outcome.name(),
+            PAPER_DETECTION_S.0,
+            PAPER_DETECTION_S.1
+        );
+    }
+    let c = &r.config;
+    let _ = writeln!(
+        s,
+        "- **Setup differences that bear on every comparison** (facts of our setup, not measured causes): our plant is our rapier3d \
+         simulation with SPEC §4's vehicle, task and fault durations (ours, the paper does not give them), not AeroNav-Sim; \
+         sensors at the `{}` preset; {} episodes per method (the paper: 500); the paper's policies trained for 2×10⁶ timesteps on \
+         4×A100 (38 h), ours only as far as their manifests say; decision latency here includes the navigation filter, \
+         perception, π_safe, the MPC and the flight core, measured on a shared CPU.",
+        if c.sil.env.sensors == crate::config::SensorConfig::paper() {
+            "paper"
+        } else {
+            "train"
+        },
+        c.episodes
+    );
+    s
+}
+
+/// The whole of `docs/results.md`. `fig1` and `fig4` are the figures' paths relative to it.
+pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> String {
+    let c = &inp.result.config;
+    let pv = &inp.provenance;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# Results: the paper's tables and figures from our runs\n\n\
+         Written by `aeronav paper` (issue 9); do not edit by hand. {} episodes per method on seeds {}..{} \
+         (episode i flies seed {} + i, the same for every method), one fault per episode at t ~ U({}, {}) s, \
+         faults from {}. Intervals are 95%: Wilson score for rates, percentile bootstrap ({} resamples, fixed \
+         seed) for means. The paper's figures are SPEC §3's copy of its Tables I and II.\n",
+        c.episodes,
+        c.seed,
+        c.seed.wrapping_add(c.episodes as u64).wrapping_sub(1),
+        c.seed,
+        c.sil.env.faults.onset_s.0,
+        c.sil.env.faults.onset_s.1,
+        c.fault_kinds.as_ref().map_or_else(
+            || "all of F (blackout, bias, noise, multi)".to_string(),
+            |k| k.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+        ),
+        super::stats::BOOTSTRAP_RESAMPLES
+    );
+    s.push_str("## Table I: methods\n\n");
+    s.push_str(&table_i(inp));
+    let _ = writeln!(
+        s,
+        "\nSuccess: within 0.5 m of the goal with no collision. Recovery: SPEC §4 (ours), over the recovered \
+         episodes; \"faults\" counts the episodes whose fault fired before the episode ended. Timesteps to 800 reward: \
+         `models/weights/<method>.manifest.json`, written by the training command. Decision latency: wall clock of one \
+         decision (sensor frame in → guarded command out), each decision on one thread, {} episodes at once on this \
+         CPU. `mpc-fdir` is ours (the MPC with the flight core's FDIR fed by the frame-health monitor), not in the paper.\n",
+        inp.threads
+    );
+    s.push_str("## Table II: ablations\n\n");
+    s.push_str(&table_ii(inp));
+    s.push_str("\n## Figures\n\n");
+    match fig1 {
+        Some(p) => {
+            let _ = writeln!(
+                s,
+                "**Fig. 1** (one evaluation episode, top-down: debris, LiDAR rays after the fault, the flight coloured by mode, the fault marker):\n\n![Fig. 1]({p})\n"
+            );
+        }
+        None => s.push_str("**Fig. 1**: no method flew.\n\n"),
+    }
+    if inp.fig3_present {
+        s.push_str("**Fig. 3** (convergence, ±1σ over seeds, written by the training command):\n\n![Fig. 3](figures/fig3_convergence.png)\n\n");
+    } else {
+        s.push_str("**Fig. 3** (convergence): not yet trained (`docs/figures/fig3_convergence.png` is written by the training command).\n\n");
+    }
+    match (fig4, inp.fig4) {
+        (Some(p), Some(ep)) => {
+            let _ = writeln!(
+                s,
+                "**Fig. 4** ({}, scripted multi-fault sequence as the paper's: LiDAR blackout at 20 s, IMU bias jump of 0.3 °/s \
+                 at 55 s, RGB-D noise with a radiation spike at 90 s; rows: score/τ per channel and overall, bottom row the mode, \
+                 green triangles the switches into SafeHold/MpcFallback, black lines onsets, grey lines clears):\n\n![Fig. 4]({p})\n",
+                ep.method.name()
+            );
+            s.push_str("| fault | onset s | latched after s | back to Nominal after s |\n|---|---|---|---|\n");
+            for (k, o, d, b) in event_detections(ep) {
+                let f = |v: Option<f32>| v.map_or_else(|| "—".to_string(), |x| format!("{x:.2}"));
+                let _ = writeln!(s, "| {k} | {o:.1} | {} | {} |", f(d), f(b));
+            }
+            s.push('\n');
+        }
+        _ => s.push_str("**Fig. 4**: no method with a fault module flew.\n\n"),
+    }
+    s.push_str("## Per fault type\n\n");
+    s.push_str(&per_fault_table(inp.result));
+    s.push_str("\n## Collisions within 2 s of a fault, with and without a fault module\n\n");
+    s.push_str(&collision_table(inp.result));
+    let _ = writeln!(
+        s,
+        "\nShare: of the episodes that ended in a collision, those whose collision came within 2 s after the fault's onset. \
+         The paper: {PAPER_COLLISION_SHARE_NO_FDRM_PCT:.0} % of the collisions without the fault module (TA-PPO w/o FDRM) came within 2 s of a fault.\n"
+    );
+    s.push_str("## Latency breakdown\n\n");
+    s.push_str(&latency_section(inp.latency_md.as_deref()));
+    s.push_str("\n## Discussion (generated from the numbers above)\n\n");
+    s.push_str(&discussion(inp));
+    s.push_str("\n## Provenance\n\n");
+    let _ = writeln!(
+        s,
+        "- machine: {}\n- commit: {}\n- date: {}\n- evaluation wall time: {:.1} s ({} episodes flown now, {} read back from the run folder)",
+        pv.machine, pv.commit, pv.date, pv.wall_s, pv.flown, pv.reused
+    );
+    s.push_str("- commands:\n\n```sh\n");
+    for cmd in &pv.commands {
+        let _ = writeln!(s, "{cmd}");
+    }
+    s.push_str("```\n");
+    s
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> SilError + '_ {
+    move |source| SilError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// The episode Fig. 1 shows: the first episode of the first of ta-ppo, mpc-fdir, the rest that
+/// flew.
+pub fn fig1_episode(result: &CampaignResult) -> Option<&EpisodeResult> {
+    let mut order = vec![Method::TaPpo, Method::MpcFdir];
+    order.extend(result.methods.iter().map(|m| m.method));
+    order
+        .into_iter()
+        .find_map(|m| run_of(result, m).and_then(|r| r.episodes.first()))
+}
+
+/// Writes `md` and the figures under `fig_dir` (`fig1_trajectory.png`, `fig4_multifault_heatmap.png`);
+/// returns the files written.
+pub fn write_results(
+    inp: &PaperInputs,
+    md: &Path,
+    fig_dir: &Path,
+) -> Result<Vec<PathBuf>, SilError> {
+    fs::create_dir_all(fig_dir).map_err(io(fig_dir))?;
+    let rel = |p: &Path| -> String {
+        let base = md.parent().unwrap_or(Path::new(""));
+        p.strip_prefix(base).unwrap_or(p).display().to_string()
+    };
+    let mut files = Vec::new();
+    let mut fig1 = None;
+    if let Some(ep) = fig1_episode(inp.result) {
+        let p = fig_dir.join("fig1_trajectory.png");
+        super::plots::trajectory(ep, &p)?;
+        fig1 = Some(rel(&p));
+        files.push(p);
+    }
+    let mut fig4 = None;
+    if let Some(ep) = inp.fig4 {
+        let p = fig_dir.join("fig4_multifault_heatmap.png");
+        super::plots::heatmap(ep, inp.result.config.sil.env.dt_s, &p)?;
+        fig4 = Some(rel(&p));
+        files.push(p);
+    }
+    if let Some(parent) = md.parent() {
+        fs::create_dir_all(parent).map_err(io(parent))?;
+    }
+    fs::write(md, render(inp, fig1.as_deref(), fig4.as_deref())).map_err(io(md))?;
+    files.push(md.to_path_buf());
+    Ok(files)
+}
+
+/// Start and goal of the Fig. 4 scenario, `I`, m: 165 m apart, so that at the MPC's cruise
+/// (λ·carrot = 1.5 m/s) the vehicle is still under way at the third fault (ours).
+pub const FIG4_START_M: [f32; 3] = [-80.0, -20.0, 0.0];
+/// See [`FIG4_START_M`].
+pub const FIG4_GOAL_M: [f32; 3] = [80.0, 20.0, 0.0];
+/// Length of the transient faults of Fig. 4, s (inside SPEC §4's U(2, 6)).
+pub const FIG4_DURATION_S: f32 = 4.0;
+/// RGB-D noise σ of Fig. 4's third fault (the middle of the noise range).
+pub const FIG4_RGBD_SIGMA: f32 = 0.5;
+/// The bias jump of Fig. 4's second fault, °/s (the paper's 0.3 °/s), about the body z axis.
+pub const FIG4_BIAS_DPS: f32 = 0.3;
+
+/// The paper's Fig. 4 fault sequence as a schedule.
+pub fn fig4_faults(seed: u64) -> Vec<crate::faults::FaultEvent> {
+    use crate::faults::{FaultComponent, FaultEffect, FaultEvent, FaultKind};
+    use crate::sensors::radiation::Dosimeter;
+    use fsw::icd::Channel;
+    let [t1, t2, t3] = FIG4_ONSETS_S;
+    let gain = Dosimeter::fault_gain(&mut crate::rng::SimRng::new(
+        seed,
+        crate::rng::Stream::FaultSchedule,
+    ));
+    vec![
+        FaultEvent {
+            kind: FaultKind::Blackout,
+            onset_s: t1,
+            components: vec![FaultComponent {
+                channel: Channel::Lidar,
+                effect: FaultEffect::Blackout,
+                clear_s: Some(t1 + FIG4_DURATION_S),
+            }],
+        },
+        FaultEvent {
+            kind: FaultKind::Bias,
+            onset_s: t2,
+            components: vec![FaultComponent {
+                channel: Channel::Imu,
+                effect: FaultEffect::GyroBias([0.0, 0.0, FIG4_BIAS_DPS.to_radians()]),
+                clear_s: None,
+            }],
+        },
+        FaultEvent {
+            kind: FaultKind::Multi,
+            onset_s: t3,
+            components: vec![
+                FaultComponent {
+                    channel: Channel::Rgbd,
+                    effect: FaultEffect::Noise(FIG4_RGBD_SIGMA),
+                    clear_s: Some(t3 + FIG4_DURATION_S),
+                },
+                FaultComponent {
+                    channel: Channel::Radiation,
+                    effect: FaultEffect::RadiationSpike(gain),
+                    clear_s: Some(t3 + FIG4_DURATION_S),
+                },
+            ],
+        },
+    ]
+}
+
+/// Flies the Fig. 4 scenario: the debris field of `seed` drawn along [`FIG4_START_M`] →
+/// [`FIG4_GOAL_M`], the three scripted faults, the preset's 120 s.
+pub fn fig4_episode(
+    method: Method,
+    sil: &super::executive::SilConfig,
+    seed: u64,
+) -> Result<EpisodeResult, SilError> {
+    let mut cfg = sil.clone();
+    cfg.record_figures = true;
+    let debris = crate::debris::generate(
+        &cfg.env.world,
+        FIG4_START_M,
+        FIG4_GOAL_M,
+        &mut crate::rng::SimRng::new(seed, crate::rng::Stream::Debris),
+    );
+    let scenario = crate::env::Scenario {
+        start_m: FIG4_START_M,
+        goal_m: FIG4_GOAL_M,
+        att_q_bi: None,
+        debris,
+    };
+    let mut env = crate::env::Env::new(cfg.env.clone())?;
+    let (mut obs, reset) = env.reset_scenario_with_faults(seed, &scenario, fig4_faults(seed))?;
+    super::executive::fly(method, &cfg, &mut env, &mut obs, reset, seed)
+}
+
+/// The method Fig. 4 shows: ta-ppo if it flew, else mpc-fdir (both have a fault module).
+pub fn fig4_method(result: &CampaignResult) -> Option<Method> {
+    [Method::TaPpo, Method::MpcFdir]
+        .into_iter()
+        .find(|&m| run_of(result, m).is_some())
+}

@@ -1,0 +1,186 @@
+//! A campaign as the user states it ([`CampaignSpec`], what a shard manifest stores), the
+//! configuration it builds, and the hashes that tell whether two runs flew the same campaign.
+//!
+//! The hashes are FNV-1a (64 bit) over the `Debug` form of the whole effective configuration
+//! (plant, core, filter, MPC, π_safe, injections, fault kinds) plus the bytes of the method's
+//! weight and calibration files: a changed default in a newer binary, another preset or other
+//! weights all give another key, so stale episodes are never reused or merged.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::campaign::CampaignConfig;
+use super::error::SilError;
+use super::executive::SilConfig;
+use super::method::Method;
+use crate::config::EnvConfig;
+use crate::faults::FaultKind;
+
+/// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// A campaign in the user's terms (the CLI's options); serializable into shard manifests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CampaignSpec {
+    /// Method names, in report order.
+    pub methods: Vec<String>,
+    /// Episodes per method.
+    pub episodes: usize,
+    /// Seed of episode 0 (episode i flies seed + i).
+    pub seed: u64,
+    /// Restrict the scheduled fault to these kinds (names); `None`: all of F.
+    pub fault_kinds: Option<Vec<String>>,
+    /// Plant sensor preset: `train` or `paper`.
+    pub preset: String,
+    /// Shorter episodes than the preset's 120 s (quick runs, tests).
+    pub max_steps: Option<u32>,
+    /// Fault onset range, s, instead of U(10, 90) (quick runs, tests).
+    pub fault_onset_s: Option<(f64, f64)>,
+    /// Transient fault duration range, s, instead of U(2, 6).
+    pub fault_duration_s: Option<(f64, f64)>,
+    /// Keep the figure data of episode 0 (Fig. 1 and Fig. 4 of the report).
+    pub record_figures: bool,
+}
+
+fn invalid(field: &'static str, reason: String) -> SilError {
+    SilError::InvalidParameter { field, reason }
+}
+
+/// Parses a fault kind name.
+pub fn parse_kind(s: &str) -> Result<FaultKind, SilError> {
+    FaultKind::ALL
+        .iter()
+        .copied()
+        .find(|k| k.name() == s)
+        .ok_or_else(|| {
+            invalid(
+                "fault-type",
+                format!("`{s}` is not one of blackout, bias, noise, multi"),
+            )
+        })
+}
+
+/// The plant preset by name.
+pub fn preset(name: &str) -> Result<EnvConfig, SilError> {
+    match name {
+        "train" => Ok(EnvConfig::train()),
+        "paper" => Ok(EnvConfig::paper()),
+        other => Err(invalid(
+            "preset",
+            format!("`{other}` is not train or paper"),
+        )),
+    }
+}
+
+impl CampaignSpec {
+    /// The defaults of `aeronav sil`: every method, train sensors, figures on.
+    pub fn new(episodes: usize, seed: u64) -> Self {
+        CampaignSpec {
+            methods: Method::names().into_iter().map(String::from).collect(),
+            episodes,
+            seed,
+            fault_kinds: None,
+            preset: "train".into(),
+            max_steps: None,
+            fault_onset_s: None,
+            fault_duration_s: None,
+            record_figures: true,
+        }
+    }
+
+    /// Builds (and validates) the campaign configuration.
+    pub fn config(&self, weights_dir: &Path, parallel: bool) -> Result<CampaignConfig, SilError> {
+        let mut env = preset(&self.preset)?;
+        if let Some(n) = self.max_steps {
+            env.max_steps = n;
+        }
+        let methods = self
+            .methods
+            .iter()
+            .map(|n| Method::parse(n.trim()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut sil = SilConfig::evaluation(env);
+        let range = |r: (f64, f64), field| {
+            let (a, b) = (r.0 as f32, r.1 as f32);
+            if a.is_finite() && b.is_finite() && a >= 0.0 && a <= b {
+                Ok((a, b))
+            } else {
+                Err(invalid(field, format!("{r:?} is not a range 0 <= a <= b")))
+            }
+        };
+        if let Some(r) = self.fault_onset_s {
+            sil.env.faults.onset_s = range(r, "fault-onset")?;
+        }
+        if let Some(r) = self.fault_duration_s {
+            sil.env.faults.duration_s = range(r, "fault-duration")?;
+        }
+        sil.record_figures = self.record_figures;
+        let cfg = CampaignConfig {
+            methods,
+            episodes: self.episodes,
+            seed: self.seed,
+            fault_kinds: self
+                .fault_kinds
+                .as_ref()
+                .map(|ks| ks.iter().map(|k| parse_kind(k)).collect())
+                .transpose()?,
+            sil,
+            weights_dir: weights_dir.to_path_buf(),
+            parallel,
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Digest of the files a method loads (weights, calibration), `absent` for each that is not
+/// there; empty for methods that need none.
+fn weights_digest(method: Method, dir: &Path) -> String {
+    if !method.needs_weights() {
+        return String::new();
+    }
+    let w = method.weights_path(dir);
+    [w.clone(), w.with_extension("calibration.json")]
+        .iter()
+        .map(|p| match std::fs::read(p) {
+            Ok(b) => format!("{:016x}", fnv1a64(&b)),
+            Err(_) => "absent".into(),
+        })
+        .collect::<Vec<_>>()
+        .join("-")
+}
+
+/// The key of one method's flights under `cfg`: equal keys fly identical episodes per seed.
+pub fn flight_key(cfg: &CampaignConfig, method: Method) -> String {
+    let mut sil = cfg.effective_sil();
+    // Where the files live and whether figures are kept do not change a flight.
+    sil.weights_dir = Default::default();
+    sil.record_figures = false;
+    let text = format!(
+        "{sil:?}|{}|{}",
+        method.name(),
+        weights_digest(method, &cfg.weights_dir)
+    );
+    format!("{:016x}", fnv1a64(text.as_bytes()))
+}
+
+/// The hash of the whole campaign: its methods' keys, episode count and seeds.
+pub fn campaign_hash(cfg: &CampaignConfig) -> String {
+    let keys: Vec<String> = cfg.methods.iter().map(|&m| flight_key(cfg, m)).collect();
+    let text = format!(
+        "{}|{}|{}|{}",
+        cfg.episodes,
+        cfg.seed,
+        cfg.sil.record_figures,
+        keys.join(",")
+    );
+    format!("{:016x}", fnv1a64(text.as_bytes()))
+}

@@ -1,0 +1,168 @@
+//! `aeronav paper`: the evaluation of every method and ablation that has weights, on one set of
+//! seeds, written up as `docs/results.md` with the paper's figures beside ours (issue 9).
+//!
+//! Resumable: every finished episode is kept under `--work` (`<work>/episodes/<method>/<seed>`),
+//! and a restart reads those back instead of flying them again.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_harness::sil::campaign::{run_campaign_part, DEFAULT_WEIGHTS_DIR};
+use sim_harness::sil::paper::{self, PaperInputs, Provenance};
+use sim_harness::sil::spec::CampaignSpec;
+use sim_harness::sil::{Method, SilError};
+
+/// Options of `aeronav paper`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PaperArgs {
+    /// Evaluation episodes per method (the paper: 500).
+    #[arg(long, default_value_t = 500)]
+    pub episodes: usize,
+    /// Comma-separated methods (default: all; those without weights are listed as such).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Option<Vec<String>>,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Plant sensor preset: train or paper.
+    #[arg(long, default_value = "train")]
+    pub preset: String,
+    /// Run folder: finished episodes are kept here and skipped on restart.
+    #[arg(long, default_value = "target/paper-run")]
+    pub work: PathBuf,
+    /// The results page.
+    #[arg(long, default_value = "docs/results.md")]
+    pub out: PathBuf,
+    /// Folder of the figures (Fig. 1, Fig. 4; Fig. 3 is read from here).
+    #[arg(long, default_value = "docs/figures")]
+    pub figures: PathBuf,
+    /// Directory of the weight files and their manifests.
+    #[arg(long, default_value = DEFAULT_WEIGHTS_DIR)]
+    pub weights: PathBuf,
+    /// Latency bench page to read the breakdown from.
+    #[arg(long, default_value = "docs/latency.md")]
+    pub latency: PathBuf,
+    /// Episode length in decisions instead of 2400 (120 s), for quick runs and tests.
+    #[arg(long)]
+    pub max_steps: Option<u32>,
+}
+
+fn git(args: &[&str]) -> Option<String> {
+    let out = Command::new("git").args(args).output().ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|t| t.split_whitespace().next().map(String::from))
+        .unwrap_or_else(|| "?".into());
+    format!(
+        "{cpu}, {cores} cores available, load average {load} at the start (a shared machine), {} rayon threads",
+        rayon::current_num_threads()
+    )
+}
+
+fn utc_now() -> String {
+    Command::new("date")
+        .args(["-u", "+%Y-%m-%d %H:%M UTC"])
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default()
+}
+
+/// Runs the evaluation and writes the results page; returns the files written.
+pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
+    let mut spec = CampaignSpec::new(args.episodes, args.seed);
+    if let Some(m) = &args.methods {
+        spec.methods = m.iter().map(|n| n.trim().to_string()).collect();
+    }
+    spec.preset = args.preset.clone();
+    spec.max_steps = args.max_steps;
+    let cfg = spec.config(&args.weights, true)?;
+    let flyable: Vec<Method> = cfg
+        .methods
+        .iter()
+        .copied()
+        .filter(|m| m.check_available(&cfg.weights_dir).is_ok())
+        .collect();
+    let bar = ProgressBar::new((flyable.len() * cfg.episodes) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes  {elapsed} (eta {eta}) {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let machine = machine();
+    let started = Instant::now();
+    let store = args.work.join("episodes");
+    let ticks = AtomicUsize::new(0);
+    let result = run_campaign_part(&cfg, 0..cfg.episodes, Some(&store), &|m: Method| {
+        ticks.fetch_add(1, Ordering::Relaxed);
+        bar.set_message(m.name());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let fig4 = match paper::fig4_method(&result) {
+        Some(m) => Some(paper::fig4_episode(m, &cfg.effective_sil(), cfg.seed)?),
+        None => None,
+    };
+    let wall_s = started.elapsed().as_secs_f64();
+    let reused: usize = result
+        .methods
+        .iter()
+        .filter_map(|m| m.status.as_ref().ok())
+        .map(|r| r.reused)
+        .sum();
+    let commit = match (git(&["rev-parse", "HEAD"]), git(&["status", "--porcelain"])) {
+        (Some(c), Some(st)) if st.is_empty() => c,
+        (Some(c), Some(_)) => format!("{c} (working tree with uncommitted changes)"),
+        _ => "unknown (not a git checkout)".into(),
+    };
+    let cmdline: Vec<String> = std::env::args().collect();
+    let latency_md = std::fs::read_to_string(&args.latency).ok();
+    let inputs = PaperInputs {
+        result: &result,
+        threads: rayon::current_num_threads().min(cfg.episodes),
+        fig4: fig4.as_ref(),
+        weights_dir: &args.weights,
+        latency_md,
+        fig3_present: args.figures.join("fig3_convergence.png").is_file(),
+        provenance: Provenance {
+            machine,
+            commit,
+            commands: vec![
+                format!("{}   # this page, Figs. 1 and 4", cmdline.join(" ")),
+                "cargo run -p aeronav-models --release --example latency   # the latency table"
+                    .into(),
+            ],
+            wall_s,
+            flown: ticks.load(Ordering::Relaxed) - reused,
+            reused,
+            date: utc_now(),
+        },
+    };
+    let files = paper::write_results(&inputs, &args.out, &args.figures)?;
+    println!(
+        "{} episodes ({} flown now, {} read back from {}) in {wall_s:.1} s",
+        ticks.load(Ordering::Relaxed),
+        inputs.provenance.flown,
+        reused,
+        store.display()
+    );
+    Ok(files)
+}

@@ -118,7 +118,12 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
     })?;
     bar.finish_and_clear();
     let fig4 = match paper::fig4_method(&result) {
-        Some(m) => Some(paper::fig4_episode(m, &cfg.effective_sil(), cfg.seed)?),
+        Some(m) => Some(paper::fig4_episode(
+            m,
+            &cfg.effective_sil(),
+            cfg.seed,
+            paper::FIG4_ONSETS_S,
+        )?),
         None => None,
     };
     let wall_s = started.elapsed().as_secs_f64();

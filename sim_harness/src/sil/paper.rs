@@ -690,12 +690,19 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     }
     match (fig4, inp.fig4) {
         (Some(p), Some(ep)) => {
+            let on: Vec<String> = ep
+                .reset
+                .faults
+                .iter()
+                .map(|f| format!("{:.0}", f.onset_s))
+                .collect();
             let _ = writeln!(
                 s,
-                "**Fig. 4** ({}, scripted multi-fault sequence as the paper's: LiDAR blackout at 20 s, IMU bias jump of 0.3 °/s \
-                 at 55 s, RGB-D noise with a radiation spike at 90 s; rows: score/τ per channel and overall, bottom row the mode, \
+                "**Fig. 4** ({}, scripted multi-fault sequence as the paper's: LiDAR blackout, IMU bias jump of {FIG4_BIAS_DPS} °/s, \
+                 RGB-D noise with a radiation spike, at {} s; rows: score/τ per channel and overall, bottom row the mode, \
                  green triangles the switches into SafeHold/MpcFallback, black lines onsets, grey lines clears):\n\n![Fig. 4]({p})\n",
-                ep.method.name()
+                ep.method.name(),
+                on.join(", ")
             );
             s.push_str("| fault | onset s | latched after s | back to Nominal after s |\n|---|---|---|---|\n");
             for (k, o, d, b) in event_detections(ep) {
@@ -797,12 +804,13 @@ pub const FIG4_RGBD_SIGMA: f32 = 0.5;
 /// The bias jump of Fig. 4's second fault, °/s (the paper's 0.3 °/s), about the body z axis.
 pub const FIG4_BIAS_DPS: f32 = 0.3;
 
-/// The paper's Fig. 4 fault sequence as a schedule.
-pub fn fig4_faults(seed: u64) -> Vec<crate::faults::FaultEvent> {
+/// The paper's Fig. 4 fault sequence as a schedule, at `onsets_s` ([`FIG4_ONSETS_S`] for the
+/// paper's; tests use earlier ones).
+pub fn fig4_faults(seed: u64, onsets_s: [f32; 3]) -> Vec<crate::faults::FaultEvent> {
     use crate::faults::{FaultComponent, FaultEffect, FaultEvent, FaultKind};
     use crate::sensors::radiation::Dosimeter;
     use fsw::icd::Channel;
-    let [t1, t2, t3] = FIG4_ONSETS_S;
+    let [t1, t2, t3] = onsets_s;
     let gain = Dosimeter::fault_gain(&mut crate::rng::SimRng::new(
         seed,
         crate::rng::Stream::FaultSchedule,
@@ -846,11 +854,12 @@ pub fn fig4_faults(seed: u64) -> Vec<crate::faults::FaultEvent> {
 }
 
 /// Flies the Fig. 4 scenario: the debris field of `seed` drawn along [`FIG4_START_M`] →
-/// [`FIG4_GOAL_M`], the three scripted faults, the preset's 120 s.
+/// [`FIG4_GOAL_M`], the three scripted faults at `onsets_s`, the configuration's episode length.
 pub fn fig4_episode(
     method: Method,
     sil: &super::executive::SilConfig,
     seed: u64,
+    onsets_s: [f32; 3],
 ) -> Result<EpisodeResult, SilError> {
     let mut cfg = sil.clone();
     cfg.record_figures = true;
@@ -867,7 +876,8 @@ pub fn fig4_episode(
         debris,
     };
     let mut env = crate::env::Env::new(cfg.env.clone())?;
-    let (mut obs, reset) = env.reset_scenario_with_faults(seed, &scenario, fig4_faults(seed))?;
+    let (mut obs, reset) =
+        env.reset_scenario_with_faults(seed, &scenario, fig4_faults(seed, onsets_s))?;
     super::executive::fly(method, &cfg, &mut env, &mut obs, reset, seed)
 }
 

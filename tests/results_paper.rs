@@ -1,0 +1,418 @@
+//! `aeronav paper` and docs/results.md (issue 9): RES-001 onwards. Tiny campaigns (2–4 episodes
+//! of 3–10 s, faults early) so the suite stays fast.
+
+use std::collections::HashMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use sim_harness::sil::campaign::run_campaign_part;
+use sim_harness::sil::metrics::{percentile, recovery, Recovery};
+use sim_harness::sil::paper::{self, PaperInputs, Provenance};
+use sim_harness::sil::spec::CampaignSpec;
+use sim_harness::sil::stats::{bootstrap_mean, bootstrap_mean_with, wilson, Interval};
+use sim_harness::sil::{record, Method};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("aeronav-paper-{}-{name}", std::process::id()));
+    let _ = fs::remove_dir_all(&d);
+    d
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol
+}
+
+/// RES-001: Wilson score intervals equal hand-computed values (z = 1.96):
+/// 8/10 → [0.4902, 0.9433], 0/10 → [0, 0.2775], 10/10 → [0.7225, 1], 1/2 → [0.0945, 0.9055].
+#[test]
+fn res_001_wilson_interval_matches_hand_computed() {
+    for (k, n, lo, hi) in [
+        (8, 10, 0.490_162, 0.943_318),
+        (0, 10, 0.0, 0.277_533),
+        (10, 10, 0.722_467, 1.0),
+        (1, 2, 0.094_531, 0.905_469),
+        (45, 50, 0.786_398, 0.956_524),
+    ] {
+        let i = wilson(k, n).expect("n > 0");
+        assert!(close(i.value, k as f64 / n as f64, 1e-12));
+        assert!(
+            close(i.lo, lo, 1e-6) && close(i.hi, hi, 1e-6),
+            "{k}/{n}: {i:?}"
+        );
+    }
+    assert_eq!(wilson(0, 0), None);
+    assert_eq!(wilson(3, 2), None);
+}
+
+/// RES-002: the percentile bootstrap of a mean, against values computed by hand: one value gives
+/// a point; for {0, 1} the resampled means are 0, ½, 1 with probabilities ¼, ½, ¼, so the 2.5%
+/// and 97.5% points are 0 and 1; for {0, 1, 2, 3, 10} the interval matches the exact bootstrap
+/// distribution (all 5⁵ resamples enumerated) to within one atom (0.2) at each end. A fixed seed
+/// gives the same interval every time.
+#[test]
+fn res_002_bootstrap_interval_matches_hand_computed() {
+    assert_eq!(
+        bootstrap_mean(&[3.5]),
+        Some(Interval {
+            value: 3.5,
+            lo: 3.5,
+            hi: 3.5
+        })
+    );
+    assert_eq!(
+        bootstrap_mean(&[0.0, 1.0]),
+        Some(Interval {
+            value: 0.5,
+            lo: 0.0,
+            hi: 1.0
+        })
+    );
+    assert_eq!(bootstrap_mean(&[]), None);
+    let xs = [0.0, 1.0, 2.0, 3.0, 10.0];
+    let mut exact = Vec::with_capacity(3125);
+    for a in 0..5usize.pow(5) {
+        let mut code = a;
+        let mut sum = 0.0;
+        for _ in 0..5 {
+            sum += xs[code % 5];
+            code /= 5;
+        }
+        exact.push(sum / 5.0);
+    }
+    exact.sort_by(f64::total_cmp);
+    let q = |p: f64| exact[((p * 3125.0).ceil() as usize).max(1) - 1];
+    let i = bootstrap_mean(&xs).expect("data");
+    assert!(close(i.value, 3.2, 1e-12));
+    assert!(close(i.lo, q(0.025), 0.2 + 1e-9), "{i:?} vs {}", q(0.025));
+    assert!(close(i.hi, q(0.975), 0.2 + 1e-9), "{i:?} vs {}", q(0.975));
+    assert_eq!(bootstrap_mean(&xs), Some(i), "fixed seed");
+    assert_ne!(
+        bootstrap_mean_with(&xs, 2000, 1),
+        bootstrap_mean_with(&xs, 2000, 2),
+        "the seed is used"
+    );
+}
+
+fn tiny_spec() -> CampaignSpec {
+    CampaignSpec {
+        methods: vec!["mpc".into(), "mpc-fdir".into(), "ta-ppo".into()],
+        max_steps: Some(60),
+        fault_onset_s: Some((0.5, 1.5)),
+        fault_duration_s: Some((0.5, 1.0)),
+        ..CampaignSpec::new(2, 21)
+    }
+}
+
+/// One episode as read from its telemetry CSV and record JSON by the test itself.
+struct Flown {
+    success: bool,
+    collided: bool,
+    collision_near_fault: bool,
+    recovery: Option<Recovery>,
+    fault: Option<String>,
+    latency: Vec<f32>,
+}
+
+fn from_disk(dir: &Path, seed: u64) -> Flown {
+    let csv = fs::read_to_string(dir.join(format!("{seed}.csv"))).expect("telemetry");
+    let rows: Vec<_> = csv
+        .lines()
+        .skip(1)
+        .map(|l| record::parse_row(l).expect("row").2)
+        .collect();
+    let json: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(dir.join(format!("{seed}.json"))).expect("json"))
+            .expect("valid json");
+    let reset = &json["reset"];
+    let v3 =
+        |v: &serde_json::Value| -> [f64; 3] { [0, 1, 2].map(|i| v[i].as_f64().expect("number")) };
+    let (s, g) = (v3(&reset["start_m"]), v3(&reset["goal_m"]));
+    let d0 = ((s[0] - g[0]).powi(2) + (s[1] - g[1]).powi(2) + (s[2] - g[2]).powi(2)).sqrt() as f32;
+    let event = reset["faults"].get(0);
+    let onset = event.map(|e| e["onset_s"].as_f64().expect("onset") as f32);
+    let collided = rows.iter().any(|r| r.collided);
+    Flown {
+        success: rows.last().is_some_and(|r| r.success),
+        collided,
+        collision_near_fault: onset.is_some_and(|o| {
+            rows.iter()
+                .any(|r| r.collided && r.t_s + 0.05 >= o && r.t_s + 0.05 <= o + 2.0)
+        }),
+        recovery: onset.map(|o| recovery(d0, &rows, o, 0.05)),
+        fault: event.map(|e| e["kind"].as_str().expect("kind").to_string()),
+        latency: json["latency_us"]
+            .as_array()
+            .expect("latencies")
+            .iter()
+            .map(|x| x.as_f64().expect("number") as f32)
+            .collect(),
+    }
+}
+
+fn pct(i: Interval) -> String {
+    format!(
+        "{:.1} [{:.1}, {:.1}]",
+        100.0 * i.value,
+        100.0 * i.lo,
+        100.0 * i.hi
+    )
+}
+
+fn secs(i: Interval) -> String {
+    format!("{:.2} [{:.2}, {:.2}]", i.value, i.lo, i.hi)
+}
+
+fn row_of<'a>(md: &'a str, section: &str, first_cells: &str) -> &'a str {
+    let start = md
+        .find(section)
+        .unwrap_or_else(|| panic!("section {section}"));
+    md[start..]
+        .lines()
+        .find(|l| l.starts_with(first_cells))
+        .unwrap_or_else(|| panic!("row {first_cells} in {section}"))
+}
+
+/// RES-003: the report generator on a tiny campaign (2 episodes; mpc and mpc-fdir fly, ta-ppo
+/// has no weights) writes docs/results.md with every table and section and both figures as PNG,
+/// and the tables' numbers equal the metrics recomputed here from the telemetry files on disk
+/// (success and its Wilson interval, recovery and its bootstrap interval, collisions within 2 s of
+/// a fault, per-fault-type rows, latency percentiles).
+#[test]
+fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
+    let work = tmp("work");
+    let weights = tmp("weights");
+    let spec = tiny_spec();
+    let cfg = spec.config(&weights, true).expect("spec");
+    let store = work.join("episodes");
+    let result = run_campaign_part(&cfg, 0..2, Some(&store), &|_| {}).expect("campaign");
+    let fig4 = paper::fig4_episode(Method::MpcFdir, &cfg.effective_sil(), 21, [0.5, 1.2, 2.0])
+        .expect("fig 4 flies");
+    assert_eq!(fig4.reset.faults.len(), 3, "three scripted faults");
+    let inputs = PaperInputs {
+        result: &result,
+        threads: 2,
+        fig4: Some(&fig4),
+        weights_dir: &weights,
+        latency_md: Some(
+            "x\n<!-- latency-table:begin -->\n| small | 1 | 9 | 0.4 / 4.5 / 4.9 |\n<!-- latency-table:end -->\n"
+                .into(),
+        ),
+        fig3_present: false,
+        provenance: Provenance {
+            machine: "test".into(),
+            commit: "abc".into(),
+            commands: vec!["aeronav paper".into()],
+            ..Provenance::default()
+        },
+    };
+    let out = tmp("out");
+    let md_path = out.join("results.md");
+    let files = paper::write_results(&inputs, &md_path, &out.join("figures")).expect("written");
+    for name in [
+        "figures/fig1_trajectory.png",
+        "figures/fig4_multifault_heatmap.png",
+    ] {
+        let p = out.join(name);
+        assert!(files.contains(&p), "{name} listed");
+        let b = fs::read(&p).expect("figure");
+        assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{name} is a PNG");
+    }
+    let md = fs::read_to_string(&md_path).expect("results.md");
+    for section in [
+        "## Table I",
+        "## Table II",
+        "![Fig. 1](figures/fig1_trajectory.png)",
+        "**Fig. 3** (convergence): not yet trained",
+        "![Fig. 4](figures/fig4_multifault_heatmap.png)",
+        "## Per fault type",
+        "## Collisions within 2 s of a fault",
+        "## Latency breakdown",
+        "| small | 1 | 9 | 0.4 / 4.5 / 4.9 |",
+        "| paper, Jetson Orin NX, ms | 16.1 | 4.8 | 2.5 | 23.4 |",
+        "## Discussion",
+        "## Provenance",
+        "- commit: abc",
+    ] {
+        assert!(md.contains(section), "missing {section}");
+    }
+    assert!(row_of(&md, "## Table I", "| ta-ppo |")
+        .contains("no weights (make with `aeronav train --method ta-ppo"));
+    assert!(row_of(&md, "## Table II", "| ta-ppo-no-vit |").contains("| 83.6 |"));
+    assert!(row_of(&md, "## Table I", "| mpc |").contains("| 71.4 |"));
+
+    for (method, paper_cells) in [("mpc", "| 71.4 |"), ("mpc-fdir", "| — (ours) |")] {
+        let dir = store.join(method);
+        let eps: Vec<Flown> = (21..23).map(|s| from_disk(&dir, s)).collect();
+        let n = eps.len();
+        let succ = eps.iter().filter(|e| e.success).count();
+        let rec: Vec<f64> = eps
+            .iter()
+            .filter_map(|e| match e.recovery {
+                Some(Recovery::Recovered(t)) => Some(f64::from(t)),
+                _ => None,
+            })
+            .collect();
+        let reached = eps
+            .iter()
+            .filter(|e| matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached))
+            .count();
+        let mut lat: Vec<f32> = eps.iter().flat_map(|e| e.latency.iter().copied()).collect();
+        lat.sort_by(f32::total_cmp);
+        let row = row_of(&md, "## Table I", &format!("| {method} |"));
+        let want = format!(
+            "| {method} | {} {paper_cells} {} ({}/{reached}) |",
+            pct(wilson(succ, n).expect("episodes")),
+            bootstrap_mean(&rec).map_or("—".into(), secs),
+            rec.len()
+        );
+        assert!(row.starts_with(&want), "{row}\nwant {want}");
+        let lat_cell = format!(
+            "| {:.2} / {:.2} |",
+            percentile(&lat, 0.5) / 1000.0,
+            percentile(&lat, 0.99) / 1000.0
+        );
+        assert!(row.contains(&lat_cell), "{row} lacks {lat_cell}");
+
+        let coll = eps.iter().filter(|e| e.collided).count();
+        let near = eps
+            .iter()
+            .filter(|e| e.collided && e.collision_near_fault)
+            .count();
+        let crow = row_of(&md, "## Collisions", &format!("| {method} |"));
+        assert!(
+            crow.contains(&format!("| {n} | {coll} | {near} |")),
+            "{crow}"
+        );
+
+        let mut by_kind: HashMap<String, Vec<&Flown>> = HashMap::new();
+        for e in &eps {
+            by_kind
+                .entry(e.fault.clone().expect("a fault each"))
+                .or_default()
+                .push(e);
+        }
+        for (kind, es) in by_kind {
+            let k = es.iter().filter(|e| e.success).count();
+            let frow = row_of(&md, "## Per fault type", &format!("| {method} | {kind} |"));
+            assert!(
+                frow.contains(&format!("| {} |", pct(wilson(k, es.len()).expect("n")))),
+                "{frow}"
+            );
+        }
+    }
+    let _ = fs::remove_dir_all(&work);
+    let _ = fs::remove_dir_all(&out);
+}
+
+fn paper_cmd(work: &Path, out: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_aeronav"));
+    c.args([
+        "paper",
+        "--episodes",
+        "4",
+        "--methods",
+        "mpc",
+        "--seed",
+        "3",
+    ])
+    .args(["--max-steps", "160"])
+    .arg("--work")
+    .arg(work)
+    .arg("--out")
+    .arg(out.join("results.md"))
+    .arg("--figures")
+    .arg(out.join("figures"))
+    .arg("--weights")
+    .arg(out.join("no-weights"));
+    c
+}
+
+/// Everything of results.md that does not depend on the wall clock: the sections up to the
+/// latency breakdown, with Table I's measured latency cell blanked.
+fn deterministic_part(md: &str) -> String {
+    let end = md.find("## Latency breakdown").expect("latency section");
+    md[..end]
+        .lines()
+        .map(|l| {
+            if l.starts_with("| mpc |") {
+                let mut c: Vec<&str> = l.split('|').collect();
+                let n = c.len();
+                c[n - 3] = " * ";
+                c.join("|")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn jsons(dir: &Path) -> usize {
+    fs::read_dir(dir).map_or(0, |d| {
+        d.filter_map(Result::ok)
+            .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+            .count()
+    })
+}
+
+/// RES-004: `aeronav paper` killed mid-campaign and started again with the same run folder
+/// finishes into the same results as a straight run: the episodes finished before the kill are
+/// read back (the page says how many), the rest are flown, and every flight equals the straight
+/// run's.
+#[test]
+fn res_004_killed_then_restarted_paper_run_equals_a_straight_run() {
+    let (w1, o1) = (tmp("straight-work"), tmp("straight-out"));
+    let st = paper_cmd(&w1, &o1).output().expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+
+    let (w2, o2) = (tmp("killed-work"), tmp("killed-out"));
+    let mut child = paper_cmd(&w2, &o2).spawn().expect("spawns");
+    let eps = w2.join("episodes/mpc");
+    let t0 = Instant::now();
+    while jsons(&eps) == 0 && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().expect("killed");
+    let _ = child.wait();
+    let done = jsons(&eps);
+    assert!(done >= 1 && done < 4, "killed after {done} of 4 episodes");
+    assert!(
+        !o2.join("results.md").exists(),
+        "killed before writing the page"
+    );
+
+    let again = paper_cmd(&w2, &o2).output().expect("restarts");
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let (a, b) = (
+        fs::read_to_string(o1.join("results.md")).expect("straight page"),
+        fs::read_to_string(o2.join("results.md")).expect("restarted page"),
+    );
+    assert_eq!(deterministic_part(&a), deterministic_part(&b));
+    assert!(
+        b.contains(&format!(
+            "{} episodes flown now, {done} read back",
+            4 - done
+        )),
+        "provenance counts the resumed episodes"
+    );
+    for seed in 3..7u64 {
+        let x = record::read(&w1.join("episodes/mpc"), seed)
+            .expect("read")
+            .expect("straight");
+        let y = record::read(&eps, seed).expect("read").expect("resumed");
+        assert!(x.episode.same_flight(&y.episode), "seed {seed}");
+    }
+    for d in [w1, o1, w2, o2] {
+        let _ = fs::remove_dir_all(d);
+    }
+}

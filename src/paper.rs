@@ -151,7 +151,10 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
             machine,
             commit,
             commands: vec![
-                format!("{}   # this page, Figs. 1 and 4", cmdline.join(" ")),
+                format!(
+                    "cargo run --release -- {}   # this page, Figs. 1 and 4",
+                    cmdline.get(1..).unwrap_or_default().join(" ")
+                ),
                 "cargo run -p aeronav-models --release --example latency   # the latency table"
                     .into(),
             ],

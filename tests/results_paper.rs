@@ -190,6 +190,9 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
     let fig4 = paper::fig4_episode(Method::MpcFdir, &cfg.effective_sil(), 21, [0.5, 1.2, 2.0])
         .expect("fig 4 flies");
     assert_eq!(fig4.reset.faults.len(), 3, "three scripted faults");
+    // The scripted schedule reaches the plant: the LiDAR is dark from 0.5 s for the 4 s blackout.
+    let lidar_dark: Vec<bool> = fig4.rows.iter().map(|r| r.faulted[0]).collect();
+    assert!(!lidar_dark[..9].iter().any(|&d| d) && lidar_dark[10..].iter().all(|&d| d));
     let inputs = PaperInputs {
         result: &result,
         threads: 2,
@@ -381,7 +384,7 @@ fn res_004_killed_then_restarted_paper_run_equals_a_straight_run() {
     child.kill().expect("killed");
     let _ = child.wait();
     let done = jsons(&eps);
-    assert!(done >= 1 && done < 4, "killed after {done} of 4 episodes");
+    assert!((1..4).contains(&done), "killed after {done} of 4 episodes");
     assert!(
         !o2.join("results.md").exists(),
         "killed before writing the page"

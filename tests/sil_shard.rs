@@ -326,7 +326,7 @@ fn sil_033_interrupted_shard_resumes_to_the_straight_result() {
         report::episodes_csv(&resumed)
     );
     assert!(shard::read_manifest(&dir).expect("manifest").complete);
-    shard::merge(&[dir.clone()], None).expect("a resumed shard merges");
+    shard::merge(std::slice::from_ref(&dir), None).expect("a resumed shard merges");
     let _ = fs::remove_dir_all(&dir);
     let _ = fs::remove_dir_all(&straight_dir);
 }

@@ -366,6 +366,8 @@ impl Env {
         ))
     }
 
+    // One constructor for drawn and scripted episodes: the arguments are the episode's parts.
+    #[allow(clippy::too_many_arguments)]
     fn build(
         &mut self,
         seed: u64,

@@ -24,6 +24,9 @@ pub const PAPER_TABLE_I: [(Method, f64, f64, Option<f64>, f64); 4] = [
     (Method::SacCnn, 84.7, 2.64, Some(1.51e6), 14.6),
     (Method::TaPpo, 89.2, 1.82, Some(1.24e6), 23.4),
 ];
+/// A Table I row of the paper: success %, recovery s, timesteps to 800, latency ms.
+type PaperRowI = (f64, f64, Option<f64>, f64);
+
 /// The paper's Table II (SPEC §3): success % of the full model and its ablations.
 pub const PAPER_TABLE_II: [(Method, f64); 5] = [
     (Method::TaPpo, 89.2),
@@ -197,15 +200,13 @@ pub fn table_i(inp: &PaperInputs) -> String {
     let mut s = String::from(
         "| method | success % [95% CI] | paper | mean recovery s [95% CI] (recovered/faults) | paper | timesteps to 800 reward | paper | decision latency p50 / p99 ms | paper |\n|---|---|---|---|---|---|---|---|---|\n",
     );
-    let mut rows: Vec<(Method, Option<(f64, f64, Option<f64>, f64)>)> = PAPER_TABLE_I
+    let mut rows: Vec<(Method, Option<PaperRowI>)> = PAPER_TABLE_I
         .iter()
         .map(|&(m, a, b, c, d)| (m, Some((a, b, c, d))))
         .collect();
     rows.insert(1, (Method::MpcFdir, None));
     for (m, paper) in rows {
-        let p = |f: &dyn Fn((f64, f64, Option<f64>, f64)) -> String| {
-            paper.map_or_else(|| "— (ours)".to_string(), f)
-        };
+        let p = |f: &dyn Fn(PaperRowI) -> String| paper.map_or_else(|| "— (ours)".to_string(), f);
         let conv = convergence_cell(&convergence(m, inp.weights_dir));
         let paper_cells = (
             p(&|r| format!("{:.1}", r.0)),
@@ -530,6 +531,31 @@ pub fn discussion(inp: &PaperInputs) -> String {
                 );
             }
         }
+        let rec = recovery_times(&run.metrics);
+        if !rec.is_empty() {
+            let quick = rec.iter().filter(|&&t| t <= 0.5).count();
+            let back: Vec<f64> = run
+                .metrics
+                .iter()
+                .filter_map(|x| x.back_to_nominal_s.map(f64::from))
+                .collect();
+            let _ = writeln!(
+                s,
+                "- **{} recovery, read with care.** {quick} of {} recoveries came within 0.5 s of the onset: the vehicle kept \
+                 closing on the goal through the fault, which SPEC §4's definition counts as recovered at once.{}",
+                m.name(),
+                rec.len(),
+                if back.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " Onset to the first Nominal cycle after a detection averaged {:.2} s over {} detected faults.",
+                        back.iter().sum::<f64>() / back.len() as f64,
+                        back.len()
+                    )
+                }
+            );
+        }
         let _ = writeln!(
             s,
             "- **{} decision latency.** Ours p50 {:.2} ms, p99 {:.2} ms on this CPU ({} episodes at once); the paper's {p_lat:.1} ms is on a Jetson Orin NX, so the ratio ({:.2}× at p50) compares machines as much as methods.",
@@ -732,6 +758,24 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
         "- machine: {}\n- commit: {}\n- date: {}\n- evaluation wall time: {:.1} s ({} episodes flown now, {} read back from the run folder)",
         pv.machine, pv.commit, pv.date, pv.wall_s, pv.flown, pv.reused
     );
+    let flying = inp
+        .result
+        .methods
+        .iter()
+        .filter(|m| m.status.is_ok())
+        .count();
+    if pv.flown > 0 && flying > 0 {
+        // The wall includes the Fig. 4 episode, so this slightly overestimates.
+        let per_episode = pv.wall_s / pv.flown as f64;
+        let full = per_episode * (500 * flying) as f64;
+        let _ = writeln!(
+            s,
+            "- full 500-episode run of the {flying} method(s) that fly here, at this run's rate ({per_episode:.2} s of wall \
+             time per episode with {} at once): about {:.1} h",
+            inp.threads,
+            full / 3600.0
+        );
+    }
     s.push_str("- commands:\n\n```sh\n");
     for cmd in &pv.commands {
         let _ = writeln!(s, "{cmd}");

@@ -108,6 +108,12 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let machine = machine();
+    // The tree as the binary runs, before anything is written (the run writes docs/).
+    let commit = match (git(&["rev-parse", "HEAD"]), git(&["status", "--porcelain"])) {
+        (Some(c), Some(st)) if st.is_empty() => c,
+        (Some(c), Some(_)) => format!("{c} (working tree with uncommitted changes)"),
+        _ => "unknown (not a git checkout)".into(),
+    };
     let started = Instant::now();
     let store = args.work.join("episodes");
     let ticks = AtomicUsize::new(0);
@@ -133,11 +139,6 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
         .filter_map(|m| m.status.as_ref().ok())
         .map(|r| r.reused)
         .sum();
-    let commit = match (git(&["rev-parse", "HEAD"]), git(&["status", "--porcelain"])) {
-        (Some(c), Some(st)) if st.is_empty() => c,
-        (Some(c), Some(_)) => format!("{c} (working tree with uncommitted changes)"),
-        _ => "unknown (not a git checkout)".into(),
-    };
     let cmdline: Vec<String> = std::env::args().collect();
     let latency_md = std::fs::read_to_string(&args.latency).ok();
     let inputs = PaperInputs {

@@ -278,7 +278,8 @@ fn sil_032_merge_refuses_foreign_overlapping_missing_and_incomplete_shards() {
 }
 
 /// SIL-033: a shard folder an interrupted run left behind (some episodes complete, one killed
-/// between its CSV and its JSON, a stray temporary file) resumes into the straight run's result:
+/// between its CSV and its JSON, a stray temporary file, a damaged record) resumes into the
+/// straight run's result:
 /// the finished episodes are read back, not flown again (their stored latencies come back
 /// unchanged), and the rest are flown.
 #[test]
@@ -298,7 +299,9 @@ fn sil_033_interrupted_shard_resumes_to_the_straight_result() {
     fs::remove_file(eps.join("91.json")).expect("rm");
     fs::remove_file(eps.join("93.json")).expect("rm");
     fs::remove_file(eps.join("93.csv")).expect("rm");
-    fs::write(eps.join("92.tmp"), b"{\"format\":").expect("tmp");
+    fs::write(eps.join("92.json.tmp"), b"{\"format\":").expect("tmp");
+    // And episode 92's record was damaged afterwards: unreadable records are flown again.
+    fs::write(eps.join("92.json"), b"{\"format\": 3").expect("damage");
     let p = dir.join("shard.json");
     let text = fs::read_to_string(&p).expect("manifest");
     fs::write(
@@ -368,4 +371,50 @@ fn sil_034_episode_record_round_trips_exactly() {
         Err(SilError::Record { .. })
     ));
     let _ = fs::remove_dir_all(&dir);
+}
+
+/// SIL-035: a method whose weights exist but fail when an episode loads them (here small-preset
+/// weights against the paper sensors) is skipped with its typed reason, in the campaign and in
+/// the shard manifest, and the other methods still fly; the merge reproduces the skip.
+#[test]
+fn sil_035_method_failing_at_load_is_skipped_not_fatal() {
+    use models::config::{AgentConfig, Preset};
+    let weights = tmp("weights-small");
+    fs::create_dir_all(&weights).expect("dir");
+    models::Agent::new_inference(&AgentConfig::vanilla_ppo(Preset::Small), 3)
+        .expect("agent")
+        .save(&sim_harness::sil::Method::PpoCnn.weights_path(&weights))
+        .expect("saved");
+    let s = CampaignSpec {
+        methods: vec!["mpc".into(), "ppo-cnn".into()],
+        preset: "paper".into(),
+        max_steps: Some(10),
+        ..CampaignSpec::new(1, 4)
+    };
+    let dir = tmp("skip-shard");
+    let r = shard::run_shard(&s, &weights, false, 1, Shard::WHOLE, &dir, &|_| {}).expect("runs");
+    assert!(r.methods[0].status.is_ok(), "mpc flies");
+    match &r.methods[1].status {
+        Err(sim_harness::sil::MethodError::LoadFailed { method, .. }) => {
+            assert_eq!(*method, "ppo-cnn")
+        }
+        other => panic!(
+            "expected LoadFailed, got {:?}",
+            other.as_ref().map(|r| r.episodes.len())
+        ),
+    }
+    assert_eq!(
+        shard::read_manifest(&dir).expect("manifest").flew,
+        vec!["mpc".to_string()]
+    );
+    let merged = shard::merge(std::slice::from_ref(&dir), None).expect("merges");
+    assert!(merged.result.methods[1].status.is_err());
+    assert_eq!(
+        report::markdown(&merged.result, 1),
+        report::markdown(&r, 1),
+        "same reason"
+    );
+    assert!(report::markdown(&r, 1).contains("`ppo-cnn` skipped: method `ppo-cnn`: cannot load"));
+    let _ = fs::remove_dir_all(&dir);
+    let _ = fs::remove_dir_all(&weights);
 }

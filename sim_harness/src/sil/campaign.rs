@@ -172,7 +172,8 @@ pub fn run_campaign_part(
             // Figures only for the first episode: they hold a LiDAR sweep and the debris field.
             c.record_figures = sil.record_figures && i == 0;
             if let Some(d) = &dir {
-                if let Some(done) = record::read(d, seed)? {
+                // An unreadable record (edited, or from another format) is flown again.
+                if let Ok(Some(done)) = record::read(d, seed) {
                     if done.key == key && (!c.record_figures || done.episode.figures.is_some()) {
                         reused.fetch_add(1, Ordering::Relaxed);
                         progress(method);
@@ -187,14 +188,23 @@ pub fn run_campaign_part(
             progress(method);
             Ok(r)
         };
-        let episodes: Vec<EpisodeResult> = if cfg.parallel {
-            indices
-                .clone()
-                .into_par_iter()
-                .map(fly)
-                .collect::<Result<_, _>>()?
+        let flown: Result<Vec<EpisodeResult>, SilError> = if cfg.parallel {
+            indices.clone().into_par_iter().map(fly).collect()
         } else {
-            indices.clone().map(fly).collect::<Result<_, _>>()?
+            indices.clone().map(fly).collect()
+        };
+        let episodes = match flown {
+            Ok(e) => e,
+            // A method that cannot fly (e.g. a detector without its calibration, found only when
+            // the weights load) is skipped with its reason, like one without weights.
+            Err(SilError::Method(e)) => {
+                methods.push(MethodResult {
+                    method,
+                    status: Err(e),
+                });
+                continue;
+            }
+            Err(e) => return Err(e),
         };
         let mut run = MethodRun::of(method, episodes, sil.env.dt_s);
         run.reused = reused.into_inner();

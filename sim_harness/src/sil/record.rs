@@ -334,7 +334,7 @@ pub fn paths(dir: &Path, seed: u64) -> (PathBuf, PathBuf) {
 /// Writes `path` through a temporary file and a rename, so a killed run never leaves half a file
 /// under the final name.
 fn write_atomic(path: &Path, body: &[u8]) -> Result<(), SilError> {
-    let tmp = path.with_extension("tmp");
+    let tmp = PathBuf::from(format!("{}.tmp", path.display()));
     fs::write(&tmp, body).map_err(io(&tmp))?;
     fs::rename(&tmp, path).map_err(io(path))
 }

@@ -207,6 +207,25 @@ pub fn run_shard(
     Ok(result)
 }
 
+/// Why a method that the shards skipped cannot fly, as the unsharded run would report it: the
+/// weights check, or else the error of loading them for one (one-cycle) episode.
+fn skip_reason(cfg: &CampaignConfig, method: Method) -> Result<MethodError, SilError> {
+    if let Err(e) = method.check_available(&cfg.weights_dir) {
+        return Ok(e);
+    }
+    let mut sil = cfg.effective_sil();
+    sil.env.max_steps = 1;
+    sil.record_figures = false;
+    match super::executive::run_episode(method, &sil, cfg.seed) {
+        Err(SilError::Method(e)) => Ok(e),
+        Err(e) => Err(e),
+        Ok(_) => Err(SilError::Merge(format!(
+            "`{}` flies with these weights but the shards skipped it",
+            method.name()
+        ))),
+    }
+}
+
 /// A merged campaign.
 pub struct Merged {
     /// The campaign, as the unsharded run would have returned it.
@@ -319,16 +338,9 @@ pub fn merge(dirs: &[PathBuf], weights_dir: Option<&Path>) -> Result<Merged, Sil
     let mut methods = Vec::with_capacity(cfg.methods.len());
     for &method in &cfg.methods {
         if !base.flew.iter().any(|f| f == method.name()) {
-            let err = method.check_available(&wdir).err().unwrap_or_else(|| {
-                MethodError::WeightsMissing {
-                    method: method.name(),
-                    path: method.weights_path(&wdir).display().to_string(),
-                    command: format!("aeronav train --method {}", method.name()),
-                }
-            });
             methods.push(MethodResult {
                 method,
-                status: Err(err),
+                status: Err(skip_reason(&cfg, method)?),
             });
             continue;
         }

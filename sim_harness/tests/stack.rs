@@ -1,0 +1,59 @@
+//! The flight stack on its own (SIL-050 onwards): the executive is the plant + `FlightStack` +
+//! telemetry, so the stack driven with recorded frames gives the executive's commands, and the
+//! extraction of the stack from the executive changed no flight.
+
+use aeronav_sim::config::FaultConfig;
+use aeronav_sim::faults::FaultKind;
+use aeronav_sim::sil::telemetry::csv_header;
+use aeronav_sim::sil::{run_episode, Method, SilConfig};
+use aeronav_sim::EnvConfig;
+
+/// Golden telemetry of the executive as it was before the flight stack was extracted
+/// (commit 30c8fcf). Regenerate only on a deliberate change of the plant or of gnc, with
+/// `AERONAV_BLESS=1 cargo test -p aeronav-sim --test stack`, and say why in the commit.
+const GOLDEN: &str = "tests/data/stack_golden.csv";
+
+fn golden_config(kind: FaultKind) -> SilConfig {
+    let mut cfg = SilConfig::evaluation(EnvConfig::train());
+    cfg.env.max_steps = 5 * 20;
+    cfg.env.faults = FaultConfig {
+        onset_s: (1.5, 2.5),
+        duration_s: (1.0, 2.0),
+        kinds: vec![kind],
+        ..FaultConfig::evaluation()
+    };
+    cfg
+}
+
+fn golden_telemetry() -> String {
+    let mut out = csv_header();
+    out.push('\n');
+    for (kind, seed) in [(FaultKind::Blackout, 21u64), (FaultKind::Multi, 22)] {
+        let cfg = golden_config(kind);
+        for method in [Method::Mpc, Method::MpcFdir] {
+            let ep = run_episode(method, &cfg, seed).expect("MPC methods fly");
+            for r in &ep.rows {
+                out.push_str(&r.csv(method.name(), seed));
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+/// SIL-050: an mpc and an mpc-fdir episode (a blackout, a multi-channel fault) give telemetry
+/// bit-identical to the executive's before the flight stack was extracted.
+#[test]
+fn sil_050_flight_stack_extraction_keeps_telemetry_bit_identical() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(GOLDEN);
+    let now = golden_telemetry();
+    if std::env::var_os("AERONAV_BLESS").is_some() {
+        std::fs::create_dir_all(path.parent().expect("has a parent")).expect("data dir");
+        std::fs::write(&path, &now).expect("golden written");
+    }
+    let golden = std::fs::read_to_string(&path).expect("golden telemetry present");
+    assert_eq!(golden.lines().count(), now.lines().count(), "row count");
+    for (i, (g, n)) in golden.lines().zip(now.lines()).enumerate() {
+        assert_eq!(g, n, "telemetry line {i} differs");
+    }
+}

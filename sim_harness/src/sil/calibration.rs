@@ -121,11 +121,30 @@ impl DetectorCalibration {
         // Invariant: every field is a plain number, array or string, which serde_json always
         // serializes.
         let text = serde_json::to_string_pretty(self).expect("calibration serializes");
-        std::fs::write(path, text + "\n").map_err(|source| CalibrationError::Io {
+        write_atomic(path, (text + "\n").as_bytes()).map_err(|source| CalibrationError::Io {
             path: path.display().to_string(),
             source,
         })
     }
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it and a rename, so a reader (or a
+/// crash) never sees half a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }
 
 /// The calibration file of the weights at `weights`: `x.safetensors` → `x.calibration.json`.

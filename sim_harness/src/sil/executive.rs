@@ -1,30 +1,24 @@
 //! The host flight executive: one SIL episode, 50 ms of simulated time per cycle.
 //!
-//! Per cycle: plant sensor frame → navigation filter → fault module score → obstacles from the
-//! LiDAR → candidate commands (π_θ, π_safe, MPC) → `fsw::FlightCore` (latch, mode manager,
-//! guard) → the guarded command to the plant. The core's clock is simulated time, so every
-//! recorded figure except decision latency is a pure function of the seed.
+//! The executive is the plant + the flight software ([`super::stack::FlightStack`]: navigation
+//! filter → fault module score → obstacles from the LiDAR → candidate commands (π_θ, π_safe,
+//! MPC) → `fsw::FlightCore`) + telemetry: each cycle the plant's frame goes into the stack, the
+//! guarded command goes to the plant, and one row is recorded. The core's clock is simulated
+//! time, so every recorded figure except decision latency is a pure function of the seed.
 
-use std::cell::Cell;
 use std::time::Instant;
 
-use fsw::icd::{
-    ActuatorCommand, AnomalyScores, ControllerOutputs, CycleInputs, InferenceStatus, MpcStatus,
-    MAJOR_FRAME_US,
-};
-use fsw::rate_groups::Clock;
-use fsw::{CoreConfig, FlightCore, Mode};
+use fsw::icd::MAJOR_FRAME_US;
+use fsw::CoreConfig;
 use gnc::attitude::quat_from_icd;
-use gnc::mpc::{to_icd, Mpc, MpcConfig, Obstacle};
-use gnc::nav::{NavConfig, NavFilter};
-use gnc::safe::{PiSafe, SafeConfig, SafeMode};
+use gnc::mpc::MpcConfig;
+use gnc::nav::NavConfig;
+use gnc::safe::SafeConfig;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::error::SilError;
-use super::health::HealthMonitor;
-use super::learned::LearnedPilot;
-use super::method::{Method, MethodError};
-use super::perception::obstacles_from_points;
+use super::method::Method;
+use super::stack::{FlightStack, StackInit};
 use super::telemetry::CycleRow;
 use crate::config::EnvConfig;
 use crate::env::{Env, ResetInfo};
@@ -40,7 +34,7 @@ pub struct Injections {
 }
 
 impl Injections {
-    fn hit(iv: &[(f32, f32)], t: f32) -> bool {
+    pub(crate) fn hit(iv: &[(f32, f32)], t: f32) -> bool {
         iv.iter().any(|&(a, b)| t >= a && t < b)
     }
 }
@@ -175,15 +169,6 @@ impl EpisodeResult {
     }
 }
 
-/// The core's clock: simulated time, so rate-group timing is deterministic.
-struct SimClock(Cell<u64>);
-
-impl Clock for SimClock {
-    fn now_us(&self) -> u64 {
-        self.0.get()
-    }
-}
-
 /// Flies one episode of `method` from `seed`; learned methods load their weights from
 /// `cfg.weights_dir`.
 pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<EpisodeResult, SilError> {
@@ -201,42 +186,14 @@ pub fn fly(
     reset: ResetInfo,
     seed: u64,
 ) -> Result<EpisodeResult, SilError> {
-    method.check_available(&cfg.weights_dir)?;
-    let mut pilot = if method.needs_weights() {
-        let path = method.weights_path(&cfg.weights_dir);
-        let p = LearnedPilot::load(method, &path, &cfg.env)?;
-        if p.has_detector() {
-            // τ for a VAE comes from its calibration, which nothing writes yet.
-            return Err(MethodError::CalibrationMissing {
-                method: method.name(),
-                path: path
-                    .with_extension("calibration.json")
-                    .display()
-                    .to_string(),
-            }
-            .into());
-        }
-        Some(p)
-    } else {
-        None
-    };
     let truth0 = env
         .plant()
         .map(|p| p.vehicle_state())
         .ok_or(SilError::Sim(crate::error::SimError::NotReset))?;
-    // The attitude prior is the hand-over attitude at release (a star-tracker fix, ours); the
-    // position comes from the first beacon fix, as the filter is designed.
-    let q0 = quat_from_icd(&truth0.att_q_ib).unwrap_or_else(UnitQuaternion::identity);
-    let mut nav = NavFilter::new(cfg.nav, q0).map_err(|e| SilError::NavSetup(e.to_string()))?;
-    let mut mpc = Mpc::new(cfg.mpc).map_err(|e| SilError::MpcSetup(e.to_string()))?;
-    let mut safe = PiSafe::new(cfg.safe);
-    let mut brake = PiSafe::new(SafeConfig {
-        mode: SafeMode::VelocityNulling,
-        ..cfg.safe
-    });
-    let mut health = HealthMonitor::new();
-    let mut core = FlightCore::new(cfg.core);
-    let clock = SimClock(Cell::new(0));
+    let init = StackInit {
+        initial_att_q_ib: truth0.att_q_ib,
+    };
+    let mut stack = FlightStack::new(method, cfg, &init)?;
     let goal = Vector3::new(reset.goal_m[0], reset.goal_m[1], reset.goal_m[2]).cast::<f64>();
 
     let mut figures = cfg.record_figures.then(|| {
@@ -261,87 +218,20 @@ pub fn fly(
     });
     let onset = reset.faults.first().map(|f| f.onset_s);
 
-    let mut obstacles: Vec<Obstacle> = Vec::new();
     let mut rows = Vec::with_capacity(cfg.env.max_steps as usize);
     let mut latency_us = Vec::with_capacity(cfg.env.max_steps as usize);
     let mut total_reward = 0.0f64;
-    let mut prev_mode = Mode::Boot;
     let dt = cfg.env.dt_s;
     let outcome = loop {
         let cycle = rows.len() as u32;
         let t = cycle as f32 * dt;
         let time_us = u64::from(cycle) * u64::from(MAJOR_FRAME_US);
-        clock.0.set(time_us);
 
         let started = Instant::now();
-        let nav_out = nav.step(&obs.frame);
-        let est = nav_out.estimate;
-        let scores = if method.has_fault_module() {
-            health.score(obs, &nav_out)
-        } else {
-            AnomalyScores::default()
-        };
-        if obs.lidar_fresh {
-            obstacles = if obs.lidar.valid {
-                obstacles_from_points(&obs.lidar.points)
-            } else {
-                Vec::new()
-            };
-        }
-        if prev_mode != Mode::SafeHold {
-            // π_safe holds the attitude it finds on the first cycle it may be flown.
-            safe.reset();
-        }
-        let safe_cmd = safe.step(&est);
-        let mut mpc_result = mpc.step_nav(&est, &obstacles);
-        if Injections::hit(&cfg.injections.mpc_failure_s, t) {
-            mpc_result = Err(gnc::mpc::MpcError::OutOfTime { iterations: 0 });
-        }
-        let (mpc_cmd, mpc_status) = to_icd(&mpc_result);
-        // The MPC methods fly the MPC as π_θ. An infeasible horizon means an obstacle's keep-out
-        // row is already violated (seen late, or drifting in): the controller brakes (velocity
-        // nulling, attitude held) until a plan exists again. Any other failed solve means no
-        // policy action this cycle.
-        let brake_cmd = brake.step(&est);
-        let (mut policy, mut policy_status) = if let Some(p) = pilot.as_mut() {
-            match p.decide(obs, &est) {
-                Some(a) => (a, InferenceStatus::Ok as u8),
-                None => (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8),
-            }
-        } else if mpc_status == MpcStatus::Solved as u8 {
-            brake.reset();
-            (mpc_cmd, InferenceStatus::Ok as u8)
-        } else if mpc_status == MpcStatus::Infeasible as u8 {
-            (brake_cmd, InferenceStatus::Ok as u8)
-        } else {
-            (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8)
-        };
-        if Injections::hit(&cfg.injections.overrun_s, t) {
-            policy_status = InferenceStatus::Overrun as u8;
-            policy = ActuatorCommand::ZERO;
-        }
-        let inputs = CycleInputs {
-            time_us,
-            sensors: obs.frame,
-            nav: est,
-            scores,
-            scores_fresh: true,
-            controllers: ControllerOutputs {
-                policy,
-                policy_status,
-                safe: safe_cmd,
-                mpc: mpc_cmd,
-                mpc_status,
-            },
-            ground: Default::default(),
-        };
-        let out = core.step(&clock, &inputs, &mut ());
+        let out = stack.step(obs, time_us);
         latency_us.push(started.elapsed().as_secs_f32() * 1e6);
 
-        let mode = Mode::try_from(out.mode).unwrap_or(Mode::Passive);
-        let fault_switch = out.mode_changed && matches!(mode, Mode::SafeHold | Mode::MpcFallback);
-        prev_mode = mode;
-        let step = env.step(&out.command, fault_switch)?;
+        let step = env.step(&out.command, out.fault_switch())?;
         total_reward += f64::from(step.reward);
 
         if let (Some(fig), true) = (figures.as_mut(), step.obs.lidar_fresh) {
@@ -373,25 +263,25 @@ pub fn fly(
         )
         .cast::<f64>()
             - goal;
-        let nav_error_m = (nav.position_i() - p_rel).norm() as f32;
+        let p_nav = Vector3::from(out.nav_position_i);
+        let nav_error_m = (p_nav - p_rel).norm() as f32;
         let fault_active = reset
             .faults
             .iter()
             .any(|f| f.components.iter().any(|c| c.active_at(f.onset_s, t + dt)));
-        let tele = core.latest_telemetry().copied().unwrap_or_default();
         rows.push(CycleRow {
             cycle,
             t_s: t,
-            mode,
+            mode: out.mode,
             source: out.source,
-            score: scores.overall,
-            channel_scores: scores.channel,
-            tau: tele.tau,
-            latched: out.fault_latched,
+            score: out.scores.overall,
+            channel_scores: out.scores.channel,
+            tau: out.tau,
+            latched: out.latched,
             command: out.command,
-            policy_status,
-            mpc_status,
-            nav_valid: est.valid,
+            policy_status: out.policy_status,
+            mpc_status: out.mpc_status,
+            nav_valid: out.nav.valid,
             nav_error_m: if nav_error_m.is_finite() {
                 nav_error_m
             } else {
@@ -401,7 +291,7 @@ pub fn fly(
             clearance_m: step.info.clearance_m,
             fault_active,
             faulted: step.info.faulted,
-            obstacles: obstacles.len().min(usize::from(u16::MAX)) as u16,
+            obstacles: out.obstacles.min(usize::from(u16::MAX)) as u16,
             reward: step.reward,
             position_m: truth.position_m,
             collided: step.info.collided,

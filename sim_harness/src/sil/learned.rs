@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use fsw::icd::{ActuatorCommand, NavEstimate};
+use fsw::icd::NavEstimate;
 use models::features::Observation as ModelObservation;
-use models::InferenceRuntime;
+use models::{Decision, InferenceRuntime};
 
 use super::method::{Method, MethodError};
 use crate::config::EnvConfig;
@@ -51,9 +51,9 @@ impl LearnedPilot {
         self.runtime.agent().vae.is_some()
     }
 
-    /// One decision; `None` if the runtime refused the input or failed (the core then sees
-    /// `InferenceStatus::Unavailable`).
-    pub fn decide(&mut self, obs: &Observation, nav: &NavEstimate) -> Option<ActuatorCommand> {
+    /// One decision (action and, for an agent with a VAE, the anomaly scores); `None` if the
+    /// runtime refused the input or failed (the core then sees `InferenceStatus::Unavailable`).
+    pub fn decide(&mut self, obs: &Observation, nav: &NavEstimate) -> Option<Decision> {
         let grid = obs.lidar.grid.as_slice();
         if grid.len() != self.lidar.len() || obs.camera.pixels.len() * 4 != self.camera.len() {
             return None;
@@ -71,6 +71,6 @@ impl LearnedPilot {
             nav: *nav,
             radiation: obs.frame.radiation,
         };
-        self.runtime.decide(&o).ok().map(|d| d.action)
+        self.runtime.decide(&o).ok()
     }
 }

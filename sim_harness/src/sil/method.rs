@@ -65,12 +65,26 @@ pub enum MethodError {
         reason: String,
     },
     /// The agent has a VAE detector but no calibration of τ beside its weights.
-    #[error("method `{method}`: detector calibration not found at {path}; make it with `aeronav calibrate --method {method}` (not yet implemented)")]
+    #[error("method `{method}`: detector calibration not found at {path}; make it with `{command}`")]
     CalibrationMissing {
         /// The method's name.
         method: &'static str,
         /// The file expected.
         path: String,
+        /// The command that writes it.
+        command: String,
+    },
+    /// The calibration beside the weights cannot be read or gives no valid latch.
+    #[error("method `{method}`: detector calibration {path} is unusable ({reason}); rewrite it with `{command}`")]
+    CalibrationInvalid {
+        /// The method's name.
+        method: &'static str,
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+        /// The command that rewrites it.
+        command: String,
     },
 }
 
@@ -137,6 +151,15 @@ impl Method {
     /// The weights file the method loads, under `weights_dir`.
     pub fn weights_path(self, weights_dir: &Path) -> PathBuf {
         weights_dir.join(format!("{}.safetensors", self.name()))
+    }
+
+    /// The command that writes the detector calibration for the weights in `weights_dir`.
+    pub fn calibrate_command(self, weights_dir: &Path) -> String {
+        format!(
+            "aeronav calibrate --method {} --weights {}",
+            self.name(),
+            weights_dir.display()
+        )
     }
 
     /// Checks that the method can fly with the weights in `weights_dir`.

@@ -7,6 +7,7 @@
 //! per cycle. [`metrics`] turns an episode into SPEC §4's figures, [`campaign`] runs methods over
 //! the same episode seeds, [`report`] and [`plots`] write the report folder. See `docs/sil.md`.
 
+pub mod calibrate;
 pub mod calibration;
 pub mod campaign;
 pub mod error;
@@ -18,11 +19,13 @@ pub mod metrics;
 pub mod perception;
 pub mod plots;
 pub mod report;
+pub mod stack;
 pub mod telemetry;
 
 pub use campaign::{run_campaign, CampaignConfig, CampaignResult, MethodResult};
 pub use error::SilError;
 pub use executive::{run_episode, EpisodeResult, Injections, SilConfig};
 pub use method::{Method, MethodError};
+pub use stack::{Arming, FlightStack, StackInit, StackOutput};
 pub use metrics::{EpisodeMetrics, MethodSummary};
 pub use telemetry::CycleRow;

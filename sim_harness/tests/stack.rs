@@ -57,3 +57,51 @@ fn sil_050_flight_stack_extraction_keeps_telemetry_bit_identical() {
         assert_eq!(g, n, "telemetry line {i} differs");
     }
 }
+
+/// SIL-051: the executive is the plant + the flight stack + telemetry: a stack stepped by hand
+/// against the plant gives the executive's commands, modes and scores, and a fresh stack fed the
+/// frames the plant recorded (no plant at all) gives the same commands bit for bit.
+#[test]
+fn sil_051_stack_driven_by_recorded_frames_matches_executive() {
+    use aeronav_sim::icd::MAJOR_FRAME_US;
+    use aeronav_sim::sil::{FlightStack, StackInit};
+    use aeronav_sim::Env;
+
+    let cfg = golden_config(FaultKind::Blackout);
+    let (method, seed) = (Method::MpcFdir, 21);
+    let ep = run_episode(method, &cfg, seed).expect("episode flies");
+
+    let mut env = Env::new(cfg.env.clone()).expect("valid config");
+    let (mut obs, _) = env.reset(seed);
+    let init = StackInit {
+        initial_att_q_ib: env.plant().expect("reset").vehicle_state().att_q_ib,
+    };
+    let mut stack = FlightStack::new(method, &cfg, &init).expect("stack builds");
+    let mut frames = Vec::new();
+    let mut commands = Vec::new();
+    for (cycle, row) in ep.rows.iter().enumerate() {
+        let time_us = cycle as u64 * u64::from(MAJOR_FRAME_US);
+        let out = stack.step(&obs, time_us);
+        assert_eq!(out.command, row.command, "cycle {cycle}: command");
+        assert_eq!(out.mode, row.mode, "cycle {cycle}: mode");
+        assert_eq!(out.scores.overall.to_bits(), row.score.to_bits());
+        assert_eq!(out.latched, row.latched);
+        frames.push((time_us, obs.clone()));
+        commands.push(out.command);
+        obs = env.step(&out.command, out.fault_switch()).expect("steps").obs;
+    }
+    assert!(
+        ep.rows.iter().any(|r| r.latched),
+        "the blackout exercised the latch"
+    );
+
+    let mut replay = FlightStack::new(method, &cfg, &init).expect("stack builds");
+    for ((time_us, frame), cmd) in frames.iter().zip(&commands) {
+        let out = replay.step(frame, *time_us);
+        let (a, b) = (out.command.to_array(), cmd.to_array());
+        assert!(
+            a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "replayed command at {time_us} µs"
+        );
+    }
+}

@@ -211,6 +211,8 @@ pub struct CalibrateReport {
     pub calibration_path: PathBuf,
     /// Training samples (z_perct).
     pub train_samples: usize,
+    /// Held-out z_perct samples (rows of the encoder's width).
+    pub held_out_z: Vec<Vec<f32>>,
     /// Held-out overall scores under the trained VAE, the data behind μ and σ.
     pub held_out_scores: Vec<f32>,
     /// Held-out single-channel scores, in `Channel` order.
@@ -499,6 +501,7 @@ pub fn calibrate(
         weights_path,
         calibration_path: cal_path,
         train_samples: train.len(),
+        held_out_z: held_out.iter().map(|s| s.z.clone()).collect(),
         held_out_scores,
         held_out_channel_scores,
         epoch_loss,

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod calibrate;
 mod scenario;
 mod sil;
 
@@ -35,6 +36,9 @@ enum Command {
     /// The main job: a SIL campaign of the flight software against the plant, every method by
     /// name on the same seeds, with a summary table and a report folder.
     Sil(sil::SilArgs),
+    /// Calibrate a learned method's VAE fault detector: nominal rollouts, VAE training,
+    /// τ = μ + 3.2σ on held-out data, then false-alarm rate and detection latency per fault type.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +62,13 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Calibrate(args) => match calibrate::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Sil(args) => match sil::run(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {

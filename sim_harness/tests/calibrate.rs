@@ -97,7 +97,11 @@ fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
     let n = r.held_out_z.len();
     let z: Vec<f32> = r.held_out_z.iter().flatten().copied().collect();
     let z = Tensor::from_vec(z, (n, r.held_out_z[0].len()), &Device::Cpu).expect("tensor");
-    let scores = vae.score(&z).expect("scores").to_vec1::<f32>().expect("vec");
+    let scores = vae
+        .score(&z)
+        .expect("scores")
+        .to_vec1::<f32>()
+        .expect("vec");
     assert_eq!(scores, r.held_out_scores);
 
     let cal = DetectorCalibration::load(&calibration_path(&path)).expect("calibration written");
@@ -128,9 +132,17 @@ fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
     let ep = run_episode(Method::TaPpo, &sil(&dir, 1), 9).expect("ta-ppo flies");
     assert_eq!(ep.rows.len(), 20);
     for row in &ep.rows {
-        assert_eq!(row.tau.to_bits(), cal.tau_fault().to_bits(), "τ from the file");
+        assert_eq!(
+            row.tau.to_bits(),
+            cal.tau_fault().to_bits(),
+            "τ from the file"
+        );
         assert_eq!(row.policy_status, 0, "inference Ok");
-        assert!(row.score.is_finite() && row.score > 0.0, "VAE score {}", row.score);
+        assert!(
+            row.score.is_finite() && row.score > 0.0,
+            "VAE score {}",
+            row.score
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -180,7 +192,10 @@ fn sil_054_missing_or_corrupt_calibration_is_typed_error() {
             assert_eq!(Path::new(&path), cal);
             assert_eq!(
                 command,
-                format!("aeronav calibrate --method ta-ppo --weights {}", dir.display())
+                format!(
+                    "aeronav calibrate --method ta-ppo --weights {}",
+                    dir.display()
+                )
             );
         }
         other => panic!("expected CalibrationMissing, got {:?}", other.err()),
@@ -195,7 +210,11 @@ fn sil_054_missing_or_corrupt_calibration_is_typed_error() {
             other => panic!("expected CalibrationInvalid, got {:?}", other.err()),
         }
     }
-    let ppo = weights_dir("ppo", Method::PpoCnn, &AgentConfig::vanilla_ppo(Preset::Small));
+    let ppo = weights_dir(
+        "ppo",
+        Method::PpoCnn,
+        &AgentConfig::vanilla_ppo(Preset::Small),
+    );
     let mut c = tiny(&ppo);
     c.method = Method::PpoCnn;
     assert!(matches!(

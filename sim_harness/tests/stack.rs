@@ -88,7 +88,10 @@ fn sil_051_stack_driven_by_recorded_frames_matches_executive() {
         assert_eq!(out.latched, row.latched);
         frames.push((time_us, obs.clone()));
         commands.push(out.command);
-        obs = env.step(&out.command, out.fault_switch()).expect("steps").obs;
+        obs = env
+            .step(&out.command, out.fault_switch())
+            .expect("steps")
+            .obs;
     }
     assert!(
         ep.rows.iter().any(|r| r.latched),

@@ -148,7 +148,10 @@ impl CalibrateConfig {
             })
         };
         if self.episodes < 2 {
-            return bad("episodes", "need at least 2 (a training and a held-out split)");
+            return bad(
+                "episodes",
+                "need at least 2 (a training and a held-out split)",
+            );
         }
         if !(self.held_out_fraction > 0.0 && self.held_out_fraction < 1.0) {
             return bad("held_out_fraction", "must lie in (0, 1)");
@@ -303,8 +306,16 @@ impl Encoding {
         };
         let z = flat(&agent.encoder.forward(&input)?)?;
         let per = agent.encoder.forward_channels(&input)?;
-        let channels = [flat(&per[0])?, flat(&per[1])?, flat(&per[2])?, flat(&per[3])?];
-        let finite = z.iter().chain(channels.iter().flatten()).all(|v| v.is_finite());
+        let channels = [
+            flat(&per[0])?,
+            flat(&per[1])?,
+            flat(&per[2])?,
+            flat(&per[3])?,
+        ];
+        let finite = z
+            .iter()
+            .chain(channels.iter().flatten())
+            .all(|v| v.is_finite());
         Ok(finite.then_some(Sample { z, channels }))
     }
 }
@@ -357,8 +368,8 @@ pub fn calibrate(
         )?);
         tick("nominal rollouts");
     }
-    let held = ((cfg.episodes as f32 * cfg.held_out_fraction).round() as usize)
-        .clamp(1, cfg.episodes - 1);
+    let held =
+        ((cfg.episodes as f32 * cfg.held_out_fraction).round() as usize).clamp(1, cfg.episodes - 1);
     let (train, held_out) = episodes.split_at(cfg.episodes - held);
     let train: Vec<&Sample> = train.iter().flatten().collect();
     let held_out: Vec<&Sample> = held_out.iter().flatten().collect();
@@ -457,7 +468,11 @@ pub fn calibrate(
     // Evaluation with the new calibration armed.
     let mut fa = (0usize, 0usize, 0usize);
     for i in 0..cfg.false_alarm_episodes {
-        let ep = run_episode(method, &nominal, cfg.seed + FALSE_ALARM_SEED_OFFSET + i as u64)?;
+        let ep = run_episode(
+            method,
+            &nominal,
+            cfg.seed + FALSE_ALARM_SEED_OFFSET + i as u64,
+        )?;
         let latched = ep.rows.iter().filter(|r| r.latched).count();
         fa.0 += usize::from(latched > 0);
         fa.1 += ep.rows.len();

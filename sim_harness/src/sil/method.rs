@@ -65,7 +65,9 @@ pub enum MethodError {
         reason: String,
     },
     /// The agent has a VAE detector but no calibration of τ beside its weights.
-    #[error("method `{method}`: detector calibration not found at {path}; make it with `{command}`")]
+    #[error(
+        "method `{method}`: detector calibration not found at {path}; make it with `{command}`"
+    )]
     CalibrationMissing {
         /// The method's name.
         method: &'static str,

@@ -324,5 +324,7 @@ fn load_calibration(
         }
         other => invalid(other.to_string()),
     })?;
-    Ok(cal.latch_config(&path).map_err(|e| invalid(e.to_string()))?)
+    Ok(cal
+        .latch_config(&path)
+        .map_err(|e| invalid(e.to_string()))?)
 }

@@ -180,11 +180,9 @@ fn write_section(path: &Path, body: &str) -> std::io::Result<()> {
     let section = format!("{BEGIN}\n{body}{END}\n");
     let new = match (old.find(BEGIN), old.find(END)) {
         (Some(a), Some(b)) if a < b => {
-            format!(
-                "{}{section}{}",
-                &old[..a],
-                old[b + END.len()..].trim_start_matches('\n')
-            )
+            let rest = old[b + END.len()..].trim_start_matches('\n');
+            let gap = if rest.is_empty() { "" } else { "\n" };
+            format!("{}{section}{gap}{rest}", &old[..a])
         }
         _ => format!("{old}{}{section}", if old.is_empty() { "" } else { "\n" }),
     };
@@ -192,4 +190,30 @@ fn write_section(path: &Path, body: &str) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
     }
     std::fs::write(path, new)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// SIL-055: the command rewrites only its section of the detector page, and appends one to
+    /// a page without it.
+    #[test]
+    fn sil_055_doc_section_replaced_text_around_kept() {
+        let dir = std::env::temp_dir().join(format!("aeronav-doc-{}", std::process::id()));
+        let path = dir.join("detector.md");
+        let _ = std::fs::remove_dir_all(&dir);
+        write_section(&path, "first\n").unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            format!("{BEGIN}\nfirst\n{END}\n")
+        );
+        std::fs::write(&path, format!("# head\n\n{BEGIN}\nold\n{END}\n\n## tail\n")).unwrap();
+        write_section(&path, "new\n").unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            format!("# head\n\n{BEGIN}\nnew\n{END}\n\n## tail\n")
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -9,7 +9,7 @@
 //! Deterministic: rollouts are seeded episodes, the split is by episode, minibatch order and the
 //! reparameterization noise come from seeded generators, so the same seed writes the same files.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
@@ -584,11 +584,4 @@ fn shuffle(v: &mut [u32], rng: &mut SplitMix64) {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         v.swap(i, j);
     }
-}
-
-/// The weights and calibration files `calibrate` writes for `method` under `weights_dir`.
-pub fn output_paths(method: Method, weights_dir: &Path) -> (PathBuf, PathBuf) {
-    let w = method.weights_path(weights_dir);
-    let c = calibration_path(&w);
-    (w, c)
 }

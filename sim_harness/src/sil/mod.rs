@@ -26,6 +26,6 @@ pub use campaign::{run_campaign, CampaignConfig, CampaignResult, MethodResult};
 pub use error::SilError;
 pub use executive::{run_episode, EpisodeResult, Injections, SilConfig};
 pub use method::{Method, MethodError};
-pub use stack::{Arming, FlightStack, StackInit, StackOutput};
 pub use metrics::{EpisodeMetrics, MethodSummary};
+pub use stack::{Arming, FlightStack, StackInit, StackOutput};
 pub use telemetry::CycleRow;

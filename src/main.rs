@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod calibrate;
 mod paper;
 mod scenario;
 mod sil;
@@ -42,6 +43,9 @@ enum Command {
     /// The paper's Tables I and II and Figs. 1, 3 and 4 regenerated from our runs: evaluates
     /// every method that has weights on one set of seeds (resumable) and writes docs/results.md.
     Paper(paper::PaperArgs),
+    /// Calibrate a learned method's VAE fault detector: nominal rollouts, VAE training,
+    /// τ = μ + 3.2σ on held-out data, then false-alarm rate and detection latency per fault type.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 fn main() -> ExitCode {
@@ -67,6 +71,7 @@ fn main() -> ExitCode {
         }
         Command::Sil(args) => done(sil::run(&args)),
         Command::Merge(args) => done(sil::merge(&args)),
+        Command::Calibrate(args) => done(calibrate::run(&args)),
         Command::Paper(args) => done(paper::run(&args).map(|files| {
             for f in files {
                 println!("  {}", f.display());

@@ -7,6 +7,7 @@
 //! per cycle. [`metrics`] turns an episode into SPEC §4's figures, [`campaign`] runs methods over
 //! the same episode seeds, [`report`] and [`plots`] write the report folder. See `docs/sil.md`.
 
+pub mod calibrate;
 pub mod calibration;
 pub mod campaign;
 pub mod error;
@@ -22,6 +23,7 @@ pub mod record;
 pub mod report;
 pub mod shard;
 pub mod spec;
+pub mod stack;
 pub mod stats;
 pub mod telemetry;
 
@@ -30,4 +32,5 @@ pub use error::SilError;
 pub use executive::{run_episode, EpisodeResult, Injections, SilConfig};
 pub use method::{Method, MethodError};
 pub use metrics::{EpisodeMetrics, MethodSummary};
+pub use stack::{Arming, FlightStack, StackInit, StackOutput};
 pub use telemetry::CycleRow;

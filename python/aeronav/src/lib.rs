@@ -1,4 +1,5 @@
-//! `aeronav._aeronav`: the AeroNav-Sim plant (`aeronav_sim::Env`, `VecEnv`) for Python.
+//! `aeronav._aeronav`: the AeroNav-Sim plant (`aeronav_sim::Env`, `VecEnv`) and the flight
+//! software's decision step (`sil::FlightStack`, `flight.rs`) for Python.
 //!
 //! The Gymnasium classes live in the pure-Python package (`aeronav/env.py`, `vector.py`); this
 //! module only moves data: configurations in, observations (as little-endian `f32` bytes that
@@ -10,6 +11,7 @@ use pyo3::prelude::*;
 mod config;
 mod convert;
 mod errors;
+mod flight;
 mod raw_env;
 mod raw_vec;
 mod rollout;
@@ -20,6 +22,8 @@ fn _aeronav(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add_class::<raw_env::RawEnv>()?;
     m.add_class::<raw_vec::RawVecEnv>()?;
+    m.add_class::<flight::FlightSoftware>()?;
+    m.add_function(wrap_pyfunction!(flight::rust_fly, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rust_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rust_bench, m)?)?;
     m.add("AeroNavError", py.get_type::<errors::AeroNavError>())?;

@@ -1,11 +1,8 @@
 //! One plant behind the Gymnasium `AeroNavEnv` (`aeronav/env.py`).
 
-use std::sync::Arc;
-
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 use sim_harness::icd::{ActuatorCommand, ACTION_DIM};
-use sim_harness::sensors::camera::RgbdImage;
 use sim_harness::{Env, Observation};
 
 use crate::config::Spec;
@@ -40,7 +37,21 @@ pub fn obs_dict<'py>(
 pub struct RawEnv {
     env: Env,
     keys: ObsKeys,
-    last_camera: Option<Arc<RgbdImage>>,
+    /// The latest observation and its step index since reset, for `FlightSoftware` (the
+    /// flight stack reads the plant's frames themselves, not their Python copies).
+    last_obs: Option<(Observation, u32)>,
+}
+
+impl RawEnv {
+    /// The plant.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    /// The latest observation and the number of steps taken since reset, `None` before reset.
+    pub fn last_obs(&self) -> Option<&(Observation, u32)> {
+        self.last_obs.as_ref()
+    }
 }
 
 #[pymethods]
@@ -70,7 +81,7 @@ impl RawEnv {
         Ok(RawEnv {
             env: spec.env()?,
             keys: ObsKeys { lidar, camera },
-            last_camera: None,
+            last_obs: None,
         })
     }
 
@@ -112,11 +123,12 @@ impl RawEnv {
     ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
         let env = &mut self.env;
         let (obs, info) = py.detach(|| env.reset(seed));
-        self.last_camera = Some(Arc::clone(&obs.camera));
-        Ok((
+        let out = (
             obs_dict(py, &obs, self.keys)?,
             convert::reset_info(py, &info)?,
-        ))
+        );
+        self.last_obs = Some((obs, 0));
+        Ok(out)
     }
 
     /// One 50 ms decision: returns `(obs, reward, terminated, truncated, info)`.
@@ -131,20 +143,21 @@ impl RawEnv {
         let a = action_from(&action)?;
         let env = &mut self.env;
         let s = py.detach(|| env.step(&a, fault_switch)).map_err(to_py)?;
-        self.last_camera = Some(Arc::clone(&s.obs.camera));
-        Ok((
+        let out = (
             obs_dict(py, &s.obs, self.keys)?,
             s.reward,
             s.terminated,
             s.truncated,
             convert::step_info(py, &s.obs, &s.info)?,
-        ))
+        );
+        self.last_obs = Some((s.obs, s.info.step));
+        Ok(out)
     }
 
     /// The latest camera frame's colours as `u8` bytes (H×W×3), `None` before the first reset.
     fn render_rgb<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyBytes>> {
-        self.last_camera
+        self.last_obs
             .as_ref()
-            .map(|img| convert::rgb_u8(py, img))
+            .map(|(obs, _)| convert::rgb_u8(py, &obs.camera))
     }
 }

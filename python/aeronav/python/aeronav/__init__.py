@@ -2,7 +2,8 @@
 
 ``aeronav.make("AeroNav-v0", preset="train", faults="training")`` returns a ``gymnasium.Env``;
 ``aeronav.make_vec(n, ...)`` a batched ``gymnasium.vector.VectorEnv`` stepping the copies in
-parallel in Rust. The env is also registered with Gymnasium as ``"AeroNav-v0"``, so
+parallel in Rust. ``aeronav.FlightSoftware(method)`` is the flight software's decision step
+(the SIL's flight stack, shipped weights included). The env is also registered with Gymnasium as ``"AeroNav-v0"``, so
 ``gymnasium.make`` and ``gymnasium.make_vec`` work too. See ``docs/python.md``.
 """
 
@@ -17,9 +18,11 @@ from aeronav._aeronav import (
     NonFiniteActionError,
     NotResetError,
     rust_bench,
+    rust_fly,
     rust_rollout,
 )
 from aeronav.env import AeroNavEnv
+from aeronav.flight import FlightSoftware, fly_episode
 from aeronav.vector import AeroNavVectorEnv
 
 ENV_ID = "AeroNav-v0"
@@ -32,12 +35,15 @@ __all__ = [
     "AeroNavError",
     "AeroNavVectorEnv",
     "EpisodeOverError",
+    "FlightSoftware",
     "InvalidConfigError",
     "NonFiniteActionError",
     "NotResetError",
     "make",
     "make_vec",
+    "fly_episode",
     "rust_bench",
+    "rust_fly",
     "rust_rollout",
 ]
 

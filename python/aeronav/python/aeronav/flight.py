@@ -1,0 +1,76 @@
+"""The flight software's decision step from Python: the same flight stack ``aeronav sil`` flies.
+
+``FlightSoftware("ta-ppo")`` loads the shipped weights (and the detector's calibration) from
+``models/weights``; each ``step(env)`` runs one 50 ms GNC cycle on the env's latest sensor frame
+(navigation filter, fault module, pi_theta / pi_safe / MPC, the flight core's latch, mode manager
+and actuator guard) and returns the guarded command with the mode and the anomaly scores. The
+stack reads the plant's own frames in Rust, so a Python campaign flies exactly what the Rust SIL
+flies (``tests/test_flight.py`` checks it command for command).
+"""
+
+from __future__ import annotations
+
+from aeronav._aeronav import FlightSoftware as _RawFlightSoftware
+from aeronav._aeronav import RawEnv
+
+
+def _raw_env(env) -> RawEnv:
+    raw = getattr(getattr(env, "unwrapped", env), "_raw", env)
+    if not isinstance(raw, RawEnv):
+        raise TypeError(
+            "expected an aeronav.make(...) environment (or its RawEnv), got "
+            f"{type(env).__name__}"
+        )
+    return raw
+
+
+class FlightSoftware:
+    """The flight stack of one method (``mpc``, ``mpc-fdir``, ``ppo-cnn``, ``ta-ppo``, ...).
+
+    ``reset(env)`` after ``env.reset(...)`` boots the stack for that episode; ``step(env)`` once per
+    env step returns a dict: ``command`` (6 floats to pass to ``env.step``), ``fault_switch``
+    (set ``env.fault_switch`` to it before stepping, for the reward's 1_fault term), ``mode``,
+    ``mode_changed``, ``score``, ``channel_scores``, ``tau``, ``latched``, ``policy_status``,
+    ``mpc_status``, ``nav_valid``, ``obstacles``. Missing weights or calibration raise
+    ``AeroNavError`` naming the command that makes them; an unknown method raises
+    ``InvalidConfigError``.
+    """
+
+    def __init__(self, method: str, weights_dir: str = "models/weights"):
+        self._fs = _RawFlightSoftware(method, weights_dir)
+
+    @property
+    def method(self) -> str:
+        return self._fs.method
+
+    def reset(self, env) -> None:
+        self._fs.reset(_raw_env(env))
+
+    def step(self, env) -> dict:
+        return self._fs.step(_raw_env(env))
+
+
+def fly_episode(env, software: FlightSoftware, seed: int) -> dict:
+    """Flies one episode of ``seed`` with ``software`` in the loop; returns the per-cycle
+    decisions, the episode reward and how it ended (``success``, ``collision``,
+    ``out_of_workspace`` or ``truncated``, named as the Rust SIL names them)."""
+    env.reset(seed=seed)
+    software.reset(env)
+    decisions, total = [], 0.0
+    while True:
+        d = software.step(env)
+        decisions.append(d)
+        env.unwrapped.fault_switch = d["fault_switch"]
+        _, r, term, trunc, info = env.step(d["command"])
+        total += r
+        if term or trunc:
+            break
+    if info["success"]:
+        outcome = "success"
+    elif info["collided"]:
+        outcome = "collision"
+    elif info["out_of_workspace"]:
+        outcome = "out_of_workspace"
+    else:
+        outcome = "truncated"
+    return {"decisions": decisions, "total_reward": total, "outcome": outcome}

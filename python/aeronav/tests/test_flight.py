@@ -1,0 +1,60 @@
+"""The flight software's decision step from Python (issue 10 item 3): the same flight stack as
+the Rust SIL executive, command for command."""
+
+import numpy as np
+import pytest
+
+import aeronav
+
+EPISODE = {"preset": "train", "faults": ["blackout"], "max_steps": 240}
+
+
+def test_py_012_python_flight_loop_matches_the_rust_executive():
+    env = aeronav.make(**EPISODE)
+    ep = aeronav.fly_episode(env, aeronav.FlightSoftware("mpc-fdir"), seed=11)
+    ref = aeronav.rust_fly("mpc-fdir", 11, **EPISODE)
+    ours = np.array([d["command"] for d in ep["decisions"]], dtype=np.float32)
+    theirs = np.frombuffer(ref["commands"], dtype="<f4").reshape(-1, 6)
+    assert ours.shape == theirs.shape and len(ours) > 0
+    # Bit for bit: the same frames through the same stack.
+    assert ours.tobytes() == theirs.tobytes()
+    assert [d["mode"] for d in ep["decisions"]] == ref["modes"]
+    assert ep["outcome"] == ref["outcome"]
+    assert ep["total_reward"] == pytest.approx(ref["total_reward"], rel=1e-6)
+
+
+def test_py_013_decision_carries_mode_scores_and_a_finite_command():
+    env = aeronav.make(**EPISODE)
+    fs = aeronav.FlightSoftware("mpc-fdir")
+    assert fs.method == "mpc-fdir"
+    env.reset(seed=2)
+    fs.reset(env)
+    modes = set()
+    for _ in range(40):
+        d = fs.step(env)
+        assert len(d["command"]) == 6 and np.all(np.isfinite(d["command"]))
+        assert np.all(np.abs(d["command"]) <= 1.0)
+        assert len(d["channel_scores"]) == 4 and d["tau"] > 0
+        modes.add(d["mode"])
+        env.step(d["command"])
+    # Boot hands over to the nominal policy on a healthy start.
+    assert "Nominal" in modes
+
+
+def test_py_014_flight_software_errors_are_python_exceptions(tmp_path):
+    with pytest.raises(aeronav.InvalidConfigError, match="unknown method"):
+        aeronav.FlightSoftware("no-such-method")
+    env = aeronav.make(**EPISODE)
+    env.reset(seed=1)
+    missing = aeronav.FlightSoftware("ta-ppo", weights_dir=str(tmp_path))
+    with pytest.raises(aeronav.AeroNavError, match="aeronav train"):
+        missing.reset(env)
+    fs = aeronav.FlightSoftware("mpc")
+    with pytest.raises(aeronav.NotResetError):
+        fs.step(env)
+    fs.reset(env)
+    fs.step(env)
+    with pytest.raises(aeronav.AeroNavError, match="step the env first"):
+        fs.step(env)
+    with pytest.raises(TypeError):
+        fs.step(object())

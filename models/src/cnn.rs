@@ -95,8 +95,13 @@ impl std::fmt::Debug for CnnEncoder {
 }
 
 impl CnnEncoder {
-    /// Builds the encoder.
+    /// Builds the encoder under `cnn.`.
     pub fn new(store: &mut ParamStore, cfg: &CnnConfig) -> Result<Self> {
+        Self::with_prefix(store, cfg, "cnn")
+    }
+
+    /// Builds the encoder under `{prefix}.` (SAC's target encoder lives beside the online one).
+    pub fn with_prefix(store: &mut ParamStore, cfg: &CnnConfig, prefix: &str) -> Result<Self> {
         let [w, h] = cfg.camera_res;
         if cfg.camera_channels == 0
             || cfg.z_dim == 0
@@ -108,7 +113,7 @@ impl CnnEncoder {
         }
         let camera = branch(
             store,
-            "cnn.rgbd",
+            &format!("{prefix}.rgbd"),
             cfg.camera_channels,
             cfg.camera_conv,
             [h, w],
@@ -117,14 +122,14 @@ impl CnnEncoder {
         let [gx, gy, gz] = cfg.lidar_grid;
         let lidar = branch(
             store,
-            "cnn.lidar",
+            &format!("{prefix}.lidar"),
             gz,
             cfg.lidar_conv,
             [gx, gy],
             LIDAR_CONVS,
         )?;
         let fc_in = camera.flat + lidar.flat + cfg.imu_features + cfg.radiation_features;
-        let fc = Dense::new(store, "cnn.fc", fc_in, cfg.z_dim)?;
+        let fc = Dense::new(store, &format!("{prefix}.fc"), fc_in, cfg.z_dim)?;
         Ok(CnnEncoder {
             cfg: cfg.clone(),
             camera,

@@ -20,6 +20,7 @@ pub mod layers;
 pub mod params;
 pub mod runtime;
 pub mod sac;
+pub mod sac_runtime;
 pub mod tokenizers;
 pub mod vae;
 pub mod vit;
@@ -30,3 +31,6 @@ pub use config::{AgentConfig, Preset};
 pub use error::{ModelError, Result};
 pub use fsw::icd;
 pub use runtime::{Decision, InferenceRuntime};
+pub use sac_runtime::SacRuntime;
+// The trainers build losses and optimizer steps on the same candle the networks use.
+pub use candle_core;

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod scenario;
 mod sil;
+mod train_sac;
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +36,8 @@ enum Command {
     /// The main job: a SIL campaign of the flight software against the plant, every method by
     /// name on the same seeds, with a summary table and a report folder.
     Sil(sil::SilArgs),
+    /// Train SAC-CNN on the training plant (MPC warm start, then SAC) and write its weights.
+    TrainSac(train_sac::TrainSacArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,6 +62,13 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Sil(args) => match sil::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Command::TrainSac(args) => match train_sac::run(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
                 eprintln!("error: {e}");

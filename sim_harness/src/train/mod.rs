@@ -1,4 +1,5 @@
 //! Trainers (issue 8): PPO with the LSTM critic for TA-PPO, its ablations and vanilla PPO-CNN,
 //! SAC with the CNN encoder, and the toy task their tests learn. See `docs/training.md`.
 
+pub mod sac;
 pub mod toy;

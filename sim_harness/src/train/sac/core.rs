@@ -1,0 +1,237 @@
+//! The SAC update (Haarnoja et al. 2018, with automatic entropy tuning), generic over the
+//! networks: twin critics with Polyak targets, a tanh-squashed reparameterized actor, and the
+//! temperature α learned toward a target entropy.
+//!
+//! The encoder is trained by the critic loss only; the actor reads its output detached (the
+//! SAC-AE / DrQ choice). An actor gradient through a shared encoder fights the critic's and is
+//! known to make pixel SAC unstable, and the critic's TD signal is the denser of the two.
+
+use models::candle_core::{DType, Tensor, Var};
+use serde::{Deserialize, Serialize};
+
+use super::adam::Adam;
+use super::error::{Result, SacError};
+use super::nets::{vars_under, SacNets};
+use super::rng::TrainRng;
+
+/// SAC's hyperparameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SacHyper {
+    /// Discount γ (0.99).
+    pub gamma: f64,
+    /// Polyak rate τ of every target network (0.005).
+    pub tau: f64,
+    /// Target entropy H̄ (−dim A: −6 for the vehicle).
+    pub target_entropy: f64,
+    /// α at the start.
+    pub init_alpha: f64,
+    /// Actor learning rate.
+    pub lr_actor: f64,
+    /// Critic (and encoder) learning rate.
+    pub lr_critic: f64,
+    /// Temperature learning rate.
+    pub lr_alpha: f64,
+    /// Behaviour-cloning learning rate (encoder + actor).
+    pub lr_bc: f64,
+}
+
+impl SacHyper {
+    /// The paper's γ and SAC's usual rest for an action of width `action_dim`.
+    pub fn standard(action_dim: usize) -> Self {
+        SacHyper {
+            gamma: 0.99,
+            tau: 0.005,
+            target_entropy: -(action_dim as f64),
+            init_alpha: 0.1,
+            lr_actor: 3e-4,
+            lr_critic: 3e-4,
+            lr_alpha: 3e-4,
+            lr_bc: 1e-3,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let ok = (0.0..1.0).contains(&self.gamma)
+            && (0.0..=1.0).contains(&self.tau)
+            && self.target_entropy.is_finite()
+            && self.init_alpha.is_finite()
+            && self.init_alpha > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(SacError::Config("gamma, tau, target_entropy or init_alpha".into()))
+        }
+    }
+}
+
+/// One minibatch of transitions.
+#[derive(Debug)]
+pub struct TransitionBatch<B> {
+    /// o.
+    pub obs: B,
+    /// a `[B, A]`.
+    pub action: Tensor,
+    /// r `[B]`.
+    pub reward: Tensor,
+    /// 1 − terminated `[B]` (a truncated step still bootstraps).
+    pub not_done: Tensor,
+    /// o′.
+    pub next_obs: B,
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// Actor loss E[α log π − min Q].
+    pub actor_loss: f32,
+    /// Mean of the two critics' TD losses.
+    pub q_loss: f32,
+    /// The policy's entropy estimate −E[log π].
+    pub entropy: f32,
+    /// α after the update.
+    pub alpha: f32,
+}
+
+/// Which parts an update trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpdateParts {
+    /// Critics, then actor and α (SAC proper).
+    All,
+    /// Critics only: policy evaluation of a fixed (behaviour-cloned) actor.
+    CriticOnly,
+}
+
+/// The networks with their optimizers and temperature.
+#[derive(Debug)]
+pub struct SacLearner<N: SacNets> {
+    /// The networks.
+    pub nets: N,
+    /// log α.
+    pub log_alpha: Var,
+    /// Encoder + critics.
+    pub critic_opt: Adam,
+    /// Actor.
+    pub actor_opt: Adam,
+    /// log α.
+    pub alpha_opt: Adam,
+    /// Encoder + actor, behaviour cloning.
+    pub bc_opt: Adam,
+    /// Hyperparameters.
+    pub hyper: SacHyper,
+}
+
+fn scalar(t: &Tensor) -> Result<f32> {
+    Ok(t.to_dtype(DType::F32)?.to_scalar::<f32>()?)
+}
+
+impl<N: SacNets> SacLearner<N> {
+    /// Optimizers over `nets`' parameter groups and α = `init_alpha`.
+    pub fn new(nets: N, hyper: SacHyper) -> Result<Self> {
+        hyper.validate()?;
+        let s = nets.store();
+        let dev = s.device().clone();
+        let log_alpha = Var::from_tensor(&Tensor::new(&[hyper.init_alpha.ln() as f32], &dev)?)?;
+        let critic_opt = Adam::new(vars_under(s, nets.critic_prefixes()), hyper.lr_critic)?;
+        let actor_opt = Adam::new(vars_under(s, nets.actor_prefixes()), hyper.lr_actor)?;
+        let alpha_opt = Adam::new(vec![("log_alpha".into(), log_alpha.clone())], hyper.lr_alpha)?;
+        let mut bc = nets.encoder_prefixes().to_vec();
+        bc.extend_from_slice(nets.actor_prefixes());
+        let bc_opt = Adam::new(vars_under(s, &bc), hyper.lr_bc)?;
+        Ok(SacLearner {
+            nets,
+            log_alpha,
+            critic_opt,
+            actor_opt,
+            alpha_opt,
+            bc_opt,
+            hyper,
+        })
+    }
+
+    /// α = exp(log α).
+    pub fn alpha(&self) -> Result<f32> {
+        Ok(scalar(&self.log_alpha.as_tensor().exp()?.squeeze(0)?)?)
+    }
+
+    /// Standard normals `[rows, A]` from `rng`.
+    pub fn noise(&self, rng: &mut TrainRng, rows: usize) -> Result<Tensor> {
+        let a = self.nets.action_dim();
+        Ok(Tensor::from_vec(
+            rng.normals(rows * a),
+            (rows, a),
+            self.nets.store().device(),
+        )?)
+    }
+
+    /// One exploratory action tanh(μ + σ ε) for a single observation.
+    pub fn act(&self, obs: &N::Obs, rng: &mut TrainRng) -> Result<Vec<f32>> {
+        let z = self.nets.encode(&self.nets.batch(&[obs])?)?.detach();
+        let (a, _) = self.nets.actor().sample(&z, &self.noise(rng, 1)?)?;
+        Ok(a.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// One SAC update on `batch` with the minibatch noise drawn from `rng`.
+    pub fn update(
+        &mut self,
+        batch: &TransitionBatch<N::Batch>,
+        rng: &mut TrainRng,
+        parts: UpdateParts,
+    ) -> Result<UpdateStats> {
+        let rows = batch.action.dim(0)?;
+        let eps_next = self.noise(rng, rows)?;
+        let eps_pi = self.noise(rng, rows)?;
+        let alpha = self.alpha()? as f64;
+        let h = &self.hyper;
+
+        // Critic: y = r + γ (1 − d) (min Q̄(z̄′, a′) − α log π(a′|z̄′)), a′ ~ π(·|z̄′). z̄′ comes
+        // from the target encoder (one encoder pass fewer than reading the online one too).
+        let z_next = self.nets.encode_target(&batch.next_obs)?.detach();
+        let (a_next, logp_next) = self.nets.actor().sample(&z_next, &eps_next)?;
+        let (q1t, q2t) = self.nets.q_target(&z_next, &a_next.detach())?;
+        let soft = (q1t.minimum(&q2t)? - (logp_next.detach() * alpha)?)?;
+        let y = (&batch.reward + ((&batch.not_done * soft)? * h.gamma)?)?.detach();
+        let z = self.nets.encode(&batch.obs)?;
+        let (q1, q2) = self.nets.q(&z, &batch.action)?;
+        let l1 = (q1 - &y)?.sqr()?.mean_all()?;
+        let l2 = (q2 - &y)?.sqr()?.mean_all()?;
+        let q_loss = (scalar(&l1)? + scalar(&l2)?) * 0.5;
+        self.critic_opt.step(&(l1 + l2)?.backward()?)?;
+
+        let mut stats = UpdateStats {
+            q_loss,
+            alpha: alpha as f32,
+            ..UpdateStats::default()
+        };
+        if parts == UpdateParts::All {
+            // Actor: E[α log π(ã|z) − min Q(z, ã)] over the detached encoder output.
+            let zd = z.detach();
+            let (a_pi, logp) = self.nets.actor().sample(&zd, &eps_pi)?;
+            let (q1p, q2p) = self.nets.q(&zd, &a_pi)?;
+            let actor_loss = ((&logp * alpha)? - q1p.minimum(&q2p)?)?.mean_all()?;
+            stats.actor_loss = scalar(&actor_loss)?;
+            self.actor_opt.step(&actor_loss.backward()?)?;
+            // α: minimize −log α · (log π + H̄), i.e. raise α while the entropy is below H̄.
+            let logp = logp.detach();
+            stats.entropy = -scalar(&logp.mean_all()?)?;
+            let gap = (logp + h.target_entropy)?.mean_all()?;
+            let alpha_loss = (self.log_alpha.as_tensor().squeeze(0)? * gap)?.neg()?;
+            self.alpha_opt.step(&alpha_loss.backward()?)?;
+            stats.alpha = self.alpha()?;
+        } else {
+            let (_, logp) = self.nets.actor().sample(&z.detach(), &eps_pi)?;
+            stats.entropy = -scalar(&logp.mean_all()?)?;
+        }
+        self.nets.update_targets(h.tau)?;
+        Ok(stats)
+    }
+
+    /// One behaviour-cloning step: maximize log π(a_teacher | z) over encoder and actor.
+    /// Returns the negative log-likelihood.
+    pub fn bc_update(&mut self, obs: &N::Batch, teacher_action: &Tensor) -> Result<f32> {
+        let z = self.nets.encode(obs)?;
+        let nll = self.nets.actor().log_prob(&z, teacher_action)?.mean_all()?.neg()?;
+        let v = scalar(&nll)?;
+        self.bc_opt.step(&nll.backward()?)?;
+        Ok(v)
+    }
+}

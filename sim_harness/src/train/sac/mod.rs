@@ -1,0 +1,26 @@
+//! SAC with the CNN encoder (issue 8, the SAC-CNN baseline of Table I), and the same core on the
+//! toy task. See `docs/training_sac.md`.
+//!
+//! [`core`] is the update rule, generic over [`nets::SacNets`]; [`trainer`] the run (teacher
+//! warm start, behaviour cloning, critic warm-up, online SAC), its CSV rows and checkpoints;
+//! [`plant_env`] the real plant with the SIL's navigation filter and MPC teacher; [`toy_env`]
+//! the double integrator.
+
+pub mod adam;
+pub mod cnn_nets;
+pub mod core;
+pub mod error;
+pub mod job;
+pub mod nets;
+pub mod plant_env;
+pub mod replay;
+pub mod rng;
+pub mod toy_env;
+pub mod trainer;
+
+#[cfg(test)]
+mod tests;
+
+pub use self::core::{SacHyper, SacLearner, UpdateParts, UpdateStats};
+pub use error::{Result, SacError};
+pub use trainer::{LogRow, Phase, Progress, SacEnv, SacRunConfig, SacTrainer, CSV_HEADER};

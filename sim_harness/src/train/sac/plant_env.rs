@@ -1,0 +1,203 @@
+//! The real plant as a [`SacEnv`]: `Env` with the training preset (curriculum, per-step
+//! blackouts, training faults), the navigation estimate from `gnc::nav::NavFilter` built as the
+//! SIL executive builds it, and the SIL's MPC method as the warm-start teacher.
+
+use std::sync::Arc;
+
+use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate, ACTION_DIM};
+use gnc::attitude::quat_from_icd;
+use gnc::mpc::{to_icd, Mpc, MpcConfig, Obstacle};
+use gnc::nav::{NavConfig, NavFilter};
+use gnc::safe::{PiSafe, SafeConfig, SafeMode};
+use models::features::{imu_features, radiation_features, IMU_FEATURES};
+use nalgebra::UnitQuaternion;
+
+use super::cnn_nets::{CompactCamera, PlantObs, VEC_FEATURES};
+use super::error::{Result, SacError};
+use super::trainer::{EnvStep, SacEnv};
+use crate::config::EnvConfig;
+use crate::env::{Env, Observation};
+use crate::sensors::camera::RgbdImage;
+use crate::sensors::lidar::LidarScan;
+use crate::sil::executive::SIL_MPC_TIME_LIMIT_S;
+use crate::sil::perception::obstacles_from_points;
+
+/// The SIL's MPC method, flown on the navigation estimate (no privileged state: the teacher
+/// sees what the flight MPC sees, so its demonstrations are ones the vehicle can repeat).
+struct Teacher {
+    mpc: Mpc,
+    brake: PiSafe,
+    obstacles: Vec<Obstacle>,
+}
+
+impl Teacher {
+    fn new() -> Result<Self> {
+        let cfg = MpcConfig {
+            time_limit_s: SIL_MPC_TIME_LIMIT_S,
+            ..MpcConfig::default()
+        };
+        Ok(Teacher {
+            mpc: Mpc::new(cfg).map_err(|e| SacError::Setup(e.to_string()))?,
+            brake: PiSafe::new(SafeConfig {
+                mode: SafeMode::VelocityNulling,
+                ..SafeConfig::default()
+            }),
+            obstacles: Vec::new(),
+        })
+    }
+
+    /// As `sil::executive::fly` for the MPC methods: the MPC's command when solved, braking
+    /// when the horizon is infeasible, nothing otherwise.
+    fn act(&mut self, obs: &Observation, est: &NavEstimate) -> ActuatorCommand {
+        if obs.lidar_fresh {
+            self.obstacles = if obs.lidar.valid {
+                obstacles_from_points(&obs.lidar.points)
+            } else {
+                Vec::new()
+            };
+        }
+        let result = self.mpc.step_nav(est, &self.obstacles);
+        let (cmd, status) = to_icd(&result);
+        let brake = self.brake.step(est);
+        if status == MpcStatus::Solved as u8 {
+            self.brake.reset();
+            cmd
+        } else if status == MpcStatus::Infeasible as u8 {
+            brake
+        } else {
+            ActuatorCommand::ZERO
+        }
+    }
+}
+
+/// Compact frames of the last step, reused while the sensor has not refreshed.
+#[derive(Default)]
+struct FrameCache {
+    lidar: Option<(Arc<LidarScan>, Arc<Vec<u8>>)>,
+    camera: Option<(Arc<RgbdImage>, Arc<CompactCamera>)>,
+}
+
+// TODO(merge): use sil::obs_bridge — this is the plant → model observation conversion of
+// `sil::learned` (hit counts, RGB-D pixels, imu_features(imu, nav), radiation_features), kept
+// compact for the replay buffer (u8 counts, u8 RGB, u16 mm depth).
+fn compact_obs(obs: &Observation, nav: &NavEstimate, cache: &mut FrameCache) -> PlantObs {
+    let lidar = match &cache.lidar {
+        Some((src, c)) if Arc::ptr_eq(src, &obs.lidar) => Arc::clone(c),
+        _ => {
+            let c = Arc::new(
+                obs.lidar
+                    .grid
+                    .as_slice()
+                    .iter()
+                    .map(|&n| n.min(255) as u8)
+                    .collect::<Vec<u8>>(),
+            );
+            cache.lidar = Some((Arc::clone(&obs.lidar), Arc::clone(&c)));
+            c
+        }
+    };
+    let camera = match &cache.camera {
+        Some((src, c)) if Arc::ptr_eq(src, &obs.camera) => Arc::clone(c),
+        _ => {
+            let c = Arc::new(CompactCamera::from_pixels(&obs.camera.pixels));
+            cache.camera = Some((Arc::clone(&obs.camera), Arc::clone(&c)));
+            c
+        }
+    };
+    let mut vector = [0.0f32; VEC_FEATURES];
+    vector[..IMU_FEATURES].copy_from_slice(&imu_features(&obs.frame.imu, nav));
+    vector[IMU_FEATURES..].copy_from_slice(&radiation_features(&obs.frame.radiation));
+    PlantObs {
+        lidar,
+        camera,
+        vector,
+    }
+}
+
+/// The plant, its navigation filter and the teacher.
+pub struct PlantSacEnv {
+    env: Env,
+    nav_cfg: NavConfig,
+    nav: Option<NavFilter>,
+    est: NavEstimate,
+    obs: Option<Observation>,
+    teacher: Option<Teacher>,
+    cache: FrameCache,
+}
+
+impl PlantSacEnv {
+    /// The training plant (`EnvConfig::train()` unless given another) and the default filter.
+    pub fn new(cfg: EnvConfig, nav: NavConfig) -> Result<Self> {
+        Ok(PlantSacEnv {
+            env: Env::new(cfg)?,
+            nav_cfg: nav,
+            nav: None,
+            est: NavEstimate::default(),
+            obs: None,
+            teacher: None,
+            cache: FrameCache::default(),
+        })
+    }
+
+    /// The plant.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    fn observe(&mut self, obs: Observation) -> Result<PlantObs> {
+        let nav = self
+            .nav
+            .as_mut()
+            .ok_or(SacError::Sim(crate::error::SimError::NotReset))?;
+        self.est = nav.step(&obs.frame).estimate;
+        let o = compact_obs(&obs, &self.est, &mut self.cache);
+        self.obs = Some(obs);
+        Ok(o)
+    }
+}
+
+impl SacEnv for PlantSacEnv {
+    type Obs = PlantObs;
+
+    fn reset(&mut self, seed: u64, timesteps: u64) -> Result<PlantObs> {
+        self.env.set_training_timesteps(timesteps);
+        let (obs, _) = self.env.reset(seed);
+        let truth = self
+            .env
+            .plant()
+            .map(|p| p.vehicle_state())
+            .ok_or(SacError::Sim(crate::error::SimError::NotReset))?;
+        // As `sil::executive::fly`: attitude prior from the hand-over attitude, position from
+        // the first beacon fix.
+        let q0 = quat_from_icd(&truth.att_q_ib).unwrap_or_else(UnitQuaternion::identity);
+        self.nav = Some(NavFilter::new(self.nav_cfg, q0).map_err(|e| SacError::Setup(e.to_string()))?);
+        self.teacher = None;
+        self.cache = FrameCache::default();
+        self.observe(obs)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<EnvStep<PlantObs>> {
+        let a = <[f32; ACTION_DIM]>::try_from(action)
+            .map_err(|_| SacError::Config(format!("action of width {}", action.len())))?;
+        let s = self.env.step(&ActuatorCommand::from_array(a), false)?;
+        let (reward, terminated, truncated, success) =
+            (s.reward, s.terminated, s.truncated, s.info.success);
+        Ok(EnvStep {
+            obs: self.observe(s.obs)?,
+            reward,
+            terminated,
+            truncated,
+            success,
+        })
+    }
+
+    fn teacher_action(&mut self) -> Result<Vec<f32>> {
+        if self.teacher.is_none() {
+            self.teacher = Some(Teacher::new()?);
+        }
+        let (Some(t), Some(obs)) = (self.teacher.as_mut(), self.obs.as_ref()) else {
+            return Err(SacError::Sim(crate::error::SimError::NotReset));
+        };
+        Ok(t.act(obs, &self.est).to_array().to_vec())
+    }
+}

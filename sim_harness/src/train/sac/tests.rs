@@ -1,0 +1,281 @@
+use models::candle_core::{Device, Tensor};
+use models::params::ParamStore;
+use models::sac::SquashedGaussianActor;
+
+use super::core::{SacHyper, SacLearner, UpdateParts};
+use super::nets::{SacNets, ToyNets};
+use super::replay::{Replay, Transition};
+use super::rng::TrainRng;
+use super::toy_env::ToySacEnv;
+use super::trainer::{SacRunConfig, SacTrainer};
+use crate::train::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
+
+fn vals(t: &Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
+fn toy_cfg(seed: u64) -> SacRunConfig {
+    SacRunConfig {
+        seed,
+        teacher_samples: 0,
+        bc_updates: 0,
+        bc_batch: 64,
+        critic_warmup_updates: 0,
+        timesteps: 3000,
+        update_every: 1,
+        updates_per_round: 1,
+        batch_size: 64,
+        replay_capacity: 100_000,
+        learning_starts: 200,
+        log_every: 500,
+        hyper: SacHyper {
+            lr_actor: 1e-3,
+            lr_critic: 1e-3,
+            lr_alpha: 1e-3,
+            ..SacHyper::standard(TOY_ACTION_DIM)
+        },
+    }
+}
+
+fn toy_trainer(cfg: SacRunConfig) -> SacTrainer<ToySacEnv, ToyNets> {
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, cfg.seed).unwrap();
+    SacTrainer::new(cfg, ToySacEnv::default(), nets).unwrap()
+}
+
+fn toy_return(nets: &ToyNets) -> f32 {
+    evaluate(
+        |o| nets.mean_action(&o).map(|a| a[0]).unwrap_or(f32::NAN),
+        32,
+        9_000,
+    )
+}
+
+fn param_bits(store: &ParamStore) -> Vec<(String, Vec<u32>)> {
+    store
+        .vars()
+        .iter()
+        .map(|(k, v)| (k.clone(), vals(v.as_tensor()).iter().map(|x| x.to_bits()).collect()))
+        .collect()
+}
+
+#[test]
+fn trn_050_squashed_log_prob_matches_hand_computed() {
+    // All weights zero, so μ and the raw log-std are the biases: μ = 0.5, raw = 0 → log σ is
+    // the middle of [−5, 2], −1.5. With ε = 1: u = 0.5 + e^−1.5, a = tanh u.
+    let mut store = ParamStore::new(1);
+    let actor = SquashedGaussianActor::with_dims(&mut store, "a", [2, 4, 1], [-5.0, 2.0]).unwrap();
+    for (name, var) in store.vars() {
+        let z = var.as_tensor().zeros_like().unwrap();
+        let v = if name == "a.mean.bias" { (z + 0.5).unwrap() } else { z };
+        var.set(&v).unwrap();
+    }
+    let z = Tensor::new(&[[0.3f32, -0.7]], &Device::Cpu).unwrap();
+    let eps = Tensor::new(&[[1.0f32]], &Device::Cpu).unwrap();
+    let (a, lp) = actor.sample(&z, &eps).unwrap();
+    let log_std = -1.5f64;
+    let u = 0.5 + log_std.exp();
+    let a_hand = u.tanh();
+    let lp_hand = -0.5 * 1.0 - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln()
+        - (1.0 - a_hand * a_hand + 1e-6).ln();
+    // Hand value: u = 0.7231302, a = 0.6188207, log π = 0.5327.
+    assert!((f64::from(vals(&a)[0]) - a_hand).abs() < 1e-6, "{a_hand}");
+    assert!((f64::from(vals(&lp)[0]) - lp_hand).abs() < 1e-5, "{} vs {lp_hand}", vals(&lp)[0]);
+    assert!((lp_hand - 0.5327).abs() < 1e-3, "{lp_hand}");
+    // Scoring the sampled action gives the same density (the BC path inverts the squash).
+    let lp2 = actor.log_prob(&z, &a).unwrap();
+    assert!((vals(&lp2)[0] - vals(&lp)[0]).abs() < 1e-4);
+}
+
+#[test]
+fn trn_051_target_soft_update_is_exact() {
+    let nets = ToyNets::new(2, 1, 8, 3).unwrap();
+    let s = nets.store();
+    // Move the online critics away from their targets first.
+    for (name, var) in s.vars() {
+        if name.starts_with("sac.q1.") || name.starts_with("sac.q2.") {
+            var.set(&(var.as_tensor() + 0.25).unwrap()).unwrap();
+        }
+    }
+    let before: std::collections::BTreeMap<String, Vec<f32>> =
+        s.vars().iter().map(|(k, v)| (k.clone(), vals(v.as_tensor()))).collect();
+    let tau = 0.005f64;
+    nets.update_targets(tau).unwrap();
+    let mut checked = 0;
+    for (name, var) in s.vars() {
+        let now = vals(var.as_tensor());
+        let Some(rest) = name.strip_prefix("sac.q1_target.").map(|r| ("sac.q1.", r)).or_else(|| {
+            name.strip_prefix("sac.q2_target.").map(|r| ("sac.q2.", r))
+        }) else {
+            assert_eq!(now, before[name], "{name} is not a target and must not move");
+            continue;
+        };
+        let src = &before[&format!("{}{}", rest.0, rest.1)];
+        for ((n, t), o) in now.iter().zip(&before[name]).zip(src) {
+            let want = t * (1.0 - tau) as f32 + o * tau as f32;
+            assert_eq!(n.to_bits(), want.to_bits(), "{name}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 0);
+    // SAC-CNN: the target encoder follows the encoder the same way.
+    let sac = models::sac::SacNetworks::new(&models::config::SacConfig::new(models::Preset::Small), 4)
+        .unwrap();
+    let st = SacNets::store(&sac);
+    let w = &st.vars()["cnn.fc.weight"];
+    w.set(&(w.as_tensor() + 1.0).unwrap()).unwrap();
+    let (t0, s0) = (vals(st.vars()["cnn_target.fc.weight"].as_tensor()), vals(w.as_tensor()));
+    SacNets::update_targets(&sac, tau).unwrap();
+    let t1 = vals(st.vars()["cnn_target.fc.weight"].as_tensor());
+    for ((n, t), o) in t1.iter().zip(&t0).zip(&s0) {
+        assert_eq!(n.to_bits(), (t * (1.0 - tau) as f32 + o * tau as f32).to_bits());
+    }
+}
+
+fn toy_replay(n: usize) -> Replay<Vec<f32>> {
+    let mut rng = TrainRng::new(5);
+    let mut r = Replay::new(n);
+    for _ in 0..n {
+        let o = vec![rng.normal(), rng.normal()];
+        r.push(Transition {
+            obs: o.clone(),
+            action: vec![rng.next_f32() * 2.0 - 1.0],
+            reward: -o[0] * o[0],
+            terminated: false,
+            next_obs: vec![o[0] * 0.9, o[1] * 0.9],
+            teacher: false,
+        });
+    }
+    r
+}
+
+#[test]
+fn trn_052_entropy_temperature_moves_toward_the_target() {
+    let replay = toy_replay(256);
+    for (target, rises) in [(5.0, true), (-20.0, false)] {
+        let nets = ToyNets::new(2, 1, 16, 7).unwrap();
+        let hyper = SacHyper {
+            target_entropy: target,
+            lr_alpha: 1e-2,
+            ..SacHyper::standard(1)
+        };
+        let mut l = SacLearner::new(nets, hyper).unwrap();
+        let a0 = l.alpha().unwrap();
+        let mut rng = TrainRng::new(1);
+        let mut last = a0;
+        for _ in 0..20 {
+            let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
+            let b = replay.batch(&l.nets, &idx, &Device::Cpu).unwrap();
+            let s = l.update(&b, &mut rng, UpdateParts::All).unwrap();
+            // Entropy above the target lowers α, below raises it, every single step.
+            assert_eq!(s.alpha > last, rises, "target {target}: {last} -> {}", s.alpha);
+            last = s.alpha;
+        }
+        assert!((last > a0 * 1.1) == rises && (last < a0 / 1.1) != rises, "{a0} -> {last}");
+    }
+}
+
+#[test]
+fn trn_053_sac_improves_the_toy_return_by_a_clear_margin() {
+    let mut tr = toy_trainer(toy_cfg(11));
+    let before = toy_return(&tr.learner.nets);
+    tr.run(&mut |_| {}).unwrap();
+    let after = toy_return(&tr.learner.nets);
+    // trn_001: doing nothing scores −16.6, a PD law −2.6.
+    assert!(after > before + 5.0, "before {before}, after {after}");
+    assert!(after > -8.0, "after {after}");
+    let rows = tr.rows();
+    assert_eq!(rows.len(), 6);
+    assert!(rows.iter().all(|r| r.value_loss.is_some_and(f32::is_finite)));
+}
+
+fn warm_cfg() -> SacRunConfig {
+    SacRunConfig {
+        teacher_samples: 150,
+        bc_updates: 30,
+        critic_warmup_updates: 20,
+        timesteps: 400,
+        update_every: 2,
+        updates_per_round: 2,
+        batch_size: 32,
+        replay_capacity: 500, // small enough that eviction happens and must replay exactly
+        learning_starts: 0,
+        log_every: 50,
+        ..toy_cfg(21)
+    }
+}
+
+#[test]
+fn trn_054_resume_equals_an_uninterrupted_run_bit_for_bit() {
+    let mut straight = toy_trainer(warm_cfg());
+    straight.run(&mut |_| {}).unwrap();
+
+    let dir = std::env::temp_dir().join(format!("aeronav-sac-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("ckpt.safetensors");
+    let mut first = toy_trainer(warm_cfg());
+    first.run_until(173, &mut |_| {}).unwrap(); // mid-episode, mid-update-round
+    first.save_checkpoint(&path).unwrap();
+    drop(first);
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 999).unwrap(); // other init: all loaded
+    let mut resumed = SacTrainer::resume(warm_cfg(), ToySacEnv::default(), nets, &path).unwrap();
+    assert_eq!(resumed.timesteps(), 173);
+    resumed.run(&mut |_| {}).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+
+    assert_eq!(
+        param_bits(straight.learner.nets.store()),
+        param_bits(resumed.learner.nets.store())
+    );
+    assert_eq!(
+        straight.learner.alpha().unwrap().to_bits(),
+        resumed.learner.alpha().unwrap().to_bits()
+    );
+    assert_eq!(straight.rows().len(), resumed.rows().len());
+    for (a, b) in straight.rows().iter().zip(resumed.rows()) {
+        assert!(a.same_as(b), "{a:?} vs {b:?}");
+    }
+    // A changed config is refused.
+    let mut other = warm_cfg();
+    other.batch_size = 16;
+    let mut p2 = toy_trainer(warm_cfg());
+    p2.run_until(10, &mut |_| {}).unwrap();
+    let path2 = std::env::temp_dir().join(format!("aeronav-sac-cfg-{}.safetensors", std::process::id()));
+    p2.save_checkpoint(&path2).unwrap();
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 1).unwrap();
+    assert!(SacTrainer::resume(other, ToySacEnv::default(), nets, &path2).is_err());
+    std::fs::remove_file(&path2).ok();
+}
+
+#[test]
+fn trn_055_same_seed_same_run_other_seed_other_run() {
+    let run = |seed: u64| {
+        let mut cfg = warm_cfg();
+        cfg.seed = seed;
+        cfg.timesteps = 120;
+        let mut t = toy_trainer(cfg);
+        t.run(&mut |_| {}).unwrap();
+        (param_bits(t.learner.nets.store()), t.rows().to_vec())
+    };
+    let (a, ra) = run(3);
+    let (b, rb) = run(3);
+    let (c, _) = run(4);
+    assert_eq!(a, b);
+    assert!(ra.iter().zip(&rb).all(|(x, y)| x.same_as(y)));
+    assert_ne!(a, c);
+}
+
+#[test]
+fn trn_056_behaviour_cloning_fits_the_teacher() {
+    let mut cfg = warm_cfg();
+    cfg.bc_updates = 300;
+    cfg.timesteps = 0;
+    cfg.critic_warmup_updates = 0;
+    cfg.teacher_samples = 500;
+    let mut t = toy_trainer(cfg);
+    let before = toy_return(&t.learner.nets);
+    t.run(&mut |_| {}).unwrap();
+    let after = toy_return(&t.learner.nets);
+    assert!(t.last_bc_nll().is_some());
+    // The PD teacher scores −2.6; the clone has to get most of the way from the random start.
+    assert!(after > -5.0 && after > before + 3.0, "before {before}, after {after}");
+}

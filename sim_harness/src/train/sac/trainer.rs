@@ -1,0 +1,739 @@
+//! The SAC run: teacher collection → behaviour cloning → critic warm-up → online SAC, with the
+//! episode bookkeeping, the CSV rows and the checkpoints.
+//!
+//! A checkpoint holds the networks, α, every optimizer's moments, the RNG and the counters, and
+//! the *episode log* (seed, curriculum time and actions of every episode flown) instead of the
+//! replay buffer: the plant is deterministic, so a resume re-flies the log to rebuild the buffer
+//! and the open episode exactly, from ~24 bytes a step instead of ~25 KB.
+
+use std::path::Path;
+use std::time::Instant;
+
+use models::candle_core::{DType, Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use super::core::{SacHyper, SacLearner, UpdateParts, UpdateStats};
+use super::error::{io_err, Result, SacError};
+use super::nets::SacNets;
+use super::replay::{Replay, Transition};
+use super::rng::{episode_seed, TrainRng};
+
+/// What a step of an environment returns.
+#[derive(Debug, Clone)]
+pub struct EnvStep<O> {
+    /// o′.
+    pub obs: O,
+    /// r.
+    pub reward: f32,
+    /// Success, collision or leaving the workspace.
+    pub terminated: bool,
+    /// Time limit.
+    pub truncated: bool,
+    /// Reached the goal.
+    pub success: bool,
+}
+
+/// An environment SAC can fly, with a teacher for the warm start.
+pub trait SacEnv {
+    /// The stored observation.
+    type Obs: Clone;
+    /// Starts an episode from `seed` with the curriculum at `timesteps`.
+    fn reset(&mut self, seed: u64, timesteps: u64) -> Result<Self::Obs>;
+    /// One step with `action` in [−1, 1]^A.
+    fn step(&mut self, action: &[f32]) -> Result<EnvStep<Self::Obs>>;
+    /// The teacher's action for the current state.
+    fn teacher_action(&mut self) -> Result<Vec<f32>>;
+}
+
+/// A run's schedule and sizes (the budget).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SacRunConfig {
+    /// Seeds the networks, the RNG and the episode seeds.
+    pub seed: u64,
+    /// Environment steps flown by the teacher into the buffer.
+    pub teacher_samples: u64,
+    /// Behaviour-cloning gradient steps on the teacher transitions.
+    pub bc_updates: u64,
+    /// Behaviour-cloning minibatch.
+    pub bc_batch: usize,
+    /// Critic-only updates after cloning (policy evaluation before the actor moves).
+    pub critic_warmup_updates: u64,
+    /// Online SAC environment steps.
+    pub timesteps: u64,
+    /// Gradient rounds every this many environment steps.
+    pub update_every: u64,
+    /// Gradient steps per round.
+    pub updates_per_round: u64,
+    /// SAC minibatch.
+    pub batch_size: usize,
+    /// Replay capacity, transitions.
+    pub replay_capacity: usize,
+    /// Online steps before the first update (random-policy warm-up without a teacher).
+    pub learning_starts: u64,
+    /// A CSV row every this many online steps.
+    pub log_every: u64,
+    /// SAC hyperparameters.
+    pub hyper: SacHyper,
+}
+
+impl SacRunConfig {
+    fn validate(&self) -> Result<()> {
+        if self.update_every == 0 || self.log_every == 0 || self.batch_size == 0 || self.bc_batch == 0
+        {
+            return Err(SacError::Config(
+                "update_every, log_every and the batch sizes must be positive".into(),
+            ));
+        }
+        if self.bc_updates > 0 && self.teacher_samples == 0 {
+            return Err(SacError::Config("behaviour cloning needs teacher samples".into()));
+        }
+        Ok(())
+    }
+}
+
+/// One CSV row (the `approx_kl` and `clip_fraction` columns of the PPO logs stay empty).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogRow {
+    /// Online environment steps.
+    pub timesteps: u64,
+    /// Online episodes finished.
+    pub episodes: u64,
+    /// Mean return of the last 20 online episodes (fewer while fewer exist).
+    pub mean_reward_20: Option<f32>,
+    /// Success fraction of the same episodes.
+    pub success_rate_20: Option<f32>,
+    /// Mean actor loss since the previous row.
+    pub policy_loss: Option<f32>,
+    /// Mean critic loss since the previous row.
+    pub value_loss: Option<f32>,
+    /// Mean policy entropy since the previous row.
+    pub entropy: Option<f32>,
+    /// Online steps per wall-clock second since the previous row (not deterministic).
+    pub steps_per_s: f32,
+}
+
+/// The CSV header every trainer's log shares.
+pub const CSV_HEADER: &str = "timesteps,episodes,mean_reward_20,success_rate_20,policy_loss,value_loss,entropy,approx_kl,clip_fraction,steps_per_s";
+
+fn opt(v: Option<f32>) -> String {
+    v.map(|x| x.to_string()).unwrap_or_default()
+}
+
+impl LogRow {
+    /// The row as CSV.
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},,,{:.1}",
+            self.timesteps,
+            self.episodes,
+            opt(self.mean_reward_20),
+            opt(self.success_rate_20),
+            opt(self.policy_loss),
+            opt(self.value_loss),
+            opt(self.entropy),
+            self.steps_per_s
+        )
+    }
+
+    /// Everything but the wall-clock rate (the determinism checks compare this).
+    pub fn same_as(&self, o: &LogRow) -> bool {
+        let b = |x: Option<f32>| x.map(f32::to_bits);
+        self.timesteps == o.timesteps
+            && self.episodes == o.episodes
+            && b(self.mean_reward_20) == b(o.mean_reward_20)
+            && b(self.success_rate_20) == b(o.success_rate_20)
+            && b(self.policy_loss) == b(o.policy_loss)
+            && b(self.value_loss) == b(o.value_loss)
+            && b(self.entropy) == b(o.entropy)
+    }
+}
+
+/// Where a run stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Phase {
+    /// The teacher flies.
+    Teacher = 0,
+    /// Behaviour cloning.
+    Clone = 1,
+    /// Critic-only updates.
+    Warmup = 2,
+    /// Online SAC.
+    Online = 3,
+    /// Budget spent.
+    Done = 4,
+}
+
+impl Phase {
+    fn from_u8(v: u8) -> Option<Phase> {
+        [Phase::Teacher, Phase::Clone, Phase::Warmup, Phase::Online, Phase::Done]
+            .into_iter()
+            .find(|p| *p as u8 == v)
+    }
+
+    /// Name for progress bars.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Teacher => "teacher",
+            Phase::Clone => "behaviour cloning",
+            Phase::Warmup => "critic warm-up",
+            Phase::Online => "SAC",
+            Phase::Done => "done",
+        }
+    }
+}
+
+/// What the progress callback sees.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// Current phase.
+    pub phase: Phase,
+    /// Done in this phase.
+    pub done: u64,
+    /// This phase's total.
+    pub total: u64,
+    /// The latest row, if one was just written.
+    pub row: Option<LogRow>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct EpisodeLog {
+    seed: u64,
+    reset_timesteps: u64,
+    teacher: bool,
+    actions: Vec<f32>,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Acc {
+    pi: f64,
+    q: f64,
+    ent: f64,
+    n: u64,
+}
+
+/// A SAC run over environment `E` and networks `N`.
+pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
+    cfg: SacRunConfig,
+    env: E,
+    /// Networks, optimizers, α.
+    pub learner: SacLearner<N>,
+    replay: Replay<E::Obs>,
+    rng: TrainRng,
+    phase: Phase,
+    teacher_steps: u64,
+    bc_done: u64,
+    warmup_done: u64,
+    timesteps: u64,
+    episodes: u64,
+    episodes_started: u64,
+    log: Vec<EpisodeLog>,
+    open: Option<(E::Obs, f64)>,
+    returns: Vec<(f32, bool)>,
+    acc: Acc,
+    rows: Vec<LogRow>,
+    timesteps_to_800: Option<u64>,
+    last_bc_nll: Option<f32>,
+    clock: (Instant, u64),
+}
+
+const WINDOW: usize = 20;
+const CONVERGED_REWARD: f32 = 800.0;
+
+impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
+    /// A fresh run.
+    pub fn new(cfg: SacRunConfig, env: E, nets: N) -> Result<Self> {
+        cfg.validate()?;
+        let learner = SacLearner::new(nets, cfg.hyper.clone())?;
+        Ok(SacTrainer {
+            rng: TrainRng::new(cfg.seed),
+            replay: Replay::new(cfg.replay_capacity),
+            phase: Phase::Teacher,
+            teacher_steps: 0,
+            bc_done: 0,
+            warmup_done: 0,
+            timesteps: 0,
+            episodes: 0,
+            episodes_started: 0,
+            log: Vec::new(),
+            open: None,
+            returns: Vec::new(),
+            acc: Acc::default(),
+            rows: Vec::new(),
+            timesteps_to_800: None,
+            last_bc_nll: None,
+            clock: (Instant::now(), 0),
+            cfg,
+            env,
+            learner,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SacRunConfig {
+        &self.cfg
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> &[LogRow] {
+        &self.rows
+    }
+
+    /// The phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Online steps taken.
+    pub fn timesteps(&self) -> u64 {
+        self.timesteps
+    }
+
+    /// Online steps until the moving mean of the last 20 online returns first reached 800.
+    pub fn timesteps_to_800(&self) -> Option<u64> {
+        self.timesteps_to_800
+    }
+
+    /// The last behaviour-cloning negative log-likelihood.
+    pub fn last_bc_nll(&self) -> Option<f32> {
+        self.last_bc_nll
+    }
+
+    /// Transitions in the buffer.
+    pub fn replay_len(&self) -> usize {
+        self.replay.len()
+    }
+
+    fn start_episode(&mut self, teacher: bool) -> Result<()> {
+        let seed = episode_seed(self.cfg.seed, self.episodes_started);
+        self.episodes_started += 1;
+        let obs = self.env.reset(seed, self.timesteps)?;
+        self.log.push(EpisodeLog {
+            seed,
+            reset_timesteps: self.timesteps,
+            teacher,
+            actions: Vec::new(),
+        });
+        self.open = Some((obs, 0.0));
+        Ok(())
+    }
+
+    /// Steps the open episode with `action`; bookkeeping for online episodes.
+    fn env_step(&mut self, action: Vec<f32>, teacher: bool) -> Result<()> {
+        let Some((obs, ret)) = self.open.take() else {
+            return Err(SacError::Config("no open episode".into()));
+        };
+        let s = self.env.step(&action)?;
+        if let Some(ep) = self.log.last_mut() {
+            ep.actions.extend_from_slice(&action);
+        }
+        let ret = ret + f64::from(s.reward);
+        self.replay.push(Transition {
+            obs,
+            action,
+            reward: s.reward,
+            terminated: s.terminated,
+            next_obs: s.obs.clone(),
+            teacher,
+        });
+        if s.terminated || s.truncated {
+            if !teacher {
+                self.finish_online_episode(ret as f32, s.success);
+            }
+        } else {
+            self.open = Some((s.obs, ret));
+        }
+        Ok(())
+    }
+
+    fn finish_online_episode(&mut self, ret: f32, success: bool) {
+        self.episodes += 1;
+        self.returns.push((ret, success));
+        if self.timesteps_to_800.is_none() {
+            if let Some(m) = self.window().0 {
+                if m >= CONVERGED_REWARD {
+                    self.timesteps_to_800 = Some(self.timesteps);
+                }
+            }
+        }
+    }
+
+    fn window(&self) -> (Option<f32>, Option<f32>) {
+        let n = self.returns.len().min(WINDOW);
+        if n == 0 {
+            return (None, None);
+        }
+        let w = &self.returns[self.returns.len() - n..];
+        let mean = w.iter().map(|(r, _)| f64::from(*r)).sum::<f64>() / n as f64;
+        let succ = w.iter().filter(|(_, s)| *s).count() as f64 / n as f64;
+        (Some(mean as f32), Some(succ as f32))
+    }
+
+    fn sac_update(&mut self, parts: UpdateParts) -> Result<UpdateStats> {
+        let n = self.replay.len();
+        let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.batch_size);
+        let dev: Device = self.learner.nets.store().device().clone();
+        let batch = self.replay.batch(&self.learner.nets, &idx, &dev)?;
+        let s = self.learner.update(&batch, &mut self.rng, parts)?;
+        if parts == UpdateParts::All {
+            self.acc.pi += f64::from(s.actor_loss);
+        }
+        self.acc.q += f64::from(s.q_loss);
+        self.acc.ent += f64::from(s.entropy);
+        self.acc.n += 1;
+        Ok(s)
+    }
+
+    fn bc_step(&mut self) -> Result<f32> {
+        let n = self.replay.teacher_len();
+        if n == 0 {
+            return Err(SacError::Config("no teacher transitions to clone".into()));
+        }
+        let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
+        let dev: Device = self.learner.nets.store().device().clone();
+        let b = self.replay.batch(&self.learner.nets, &idx, &dev)?;
+        let nll = self.learner.bc_update(&b.obs, &b.action)?;
+        self.last_bc_nll = Some(nll);
+        Ok(nll)
+    }
+
+    fn push_row(&mut self) -> LogRow {
+        let (mean, succ) = self.window();
+        let a = self.acc;
+        let avg = |s: f64| (a.n > 0).then(|| (s / a.n as f64) as f32);
+        let now = Instant::now();
+        let dt = now.duration_since(self.clock.0).as_secs_f64();
+        let steps = self.timesteps - self.clock.1;
+        let row = LogRow {
+            timesteps: self.timesteps,
+            episodes: self.episodes,
+            mean_reward_20: mean,
+            success_rate_20: succ,
+            policy_loss: avg(a.pi),
+            value_loss: avg(a.q),
+            entropy: avg(a.ent),
+            steps_per_s: if dt > 0.0 { (steps as f64 / dt) as f32 } else { 0.0 },
+        };
+        self.clock = (now, self.timesteps);
+        self.acc = Acc::default();
+        self.rows.push(row);
+        row
+    }
+
+    /// Runs until online step `stop` (or the end of the budget), reporting progress. Work is
+    /// done in units (one env step, one gradient step) so stopping anywhere is well defined.
+    pub fn run_until(&mut self, stop: u64, progress: &mut dyn FnMut(Progress)) -> Result<()> {
+        let stop = stop.min(self.cfg.timesteps);
+        self.clock = (Instant::now(), self.timesteps);
+        loop {
+            match self.phase {
+                Phase::Teacher => {
+                    if self.teacher_steps >= self.cfg.teacher_samples {
+                        self.open = None;
+                        self.phase = Phase::Clone;
+                        continue;
+                    }
+                    if self.open.is_none() {
+                        self.start_episode(true)?;
+                    }
+                    let a = self.env.teacher_action()?;
+                    self.env_step(a, true)?;
+                    self.teacher_steps += 1;
+                    if self.teacher_steps % 100 == 0 || self.teacher_steps == self.cfg.teacher_samples {
+                        progress(Progress {
+                            phase: Phase::Teacher,
+                            done: self.teacher_steps,
+                            total: self.cfg.teacher_samples,
+                            row: None,
+                        });
+                    }
+                }
+                Phase::Clone => {
+                    if self.bc_done >= self.cfg.bc_updates {
+                        if self.cfg.bc_updates > 0 {
+                            // The targets (encoder included) start from the cloned networks.
+                            self.learner.nets.update_targets(1.0)?;
+                        }
+                        self.phase = Phase::Warmup;
+                        continue;
+                    }
+                    self.bc_step()?;
+                    self.bc_done += 1;
+                    progress(Progress {
+                        phase: Phase::Clone,
+                        done: self.bc_done,
+                        total: self.cfg.bc_updates,
+                        row: None,
+                    });
+                }
+                Phase::Warmup => {
+                    if self.warmup_done >= self.cfg.critic_warmup_updates || self.replay.is_empty() {
+                        self.acc = Acc::default();
+                        self.phase = Phase::Online;
+                        continue;
+                    }
+                    self.sac_update(UpdateParts::CriticOnly)?;
+                    self.warmup_done += 1;
+                    progress(Progress {
+                        phase: Phase::Warmup,
+                        done: self.warmup_done,
+                        total: self.cfg.critic_warmup_updates,
+                        row: None,
+                    });
+                }
+                Phase::Online => {
+                    if self.timesteps >= self.cfg.timesteps {
+                        self.phase = Phase::Done;
+                        continue;
+                    }
+                    if self.timesteps >= stop {
+                        return Ok(());
+                    }
+                    if self.open.is_none() {
+                        self.start_episode(false)?;
+                    }
+                    let a = match &self.open {
+                        Some((o, _)) => self.learner.act(o, &mut self.rng)?,
+                        None => return Err(SacError::Config("no open episode".into())),
+                    };
+                    self.env_step(a, false)?;
+                    self.timesteps += 1;
+                    let t = self.timesteps;
+                    if t % self.cfg.update_every == 0
+                        && t >= self.cfg.learning_starts
+                        && self.replay.len() >= self.cfg.batch_size.min(self.cfg.replay_capacity)
+                    {
+                        for _ in 0..self.cfg.updates_per_round {
+                            self.sac_update(UpdateParts::All)?;
+                        }
+                    }
+                    let row = (t % self.cfg.log_every == 0 || t == self.cfg.timesteps)
+                        .then(|| self.push_row());
+                    if row.is_some() || t % 100 == 0 {
+                        progress(Progress {
+                            phase: Phase::Online,
+                            done: t,
+                            total: self.cfg.timesteps,
+                            row,
+                        });
+                    }
+                }
+                Phase::Done => return Ok(()),
+            }
+        }
+    }
+
+    /// Runs the whole budget.
+    pub fn run(&mut self, progress: &mut dyn FnMut(Progress)) -> Result<()> {
+        self.run_until(u64::MAX, progress)
+    }
+
+    /// Writes the checkpoint. Only between phases or during the online phase: the teacher's
+    /// own state (the MPC's references) is not in it, so a run stopped while the teacher flies
+    /// restarts that phase.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
+        if self.phase == Phase::Teacher && self.teacher_steps > 0 {
+            return Err(SacError::Checkpoint(
+                "no checkpoint while the teacher flies".into(),
+            ));
+        }
+        let dev = Device::Cpu;
+        let mut t: Vec<(String, Tensor)> = Vec::new();
+        for (name, var) in self.learner.nets.store().vars() {
+            t.push((format!("net.{name}"), var.as_tensor().detach()));
+        }
+        t.push(("log_alpha".into(), self.learner.log_alpha.as_tensor().detach()));
+        let l = &self.learner;
+        for (name, o) in [
+            ("opt.critic", &l.critic_opt),
+            ("opt.actor", &l.actor_opt),
+            ("opt.alpha", &l.alpha_opt),
+            ("opt.bc", &l.bc_opt),
+        ] {
+            t.extend(o.state(name));
+        }
+        let counters: Vec<i64> = [
+            self.phase as u64,
+            self.teacher_steps,
+            self.bc_done,
+            self.warmup_done,
+            self.timesteps,
+            self.episodes,
+            self.episodes_started,
+            self.rng.state(),
+            l.critic_opt.steps(),
+            l.actor_opt.steps(),
+            l.alpha_opt.steps(),
+            l.bc_opt.steps(),
+            u64::from(self.open.is_some()),
+            self.timesteps_to_800.map_or(u64::MAX, |v| v),
+            self.acc.n,
+        ]
+        .iter()
+        .map(|&v| v as i64)
+        .collect();
+        t.push(("counters".into(), Tensor::new(counters.as_slice(), &dev)?));
+        t.push((
+            "acc".into(),
+            Tensor::new(&[self.acc.pi, self.acc.q, self.acc.ent], &dev)?,
+        ));
+        let cfg = serde_json::to_vec(&self.cfg).map_err(|e| SacError::Checkpoint(e.to_string()))?;
+        t.push(("config_json".into(), Tensor::new(cfg.as_slice(), &dev)?));
+        let n = self.log.len();
+        let mut meta: Vec<i64> = Vec::with_capacity(4 * n + 1);
+        let mut actions: Vec<f32> = vec![0.0]; // never empty: zero-size tensors do not round-trip
+        for e in &self.log {
+            meta.extend([
+                e.seed as i64,
+                e.reset_timesteps as i64,
+                i64::from(e.teacher),
+                e.actions.len() as i64,
+            ]);
+            actions.extend_from_slice(&e.actions);
+        }
+        meta.push(0);
+        t.push(("log.meta".into(), Tensor::new(meta.as_slice(), &dev)?));
+        t.push(("log.actions".into(), Tensor::new(actions.as_slice(), &dev)?));
+        let mut rows: Vec<f64> = vec![0.0];
+        let nan = |v: Option<f32>| v.map_or(f64::NAN, f64::from);
+        for r in &self.rows {
+            rows.extend([
+                r.timesteps as f64,
+                r.episodes as f64,
+                nan(r.mean_reward_20),
+                nan(r.success_rate_20),
+                nan(r.policy_loss),
+                nan(r.value_loss),
+                nan(r.entropy),
+                f64::from(r.steps_per_s),
+            ]);
+        }
+        t.push(("rows".into(), Tensor::new(rows.as_slice(), &dev)?));
+        let map: std::collections::HashMap<String, Tensor> = t.into_iter().collect();
+        let tmp = path.with_extension("tmp");
+        models::candle_core::safetensors::save(&map, &tmp).map_err(|e| io_err(&tmp, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+    }
+
+    /// Resumes the run saved at `path` over a fresh `env` and `nets` built as the original
+    /// were. `cfg` may differ from the saved one only in `timesteps` (extending a run).
+    pub fn resume(cfg: SacRunConfig, env: E, nets: N, path: &Path) -> Result<Self> {
+        let map = models::candle_core::safetensors::load(path, &Device::Cpu)
+            .map_err(|e| io_err(path, e))?;
+        let get = |k: &str| map.get(k).cloned();
+        let need = |k: &str| get(k).ok_or_else(|| SacError::Checkpoint(format!("missing `{k}`")));
+        let saved: SacRunConfig =
+            serde_json::from_slice(&need("config_json")?.to_vec1::<u8>()?)
+                .map_err(|e| SacError::Checkpoint(format!("config: {e}")))?;
+        let same = SacRunConfig {
+            timesteps: cfg.timesteps,
+            ..saved.clone()
+        } == cfg;
+        if !same {
+            return Err(SacError::Checkpoint(
+                "the run config differs from the checkpoint's (only `timesteps` may change)".into(),
+            ));
+        }
+        let mut tr = SacTrainer::new(cfg, env, nets)?;
+        for (name, var) in tr.learner.nets.store().vars() {
+            let x = need(&format!("net.{name}"))?;
+            if x.dims() != var.as_tensor().dims() {
+                return Err(SacError::Checkpoint(format!("`{name}` has shape {:?}", x.dims())));
+            }
+            var.set(&x)?;
+        }
+        tr.learner.log_alpha.set(&need("log_alpha")?)?;
+        let c: Vec<i64> = need("counters")?.to_vec1::<i64>()?;
+        let [phase, teacher, bc, warm, ts, eps, started, rng, oc, oa, oal, obc, open, t800, acc_n] =
+            <[i64; 15]>::try_from(c.as_slice())
+                .map_err(|_| SacError::Checkpoint("counters".into()))?;
+        let u = |v: i64| v as u64;
+        let l = &mut tr.learner;
+        l.critic_opt.restore("opt.critic", u(oc), &get)?;
+        l.actor_opt.restore("opt.actor", u(oa), &get)?;
+        l.alpha_opt.restore("opt.alpha", u(oal), &get)?;
+        l.bc_opt.restore("opt.bc", u(obc), &get)?;
+        tr.phase = Phase::from_u8(phase as u8)
+            .ok_or_else(|| SacError::Checkpoint(format!("phase {phase}")))?;
+        tr.teacher_steps = u(teacher);
+        tr.bc_done = u(bc);
+        tr.warmup_done = u(warm);
+        tr.episodes_started = u(started);
+        tr.rng = TrainRng::from_state(u(rng));
+        let acc = need("acc")?.to_vec1::<f64>()?;
+        tr.acc = Acc {
+            pi: acc.first().copied().unwrap_or(0.0),
+            q: acc.get(1).copied().unwrap_or(0.0),
+            ent: acc.get(2).copied().unwrap_or(0.0),
+            n: u(acc_n),
+        };
+        let rows = need("rows")?.to_vec1::<f64>()?;
+        let opt = |v: f64| (!v.is_nan()).then_some(v as f32);
+        tr.rows = rows
+            .get(1..)
+            .unwrap_or(&[])
+            .chunks_exact(8)
+            .map(|r| LogRow {
+                timesteps: r[0] as u64,
+                episodes: r[1] as u64,
+                mean_reward_20: opt(r[2]),
+                success_rate_20: opt(r[3]),
+                policy_loss: opt(r[4]),
+                value_loss: opt(r[5]),
+                entropy: opt(r[6]),
+                steps_per_s: r[7] as f32,
+            })
+            .collect();
+        tr.refly(&need("log.meta")?.to_vec1::<i64>()?, &need("log.actions")?.to_vec1::<f32>()?, open != 0)?;
+        if tr.timesteps != u(ts) || tr.episodes != u(eps) {
+            return Err(SacError::Checkpoint(format!(
+                "re-flying the log gave {} steps / {} episodes, the checkpoint says {ts} / {eps}",
+                tr.timesteps, tr.episodes
+            )));
+        }
+        tr.timesteps_to_800 = (t800 != -1).then_some(u(t800));
+        Ok(tr)
+    }
+
+    /// Rebuilds the buffer, the online returns and the open episode from the episode log.
+    fn refly(&mut self, meta: &[i64], actions: &[f32], last_open: bool) -> Result<()> {
+        let a_dim = self.learner.nets.action_dim();
+        let mut cursor = 1usize; // skips the padding value
+        let entries: Vec<&[i64]> = meta.chunks_exact(4).collect();
+        for (i, e) in entries.iter().enumerate() {
+            let (seed, reset_ts, teacher, len) = (e[0] as u64, e[1] as u64, e[2] != 0, e[3] as usize);
+            let acts = actions
+                .get(cursor..cursor + len)
+                .ok_or_else(|| SacError::Checkpoint("episode log shorter than its index".into()))?;
+            cursor += len;
+            self.timesteps = reset_ts;
+            let obs = self.env.reset(seed, reset_ts)?;
+            self.log.push(EpisodeLog {
+                seed,
+                reset_timesteps: reset_ts,
+                teacher,
+                actions: Vec::with_capacity(len),
+            });
+            self.open = Some((obs, 0.0));
+            for a in acts.chunks_exact(a_dim) {
+                if self.open.is_none() {
+                    return Err(SacError::Checkpoint("episode log runs past an episode's end".into()));
+                }
+                self.env_step(a.to_vec(), teacher)?;
+                if !teacher {
+                    self.timesteps += 1;
+                }
+            }
+            let is_last = i + 1 == entries.len();
+            if !(is_last && last_open) {
+                self.open = None;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Reads back the f32 values of a tensor of any float dtype (tests and reports).
+pub fn to_f32_vec(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?)
+}

@@ -1,0 +1,143 @@
+//! `aeronav train-sac`: trains SAC-CNN on the training plant (MPC-teacher warm start, then SAC),
+//! one run per seed, with a progress bar, CSV logs, resumable checkpoints, and writes the shipped
+//! weights and manifest. See `docs/training_sac.md`.
+
+use std::path::PathBuf;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_harness::train::sac::job::{run_job, JobConfig};
+use sim_harness::train::sac::{Phase, SacError, SacHyper, SacRunConfig};
+
+/// Options of `aeronav train-sac`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainSacArgs {
+    /// Comma-separated seeds, one run each.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    pub seeds: Vec<u64>,
+    /// Teacher (MPC) environment steps into the replay buffer and behaviour cloning.
+    #[arg(long, default_value_t = 20_000)]
+    pub teacher_samples: u64,
+    /// Behaviour-cloning gradient steps.
+    #[arg(long, default_value_t = 1_500)]
+    pub bc_updates: u64,
+    /// Critic-only updates after cloning.
+    #[arg(long, default_value_t = 300)]
+    pub critic_warmup: u64,
+    /// Online SAC environment steps.
+    #[arg(long, default_value_t = 20_000)]
+    pub timesteps: u64,
+    /// A round of updates every this many environment steps.
+    #[arg(long, default_value_t = 50)]
+    pub update_every: u64,
+    /// Gradient steps per round.
+    #[arg(long, default_value_t = 10)]
+    pub updates_per_round: u64,
+    /// SAC minibatch.
+    #[arg(long, default_value_t = 128)]
+    pub batch: usize,
+    /// Initial entropy temperature α.
+    #[arg(long, default_value_t = 0.02)]
+    pub init_alpha: f64,
+    /// Weights folder (the shipped file, manifest and logs/).
+    #[arg(long, default_value = "models/weights")]
+    pub out: PathBuf,
+    /// Checkpoint folder.
+    #[arg(long, default_value = "target/sac-checkpoints")]
+    pub checkpoints: PathBuf,
+    /// Checkpoint every this many online steps.
+    #[arg(long, default_value_t = 2_000)]
+    pub checkpoint_every: u64,
+    /// Continue from the checkpoints in --checkpoints.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+fn commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Runs the job.
+pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
+    let hyper = SacHyper {
+        init_alpha: args.init_alpha,
+        ..SacHyper::standard(fsw::icd::ACTION_DIM)
+    };
+    let run = SacRunConfig {
+        seed: 0,
+        teacher_samples: args.teacher_samples,
+        bc_updates: if args.teacher_samples > 0 { args.bc_updates } else { 0 },
+        bc_batch: args.batch,
+        critic_warmup_updates: args.critic_warmup,
+        timesteps: args.timesteps,
+        update_every: args.update_every,
+        updates_per_round: args.updates_per_round,
+        batch_size: args.batch,
+        replay_capacity: (args.teacher_samples + args.timesteps).max(1) as usize,
+        learning_starts: if args.teacher_samples > 0 { 0 } else { 1_000 },
+        log_every: 500,
+        hyper,
+    };
+    let job = JobConfig {
+        run,
+        seeds: args.seeds.clone(),
+        weights_dir: args.out.clone(),
+        checkpoint_dir: args.checkpoints.clone(),
+        resume: args.resume,
+        checkpoint_every: args.checkpoint_every,
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        commit: commit(),
+    };
+    let bar = ProgressBar::new(1);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:40} [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let mut shown: Option<(u64, Phase)> = None;
+    let summaries = run_job(&job, &mut |seed, p| {
+        if shown != Some((seed, p.phase)) {
+            shown = Some((seed, p.phase));
+            bar.set_length(p.total.max(1));
+            bar.reset();
+            bar.set_message(format!("seed {seed}: {}", p.phase.name()));
+        }
+        bar.set_position(p.done);
+        if let Some(r) = p.row {
+            bar.println(format!(
+                "seed {seed} t={} episodes={} mean_reward_20={} success_20={} q_loss={} pi_loss={} entropy={} {:.0} steps/s",
+                r.timesteps,
+                r.episodes,
+                r.mean_reward_20.map_or("-".into(), |v| format!("{v:.1}")),
+                r.success_rate_20.map_or("-".into(), |v| format!("{v:.2}")),
+                r.value_loss.map_or("-".into(), |v| format!("{v:.3}")),
+                r.policy_loss.map_or("-".into(), |v| format!("{v:.3}")),
+                r.entropy.map_or("-".into(), |v| format!("{v:.2}")),
+                r.steps_per_s
+            ));
+        }
+    })?;
+    bar.finish_and_clear();
+    for s in &summaries {
+        println!(
+            "seed {}: final mean_reward_20 {:?}, success_20 {:?}, {} episodes, timesteps_to_800 {:?}, {:.0} s, log {}",
+            s.seed,
+            s.final_mean_reward_20,
+            s.final_success_rate_20,
+            s.episodes,
+            s.timesteps_to_800,
+            s.wall_s,
+            s.log
+        );
+    }
+    println!(
+        "wrote {}/sac-cnn.safetensors and sac-cnn.manifest.json",
+        args.out.display()
+    );
+    Ok(())
+}

@@ -71,7 +71,11 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
     let run = SacRunConfig {
         seed: 0,
         teacher_samples: args.teacher_samples,
-        bc_updates: if args.teacher_samples > 0 { args.bc_updates } else { 0 },
+        bc_updates: if args.teacher_samples > 0 {
+            args.bc_updates
+        } else {
+            0
+        },
         bc_batch: args.batch,
         critic_warmup_updates: args.critic_warmup,
         timesteps: args.timesteps,
@@ -109,7 +113,8 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
         }
         bar.set_position(p.done);
         if let Some(r) = p.row {
-            bar.println(format!(
+            // `suspend` prints also when the bar is hidden (no terminal: logs to a file).
+            bar.suspend(|| println!(
                 "seed {seed} t={} episodes={} mean_reward_20={} success_20={} q_loss={} pi_loss={} entropy={} {:.0} steps/s",
                 r.timesteps,
                 r.episodes,

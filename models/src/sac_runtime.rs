@@ -107,7 +107,9 @@ impl SacRuntime {
             .flatten_all()?
             .to_vec1::<f32>()?;
         let Ok(a) = <[f32; ACTION_DIM]>::try_from(a.as_slice()) else {
-            return Err(ModelError::Config("actor output has the wrong width".into()));
+            return Err(ModelError::Config(
+                "actor output has the wrong width".into(),
+            ));
         };
         if !a.iter().all(|v| v.is_finite()) {
             return Err(ModelError::Input {

@@ -100,9 +100,13 @@ impl Adam {
         for (i, n) in self.names.iter().enumerate() {
             for (dst, kind) in [(&mut m, "m"), (&mut v, "v")] {
                 let key = format!("{prefix}.{kind}.{n}");
-                let x = get(&key).ok_or_else(|| SacError::Checkpoint(format!("missing `{key}`")))?;
+                let x =
+                    get(&key).ok_or_else(|| SacError::Checkpoint(format!("missing `{key}`")))?;
                 if x.dims() != self.vars[i].as_tensor().dims() {
-                    return Err(SacError::Checkpoint(format!("`{key}` has shape {:?}", x.dims())));
+                    return Err(SacError::Checkpoint(format!(
+                        "`{key}` has shape {:?}",
+                        x.dims()
+                    )));
                 }
                 dst.push(x);
             }

@@ -59,7 +59,9 @@ impl SacHyper {
         if ok {
             Ok(())
         } else {
-            Err(SacError::Config("gamma, tau, target_entropy or init_alpha".into()))
+            Err(SacError::Config(
+                "gamma, tau, target_entropy or init_alpha".into(),
+            ))
         }
     }
 }
@@ -133,7 +135,10 @@ impl<N: SacNets> SacLearner<N> {
         let log_alpha = Var::from_tensor(&Tensor::new(&[hyper.init_alpha.ln() as f32], &dev)?)?;
         let critic_opt = Adam::new(vars_under(s, nets.critic_prefixes()), hyper.lr_critic)?;
         let actor_opt = Adam::new(vars_under(s, nets.actor_prefixes()), hyper.lr_actor)?;
-        let alpha_opt = Adam::new(vec![("log_alpha".into(), log_alpha.clone())], hyper.lr_alpha)?;
+        let alpha_opt = Adam::new(
+            vec![("log_alpha".into(), log_alpha.clone())],
+            hyper.lr_alpha,
+        )?;
         let mut bc = nets.encoder_prefixes().to_vec();
         bc.extend_from_slice(nets.actor_prefixes());
         let bc_opt = Adam::new(vars_under(s, &bc), hyper.lr_bc)?;
@@ -229,7 +234,12 @@ impl<N: SacNets> SacLearner<N> {
     /// Returns the negative log-likelihood.
     pub fn bc_update(&mut self, obs: &N::Batch, teacher_action: &Tensor) -> Result<f32> {
         let z = self.nets.encode(obs)?;
-        let nll = self.nets.actor().log_prob(&z, teacher_action)?.mean_all()?.neg()?;
+        let nll = self
+            .nets
+            .actor()
+            .log_prob(&z, teacher_action)?
+            .mean_all()?
+            .neg()?;
         let v = scalar(&nll)?;
         self.bc_opt.step(&nll.backward()?)?;
         Ok(v)

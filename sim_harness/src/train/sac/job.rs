@@ -99,9 +99,14 @@ pub fn sac_config() -> SacConfig {
 }
 
 /// Runs the job; `progress` sees (seed, progress).
-pub fn run_job(job: &JobConfig, progress: &mut dyn FnMut(u64, Progress)) -> Result<Vec<SeedSummary>> {
+pub fn run_job(
+    job: &JobConfig,
+    progress: &mut dyn FnMut(u64, Progress),
+) -> Result<Vec<SeedSummary>> {
     if job.seeds.is_empty() || job.checkpoint_every == 0 {
-        return Err(SacError::Config("need a seed and a positive checkpoint interval".into()));
+        return Err(SacError::Config(
+            "need a seed and a positive checkpoint interval".into(),
+        ));
     }
     let logs = job.weights_dir.join("logs");
     mkdir(&logs)?;
@@ -117,7 +122,9 @@ pub fn run_job(job: &JobConfig, progress: &mut dyn FnMut(u64, Progress)) -> Resu
         };
         let env = PlantSacEnv::new(EnvConfig::train(), NavConfig::default())?;
         let nets = SacNetworks::new(&sac_config(), seed)?;
-        let ckpt = job.checkpoint_dir.join(format!("{METHOD}-seed{seed}.ckpt.safetensors"));
+        let ckpt = job
+            .checkpoint_dir
+            .join(format!("{METHOD}-seed{seed}.ckpt.safetensors"));
         let mut tr = if job.resume && ckpt.exists() {
             SacTrainer::resume(cfg.clone(), env, nets, &ckpt)?
         } else {
@@ -149,9 +156,10 @@ pub fn run_job(job: &JobConfig, progress: &mut dyn FnMut(u64, Progress)) -> Resu
         if best.as_ref().is_none_or(|(b, _, _)| score > *b) {
             best = Some((score, seed, tr.learner.nets.to_bytes()?));
         }
-        tr.learner
-            .nets
-            .save(&job.checkpoint_dir.join(format!("{METHOD}-seed{seed}.safetensors")))?;
+        tr.learner.nets.save(
+            &job.checkpoint_dir
+                .join(format!("{METHOD}-seed{seed}.safetensors")),
+        )?;
         summaries.push(s);
     }
     let Some((_, shipped_seed, bytes)) = best else {
@@ -159,7 +167,10 @@ pub fn run_job(job: &JobConfig, progress: &mut dyn FnMut(u64, Progress)) -> Resu
     };
     let weights = job.weights_dir.join(format!("{METHOD}.safetensors"));
     std::fs::write(&weights, bytes).map_err(|e| io_err(&weights, e))?;
-    let t800 = summaries.iter().find(|s| s.seed == shipped_seed).and_then(|s| s.timesteps_to_800);
+    let t800 = summaries
+        .iter()
+        .find(|s| s.seed == shipped_seed)
+        .and_then(|s| s.timesteps_to_800);
     let manifest = Manifest {
         method: METHOD,
         preset: "small",
@@ -183,7 +194,8 @@ pub fn run_job(job: &JobConfig, progress: &mut dyn FnMut(u64, Progress)) -> Resu
         per_seed: &summaries,
     };
     let path = job.weights_dir.join(format!("{METHOD}.manifest.json"));
-    let text = serde_json::to_string_pretty(&manifest).map_err(|e| SacError::Config(e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(&manifest).map_err(|e| SacError::Config(e.to_string()))?;
     std::fs::write(&path, text + "\n").map_err(|e| io_err(&path, e))?;
     Ok(summaries)
 }

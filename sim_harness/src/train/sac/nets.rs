@@ -94,7 +94,11 @@ impl ToyNets {
     /// The deterministic action tanh(μ(o)) of one observation.
     pub fn mean_action(&self, obs: &[f32]) -> Result<Vec<f32>> {
         let z = Tensor::from_slice(obs, (1, obs.len()), self.store.device())?;
-        Ok(self.actor.mean_action(&z)?.flatten_all()?.to_vec1::<f32>()?)
+        Ok(self
+            .actor
+            .mean_action(&z)?
+            .flatten_all()?
+            .to_vec1::<f32>()?)
     }
 }
 

@@ -170,7 +170,8 @@ impl SacEnv for PlantSacEnv {
         // As `sil::executive::fly`: attitude prior from the hand-over attitude, position from
         // the first beacon fix.
         let q0 = quat_from_icd(&truth.att_q_ib).unwrap_or_else(UnitQuaternion::identity);
-        self.nav = Some(NavFilter::new(self.nav_cfg, q0).map_err(|e| SacError::Setup(e.to_string()))?);
+        self.nav =
+            Some(NavFilter::new(self.nav_cfg, q0).map_err(|e| SacError::Setup(e.to_string()))?);
         self.teacher = None;
         self.cache = FrameCache::default();
         self.observe(obs)

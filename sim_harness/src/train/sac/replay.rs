@@ -88,7 +88,10 @@ impl<O: Clone> Replay<O> {
         let obs: Vec<&O> = picked.iter().map(|t| &t.obs).collect();
         let next: Vec<&O> = picked.iter().map(|t| &t.next_obs).collect();
         let a_dim = nets.action_dim();
-        let actions: Vec<f32> = picked.iter().flat_map(|t| t.action.iter().copied()).collect();
+        let actions: Vec<f32> = picked
+            .iter()
+            .flat_map(|t| t.action.iter().copied())
+            .collect();
         let rows = picked.len();
         Ok(TransitionBatch {
             obs: nets.batch(&obs)?,

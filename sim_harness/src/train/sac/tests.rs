@@ -54,7 +54,12 @@ fn param_bits(store: &ParamStore) -> Vec<(String, Vec<u32>)> {
     store
         .vars()
         .iter()
-        .map(|(k, v)| (k.clone(), vals(v.as_tensor()).iter().map(|x| x.to_bits()).collect()))
+        .map(|(k, v)| {
+            (
+                k.clone(),
+                vals(v.as_tensor()).iter().map(|x| x.to_bits()).collect(),
+            )
+        })
         .collect()
 }
 
@@ -66,7 +71,11 @@ fn trn_050_squashed_log_prob_matches_hand_computed() {
     let actor = SquashedGaussianActor::with_dims(&mut store, "a", [2, 4, 1], [-5.0, 2.0]).unwrap();
     for (name, var) in store.vars() {
         let z = var.as_tensor().zeros_like().unwrap();
-        let v = if name == "a.mean.bias" { (z + 0.5).unwrap() } else { z };
+        let v = if name == "a.mean.bias" {
+            (z + 0.5).unwrap()
+        } else {
+            z
+        };
         var.set(&v).unwrap();
     }
     let z = Tensor::new(&[[0.3f32, -0.7]], &Device::Cpu).unwrap();
@@ -75,12 +84,18 @@ fn trn_050_squashed_log_prob_matches_hand_computed() {
     let log_std = -1.5f64;
     let u = 0.5 + log_std.exp();
     let a_hand = u.tanh();
-    let lp_hand = -0.5 * 1.0 - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln()
+    let lp_hand = -0.5 * 1.0
+        - log_std
+        - 0.5 * (2.0 * std::f64::consts::PI).ln()
         - (1.0 - a_hand * a_hand + 1e-6).ln();
-    // Hand value: u = 0.7231302, a = 0.6188207, log π = 0.5327.
+    // By hand: u = 0.7231302, a = tanh u = 0.6188, log π = −½ + 1.5 − ½ ln 2π − ln(1 − a²) = 0.5639.
     assert!((f64::from(vals(&a)[0]) - a_hand).abs() < 1e-6, "{a_hand}");
-    assert!((f64::from(vals(&lp)[0]) - lp_hand).abs() < 1e-5, "{} vs {lp_hand}", vals(&lp)[0]);
-    assert!((lp_hand - 0.5327).abs() < 1e-3, "{lp_hand}");
+    assert!(
+        (f64::from(vals(&lp)[0]) - lp_hand).abs() < 1e-5,
+        "{} vs {lp_hand}",
+        vals(&lp)[0]
+    );
+    assert!((lp_hand - 0.5639).abs() < 1e-4, "{lp_hand}");
     // Scoring the sampled action gives the same density (the BC path inverts the squash).
     let lp2 = actor.log_prob(&z, &a).unwrap();
     assert!((vals(&lp2)[0] - vals(&lp)[0]).abs() < 1e-4);
@@ -96,17 +111,25 @@ fn trn_051_target_soft_update_is_exact() {
             var.set(&(var.as_tensor() + 0.25).unwrap()).unwrap();
         }
     }
-    let before: std::collections::BTreeMap<String, Vec<f32>> =
-        s.vars().iter().map(|(k, v)| (k.clone(), vals(v.as_tensor()))).collect();
+    let before: std::collections::BTreeMap<String, Vec<f32>> = s
+        .vars()
+        .iter()
+        .map(|(k, v)| (k.clone(), vals(v.as_tensor())))
+        .collect();
     let tau = 0.005f64;
     nets.update_targets(tau).unwrap();
     let mut checked = 0;
     for (name, var) in s.vars() {
         let now = vals(var.as_tensor());
-        let Some(rest) = name.strip_prefix("sac.q1_target.").map(|r| ("sac.q1.", r)).or_else(|| {
-            name.strip_prefix("sac.q2_target.").map(|r| ("sac.q2.", r))
-        }) else {
-            assert_eq!(now, before[name], "{name} is not a target and must not move");
+        let Some(rest) = name
+            .strip_prefix("sac.q1_target.")
+            .map(|r| ("sac.q1.", r))
+            .or_else(|| name.strip_prefix("sac.q2_target.").map(|r| ("sac.q2.", r)))
+        else {
+            assert_eq!(
+                now, before[name],
+                "{name} is not a target and must not move"
+            );
             continue;
         };
         let src = &before[&format!("{}{}", rest.0, rest.1)];
@@ -118,16 +141,23 @@ fn trn_051_target_soft_update_is_exact() {
     }
     assert!(checked > 0);
     // SAC-CNN: the target encoder follows the encoder the same way.
-    let sac = models::sac::SacNetworks::new(&models::config::SacConfig::new(models::Preset::Small), 4)
-        .unwrap();
+    let sac =
+        models::sac::SacNetworks::new(&models::config::SacConfig::new(models::Preset::Small), 4)
+            .unwrap();
     let st = SacNets::store(&sac);
     let w = &st.vars()["cnn.fc.weight"];
     w.set(&(w.as_tensor() + 1.0).unwrap()).unwrap();
-    let (t0, s0) = (vals(st.vars()["cnn_target.fc.weight"].as_tensor()), vals(w.as_tensor()));
+    let (t0, s0) = (
+        vals(st.vars()["cnn_target.fc.weight"].as_tensor()),
+        vals(w.as_tensor()),
+    );
     SacNets::update_targets(&sac, tau).unwrap();
     let t1 = vals(st.vars()["cnn_target.fc.weight"].as_tensor());
     for ((n, t), o) in t1.iter().zip(&t0).zip(&s0) {
-        assert_eq!(n.to_bits(), (t * (1.0 - tau) as f32 + o * tau as f32).to_bits());
+        assert_eq!(
+            n.to_bits(),
+            (t * (1.0 - tau) as f32 + o * tau as f32).to_bits()
+        );
     }
 }
 
@@ -167,10 +197,18 @@ fn trn_052_entropy_temperature_moves_toward_the_target() {
             let b = replay.batch(&l.nets, &idx, &Device::Cpu).unwrap();
             let s = l.update(&b, &mut rng, UpdateParts::All).unwrap();
             // Entropy above the target lowers α, below raises it, every single step.
-            assert_eq!(s.alpha > last, rises, "target {target}: {last} -> {}", s.alpha);
+            assert_eq!(
+                s.alpha > last,
+                rises,
+                "target {target}: {last} -> {}",
+                s.alpha
+            );
             last = s.alpha;
         }
-        assert!((last > a0 * 1.1) == rises && (last < a0 / 1.1) != rises, "{a0} -> {last}");
+        assert!(
+            (last > a0 * 1.1) == rises && (last < a0 / 1.1) != rises,
+            "{a0} -> {last}"
+        );
     }
 }
 
@@ -185,7 +223,9 @@ fn trn_053_sac_improves_the_toy_return_by_a_clear_margin() {
     assert!(after > -8.0, "after {after}");
     let rows = tr.rows();
     assert_eq!(rows.len(), 6);
-    assert!(rows.iter().all(|r| r.value_loss.is_some_and(f32::is_finite)));
+    assert!(rows
+        .iter()
+        .all(|r| r.value_loss.is_some_and(f32::is_finite)));
 }
 
 fn warm_cfg() -> SacRunConfig {
@@ -239,7 +279,10 @@ fn trn_054_resume_equals_an_uninterrupted_run_bit_for_bit() {
     other.batch_size = 16;
     let mut p2 = toy_trainer(warm_cfg());
     p2.run_until(10, &mut |_| {}).unwrap();
-    let path2 = std::env::temp_dir().join(format!("aeronav-sac-cfg-{}.safetensors", std::process::id()));
+    let path2 = std::env::temp_dir().join(format!(
+        "aeronav-sac-cfg-{}.safetensors",
+        std::process::id()
+    ));
     p2.save_checkpoint(&path2).unwrap();
     let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 1).unwrap();
     assert!(SacTrainer::resume(other, ToySacEnv::default(), nets, &path2).is_err());
@@ -277,5 +320,8 @@ fn trn_056_behaviour_cloning_fits_the_teacher() {
     let after = toy_return(&t.learner.nets);
     assert!(t.last_bc_nll().is_some());
     // The PD teacher scores −2.6; the clone has to get most of the way from the random start.
-    assert!(after > -5.0 && after > before + 3.0, "before {before}, after {after}");
+    assert!(
+        after > -5.0 && after > before + 3.0,
+        "before {before}, after {after}"
+    );
 }

@@ -78,14 +78,19 @@ pub struct SacRunConfig {
 
 impl SacRunConfig {
     fn validate(&self) -> Result<()> {
-        if self.update_every == 0 || self.log_every == 0 || self.batch_size == 0 || self.bc_batch == 0
+        if self.update_every == 0
+            || self.log_every == 0
+            || self.batch_size == 0
+            || self.bc_batch == 0
         {
             return Err(SacError::Config(
                 "update_every, log_every and the batch sizes must be positive".into(),
             ));
         }
         if self.bc_updates > 0 && self.teacher_samples == 0 {
-            return Err(SacError::Config("behaviour cloning needs teacher samples".into()));
+            return Err(SacError::Config(
+                "behaviour cloning needs teacher samples".into(),
+            ));
         }
         Ok(())
     }
@@ -166,9 +171,15 @@ pub enum Phase {
 
 impl Phase {
     fn from_u8(v: u8) -> Option<Phase> {
-        [Phase::Teacher, Phase::Clone, Phase::Warmup, Phase::Online, Phase::Done]
-            .into_iter()
-            .find(|p| *p as u8 == v)
+        [
+            Phase::Teacher,
+            Phase::Clone,
+            Phase::Warmup,
+            Phase::Online,
+            Phase::Done,
+        ]
+        .into_iter()
+        .find(|p| *p as u8 == v)
     }
 
     /// Name for progress bars.
@@ -412,7 +423,11 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             policy_loss: avg(a.pi),
             value_loss: avg(a.q),
             entropy: avg(a.ent),
-            steps_per_s: if dt > 0.0 { (steps as f64 / dt) as f32 } else { 0.0 },
+            steps_per_s: if dt > 0.0 {
+                (steps as f64 / dt) as f32
+            } else {
+                0.0
+            },
         };
         self.clock = (now, self.timesteps);
         self.acc = Acc::default();
@@ -439,7 +454,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                     let a = self.env.teacher_action()?;
                     self.env_step(a, true)?;
                     self.teacher_steps += 1;
-                    if self.teacher_steps % 100 == 0 || self.teacher_steps == self.cfg.teacher_samples {
+                    if self.teacher_steps % 100 == 0
+                        || self.teacher_steps == self.cfg.teacher_samples
+                    {
                         progress(Progress {
                             phase: Phase::Teacher,
                             done: self.teacher_steps,
@@ -467,7 +484,8 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                     });
                 }
                 Phase::Warmup => {
-                    if self.warmup_done >= self.cfg.critic_warmup_updates || self.replay.is_empty() {
+                    if self.warmup_done >= self.cfg.critic_warmup_updates || self.replay.is_empty()
+                    {
                         self.acc = Acc::default();
                         self.phase = Phase::Online;
                         continue;
@@ -542,7 +560,10 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         for (name, var) in self.learner.nets.store().vars() {
             t.push((format!("net.{name}"), var.as_tensor().detach()));
         }
-        t.push(("log_alpha".into(), self.learner.log_alpha.as_tensor().detach()));
+        t.push((
+            "log_alpha".into(),
+            self.learner.log_alpha.as_tensor().detach(),
+        ));
         let l = &self.learner;
         for (name, o) in [
             ("opt.critic", &l.critic_opt),
@@ -622,9 +643,8 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             .map_err(|e| io_err(path, e))?;
         let get = |k: &str| map.get(k).cloned();
         let need = |k: &str| get(k).ok_or_else(|| SacError::Checkpoint(format!("missing `{k}`")));
-        let saved: SacRunConfig =
-            serde_json::from_slice(&need("config_json")?.to_vec1::<u8>()?)
-                .map_err(|e| SacError::Checkpoint(format!("config: {e}")))?;
+        let saved: SacRunConfig = serde_json::from_slice(&need("config_json")?.to_vec1::<u8>()?)
+            .map_err(|e| SacError::Checkpoint(format!("config: {e}")))?;
         let same = SacRunConfig {
             timesteps: cfg.timesteps,
             ..saved.clone()
@@ -638,7 +658,10 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         for (name, var) in tr.learner.nets.store().vars() {
             let x = need(&format!("net.{name}"))?;
             if x.dims() != var.as_tensor().dims() {
-                return Err(SacError::Checkpoint(format!("`{name}` has shape {:?}", x.dims())));
+                return Err(SacError::Checkpoint(format!(
+                    "`{name}` has shape {:?}",
+                    x.dims()
+                )));
             }
             var.set(&x)?;
         }
@@ -684,7 +707,11 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 steps_per_s: r[7] as f32,
             })
             .collect();
-        tr.refly(&need("log.meta")?.to_vec1::<i64>()?, &need("log.actions")?.to_vec1::<f32>()?, open != 0)?;
+        tr.refly(
+            &need("log.meta")?.to_vec1::<i64>()?,
+            &need("log.actions")?.to_vec1::<f32>()?,
+            open != 0,
+        )?;
         if tr.timesteps != u(ts) || tr.episodes != u(eps) {
             return Err(SacError::Checkpoint(format!(
                 "re-flying the log gave {} steps / {} episodes, the checkpoint says {ts} / {eps}",
@@ -701,7 +728,8 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         let mut cursor = 1usize; // skips the padding value
         let entries: Vec<&[i64]> = meta.chunks_exact(4).collect();
         for (i, e) in entries.iter().enumerate() {
-            let (seed, reset_ts, teacher, len) = (e[0] as u64, e[1] as u64, e[2] != 0, e[3] as usize);
+            let (seed, reset_ts, teacher, len) =
+                (e[0] as u64, e[1] as u64, e[2] != 0, e[3] as usize);
             let acts = actions
                 .get(cursor..cursor + len)
                 .ok_or_else(|| SacError::Checkpoint("episode log shorter than its index".into()))?;
@@ -717,7 +745,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             self.open = Some((obs, 0.0));
             for a in acts.chunks_exact(a_dim) {
                 if self.open.is_none() {
-                    return Err(SacError::Checkpoint("episode log runs past an episode's end".into()));
+                    return Err(SacError::Checkpoint(
+                        "episode log runs past an episode's end".into(),
+                    ));
                 }
                 self.env_step(a.to_vec(), teacher)?;
                 if !teacher {

@@ -155,7 +155,7 @@ impl<N: SacNets> SacLearner<N> {
 
     /// α = exp(log α).
     pub fn alpha(&self) -> Result<f32> {
-        Ok(scalar(&self.log_alpha.as_tensor().exp()?.squeeze(0)?)?)
+        scalar(&self.log_alpha.as_tensor().exp()?.squeeze(0)?)
     }
 
     /// Standard normals `[rows, A]` from `rng`.

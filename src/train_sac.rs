@@ -35,6 +35,10 @@ pub struct TrainSacArgs {
     /// SAC minibatch.
     #[arg(long, default_value_t = 128)]
     pub batch: usize,
+    /// Replay capacity, transitions (default: teacher samples + timesteps, i.e. nothing is
+    /// evicted; give it explicitly when resuming with more --timesteps).
+    #[arg(long)]
+    pub replay_capacity: Option<usize>,
     /// Initial entropy temperature α.
     #[arg(long, default_value_t = 0.02)]
     pub init_alpha: f64,
@@ -82,7 +86,9 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
         update_every: args.update_every,
         updates_per_round: args.updates_per_round,
         batch_size: args.batch,
-        replay_capacity: (args.teacher_samples + args.timesteps).max(1) as usize,
+        replay_capacity: args
+            .replay_capacity
+            .unwrap_or((args.teacher_samples + args.timesteps).max(1) as usize),
         learning_starts: if args.teacher_samples > 0 { 0 } else { 1_000 },
         log_every: 500,
         hyper,

@@ -11,6 +11,7 @@ mod calibrate;
 mod paper;
 mod scenario;
 mod sil;
+mod train_sac;
 
 #[derive(Parser)]
 #[command(
@@ -46,6 +47,8 @@ enum Command {
     /// Calibrate a learned method's VAE fault detector: nominal rollouts, VAE training,
     /// τ = μ + 3.2σ on held-out data, then false-alarm rate and detection latency per fault type.
     Calibrate(calibrate::CalibrateArgs),
+    /// Train SAC-CNN on the training plant (MPC warm start, then SAC) and write its weights.
+    TrainSac(train_sac::TrainSacArgs),
 }
 
 fn main() -> ExitCode {
@@ -77,6 +80,7 @@ fn main() -> ExitCode {
                 println!("  {}", f.display());
             }
         })),
+        Command::TrainSac(args) => done(train_sac::run(&args)),
     }
 }
 

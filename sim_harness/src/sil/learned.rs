@@ -5,10 +5,10 @@
 use std::path::Path;
 
 use fsw::icd::{ActuatorCommand, NavEstimate};
-use models::features::Observation as ModelObservation;
 use models::InferenceRuntime;
 
 use super::method::{Method, MethodError};
+use super::obs_bridge::{fill_bulk, model_observation};
 use crate::config::EnvConfig;
 use crate::env::Observation;
 
@@ -54,23 +54,10 @@ impl LearnedPilot {
     /// One decision; `None` if the runtime refused the input or failed (the core then sees
     /// `InferenceStatus::Unavailable`).
     pub fn decide(&mut self, obs: &Observation, nav: &NavEstimate) -> Option<ActuatorCommand> {
-        let grid = obs.lidar.grid.as_slice();
-        if grid.len() != self.lidar.len() || obs.camera.pixels.len() * 4 != self.camera.len() {
+        if !fill_bulk(obs, &mut self.lidar, &mut self.camera) {
             return None;
         }
-        for (d, s) in self.lidar.iter_mut().zip(grid) {
-            *d = f32::from(*s);
-        }
-        for (d, px) in self.camera.chunks_exact_mut(4).zip(&obs.camera.pixels) {
-            d.copy_from_slice(px);
-        }
-        let o = ModelObservation {
-            lidar: &self.lidar,
-            camera: &self.camera,
-            imu: obs.frame.imu,
-            nav: *nav,
-            radiation: obs.frame.radiation,
-        };
+        let o = model_observation(obs, nav, &self.lidar, &self.camera);
         self.runtime.decide(&o).ok().map(|d| d.action)
     }
 }

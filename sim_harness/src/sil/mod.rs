@@ -15,6 +15,7 @@ pub mod health;
 pub mod learned;
 pub mod method;
 pub mod metrics;
+pub mod obs_bridge;
 pub mod perception;
 pub mod plots;
 pub mod report;

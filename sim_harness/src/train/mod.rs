@@ -1,4 +1,13 @@
 //! Trainers (issue 8): PPO with the LSTM critic for TA-PPO, its ablations and vanilla PPO-CNN,
 //! SAC with the CNN encoder, and the toy task their tests learn. See `docs/training.md`.
 
+pub mod error;
+pub mod methods;
+pub mod plant;
+pub mod ppo;
+pub mod report;
+pub mod rng;
+pub mod teacher;
 pub mod toy;
+
+pub use error::{Result, TrainError};

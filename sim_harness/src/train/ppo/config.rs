@@ -1,0 +1,101 @@
+//! PPO's settings.
+
+use serde::{Deserialize, Serialize};
+
+use crate::train::error::{Result, TrainError};
+
+/// Rollout and update settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PpoConfig {
+    /// Environments stepped in parallel.
+    pub n_envs: usize,
+    /// Steps per environment per rollout.
+    pub n_steps: usize,
+    /// Length of the critic's training sequences (a divisor of `n_steps`; 1 for a
+    /// feed-forward critic).
+    pub seq_len: usize,
+    /// Passes over each rollout.
+    pub n_epochs: usize,
+    /// Samples per minibatch (a multiple of `seq_len`).
+    pub minibatch_size: usize,
+    /// Adam learning rate at the start.
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to 0 at `total_timesteps`.
+    pub anneal_lr: bool,
+    /// γ.
+    pub gamma: f32,
+    /// GAE λ.
+    pub gae_lambda: f32,
+    /// Clip range ε of the probability ratio.
+    pub clip: f64,
+    /// Entropy coefficient.
+    pub ent_coef: f64,
+    /// Value-loss coefficient.
+    pub vf_coef: f64,
+    /// Global gradient-norm limit.
+    pub max_grad_norm: f64,
+    /// Environment steps of the whole run (sets the annealing).
+    pub total_timesteps: u64,
+    /// Run seed: episode seeds, exploration noise, minibatch order.
+    pub seed: u64,
+}
+
+impl PpoConfig {
+    /// The paper's PPO constants (clip 0.2, λ 0.95, γ 0.99, entropy 0.01) with the usual
+    /// practical settings (ours: value coefficient 0.5, gradient norm 0.5, lr 3·10⁻⁴ annealed).
+    pub fn paper(total_timesteps: u64, seed: u64) -> Self {
+        PpoConfig {
+            n_envs: 8,
+            n_steps: 256,
+            seq_len: 16,
+            n_epochs: 4,
+            minibatch_size: 512,
+            learning_rate: 3e-4,
+            anneal_lr: true,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            ent_coef: 0.01,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            total_timesteps,
+            seed,
+        }
+    }
+
+    /// Samples per rollout.
+    pub fn rollout_len(&self) -> usize {
+        self.n_envs * self.n_steps
+    }
+
+    /// Rejects settings the update cannot split.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(TrainError::Config(m.to_string()));
+        if self.n_envs == 0 || self.n_steps == 0 || self.n_epochs == 0 {
+            return bad("n_envs, n_steps and n_epochs must be positive");
+        }
+        if self.seq_len == 0 || self.n_steps % self.seq_len != 0 {
+            return bad("seq_len must divide n_steps");
+        }
+        if self.minibatch_size == 0
+            || self.minibatch_size % self.seq_len != 0
+            || self.minibatch_size > self.rollout_len()
+        {
+            return bad("minibatch_size must be a multiple of seq_len within the rollout");
+        }
+        let finite_pos = |x: f64| x.is_finite() && x > 0.0;
+        if !finite_pos(self.learning_rate) || !finite_pos(self.clip) || !finite_pos(self.max_grad_norm)
+        {
+            return bad("learning_rate, clip and max_grad_norm must be positive");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.gae_lambda) {
+            return bad("gamma and gae_lambda must lie in [0, 1]");
+        }
+        if !(self.ent_coef.is_finite() && self.ent_coef >= 0.0)
+            || !(self.vf_coef.is_finite() && self.vf_coef >= 0.0)
+        {
+            return bad("ent_coef and vf_coef must be non-negative");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,48 @@
+//! The PPO clipped surrogate and its diagnostics.
+
+use candle_core::Tensor;
+
+use crate::train::error::Result;
+
+/// The policy part of one minibatch's loss.
+#[derive(Debug, Clone)]
+pub struct PolicyLoss {
+    /// −mean(min(r·A, clip(r, 1 − ε, 1 + ε)·A)), a scalar tensor.
+    pub loss: Tensor,
+    /// Probability ratios r = π_θ(a|s) / π_old(a|s), `[N]`.
+    pub ratio: Tensor,
+    /// Fraction of samples with |r − 1| > ε.
+    pub clip_fraction: f32,
+    /// mean((r − 1) − ln r), the low-variance estimator of KL(π_old ‖ π_θ).
+    pub approx_kl: f32,
+}
+
+/// The clipped objective over `new_log_prob`, `old_log_prob` and `adv` (all `[N]`).
+pub fn clipped_surrogate(
+    new_log_prob: &Tensor,
+    old_log_prob: &Tensor,
+    adv: &Tensor,
+    clip: f64,
+) -> Result<PolicyLoss> {
+    let log_ratio = (new_log_prob - old_log_prob)?;
+    let ratio = log_ratio.exp()?;
+    let s1 = (&ratio * adv)?;
+    let s2 = (ratio.clamp(1.0 - clip, 1.0 + clip)? * adv)?;
+    let loss = s1.minimum(&s2)?.mean_all()?.neg()?;
+    let r: Vec<f32> = ratio.detach().to_vec1()?;
+    let lr: Vec<f32> = log_ratio.detach().to_vec1()?;
+    let n = r.len().max(1) as f64;
+    let clipped = r.iter().filter(|&&x| f64::from((x - 1.0).abs()) > clip).count();
+    let kl = r
+        .iter()
+        .zip(&lr)
+        .map(|(&x, &l)| f64::from(x - 1.0) - f64::from(l))
+        .sum::<f64>()
+        / n;
+    Ok(PolicyLoss {
+        loss,
+        ratio,
+        clip_fraction: (clipped as f64 / n) as f32,
+        approx_kl: kl as f32,
+    })
+}

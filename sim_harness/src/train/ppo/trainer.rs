@@ -1,0 +1,609 @@
+//! The PPO loop: a rollout from the environments in parallel, GAE, then epochs of clipped
+//! updates over minibatches of critic sequences (sb3-contrib RecurrentPPO pattern: each
+//! sequence starts from the hidden state stored at its first step and is reset at episode
+//! starts inside it; sequences are full length, so no padding is needed).
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use candle_core::{Tensor, D};
+use models::actor_critic::LstmState;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::config::PpoConfig;
+use super::env::{EnvStep, TrainEnv};
+use super::gae::{gae, normalize};
+use super::loss::clipped_surrogate;
+use super::net::PolicyNet;
+use super::optim::{Adam, AdamConfig};
+use crate::train::error::{Result, TrainError};
+use crate::train::rng::TrainRng;
+
+/// Episodes the moving averages of the log cover.
+pub const LOG_WINDOW: usize = 20;
+
+/// One row of the training log (one rollout + update).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogRow {
+    /// Environment steps so far.
+    pub timesteps: u64,
+    /// Episodes finished so far.
+    pub episodes: u64,
+    /// Mean return of the last 20 episodes (NaN before the first).
+    pub mean_reward_20: f32,
+    /// Success rate of the last 20 episodes (NaN before the first).
+    pub success_rate_20: f32,
+    /// Mean clipped-surrogate loss of the update.
+    pub policy_loss: f32,
+    /// Mean value loss.
+    pub value_loss: f32,
+    /// Policy entropy after the update.
+    pub entropy: f32,
+    /// Mean approximate KL.
+    pub approx_kl: f32,
+    /// Mean clip fraction.
+    pub clip_fraction: f32,
+    /// Environment steps per wall-clock second of this rollout + update.
+    pub steps_per_s: f32,
+}
+
+/// The CSV header of [`LogRow`].
+pub const LOG_HEADER: &str = "timesteps,episodes,mean_reward_20,success_rate_20,policy_loss,value_loss,entropy,approx_kl,clip_fraction,steps_per_s";
+
+impl LogRow {
+    /// The row as CSV.
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{}",
+            self.timesteps,
+            self.episodes,
+            self.mean_reward_20,
+            self.success_rate_20,
+            self.policy_loss,
+            self.value_loss,
+            self.entropy,
+            self.approx_kl,
+            self.clip_fraction,
+            self.steps_per_s
+        )
+    }
+
+    /// Parses a row [`LogRow::csv`] wrote (exact: floats print in their shortest round-trip
+    /// form, NaN as `NaN`).
+    pub fn parse(line: &str) -> Option<LogRow> {
+        let f: Vec<&str> = line.trim().split(',').collect();
+        if f.len() != 10 {
+            return None;
+        }
+        let x = |i: usize| f[i].parse::<f32>().ok();
+        Some(LogRow {
+            timesteps: f[0].parse().ok()?,
+            episodes: f[1].parse().ok()?,
+            mean_reward_20: x(2)?,
+            success_rate_20: x(3)?,
+            policy_loss: x(4)?,
+            value_loss: x(5)?,
+            entropy: x(6)?,
+            approx_kl: x(7)?,
+            clip_fraction: x(8)?,
+            steps_per_s: x(9)?,
+        })
+    }
+
+    /// Everything except the wall-clock rate (the determinism checks).
+    pub fn same_numbers(&self, o: &LogRow) -> bool {
+        let b = |a: f32, c: f32| a.to_bits() == c.to_bits();
+        self.timesteps == o.timesteps
+            && self.episodes == o.episodes
+            && b(self.mean_reward_20, o.mean_reward_20)
+            && b(self.success_rate_20, o.success_rate_20)
+            && b(self.policy_loss, o.policy_loss)
+            && b(self.value_loss, o.value_loss)
+            && b(self.entropy, o.entropy)
+            && b(self.approx_kl, o.approx_kl)
+            && b(self.clip_fraction, o.clip_fraction)
+    }
+}
+
+/// Extra figures of one update, for tests and diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// max |r − 1| over the first minibatch of the update (0 when nothing has changed yet).
+    pub first_minibatch_max_ratio_dev: f32,
+    /// Largest global gradient norm seen before clipping.
+    pub max_grad_norm_seen: f64,
+}
+
+/// What an episode in progress needs to be replayed on resume.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeTrace {
+    /// Reset seed.
+    pub seed: u64,
+    /// Training timesteps at the reset (curriculum).
+    pub reset_timesteps: u64,
+    /// Episodes this environment started before this one.
+    pub index: u64,
+    /// Actions applied since the reset, flattened.
+    pub actions: Vec<f32>,
+    /// Return so far.
+    pub ret: f64,
+}
+
+/// The seed of episode `index` of environment `env` in run `seed`: far above the small seeds
+/// evaluation campaigns use, so training never sees an evaluation episode.
+pub fn episode_seed(seed: u64, env: usize, index: u64) -> u64 {
+    let mut r = TrainRng::from_state(seed ^ ((env as u64) << 40) ^ index.wrapping_mul(0x2545_F491));
+    r.next_u64() | (1 << 62)
+}
+
+/// Everything of a run besides the network, the optimizer moments and the environments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerState {
+    /// The settings.
+    pub cfg: PpoConfig,
+    /// Adam's step count.
+    pub adam_step: u64,
+    /// The trainer's RNG.
+    pub rng_state: u64,
+    /// Environment steps so far.
+    pub timesteps: u64,
+    /// Rollouts so far.
+    pub iterations: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// (return, success) of the latest finished episodes.
+    pub recent: VecDeque<(f32, bool)>,
+    /// Each environment's next step starts an episode.
+    pub start: Vec<bool>,
+    /// Critic state h, `[n_envs · H]`.
+    pub state_h: Vec<f32>,
+    /// Critic state c.
+    pub state_c: Vec<f32>,
+    /// The episodes in progress.
+    pub traces: Vec<EpisodeTrace>,
+    /// The log so far, as CSV rows (JSON has no NaN).
+    pub rows: Vec<String>,
+}
+
+/// A PPO run.
+pub struct Ppo<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> {
+    cfg: PpoConfig,
+    net: N,
+    adam: Adam,
+    rng: TrainRng,
+    envs: Vec<E>,
+    obs: Vec<N::Obs>,
+    start: Vec<bool>,
+    state: LstmState,
+    traces: Vec<EpisodeTrace>,
+    timesteps: u64,
+    iterations: u64,
+    episodes: u64,
+    recent: VecDeque<(f32, bool)>,
+    rows: Vec<LogRow>,
+    last_stats: UpdateStats,
+}
+
+struct Rollout<O> {
+    obs: Vec<O>,
+    actions: Vec<f32>,
+    log_prob: Vec<f32>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    done: Vec<bool>,
+    start: Vec<f32>,
+    h_in: Vec<f32>,
+    c_in: Vec<f32>,
+}
+
+fn rows_of(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_vec1()?)
+}
+
+impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
+    /// A fresh run: every environment reset with its first episode seed.
+    pub fn new(cfg: PpoConfig, net: N, mut envs: Vec<E>) -> Result<Self> {
+        cfg.validate()?;
+        if envs.len() != cfg.n_envs {
+            return Err(TrainError::Config(format!(
+                "{} environments given, config says {}",
+                envs.len(),
+                cfg.n_envs
+            )));
+        }
+        let adam = Adam::new(net.params(), AdamConfig::default())?;
+        let state = net.critic().initial_state(cfg.n_envs)?;
+        let mut traces = Vec::with_capacity(cfg.n_envs);
+        let mut obs = Vec::with_capacity(cfg.n_envs);
+        for (e, env) in envs.iter_mut().enumerate() {
+            let seed = episode_seed(cfg.seed, e, 0);
+            obs.push(env.reset(seed, 0)?);
+            traces.push(EpisodeTrace {
+                seed,
+                reset_timesteps: 0,
+                index: 0,
+                actions: Vec::new(),
+                ret: 0.0,
+            });
+        }
+        Ok(Ppo {
+            rng: TrainRng::new(cfg.seed),
+            start: vec![true; cfg.n_envs],
+            cfg,
+            net,
+            adam,
+            envs,
+            obs,
+            state,
+            traces,
+            timesteps: 0,
+            iterations: 0,
+            episodes: 0,
+            recent: VecDeque::new(),
+            rows: Vec::new(),
+            last_stats: UpdateStats::default(),
+        })
+    }
+
+    /// The network.
+    pub fn net(&self) -> &N {
+        &self.net
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    /// Environment steps so far.
+    pub fn timesteps(&self) -> u64 {
+        self.timesteps
+    }
+
+    /// The log so far.
+    pub fn rows(&self) -> &[LogRow] {
+        &self.rows
+    }
+
+    /// Whether the run has used its timesteps.
+    pub fn finished(&self) -> bool {
+        self.timesteps >= self.cfg.total_timesteps
+    }
+
+    /// Figures of the latest update.
+    pub fn last_stats(&self) -> UpdateStats {
+        self.last_stats
+    }
+
+    /// The learning rate of the next update.
+    pub fn learning_rate(&self) -> f64 {
+        if !self.cfg.anneal_lr || self.cfg.total_timesteps == 0 {
+            return self.cfg.learning_rate;
+        }
+        let frac = 1.0 - self.timesteps as f64 / self.cfg.total_timesteps as f64;
+        self.cfg.learning_rate * frac.max(0.0)
+    }
+
+    fn batch_values(&self, obs: &[&N::Obs], state: &LstmState, start: &[f32]) -> Result<Vec<f32>> {
+        let z = self.net.encode(obs)?;
+        let n = obs.len();
+        let st = Tensor::from_slice(start, (1, n), z.device())?;
+        let (v, _) = self.net.value_sequence(&z, 1, n, &st, state)?;
+        rows_of(&v)
+    }
+
+    fn collect(&mut self) -> Result<(Rollout<N::Obs>, Vec<f32>)> {
+        let (n, t_len) = (self.cfg.n_envs, self.cfg.n_steps);
+        let a_dim = self.net.actor().log_std().dim(0)?;
+        let h_dim = self.state.h.dim(D::Minus1)?;
+        let cap = n * t_len;
+        let mut ro = Rollout {
+            obs: Vec::with_capacity(cap),
+            actions: Vec::with_capacity(cap * a_dim),
+            log_prob: Vec::with_capacity(cap),
+            values: Vec::with_capacity(cap),
+            rewards: Vec::with_capacity(cap),
+            done: Vec::with_capacity(cap),
+            start: Vec::with_capacity(cap),
+            h_in: Vec::with_capacity(cap * h_dim),
+            c_in: Vec::with_capacity(cap * h_dim),
+        };
+        let std: Vec<f32> = rows_of(&self.net.actor().log_std().exp()?)?;
+        for _ in 0..t_len {
+            let refs: Vec<&N::Obs> = self.obs.iter().collect();
+            let z = self.net.encode(&refs)?.detach();
+            let mean = rows_of(&self.net.actor().mean(&z)?)?;
+            let mut act = vec![0.0f32; n * a_dim];
+            for (i, a) in act.iter_mut().enumerate() {
+                *a = mean[i] + std[i % a_dim] * self.rng.normal();
+            }
+            let act_t = Tensor::from_slice(&act, (n, a_dim), z.device())?;
+            let logp = rows_of(&self.net.log_prob(&z, &act_t)?)?;
+            let start: Vec<f32> = self.start.iter().map(|&s| f32::from(u8::from(s))).collect();
+            let st = Tensor::from_slice(&start, (1, n), z.device())?;
+            let (v, next) = self.net.value_sequence(&z, 1, n, &st, &self.state)?;
+            ro.obs.extend(self.obs.iter().cloned());
+            ro.actions.extend_from_slice(&act);
+            ro.log_prob.extend_from_slice(&logp);
+            ro.values.extend(rows_of(&v)?);
+            ro.start.extend_from_slice(&start);
+            ro.h_in.extend(rows_of(&self.state.h)?);
+            ro.c_in.extend(rows_of(&self.state.c)?);
+            let next = LstmState {
+                h: next.h.detach(),
+                c: next.c.detach(),
+            };
+
+            let steps: Vec<Result<EnvStep<N::Obs>>> = self
+                .envs
+                .par_iter_mut()
+                .zip(act.par_chunks(a_dim))
+                .map(|(env, a)| env.step(a))
+                .collect();
+            let mut rewards = Vec::with_capacity(n);
+            let mut done = Vec::with_capacity(n);
+            let mut finals: Vec<usize> = Vec::new();
+            let mut final_obs: Vec<N::Obs> = Vec::new();
+            for (e, s) in steps.into_iter().enumerate() {
+                let s = s?;
+                let tr = &mut self.traces[e];
+                tr.actions.extend_from_slice(&act[e * a_dim..(e + 1) * a_dim]);
+                tr.ret += f64::from(s.reward);
+                rewards.push(s.reward);
+                let ended = s.terminated || s.truncated;
+                done.push(ended);
+                if s.truncated && !s.terminated {
+                    finals.push(e);
+                    final_obs.push(s.obs.clone());
+                }
+                if ended {
+                    self.episodes += 1;
+                    self.recent.push_back((tr.ret as f32, s.success));
+                    while self.recent.len() > LOG_WINDOW {
+                        self.recent.pop_front();
+                    }
+                }
+                self.obs[e] = s.obs;
+            }
+            // A time limit is not a terminal state: bootstrap with γ·V(final observation).
+            if !finals.is_empty() {
+                let idx = Tensor::from_vec(
+                    finals.iter().map(|&e| e as u32).collect::<Vec<_>>(),
+                    finals.len(),
+                    z.device(),
+                )?;
+                let st = LstmState {
+                    h: next.h.index_select(&idx, 0)?,
+                    c: next.c.index_select(&idx, 0)?,
+                };
+                let refs: Vec<&N::Obs> = final_obs.iter().collect();
+                let v = self.batch_values(&refs, &st, &vec![0.0; finals.len()])?;
+                for (k, &e) in finals.iter().enumerate() {
+                    rewards[e] += self.cfg.gamma * v[k];
+                }
+            }
+            self.timesteps += n as u64;
+            let ts = self.timesteps;
+            let seed = self.cfg.seed;
+            // New episodes start in parallel too (a reset builds a whole debris field).
+            let resets: Vec<Option<(u64, u64)>> = done
+                .iter()
+                .enumerate()
+                .map(|(e, &d)| d.then(|| (episode_seed(seed, e, self.traces[e].index + 1), ts)))
+                .collect();
+            let fresh: Vec<Option<Result<N::Obs>>> = self
+                .envs
+                .par_iter_mut()
+                .zip(resets.par_iter())
+                .map(|(env, r)| r.map(|(s, t)| env.reset(s, t)))
+                .collect();
+            for (e, f) in fresh.into_iter().enumerate() {
+                if let Some(o) = f {
+                    self.obs[e] = o?;
+                    let (s, t) = resets[e].unwrap_or_default();
+                    let tr = &mut self.traces[e];
+                    *tr = EpisodeTrace {
+                        seed: s,
+                        reset_timesteps: t,
+                        index: tr.index + 1,
+                        actions: Vec::new(),
+                        ret: 0.0,
+                    };
+                }
+            }
+            ro.rewards.extend_from_slice(&rewards);
+            ro.done.extend_from_slice(&done);
+            self.start = done;
+            self.state = next;
+        }
+        let refs: Vec<&N::Obs> = self.obs.iter().collect();
+        let start: Vec<f32> = self.start.iter().map(|&s| f32::from(u8::from(s))).collect();
+        let last = self.batch_values(&refs, &self.state, &start)?;
+        Ok((ro, last))
+    }
+
+    /// One rollout and one update; returns the log row.
+    pub fn iterate(&mut self) -> Result<LogRow> {
+        let t0 = Instant::now();
+        let lr = self.learning_rate();
+        let (ro, last) = self.collect()?;
+        let (adv, ret) = gae(
+            &ro.rewards,
+            &ro.values,
+            &ro.done,
+            &last,
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+        );
+        let (n, l) = (self.cfg.n_envs, self.cfg.seq_len);
+        let a_dim = self.net.actor().log_std().dim(0)?;
+        let h_dim = self.state.h.dim(D::Minus1)?;
+        let chunks = self.cfg.n_steps / l;
+        let mut seqs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|e| (0..chunks).map(move |k| (e, k)))
+            .collect();
+        let per_mb = self.cfg.minibatch_size / l;
+        let dev = self.net.params().device().clone();
+        let (mut pl_sum, mut vl_sum, mut kl_sum, mut cf_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0);
+        let mut stats = UpdateStats::default();
+        let mut first = true;
+        for _ in 0..self.cfg.n_epochs {
+            self.rng.shuffle(&mut seqs);
+            for mb in seqs.chunks(per_mb) {
+                if mb.len() < per_mb {
+                    continue;
+                }
+                let m = mb.len();
+                let idx: Vec<usize> = (0..l)
+                    .flat_map(|t| mb.iter().map(move |&(e, k)| (k * l + t) * n + e))
+                    .collect();
+                let obs: Vec<&N::Obs> = idx.iter().map(|&i| &ro.obs[i]).collect();
+                let acts: Vec<f32> = idx
+                    .iter()
+                    .flat_map(|&i| ro.actions[i * a_dim..(i + 1) * a_dim].iter().copied())
+                    .collect();
+                let pick = |v: &[f32]| idx.iter().map(|&i| v[i]).collect::<Vec<f32>>();
+                let old = Tensor::from_vec(pick(&ro.log_prob), idx.len(), &dev)?;
+                let adv_mb = Tensor::from_vec(normalize(&pick(&adv)), idx.len(), &dev)?;
+                let ret_mb = Tensor::from_vec(pick(&ret), idx.len(), &dev)?;
+                let starts = Tensor::from_vec(pick(&ro.start), (l, m), &dev)?;
+                let gather = |v: &[f32]| {
+                    idx[..m]
+                        .iter()
+                        .flat_map(|&i| v[i * h_dim..(i + 1) * h_dim].iter().copied())
+                        .collect::<Vec<f32>>()
+                };
+                let init = LstmState {
+                    h: Tensor::from_vec(gather(&ro.h_in), (m, h_dim), &dev)?,
+                    c: Tensor::from_vec(gather(&ro.c_in), (m, h_dim), &dev)?,
+                };
+                let acts = Tensor::from_vec(acts, (idx.len(), a_dim), &dev)?;
+                let ev = self.net.evaluate(&obs, &acts, l, m, &starts, &init)?;
+                let pl = clipped_surrogate(&ev.log_prob, &old, &adv_mb, self.cfg.clip)?;
+                if first {
+                    let r = rows_of(&pl.ratio)?;
+                    stats.first_minibatch_max_ratio_dev =
+                        r.iter().map(|x| (x - 1.0).abs()).fold(0.0, f32::max);
+                    first = false;
+                }
+                let vl = (&ev.value - &ret_mb)?.sqr()?.mean_all()?;
+                let loss = ((&pl.loss + (&vl * self.cfg.vf_coef)?)?
+                    - (&ev.entropy * self.cfg.ent_coef)?)?;
+                let grads = loss.backward()?;
+                let norm = self.adam.step(&grads, lr, self.cfg.max_grad_norm)?;
+                stats.max_grad_norm_seen = stats.max_grad_norm_seen.max(norm);
+                pl_sum += f64::from(pl.loss.to_scalar::<f32>()?);
+                vl_sum += f64::from(vl.to_scalar::<f32>()?);
+                kl_sum += f64::from(pl.approx_kl);
+                cf_sum += f64::from(pl.clip_fraction);
+                count += 1;
+            }
+        }
+        self.iterations += 1;
+        self.last_stats = stats;
+        let c = f64::from(count.max(1));
+        let (mr, sr) = if self.recent.is_empty() {
+            (f32::NAN, f32::NAN)
+        } else {
+            let k = self.recent.len() as f32;
+            (
+                self.recent.iter().map(|r| r.0).sum::<f32>() / k,
+                self.recent.iter().filter(|r| r.1).count() as f32 / k,
+            )
+        };
+        let row = LogRow {
+            timesteps: self.timesteps,
+            episodes: self.episodes,
+            mean_reward_20: mr,
+            success_rate_20: sr,
+            policy_loss: (pl_sum / c) as f32,
+            value_loss: (vl_sum / c) as f32,
+            entropy: self.net.entropy()?.to_scalar::<f32>()?,
+            approx_kl: (kl_sum / c) as f32,
+            clip_fraction: (cf_sum / c) as f32,
+            steps_per_s: (self.cfg.rollout_len() as f64 / t0.elapsed().as_secs_f64().max(1e-9))
+                as f32,
+        };
+        self.rows.push(row.clone());
+        Ok(row)
+    }
+
+    /// The run's state besides network, moments and environments.
+    pub fn state(&self) -> Result<TrainerState> {
+        Ok(TrainerState {
+            cfg: self.cfg.clone(),
+            adam_step: self.adam.step_count(),
+            rng_state: self.rng.state(),
+            timesteps: self.timesteps,
+            iterations: self.iterations,
+            episodes: self.episodes,
+            recent: self.recent.clone(),
+            start: self.start.clone(),
+            state_h: rows_of(&self.state.h)?,
+            state_c: rows_of(&self.state.c)?,
+            traces: self.traces.clone(),
+            rows: self.rows.iter().map(LogRow::csv).collect(),
+        })
+    }
+
+    /// The optimizer (its moments are part of a checkpoint).
+    pub fn optimizer(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// Rebuilds a run from `state`, with `net` and the optimizer's moments already loaded by the
+    /// caller; every episode in progress is replayed from its seed and actions.
+    pub fn restore(state: TrainerState, net: N, envs: Vec<E>, adam: Adam) -> Result<Self> {
+        let mut ppo = Ppo::new(state.cfg.clone(), net, envs)?;
+        let (n, h) = (ppo.cfg.n_envs, ppo.state.h.dim(D::Minus1)?);
+        if state.traces.len() != n || state.start.len() != n || state.state_h.len() != n * h {
+            return Err(TrainError::Checkpoint(
+                "state does not match the environments or the critic".into(),
+            ));
+        }
+        let a_dim = ppo.net.actor().log_std().dim(0)?;
+        let replayed: Vec<Result<N::Obs>> = ppo
+            .envs
+            .par_iter_mut()
+            .zip(state.traces.par_iter())
+            .map(|(env, tr)| {
+                let mut obs = env.reset(tr.seed, tr.reset_timesteps)?;
+                for a in tr.actions.chunks(a_dim) {
+                    let s = env.step(a)?;
+                    if s.terminated || s.truncated {
+                        return Err(TrainError::Checkpoint(
+                            "replayed episode ended early".into(),
+                        ));
+                    }
+                    obs = s.obs;
+                }
+                Ok(obs)
+            })
+            .collect();
+        for (e, o) in replayed.into_iter().enumerate() {
+            ppo.obs[e] = o?;
+        }
+        let mut adam = adam;
+        adam.set_step_count(state.adam_step);
+        ppo.adam = adam;
+        ppo.rng = TrainRng::from_state(state.rng_state);
+        ppo.timesteps = state.timesteps;
+        ppo.iterations = state.iterations;
+        ppo.episodes = state.episodes;
+        ppo.recent = state.recent;
+        ppo.start = state.start;
+        let dev = ppo.net.params().device().clone();
+        ppo.state = LstmState {
+            h: Tensor::from_vec(state.state_h, (n, h), &dev)?,
+            c: Tensor::from_vec(state.state_c, (n, h), &dev)?,
+        };
+        ppo.traces = state.traces;
+        ppo.rows = state
+            .rows
+            .iter()
+            .map(|l| LogRow::parse(l).ok_or(TrainError::Checkpoint(format!("bad log row `{l}`"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(ppo)
+    }
+}

@@ -1,0 +1,162 @@
+//! Training logs as CSV, "timesteps to 800 mean reward" from a log, and the Fig. 3-style
+//! convergence plot (mean over seeds with a ±1σ band).
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use super::error::{io_err, Result, TrainError};
+use super::ppo::trainer::{LogRow, LOG_HEADER};
+
+/// The mean reward the paper's convergence figure counts to.
+pub const REWARD_THRESHOLD: f32 = 800.0;
+
+/// Writes `rows` as CSV (header [`LOG_HEADER`]).
+pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
+    let mut s = String::with_capacity(64 * (rows.len() + 1));
+    s.push_str(LOG_HEADER);
+    s.push('\n');
+    for r in rows {
+        s.push_str(&r.csv());
+        s.push('\n');
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    }
+    std::fs::write(path, s).map_err(|e| io_err(path, e))
+}
+
+/// (timesteps, mean_reward_20) of every row of a log file.
+pub fn read_curve(path: &Path) -> Result<Vec<(u64, f32)>> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some(LOG_HEADER) {
+        return Err(TrainError::Checkpoint(format!(
+            "{}: not a training log (header differs)",
+            path.display()
+        )));
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let mut f = line.split(',');
+        let bad = || TrainError::Checkpoint(format!("{}: bad row {}", path.display(), i + 2));
+        let ts: u64 = f.next().and_then(|x| x.parse().ok()).ok_or_else(bad)?;
+        let _episodes = f.next();
+        let r: f32 = f.next().and_then(|x| x.parse().ok()).ok_or_else(bad)?;
+        out.push((ts, r));
+    }
+    Ok(out)
+}
+
+/// The first logged timestep at which the 20-episode mean reward reached `threshold`.
+pub fn timesteps_to(curve: &[(u64, f32)], threshold: f32) -> Option<u64> {
+    curve
+        .iter()
+        .find(|(_, r)| r.is_finite() && *r >= threshold)
+        .map(|(t, _)| *t)
+}
+
+/// Mean and σ over `curves` on the grid of the first curve's timesteps (a curve shorter than
+/// the grid holds its last value; NaN rows are skipped).
+pub fn mean_band(curves: &[Vec<(u64, f32)>]) -> Vec<(u64, f32, f32)> {
+    let Some(grid) = curves.first() else {
+        return Vec::new();
+    };
+    grid.iter()
+        .filter_map(|&(t, _)| {
+            let vals: Vec<f64> = curves
+                .iter()
+                .filter_map(|c| {
+                    c.iter()
+                        .rev()
+                        .find(|(ts, r)| *ts <= t && r.is_finite())
+                        .map(|(_, r)| f64::from(*r))
+                })
+                .collect();
+            if vals.is_empty() {
+                return None;
+            }
+            let n = vals.len() as f64;
+            let m = vals.iter().sum::<f64>() / n;
+            let sd = (vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt();
+            Some((t, m as f32, sd as f32))
+        })
+        .collect()
+}
+
+/// Fig. 3: mean episodic reward against timesteps, one line per method with its ±1σ band.
+pub fn plot_convergence(methods: &[(String, Vec<Vec<(u64, f32)>>)], path: &Path) -> Result<()> {
+    let err = |e: &dyn std::fmt::Debug| TrainError::Io {
+        path: path.display().to_string(),
+        reason: format!("{e:?}"),
+    };
+    let bands: Vec<(String, Vec<(u64, f32, f32)>)> = methods
+        .iter()
+        .map(|(m, c)| (m.clone(), mean_band(c)))
+        .collect();
+    let all = bands.iter().flat_map(|(_, b)| b.iter());
+    let (mut t1, mut y0, mut y1) = (1u64, f32::INFINITY, f32::NEG_INFINITY);
+    for &(t, m, s) in all {
+        t1 = t1.max(t);
+        y0 = y0.min(m - s);
+        y1 = y1.max(m + s);
+    }
+    if !y0.is_finite() {
+        (y0, y1) = (0.0, 1.0);
+    }
+    y1 = y1.max(REWARD_THRESHOLD + 50.0);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    }
+    let root = BitMapBackend::new(path, (1000, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Convergence: mean episodic reward (20 episodes), ±1σ over seeds",
+            ("sans-serif", 22),
+        )
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0u64..t1, y0..y1)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("timesteps")
+        .y_desc("mean episodic reward")
+        .draw()
+        .map_err(|e| err(&e))?;
+    chart
+        .draw_series(LineSeries::new(
+            [(0, REWARD_THRESHOLD), (t1, REWARD_THRESHOLD)],
+            BLACK.mix(0.4),
+        ))
+        .map_err(|e| err(&e))?
+        .label("800")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+    for (i, (name, band)) in bands.iter().enumerate() {
+        let col = Palette99::pick(i).to_rgba();
+        let mut poly: Vec<(u64, f32)> = band.iter().map(|&(t, m, s)| (t, m + s)).collect();
+        poly.extend(band.iter().rev().map(|&(t, m, s)| (t, m - s)));
+        chart
+            .draw_series(std::iter::once(Polygon::new(poly, col.mix(0.2).filled())))
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(LineSeries::new(
+                band.iter().map(|&(t, m, _)| (t, m)),
+                col.stroke_width(2),
+            ))
+            .map_err(|e| err(&e))?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

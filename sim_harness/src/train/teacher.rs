@@ -1,0 +1,286 @@
+//! Behaviour cloning from the MPC teacher (issue 8 item 4): the Clarabel MPC flies the plant on
+//! the privileged truth state (navigation estimate built from ground truth, obstacles from the
+//! LiDAR sweep as in the SIL), a DART-style Gaussian perturbation widens the states visited, and
+//! every `stride`-th decision is kept with the teacher's clean command as its label.
+//!
+//! Teacher data is stored as a replay: episode seeds, curriculum timesteps, the commands flown
+//! and the labelled decisions. The plant is deterministic, so replaying regenerates every
+//! observation bit for bit (LiDAR grid, RGB-D, IMU, navigation estimate) from a few KB per
+//! episode instead of ~150 KB per decision.
+
+use std::path::Path;
+
+use candle_core::Tensor;
+use fsw::icd::{NavEstimate, ACTION_DIM};
+use gnc::attitude::quat_from_icd;
+use gnc::mpc::{Mpc, MpcConfig, Obstacle};
+use gnc::nav::NavConfig;
+use gnc::safe::{PiSafe, SafeConfig, SafeMode};
+use nalgebra::{UnitQuaternion, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::error::{io_err, Result, TrainError};
+use super::plant::{AgentNet, PlantEnv, PlantObs};
+use super::ppo::optim::{Adam, AdamConfig};
+use super::ppo::{PolicyNet, TrainEnv};
+use super::rng::TrainRng;
+use crate::config::EnvConfig;
+use crate::sil::executive::SIL_MPC_TIME_LIMIT_S;
+use crate::sil::perception::obstacles_from_points;
+
+/// How teacher data is gathered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeacherConfig {
+    /// Episodes flown.
+    pub episodes: usize,
+    /// Keep every `stride`-th decision.
+    pub stride: usize,
+    /// Decisions per episode at most (the rest of the episode is not flown).
+    pub max_steps: u32,
+    /// σ of the perturbation added to the flown command (the label stays clean).
+    pub perturb_sigma: f32,
+    /// Seed of the episode seeds and perturbations.
+    pub seed: u64,
+}
+
+/// One teacher episode as a replay.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeacherEpisode {
+    /// Reset seed.
+    pub seed: u64,
+    /// Curriculum timesteps at reset.
+    pub timesteps: u64,
+    /// Commands flown, flattened `[steps × 6]`.
+    pub flown: Vec<f32>,
+    /// (decision index, teacher label) of the kept decisions.
+    pub labels: Vec<(u32, [f32; ACTION_DIM])>,
+    /// Return of the flown episode.
+    pub ret: f64,
+    /// The episode reached the goal.
+    pub success: bool,
+}
+
+/// A teacher data set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeacherData {
+    /// How it was gathered.
+    pub cfg: TeacherConfig,
+    /// The episodes.
+    pub episodes: Vec<TeacherEpisode>,
+}
+
+impl TeacherData {
+    /// Labelled decisions.
+    pub fn samples(&self) -> usize {
+        self.episodes.iter().map(|e| e.labels.len()).sum()
+    }
+
+    /// Writes the data as JSON.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let s = serde_json::to_string(self).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+        std::fs::write(path, s).map_err(|e| io_err(path, e))
+    }
+
+    /// Reads data [`TeacherData::save`] wrote.
+    pub fn load(path: &Path) -> Result<Self> {
+        let s = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+        serde_json::from_str(&s).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))
+    }
+}
+
+/// The navigation estimate of the truth (the teacher's privilege).
+pub fn truth_estimate(env: &crate::env::Env, goal_m: [f32; 3]) -> Option<NavEstimate> {
+    let s = env.plant()?.vehicle_state();
+    let q = quat_from_icd(&s.att_q_ib).unwrap_or_else(UnitQuaternion::identity);
+    let rel = Vector3::new(
+        goal_m[0] - s.position_m[0],
+        goal_m[1] - s.position_m[1],
+        goal_m[2] - s.position_m[2],
+    )
+    .cast::<f64>();
+    let g = q * rel;
+    let v = q * Vector3::new(s.velocity_mps[0], s.velocity_mps[1], s.velocity_mps[2]).cast::<f64>();
+    Some(NavEstimate {
+        stamp_us: 0,
+        goal_pos_body_m: [g.x as f32, g.y as f32, g.z as f32],
+        vel_body_mps: [v.x as f32, v.y as f32, v.z as f32],
+        att_q_ib: s.att_q_ib,
+        omega_body_radps: s.omega_body_radps,
+        pos_sigma_m: [0.0; 3],
+        valid: true,
+    })
+}
+
+fn fly_teacher(env_cfg: &EnvConfig, cfg: &TeacherConfig, index: usize) -> Result<TeacherEpisode> {
+    let mut rng = TrainRng::new(cfg.seed ^ ((index as u64) << 32));
+    let seed = rng.next_u64() | (1 << 61);
+    // Half the episodes at the curriculum's start, half at full noise.
+    let timesteps = if index % 2 == 0 { 0 } else { 500_000 };
+    let mut env = crate::env::Env::new(env_cfg.clone())?;
+    env.set_training_timesteps(timesteps);
+    let (mut obs, reset) = env.reset(seed);
+    let mut mpc = Mpc::new(MpcConfig {
+        time_limit_s: SIL_MPC_TIME_LIMIT_S,
+        ..MpcConfig::default()
+    })
+    .map_err(|e| TrainError::Setup(e.to_string()))?;
+    let mut brake = PiSafe::new(SafeConfig {
+        mode: SafeMode::VelocityNulling,
+        ..SafeConfig::default()
+    });
+    let mut obstacles: Vec<Obstacle> = Vec::new();
+    let mut ep = TeacherEpisode {
+        seed,
+        timesteps,
+        flown: Vec::new(),
+        labels: Vec::new(),
+        ret: 0.0,
+        success: false,
+    };
+    for k in 0..cfg.max_steps {
+        let est = truth_estimate(&env, reset.goal_m).ok_or(TrainError::Setup("no plant".into()))?;
+        if obs.lidar_fresh {
+            obstacles = if obs.lidar.valid {
+                obstacles_from_points(&obs.lidar.points)
+            } else {
+                Vec::new()
+            };
+        }
+        let label = match mpc.step_nav(&est, &obstacles) {
+            Ok(sol) => {
+                brake.reset();
+                gnc::mpc::to_icd(&Ok(sol)).0
+            }
+            Err(_) => brake.step(&est),
+        }
+        .to_array();
+        let mut flown = label;
+        for a in flown.iter_mut() {
+            *a = (*a + cfg.perturb_sigma * rng.normal()).clamp(-1.0, 1.0);
+        }
+        if (k as usize) % cfg.stride.max(1) == 0 {
+            ep.labels.push((k, label));
+        }
+        ep.flown.extend_from_slice(&flown);
+        let step = env.step(&fsw::icd::ActuatorCommand::from_array(flown), false)?;
+        ep.ret += f64::from(step.reward);
+        obs = step.obs;
+        if step.terminated || step.truncated {
+            ep.success = step.info.success;
+            break;
+        }
+    }
+    Ok(ep)
+}
+
+/// Flies the teacher (episodes in parallel); `progress` is called after each episode.
+pub fn collect(
+    env_cfg: &EnvConfig,
+    cfg: &TeacherConfig,
+    progress: &(dyn Fn(&TeacherEpisode) + Sync),
+) -> Result<TeacherData> {
+    let episodes = (0..cfg.episodes)
+        .into_par_iter()
+        .map(|i| {
+            let ep = fly_teacher(env_cfg, cfg, i)?;
+            progress(&ep);
+            Ok(ep)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(TeacherData {
+        cfg: cfg.clone(),
+        episodes,
+    })
+}
+
+/// Replays the data through the plant and the navigation filter: the labelled decisions'
+/// observations, exactly as a policy would have seen them.
+pub fn replay(
+    env_cfg: &EnvConfig,
+    nav: NavConfig,
+    data: &TeacherData,
+) -> Result<Vec<(PlantObs, [f32; ACTION_DIM])>> {
+    let per: Vec<Result<Vec<(PlantObs, [f32; ACTION_DIM])>>> = data
+        .episodes
+        .par_iter()
+        .map(|ep| {
+            let mut env = PlantEnv::new(env_cfg.clone(), nav)?;
+            let mut obs = env.reset(ep.seed, ep.timesteps)?;
+            let mut out = Vec::with_capacity(ep.labels.len());
+            let mut next = ep.labels.iter().peekable();
+            for (k, a) in ep.flown.chunks(ACTION_DIM).enumerate() {
+                while let Some((i, label)) = next.peek() {
+                    if *i as usize == k {
+                        out.push((obs.clone(), *label));
+                        next.next();
+                    } else {
+                        break;
+                    }
+                }
+                let s = env.step(a)?;
+                obs = s.obs;
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut all = Vec::new();
+    for p in per {
+        all.extend(p?);
+    }
+    Ok(all)
+}
+
+/// Behaviour-cloning settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BcConfig {
+    /// Passes over the data.
+    pub epochs: usize,
+    /// Samples per minibatch.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// σ the policy's log-std is set to after cloning (exploration of the fine-tuning).
+    pub post_bc_std: f32,
+    /// Seed of the sample order.
+    pub seed: u64,
+}
+
+/// Fits the actor's mean (and the encoder) to the teacher's labels by mean squared error;
+/// `progress(epoch, loss)` after each epoch. Returns the final epoch's mean loss.
+pub fn behaviour_clone(
+    net: &AgentNet,
+    samples: &[(PlantObs, [f32; ACTION_DIM])],
+    cfg: &BcConfig,
+    progress: &dyn Fn(usize, f32),
+) -> Result<f32> {
+    let mut adam = Adam::new(net.params(), AdamConfig::default())?;
+    let mut rng = TrainRng::new(cfg.seed);
+    let mut order: Vec<usize> = (0..samples.len()).collect();
+    let dev = net.params().device().clone();
+    let mut last = f32::NAN;
+    for epoch in 0..cfg.epochs {
+        rng.shuffle(&mut order);
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for mb in order.chunks(cfg.batch.max(1)) {
+            let obs: Vec<&PlantObs> = mb.iter().map(|&i| &samples[i].0).collect();
+            let lab: Vec<f32> = mb.iter().flat_map(|&i| samples[i].1).collect();
+            let lab = Tensor::from_vec(lab, (mb.len(), ACTION_DIM), &dev)?;
+            let z = net.encode(&obs)?;
+            let mu = net.actor().mean(&z)?;
+            let loss = (mu - lab)?.sqr()?.mean_all()?;
+            let grads = loss.backward()?;
+            adam.step(&grads, cfg.learning_rate, 1.0)?;
+            sum += f64::from(loss.to_scalar::<f32>()?);
+            n += 1;
+        }
+        last = (sum / n.max(1) as f64) as f32;
+        progress(epoch, last);
+    }
+    let log_std = net.actor().log_std();
+    let target = Tensor::full(cfg.post_bc_std.max(1e-3).ln(), log_std.dims(), &dev)?;
+    if let Some(var) = net.params().vars().get("actor.log_std") {
+        var.set(&target)?;
+    }
+    Ok(last)
+}

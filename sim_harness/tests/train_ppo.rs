@@ -1,0 +1,223 @@
+//! PPO core (issue 8): GAE and the clipped objective against hand-computed values, ratio 1 on
+//! the first minibatch, gradient-norm clipping, learning on the toy double integrator, resume,
+//! LSTM sequence masking and determinism.
+
+use aeronav_sim::train::ppo::gae::{gae, normalize};
+use aeronav_sim::train::ppo::loss::clipped_surrogate;
+use aeronav_sim::train::ppo::optim::{clip_scale, global_grad_norm};
+use aeronav_sim::train::ppo::{checkpoint, PolicyNet, Ppo, PpoConfig, ToyEnv, ToyNet};
+use aeronav_sim::train::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
+use candle_core::{Device, Tensor, Var};
+use models::actor_critic::LstmState;
+
+fn close(a: f32, b: f32) -> bool {
+    (a - b).abs() < 1e-5
+}
+
+#[test]
+fn trn_010_gae_matches_hand_computed() {
+    // Two environments interleaved time-major; env 0 ends its episode at t = 1.
+    let rewards = [1.0, 0.0, 0.0, 0.0, 2.0, 0.0];
+    let values = [0.5, 0.0, 0.2, 0.0, 0.1, 0.0];
+    let done = [false, false, true, false, false, false];
+    let last = [0.3, 1.0];
+    let (adv, ret) = gae(&rewards, &values, &done, &last, 0.9, 0.8);
+    // env 0: δ2 = 2 + 0.9·0.3 − 0.1 = 2.17; δ1 = 0 − 0.2 (no bootstrap across the end);
+    // A0 = (1 + 0.9·0.2 − 0.5) + 0.72·(−0.2) = 0.536.
+    // env 1: δ2 = 0.9, A1 = 0.72·0.9 = 0.648, A0 = 0.72·0.648 = 0.46656.
+    let want = [0.536, 0.46656, -0.2, 0.648, 2.17, 0.9];
+    for (i, (&a, &w)) in adv.iter().zip(&want).enumerate() {
+        assert!(close(a, w), "adv[{i}] = {a}, want {w}");
+    }
+    for i in 0..6 {
+        assert!(close(ret[i], want[i] + values[i]));
+    }
+    let n = normalize(&[1.0, 2.0, 3.0]);
+    assert!(close(n[0], -1.224_744_9) && close(n[1], 0.0) && close(n[2], 1.224_744_9));
+}
+
+#[test]
+fn trn_011_clipped_objective_matches_hand_computed() {
+    let dev = Device::Cpu;
+    let new = Tensor::new(&[1.5f32.ln(), 0.5f32.ln(), 1.1f32.ln()], &dev).unwrap();
+    let old = Tensor::zeros(3, candle_core::DType::F32, &dev).unwrap();
+    let adv = Tensor::new(&[1.0f32, 1.0, -2.0], &dev).unwrap();
+    let pl = clipped_surrogate(&new, &old, &adv, 0.2).unwrap();
+    // min(r·A, clip(r)·A) = [1.2, 0.5, −2.2] → loss = −mean = 0.5/3.
+    let loss = pl.loss.to_scalar::<f32>().unwrap();
+    assert!(close(loss, 0.5 / 3.0), "loss {loss}");
+    assert!(close(pl.clip_fraction, 2.0 / 3.0));
+    let kl = ((0.5 - 1.5f32.ln()) + (-0.5 - 0.5f32.ln()) + (0.1 - 1.1f32.ln())) / 3.0;
+    assert!(close(pl.approx_kl, kl), "kl {} want {kl}", pl.approx_kl);
+}
+
+fn toy_cfg(seed: u64) -> PpoConfig {
+    PpoConfig {
+        n_envs: 8,
+        n_steps: 50,
+        seq_len: 10,
+        n_epochs: 4,
+        minibatch_size: 100,
+        learning_rate: 3e-3,
+        total_timesteps: 60_000,
+        ..PpoConfig::paper(60_000, seed)
+    }
+}
+
+fn toy_run(cfg: PpoConfig, lstm: bool, net_seed: u64) -> Ppo<ToyNet, ToyEnv> {
+    let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, lstm, net_seed).unwrap();
+    let envs = vec![ToyEnv::default(); cfg.n_envs];
+    Ppo::new(cfg, net, envs).unwrap()
+}
+
+fn toy_return(net: &ToyNet) -> f32 {
+    evaluate(
+        |o| net.mean_action(&o).map(|a| a[0]).unwrap_or(f32::NAN),
+        32,
+        900,
+    )
+}
+
+#[test]
+fn trn_012_ratio_is_exactly_one_on_the_first_minibatch() {
+    for lstm in [false, true] {
+        let mut ppo = toy_run(toy_cfg(3), lstm, 3);
+        for _ in 0..2 {
+            ppo.iterate().unwrap();
+            assert_eq!(ppo.last_stats().first_minibatch_max_ratio_dev, 0.0);
+        }
+    }
+}
+
+#[test]
+fn trn_013_global_grad_norm_clipping() {
+    let a = Var::new(&[3.0f32], &Device::Cpu).unwrap();
+    let b = Var::new(&[4.0f32], &Device::Cpu).unwrap();
+    // loss = ½(a² + b²): gradients (3, 4), global norm 5.
+    let loss = ((a.as_tensor().sqr().unwrap() + b.as_tensor().sqr().unwrap()).unwrap() * 0.5)
+        .unwrap()
+        .sum_all()
+        .unwrap();
+    let grads = loss.backward().unwrap();
+    let vars = vec![("a".to_string(), a), ("b".to_string(), b)];
+    let norm = global_grad_norm(&vars, &grads).unwrap();
+    assert!((norm - 5.0).abs() < 1e-9, "norm {norm}");
+    let s = clip_scale(norm, 0.5);
+    assert!((s * norm - 0.5).abs() < 1e-6);
+    assert_eq!(clip_scale(0.3, 0.5), 1.0);
+    assert_eq!(clip_scale(f64::NAN, 0.5), 0.0);
+}
+
+#[test]
+fn trn_014_ppo_improves_the_toy_return() {
+    let mut ppo = toy_run(toy_cfg(5), false, 5);
+    let before = toy_return(ppo.net());
+    while !ppo.finished() {
+        ppo.iterate().unwrap();
+    }
+    let after = toy_return(ppo.net());
+    // Idle control scores about −16.6 on this task, a PD law −2.6 (trn_001).
+    assert!(after > before + 6.0, "return before {before}, after {after}");
+    assert!(after > -8.0, "return after {after}");
+    let rows = ppo.rows();
+    assert!(rows.iter().all(|r| r.approx_kl.is_finite() && r.clip_fraction >= 0.0));
+}
+
+#[test]
+fn trn_015_resume_equals_uninterrupted_run() {
+    // 16 steps per rollout with 50-step episodes: the checkpoint falls mid-episode.
+    let cfg = PpoConfig {
+        n_steps: 16,
+        seq_len: 8,
+        minibatch_size: 32,
+        n_envs: 4,
+        total_timesteps: 256,
+        ..toy_cfg(9)
+    };
+    let mut straight = toy_run(cfg.clone(), true, 9);
+    for _ in 0..3 {
+        straight.iterate().unwrap();
+    }
+    let dir = std::env::temp_dir().join(format!("aeronav-trn015-{}", std::process::id()));
+    let mut first = toy_run(cfg.clone(), true, 9);
+    first.iterate().unwrap();
+    checkpoint::save(&first, &dir).unwrap();
+    drop(first);
+    // A network built from another seed: everything must come from the checkpoint.
+    let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 12345).unwrap();
+    let mut resumed = checkpoint::load(&dir, net, vec![ToyEnv::default(); 4]).unwrap();
+    for _ in 0..2 {
+        resumed.iterate().unwrap();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(straight.rows().len(), resumed.rows().len());
+    for (a, b) in straight.rows().iter().zip(resumed.rows()) {
+        assert!(a.same_numbers(b), "{a:?} vs {b:?}");
+    }
+    for ((k, va), (_, vb)) in straight
+        .net()
+        .params()
+        .vars()
+        .iter()
+        .zip(resumed.net().params().vars())
+    {
+        let x: Vec<f32> = va.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let y: Vec<f32> = vb.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        assert!(
+            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
+            "{k} differs"
+        );
+    }
+}
+
+#[test]
+fn trn_016_lstm_sequence_resets_at_episode_starts() {
+    let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 4).unwrap();
+    let dev = Device::Cpu;
+    let z: Vec<f32> = (0..12).map(|i| (i as f32 * 0.37).sin()).collect();
+    let z = Tensor::from_vec(z, (6, TOY_OBS_DIM), &dev).unwrap();
+    let starts = Tensor::new(&[[0.0f32], [0.0], [0.0], [1.0], [0.0], [0.0]], &dev).unwrap();
+    let junk = LstmState {
+        h: Tensor::full(0.7f32, (1, 16), &dev).unwrap(),
+        c: Tensor::full(-0.4f32, (1, 16), &dev).unwrap(),
+    };
+    let (v, _) = net.value_sequence(&z, 6, 1, &starts, &junk).unwrap();
+    let v: Vec<f32> = v.to_vec1().unwrap();
+    let tail = z.narrow(0, 3, 3).unwrap();
+    let fresh_starts = Tensor::new(&[[1.0f32], [0.0], [0.0]], &dev).unwrap();
+    let zeros = LstmState::zeros(1, 16, &dev).unwrap();
+    let (w, _) = net.value_sequence(&tail, 3, 1, &fresh_starts, &zeros).unwrap();
+    let w: Vec<f32> = w.to_vec1().unwrap();
+    // After the start nothing of the earlier episode (inputs or initial state) leaks in.
+    for k in 0..3 {
+        assert_eq!(v[3 + k].to_bits(), w[k].to_bits(), "step {k}");
+    }
+    // Before it the carried state matters.
+    let (u, _) = net
+        .value_sequence(&z, 6, 1, &Tensor::zeros((6, 1), candle_core::DType::F32, &dev).unwrap(), &zeros)
+        .unwrap();
+    let u: Vec<f32> = u.to_vec1().unwrap();
+    assert_ne!(u[0].to_bits(), v[0].to_bits());
+    assert_ne!(u[4].to_bits(), v[4].to_bits());
+}
+
+#[test]
+fn trn_017_training_is_deterministic() {
+    let cfg = PpoConfig {
+        total_timesteps: 800,
+        ..toy_cfg(21)
+    };
+    let run = |c: PpoConfig| {
+        let mut p = toy_run(c, true, 21);
+        for _ in 0..2 {
+            p.iterate().unwrap();
+        }
+        p
+    };
+    let (a, b) = (run(cfg.clone()), run(cfg.clone()));
+    for (x, y) in a.rows().iter().zip(b.rows()) {
+        assert!(x.same_numbers(y));
+    }
+    let other = run(PpoConfig { seed: 22, ..cfg });
+    assert!(!a.rows()[1].same_numbers(&other.rows()[1]));
+}

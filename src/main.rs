@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod scenario;
 mod sil;
+mod train;
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +36,9 @@ enum Command {
     /// The main job: a SIL campaign of the flight software against the plant, every method by
     /// name on the same seeds, with a summary table and a report folder.
     Sil(sil::SilArgs),
+    /// Train a PPO method (BC warm start from the MPC teacher, then PPO), or a side job:
+    /// teacher data, timesteps-to-800 statistics, the convergence figure, the throughput bench.
+    Train(train::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +62,13 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Train(args) => match train::run(&args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Sil(args) => match sil::run(&args) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {

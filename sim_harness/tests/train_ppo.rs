@@ -117,10 +117,15 @@ fn trn_014_ppo_improves_the_toy_return() {
     }
     let after = toy_return(ppo.net());
     // Idle control scores about −16.6 on this task, a PD law −2.6 (trn_001).
-    assert!(after > before + 6.0, "return before {before}, after {after}");
+    assert!(
+        after > before + 6.0,
+        "return before {before}, after {after}"
+    );
     assert!(after > -8.0, "return after {after}");
     let rows = ppo.rows();
-    assert!(rows.iter().all(|r| r.approx_kl.is_finite() && r.clip_fraction >= 0.0));
+    assert!(rows
+        .iter()
+        .all(|r| r.approx_kl.is_finite() && r.clip_fraction >= 0.0));
 }
 
 #[test]
@@ -186,7 +191,9 @@ fn trn_016_lstm_sequence_resets_at_episode_starts() {
     let tail = z.narrow(0, 3, 3).unwrap();
     let fresh_starts = Tensor::new(&[[1.0f32], [0.0], [0.0]], &dev).unwrap();
     let zeros = LstmState::zeros(1, 16, &dev).unwrap();
-    let (w, _) = net.value_sequence(&tail, 3, 1, &fresh_starts, &zeros).unwrap();
+    let (w, _) = net
+        .value_sequence(&tail, 3, 1, &fresh_starts, &zeros)
+        .unwrap();
     let w: Vec<f32> = w.to_vec1().unwrap();
     // After the start nothing of the earlier episode (inputs or initial state) leaks in.
     for k in 0..3 {
@@ -194,7 +201,13 @@ fn trn_016_lstm_sequence_resets_at_episode_starts() {
     }
     // Before it the carried state matters.
     let (u, _) = net
-        .value_sequence(&z, 6, 1, &Tensor::zeros((6, 1), candle_core::DType::F32, &dev).unwrap(), &zeros)
+        .value_sequence(
+            &z,
+            6,
+            1,
+            &Tensor::zeros((6, 1), candle_core::DType::F32, &dev).unwrap(),
+            &zeros,
+        )
         .unwrap();
     let u: Vec<f32> = u.to_vec1().unwrap();
     assert_ne!(u[0].to_bits(), v[0].to_bits());

@@ -32,12 +32,13 @@ pub fn agent_config(method: Method, preset: Preset) -> Result<AgentConfig> {
     })
 }
 
-/// The PPO settings of a plant run (ours, for the 2-core CPU): 4 environments × 64 steps per
-/// rollout, 2 epochs over minibatches of 128, critic sequences of 16 for the LSTM critic.
+/// The PPO settings of a plant run (ours, for the 2-core CPU): 2 environments × 128 steps per
+/// rollout (two, so that a short budget still finishes 2,400-decision episodes), 2 epochs over
+/// minibatches of 128, critic sequences of 16 for the LSTM critic.
 pub fn plant_ppo_config(total_timesteps: u64, seed: u64, recurrent: bool) -> PpoConfig {
     PpoConfig {
-        n_envs: 4,
-        n_steps: 64,
+        n_envs: 2,
+        n_steps: 128,
         seq_len: if recurrent { 16 } else { 1 },
         n_epochs: 2,
         minibatch_size: 128,

@@ -60,16 +60,18 @@ impl PlantEnv {
     }
 
     fn observe(&mut self, obs: Observation) -> Result<PlantObs> {
-        let nav = self
-            .nav
-            .as_mut()
-            .ok_or(TrainError::Setup("navigation filter used before reset".into()))?;
+        let nav = self.nav.as_mut().ok_or(TrainError::Setup(
+            "navigation filter used before reset".into(),
+        ))?;
         let est = nav.step(&obs.frame).estimate;
         Ok(PlantObs { obs, nav: est })
     }
 
     /// Applies `action`, also returning the plant's full step info.
-    pub fn step_full(&mut self, action: &[f32]) -> Result<(EnvStep<PlantObs>, crate::env::StepInfo)> {
+    pub fn step_full(
+        &mut self,
+        action: &[f32],
+    ) -> Result<(EnvStep<PlantObs>, crate::env::StepInfo)> {
         let mut a = [0.0f32; ACTION_DIM];
         for (d, s) in a.iter_mut().zip(action) {
             *d = s.clamp(-1.0, 1.0);
@@ -102,9 +104,8 @@ impl TrainEnv for PlantEnv {
             .map(|p| p.vehicle_state())
             .ok_or(TrainError::Setup("plant not reset".into()))?;
         let q0 = quat_from_icd(&truth0.att_q_ib).unwrap_or_else(UnitQuaternion::identity);
-        self.nav = Some(
-            NavFilter::new(self.nav_cfg, q0).map_err(|e| TrainError::Setup(e.to_string()))?,
-        );
+        self.nav =
+            Some(NavFilter::new(self.nav_cfg, q0).map_err(|e| TrainError::Setup(e.to_string()))?);
         self.observe(obs)
     }
 

@@ -85,7 +85,8 @@ impl TeacherData {
     /// Reads data [`TeacherData::save`] wrote.
     pub fn load(path: &Path) -> Result<Self> {
         let s = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-        serde_json::from_str(&s).map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))
+        serde_json::from_str(&s)
+            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))
     }
 }
 

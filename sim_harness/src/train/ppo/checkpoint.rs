@@ -26,7 +26,8 @@ fn load_store(path: &Path, store: &ParamStore, kind: &str, cfg: &str) -> Result<
 /// Writes the run's checkpoint into `dir` (replacing any earlier one).
 pub fn save<N: PolicyNet, E: TrainEnv<Obs = N::Obs>>(ppo: &Ppo<N, E>, dir: &Path) -> Result<()> {
     let state = ppo.state()?;
-    let cfg = serde_json::to_string(&state.cfg).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    let cfg =
+        serde_json::to_string(&state.cfg).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| io_err(&tmp, e))?;
@@ -40,8 +41,7 @@ pub fn save<N: PolicyNet, E: TrainEnv<Obs = N::Obs>>(ppo: &Ppo<N, E>, dir: &Path
         &tmp.join("optimizer.safetensors"),
         &weights::to_bytes(ppo.optimizer().moments(), MOMENTS_KIND, &cfg)?,
     )?;
-    let json =
-        serde_json::to_string(&state).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    let json = serde_json::to_string(&state).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
     let sp = tmp.join("state.json");
     std::fs::write(&sp, json).map_err(|e| io_err(&sp, e))?;
     if dir.exists() {
@@ -66,8 +66,14 @@ pub fn load<N: PolicyNet, E: TrainEnv<Obs = N::Obs>>(
     let text = std::fs::read_to_string(&sp).map_err(|e| io_err(&sp, e))?;
     let state: TrainerState =
         serde_json::from_str(&text).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-    let cfg = serde_json::to_string(&state.cfg).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-    load_store(&dir.join("policy.safetensors"), net.params(), POLICY_KIND, &cfg)?;
+    let cfg =
+        serde_json::to_string(&state.cfg).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    load_store(
+        &dir.join("policy.safetensors"),
+        net.params(),
+        POLICY_KIND,
+        &cfg,
+    )?;
     let adam = Adam::new(net.params(), AdamConfig::default())?;
     load_store(
         &dir.join("optimizer.safetensors"),

@@ -84,7 +84,9 @@ impl PpoConfig {
             return bad("minibatch_size must be a multiple of seq_len within the rollout");
         }
         let finite_pos = |x: f64| x.is_finite() && x > 0.0;
-        if !finite_pos(self.learning_rate) || !finite_pos(self.clip) || !finite_pos(self.max_grad_norm)
+        if !finite_pos(self.learning_rate)
+            || !finite_pos(self.clip)
+            || !finite_pos(self.max_grad_norm)
         {
             return bad("learning_rate, clip and max_grad_norm must be positive");
         }

@@ -32,7 +32,10 @@ pub fn clipped_surrogate(
     let r: Vec<f32> = ratio.detach().to_vec1()?;
     let lr: Vec<f32> = log_ratio.detach().to_vec1()?;
     let n = r.len().max(1) as f64;
-    let clipped = r.iter().filter(|&&x| f64::from((x - 1.0).abs()) > clip).count();
+    let clipped = r
+        .iter()
+        .filter(|&&x| f64::from((x - 1.0).abs()) > clip)
+        .count();
     let kl = r
         .iter()
         .zip(&lr)

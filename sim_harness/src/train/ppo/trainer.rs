@@ -348,7 +348,8 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             for (e, s) in steps.into_iter().enumerate() {
                 let s = s?;
                 let tr = &mut self.traces[e];
-                tr.actions.extend_from_slice(&act[e * a_dim..(e + 1) * a_dim]);
+                tr.actions
+                    .extend_from_slice(&act[e * a_dim..(e + 1) * a_dim]);
                 tr.ret += f64::from(s.reward);
                 rewards.push(s.reward);
                 let ended = s.terminated || s.truncated;
@@ -488,8 +489,8 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                     first = false;
                 }
                 let vl = (&ev.value - &ret_mb)?.sqr()?.mean_all()?;
-                let loss = ((&pl.loss + (&vl * self.cfg.vf_coef)?)?
-                    - (&ev.entropy * self.cfg.ent_coef)?)?;
+                let loss =
+                    ((&pl.loss + (&vl * self.cfg.vf_coef)?)? - (&ev.entropy * self.cfg.ent_coef)?)?;
                 let grads = loss.backward()?;
                 let norm = self.adam.step(&grads, lr, self.cfg.max_grad_norm)?;
                 stats.max_grad_norm_seen = stats.max_grad_norm_seen.max(norm);

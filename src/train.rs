@@ -1,0 +1,444 @@
+//! `aeronav train`: PPO for TA-PPO, its ablations and PPO-CNN on the plant (behaviour-cloning
+//! warm start from the MPC teacher, then PPO fine-tuning), with CSV logs, resumable
+//! checkpoints, shipped weights and manifests; plus the teacher data, the convergence
+//! figures and the throughput benchmark. See docs/training.md.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_harness::sil::Method;
+use sim_harness::train::methods::{agent_config, plant_ppo_config};
+use sim_harness::train::plant::{sil_nav_config as gnc_nav_default, AgentNet, PlantEnv};
+use sim_harness::train::ppo::{checkpoint, Ppo};
+use sim_harness::train::report::{
+    plot_convergence, read_curve, timesteps_to, write_log, REWARD_THRESHOLD,
+};
+use sim_harness::train::teacher::{self, BcConfig, TeacherConfig, TeacherData};
+use sim_harness::train::{Result, TrainError};
+use sim_harness::EnvConfig;
+
+/// Options of `aeronav train`.
+#[derive(clap::Args, Debug, Clone)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct TrainArgs {
+    /// Side jobs: teacher data, statistics, figures, benchmark.
+    #[command(subcommand)]
+    pub action: Option<Action>,
+    /// Method to train: ta-ppo, ppo-cnn, ta-ppo-no-vit, ta-ppo-no-lstm, ta-ppo-no-fdrm,
+    /// ta-ppo-no-vit-no-lstm.
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Network preset (small or paper).
+    #[arg(long, default_value = "small")]
+    pub preset: String,
+    /// Teacher data for the behaviour-cloning warm start (`aeronav train teacher`); none: no BC.
+    #[arg(long)]
+    pub teacher: Option<PathBuf>,
+    /// Behaviour-cloning epochs.
+    #[arg(long, default_value_t = 4)]
+    pub bc_epochs: usize,
+    /// PPO environment timesteps per seed.
+    #[arg(long, default_value_t = 4096)]
+    pub timesteps: u64,
+    /// Seeds (one run each).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub seeds: Vec<u64>,
+    /// Where the shipped weights, manifest and logs go.
+    #[arg(long, default_value = "models/weights")]
+    pub out: PathBuf,
+    /// Checkpoints and per-seed weights.
+    #[arg(long, default_value = "target/train-runs")]
+    pub runs: PathBuf,
+    /// Start over even if a checkpoint exists.
+    #[arg(long)]
+    pub fresh: bool,
+    /// Stop (after checkpointing) once this many PPO iterations of a seed are done in this call
+    /// (to test resuming).
+    #[arg(long)]
+    pub stop_after: Option<u64>,
+}
+
+/// Side jobs.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum Action {
+    /// Fly the MPC teacher on privileged state and write its replay data.
+    Teacher {
+        /// Episodes.
+        #[arg(long, default_value_t = 8)]
+        episodes: usize,
+        /// Keep every n-th decision.
+        #[arg(long, default_value_t = 4)]
+        stride: usize,
+        /// Decisions per episode at most.
+        #[arg(long, default_value_t = 2400)]
+        max_steps: u32,
+        /// σ of the command perturbation.
+        #[arg(long, default_value_t = 0.2)]
+        sigma: f32,
+        /// Seed.
+        #[arg(long, default_value_t = 11)]
+        seed: u64,
+        /// Output file.
+        #[arg(long, default_value = "models/weights/teacher/mpc-teacher.json")]
+        out: PathBuf,
+    },
+    /// Print "timesteps to 800 mean reward" of each log.
+    Stats {
+        /// Log files.
+        logs: Vec<PathBuf>,
+    },
+    /// Write the Fig. 3-style convergence plot from the logs in a folder (<method>-seed<k>.csv).
+    Plot {
+        /// Folder of logs.
+        #[arg(long, default_value = "models/weights/logs")]
+        logs: PathBuf,
+        /// Output PNG.
+        #[arg(long, default_value = "docs/figures/fig3_convergence.png")]
+        out: PathBuf,
+    },
+    /// PPO end-to-end environment steps per second (rollout + update) with the small preset.
+    Bench {
+        /// Method.
+        #[arg(long, default_value = "ta-ppo")]
+        method: String,
+        /// PPO iterations to time (after one warm-up).
+        #[arg(long, default_value_t = 2)]
+        iterations: u64,
+    },
+}
+
+fn preset(name: &str) -> Result<models::Preset> {
+    match name {
+        "small" => Ok(models::Preset::Small),
+        "paper" => Ok(models::Preset::Paper),
+        o => Err(TrainError::Config(format!(
+            "preset `{o}` is not small or paper"
+        ))),
+    }
+}
+
+fn env_for(p: models::Preset) -> EnvConfig {
+    match p {
+        models::Preset::Paper => EnvConfig {
+            sensors: sim_harness::SensorConfig::paper(),
+            ..EnvConfig::train()
+        },
+        _ => EnvConfig::train(),
+    }
+}
+
+fn method(name: &str) -> Result<Method> {
+    Method::parse(name).map_err(|e| TrainError::Config(e.to_string()))
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let b = ProgressBar::new(len);
+    b.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{bar:40}} {{pos}}/{{len}} {what}  {{elapsed}} (eta {{eta}}) {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    b
+}
+
+fn make_envs(cfg: &EnvConfig, n: usize) -> Result<Vec<PlantEnv>> {
+    (0..n)
+        .map(|_| PlantEnv::new(cfg.clone(), gnc_nav_default()))
+        .collect()
+}
+
+fn git_commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Runs `aeronav train`.
+pub fn run(args: &TrainArgs) -> Result<()> {
+    match &args.action {
+        Some(Action::Teacher {
+            episodes,
+            stride,
+            max_steps,
+            sigma,
+            seed,
+            out,
+        }) => run_teacher(
+            &preset(&args.preset)?,
+            &TeacherConfig {
+                episodes: *episodes,
+                stride: *stride,
+                max_steps: *max_steps,
+                perturb_sigma: *sigma,
+                seed: *seed,
+            },
+            out,
+        ),
+        Some(Action::Stats { logs }) => {
+            for l in logs {
+                let c = read_curve(l)?;
+                match timesteps_to(&c, REWARD_THRESHOLD) {
+                    Some(t) => println!("{}: {t} timesteps to {REWARD_THRESHOLD}", l.display()),
+                    None => println!(
+                        "{}: never reached {REWARD_THRESHOLD} (best {:.1} in {} timesteps)",
+                        l.display(),
+                        c.iter()
+                            .map(|x| x.1)
+                            .filter(|r| r.is_finite())
+                            .fold(f32::NAN, f32::max),
+                        c.last().map(|x| x.0).unwrap_or(0)
+                    ),
+                }
+            }
+            Ok(())
+        }
+        Some(Action::Plot { logs, out }) => run_plot(logs, out),
+        Some(Action::Bench {
+            method: m,
+            iterations,
+        }) => run_bench(method(m)?, *iterations),
+        None => {
+            let m = args
+                .method
+                .as_deref()
+                .ok_or_else(|| TrainError::Config("--method is required".into()))?;
+            run_method(args, method(m)?)
+        }
+    }
+}
+
+fn run_teacher(p: &models::Preset, cfg: &TeacherConfig, out: &Path) -> Result<()> {
+    let env = env_for(*p);
+    let b = bar(cfg.episodes as u64, "teacher episodes");
+    let t0 = Instant::now();
+    let data = teacher::collect(&env, cfg, &|ep| {
+        b.inc(1);
+        b.set_message(format!(
+            "last: return {:.0}, success {}",
+            ep.ret, ep.success
+        ));
+    })?;
+    b.finish_and_clear();
+    if let Some(d) = out.parent() {
+        std::fs::create_dir_all(d).map_err(|e| TrainError::Io {
+            path: d.display().to_string(),
+            reason: e.to_string(),
+        })?;
+    }
+    data.save(out)?;
+    let steps: usize = data.episodes.iter().map(|e| e.flown.len() / 6).sum();
+    let succ = data.episodes.iter().filter(|e| e.success).count();
+    let mean_ret =
+        data.episodes.iter().map(|e| e.ret).sum::<f64>() / data.episodes.len().max(1) as f64;
+    println!(
+        "{} episodes, {steps} decisions flown, {} labelled samples, teacher success {succ}/{}, mean return {mean_ret:.1}, {:.1} s -> {}",
+        data.episodes.len(),
+        data.samples(),
+        data.episodes.len(),
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn run_plot(logs: &Path, out: &Path) -> Result<()> {
+    let mut by_method: std::collections::BTreeMap<String, Vec<Vec<(u64, f32)>>> =
+        Default::default();
+    let rd = std::fs::read_dir(logs).map_err(|e| TrainError::Io {
+        path: logs.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let mut files: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    files.sort();
+    for f in files {
+        let Some(stem) = f.file_stem().and_then(|s| s.to_str()) else {
+            continue;
+        };
+        let Some((m, _)) = stem.rsplit_once("-seed") else {
+            continue;
+        };
+        by_method
+            .entry(m.to_string())
+            .or_default()
+            .push(read_curve(&f)?);
+    }
+    let methods: Vec<(String, Vec<Vec<(u64, f32)>>)> = by_method.into_iter().collect();
+    plot_convergence(&methods, out)?;
+    for (m, c) in &methods {
+        println!("{m}: {} seeds", c.len());
+    }
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+fn run_bench(m: Method, iterations: u64) -> Result<()> {
+    let cfg = agent_config(m, models::Preset::Small)?;
+    let agent = models::Agent::new(&cfg, 1)?;
+    let ppo_cfg = plant_ppo_config(1 << 40, 1, cfg.actor_critic.use_lstm);
+    let env = EnvConfig::train();
+    let mut ppo = Ppo::new(
+        ppo_cfg.clone(),
+        AgentNet::new(agent)?,
+        make_envs(&env, ppo_cfg.n_envs)?,
+    )?;
+    ppo.iterate()?;
+    let t0 = Instant::now();
+    let start = ppo.timesteps();
+    for _ in 0..iterations {
+        ppo.iterate()?;
+    }
+    let steps = ppo.timesteps() - start;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "{}: {steps} env steps in {secs:.2} s = {:.1} env steps/s end to end (rollout + update; {} envs x {} steps, {} epochs, minibatch {}, {} rayon threads)",
+        m.name(),
+        steps as f64 / secs,
+        ppo_cfg.n_envs,
+        ppo_cfg.n_steps,
+        ppo_cfg.n_epochs,
+        ppo_cfg.minibatch_size,
+        rayon::current_num_threads()
+    );
+    Ok(())
+}
+
+fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
+    let t_start = Instant::now();
+    let p = preset(&args.preset)?;
+    let cfg = agent_config(m, p)?;
+    let env = env_for(p);
+    let bc_cfg = |seed| BcConfig {
+        epochs: args.bc_epochs,
+        batch: 64,
+        learning_rate: 1e-3,
+        post_bc_std: 0.3,
+        seed,
+    };
+    let mut samples = None;
+    let mut bc_samples = 0usize;
+    let logs_dir = args.out.join("logs");
+    let mut finals: Vec<(u64, f32, PathBuf, PathBuf)> = Vec::new();
+    for &seed in &args.seeds {
+        let run_dir = args.runs.join(format!("{}-seed{seed}", m.name()));
+        let ckpt = run_dir.join("checkpoint");
+        let log_path = logs_dir.join(format!("{}-seed{seed}.csv", m.name()));
+        let ppo_cfg = plant_ppo_config(args.timesteps, seed, cfg.actor_critic.use_lstm);
+        let mut ppo = if checkpoint::exists(&ckpt) && !args.fresh {
+            println!("{} seed {seed}: resuming from {}", m.name(), ckpt.display());
+            let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
+            checkpoint::load(&ckpt, net, make_envs(&env, ppo_cfg.n_envs)?)?
+        } else {
+            let agent = models::Agent::new(&cfg, seed)?;
+            let net = AgentNet::new(agent)?;
+            if let Some(tp) = &args.teacher {
+                if samples.is_none() {
+                    let data = TeacherData::load(tp)?;
+                    println!(
+                        "replaying {} teacher episodes ({} samples) ...",
+                        data.episodes.len(),
+                        data.samples()
+                    );
+                    samples = Some(teacher::replay(&env, gnc_nav_default(), &data)?);
+                }
+                let s = samples.as_deref().unwrap_or(&[]);
+                bc_samples = s.len();
+                let b = bar(args.bc_epochs as u64, "BC epochs");
+                let loss = teacher::behaviour_clone(&net, s, &bc_cfg(seed), &|_, l| {
+                    b.inc(1);
+                    b.set_message(format!("mse {l:.4}"));
+                })?;
+                b.finish_and_clear();
+                println!(
+                    "{} seed {seed}: behaviour cloning on {} samples, final mse {loss:.4}",
+                    m.name(),
+                    s.len()
+                );
+            }
+            Ppo::new(ppo_cfg.clone(), net, make_envs(&env, ppo_cfg.n_envs)?)?
+        };
+        if let Some(tp) = &args.teacher {
+            if bc_samples == 0 {
+                bc_samples = TeacherData::load(tp)?.samples();
+            }
+        }
+        let b = bar(args.timesteps, "timesteps");
+        b.set_position(ppo.timesteps());
+        let mut done_here = 0u64;
+        while !ppo.finished() {
+            let row = ppo.iterate()?;
+            b.set_position(row.timesteps);
+            b.set_message(format!(
+                "R20 {:.1} succ {:.2} kl {:.4} {:.0} steps/s",
+                row.mean_reward_20, row.success_rate_20, row.approx_kl, row.steps_per_s
+            ));
+            write_log(&log_path, ppo.rows())?;
+            checkpoint::save(&ppo, &ckpt)?;
+            done_here += 1;
+            if args.stop_after.is_some_and(|s| done_here >= s) && !ppo.finished() {
+                b.abandon();
+                println!("stopped after {done_here} iterations; resume with the same command");
+                return Ok(());
+            }
+        }
+        b.finish_and_clear();
+        let final_path = run_dir.join("final.safetensors");
+        ppo.net().agent().save(&final_path)?;
+        let last = ppo
+            .rows()
+            .last()
+            .map(|r| r.mean_reward_20)
+            .unwrap_or(f32::NAN);
+        println!(
+            "{} seed {seed}: done, final mean reward (20) {last:.1}",
+            m.name()
+        );
+        finals.push((seed, last, final_path, log_path));
+    }
+    // Ship the seed with the best final training reward (model selection on training data only).
+    let best = finals
+        .iter()
+        .max_by(|a, b| {
+            let k = |x: f32| if x.is_finite() { x } else { f32::NEG_INFINITY };
+            k(a.1).total_cmp(&k(b.1))
+        })
+        .ok_or_else(|| TrainError::Config("no seeds".into()))?;
+    let weights = m.weights_path(&args.out);
+    std::fs::copy(&best.2, &weights).map_err(|e| TrainError::Io {
+        path: weights.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let curve = read_curve(&best.3)?;
+    let manifest = serde_json::json!({
+        "method": m.name(),
+        "preset": args.preset,
+        "config": serde_json::from_str::<serde_json::Value>(&cfg.to_json()).unwrap_or_default(),
+        "bc_samples": bc_samples,
+        "bc_epochs": args.bc_epochs,
+        "timesteps": args.timesteps,
+        "seeds": args.seeds,
+        "shipped_seed": best.0,
+        "final_mean_reward_20": if best.1.is_finite() { serde_json::json!(best.1) } else { serde_json::Value::Null },
+        "ppo": plant_ppo_config(args.timesteps, best.0, cfg.actor_critic.use_lstm),
+        "commit": git_commit(),
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "timesteps_to_800": timesteps_to(&curve, REWARD_THRESHOLD),
+        "train_wall_s": t_start.elapsed().as_secs_f64(),
+        "log": best.3.display().to_string(),
+        "logs": finals.iter().map(|f| f.3.display().to_string()).collect::<Vec<_>>(),
+    });
+    let mp = args.out.join(format!("{}.manifest.json", m.name()));
+    let text = serde_json::to_string_pretty(&manifest)
+        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    std::fs::write(&mp, text + "\n").map_err(|e| TrainError::Io {
+        path: mp.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    println!("wrote {} and {}", weights.display(), mp.display());
+    Ok(())
+}

@@ -29,8 +29,8 @@ fn trn_010_gae_matches_hand_computed() {
     for (i, (&a, &w)) in adv.iter().zip(&want).enumerate() {
         assert!(close(a, w), "adv[{i}] = {a}, want {w}");
     }
-    for i in 0..6 {
-        assert!(close(ret[i], want[i] + values[i]));
+    for ((r, w), v) in ret.iter().zip(&want).zip(&values) {
+        assert!(close(*r, w + v));
     }
     let n = normalize(&[1.0, 2.0, 3.0]);
     assert!(close(n[0], -1.224_744_9) && close(n[1], 0.0) && close(n[2], 1.224_744_9));
@@ -196,8 +196,8 @@ fn trn_016_lstm_sequence_resets_at_episode_starts() {
         .unwrap();
     let w: Vec<f32> = w.to_vec1().unwrap();
     // After the start nothing of the earlier episode (inputs or initial state) leaks in.
-    for k in 0..3 {
-        assert_eq!(v[3 + k].to_bits(), w[k].to_bits(), "step {k}");
+    for (k, (a, b)) in v[3..].iter().zip(&w).enumerate() {
+        assert_eq!(a.to_bits(), b.to_bits(), "step {k}");
     }
     // Before it the carried state matters.
     let (u, _) = net

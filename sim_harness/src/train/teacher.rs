@@ -197,12 +197,8 @@ pub fn collect(
 
 /// Replays the data through the plant and the navigation filter: the labelled decisions'
 /// observations, exactly as a policy would have seen them.
-pub fn replay(
-    env_cfg: &EnvConfig,
-    nav: NavConfig,
-    data: &TeacherData,
-) -> Result<Vec<(PlantObs, [f32; ACTION_DIM])>> {
-    let per: Vec<Result<Vec<(PlantObs, [f32; ACTION_DIM])>>> = data
+pub fn replay(env_cfg: &EnvConfig, nav: NavConfig, data: &TeacherData) -> Result<Vec<Sample>> {
+    let per: Vec<Result<Vec<Sample>>> = data
         .episodes
         .par_iter()
         .map(|ep| {
@@ -232,6 +228,9 @@ pub fn replay(
     Ok(all)
 }
 
+/// A labelled decision: what the policy sees, and the teacher's command.
+pub type Sample = (PlantObs, [f32; ACTION_DIM]);
+
 /// Behaviour-cloning settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BcConfig {
@@ -251,7 +250,7 @@ pub struct BcConfig {
 /// `progress(epoch, loss)` after each epoch. Returns the final epoch's mean loss.
 pub fn behaviour_clone(
     net: &AgentNet,
-    samples: &[(PlantObs, [f32; ACTION_DIM])],
+    samples: &[Sample],
     cfg: &BcConfig,
     progress: &dyn Fn(usize, f32),
 ) -> Result<f32> {

@@ -12,7 +12,7 @@ use sim_harness::train::methods::{agent_config, plant_ppo_config};
 use sim_harness::train::plant::{sil_nav_config as gnc_nav_default, AgentNet, PlantEnv};
 use sim_harness::train::ppo::{checkpoint, Ppo};
 use sim_harness::train::report::{
-    plot_convergence, read_curve, timesteps_to, write_log, REWARD_THRESHOLD,
+    plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
 };
 use sim_harness::train::teacher::{self, BcConfig, TeacherConfig, TeacherData};
 use sim_harness::train::{Result, TrainError};
@@ -248,8 +248,7 @@ fn run_teacher(p: &models::Preset, cfg: &TeacherConfig, out: &Path) -> Result<()
 }
 
 fn run_plot(logs: &Path, out: &Path) -> Result<()> {
-    let mut by_method: std::collections::BTreeMap<String, Vec<Vec<(u64, f32)>>> =
-        Default::default();
+    let mut by_method: std::collections::BTreeMap<String, Vec<Curve>> = Default::default();
     let rd = std::fs::read_dir(logs).map_err(|e| TrainError::Io {
         path: logs.display().to_string(),
         reason: e.to_string(),
@@ -268,7 +267,7 @@ fn run_plot(logs: &Path, out: &Path) -> Result<()> {
             .or_default()
             .push(read_curve(&f)?);
     }
-    let methods: Vec<(String, Vec<Vec<(u64, f32)>>)> = by_method.into_iter().collect();
+    let methods: Vec<(String, Vec<Curve>)> = by_method.into_iter().collect();
     plot_convergence(&methods, out)?;
     for (m, c) in &methods {
         println!("{m}: {} seeds", c.len());

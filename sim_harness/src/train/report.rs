@@ -27,7 +27,7 @@ pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
 }
 
 /// (timesteps, mean_reward_20) of every row of a log file.
-pub fn read_curve(path: &Path) -> Result<Vec<(u64, f32)>> {
+pub fn read_curve(path: &Path) -> Result<Curve> {
     let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
     let mut lines = text.lines();
     if lines.next().map(str::trim) != Some(LOG_HEADER) {
@@ -58,7 +58,7 @@ pub fn timesteps_to(curve: &[(u64, f32)], threshold: f32) -> Option<u64> {
 
 /// Mean and σ over `curves` on the grid of the first curve's timesteps (a curve shorter than
 /// the grid holds its last value; NaN rows are skipped).
-pub fn mean_band(curves: &[Vec<(u64, f32)>]) -> Vec<(u64, f32, f32)> {
+pub fn mean_band(curves: &[Curve]) -> Band {
     let Some(grid) = curves.first() else {
         return Vec::new();
     };
@@ -84,13 +84,19 @@ pub fn mean_band(curves: &[Vec<(u64, f32)>]) -> Vec<(u64, f32, f32)> {
         .collect()
 }
 
+/// One learning curve: (timesteps, mean_reward_20) per log row.
+pub type Curve = Vec<(u64, f32)>;
+
+/// Mean and σ per grid timestep.
+pub type Band = Vec<(u64, f32, f32)>;
+
 /// Fig. 3: mean episodic reward against timesteps, one line per method with its ±1σ band.
-pub fn plot_convergence(methods: &[(String, Vec<Vec<(u64, f32)>>)], path: &Path) -> Result<()> {
+pub fn plot_convergence(methods: &[(String, Vec<Curve>)], path: &Path) -> Result<()> {
     let err = |e: &dyn std::fmt::Debug| TrainError::Io {
         path: path.display().to_string(),
         reason: format!("{e:?}"),
     };
-    let bands: Vec<(String, Vec<(u64, f32, f32)>)> = methods
+    let bands: Vec<(String, Band)> = methods
         .iter()
         .map(|(m, c)| (m.clone(), mean_band(c)))
         .collect();

@@ -93,9 +93,8 @@ impl PpoConfig {
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.gae_lambda) {
             return bad("gamma and gae_lambda must lie in [0, 1]");
         }
-        if !(self.ent_coef.is_finite() && self.ent_coef >= 0.0)
-            || !(self.vf_coef.is_finite() && self.vf_coef >= 0.0)
-        {
+        let non_neg = |x: f64| x.is_finite() && x >= 0.0;
+        if !non_neg(self.ent_coef) || !non_neg(self.vf_coef) {
             return bad("ent_coef and vf_coef must be non-negative");
         }
         Ok(())

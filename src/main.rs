@@ -11,6 +11,7 @@ mod calibrate;
 mod paper;
 mod scenario;
 mod sil;
+mod train;
 mod train_sac;
 
 #[derive(Parser)]
@@ -49,6 +50,9 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Train SAC-CNN on the training plant (MPC warm start, then SAC) and write its weights.
     TrainSac(train_sac::TrainSacArgs),
+    /// Train a PPO method (BC warm start from the MPC teacher, then PPO), or a side job:
+    /// teacher data, timesteps-to-800 statistics, the convergence figure, the throughput bench.
+    Train(train::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -72,6 +76,7 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Train(args) => done(train::run(&args)),
         Command::Sil(args) => done(sil::run(&args)),
         Command::Merge(args) => done(sil::merge(&args)),
         Command::Calibrate(args) => done(calibrate::run(&args)),

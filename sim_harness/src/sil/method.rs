@@ -35,7 +35,7 @@ pub enum MethodError {
     #[error("unknown method `{0}` (known: {known})", known = Method::names().join(", "))]
     Unknown(String),
     /// The method's weights file is not there.
-    #[error("method `{method}`: weights not found at {path}; make them with `{command}` (not yet implemented: training is a later issue)")]
+    #[error("method `{method}`: weights not found at {path}; make them with `{command}` (the manifests in models/weights/ name the exact budget)")]
     WeightsMissing {
         /// The method's name.
         method: &'static str,
@@ -43,16 +43,6 @@ pub enum MethodError {
         path: String,
         /// The command that would write it.
         command: String,
-    },
-    /// Weights exist but the SIL cannot fly this kind of policy yet.
-    #[error("method `{method}`: weights found at {path}, but flying this policy in the SIL is not wired yet ({reason})")]
-    RuntimeNotWired {
-        /// The method's name.
-        method: &'static str,
-        /// The file found.
-        path: String,
-        /// What is missing.
-        reason: &'static str,
     },
     /// The weights file could not be loaded or does not fit the plant's sensors.
     #[error("method `{method}`: cannot load {path}: {reason}")]
@@ -174,18 +164,15 @@ impl Method {
             return Err(MethodError::WeightsMissing {
                 method: self.name(),
                 path: path.display().to_string(),
-                command: format!(
-                    "aeronav train --method {} --out {}",
-                    self.name(),
-                    path.display()
-                ),
-            });
-        }
-        if self == Method::SacCnn {
-            return Err(MethodError::RuntimeNotWired {
-                method: self.name(),
-                path: path.display().to_string(),
-                reason: "the SAC actor is not behind aeronav-models' InferenceRuntime",
+                command: if self == Method::SacCnn {
+                    format!("aeronav train-sac --out {}", weights_dir.display())
+                } else {
+                    format!(
+                        "aeronav train --method {} --out {}",
+                        self.name(),
+                        weights_dir.display()
+                    )
+                },
             });
         }
         Ok(())

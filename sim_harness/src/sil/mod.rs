@@ -16,6 +16,7 @@ pub mod health;
 pub mod learned;
 pub mod method;
 pub mod metrics;
+pub mod obs_bridge;
 pub mod paper;
 pub mod perception;
 pub mod plots;

@@ -280,15 +280,8 @@ impl Encoding {
         obs: &Observation,
         nav: &NavEstimate,
     ) -> Result<Option<Sample>, CalibrateError> {
-        let grid = obs.lidar.grid.as_slice();
-        if grid.len() != self.lidar.len() || obs.camera.pixels.len() * 4 != self.camera.len() {
+        if !super::obs_bridge::fill_bulk(obs, &mut self.lidar, &mut self.camera) {
             return Ok(None);
-        }
-        for (d, s) in self.lidar.iter_mut().zip(grid) {
-            *d = f32::from(*s);
-        }
-        for (d, px) in self.camera.chunks_exact_mut(4).zip(&obs.camera.pixels) {
-            d.copy_from_slice(px);
         }
         let dev = Device::Cpu;
         let input = PerceptionInput {

@@ -291,7 +291,7 @@ fn sil_014_missing_weights_skipped_with_typed_error() {
     }
     assert!(r.methods[1].status.is_ok());
     let md = report::markdown(&r, 1);
-    assert!(md.contains("`ta-ppo` skipped") && md.contains("not yet implemented"));
+    assert!(md.contains("`ta-ppo` skipped") && md.contains("aeronav train --method ta-ppo"));
     assert!(matches!(
         Method::parse("ta-ppo-nope"),
         Err(MethodError::Unknown(_))

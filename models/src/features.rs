@@ -2,9 +2,11 @@
 //!
 //! Scales bring each quantity to roughly unit range so one tokenizer weight init fits them all.
 
+use candle_core::{Device, Tensor};
 use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
 
 use crate::error::{ModelError, Result};
+use crate::tokenizers::PerceptionInput;
 
 /// IMU token input: gyro 3, accel 3, mag 3, goal position 3, velocity 3, attitude 4, IMU valid,
 /// navigation valid.
@@ -107,4 +109,25 @@ pub fn radiation_features(r: &RadiationSample) -> [f32; RADIATION_FEATURES] {
     } else {
         [0.0, 0.0]
     }
+}
+
+/// One observation as a batch of one: `lidar_dims` is `[1, X, Y, Z]`, `camera_dims`
+/// `[1, H, W, C]`. The one place a flight decision (either runtime) and the detector calibration
+/// turn sensor data into network input.
+pub fn single_input(
+    obs: &Observation<'_>,
+    lidar_dims: &[usize; 4],
+    camera_dims: &[usize; 4],
+    dev: &Device,
+) -> Result<PerceptionInput> {
+    Ok(PerceptionInput {
+        lidar: Tensor::from_slice(obs.lidar, lidar_dims.as_slice(), dev)?,
+        camera: Tensor::from_slice(obs.camera, camera_dims.as_slice(), dev)?,
+        imu: Tensor::from_slice(&imu_features(&obs.imu, &obs.nav), (1, IMU_FEATURES), dev)?,
+        radiation: Tensor::from_slice(
+            &radiation_features(&obs.radiation),
+            (1, RADIATION_FEATURES),
+            dev,
+        )?,
+    })
 }

@@ -6,7 +6,6 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use candle_core::Tensor;
 use fsw::icd::{ActuatorCommand, AnomalyScores, ACTION_DIM};
 
 use crate::actor_critic::LstmState;
@@ -14,10 +13,8 @@ use crate::agent::Agent;
 use crate::detector::scores_from_latents;
 use crate::error::{ModelError, Result};
 use crate::features::{
-    imu_features, radiation_features, validate_observation, Observation, IMU_FEATURES,
-    RADIATION_FEATURES,
+    single_input, validate_observation, Observation, IMU_FEATURES, RADIATION_FEATURES,
 };
-use crate::tokenizers::PerceptionInput;
 
 /// What one decision produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,16 +101,7 @@ impl InferenceRuntime {
         validate_observation(obs, self.lidar_len(), self.camera_len())?;
         let dev = self.agent.store().device().clone();
         let t0 = Instant::now();
-        let input = PerceptionInput {
-            lidar: Tensor::from_slice(obs.lidar, self.lidar_dims.as_slice(), &dev)?,
-            camera: Tensor::from_slice(obs.camera, self.camera_dims.as_slice(), &dev)?,
-            imu: Tensor::from_slice(&imu_features(&obs.imu, &obs.nav), (1, IMU_FEATURES), &dev)?,
-            radiation: Tensor::from_slice(
-                &radiation_features(&obs.radiation),
-                (1, RADIATION_FEATURES),
-                &dev,
-            )?,
-        };
+        let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
         let z = self.agent.encoder.forward(&input)?;
         let t1 = Instant::now();
         let mean = self

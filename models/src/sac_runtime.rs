@@ -5,17 +5,14 @@
 
 use std::path::Path;
 
-use candle_core::Tensor;
 use fsw::icd::{ActuatorCommand, ACTION_DIM};
 
 use crate::error::{ModelError, Result};
 use crate::features::{
-    imu_features, radiation_features, validate_observation, Observation, IMU_FEATURES,
-    RADIATION_FEATURES,
+    single_input, validate_observation, Observation, IMU_FEATURES, RADIATION_FEATURES,
 };
 use crate::params::ParamMode;
 use crate::sac::SacNetworks;
-use crate::tokenizers::PerceptionInput;
 use crate::weights;
 
 /// A loaded SAC-CNN actor ready to fly.
@@ -89,16 +86,7 @@ impl SacRuntime {
     pub fn decide(&mut self, obs: &Observation<'_>) -> Result<ActuatorCommand> {
         validate_observation(obs, self.lidar_len(), self.camera_len())?;
         let dev = self.nets.store().device().clone();
-        let input = PerceptionInput {
-            lidar: Tensor::from_slice(obs.lidar, self.lidar_dims.as_slice(), &dev)?,
-            camera: Tensor::from_slice(obs.camera, self.camera_dims.as_slice(), &dev)?,
-            imu: Tensor::from_slice(&imu_features(&obs.imu, &obs.nav), (1, IMU_FEATURES), &dev)?,
-            radiation: Tensor::from_slice(
-                &radiation_features(&obs.radiation),
-                (1, RADIATION_FEATURES),
-                &dev,
-            )?,
-        };
+        let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
         let z = self.nets.encoder.forward(&input)?;
         let a = self
             .nets

@@ -140,19 +140,27 @@ impl Payloads {
     }
 }
 
-/// Reads `n` unaligned `f32` from `p`, refusing non-finite values.
+/// Reads `n` unaligned `[f32; N]` records from `p` straight into their final layout, refusing
+/// non-finite values.
 ///
 /// # Safety
-/// `p` must be non-null and point to `n` readable `f32`.
-unsafe fn read_finite(p: *const f32, n: usize, what: &str) -> Result<Vec<f32>, String> {
+/// `p` must be non-null and point to `N · n` readable `f32`.
+unsafe fn read_finite<const N: usize>(
+    p: *const f32,
+    n: usize,
+    what: &str,
+) -> Result<Vec<[f32; N]>, String> {
     let mut v = Vec::with_capacity(n);
     for i in 0..n {
-        // SAFETY: `i < n` and the caller guarantees `n` readable values.
-        let x = unsafe { p.add(i).read_unaligned() };
-        if !x.is_finite() {
-            return Err(format!("{what}[{i}] is {x}, not finite"));
+        let mut rec = [0.0f32; N];
+        for (k, x) in rec.iter_mut().enumerate() {
+            // SAFETY: `N·i + k < N·n` and the caller guarantees `N·n` readable values.
+            *x = unsafe { p.add(N * i + k).read_unaligned() };
+            if !x.is_finite() {
+                return Err(format!("{what}[{}] is {x}, not finite", N * i + k));
+            }
         }
-        v.push(x);
+        v.push(rec);
     }
     Ok(v)
 }
@@ -177,8 +185,7 @@ unsafe fn read_lidar(f: &StackFrame) -> Result<LidarScan, String> {
         return Err("lidar_points is null with lidar_point_count > 0".into());
     } else {
         // SAFETY: non-null, and the caller guarantees 3·n readable values.
-        let flat = unsafe { read_finite(f.lidar_points, 3 * n, "lidar_points") }?;
-        flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+        unsafe { read_finite::<3>(f.lidar_points, n, "lidar_points") }?
     };
     let (grid, returns_in_grid) = VoxelGrid::from_points(&points);
     Ok(LidarScan {
@@ -208,15 +215,12 @@ unsafe fn read_camera(f: &StackFrame, (w, h): (usize, usize)) -> Result<RgbdImag
         return Err("camera_pixels is null for a valid fresh image".into());
     }
     // SAFETY: non-null, and the caller guarantees 4·w·h readable values.
-    let flat = unsafe { read_finite(f.camera_pixels, 4 * w * h, "camera_pixels") }?;
+    let pixels = unsafe { read_finite::<4>(f.camera_pixels, w * h, "camera_pixels") }?;
     Ok(RgbdImage {
         stamp_us: f.camera_stamp_us,
         valid: true,
         width: w,
         height: h,
-        pixels: flat
-            .chunks_exact(4)
-            .map(|c| [c[0], c[1], c[2], c[3]])
-            .collect(),
+        pixels,
     })
 }

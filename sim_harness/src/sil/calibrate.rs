@@ -14,9 +14,8 @@ use std::path::PathBuf;
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use fsw::icd::{NavEstimate, MAJOR_FRAME_US, NUM_CHANNELS};
-use models::features::{imu_features, radiation_features, IMU_FEATURES, RADIATION_FEATURES};
+use models::features::single_input;
 use models::params::SplitMix64;
-use models::tokenizers::PerceptionInput;
 use models::vae::Vae;
 use models::{Agent, ModelError};
 use thiserror::Error;
@@ -283,17 +282,8 @@ impl Encoding {
         if !super::obs_bridge::fill_bulk(obs, &mut self.lidar, &mut self.camera) {
             return Ok(None);
         }
-        let dev = Device::Cpu;
-        let input = PerceptionInput {
-            lidar: Tensor::from_slice(&self.lidar, self.lidar_dims.as_slice(), &dev)?,
-            camera: Tensor::from_slice(&self.camera, self.camera_dims.as_slice(), &dev)?,
-            imu: Tensor::from_slice(&imu_features(&obs.frame.imu, nav), (1, IMU_FEATURES), &dev)?,
-            radiation: Tensor::from_slice(
-                &radiation_features(&obs.frame.radiation),
-                (1, RADIATION_FEATURES),
-                &dev,
-            )?,
-        };
+        let o = super::obs_bridge::model_observation(obs, nav, &self.lidar, &self.camera);
+        let input = single_input(&o, &self.lidar_dims, &self.camera_dims, &Device::Cpu)?;
         let flat = |t: &Tensor| -> Result<Vec<f32>, CalibrateError> {
             Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
         };

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::sil::Method;
+use sim_harness::train::dagger::{self, DaggerConfig};
 use sim_harness::train::methods::{agent_config, plant_ppo_config};
 use sim_harness::train::plant::{sil_nav_config as gnc_nav_default, AgentNet, PlantEnv};
 use sim_harness::train::ppo::{checkpoint, Ppo};
@@ -38,6 +39,25 @@ pub struct TrainArgs {
     /// Behaviour-cloning epochs.
     #[arg(long, default_value_t = 4)]
     pub bc_epochs: usize,
+    /// Standardize the BC loss per action component (inverse label variance).
+    #[arg(long)]
+    pub bc_standardize: bool,
+    /// DAgger rounds after the BC warm start (0: none): the policy flies, the MPC teacher
+    /// labels its states, BC again on the aggregate.
+    #[arg(long, default_value_t = 0)]
+    pub dagger_rounds: usize,
+    /// Episodes the policy flies per DAgger round.
+    #[arg(long, default_value_t = 8)]
+    pub dagger_episodes: usize,
+    /// Label every n-th decision of a DAgger flight.
+    #[arg(long, default_value_t = 4)]
+    pub dagger_stride: usize,
+    /// BC epochs over the aggregate after each DAgger round.
+    #[arg(long, default_value_t = 2)]
+    pub dagger_epochs: usize,
+    /// σ of the exploration added to the policy's mean command in DAgger flights.
+    #[arg(long, default_value_t = 0.1)]
+    pub dagger_sigma: f32,
     /// PPO environment timesteps per seed.
     #[arg(long, default_value_t = 4096)]
     pub timesteps: u64,
@@ -307,6 +327,18 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
     Ok(())
 }
 
+fn dagger_config(args: &TrainArgs, seed: u64) -> DaggerConfig {
+    DaggerConfig {
+        rounds: args.dagger_rounds,
+        episodes: args.dagger_episodes,
+        stride: args.dagger_stride,
+        max_steps: 2400,
+        explore_sigma: args.dagger_sigma,
+        bc_epochs: args.dagger_epochs,
+        seed: seed ^ 0xDA66E5,
+    }
+}
+
 fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     let t_start = Instant::now();
     let p = preset(&args.preset)?;
@@ -318,9 +350,11 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         learning_rate: 1e-3,
         post_bc_std: 0.3,
         seed,
+        standardize: args.bc_standardize,
     };
     let mut samples = None;
     let mut bc_samples = 0usize;
+    let mut dagger_log: Vec<serde_json::Value> = Vec::new();
     let logs_dir = args.out.join("logs");
     let mut finals: Vec<(u64, f32, PathBuf, PathBuf)> = Vec::new();
     for &seed in &args.seeds {
@@ -358,6 +392,45 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     m.name(),
                     s.len()
                 );
+                let dcfg = dagger_config(args, seed);
+                let mut data = s.to_vec();
+                for r in 0..dcfg.rounds {
+                    let t0 = Instant::now();
+                    let (_, new, st) = dagger::fly_round(&env, gnc_nav_default(), &net, &dcfg, r)?;
+                    data.extend(new);
+                    let b = bar(dcfg.bc_epochs as u64, "BC epochs");
+                    let bc = BcConfig {
+                        epochs: dcfg.bc_epochs,
+                        ..bc_cfg(seed.wrapping_mul(1000).wrapping_add(r as u64 + 1))
+                    };
+                    let loss = teacher::behaviour_clone(&net, &data, &bc, &|_, l| {
+                        b.inc(1);
+                        b.set_message(format!("mse {l:.4}"));
+                    })?;
+                    b.finish_and_clear();
+                    println!(
+                        "{} seed {seed}: DAgger round {r}: policy success {}/{} (collided {}, left {}), final distance {:.1} m, mean return {:.1}, {} decisions, +{} labels -> {} samples, mse {loss:.4}, {:.0} s",
+                        m.name(),
+                        st.successes,
+                        st.episodes,
+                        st.collisions,
+                        st.out_of_workspace,
+                        st.mean_final_distance_m,
+                        st.mean_return,
+                        st.decisions,
+                        st.labels,
+                        data.len(),
+                        t0.elapsed().as_secs_f64()
+                    );
+                    dagger_log.push(serde_json::json!({
+                        "seed": seed, "round": r, "successes": st.successes, "episodes": st.episodes,
+                        "mean_return": st.mean_return, "decisions": st.decisions,
+                        "collisions": st.collisions, "out_of_workspace": st.out_of_workspace,
+                        "mean_final_distance_m": st.mean_final_distance_m,
+                        "labels": st.labels, "samples": data.len(), "bc_mse": loss,
+                    }));
+                }
+                bc_samples = bc_samples.max(data.len());
             }
             Ppo::new(ppo_cfg.clone(), net, make_envs(&env, ppo_cfg.n_envs)?)?
         };
@@ -369,6 +442,8 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         let b = bar(args.timesteps, "timesteps");
         b.set_position(ppo.timesteps());
         let mut done_here = 0u64;
+        // A run of 0 PPO timesteps (BC/DAgger only) still leaves its (empty) log.
+        write_log(&log_path, ppo.rows())?;
         while !ppo.finished() {
             let row = ppo.iterate()?;
             b.set_position(row.timesteps);
@@ -387,6 +462,10 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         }
         b.finish_and_clear();
         let final_path = run_dir.join("final.safetensors");
+        std::fs::create_dir_all(&run_dir).map_err(|e| TrainError::Io {
+            path: run_dir.display().to_string(),
+            reason: e.to_string(),
+        })?;
         ppo.net().agent().save(&final_path)?;
         let last = ppo
             .rows()
@@ -419,6 +498,9 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "config": serde_json::from_str::<serde_json::Value>(&cfg.to_json()).unwrap_or_default(),
         "bc_samples": bc_samples,
         "bc_epochs": args.bc_epochs,
+        "bc_standardize": args.bc_standardize,
+        "dagger": dagger_config(args, best.0),
+        "dagger_rounds_log": dagger_log,
         "timesteps": args.timesteps,
         "seeds": args.seeds,
         "shipped_seed": best.0,

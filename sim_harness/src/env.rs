@@ -257,6 +257,11 @@ impl Env {
         self.ep.as_ref().map(|e| &e.plant)
     }
 
+    /// The goal position in `I`, metres, once reset (the teachers' privileged state).
+    pub fn goal_m(&self) -> Option<[f32; 3]> {
+        self.ep.as_ref().map(|e| e.goal)
+    }
+
     /// The plant, mutably (scripted scenarios: set velocities).
     pub fn plant_mut(&mut self) -> Option<&mut Plant> {
         self.ep.as_mut().map(|e| &mut e.plant)

@@ -1,6 +1,7 @@
 //! Trainers (issue 8): PPO with the LSTM critic for TA-PPO, its ablations and vanilla PPO-CNN,
 //! SAC with the CNN encoder, and the toy task their tests learn. See `docs/training.md`.
 
+pub mod dagger;
 pub mod error;
 pub mod methods;
 pub mod plant;

@@ -113,6 +113,71 @@ pub fn truth_estimate(env: &crate::env::Env, goal_m: [f32; 3]) -> Option<NavEsti
     })
 }
 
+/// The teacher's decision on the privileged state: the Clarabel MPC on the truth's navigation
+/// estimate (attitude reference re-anchored every decision), PiSafe velocity nulling when the MPC has no solution, obstacles from the latest
+/// LiDAR sweep (as in the SIL). Used by the teacher's own flights and to label the states a
+/// policy visits (DAgger).
+pub struct Labeller {
+    mpc: Mpc,
+    brake: PiSafe,
+    obstacles: Vec<Obstacle>,
+}
+
+impl Labeller {
+    /// A fresh teacher (call at every episode start: the MPC holds the first attitude it sees).
+    pub fn new() -> Result<Self> {
+        let mpc = Mpc::new(MpcConfig {
+            time_limit_s: SIL_MPC_TIME_LIMIT_S,
+            ..MpcConfig::default()
+        })
+        .map_err(|e| TrainError::Setup(e.to_string()))?;
+        Ok(Labeller {
+            mpc,
+            brake: PiSafe::new(SafeConfig {
+                mode: SafeMode::VelocityNulling,
+                ..SafeConfig::default()
+            }),
+            obstacles: Vec::new(),
+        })
+    }
+
+    /// Takes the frame's LiDAR sweep when it is fresh (call every decision).
+    pub fn observe(&mut self, obs: &crate::env::Observation) {
+        if obs.lidar_fresh {
+            self.obstacles = if obs.lidar.valid {
+                obstacles_from_points(&obs.lidar.points)
+            } else {
+                Vec::new()
+            };
+        }
+    }
+
+    /// The teacher's command for the current truth of `env`.
+    pub fn label(&mut self, env: &crate::env::Env) -> Result<[f32; ACTION_DIM]> {
+        let no_plant = || TrainError::Setup("no plant".into());
+        let goal = env.goal_m().ok_or_else(no_plant)?;
+        let est = truth_estimate(env, goal).ok_or_else(no_plant)?;
+        // The MPC holds the attitude reference it is given, by default the first one it saw.
+        // A policy cannot see that per-episode reference (it sees only the current attitude),
+        // so a label that steers back to it is not a function of the policy's input: after
+        // the first drift, the clone commands torques of a random sign and the vehicle spins
+        // up. Re-anchored at the current attitude, the torque label is pure rate damping and
+        // the force label is the body-frame translation plan, both functions of what the
+        // policy sees.
+        if let Some(q) = quat_from_icd(&est.att_q_ib) {
+            self.mpc.set_attitude_reference(q);
+        }
+        Ok(match self.mpc.step_nav(&est, &self.obstacles) {
+            Ok(sol) => {
+                self.brake.reset();
+                gnc::mpc::to_icd(&Ok(sol)).0
+            }
+            Err(_) => self.brake.step(&est),
+        }
+        .to_array())
+    }
+}
+
 fn fly_teacher(env_cfg: &EnvConfig, cfg: &TeacherConfig, index: usize) -> Result<TeacherEpisode> {
     let mut rng = TrainRng::new(cfg.seed ^ ((index as u64) << 32));
     let seed = rng.next_u64() | (1 << 61);
@@ -120,17 +185,8 @@ fn fly_teacher(env_cfg: &EnvConfig, cfg: &TeacherConfig, index: usize) -> Result
     let timesteps = if index % 2 == 0 { 0 } else { 500_000 };
     let mut env = crate::env::Env::new(env_cfg.clone())?;
     env.set_training_timesteps(timesteps);
-    let (mut obs, reset) = env.reset(seed);
-    let mut mpc = Mpc::new(MpcConfig {
-        time_limit_s: SIL_MPC_TIME_LIMIT_S,
-        ..MpcConfig::default()
-    })
-    .map_err(|e| TrainError::Setup(e.to_string()))?;
-    let mut brake = PiSafe::new(SafeConfig {
-        mode: SafeMode::VelocityNulling,
-        ..SafeConfig::default()
-    });
-    let mut obstacles: Vec<Obstacle> = Vec::new();
+    let (mut obs, _) = env.reset(seed);
+    let mut teacher = Labeller::new()?;
     let mut ep = TeacherEpisode {
         seed,
         timesteps,
@@ -140,22 +196,8 @@ fn fly_teacher(env_cfg: &EnvConfig, cfg: &TeacherConfig, index: usize) -> Result
         success: false,
     };
     for k in 0..cfg.max_steps {
-        let est = truth_estimate(&env, reset.goal_m).ok_or(TrainError::Setup("no plant".into()))?;
-        if obs.lidar_fresh {
-            obstacles = if obs.lidar.valid {
-                obstacles_from_points(&obs.lidar.points)
-            } else {
-                Vec::new()
-            };
-        }
-        let label = match mpc.step_nav(&est, &obstacles) {
-            Ok(sol) => {
-                brake.reset();
-                gnc::mpc::to_icd(&Ok(sol)).0
-            }
-            Err(_) => brake.step(&est),
-        }
-        .to_array();
+        teacher.observe(&obs);
+        let label = teacher.label(&env)?;
         let mut flown = label;
         for a in flown.iter_mut() {
             *a = (*a + cfg.perturb_sigma * rng.normal()).clamp(-1.0, 1.0);
@@ -244,9 +286,37 @@ pub struct BcConfig {
     pub post_bc_std: f32,
     /// Seed of the sample order.
     pub seed: u64,
+    /// Weigh each action component by the inverse variance of its labels (the loss is then
+    /// the unexplained share of the label variance, 1 for predicting the mean). Without it the
+    /// torque components, whose labels vary ~100× less than the along-track force, hardly
+    /// enter the loss, and a small learned torque bias spins the vehicle up over a flight.
+    pub standardize: bool,
 }
 
-/// Fits the actor's mean (and the encoder) to the teacher's labels by mean squared error;
+/// Variance below which a label component counts as constant (its weight stops growing).
+const MIN_LABEL_VAR: f32 = 1e-3;
+
+/// Per-component loss weights: 1 / variance of the labels (floored), or all 1.
+pub fn label_weights(samples: &[Sample], standardize: bool) -> [f32; ACTION_DIM] {
+    if !standardize || samples.is_empty() {
+        return [1.0; ACTION_DIM];
+    }
+    let n = samples.len() as f64;
+    let mut w = [1.0f32; ACTION_DIM];
+    for (j, wj) in w.iter_mut().enumerate() {
+        let mean = samples.iter().map(|s| f64::from(s.1[j])).sum::<f64>() / n;
+        let var = samples
+            .iter()
+            .map(|s| (f64::from(s.1[j]) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        *wj = 1.0 / (var as f32).max(MIN_LABEL_VAR);
+    }
+    w
+}
+
+/// Fits the actor's mean (and the encoder) to the teacher's labels by (optionally
+/// standardized) mean squared error;
 /// `progress(epoch, loss)` after each epoch. Returns the final epoch's mean loss.
 pub fn behaviour_clone(
     net: &AgentNet,
@@ -259,6 +329,11 @@ pub fn behaviour_clone(
     let mut order: Vec<usize> = (0..samples.len()).collect();
     let dev = net.params().device().clone();
     let mut last = f32::NAN;
+    let weights = Tensor::from_slice(
+        &label_weights(samples, cfg.standardize),
+        (1, ACTION_DIM),
+        &dev,
+    )?;
     for epoch in 0..cfg.epochs {
         rng.shuffle(&mut order);
         let (mut sum, mut n) = (0.0f64, 0usize);
@@ -268,7 +343,7 @@ pub fn behaviour_clone(
             let lab = Tensor::from_vec(lab, (mb.len(), ACTION_DIM), &dev)?;
             let z = net.encode(&obs)?;
             let mu = net.actor().mean(&z)?;
-            let loss = (mu - lab)?.sqr()?.mean_all()?;
+            let loss = (mu - lab)?.sqr()?.broadcast_mul(&weights)?.mean_all()?;
             let grads = loss.backward()?;
             adam.step(&grads, cfg.learning_rate, 1.0)?;
             sum += f64::from(loss.to_scalar::<f32>()?);

@@ -1,0 +1,150 @@
+//! DAgger and the re-anchored MPC teacher (issue 8): a round is deterministic and replayable,
+//! its labels sit on the stride, the teacher's torque label is rate damping only, and the
+//! standardized BC loss weighs each action component by its inverse label variance.
+
+use aeronav_sim::sil::Method;
+use aeronav_sim::train::dagger::{fly_round, DaggerConfig};
+use aeronav_sim::train::methods::agent_config;
+use aeronav_sim::train::plant::{sil_nav_config, AgentNet, PlantEnv};
+use aeronav_sim::train::ppo::TrainEnv;
+use aeronav_sim::train::teacher::{label_weights, replay, Labeller, TeacherConfig, TeacherData};
+use aeronav_sim::{Env, EnvConfig};
+use fsw::icd::ActuatorCommand;
+use models::{Agent, Preset};
+
+fn small_vit_net(seed: u64) -> AgentNet {
+    AgentNet::new(
+        Agent::new(
+            &agent_config(Method::TaPpoNoFdrm, Preset::Small).unwrap(),
+            seed,
+        )
+        .unwrap(),
+    )
+    .unwrap()
+}
+
+fn tiny_round() -> DaggerConfig {
+    DaggerConfig {
+        rounds: 1,
+        episodes: 2,
+        stride: 3,
+        max_steps: 10,
+        explore_sigma: 0.1,
+        bc_epochs: 1,
+        seed: 9,
+    }
+}
+
+#[test]
+fn trn_021_dagger_round_is_deterministic_and_replays_bit_for_bit() {
+    let env = EnvConfig::train();
+    let net = small_vit_net(4);
+    let cfg = tiny_round();
+    let (eps_a, samples_a, stats_a) = fly_round(&env, sil_nav_config(), &net, &cfg, 0).unwrap();
+    let (eps_b, samples_b, stats_b) = fly_round(&env, sil_nav_config(), &net, &cfg, 0).unwrap();
+    assert_eq!(eps_a, eps_b);
+    assert_eq!(stats_a, stats_b);
+    assert_eq!(samples_a.len(), samples_b.len());
+    // Labels on decisions 0, 3, 6, 9 of each 10-decision episode.
+    assert_eq!(stats_a.labels, 8);
+    assert_eq!(stats_a.decisions, 20);
+    for e in &eps_a {
+        assert_eq!(e.flown.len(), 10 * 6);
+        let at: Vec<u32> = e.labels.iter().map(|l| l.0).collect();
+        assert_eq!(at, vec![0, 3, 6, 9]);
+        assert!(
+            e.seed & (1 << 60) != 0,
+            "DAgger seeds are disjoint from evaluation seeds"
+        );
+    }
+    // Another round flies other episodes.
+    let (eps_c, _, _) = fly_round(&env, sil_nav_config(), &net, &cfg, 1).unwrap();
+    assert_ne!(eps_a[0].seed, eps_c[0].seed);
+    // The recorded flights replay through the teacher's replay to the same observations.
+    let data = TeacherData {
+        cfg: TeacherConfig {
+            episodes: 2,
+            stride: 3,
+            max_steps: 10,
+            perturb_sigma: 0.0,
+            seed: 0,
+        },
+        episodes: eps_a,
+    };
+    let replayed = replay(&env, sil_nav_config(), &data).unwrap();
+    assert_eq!(replayed.len(), samples_a.len());
+    for ((o1, l1), (o2, l2)) in replayed.iter().zip(&samples_a) {
+        assert_eq!(o1.obs, o2.obs);
+        assert_eq!(o1.nav, o2.nav);
+        assert_eq!(l1, l2);
+    }
+    // A round of nothing is refused, not flown.
+    let none = DaggerConfig {
+        episodes: 0,
+        ..tiny_round()
+    };
+    assert!(fly_round(&env, sil_nav_config(), &net, &none, 0).is_err());
+}
+
+#[test]
+fn trn_022_teacher_torque_label_is_rate_damping_at_the_current_attitude() {
+    let mut env = Env::new(EnvConfig::train()).unwrap();
+    env.set_training_timesteps(0);
+    let (mut obs, _) = env.reset(31);
+    let q_start = env.plant().unwrap().vehicle_state().att_q_ib;
+    let mut teacher = Labeller::new().unwrap();
+    teacher.observe(&obs);
+    teacher.label(&env).unwrap();
+    // Yaw the vehicle by a torque pulse and stop it again: the attitude has turned, the rate
+    // is back near zero.
+    for k in 0..40 {
+        let tz = if k < 20 { 1.0 } else { -1.0 };
+        let s = env
+            .step(
+                &ActuatorCommand::from_array([0.0, 0.0, 0.0, 0.0, 0.0, tz]),
+                false,
+            )
+            .unwrap();
+        obs = s.obs;
+    }
+    let st = env.plant().unwrap().vehicle_state();
+    let dot: f32 = st.att_q_ib.iter().zip(&q_start).map(|(a, b)| a * b).sum();
+    let turned_deg = 2.0 * dot.abs().min(1.0).acos().to_degrees();
+    assert!(
+        turned_deg > 5.0,
+        "the pulse turned the vehicle by {turned_deg} deg"
+    );
+    let rate = st
+        .omega_body_radps
+        .iter()
+        .map(|w| w * w)
+        .sum::<f32>()
+        .sqrt();
+    teacher.observe(&obs);
+    let label = teacher.label(&env).unwrap();
+    let torque = label[3..].iter().map(|t| t * t).sum::<f32>().sqrt();
+    // Steering back to the first attitude would command a large torque; damping the residual
+    // rate needs little.
+    assert!(
+        torque < 0.1,
+        "torque label {torque} after a {turned_deg} deg turn at {rate} rad/s"
+    );
+}
+
+#[test]
+fn trn_023_standardized_bc_weighs_by_inverse_label_variance() {
+    let mut pe = PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap();
+    let o = pe.reset(3, 0).unwrap();
+    let samples = vec![
+        (o.clone(), [1.0, 0.1, 0.0, 0.0, 0.5, 2.0]),
+        (o.clone(), [-1.0, -0.1, 0.0, 0.0, 0.5, -2.0]),
+    ];
+    let w = label_weights(&samples, true);
+    // Variances 1, 0.01, 0 (floored at 1e-3), 0, 0, 4.
+    let want = [1.0, 100.0, 1000.0, 1000.0, 1000.0, 0.25];
+    for (g, e) in w.iter().zip(&want) {
+        assert!((g - e).abs() <= 1e-3 * e, "{w:?}");
+    }
+    assert_eq!(label_weights(&samples, false), [1.0; 6]);
+    assert_eq!(label_weights(&[], true), [1.0; 6]);
+}

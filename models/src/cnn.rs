@@ -7,6 +7,7 @@ use fsw::icd::{Channel, NUM_CHANNELS};
 
 use crate::config::CnnConfig;
 use crate::error::{config_err, Result};
+use crate::kernels::{self, Im2col};
 use crate::layers::Dense;
 use crate::params::{Init, ParamStore};
 use crate::tokenizers::PerceptionInput;
@@ -21,7 +22,8 @@ fn conv_out(n: usize, (k, s, p): (usize, usize, usize)) -> Option<usize> {
 }
 
 struct Branch {
-    convs: Vec<Conv2d>,
+    /// candle's convolution (the unfused path) and the same one as im2col + GEMM.
+    convs: Vec<(Conv2d, Im2col)>,
     flat: usize,
 }
 
@@ -37,6 +39,7 @@ fn branch(
     let mut convs = Vec::with_capacity(3);
     for (i, (spec, c_out)) in specs.into_iter().zip(chans).enumerate() {
         let (k, s, p) = spec;
+        let im2col = Im2col::new(c_in, h, w, k, s, p, store.device())?;
         h = conv_out(h, spec).filter(|&v| v > 0).map_or_else(
             || config_err(format!("{name}: input too small for conv{i}")),
             Ok,
@@ -59,7 +62,7 @@ fn branch(
             groups: 1,
             cudnn_fwd_algo: None,
         };
-        convs.push(Conv2d::new(wt, Some(b), cfg));
+        convs.push((Conv2d::new(wt, Some(b), cfg), im2col));
         c_in = c_out;
     }
     Ok(Branch {
@@ -71,8 +74,17 @@ fn branch(
 impl Branch {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
-        for c in &self.convs {
-            x = c.forward(&x)?.relu()?;
+        for (conv, im2col) in &self.convs {
+            x = if kernels::fused_enabled() {
+                // `branch` builds every Conv2d with a bias; a missing one is a typed error.
+                let bias = conv
+                    .bias()
+                    .ok_or_else(|| crate::error::ModelError::Config("conv without bias".into()))?;
+                im2col.forward(&x, conv.weight(), bias)?
+            } else {
+                conv.forward(&x)?
+            }
+            .relu()?;
         }
         Ok(x.flatten_from(1)?)
     }

@@ -83,3 +83,46 @@ fn ker_006_fused_networks_are_deterministic() {
         assert_eq!(vec_f32(x), vec_f32(&y), "same seed, same bits");
     }
 }
+
+/// KER-008: the CNN encoder's im2col + GEMM convolutions equal candle's `conv2d` forward (within
+/// 1e-5) and in every parameter gradient (relative error ≤ 1e-4), at the baselines' shapes.
+#[test]
+fn ker_008_im2col_convolution_matches_candle_conv2d() {
+    let agent = Agent::new(&AgentConfig::vanilla_ppo(Preset::Small), 41).unwrap();
+    let run = |agent: &Agent| {
+        let (grid, cam, ..) = agent.encoder.input_shape();
+        let x = input(grid, cam, 3, 42);
+        let z = agent.encoder.forward(&x).unwrap();
+        let chans = agent.encoder.forward_channels(&x).unwrap();
+        let mut l = z.sqr().unwrap().mean_all().unwrap();
+        for c in &chans {
+            l = (l + c.sqr().unwrap().mean_all().unwrap()).unwrap();
+        }
+        (z, l.backward().unwrap())
+    };
+    let (zf, gf) = run(&agent);
+    let (zp, gp) = kernels::unfused(|| run(&agent));
+    let d = max_abs_diff(&zf, &zp);
+    assert!(d <= 1e-5, "z: im2col vs conv2d differ by {d}");
+    let mut convs = 0;
+    for (name, var) in agent.store().vars() {
+        let (Some(f), Some(p)) = (gf.get(var.as_tensor()), gp.get(var.as_tensor())) else {
+            continue;
+        };
+        let (f, p) = (vec_f32(f), vec_f32(p));
+        let num = f
+            .iter()
+            .zip(&p)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        let den = p.iter().map(|b| b.abs()).fold(1e-6, f32::max);
+        assert!(
+            num / den <= 1e-4,
+            "{name}: relative gradient error {}",
+            num / den
+        );
+        convs += usize::from(name.contains(".conv"));
+    }
+    // Three convolutions (weight and bias) in each of the two branches.
+    assert_eq!(convs, 12, "conv parameters compared");
+}

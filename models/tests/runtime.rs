@@ -96,6 +96,21 @@ fn mod_012_token_inputs_zero_a_blacked_out_sensor_and_scale_the_rest() {
     assert_eq!(f[9], 1.0, "goal x 100 m / 100 m");
     assert_eq!(f[12], 0.25, "0.5 m/s / 2 m/s");
     assert_eq!((f[19], f[20]), (1.0, 1.0));
+    let g = nav.goal_pos_body_m;
+    let range = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+    assert_eq!(
+        f[21],
+        g[0] / (range + 10.0),
+        "near-field goal: g / (|g| + 10 m)"
+    );
+    let near = imu_features(
+        &imu,
+        &NavEstimate {
+            goal_pos_body_m: [0.5, 0.0, 0.0],
+            ..nav
+        },
+    );
+    assert!((near[21] - 0.5 / 10.5).abs() < 1e-7 && near[9] == 0.005);
     let dark = imu_features(
         &ImuSample {
             valid: false,

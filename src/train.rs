@@ -431,6 +431,12 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     }));
                 }
                 bc_samples = bc_samples.max(data.len());
+                // The policy before PPO, kept to show what fine-tuning changed.
+                std::fs::create_dir_all(&run_dir).map_err(|e| TrainError::Io {
+                    path: run_dir.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                net.agent().save(&run_dir.join("imitation.safetensors"))?;
             }
             Ppo::new(ppo_cfg.clone(), net, make_envs(&env, ppo_cfg.n_envs)?)?
         };
@@ -514,6 +520,48 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "logs": finals.iter().map(|f| f.3.display().to_string()).collect::<Vec<_>>(),
     });
     let mp = args.out.join(format!("{}.manifest.json", m.name()));
+    let text = serde_json::to_string_pretty(&manifest)
+        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    std::fs::write(&mp, text + "\n").map_err(|e| TrainError::Io {
+        path: mp.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    println!("wrote {} and {}", weights.display(), mp.display());
+    if m == Method::TaPpo {
+        write_without_fdrm(&best.2, p, &args.out, manifest)?;
+    }
+    Ok(())
+}
+
+/// Table II's "w/o FDRM" row as the cleanest ablation: the very policy `ta-ppo` trained
+/// (encoder, actor, critic; the VAE takes no part in the PPO loss, so training
+/// `ta-ppo-no-fdrm` on its own gives these same parameters bit for bit), flown without the
+/// fault module. Any difference in the campaign is then the detector's.
+fn write_without_fdrm(
+    trained: &Path,
+    p: models::Preset,
+    out: &Path,
+    mut manifest: serde_json::Value,
+) -> Result<()> {
+    let full = models::Agent::load(trained)?;
+    let cfg = agent_config(Method::TaPpoNoFdrm, p)?;
+    let bare = models::Agent::new(&cfg, 0)?;
+    for (name, var) in bare.store().vars() {
+        let src = full.store().vars().get(name).ok_or_else(|| {
+            TrainError::Config(format!("{name}: not in the trained ta-ppo weights"))
+        })?;
+        var.set(src.as_tensor())?;
+    }
+    let m = Method::TaPpoNoFdrm;
+    let weights = m.weights_path(out);
+    bare.save(&weights)?;
+    manifest["method"] = serde_json::json!(m.name());
+    manifest["config"] =
+        serde_json::from_str::<serde_json::Value>(&cfg.to_json()).unwrap_or_default();
+    manifest["derived_from"] = serde_json::json!(
+        "ta-ppo: the same trained encoder, actor and critic without the VAE (written by the ta-ppo training command)"
+    );
+    let mp = out.join(format!("{}.manifest.json", m.name()));
     let text = serde_json::to_string_pretty(&manifest)
         .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
     std::fs::write(&mp, text + "\n").map_err(|e| TrainError::Io {

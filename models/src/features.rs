@@ -9,18 +9,21 @@ use crate::error::{ModelError, Result};
 use crate::tokenizers::PerceptionInput;
 
 /// IMU token input: gyro 3, accel 3, mag 3, goal position 3, velocity 3, attitude 4, IMU valid,
-/// navigation valid, goal position at near-field resolution 3.
-pub const IMU_FEATURES: usize = 24;
+/// navigation valid, goal position and velocity at near-field resolution 3 + 3.
+pub const IMU_FEATURES: usize = 27;
 /// Radiation token input: log dose rate, valid flag.
 pub const RADIATION_FEATURES: usize = 2;
 
 /// Goal position scale: the task starts 90–110 m from the goal (SPEC §4).
 const GOAL_POS_SCALE_M: f32 = 100.0;
-/// Near-field goal scale: the goal position also enters as `g / (|g| + 10 m)`, a direction
-/// whose length saturates far out and resolves the last metres (0.5 at 10 m, 0.05 at 0.5 m),
-/// where `g / 100 m` is below 0.1 and a cloned policy's approach gain came out ~4× too low
-/// (it parked 7–14 m short of the goal).
-const NEAR_GOAL_SCALE_M: f32 = 10.0;
+/// Near-field goal scale: the goal position also enters as `g / (|g| + 3 m)`, a direction
+/// whose length saturates far out and resolves the last metres (0.25 at 1 m, 0.14 at 0.5 m),
+/// where `g / 100 m` is below 0.01. With the far-field scale alone a cloned policy's approach
+/// gain came out ~4× too low (it parked 7–14 m short of the goal); with a 10 m near-field scale
+/// it still hovered ~1 m out, outside the 0.5 m success radius.
+const NEAR_GOAL_SCALE_M: f32 = 3.0;
+/// Near-field velocity scale: `v / (|v| + 0.25 m/s)` resolves the slow final approach.
+const NEAR_VEL_SCALE_MPS: f32 = 0.25;
 /// Velocity scale: debris-field speeds stay below 2 m/s (SPEC §3).
 const VEL_SCALE_MPS: f32 = 2.0;
 /// Accelerometer scale: 10 N on 50 kg is 0.2 m/s².
@@ -102,9 +105,12 @@ pub fn imu_features(imu: &ImuSample, nav: &NavEstimate) -> [f32; IMU_FEATURES] {
         }
         f[15..19].copy_from_slice(&nav.att_q_ib);
         let g = nav.goal_pos_body_m;
+        let v = nav.vel_body_mps;
         let range = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         for i in 0..3 {
             f[21 + i] = g[i] / (range + NEAR_GOAL_SCALE_M);
+            f[24 + i] = v[i] / (speed + NEAR_VEL_SCALE_MPS);
         }
     }
     f[19] = flag(imu.valid);

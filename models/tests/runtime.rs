@@ -100,8 +100,15 @@ fn mod_012_token_inputs_zero_a_blacked_out_sensor_and_scale_the_rest() {
     let range = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
     assert_eq!(
         f[21],
-        g[0] / (range + 10.0),
-        "near-field goal: g / (|g| + 10 m)"
+        g[0] / (range + 3.0),
+        "near-field goal: g / (|g| + 3 m)"
+    );
+    let v = nav.vel_body_mps;
+    let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    assert_eq!(
+        f[24],
+        v[0] / (speed + 0.25),
+        "near-field velocity: v / (|v| + 0.25 m/s)"
     );
     let near = imu_features(
         &imu,
@@ -110,7 +117,7 @@ fn mod_012_token_inputs_zero_a_blacked_out_sensor_and_scale_the_rest() {
             ..nav
         },
     );
-    assert!((near[21] - 0.5 / 10.5).abs() < 1e-7 && near[9] == 0.005);
+    assert!((near[21] - 0.5 / 3.5).abs() < 1e-7 && near[9] == 0.005);
     let dark = imu_features(
         &ImuSample {
             valid: false,

@@ -39,6 +39,12 @@ pub struct TrainArgs {
     /// Behaviour-cloning epochs.
     #[arg(long, default_value_t = 4)]
     pub bc_epochs: usize,
+    /// Skip BC and DAgger and start PPO from the encoder and actor of this imitation result
+    /// (`<runs>/<method>-seed<k>/imitation.safetensors` of a method with the same encoder):
+    /// the imitation phase only trains the encoder and actor, and they start bit-identical in
+    /// every method of one encoder family (TRN-024), so it is the same computation.
+    #[arg(long, conflicts_with = "teacher")]
+    pub imitation_from: Option<PathBuf>,
     /// Standardize the BC loss per action component (inverse label variance).
     #[arg(long)]
     pub bc_standardize: bool,
@@ -327,6 +333,38 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
     Ok(())
 }
 
+/// Copies the encoder and actor parameters of the imitation result at `path` into `net`; every
+/// one must exist there with the same shape (the same encoder family).
+fn adopt_imitation(net: &AgentNet, path: &Path) -> Result<usize> {
+    let src = models::Agent::load(path)?;
+    let mut n = 0;
+    for (name, var) in net.params().vars() {
+        if !["vit.", "cnn.", "actor."]
+            .iter()
+            .any(|p| name.starts_with(p))
+        {
+            continue;
+        }
+        let from = src.store().vars().get(name).ok_or_else(|| {
+            TrainError::Config(format!(
+                "{}: no `{name}` (another encoder family?)",
+                path.display()
+            ))
+        })?;
+        if from.as_tensor().dims() != var.as_tensor().dims() {
+            return Err(TrainError::Config(format!(
+                "{}: `{name}` has shape {:?}, expected {:?}",
+                path.display(),
+                from.as_tensor().dims(),
+                var.as_tensor().dims()
+            )));
+        }
+        var.set(from.as_tensor())?;
+        n += 1;
+    }
+    Ok(n)
+}
+
 fn dagger_config(args: &TrainArgs, seed: u64) -> DaggerConfig {
     DaggerConfig {
         rounds: args.dagger_rounds,
@@ -369,7 +407,14 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         } else {
             let agent = models::Agent::new(&cfg, seed)?;
             let net = AgentNet::new(agent)?;
-            if let Some(tp) = &args.teacher {
+            if let Some(src) = &args.imitation_from {
+                let n = adopt_imitation(&net, src)?;
+                println!(
+                    "{} seed {seed}: encoder and actor ({n} tensors) from {}",
+                    m.name(),
+                    src.display()
+                );
+            } else if let Some(tp) = &args.teacher {
                 if samples.is_none() {
                     let data = TeacherData::load(tp)?;
                     println!(
@@ -505,6 +550,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "bc_samples": bc_samples,
         "bc_epochs": args.bc_epochs,
         "bc_standardize": args.bc_standardize,
+        "imitation_from": args.imitation_from.as_ref().map(|p| p.display().to_string()),
         "dagger": dagger_config(args, best.0),
         "dagger_rounds_log": dagger_log,
         "timesteps": args.timesteps,

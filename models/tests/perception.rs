@@ -28,7 +28,7 @@ fn mod_001_paper_preset_is_spec_section_3() {
     // Independent count of the architecture described in docs/models.md.
     let d = 256;
     let lin = |i: usize, o: usize| i * o + o;
-    let tokenizers = lin(128, d) + lin(1024, d) + lin(21, d) + lin(d, d) + lin(2, d) + lin(d, d);
+    let tokenizers = lin(128, d) + lin(1024, d) + lin(27, d) + lin(d, d) + lin(2, d) + lin(d, d);
     let layer = 2 * d + lin(d, 3 * d) + lin(d, d) + 2 * d + lin(d, 1024) + lin(1024, d);
     let expected = tokenizers + 186 * d + 6 * layer + 2 * d;
     assert_eq!(store.num_params(), expected);

@@ -55,7 +55,7 @@ fn trn_060_sac_runtime_loads_the_sac_format_and_flies_tanh_mu() {
             .unwrap(),
         imu: candle_core::Tensor::from_slice(
             &aeronav_models::features::imu_features(&o.imu, &o.nav),
-            (1, 21),
+            (1, aeronav_models::features::IMU_FEATURES),
             &candle_core::Device::Cpu,
         )
         .unwrap(),

@@ -148,3 +148,50 @@ fn trn_023_standardized_bc_weighs_by_inverse_label_variance() {
     assert_eq!(label_weights(&samples, false), [1.0; 6]);
     assert_eq!(label_weights(&[], true), [1.0; 6]);
 }
+
+/// TRN-024: within an encoder family the encoder and actor start bit-identical (the LSTM and
+/// the VAE are registered after them), and BC + DAgger train nothing else, so the methods of a
+/// family share one imitation phase (`aeronav train --imitation-from`).
+#[test]
+fn trn_024_an_encoder_family_starts_from_the_same_encoder_and_actor() {
+    let families = [
+        [Method::TaPpo, Method::TaPpoNoLstm, Method::TaPpoNoFdrm],
+        [Method::PpoCnn, Method::TaPpoNoVit, Method::TaPpoNoVitNoLstm],
+    ];
+    for family in families {
+        let agents: Vec<Agent> = family
+            .iter()
+            .map(|m| Agent::new(&agent_config(*m, Preset::Small).unwrap(), 7).unwrap())
+            .collect();
+        let shared = |a: &Agent| -> Vec<(String, Vec<f32>)> {
+            a.store()
+                .vars()
+                .iter()
+                .filter(|(n, _)| ["vit.", "cnn.", "actor."].iter().any(|p| n.starts_with(p)))
+                .map(|(n, v)| {
+                    (
+                        n.clone(),
+                        v.as_tensor().flatten_all().unwrap().to_vec1().unwrap(),
+                    )
+                })
+                .collect()
+        };
+        let first = shared(&agents[0]);
+        assert!(
+            first.len() > 10,
+            "{:?}: {} shared tensors",
+            family[0],
+            first.len()
+        );
+        for (m, a) in family.iter().zip(&agents).skip(1) {
+            assert_eq!(
+                shared(a),
+                first,
+                "{m:?} starts from another encoder or actor"
+            );
+        }
+        // The critics differ (LSTM or not): the family shares the imitation phase only.
+        let critic = |a: &Agent| a.store().num_params_under("critic.");
+        assert_ne!(critic(&agents[0]), critic(&agents[1]));
+    }
+}

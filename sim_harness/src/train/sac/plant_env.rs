@@ -1,14 +1,13 @@
 //! The real plant as a [`SacEnv`]: `Env` with the training preset (curriculum, per-step
 //! blackouts, training faults), the navigation estimate from `gnc::nav::NavFilter` built as the
-//! SIL executive builds it, and the SIL's MPC method as the warm-start teacher.
+//! SIL executive builds it, and the PPO trainers' MPC teacher (`teacher::Labeller`: privileged
+//! state, attitude reference re-anchored every decision) as the warm-start teacher.
 
 use std::sync::Arc;
 
-use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate, ACTION_DIM};
+use fsw::icd::{ActuatorCommand, NavEstimate, ACTION_DIM};
 use gnc::attitude::quat_from_icd;
-use gnc::mpc::{to_icd, Mpc, MpcConfig, Obstacle};
 use gnc::nav::{NavConfig, NavFilter};
-use gnc::safe::{PiSafe, SafeConfig, SafeMode};
 use models::features::{imu_features, radiation_features, IMU_FEATURES};
 use nalgebra::UnitQuaternion;
 
@@ -19,56 +18,7 @@ use crate::config::EnvConfig;
 use crate::env::{Env, Observation};
 use crate::sensors::camera::RgbdImage;
 use crate::sensors::lidar::LidarScan;
-use crate::sil::executive::SIL_MPC_TIME_LIMIT_S;
-use crate::sil::perception::obstacles_from_points;
-
-/// The SIL's MPC method, flown on the navigation estimate (no privileged state: the teacher
-/// sees what the flight MPC sees, so its demonstrations are ones the vehicle can repeat).
-struct Teacher {
-    mpc: Mpc,
-    brake: PiSafe,
-    obstacles: Vec<Obstacle>,
-}
-
-impl Teacher {
-    fn new() -> Result<Self> {
-        let cfg = MpcConfig {
-            time_limit_s: SIL_MPC_TIME_LIMIT_S,
-            ..MpcConfig::default()
-        };
-        Ok(Teacher {
-            mpc: Mpc::new(cfg).map_err(|e| SacError::Setup(e.to_string()))?,
-            brake: PiSafe::new(SafeConfig {
-                mode: SafeMode::VelocityNulling,
-                ..SafeConfig::default()
-            }),
-            obstacles: Vec::new(),
-        })
-    }
-
-    /// As `sil::executive::fly` for the MPC methods: the MPC's command when solved, braking
-    /// when the horizon is infeasible, nothing otherwise.
-    fn act(&mut self, obs: &Observation, est: &NavEstimate) -> ActuatorCommand {
-        if obs.lidar_fresh {
-            self.obstacles = if obs.lidar.valid {
-                obstacles_from_points(&obs.lidar.points)
-            } else {
-                Vec::new()
-            };
-        }
-        let result = self.mpc.step_nav(est, &self.obstacles);
-        let (cmd, status) = to_icd(&result);
-        let brake = self.brake.step(est);
-        if status == MpcStatus::Solved as u8 {
-            self.brake.reset();
-            cmd
-        } else if status == MpcStatus::Infeasible as u8 {
-            brake
-        } else {
-            ActuatorCommand::ZERO
-        }
-    }
-}
+use crate::train::teacher::Labeller;
 
 /// Compact frames of the last step, reused while the sensor has not refreshed.
 #[derive(Default)]
@@ -121,7 +71,7 @@ pub struct PlantSacEnv {
     nav: Option<NavFilter>,
     est: NavEstimate,
     obs: Option<Observation>,
-    teacher: Option<Teacher>,
+    teacher: Option<Labeller>,
     cache: FrameCache,
 }
 
@@ -193,12 +143,14 @@ impl SacEnv for PlantSacEnv {
     }
 
     fn teacher_action(&mut self) -> Result<Vec<f32>> {
+        let setup = |e: crate::train::TrainError| SacError::Setup(e.to_string());
         if self.teacher.is_none() {
-            self.teacher = Some(Teacher::new()?);
+            self.teacher = Some(Labeller::new().map_err(setup)?);
         }
         let (Some(t), Some(obs)) = (self.teacher.as_mut(), self.obs.as_ref()) else {
             return Err(SacError::Sim(crate::error::SimError::NotReset));
         };
-        Ok(t.act(obs, &self.est).to_array().to_vec())
+        t.observe(obs);
+        Ok(t.label(&self.env).map_err(setup)?.to_vec())
     }
 }

@@ -338,7 +338,7 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
 fn adopt_imitation(net: &AgentNet, path: &Path) -> Result<usize> {
     let src = models::Agent::load(path)?;
     let mut n = 0;
-    for (name, var) in net.params().vars() {
+    for (name, var) in net.agent().store().vars() {
         if !["vit.", "cnn.", "actor."]
             .iter()
             .any(|p| name.starts_with(p))

@@ -365,6 +365,16 @@ fn adopt_imitation(net: &AgentNet, path: &Path) -> Result<usize> {
     Ok(n)
 }
 
+/// Writes a manifest as pretty JSON with a final newline.
+fn write_manifest(path: &Path, manifest: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(manifest)
+        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    std::fs::write(path, text + "\n").map_err(|e| TrainError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
 fn dagger_config(args: &TrainArgs, seed: u64) -> DaggerConfig {
     DaggerConfig {
         rounds: args.dagger_rounds,
@@ -566,12 +576,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "logs": finals.iter().map(|f| f.3.display().to_string()).collect::<Vec<_>>(),
     });
     let mp = args.out.join(format!("{}.manifest.json", m.name()));
-    let text = serde_json::to_string_pretty(&manifest)
-        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-    std::fs::write(&mp, text + "\n").map_err(|e| TrainError::Io {
-        path: mp.display().to_string(),
-        reason: e.to_string(),
-    })?;
+    write_manifest(&mp, &manifest)?;
     println!("wrote {} and {}", weights.display(), mp.display());
     if m == Method::TaPpo {
         write_without_fdrm(&best.2, p, &args.out, manifest)?;
@@ -608,12 +613,7 @@ fn write_without_fdrm(
         "ta-ppo: the same trained encoder, actor and critic without the VAE (written by the ta-ppo training command)"
     );
     let mp = out.join(format!("{}.manifest.json", m.name()));
-    let text = serde_json::to_string_pretty(&manifest)
-        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-    std::fs::write(&mp, text + "\n").map_err(|e| TrainError::Io {
-        path: mp.display().to_string(),
-        reason: e.to_string(),
-    })?;
+    write_manifest(&mp, &manifest)?;
     println!("wrote {} and {}", weights.display(), mp.display());
     Ok(())
 }

@@ -7,7 +7,7 @@ mod common;
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::kernels;
 use aeronav_models::Agent;
-use common::{input, max_abs_diff, vec_f32};
+use common::{input, max_abs_diff, rel_err, vec_f32};
 
 /// z_perct, the actor's mean, the VAE score and the per-channel latents of a small TA-PPO agent.
 fn outputs(agent: &Agent, seed: u64) -> Vec<candle_core::Tensor> {
@@ -59,17 +59,8 @@ fn ker_005_every_parameter_gradient_matches_the_unfused_path() {
             .get(var.as_tensor())
             .unwrap_or_else(|| panic!("{name}: gradient lost on the fused path"));
         let (f, p) = (vec_f32(f), vec_f32(p));
-        let num = f
-            .iter()
-            .zip(&p)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f32::max);
-        let den = p.iter().map(|b| b.abs()).fold(1e-6, f32::max);
-        assert!(
-            num / den <= 1e-4,
-            "{name}: relative gradient error {}",
-            num / den
-        );
+        let e = rel_err(&f, &p);
+        assert!(e <= 1e-4, "{name}: relative gradient error {}", e);
         checked += 1;
     }
     assert!(checked > 50, "only {checked} parameters compared");
@@ -110,17 +101,8 @@ fn ker_008_im2col_convolution_matches_candle_conv2d() {
             continue;
         };
         let (f, p) = (vec_f32(f), vec_f32(p));
-        let num = f
-            .iter()
-            .zip(&p)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f32::max);
-        let den = p.iter().map(|b| b.abs()).fold(1e-6, f32::max);
-        assert!(
-            num / den <= 1e-4,
-            "{name}: relative gradient error {}",
-            num / den
-        );
+        let e = rel_err(&f, &p);
+        assert!(e <= 1e-4, "{name}: relative gradient error {}", e);
         convs += usize::from(name.contains(".conv"));
     }
     // Three convolutions (weight and bias) in each of the two branches.

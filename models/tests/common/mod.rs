@@ -42,3 +42,13 @@ pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f32::max)
 }
+
+/// Relative error max |a − b| / max |b| (denominator floored at 1e-6).
+pub fn rel_err(a: &[f32], b: &[f32]) -> f32 {
+    let num = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    num / b.iter().map(|y| y.abs()).fold(1e-6, f32::max)
+}

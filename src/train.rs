@@ -315,8 +315,11 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
     ppo.iterate()?;
     let t0 = Instant::now();
     let start = ppo.timesteps();
+    let (mut rollout_s, mut update_s) = (0.0, 0.0);
     for _ in 0..iterations {
         ppo.iterate()?;
+        rollout_s += ppo.last_stats().rollout_s;
+        update_s += ppo.last_stats().update_s;
     }
     let steps = ppo.timesteps() - start;
     let secs = t0.elapsed().as_secs_f64();
@@ -329,6 +332,11 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
         ppo_cfg.n_epochs,
         ppo_cfg.minibatch_size,
         rayon::current_num_threads()
+    );
+    println!(
+        "  rollout {rollout_s:.2} s ({:.0} %), update {update_s:.2} s ({:.0} %)",
+        100.0 * rollout_s / secs,
+        100.0 * update_s / secs
     );
     Ok(())
 }

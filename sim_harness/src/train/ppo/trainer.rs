@@ -113,6 +113,10 @@ pub struct UpdateStats {
     pub first_minibatch_max_ratio_dev: f32,
     /// Largest global gradient norm seen before clipping.
     pub max_grad_norm_seen: f64,
+    /// Wall seconds of the rollout (policy, critic and environment steps).
+    pub rollout_s: f64,
+    /// Wall seconds of the update (the epochs of minibatch gradient steps).
+    pub update_s: f64,
 }
 
 /// What an episode in progress needs to be replayed on resume.
@@ -429,6 +433,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         let t0 = Instant::now();
         let lr = self.learning_rate();
         let (ro, last) = self.collect()?;
+        let rollout_s = t0.elapsed().as_secs_f64();
         let (adv, ret) = gae(
             &ro.rewards,
             &ro.values,
@@ -502,6 +507,8 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             }
         }
         self.iterations += 1;
+        stats.rollout_s = rollout_s;
+        stats.update_s = t0.elapsed().as_secs_f64() - rollout_s;
         self.last_stats = stats;
         let c = f64::from(count.max(1));
         let (mr, sr) = if self.recent.is_empty() {

@@ -130,6 +130,29 @@ fn main() -> Res<()> {
         None,
     );
 
+    // Attention on the small ViT's QKV projection: 256 samples, 50 tokens, 4 heads of 16.
+    let qkv = candle_core::Var::from_tensor(&randn(15, &[256, 50, 192], 1.0)?)?;
+    let rc = randn(16, &[256, 50, 64], 1.0)?;
+    // The same composition as `vit::MultiHeadAttention` when unfused.
+    let mha = |x: &Tensor| -> Res<Tensor> {
+        if kernels::fused_enabled() {
+            return Ok(kernels::attention(x, 4)?);
+        }
+        let p = x.reshape((256, 50, 3, 4, 16))?.permute((2, 0, 3, 1, 4))?;
+        let (q, k, v) = (
+            p.get(0)?.contiguous()?,
+            p.get(1)?.contiguous()?,
+            p.get(2)?.contiguous()?,
+        );
+        let a = aeronav_models::layers::softmax_last(&(q.matmul(&k.t()?)? * 0.25)?)?;
+        Ok(a.matmul(&v)?.transpose(1, 2)?.reshape((256, 50, 64))?)
+    };
+    row(
+        "attention 4×16 heads on [256, 50, 192], fwd + bwd",
+        both(reps, || fwd_bwd(&qkv, &rc, &mha))?,
+        None,
+    );
+
     // Small ViT training step per sample: batch 256, 50 tokens, forward + backward + AdamW.
     let cfg = PerceptionConfig::small();
     let mut store = ParamStore::new(11);
@@ -144,7 +167,7 @@ fn main() -> Res<()> {
     let batch = if quick { 32 } else { 256 };
     let toks = randn(12, &[batch, 50, cfg.d_model], 1.0)?;
     let step = |opt: &mut AdamW| -> Res<()> {
-        let (z, _) = vit.encode(&toks)?;
+        let z = vit.encode_z(&toks)?;
         let loss = z.sqr()?.mean_all()?;
         opt.backward_step(&loss)?;
         Ok(())
@@ -166,7 +189,7 @@ fn main() -> Res<()> {
     row(
         "small ViT forward, batch 1 (50 tokens)",
         both(reps * 20, || {
-            ivit.encode(&one)?;
+            ivit.encode_z(&one)?;
             Ok(())
         })?,
         Some(TORCH_SMALL_FWD_MS),
@@ -178,7 +201,7 @@ fn main() -> Res<()> {
     row(
         "paper ViT forward, batch 1 (186 tokens)",
         both(reps, || {
-            pvit.encode(&pone)?;
+            pvit.encode_z(&pone)?;
             Ok(())
         })?,
         Some(TORCH_PAPER_FWD_MS),

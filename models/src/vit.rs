@@ -6,6 +6,7 @@ use fsw::icd::{Channel, NUM_CHANNELS};
 
 use crate::config::PerceptionConfig;
 use crate::error::Result;
+use crate::kernels;
 use crate::layers::{gelu, softmax_last, Dense, LayerNorm};
 use crate::params::{Init, ParamStore};
 use crate::tokenizers::{CameraTokenizer, LidarTokenizer, PerceptionInput, VectorTokenizer};
@@ -29,12 +30,19 @@ impl MultiHeadAttention {
         })
     }
 
-    /// `[B, T, d]` → (`[B, T, d]`, attention weights `[B, heads, T, T]`).
-    fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
+    /// `[B, T, d]` → (`[B, T, d]`, attention weights `[B, heads, T, T]` when `want_attn`).
+    fn forward(&self, x: &Tensor, want_attn: bool) -> Result<(Tensor, Option<Tensor>)> {
         let (b, t, d) = x.dims3()?;
-        let qkv = self
-            .qkv
-            .forward(x)?
+        let qkv = self.qkv.forward(x)?;
+        if kernels::fused_enabled() {
+            let ctx = kernels::attention(&qkv, self.n_heads)?;
+            let attn = match want_attn {
+                true => Some(kernels::attention_weights(&qkv, self.n_heads)?),
+                false => None,
+            };
+            return Ok((self.out.forward(&ctx)?, attn));
+        }
+        let qkv = qkv
             .reshape((b, t, 3, self.n_heads, self.d_k))?
             .permute((2, 0, 3, 1, 4))?;
         let q = qkv.get(0)?.contiguous()?;
@@ -43,7 +51,7 @@ impl MultiHeadAttention {
         let scores = (q.matmul(&k.t()?)? * (1.0 / (self.d_k as f64).sqrt()))?;
         let attn = softmax_last(&scores)?;
         let ctx = attn.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))?;
-        Ok((self.out.forward(&ctx)?, attn))
+        Ok((self.out.forward(&ctx)?, want_attn.then_some(attn)))
     }
 }
 
@@ -69,8 +77,8 @@ impl EncoderLayer {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
-        let (a, attn) = self.attn.forward(&self.ln1.forward(x)?)?;
+    fn forward(&self, x: &Tensor, want_attn: bool) -> Result<(Tensor, Option<Tensor>)> {
+        let (a, attn) = self.attn.forward(&self.ln1.forward(x)?, want_attn)?;
         let x = (x + a)?;
         let h = gelu(&self.fc1.forward(&self.ln2.forward(&x)?)?)?;
         Ok(((&x + self.fc2.forward(&h)?)?, attn))
@@ -191,19 +199,29 @@ impl PerceptionModule {
 
     /// Encodes a token sequence `[B, T, d]` → (z `[B, d]`, per-layer attention `[B, H, T, T]`).
     pub fn encode(&self, tokens: &Tensor) -> Result<(Tensor, Vec<Tensor>)> {
+        self.encode_with(tokens, true)
+    }
+
+    /// z `[B, d]` of a token sequence, without the attention maps (what training needs).
+    pub fn encode_z(&self, tokens: &Tensor) -> Result<Tensor> {
+        Ok(self.encode_with(tokens, false)?.0)
+    }
+
+    fn encode_with(&self, tokens: &Tensor, want_attn: bool) -> Result<(Tensor, Vec<Tensor>)> {
         let mut x = tokens.clone();
         let mut attn = Vec::with_capacity(self.layers.len());
         for layer in &self.layers {
-            let (y, a) = layer.forward(&x)?;
+            let (y, a) = layer.forward(&x, want_attn)?;
             x = y;
-            attn.push(a);
+            attn.extend(a);
         }
         Ok((self.ln_f.forward(&x)?.mean(1)?, attn))
     }
 
     /// z_perct `[B, d]` from all 186 (paper) tokens.
     pub fn forward(&self, input: &PerceptionInput) -> Result<Tensor> {
-        Ok(self.forward_with_attention(input)?.0)
+        let toks = self.tokens(input)?;
+        self.encode_z(&Tensor::cat(&toks, 1)?)
     }
 
     /// z_perct plus every layer's attention weights `[B, H, T, T]` (rows sum to 1), for
@@ -218,17 +236,17 @@ impl PerceptionModule {
     /// nor pooled, which for an unmasked encoder is the same as dropping them from the sequence.
     pub fn forward_channel(&self, input: &PerceptionInput, keep: Channel) -> Result<Tensor> {
         let toks = self.tokens(input)?;
-        Ok(self.encode(&toks[keep.index()])?.0)
+        self.encode_z(&toks[keep.index()])
     }
 
     /// The four single-channel latents of [`Self::forward_channel`], tokenizing once.
     pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
         let [a, b, c, d] = self.tokens(input)?;
         Ok([
-            self.encode(&a)?.0,
-            self.encode(&b)?.0,
-            self.encode(&c)?.0,
-            self.encode(&d)?.0,
+            self.encode_z(&a)?,
+            self.encode_z(&b)?,
+            self.encode_z(&c)?,
+            self.encode_z(&d)?,
         ])
     }
 }

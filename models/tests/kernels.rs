@@ -1,4 +1,4 @@
-//! KER-001..004: every fused kernel's forward matches the plain candle composition within 1e-5,
+//! KER-001..004, KER-009: every fused kernel's forward matches the plain candle composition within 1e-5,
 //! and its backward matches both central finite differences of the exact (f64) function and
 //! candle's autograd through the unfused composition, to a relative error ≤ 1e-4
 //! (max-norm: max |a − b| / max |b|), over random shapes and values.
@@ -293,4 +293,128 @@ fn ker_006_threaded_linear_is_deterministic_and_matches_candle() {
             .unwrap(),
     );
     assert!(max_abs(&a, &plain) <= FWD_TOL, "{}", max_abs(&a, &plain));
+}
+
+/// Attention of `qkv` `[B, T, 3·H·d_k]` in f64 (the exact function the FD check differentiates).
+fn attention_ref(qkv: &[f64], b: usize, t: usize, h: usize, dk: usize) -> Vec<f64> {
+    let d = h * dk;
+    let at = |bi: usize, ti: usize, part: usize, hi: usize, j: usize| {
+        qkv[(bi * t + ti) * 3 * d + part * d + hi * dk + j]
+    };
+    let mut ctx = vec![0.0; b * t * d];
+    for bi in 0..b {
+        for hi in 0..h {
+            for i in 0..t {
+                let s: Vec<f64> = (0..t)
+                    .map(|j| {
+                        (0..dk)
+                            .map(|c| at(bi, i, 0, hi, c) * at(bi, j, 1, hi, c))
+                            .sum::<f64>()
+                            / (dk as f64).sqrt()
+                    })
+                    .collect();
+                let m = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let e: Vec<f64> = s.iter().map(|x| (x - m).exp()).collect();
+                let z: f64 = e.iter().sum();
+                for c in 0..dk {
+                    ctx[(bi * t + i) * d + hi * dk + c] =
+                        (0..t).map(|j| e[j] / z * at(bi, j, 2, hi, c)).sum();
+                }
+            }
+        }
+    }
+    ctx
+}
+
+/// The plain candle composition `vit::MultiHeadAttention` runs unfused.
+fn attention_plain(qkv: &Tensor, h: usize) -> Tensor {
+    let (b, t, three_d) = qkv.dims3().unwrap();
+    let dk = three_d / (3 * h);
+    let p = qkv
+        .reshape((b, t, 3, h, dk))
+        .unwrap()
+        .permute((2, 0, 3, 1, 4))
+        .unwrap();
+    let q = p.get(0).unwrap().contiguous().unwrap();
+    let k = p.get(1).unwrap().contiguous().unwrap();
+    let v = p.get(2).unwrap().contiguous().unwrap();
+    let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dk as f64).sqrt())).unwrap();
+    let a = candle_nn::ops::softmax(&s, D::Minus1).unwrap();
+    a.matmul(&v)
+        .unwrap()
+        .transpose(1, 2)
+        .unwrap()
+        .reshape((b, t, h * dk))
+        .unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 24,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x6b65_7209),
+        ..ProptestConfig::default()
+    })]
+
+    /// KER-009: fused attention (Q/K/V in, context out, probabilities recomputed in the backward).
+    #[test]
+    fn ker_009_attention_forward_and_backward(
+        b in 1usize..3, t in 2usize..12, h in 1usize..4, dk in 1usize..11, seed in any::<u64>()
+    ) {
+        let n = b * t * 3 * h * dk;
+        let qkv = values(seed, n, 1.0);
+        check_op(
+            &[(qkv, vec![b, t, 3 * h * dk])],
+            b * t * h * dk,
+            seed,
+            |x| kernels::attention(&x[0], h).unwrap(),
+            |x| attention_plain(&x[0], h),
+            &|inp| attention_ref(&inp[0], b, t, h, dk),
+        )?;
+    }
+}
+
+#[test]
+fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_errors() {
+    let (b, t, h, dk) = (2, 7, 2, 8);
+    let qkv = tensor(&values(21, b * t * 3 * h * dk, 1.0), &[b, t, 3 * h * dk]);
+    let w = kernels::attention_weights(&qkv, h).unwrap();
+    assert_eq!(w.dims(), &[b, h, t, t]);
+    let p = qkv
+        .reshape((b, t, 3, h, dk))
+        .unwrap()
+        .permute((2, 0, 3, 1, 4))
+        .unwrap();
+    let q = p.get(0).unwrap().contiguous().unwrap();
+    let k = p.get(1).unwrap().contiguous().unwrap();
+    let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dk as f64).sqrt())).unwrap();
+    let plain = flat(&candle_nn::ops::softmax(&s, D::Minus1).unwrap());
+    assert!(
+        max_abs(&flat(&w), &plain) <= FWD_TOL,
+        "{}",
+        max_abs(&flat(&w), &plain)
+    );
+    // Samples run in parallel: the bits, forward and backward, must not depend on the threads.
+    let big = Var::from_tensor(&tensor(
+        &values(22, 16 * t * 3 * h * dk, 1.0),
+        &[16, t, 3 * h * dk],
+    ))
+    .unwrap();
+    let r = tensor(&values(23, 16 * t * h * dk, 1.0), &[16, t, h * dk]);
+    let run = || {
+        grads(std::slice::from_ref(&big), &r, |x| {
+            kernels::attention(&x[0], h).unwrap()
+        })
+    };
+    let pool = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    let (one, many) = (pool(1).install(run), pool(3).install(run));
+    assert_eq!(one, many, "1 thread vs 3: same bits");
+    // 3·H·d_k must divide the last dimension.
+    assert!(kernels::attention(&tensor(&values(1, 2 * 10, 1.0), &[1, 2, 10]), 4).is_err());
+    assert!(kernels::attention(&qkv, 0).is_err());
+    assert!(kernels::attention(&tensor(&values(1, 6, 1.0), &[6]), 1).is_err());
 }

@@ -12,6 +12,7 @@
 //! [`unfused`] runs a closure with the plain candle compositions instead (thread-local), which the
 //! parity tests and the benchmark compare against.
 
+mod attention;
 mod conv;
 mod gelu;
 mod layer_norm;
@@ -22,6 +23,7 @@ use std::cell::Cell;
 
 use candle_core::{bail, CpuStorage, Layout, Shape, Storage, Tensor};
 
+pub use attention::{attention, attention_weights, Attention};
 pub use conv::Im2col;
 pub use gelu::{gelu_erf, GeluErf};
 pub use layer_norm::{layer_norm, LayerNormOp};

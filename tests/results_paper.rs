@@ -243,6 +243,12 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
     assert!(row_of(&md, "## Table I", "| ta-ppo |")
         .contains("no weights (make with `aeronav train --method ta-ppo"));
     assert!(row_of(&md, "## Table II", "| ta-ppo-no-vit |").contains("| 83.6 |"));
+    // The discussion names the methods that did not fly (and only then says so).
+    let coverage = row_of(&md, "## Discussion", "- **Coverage.**");
+    assert!(
+        coverage.contains(" Not flown: ") && coverage.contains("ta-ppo"),
+        "{coverage}"
+    );
     assert!(row_of(&md, "## Table I", "| mpc |").contains("| 71.4 |"));
 
     for (method, paper_cells) in [("mpc", "| 71.4 |"), ("mpc-fdir", "| — (ours) |")] {

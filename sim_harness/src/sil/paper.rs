@@ -474,7 +474,7 @@ pub fn discussion(inp: &PaperInputs) -> String {
         flew.len(),
         r.methods.len(),
         flew.join(", "),
-        if not.is_empty() {
+        if !not.is_empty() {
             format!(
                 " Not flown: {} (see the tables for why); their paper figures have nothing of ours to compare with.",
                 not.join(", ")

@@ -326,8 +326,9 @@ fn attention_ref(qkv: &[f64], b: usize, t: usize, h: usize, dk: usize) -> Vec<f6
     ctx
 }
 
-/// The plain candle composition `vit::MultiHeadAttention` runs unfused.
-fn attention_plain(qkv: &Tensor, h: usize) -> Tensor {
+/// The probabilities `[B, H, T, T]` and V `[B, H, T, d_k]` of the plain candle composition
+/// `vit::MultiHeadAttention` runs unfused.
+fn attention_probs_plain(qkv: &Tensor, h: usize) -> (Tensor, Tensor) {
     let (b, t, three_d) = qkv.dims3().unwrap();
     let dk = three_d / (3 * h);
     let p = qkv
@@ -339,12 +340,18 @@ fn attention_plain(qkv: &Tensor, h: usize) -> Tensor {
     let k = p.get(1).unwrap().contiguous().unwrap();
     let v = p.get(2).unwrap().contiguous().unwrap();
     let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dk as f64).sqrt())).unwrap();
-    let a = candle_nn::ops::softmax(&s, D::Minus1).unwrap();
+    (candle_nn::ops::softmax(&s, D::Minus1).unwrap(), v)
+}
+
+/// The context of the plain composition.
+fn attention_plain(qkv: &Tensor, h: usize) -> Tensor {
+    let (b, t, three_d) = qkv.dims3().unwrap();
+    let (a, v) = attention_probs_plain(qkv, h);
     a.matmul(&v)
         .unwrap()
         .transpose(1, 2)
         .unwrap()
-        .reshape((b, t, h * dk))
+        .reshape((b, t, three_d / 3))
         .unwrap()
 }
 
@@ -379,15 +386,7 @@ fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_e
     let qkv = tensor(&values(21, b * t * 3 * h * dk, 1.0), &[b, t, 3 * h * dk]);
     let w = kernels::attention_weights(&qkv, h).unwrap();
     assert_eq!(w.dims(), &[b, h, t, t]);
-    let p = qkv
-        .reshape((b, t, 3, h, dk))
-        .unwrap()
-        .permute((2, 0, 3, 1, 4))
-        .unwrap();
-    let q = p.get(0).unwrap().contiguous().unwrap();
-    let k = p.get(1).unwrap().contiguous().unwrap();
-    let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dk as f64).sqrt())).unwrap();
-    let plain = flat(&candle_nn::ops::softmax(&s, D::Minus1).unwrap());
+    let plain = flat(&attention_probs_plain(&qkv, h).0);
     assert!(
         max_abs(&flat(&w), &plain) <= FWD_TOL,
         "{}",

@@ -18,14 +18,19 @@ use rayon::prelude::*;
 
 use super::{cpu_tensor, f32_slice, with_f32};
 
-/// The fused attention op; apply it through [`attention`] (or [`attention_weights`] for the
-/// probabilities alone).
+/// The fused attention op; apply it through [`attention`].
 #[derive(Debug, Clone, Copy)]
 pub struct Attention {
     /// Heads H; `d = H · d_k`.
     pub n_heads: usize,
-    /// Return the probabilities `[B, H, T, T]` instead of the context (forward only).
-    pub weights_only: bool,
+}
+
+/// The probabilities `[B, H, T, T]` of [`Attention`], forward only (for maps); apply it through
+/// [`attention_weights`].
+#[derive(Debug, Clone, Copy)]
+pub struct AttentionWeights {
+    /// Heads H; `d = H · d_k`.
+    pub n_heads: usize,
 }
 
 /// Shape of one call: batch, tokens, heads, head width.
@@ -273,18 +278,11 @@ impl CustomOp1 for Attention {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let qkv = f32_slice(self.name(), s, l)?;
         let n = Dims::of(self.n_heads, l.shape())?;
-        if self.weights_only {
-            let shape = Shape::from((n.b, n.h, n.t, n.t));
-            return Ok((CpuStorage::F32(weights(&n, qkv)), shape));
-        }
         let shape = Shape::from((n.b, n.t, n.d()));
         Ok((CpuStorage::F32(forward(&n, qkv)), shape))
     }
 
     fn bwd(&self, qkv: &Tensor, _ctx: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        if self.weights_only {
-            bail!("fused-attention: the weights are for maps, not for training");
-        }
         let n = Dims::of(self.n_heads, qkv.shape())?;
         let dqkv = with_f32(self.name(), qkv, |qkv| {
             with_f32(self.name(), g, |g| Ok(backward(&n, qkv, g)))
@@ -296,17 +294,25 @@ impl CustomOp1 for Attention {
 /// Multi-head self-attention of `qkv` `[B, T, 3·d]` (per token Q, K, V, each `[H, d_k]`) →
 /// context `[B, T, d]`, one autograd node.
 pub fn attention(qkv: &Tensor, n_heads: usize) -> candle_core::Result<Tensor> {
-    qkv.contiguous()?.apply_op1(Attention {
-        n_heads,
-        weights_only: false,
-    })
+    qkv.contiguous()?.apply_op1(Attention { n_heads })
+}
+
+impl CustomOp1 for AttentionWeights {
+    fn name(&self) -> &'static str {
+        "fused-attention-weights"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let qkv = f32_slice(self.name(), s, l)?;
+        let n = Dims::of(self.n_heads, l.shape())?;
+        let shape = Shape::from((n.b, n.h, n.t, n.t));
+        Ok((CpuStorage::F32(weights(&n, qkv)), shape))
+    }
 }
 
 /// The attention probabilities `[B, H, T, T]` of [`attention`] (rows sum to 1), for maps; not
 /// differentiable.
 pub fn attention_weights(qkv: &Tensor, n_heads: usize) -> candle_core::Result<Tensor> {
-    qkv.detach().contiguous()?.apply_op1(Attention {
-        n_heads,
-        weights_only: true,
-    })
+    qkv.contiguous()?
+        .apply_op1_no_bwd(&AttentionWeights { n_heads })
 }

@@ -418,3 +418,53 @@ fn sil_035_method_failing_at_load_is_skipped_not_fatal() {
     let _ = fs::remove_dir_all(&dir);
     let _ = fs::remove_dir_all(&weights);
 }
+
+/// SIL-036: an episode's key names the build's flight code: the same campaign under another
+/// flight-code digest has another key for every method, and a stored episode keyed by another
+/// build is flown again instead of read back (the stale record is replaced).
+#[test]
+fn sil_036_episodes_of_another_build_are_flown_again() {
+    use sim_harness::sil::spec::{flight_key, flight_key_for_code, FLIGHT_CODE_DIGEST};
+    use sim_harness::sil::Method;
+    assert_eq!(FLIGHT_CODE_DIGEST.len(), 16, "{FLIGHT_CODE_DIGEST}");
+    assert!(FLIGHT_CODE_DIGEST.bytes().all(|b| b.is_ascii_hexdigit()));
+    let weights = tmp("weights6");
+    let mut s = spec(2, 70);
+    s.methods = vec!["mpc".into()];
+    let cfg = s.config(&weights, false).expect("config");
+    for m in [Method::Mpc, Method::MpcFdir, Method::TaPpo] {
+        let here = flight_key(&cfg, m);
+        assert_eq!(here, flight_key_for_code(&cfg, m, FLIGHT_CODE_DIGEST));
+        assert_ne!(here, flight_key_for_code(&cfg, m, "0123456789abcdef"));
+    }
+
+    let dir = tmp("other-build");
+    shard::run_shard(&s, &weights, false, 1, Shard::WHOLE, &dir, &|_| {}).expect("first run");
+    let eps = dir.join("episodes/mpc");
+    let kept = record::read(&eps, 70).expect("read").expect("stored");
+    let other = flight_key_for_code(&cfg, Method::Mpc, "0123456789abcdef");
+    let p = eps.join("70.json");
+    let text = fs::read_to_string(&p).expect("record");
+    assert!(text.contains(&kept.key), "the record stores its key");
+    fs::write(&p, text.replace(&kept.key, &other)).expect("as if from another build");
+    let m = dir.join("shard.json");
+    let text = fs::read_to_string(&m).expect("manifest");
+    fs::write(
+        &m,
+        text.replace("\"complete\": true", "\"complete\": false"),
+    )
+    .expect("edit");
+
+    let again =
+        shard::run_shard(&s, &weights, false, 1, Shard::WHOLE, &dir, &|_| {}).expect("rerun");
+    let ep = &again.methods[0].status.as_ref().expect("flew").episodes[0];
+    assert!(ep.same_flight(&kept.episode), "same code, same flight");
+    assert_ne!(
+        ep.latency_us, kept.episode.latency_us,
+        "flown again, not read back"
+    );
+    let rewritten = record::read(&eps, 70).expect("read").expect("stored");
+    assert_eq!(rewritten.key, kept.key, "the stale record is replaced");
+    let _ = fs::remove_dir_all(&dir);
+    let _ = fs::remove_dir_all(&weights);
+}

@@ -3,8 +3,9 @@
 //!
 //! The hashes are FNV-1a (64 bit) over the `Debug` form of the whole effective configuration
 //! (plant, core, filter, MPC, π_safe, injections, fault kinds) plus the bytes of the method's
-//! weight and calibration files: a changed default in a newer binary, another preset or other
-//! weights all give another key, so stale episodes are never reused or merged.
+//! weight and calibration files and the digest of the flight code the binary was built from
+//! ([`FLIGHT_CODE_DIGEST`]): a changed default or kernel in a newer binary, another preset or
+//! other weights all give another key, so stale episodes are never reused or merged.
 
 use std::path::Path;
 
@@ -158,14 +159,24 @@ fn weights_digest(method: Method, dir: &Path) -> String {
         .join("-")
 }
 
+/// Digest of the flight code this binary was built from: the sources of `fsw`, `gnc`, `models`
+/// and this crate and the locked dependency versions (`build.rs`). Part of every
+/// [`flight_key`], so episodes flown by another build are flown again, never reused.
+pub const FLIGHT_CODE_DIGEST: &str = env!("AERONAV_FLIGHT_CODE_DIGEST");
+
 /// The key of one method's flights under `cfg`: equal keys fly identical episodes per seed.
 pub fn flight_key(cfg: &CampaignConfig, method: Method) -> String {
+    flight_key_for_code(cfg, method, FLIGHT_CODE_DIGEST)
+}
+
+/// [`flight_key`] as a build with flight-code digest `code` computes it.
+pub fn flight_key_for_code(cfg: &CampaignConfig, method: Method, code: &str) -> String {
     let mut sil = cfg.effective_sil();
     // Where the files live and whether figures are kept do not change a flight.
     sil.weights_dir = Default::default();
     sil.record_figures = false;
     let text = format!(
-        "{sil:?}|{}|{}",
+        "{sil:?}|{}|{}|{code}",
         method.name(),
         weights_digest(method, &cfg.weights_dir)
     );

@@ -1,0 +1,74 @@
+//! Build identity of the flight code, for the SIL's episode keys.
+//!
+//! A stored SIL episode is reused (resume, `aeronav paper`) only when its key matches; the key
+//! hashes the configuration and the weights, and — from this script — the source of every crate
+//! that takes part in a flight and the locked dependency versions. Without it, a campaign
+//! resumed after a code change (a kernel that rounds differently, a new filter gain) would mix
+//! episodes of two programs in one table. The digest is conservative: a change anywhere in
+//! these sources, even a comment, gives new keys, and the episodes are flown again.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+/// Sources that decide a flight, relative to this crate's manifest directory.
+const FLIGHT_SOURCES: [&str; 5] = [
+    "src",
+    "../fsw/src",
+    "../gnc/src",
+    "../models/src",
+    "../Cargo.lock",
+];
+
+/// FNV-1a 64 (the same function as `sil::spec::fnv1a64`, which a build script cannot import).
+fn fnv1a64(mut h: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// Every file under `path` (or `path` itself), recursively; unreadable entries are skipped,
+/// since a missing optional file (no `Cargo.lock` in a packaged build) must not fail the build.
+fn collect(path: &Path, out: &mut Vec<PathBuf>) {
+    if path.is_file() {
+        out.push(path.to_path_buf());
+    } else if let Ok(entries) = fs::read_dir(path) {
+        for entry in entries.flatten() {
+            collect(&entry.path(), out);
+        }
+    }
+}
+
+fn main() {
+    let root =
+        PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for rel in FLIGHT_SOURCES {
+        let p = root.join(rel);
+        println!("cargo:rerun-if-changed={}", p.display());
+        collect(&p, &mut files);
+    }
+    // Sorted relative paths: the digest does not depend on the directory order or the checkout.
+    let mut named: Vec<(String, PathBuf)> = files
+        .into_iter()
+        .map(|p| {
+            let rel = p
+                .strip_prefix(&root)
+                .unwrap_or(&p)
+                .to_string_lossy()
+                .replace('\\', "/");
+            (rel, p)
+        })
+        .collect();
+    named.sort();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for (rel, p) in &named {
+        if let Ok(bytes) = fs::read(p) {
+            h = fnv1a64(h, rel.as_bytes());
+            h = fnv1a64(h, &(bytes.len() as u64).to_le_bytes());
+            h = fnv1a64(h, &bytes);
+        }
+    }
+    println!("cargo:rustc-env=AERONAV_FLIGHT_CODE_DIGEST={h:016x}");
+}

@@ -362,21 +362,26 @@ proptest! {
         ..ProptestConfig::default()
     })]
 
-    /// KER-009: fused attention (Q/K/V in, context out, probabilities recomputed in the backward).
+    /// KER-009: fused attention (Q/K/V in, context out, probabilities recomputed in the backward),
+    /// on both paths: the unrolled loops and the GEMMs (which `kernels::attention` takes from
+    /// `GEMM_MIN_TOKENS` tokens on; forced here on small shapes).
     #[test]
     fn ker_009_attention_forward_and_backward(
         b in 1usize..3, t in 2usize..12, h in 1usize..4, dk in 1usize..11, seed in any::<u64>()
     ) {
         let n = b * t * 3 * h * dk;
         let qkv = values(seed, n, 1.0);
-        check_op(
-            &[(qkv, vec![b, t, 3 * h * dk])],
-            b * t * h * dk,
-            seed,
-            |x| kernels::attention(&x[0], h).unwrap(),
-            |x| attention_plain(&x[0], h),
-            &|inp| attention_ref(&inp[0], b, t, h, dk),
-        )?;
+        for gemm_min_tokens in [usize::MAX, 0] {
+            let op = kernels::Attention { n_heads: h, gemm_min_tokens };
+            check_op(
+                &[(qkv.clone(), vec![b, t, 3 * h * dk])],
+                b * t * h * dk,
+                seed,
+                |x| x[0].apply_op1(op).unwrap(),
+                |x| attention_plain(&x[0], h),
+                &|inp| attention_ref(&inp[0], b, t, h, dk),
+            )?;
+        }
     }
 }
 
@@ -412,8 +417,54 @@ fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_e
     };
     let (one, many) = (pool(1).install(run), pool(3).install(run));
     assert_eq!(one, many, "1 thread vs 3: same bits");
+    // The paper preset's path (GEMM products from GEMM_MIN_TOKENS tokens), at batch 1: the
+    // heads run in parallel, again without changing a bit.
+    let t_big = kernels::GEMM_MIN_TOKENS;
+    let long = Var::from_tensor(&tensor(
+        &values(24, t_big * 3 * h * dk, 1.0),
+        &[1, t_big, 3 * h * dk],
+    ))
+    .unwrap();
+    let r_long = tensor(&values(25, t_big * h * dk, 1.0), &[1, t_big, h * dk]);
+    let run_long = || {
+        grads(std::slice::from_ref(&long), &r_long, |x| {
+            kernels::attention(&x[0], h).unwrap()
+        })
+    };
+    let (one, many) = (pool(1).install(run_long), pool(3).install(run_long));
+    assert_eq!(one, many, "GEMM path, 1 thread vs 3: same bits");
+    let plain = flat(&attention_plain(long.as_tensor(), h));
+    assert!(
+        max_abs(&one.0, &plain) <= FWD_TOL,
+        "{}",
+        max_abs(&one.0, &plain)
+    );
     // 3·H·d_k must divide the last dimension.
     assert!(kernels::attention(&tensor(&values(1, 2 * 10, 1.0), &[1, 2, 10]), 4).is_err());
     assert!(kernels::attention(&qkv, 0).is_err());
     assert!(kernels::attention(&tensor(&values(1, 6, 1.0), &[6]), 1).is_err());
+}
+
+/// KER-003, large tensors: from 2¹⁶ elements the GELU runs in chunks on rayon's threads; forward
+/// and backward are the same bits on 1 and 3 threads, and the forward equals candle's own
+/// `gelu_erf` bit for bit there as on small tensors.
+#[test]
+fn ker_003_gelu_erf_large_tensors_split_over_threads_change_no_bit() {
+    let n = (1 << 17) + 37;
+    let x = Var::from_tensor(&tensor(&values(31, n, 2.5), &[n])).unwrap();
+    let r = tensor(&values(32, n, 1.0), &[n]);
+    let run = || {
+        grads(std::slice::from_ref(&x), &r, |t| {
+            kernels::gelu_erf(&t[0]).unwrap()
+        })
+    };
+    let pool = |k| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(k)
+            .build()
+            .unwrap()
+    };
+    let (one, many) = (pool(1).install(run), pool(3).install(run));
+    assert_eq!(one, many, "1 thread vs 3: same bits");
+    assert_eq!(one.0, flat(&x.as_tensor().gelu_erf().unwrap()));
 }

@@ -16,13 +16,23 @@
 use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
+use super::linear::matmul;
 use super::{cpu_tensor, f32_slice, with_f32};
+
+/// From this many tokens on, the scores `Q Kᵀ` and the context `P V` of a head are GEMMs (the
+/// `gemm` crate's microkernel); below it, the d_k-unrolled dot and axpy loops. Measured at batch
+/// 1 (`examples/paper_ops_bench.rs`): the loops win at ViT-small's 50 tokens, GEMM wins by ~3× at
+/// the paper preset's 186; the small preset's bits stay those of the loops.
+pub const GEMM_MIN_TOKENS: usize = 128;
 
 /// The fused attention op; apply it through [`attention`].
 #[derive(Debug, Clone, Copy)]
 pub struct Attention {
     /// Heads H; `d = H · d_k`.
     pub n_heads: usize,
+    /// Token count from which the products are GEMMs ([`GEMM_MIN_TOKENS`]; the tests set 0 or
+    /// `usize::MAX` to check both paths on small shapes).
+    pub gemm_min_tokens: usize,
 }
 
 /// The probabilities `[B, H, T, T]` of [`Attention`], forward only (for maps); apply it through
@@ -31,19 +41,22 @@ pub struct Attention {
 pub struct AttentionWeights {
     /// Heads H; `d = H · d_k`.
     pub n_heads: usize,
+    /// As [`Attention::gemm_min_tokens`].
+    pub gemm_min_tokens: usize,
 }
 
-/// Shape of one call: batch, tokens, heads, head width.
+/// Shape of one call: batch, tokens, heads, head width, and which path the products take.
 #[derive(Debug, Clone, Copy)]
 struct Dims {
     b: usize,
     t: usize,
     h: usize,
     dk: usize,
+    gemm: bool,
 }
 
 impl Dims {
-    fn of(n_heads: usize, shape: &Shape) -> candle_core::Result<Dims> {
+    fn of(n_heads: usize, gemm_min_tokens: usize, shape: &Shape) -> candle_core::Result<Dims> {
         let (b, t, three_d) = shape.dims3()?;
         if n_heads == 0 || three_d == 0 || three_d % (3 * n_heads) != 0 {
             bail!("fused-attention: last dimension {three_d} is not 3 x {n_heads} heads x d_k");
@@ -53,6 +66,7 @@ impl Dims {
             t,
             h: n_heads,
             dk: three_d / (3 * n_heads),
+            gemm: t >= gemm_min_tokens,
         })
     }
 
@@ -92,7 +106,7 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
 }
 
 /// Scratch of one (sample, head): Q, K, V gathered into `[T, d_k]` row-major buffers, the
-/// probabilities `[T, T]` and the backward's per-head sums. One per worker thread.
+/// probabilities `[T, T]` and the backward's row buffers. One per worker thread.
 struct Scratch {
     q: Vec<f32>,
     k: Vec<f32>,
@@ -100,9 +114,6 @@ struct Scratch {
     p: Vec<f32>,
     go: Vec<f32>,
     ds: Vec<f32>,
-    dq: Vec<f32>,
-    dk: Vec<f32>,
-    dv: Vec<f32>,
 }
 
 impl Scratch {
@@ -115,9 +126,6 @@ impl Scratch {
             p: vec![0.0; n.t * n.t],
             go: vec![0.0; len],
             ds: vec![0.0; n.t],
-            dq: vec![0.0; n.dk],
-            dk: vec![0.0; len],
-            dv: vec![0.0; len],
         }
     }
 
@@ -139,11 +147,29 @@ impl Scratch {
 #[inline(always)]
 fn probs(n: &Dims, dk: usize, q: &[f32], k: &[f32], p: &mut [f32]) {
     let (t, s) = (n.t, n.scale());
-    for (i, row) in p.chunks_exact_mut(t).enumerate() {
-        let qi = &q[i * dk..(i + 1) * dk];
-        for (j, pij) in row.iter_mut().enumerate() {
-            *pij = dot(qi, &k[j * dk..(j + 1) * dk]) * s;
+    if n.gemm {
+        // S = s · Q Kᵀ: Q `[T, d_k]` row-major, Kᵀ read through K's strides.
+        matmul(
+            (t, t, dk),
+            p,
+            (t, 1),
+            false,
+            q,
+            (dk, 1),
+            k,
+            (1, dk),
+            s,
+            false,
+        );
+    } else {
+        for (i, row) in p.chunks_exact_mut(t).enumerate() {
+            let qi = &q[i * dk..(i + 1) * dk];
+            for (j, pij) in row.iter_mut().enumerate() {
+                *pij = dot(qi, &k[j * dk..(j + 1) * dk]) * s;
+            }
         }
+    }
+    for row in p.chunks_exact_mut(t) {
         let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let mut sum = 0f32;
         for pij in row.iter_mut() {
@@ -169,103 +195,140 @@ macro_rules! by_width {
     };
 }
 
-/// Samples are independent and write disjoint blocks, so they run in parallel without changing
-/// a bit; a worker's scratch is reused across its samples.
+/// Every (sample, head) is one job: at batch 1 (flight) the heads are what runs in parallel, at
+/// batch 256 (training) there are jobs enough either way. Each job writes its own contiguous
+/// `[T, d_k]` block(s); a serial scatter then puts them where the layout wants them, so the
+/// arithmetic of a head, and so every bit, is the same whatever the thread count. A worker's
+/// scratch is reused across its jobs.
 fn forward(n: &Dims, qkv: &[f32]) -> Vec<f32> {
-    let mut ctx = vec![0f32; n.b * n.t * n.d()];
-    ctx.par_chunks_mut(n.t * n.d())
-        .zip(qkv.par_chunks(n.t * 3 * n.d()))
-        .for_each_init(
-            || Scratch::new(n),
-            |w, (c, x)| by_width!(forward_w, n, w, x, c),
-        );
+    let block = n.t * n.dk;
+    let mut heads = vec![0f32; n.b * n.h * block];
+    heads.par_chunks_mut(block).enumerate().for_each_init(
+        || Scratch::new(n),
+        |w, (job, o)| by_width!(forward_w, n, w, sample(n, qkv, job), job % n.h, o),
+    );
+    let d = n.d();
+    let mut ctx = vec![0f32; n.b * n.t * d];
+    for (job, o) in heads.chunks_exact(block).enumerate() {
+        let (b, h) = (job / n.h, job % n.h);
+        for i in 0..n.t {
+            let dst = (b * n.t + i) * d + h * n.dk;
+            ctx[dst..dst + n.dk].copy_from_slice(&o[i * n.dk..(i + 1) * n.dk]);
+        }
+    }
     ctx
 }
 
+/// The `qkv` rows `[T, 3d]` of job `job`'s sample.
+fn sample<'a>(n: &Dims, qkv: &'a [f32], job: usize) -> &'a [f32] {
+    let row = n.t * 3 * n.d();
+    let b = job / n.h;
+    &qkv[b * row..(b + 1) * row]
+}
+
 fn weights(n: &Dims, qkv: &[f32]) -> Vec<f32> {
-    let mut out = vec![0f32; n.b * n.h * n.t * n.t];
-    out.par_chunks_mut(n.h * n.t * n.t)
-        .zip(qkv.par_chunks(n.t * 3 * n.d()))
-        .for_each_init(
-            || Scratch::new(n),
-            |w, (o, x)| by_width!(weights_w, n, w, x, o),
-        );
+    let tt = n.t * n.t;
+    let mut out = vec![0f32; n.b * n.h * tt];
+    out.par_chunks_mut(tt).enumerate().for_each_init(
+        || Scratch::new(n),
+        |w, (job, o)| {
+            w.gather(n, n.dk, sample(n, qkv, job), job % n.h);
+            probs(n, n.dk, &w.q, &w.k, o);
+        },
+    );
     out
 }
 
 fn backward(n: &Dims, qkv: &[f32], g: &[f32]) -> Vec<f32> {
+    let block = n.t * n.dk;
+    // Per job: dQ, dK, dV of its head, each `[T, d_k]`.
+    let mut heads = vec![0f32; n.b * n.h * 3 * block];
+    let grow = n.t * n.d();
+    heads.par_chunks_mut(3 * block).enumerate().for_each_init(
+        || Scratch::new(n),
+        |w, (job, o)| {
+            let gb = &g[(job / n.h) * grow..(job / n.h + 1) * grow];
+            by_width!(backward_w, n, w, sample(n, qkv, job), gb, job % n.h, o)
+        },
+    );
+    let d = n.d();
     let mut dqkv = vec![0f32; qkv.len()];
-    let row = n.t * 3 * n.d();
-    dqkv.par_chunks_mut(row)
-        .zip(qkv.par_chunks(row).zip(g.par_chunks(n.t * n.d())))
-        .for_each_init(
-            || Scratch::new(n),
-            |w, (dx, (x, gb))| by_width!(backward_w, n, w, x, gb, dx),
-        );
+    for (job, o) in heads.chunks_exact(3 * block).enumerate() {
+        let (b, h) = (job / n.h, job % n.h);
+        for (part, src) in o.chunks_exact(block).enumerate() {
+            for i in 0..n.t {
+                let dst = (b * n.t + i) * 3 * d + part * d + h * n.dk;
+                dqkv[dst..dst + n.dk].copy_from_slice(&src[i * n.dk..(i + 1) * n.dk]);
+            }
+        }
+    }
     dqkv
 }
 
-/// One sample: `qkv` `[T, 3d]` → `ctx` `[T, d]`.
+/// One head of one sample: `qkv` `[T, 3d]` → that head's context `[T, d_k]` (zeroed).
 #[inline(always)]
-fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], ctx: &mut [f32]) {
-    let (t, d) = (n.t, n.d());
-    for h in 0..n.h {
-        w.gather(n, dk, qkv, h);
-        probs(n, dk, &w.q, &w.k, &mut w.p);
-        for (i, pi) in w.p.chunks_exact(t).enumerate() {
-            let o = &mut ctx[i * d + h * dk..i * d + (h + 1) * dk];
-            for (j, &pij) in pi.iter().enumerate() {
-                axpy(o, pij, &w.v[j * dk..(j + 1) * dk]);
-            }
+fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize, ctx: &mut [f32]) {
+    let t = n.t;
+    w.gather(n, dk, qkv, h);
+    probs(n, dk, &w.q, &w.k, &mut w.p);
+    if n.gemm {
+        matmul(
+            (t, dk, t),
+            ctx,
+            (dk, 1),
+            false,
+            &w.p,
+            (t, 1),
+            &w.v,
+            (dk, 1),
+            1.0,
+            false,
+        );
+        return;
+    }
+    for (i, pi) in w.p.chunks_exact(t).enumerate() {
+        let o = &mut ctx[i * dk..(i + 1) * dk];
+        for (j, &pij) in pi.iter().enumerate() {
+            axpy(o, pij, &w.v[j * dk..(j + 1) * dk]);
         }
     }
 }
 
-/// One sample's probabilities `[H, T, T]`.
+/// One head of one sample: `qkv` `[T, 3d]` and `dctx` `[T, d]` → that head's dQ, dK, dV, each
+/// `[T, d_k]`, one after the other in `out`.
 #[inline(always)]
-fn weights_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], out: &mut [f32]) {
-    let tt = n.t * n.t;
-    for h in 0..n.h {
-        w.gather(n, dk, qkv, h);
-        probs(n, dk, &w.q, &w.k, &mut out[h * tt..(h + 1) * tt]);
-    }
-}
-
-/// One sample: `qkv` `[T, 3d]` and `dctx` `[T, d]` → `dqkv` `[T, 3d]`.
-#[inline(always)]
-fn backward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], g: &[f32], dqkv: &mut [f32]) {
+fn backward_w(
+    n: &Dims,
+    dk: usize,
+    w: &mut Scratch,
+    qkv: &[f32],
+    g: &[f32],
+    h: usize,
+    out: &mut [f32],
+) {
     let (t, d, s) = (n.t, n.d(), n.scale());
-    for h in 0..n.h {
-        w.gather(n, dk, qkv, h);
-        probs(n, dk, &w.q, &w.k, &mut w.p);
-        for i in 0..t {
-            w.go[i * dk..(i + 1) * dk].copy_from_slice(&g[i * d + h * dk..i * d + (h + 1) * dk]);
+    w.gather(n, dk, qkv, h);
+    probs(n, dk, &w.q, &w.k, &mut w.p);
+    for i in 0..t {
+        w.go[i * dk..(i + 1) * dk].copy_from_slice(&g[i * d + h * dk..i * d + (h + 1) * dk]);
+    }
+    let (dq, rest) = out.split_at_mut(t * dk);
+    let (dkk, dv) = rest.split_at_mut(t * dk);
+    for i in 0..t {
+        let (pi, gi) = (&w.p[i * t..(i + 1) * t], &w.go[i * dk..(i + 1) * dk]);
+        // dP_ij = dO_i · V_j, then the softmax backward along the row.
+        let mut rowdot = 0f32;
+        for ((dsj, &pij), vj) in w.ds.iter_mut().zip(pi).zip(w.v.chunks_exact(dk)) {
+            *dsj = dot(gi, vj);
+            rowdot += *dsj * pij;
         }
-        w.dk.iter_mut().for_each(|x| *x = 0.0);
-        w.dv.iter_mut().for_each(|x| *x = 0.0);
-        for i in 0..t {
-            let (pi, gi) = (&w.p[i * t..(i + 1) * t], &w.go[i * dk..(i + 1) * dk]);
-            // dP_ij = dO_i · V_j, then the softmax backward along the row.
-            let mut rowdot = 0f32;
-            for ((dsj, &pij), vj) in w.ds.iter_mut().zip(pi).zip(w.v.chunks_exact(dk)) {
-                *dsj = dot(gi, vj);
-                rowdot += *dsj * pij;
-            }
-            w.dq.iter_mut().for_each(|x| *x = 0.0);
-            let qi = &w.q[i * dk..(i + 1) * dk];
-            for (j, (&pij, &dpj)) in pi.iter().zip(&w.ds).enumerate() {
-                let dsij = pij * (dpj - rowdot) * s;
-                axpy(&mut w.dq, dsij, &w.k[j * dk..(j + 1) * dk]);
-                axpy(&mut w.dk[j * dk..(j + 1) * dk], dsij, qi);
-                axpy(&mut w.dv[j * dk..(j + 1) * dk], pij, gi);
-            }
-            let row = i * 3 * d + h * dk;
-            dqkv[row..row + dk].copy_from_slice(&w.dq);
-        }
-        for j in 0..t {
-            let row = j * 3 * d + h * dk;
-            dqkv[row + d..row + d + dk].copy_from_slice(&w.dk[j * dk..(j + 1) * dk]);
-            dqkv[row + 2 * d..row + 2 * d + dk].copy_from_slice(&w.dv[j * dk..(j + 1) * dk]);
+        let qi = &w.q[i * dk..(i + 1) * dk];
+        let dqi = &mut dq[i * dk..(i + 1) * dk];
+        for (j, (&pij, &dpj)) in pi.iter().zip(&w.ds).enumerate() {
+            let dsij = pij * (dpj - rowdot) * s;
+            axpy(dqi, dsij, &w.k[j * dk..(j + 1) * dk]);
+            axpy(&mut dkk[j * dk..(j + 1) * dk], dsij, qi);
+            axpy(&mut dv[j * dk..(j + 1) * dk], pij, gi);
         }
     }
 }
@@ -277,13 +340,13 @@ impl CustomOp1 for Attention {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let qkv = f32_slice(self.name(), s, l)?;
-        let n = Dims::of(self.n_heads, l.shape())?;
+        let n = Dims::of(self.n_heads, self.gemm_min_tokens, l.shape())?;
         let shape = Shape::from((n.b, n.t, n.d()));
         Ok((CpuStorage::F32(forward(&n, qkv)), shape))
     }
 
     fn bwd(&self, qkv: &Tensor, _ctx: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        let n = Dims::of(self.n_heads, qkv.shape())?;
+        let n = Dims::of(self.n_heads, self.gemm_min_tokens, qkv.shape())?;
         let dqkv = with_f32(self.name(), qkv, |qkv| {
             with_f32(self.name(), g, |g| Ok(backward(&n, qkv, g)))
         })?;
@@ -294,7 +357,10 @@ impl CustomOp1 for Attention {
 /// Multi-head self-attention of `qkv` `[B, T, 3·d]` (per token Q, K, V, each `[H, d_k]`) →
 /// context `[B, T, d]`, one autograd node.
 pub fn attention(qkv: &Tensor, n_heads: usize) -> candle_core::Result<Tensor> {
-    qkv.contiguous()?.apply_op1(Attention { n_heads })
+    qkv.contiguous()?.apply_op1(Attention {
+        n_heads,
+        gemm_min_tokens: GEMM_MIN_TOKENS,
+    })
 }
 
 impl CustomOp1 for AttentionWeights {
@@ -304,7 +370,7 @@ impl CustomOp1 for AttentionWeights {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let qkv = f32_slice(self.name(), s, l)?;
-        let n = Dims::of(self.n_heads, l.shape())?;
+        let n = Dims::of(self.n_heads, self.gemm_min_tokens, l.shape())?;
         let shape = Shape::from((n.b, n.h, n.t, n.t));
         Ok((CpuStorage::F32(weights(&n, qkv)), shape))
     }
@@ -313,6 +379,8 @@ impl CustomOp1 for AttentionWeights {
 /// The attention probabilities `[B, H, T, T]` of [`attention`] (rows sum to 1), for maps; not
 /// differentiable.
 pub fn attention_weights(qkv: &Tensor, n_heads: usize) -> candle_core::Result<Tensor> {
-    qkv.contiguous()?
-        .apply_op1_no_bwd(&AttentionWeights { n_heads })
+    qkv.contiguous()?.apply_op1_no_bwd(&AttentionWeights {
+        n_heads,
+        gemm_min_tokens: GEMM_MIN_TOKENS,
+    })
 }

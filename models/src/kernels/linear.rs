@@ -15,10 +15,11 @@ const PARALLEL_MIN_MACS: usize = 1 << 20;
 #[derive(Debug, Clone, Copy)]
 pub struct LinearOp;
 
-/// `dst[m×n] = (read_dst ? dst : 0) + lhs[m×k] · rhs[k×n]`, each operand given by its row and
-/// column strides (elements).
+/// `dst[m×n] = (read_dst ? dst : 0) + scale · lhs[m×k] · rhs[k×n]`, each operand given by its
+/// row and column strides (elements). `may_thread`: split over candle's threads when the product
+/// is large enough; callers already running in parallel (one attention head per job) pass false.
 #[allow(clippy::too_many_arguments)]
-fn matmul(
+pub(super) fn matmul(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
     (dst_rs, dst_cs): (usize, usize),
@@ -27,9 +28,11 @@ fn matmul(
     (lhs_rs, lhs_cs): (usize, usize),
     rhs: &[f32],
     (rhs_rs, rhs_cs): (usize, usize),
+    scale: f32,
+    may_thread: bool,
 ) {
     let threads = candle_core::utils::get_num_threads();
-    let par = if threads > 1 && m * n * k >= PARALLEL_MIN_MACS {
+    let par = if may_thread && threads > 1 && m * n * k >= PARALLEL_MIN_MACS {
         Parallelism::Rayon(threads)
     } else {
         Parallelism::None
@@ -56,7 +59,7 @@ fn matmul(
             rhs_cs as isize,
             rhs_rs as isize,
             1.0,
-            1.0,
+            scale,
             false,
             false,
             false,
@@ -97,7 +100,18 @@ impl CustomOp3 for LinearOp {
             y.extend_from_slice(b);
         }
         if n > 0 && k > 0 {
-            matmul((n, o, k), &mut y, (o, 1), true, x, (k, 1), w, (1, k));
+            matmul(
+                (n, o, k),
+                &mut y,
+                (o, 1),
+                true,
+                x,
+                (k, 1),
+                w,
+                (1, k),
+                1.0,
+                true,
+            );
         }
         Ok((CpuStorage::F32(y), Shape::from((n, o))))
     }
@@ -119,8 +133,30 @@ impl CustomOp3 for LinearOp {
                     let mut dw = vec![0f32; o * k];
                     let mut db = vec![0f32; o];
                     if n > 0 && k > 0 {
-                        matmul((n, k, o), &mut dx, (k, 1), false, g, (o, 1), w, (k, 1));
-                        matmul((o, k, n), &mut dw, (k, 1), false, g, (1, o), x, (k, 1));
+                        matmul(
+                            (n, k, o),
+                            &mut dx,
+                            (k, 1),
+                            false,
+                            g,
+                            (o, 1),
+                            w,
+                            (k, 1),
+                            1.0,
+                            true,
+                        );
+                        matmul(
+                            (o, k, n),
+                            &mut dw,
+                            (k, 1),
+                            false,
+                            g,
+                            (1, o),
+                            x,
+                            (k, 1),
+                            1.0,
+                            true,
+                        );
                     }
                     for row in g.chunks_exact(o) {
                         db.iter_mut().zip(row).for_each(|(d, &v)| *d += v);

@@ -23,7 +23,7 @@ use std::cell::Cell;
 
 use candle_core::{bail, CpuStorage, Layout, Shape, Storage, Tensor};
 
-pub use attention::{attention, attention_weights, Attention, AttentionWeights};
+pub use attention::{attention, attention_weights, Attention, AttentionWeights, GEMM_MIN_TOKENS};
 pub use conv::Im2col;
 pub use gelu::{gelu_erf, GeluErf};
 pub use layer_norm::{layer_norm, LayerNormOp};

@@ -1,0 +1,147 @@
+//! The paper preset's ops at batch 1 (what one flight decision runs), fused vs plain candle,
+//! forward only, and the attention op's two paths (GEMM vs loops) at both presets' shapes: the
+//! figures behind `kernels::GEMM_MIN_TOKENS` and the per-op rows of docs/kernels.md.
+//!
+//! cargo run --release -p aeronav-models --example paper_ops_bench [-- --encode]
+//!
+//! `--encode`: only the fused paper `encode_z`, 200 times (for `perf record`).
+use std::time::Instant;
+
+use aeronav_models::config::PerceptionConfig;
+use aeronav_models::kernels;
+use aeronav_models::params::{ParamMode, ParamStore, SplitMix64};
+use aeronav_models::vit::PerceptionModule;
+use candle_core::{Device, Tensor, D};
+
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn randn(seed: u64, shape: &[usize]) -> Res<Tensor> {
+    let mut rng = SplitMix64::new(seed);
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.next_normal() * 0.1).collect();
+    Ok(Tensor::from_vec(v, shape, &Device::Cpu)?)
+}
+
+fn med(reps: usize, mut f: impl FnMut() -> Res<()>) -> Res<f64> {
+    f()?;
+    let mut t = Vec::new();
+    for _ in 0..reps {
+        let s = Instant::now();
+        f()?;
+        t.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+fn main() -> Res<()> {
+    let reps = 41;
+    if std::env::args().any(|a| a == "--encode") {
+        let pcfg = PerceptionConfig::paper();
+        let mut store = ParamStore::with_mode(11, ParamMode::Inference);
+        let vit = PerceptionModule::new(&mut store, &pcfg)?;
+        let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model])?;
+        let f = med(200, || {
+            vit.encode_z(&one)?;
+            Ok(())
+        })?;
+        println!("fused encode_z {f:.2} ms");
+        return Ok(());
+    }
+    let t = 186;
+    for (din, dout) in [(256, 768), (256, 256), (256, 1024), (1024, 256)] {
+        let x = randn(1, &[1, t, din])?;
+        let w = randn(2, &[dout, din])?;
+        let b = randn(3, &[dout])?;
+        let f = med(reps, || {
+            kernels::linear(&x, &w, &b)?;
+            Ok(())
+        })?;
+        let p = med(reps, || {
+            x.broadcast_matmul(&w.t()?)?.broadcast_add(&b)?;
+            Ok(())
+        })?;
+        println!("linear {din}->{dout}: fused {f:.3} plain {p:.3} ms");
+    }
+    let x = randn(4, &[1, t, 256])?;
+    let g = randn(5, &[256])?;
+    let be = randn(6, &[256])?;
+    let f = med(reps, || {
+        kernels::layer_norm(&x, &g, &be, 1e-5)?;
+        Ok(())
+    })?;
+    let p = med(reps, || {
+        candle_nn::ops::layer_norm(&x, &g, &be, 1e-5)?;
+        Ok(())
+    })?;
+    println!("layer_norm: fused {f:.3} plain {p:.3} ms");
+    let h = randn(7, &[1, t, 1024])?;
+    let f = med(reps, || {
+        kernels::gelu_erf(&h)?;
+        Ok(())
+    })?;
+    let p = med(reps, || {
+        h.gelu_erf()?;
+        Ok(())
+    })?;
+    println!("gelu: fused {f:.3} plain {p:.3} ms");
+    let qkv = randn(8, &[1, t, 768])?;
+    let f = med(reps, || {
+        kernels::attention(&qkv, 8)?;
+        Ok(())
+    })?;
+    let p = med(reps, || {
+        let q = qkv.reshape((1, t, 3, 8, 32))?.permute((2, 0, 3, 1, 4))?;
+        let (q0, k0, v0) = (
+            q.get(0)?.contiguous()?,
+            q.get(1)?.contiguous()?,
+            q.get(2)?.contiguous()?,
+        );
+        let s = (q0.matmul(&k0.t()?)? * (1.0 / 32f64.sqrt()))?;
+        let a = candle_nn::ops::softmax(&s, D::Minus1)?;
+        a.matmul(&v0)?.transpose(1, 2)?.contiguous()?;
+        Ok(())
+    })?;
+    println!("attention: fused {f:.3} plain {p:.3} ms");
+    for (b, t, h, dk) in [
+        (1usize, 186usize, 8usize, 32usize),
+        (1, 50, 4, 16),
+        (256, 50, 4, 16),
+    ] {
+        let x = randn(9, &[b, t, 3 * h * dk])?;
+        let mut r = Vec::new();
+        for gm in [0usize, usize::MAX] {
+            let op = kernels::Attention {
+                n_heads: h,
+                gemm_min_tokens: gm,
+            };
+            r.push(med(if b > 1 { 7 } else { reps }, || {
+                x.apply_op1(op)?;
+                Ok(())
+            })?);
+        }
+        println!(
+            "attention fwd b{b} t{t} h{h} dk{dk}: gemm {:.3} loops {:.3} ms",
+            r[0], r[1]
+        );
+    }
+
+    let pcfg = PerceptionConfig::paper();
+    let mut store = ParamStore::with_mode(11, ParamMode::Inference);
+    let vit = PerceptionModule::new(&mut store, &pcfg)?;
+    let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model])?;
+    for round in 0..3 {
+        let f = med(11, || {
+            vit.encode_z(&one)?;
+            Ok(())
+        })?;
+        let p = kernels::unfused(|| {
+            med(11, || {
+                vit.encode_z(&one)?;
+                Ok(())
+            })
+        })?;
+        println!("paper encode_z round {round}: fused {f:.2} plain {p:.2} ms");
+    }
+    Ok(())
+}

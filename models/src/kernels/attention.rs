@@ -106,7 +106,8 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
 }
 
 /// Scratch of one (sample, head): Q, K, V gathered into `[T, d_k]` row-major buffers, the
-/// probabilities `[T, T]` and the backward's row buffers. One per worker thread.
+/// probabilities `[T, T]`, the head's results (`o`: context or dQ, `dk`, `dv`) before they are
+/// copied out, and the backward's row buffers. One per worker task.
 struct Scratch {
     q: Vec<f32>,
     k: Vec<f32>,
@@ -114,6 +115,9 @@ struct Scratch {
     p: Vec<f32>,
     go: Vec<f32>,
     ds: Vec<f32>,
+    o: Vec<f32>,
+    dk: Vec<f32>,
+    dv: Vec<f32>,
 }
 
 impl Scratch {
@@ -126,6 +130,9 @@ impl Scratch {
             p: vec![0.0; n.t * n.t],
             go: vec![0.0; len],
             ds: vec![0.0; n.t],
+            o: vec![0.0; len],
+            dk: vec![0.0; len],
+            dv: vec![0.0; len],
         }
     }
 
@@ -195,86 +202,122 @@ macro_rules! by_width {
     };
 }
 
-/// Every (sample, head) is one job: at batch 1 (flight) the heads are what runs in parallel, at
-/// batch 256 (training) there are jobs enough either way. Each job writes its own contiguous
-/// `[T, d_k]` block(s); a serial scatter then puts them where the layout wants them, so the
-/// arithmetic of a head, and so every bit, is the same whatever the thread count. A worker's
-/// scratch is reused across its jobs.
-fn forward(n: &Dims, qkv: &[f32]) -> Vec<f32> {
-    let block = n.t * n.dk;
-    let mut heads = vec![0f32; n.b * n.h * block];
-    heads.par_chunks_mut(block).enumerate().for_each_init(
-        || Scratch::new(n),
-        |w, (job, o)| by_width!(forward_w, n, w, sample(n, qkv, job), job % n.h, o),
-    );
-    let d = n.d();
-    let mut ctx = vec![0f32; n.b * n.t * d];
-    for (job, o) in heads.chunks_exact(block).enumerate() {
-        let (b, h) = (job / n.h, job % n.h);
-        for i in 0..n.t {
-            let dst = (b * n.t + i) * d + h * n.dk;
-            ctx[dst..dst + n.dk].copy_from_slice(&o[i * n.dk..(i + 1) * n.dk]);
-        }
-    }
-    ctx
+/// The output buffer of one call, shared by its jobs. Each (sample, head) job writes only its
+/// own `d_k`-wide column segments of the rows, so the jobs' writes never overlap; handing out
+/// those segments needs a raw pointer, since they interleave within every row.
+struct Segments {
+    ptr: *mut f32,
+    len: usize,
 }
 
-/// The `qkv` rows `[T, 3d]` of job `job`'s sample.
-fn sample<'a>(n: &Dims, qkv: &'a [f32], job: usize) -> &'a [f32] {
+// SAFETY: `Segments` is only used inside `jobs`, whose jobs take pairwise disjoint segments
+// (distinct (sample, head) pairs address distinct columns or rows), while the `Vec` behind it
+// is borrowed mutably for the whole parallel loop and so neither moves nor is read elsewhere.
+unsafe impl Sync for Segments {}
+
+impl Segments {
+    fn of(buf: &mut [f32]) -> Segments {
+        Segments {
+            ptr: buf.as_mut_ptr(),
+            len: buf.len(),
+        }
+    }
+
+    /// Copies `src` to `[start, start + src.len())`.
+    ///
+    /// # Safety
+    /// No other job writes or reads that range during the call.
+    unsafe fn write(&self, start: usize, src: &[f32]) {
+        assert!(start + src.len() <= self.len, "segment out of bounds");
+        // SAFETY: in bounds (asserted), and the range is this job's alone (the caller's promise).
+        unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), self.ptr.add(start), src.len()) };
+    }
+}
+
+/// Below this many multiply-adds per call (`B·H·T²·d_k`), the jobs run on the calling thread:
+/// waking rayon's workers costs more than ViT-small's four 50-token heads at batch 1.
+const PARALLEL_MIN_MACS: usize = 1 << 20;
+
+/// Runs `f(scratch, sample, head)` for every (sample, head): on rayon's threads when the call is
+/// large enough (at batch 1 the heads are what runs in parallel), else in order on this thread.
+/// A head's arithmetic is the same either way, so the bits do not depend on the thread count.
+fn jobs(n: &Dims, f: impl Fn(&mut Scratch, usize, usize) + Sync) {
+    if n.b * n.h * n.t * n.t * n.dk >= PARALLEL_MIN_MACS {
+        (0..n.b * n.h)
+            .into_par_iter()
+            .for_each_init(|| Scratch::new(n), |w, job| f(w, job / n.h, job % n.h));
+    } else {
+        let mut w = Scratch::new(n);
+        for job in 0..n.b * n.h {
+            f(&mut w, job / n.h, job % n.h);
+        }
+    }
+}
+
+/// The `qkv` rows `[T, 3d]` of sample `b`.
+fn sample<'a>(n: &Dims, qkv: &'a [f32], b: usize) -> &'a [f32] {
     let row = n.t * 3 * n.d();
-    let b = job / n.h;
     &qkv[b * row..(b + 1) * row]
+}
+
+fn forward(n: &Dims, qkv: &[f32]) -> Vec<f32> {
+    let (t, d, dk) = (n.t, n.d(), n.dk);
+    let mut ctx = vec![0f32; n.b * t * d];
+    let out = Segments::of(&mut ctx);
+    jobs(n, |w, b, h| {
+        by_width!(forward_w, n, w, sample(n, qkv, b), h);
+        for i in 0..t {
+            // SAFETY: row i of sample b, columns of head h: this job's segment alone.
+            unsafe { out.write((b * t + i) * d + h * dk, &w.o[i * dk..(i + 1) * dk]) };
+        }
+    });
+    ctx
 }
 
 fn weights(n: &Dims, qkv: &[f32]) -> Vec<f32> {
     let tt = n.t * n.t;
-    let mut out = vec![0f32; n.b * n.h * tt];
-    out.par_chunks_mut(tt).enumerate().for_each_init(
-        || Scratch::new(n),
-        |w, (job, o)| {
-            w.gather(n, n.dk, sample(n, qkv, job), job % n.h);
-            probs(n, n.dk, &w.q, &w.k, o);
-        },
-    );
-    out
+    let mut probs_out = vec![0f32; n.b * n.h * tt];
+    let out = Segments::of(&mut probs_out);
+    jobs(n, |w, b, h| {
+        w.gather(n, n.dk, sample(n, qkv, b), h);
+        probs(n, n.dk, &w.q, &w.k, &mut w.p);
+        // SAFETY: the [T, T] block of (b, h): this job's alone.
+        unsafe { out.write((b * n.h + h) * tt, &w.p) };
+    });
+    probs_out
 }
 
 fn backward(n: &Dims, qkv: &[f32], g: &[f32]) -> Vec<f32> {
-    let block = n.t * n.dk;
-    // Per job: dQ, dK, dV of its head, each `[T, d_k]`.
-    let mut heads = vec![0f32; n.b * n.h * 3 * block];
-    let grow = n.t * n.d();
-    heads.par_chunks_mut(3 * block).enumerate().for_each_init(
-        || Scratch::new(n),
-        |w, (job, o)| {
-            let gb = &g[(job / n.h) * grow..(job / n.h + 1) * grow];
-            by_width!(backward_w, n, w, sample(n, qkv, job), gb, job % n.h, o)
-        },
-    );
-    let d = n.d();
+    let (t, d, dk) = (n.t, n.d(), n.dk);
     let mut dqkv = vec![0f32; qkv.len()];
-    for (job, o) in heads.chunks_exact(3 * block).enumerate() {
-        let (b, h) = (job / n.h, job % n.h);
-        for (part, src) in o.chunks_exact(block).enumerate() {
-            for i in 0..n.t {
-                let dst = (b * n.t + i) * 3 * d + part * d + h * n.dk;
-                dqkv[dst..dst + n.dk].copy_from_slice(&src[i * n.dk..(i + 1) * n.dk]);
+    let out = Segments::of(&mut dqkv);
+    jobs(n, |w, b, h| {
+        let gb = &g[b * t * d..(b + 1) * t * d];
+        by_width!(backward_w, n, w, sample(n, qkv, b), gb, h);
+        for i in 0..t {
+            let row = (b * t + i) * 3 * d + h * dk;
+            let seg = i * dk..(i + 1) * dk;
+            // SAFETY: the Q, K and V columns of head h in row i of sample b: this job's alone.
+            unsafe {
+                out.write(row, &w.o[seg.clone()]);
+                out.write(row + d, &w.dk[seg.clone()]);
+                out.write(row + 2 * d, &w.dv[seg]);
             }
         }
-    }
+    });
     dqkv
 }
 
-/// One head of one sample: `qkv` `[T, 3d]` → that head's context `[T, d_k]` (zeroed).
+/// One head of one sample: `qkv` `[T, 3d]` → that head's context `[T, d_k]` in `w.o`.
 #[inline(always)]
-fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize, ctx: &mut [f32]) {
+fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize) {
     let t = n.t;
     w.gather(n, dk, qkv, h);
     probs(n, dk, &w.q, &w.k, &mut w.p);
     if n.gemm {
         matmul(
             (t, dk, t),
-            ctx,
+            &mut w.o,
             (dk, 1),
             false,
             &w.p,
@@ -286,8 +329,9 @@ fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize, ctx: &
         );
         return;
     }
+    w.o.iter_mut().for_each(|x| *x = 0.0);
     for (i, pi) in w.p.chunks_exact(t).enumerate() {
-        let o = &mut ctx[i * dk..(i + 1) * dk];
+        let o = &mut w.o[i * dk..(i + 1) * dk];
         for (j, &pij) in pi.iter().enumerate() {
             axpy(o, pij, &w.v[j * dk..(j + 1) * dk]);
         }
@@ -295,25 +339,18 @@ fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize, ctx: &
 }
 
 /// One head of one sample: `qkv` `[T, 3d]` and `dctx` `[T, d]` → that head's dQ, dK, dV, each
-/// `[T, d_k]`, one after the other in `out`.
+/// `[T, d_k]`, in `w.o`, `w.dk`, `w.dv`.
 #[inline(always)]
-fn backward_w(
-    n: &Dims,
-    dk: usize,
-    w: &mut Scratch,
-    qkv: &[f32],
-    g: &[f32],
-    h: usize,
-    out: &mut [f32],
-) {
+fn backward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], g: &[f32], h: usize) {
     let (t, d, s) = (n.t, n.d(), n.scale());
     w.gather(n, dk, qkv, h);
     probs(n, dk, &w.q, &w.k, &mut w.p);
     for i in 0..t {
         w.go[i * dk..(i + 1) * dk].copy_from_slice(&g[i * d + h * dk..i * d + (h + 1) * dk]);
     }
-    let (dq, rest) = out.split_at_mut(t * dk);
-    let (dkk, dv) = rest.split_at_mut(t * dk);
+    w.o.iter_mut().for_each(|x| *x = 0.0);
+    w.dk.iter_mut().for_each(|x| *x = 0.0);
+    w.dv.iter_mut().for_each(|x| *x = 0.0);
     for i in 0..t {
         let (pi, gi) = (&w.p[i * t..(i + 1) * t], &w.go[i * dk..(i + 1) * dk]);
         // dP_ij = dO_i · V_j, then the softmax backward along the row.
@@ -323,12 +360,12 @@ fn backward_w(
             rowdot += *dsj * pij;
         }
         let qi = &w.q[i * dk..(i + 1) * dk];
-        let dqi = &mut dq[i * dk..(i + 1) * dk];
+        let dqi = &mut w.o[i * dk..(i + 1) * dk];
         for (j, (&pij, &dpj)) in pi.iter().zip(&w.ds).enumerate() {
             let dsij = pij * (dpj - rowdot) * s;
             axpy(dqi, dsij, &w.k[j * dk..(j + 1) * dk]);
-            axpy(&mut dkk[j * dk..(j + 1) * dk], dsij, qi);
-            axpy(&mut dv[j * dk..(j + 1) * dk], pij, gi);
+            axpy(&mut w.dk[j * dk..(j + 1) * dk], dsij, qi);
+            axpy(&mut w.dv[j * dk..(j + 1) * dk], pij, gi);
         }
     }
 }

@@ -105,6 +105,8 @@ fn main() -> Res<()> {
     println!("attention: fused {f:.3} plain {p:.3} ms");
     for (b, t, h, dk) in [
         (1usize, 186usize, 8usize, 32usize),
+        (1, 121, 8, 32),
+        (1, 65, 8, 32),
         (1, 50, 4, 16),
         (256, 50, 4, 16),
     ] {

@@ -21,9 +21,10 @@ use super::{cpu_tensor, f32_slice, with_f32};
 
 /// From this many tokens on, the scores `Q Kᵀ` and the context `P V` of a head are GEMMs (the
 /// `gemm` crate's microkernel); below it, the d_k-unrolled dot and axpy loops. Measured at batch
-/// 1 (`examples/paper_ops_bench.rs`): the loops win at ViT-small's 50 tokens, GEMM wins by ~3× at
-/// the paper preset's 186; the small preset's bits stay those of the loops.
-pub const GEMM_MIN_TOKENS: usize = 128;
+/// 1 (`examples/paper_ops_bench.rs`): the loops win at ViT-small's 50 tokens (0.18 vs 0.29 ms),
+/// break even at 65 (the paper preset's LiDAR-only pass), and lose by 2× at 121 (its RGB-D-only
+/// pass) and 3× at 186 (the full pass); the small preset's bits stay those of the loops.
+pub const GEMM_MIN_TOKENS: usize = 96;
 
 /// The fused attention op; apply it through [`attention`].
 #[derive(Debug, Clone, Copy)]

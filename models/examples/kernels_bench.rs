@@ -6,13 +6,11 @@
 //! Each figure is the median of several repetitions after one warm-up (the machine is shared:
 //! medians, not means). Threads: candle's rayon pool (RAYON_NUM_THREADS, default all cores).
 
-use std::time::Instant;
-
 use aeronav_models::config::PerceptionConfig;
 use aeronav_models::kernels;
-use aeronav_models::params::{ParamMode, ParamStore, SplitMix64};
+use aeronav_models::params::{ParamMode, ParamStore};
 use aeronav_models::vit::PerceptionModule;
-use candle_core::{Device, Module, Tensor, D};
+use candle_core::{Module, Tensor, D};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 
 /// SPEC §6/§7's PyTorch 2.15 CPU figures on this machine (2 threads), ms; not re-measured here.
@@ -20,27 +18,8 @@ const TORCH_TRAIN_MS: f64 = 0.49;
 const TORCH_SMALL_FWD_MS: f64 = 0.52;
 const TORCH_PAPER_FWD_MS: f64 = 15.5;
 
-type Res<T> = Result<T, Box<dyn std::error::Error>>;
-
-fn randn(seed: u64, shape: &[usize], scale: f32) -> Res<Tensor> {
-    let mut rng = SplitMix64::new(seed);
-    let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|_| rng.next_normal() * scale).collect();
-    Ok(Tensor::from_vec(v, shape, &Device::Cpu)?)
-}
-
-/// Median wall time of `f` in ms over `reps` runs after one warm-up.
-fn median_ms(reps: usize, mut f: impl FnMut() -> Res<()>) -> Res<f64> {
-    f()?;
-    let mut t = Vec::with_capacity(reps);
-    for _ in 0..reps {
-        let s = Instant::now();
-        f()?;
-        t.push(s.elapsed().as_secs_f64() * 1e3);
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
-}
+mod common;
+use common::{median_ms, randn, Res};
 
 /// (unfused, fused) median ms of `f`.
 fn both(reps: usize, f: impl Fn() -> Res<()>) -> Res<(f64, f64)> {

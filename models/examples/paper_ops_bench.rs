@@ -5,34 +5,15 @@
 //! cargo run --release -p aeronav-models --example paper_ops_bench [-- --encode]
 //!
 //! `--encode`: only the fused paper `encode_z`, 200 times (for `perf record`).
-use std::time::Instant;
 
 use aeronav_models::config::PerceptionConfig;
 use aeronav_models::kernels;
-use aeronav_models::params::{ParamMode, ParamStore, SplitMix64};
+use aeronav_models::params::{ParamMode, ParamStore};
 use aeronav_models::vit::PerceptionModule;
-use candle_core::{Device, Tensor, D};
+use candle_core::D;
 
-type Res<T> = Result<T, Box<dyn std::error::Error>>;
-
-fn randn(seed: u64, shape: &[usize]) -> Res<Tensor> {
-    let mut rng = SplitMix64::new(seed);
-    let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|_| rng.next_normal() * 0.1).collect();
-    Ok(Tensor::from_vec(v, shape, &Device::Cpu)?)
-}
-
-fn med(reps: usize, mut f: impl FnMut() -> Res<()>) -> Res<f64> {
-    f()?;
-    let mut t = Vec::new();
-    for _ in 0..reps {
-        let s = Instant::now();
-        f()?;
-        t.push(s.elapsed().as_secs_f64() * 1e3);
-    }
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
-}
+mod common;
+use common::{median_ms as med, randn, Res};
 
 fn main() -> Res<()> {
     let reps = 41;
@@ -40,7 +21,7 @@ fn main() -> Res<()> {
         let pcfg = PerceptionConfig::paper();
         let mut store = ParamStore::with_mode(11, ParamMode::Inference);
         let vit = PerceptionModule::new(&mut store, &pcfg)?;
-        let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model])?;
+        let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model], 0.1)?;
         let f = med(200, || {
             vit.encode_z(&one)?;
             Ok(())
@@ -50,9 +31,9 @@ fn main() -> Res<()> {
     }
     let t = 186;
     for (din, dout) in [(256, 768), (256, 256), (256, 1024), (1024, 256)] {
-        let x = randn(1, &[1, t, din])?;
-        let w = randn(2, &[dout, din])?;
-        let b = randn(3, &[dout])?;
+        let x = randn(1, &[1, t, din], 0.1)?;
+        let w = randn(2, &[dout, din], 0.1)?;
+        let b = randn(3, &[dout], 0.1)?;
         let f = med(reps, || {
             kernels::linear(&x, &w, &b)?;
             Ok(())
@@ -63,9 +44,9 @@ fn main() -> Res<()> {
         })?;
         println!("linear {din}->{dout}: fused {f:.3} plain {p:.3} ms");
     }
-    let x = randn(4, &[1, t, 256])?;
-    let g = randn(5, &[256])?;
-    let be = randn(6, &[256])?;
+    let x = randn(4, &[1, t, 256], 0.1)?;
+    let g = randn(5, &[256], 0.1)?;
+    let be = randn(6, &[256], 0.1)?;
     let f = med(reps, || {
         kernels::layer_norm(&x, &g, &be, 1e-5)?;
         Ok(())
@@ -75,7 +56,7 @@ fn main() -> Res<()> {
         Ok(())
     })?;
     println!("layer_norm: fused {f:.3} plain {p:.3} ms");
-    let h = randn(7, &[1, t, 1024])?;
+    let h = randn(7, &[1, t, 1024], 0.1)?;
     let f = med(reps, || {
         kernels::gelu_erf(&h)?;
         Ok(())
@@ -85,7 +66,7 @@ fn main() -> Res<()> {
         Ok(())
     })?;
     println!("gelu: fused {f:.3} plain {p:.3} ms");
-    let qkv = randn(8, &[1, t, 768])?;
+    let qkv = randn(8, &[1, t, 768], 0.1)?;
     let f = med(reps, || {
         kernels::attention(&qkv, 8)?;
         Ok(())
@@ -110,7 +91,7 @@ fn main() -> Res<()> {
         (1, 50, 4, 16),
         (256, 50, 4, 16),
     ] {
-        let x = randn(9, &[b, t, 3 * h * dk])?;
+        let x = randn(9, &[b, t, 3 * h * dk], 0.1)?;
         let mut r = Vec::new();
         for gm in [0usize, usize::MAX] {
             let op = kernels::Attention {
@@ -131,7 +112,7 @@ fn main() -> Res<()> {
     let pcfg = PerceptionConfig::paper();
     let mut store = ParamStore::with_mode(11, ParamMode::Inference);
     let vit = PerceptionModule::new(&mut store, &pcfg)?;
-    let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model])?;
+    let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model], 0.1)?;
     for round in 0..3 {
         let f = med(11, || {
             vit.encode_z(&one)?;

@@ -2,7 +2,8 @@
 //!
 //! A stored SIL episode is reused (resume, `aeronav paper`) only when its key matches; the key
 //! hashes the configuration and the weights, and — from this script — the source of every crate
-//! that takes part in a flight and the locked dependency versions. Without it, a campaign
+//! that takes part in a flight (less the training and report code, [`NOT_FLIGHT`]) and the locked
+//! dependency versions. Without it, a campaign
 //! resumed after a code change (a kernel that rounds differently, a new filter gain) would mix
 //! episodes of two programs in one table. The digest is conservative: a change anywhere in
 //! these sources, even a comment, gives new keys, and the episodes are flown again.
@@ -17,6 +18,19 @@ const FLIGHT_SOURCES: [&str; 5] = [
     "../gnc/src",
     "../models/src",
     "../Cargo.lock",
+];
+
+/// Files and folders under [`FLIGHT_SOURCES`] that only train or present, never fly: changing the
+/// results page after a five-hour campaign must not force the campaign to be flown again. The
+/// SIL does not use `train/`; the pages, plots and statistics read stored episodes and
+/// recompute nothing a record stores (`paper.rs` flies its Fig. 4 episode afresh on every run,
+/// never from the store).
+const NOT_FLIGHT: [&str; 5] = [
+    "src/train",
+    "src/sil/paper.rs",
+    "src/sil/report.rs",
+    "src/sil/plots.rs",
+    "src/sil/stats.rs",
 ];
 
 /// FNV-1a 64 (the same function as `sil::spec::fnv1a64`, which a build script cannot import).
@@ -52,6 +66,7 @@ fn main() {
     // Sorted relative paths: the digest does not depend on the directory order or the checkout.
     let mut named: Vec<(String, PathBuf)> = files
         .into_iter()
+        .filter(|p| !NOT_FLIGHT.iter().any(|x| p.starts_with(root.join(x))))
         .map(|p| {
             let rel = p
                 .strip_prefix(&root)

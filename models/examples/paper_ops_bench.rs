@@ -1,6 +1,7 @@
 //! The paper preset's ops at batch 1 (what one flight decision runs), fused vs plain candle,
 //! forward only, and the attention op's two paths (GEMM vs loops) at both presets' shapes: the
-//! figures behind `kernels::GEMM_MIN_TOKENS` and the per-op rows of docs/kernels.md.
+//! figures behind `kernels::GEMM_MIN_TOKENS` and the op-by-op account of the paper forward in
+//! docs/kernels.md (the table there is `kernels_bench`'s).
 //!
 //! cargo run --release -p aeronav-models --example paper_ops_bench [-- --encode]
 //!
@@ -15,13 +16,19 @@ use candle_core::D;
 mod common;
 use common::{median_ms as med, randn, Res};
 
+/// The paper-preset encoder (inference parameters) and one batch-1 token sequence.
+fn paper_vit() -> Res<(PerceptionModule, candle_core::Tensor)> {
+    let pcfg = PerceptionConfig::paper();
+    let mut store = ParamStore::with_mode(11, ParamMode::Inference);
+    let vit = PerceptionModule::new(&mut store, &pcfg)?;
+    let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model], 0.1)?;
+    Ok((vit, one))
+}
+
 fn main() -> Res<()> {
     let reps = 41;
+    let (vit, one) = paper_vit()?;
     if std::env::args().any(|a| a == "--encode") {
-        let pcfg = PerceptionConfig::paper();
-        let mut store = ParamStore::with_mode(11, ParamMode::Inference);
-        let vit = PerceptionModule::new(&mut store, &pcfg)?;
-        let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model], 0.1)?;
         let f = med(200, || {
             vit.encode_z(&one)?;
             Ok(())
@@ -109,10 +116,6 @@ fn main() -> Res<()> {
         );
     }
 
-    let pcfg = PerceptionConfig::paper();
-    let mut store = ParamStore::with_mode(11, ParamMode::Inference);
-    let vit = PerceptionModule::new(&mut store, &pcfg)?;
-    let one = randn(14, &[1, pcfg.num_tokens(), pcfg.d_model], 0.1)?;
     for round in 0..3 {
         let f = med(11, || {
             vit.encode_z(&one)?;

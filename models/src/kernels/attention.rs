@@ -13,6 +13,8 @@
 //! Every (sample, head) is independent and every sum runs in a fixed order, so the bits do not
 //! depend on the thread count.
 
+use std::marker::PhantomData;
+
 use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -205,22 +207,25 @@ macro_rules! by_width {
 
 /// The output buffer of one call, shared by its jobs. Each (sample, head) job writes only its
 /// own `d_k`-wide column segments of the rows, so the jobs' writes never overlap; handing out
-/// those segments needs a raw pointer, since they interleave within every row.
-struct Segments {
+/// those segments needs a raw pointer, since they interleave within every row. It holds the
+/// buffer's mutable borrow for its whole life, so nothing else can read or move the buffer.
+struct Segments<'a> {
     ptr: *mut f32,
     len: usize,
+    _buf: PhantomData<&'a mut [f32]>,
 }
 
-// SAFETY: `Segments` is only used inside `jobs`, whose jobs take pairwise disjoint segments
-// (distinct (sample, head) pairs address distinct columns or rows), while the `Vec` behind it
-// is borrowed mutably for the whole parallel loop and so neither moves nor is read elsewhere.
-unsafe impl Sync for Segments {}
+// SAFETY: `Segments` is shared only by the jobs of one `jobs` call, which write pairwise
+// disjoint ranges (distinct (sample, head) pairs address distinct columns or blocks), and the
+// buffer stays mutably borrowed by it (the `PhantomData`) until they are done.
+unsafe impl Sync for Segments<'_> {}
 
-impl Segments {
-    fn of(buf: &mut [f32]) -> Segments {
+impl<'a> Segments<'a> {
+    fn of(buf: &'a mut [f32]) -> Segments<'a> {
         Segments {
             ptr: buf.as_mut_ptr(),
             len: buf.len(),
+            _buf: PhantomData,
         }
     }
 

@@ -15,7 +15,7 @@ use sim_harness::train::ppo::{checkpoint, Ppo};
 use sim_harness::train::report::{
     plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
 };
-use sim_harness::train::teacher::{self, BcConfig, TeacherConfig, TeacherData};
+use sim_harness::train::teacher::{self, BcConfig, NearGoalWeight, TeacherConfig, TeacherData};
 use sim_harness::train::{Result, TrainError};
 use sim_harness::EnvConfig;
 
@@ -48,6 +48,14 @@ pub struct TrainArgs {
     /// Standardize the BC loss per action component (inverse label variance).
     #[arg(long)]
     pub bc_standardize: bool,
+    /// Weigh the BC samples whose estimated goal distance is under this radius (m) by
+    /// `--bc-near-goal-weight` (the final approach; none: every sample weighs the same).
+    #[arg(long, requires = "bc_near_goal_weight")]
+    pub bc_near_goal_m: Option<f32>,
+    /// Weight of the near-goal BC samples relative to the others (before normalizing the mean
+    /// weight to 1).
+    #[arg(long, requires = "bc_near_goal_m")]
+    pub bc_near_goal_weight: Option<f32>,
     /// DAgger rounds after the BC warm start (0: none): the policy flies, the MPC teacher
     /// labels its states, BC again on the aggregate.
     #[arg(long, default_value_t = 0)]
@@ -383,6 +391,13 @@ fn write_manifest(path: &Path, manifest: &serde_json::Value) -> Result<()> {
     })
 }
 
+fn near_goal(args: &TrainArgs) -> Option<NearGoalWeight> {
+    Some(NearGoalWeight {
+        radius_m: args.bc_near_goal_m?,
+        weight: args.bc_near_goal_weight?,
+    })
+}
+
 fn dagger_config(args: &TrainArgs, seed: u64) -> DaggerConfig {
     DaggerConfig {
         rounds: args.dagger_rounds,
@@ -407,6 +422,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         post_bc_std: 0.3,
         seed,
         standardize: args.bc_standardize,
+        near_goal: near_goal(args),
     };
     let mut samples = None;
     let mut bc_samples = 0usize;
@@ -455,6 +471,19 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     m.name(),
                     s.len()
                 );
+                if let Some(n) = near_goal(args) {
+                    let k = s
+                        .iter()
+                        .filter(|x| teacher::is_near_goal(x, n.radius_m))
+                        .count();
+                    println!(
+                        "{} seed {seed}: {k} of {} samples within {} m of the goal weigh {}",
+                        m.name(),
+                        s.len(),
+                        n.radius_m,
+                        n.weight
+                    );
+                }
                 let dcfg = dagger_config(args, seed);
                 let mut data = s.to_vec();
                 for r in 0..dcfg.rounds {
@@ -491,6 +520,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                         "collisions": st.collisions, "out_of_workspace": st.out_of_workspace,
                         "mean_final_distance_m": st.mean_final_distance_m,
                         "labels": st.labels, "samples": data.len(), "bc_mse": loss,
+                        "near_goal_samples": near_goal(args).map(|n| data.iter().filter(|x| teacher::is_near_goal(x, n.radius_m)).count()),
                     }));
                 }
                 bc_samples = bc_samples.max(data.len());
@@ -568,6 +598,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "bc_samples": bc_samples,
         "bc_epochs": args.bc_epochs,
         "bc_standardize": args.bc_standardize,
+        "bc_near_goal": near_goal(args),
         "imitation_from": args.imitation_from.as_ref().map(|p| p.display().to_string()),
         "dagger": dagger_config(args, best.0),
         "dagger_rounds_log": dagger_log,

@@ -1,13 +1,17 @@
 //! DAgger and the re-anchored MPC teacher (issue 8): a round is deterministic and replayable,
 //! its labels sit on the stride, the teacher's torque label is rate damping only, and the
-//! standardized BC loss weighs each action component by its inverse label variance.
+//! standardized BC loss weighs each action component by its inverse label variance, and the
+//! near-goal weighting weighs the final approach's samples.
 
 use aeronav_sim::sil::Method;
 use aeronav_sim::train::dagger::{fly_round, DaggerConfig};
 use aeronav_sim::train::methods::agent_config;
 use aeronav_sim::train::plant::{sil_nav_config, AgentNet, PlantEnv};
-use aeronav_sim::train::ppo::TrainEnv;
-use aeronav_sim::train::teacher::{label_weights, replay, Labeller, TeacherConfig, TeacherData};
+use aeronav_sim::train::ppo::{PolicyNet, TrainEnv};
+use aeronav_sim::train::teacher::{
+    behaviour_clone, label_weights, replay, sample_weights, BcConfig, Labeller, NearGoalWeight,
+    Sample, TeacherConfig, TeacherData,
+};
 use aeronav_sim::{Env, EnvConfig};
 use fsw::icd::ActuatorCommand;
 use models::{Agent, Preset};
@@ -193,5 +197,86 @@ fn trn_024_an_encoder_family_starts_from_the_same_encoder_and_actor() {
         // The critics differ (LSTM or not): the family shares the imitation phase only.
         let critic = |a: &Agent| a.store().num_params_under("critic.");
         assert_ne!(critic(&agents[0]), critic(&agents[1]));
+    }
+}
+
+/// Samples at goal distances 0.4, 2.9 (under the 3 m radius) and 3.1, 50 m from one observation.
+fn samples_at_distances() -> Vec<Sample> {
+    let mut pe = PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap();
+    let o = pe.reset(3, 0).unwrap();
+    [0.4f32, 2.9, 3.1, 50.0]
+        .iter()
+        .enumerate()
+        .map(|(k, &d)| {
+            let mut x = o.clone();
+            x.nav.goal_pos_body_m = [0.6 * d, 0.0, 0.8 * d];
+            (x, [0.1 * k as f32, -0.05, 0.02, 0.0, 0.01, -0.01])
+        })
+        .collect()
+}
+
+/// The actor's mean commands on `samples`, as bits.
+fn mean_bits(net: &AgentNet, samples: &[Sample]) -> Vec<u32> {
+    let obs: Vec<_> = samples.iter().map(|s| &s.0).collect();
+    let z = net.encode(&obs).unwrap();
+    let mu = net.actor().mean(&z).unwrap();
+    mu.flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+/// TRN-025: with `--bc-near-goal-m 3 --bc-near-goal-weight W` a sample under 3 m weighs W times
+/// one beyond, the weights average 1; weight 1 leaves BC bit-identical to no weighting, another
+/// weight changes it, and a weight that is not a positive finite number is refused.
+#[test]
+fn trn_025_near_goal_bc_weighting_weighs_the_final_approach() {
+    let samples = samples_at_distances();
+    let near = NearGoalWeight {
+        radius_m: 3.0,
+        weight: 10.0,
+    };
+    let w = sample_weights(&samples, Some(near));
+    // Raw weights 10, 10, 1, 1: mean 5.5.
+    let want = [10.0 / 5.5, 10.0 / 5.5, 1.0 / 5.5, 1.0 / 5.5];
+    for (g, e) in w.iter().zip(&want) {
+        assert!((g - e).abs() <= 1e-6, "{w:?}");
+    }
+    assert_eq!(sample_weights(&samples, None), vec![1.0; 4]);
+
+    let bc = |near_goal| BcConfig {
+        epochs: 2,
+        batch: 2,
+        learning_rate: 1e-3,
+        post_bc_std: 0.3,
+        seed: 5,
+        standardize: true,
+        near_goal,
+    };
+    let fit = |near_goal| {
+        let net = small_vit_net(9);
+        behaviour_clone(&net, &samples, &bc(near_goal), &|_, _| {})
+            .map(|_| mean_bits(&net, &samples))
+    };
+    let plain = fit(None).unwrap();
+    let unit = fit(Some(NearGoalWeight {
+        radius_m: 3.0,
+        weight: 1.0,
+    }))
+    .unwrap();
+    assert_eq!(
+        plain, unit,
+        "weight 1 must be the unweighted loss bit for bit"
+    );
+    assert_ne!(plain, fit(Some(near)).unwrap());
+    for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        let r = fit(Some(NearGoalWeight {
+            radius_m: 3.0,
+            weight: bad,
+        }));
+        assert!(r.is_err(), "weight {bad} accepted");
     }
 }

@@ -291,6 +291,21 @@ pub struct BcConfig {
     /// torque components, whose labels vary ~100× less than the along-track force, hardly
     /// enter the loss, and a small learned torque bias spins the vehicle up over a flight.
     pub standardize: bool,
+    /// Weigh the samples close to the goal more (none: every sample weighs the same). The
+    /// clones of the shipped recipe parked 0.5–0.7 m from the goal, just outside the 0.5 m
+    /// success radius, with near-zero commands: the final approach is a few percent of the
+    /// samples, and its small label errors hardly enter a loss dominated by cruise.
+    #[serde(default)]
+    pub near_goal: Option<NearGoalWeight>,
+}
+
+/// Extra weight of the samples whose estimated goal distance is under a radius.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NearGoalWeight {
+    /// Goal distance (navigation estimate) under which a sample weighs `weight`, m.
+    pub radius_m: f32,
+    /// Weight of those samples, relative to 1 for the others (before normalization).
+    pub weight: f32,
 }
 
 /// Variance below which a label component counts as constant (its weight stops growing).
@@ -315,6 +330,36 @@ pub fn label_weights(samples: &[Sample], standardize: bool) -> [f32; ACTION_DIM]
     w
 }
 
+/// The sample's estimated goal distance is under `radius_m`.
+pub fn is_near_goal(sample: &Sample, radius_m: f32) -> bool {
+    let g = sample.0.nav.goal_pos_body_m;
+    (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() < radius_m
+}
+
+/// Per-sample loss weights: `near.weight` for the samples whose estimated goal distance is under
+/// `near.radius_m`, 1 for the others, scaled so that their mean is 1 (the loss, and with it the
+/// learning rate's effect, stays on the scale of the unweighted one). All 1 without `near`.
+pub fn sample_weights(samples: &[Sample], near: Option<NearGoalWeight>) -> Vec<f32> {
+    let Some(near) = near else {
+        return vec![1.0; samples.len()];
+    };
+    let raw: Vec<f32> = samples
+        .iter()
+        .map(|s| {
+            if is_near_goal(s, near.radius_m) {
+                near.weight
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let mean = raw.iter().map(|&w| f64::from(w)).sum::<f64>() / raw.len().max(1) as f64;
+    if !(mean.is_finite() && mean > 0.0) {
+        return vec![1.0; samples.len()];
+    }
+    raw.iter().map(|&w| (f64::from(w) / mean) as f32).collect()
+}
+
 /// Fits the actor's mean (and the encoder) to the teacher's labels by (optionally
 /// standardized) mean squared error;
 /// `progress(epoch, loss)` after each epoch. Returns the final epoch's mean loss.
@@ -334,6 +379,15 @@ pub fn behaviour_clone(
         (1, ACTION_DIM),
         &dev,
     )?;
+    if let Some(n) = cfg.near_goal {
+        if !(n.radius_m.is_finite() && n.radius_m >= 0.0 && n.weight.is_finite() && n.weight > 0.0)
+        {
+            return Err(TrainError::Config(format!(
+                "near-goal BC weight needs a finite radius >= 0 and a finite weight > 0, got {n:?}"
+            )));
+        }
+    }
+    let per_sample = sample_weights(samples, cfg.near_goal);
     for epoch in 0..cfg.epochs {
         rng.shuffle(&mut order);
         let (mut sum, mut n) = (0.0f64, 0usize);
@@ -343,7 +397,13 @@ pub fn behaviour_clone(
             let lab = Tensor::from_vec(lab, (mb.len(), ACTION_DIM), &dev)?;
             let z = net.encode(&obs)?;
             let mu = net.actor().mean(&z)?;
-            let loss = (mu - lab)?.sqr()?.broadcast_mul(&weights)?.mean_all()?;
+            let sw: Vec<f32> = mb.iter().map(|&i| per_sample[i]).collect();
+            let sw = Tensor::from_vec(sw, (mb.len(), 1), &dev)?;
+            let loss = (mu - lab)?
+                .sqr()?
+                .broadcast_mul(&weights)?
+                .broadcast_mul(&sw)?
+                .mean_all()?;
             let grads = loss.backward()?;
             adam.step(&grads, cfg.learning_rate, 1.0)?;
             sum += f64::from(loss.to_scalar::<f32>()?);

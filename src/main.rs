@@ -56,6 +56,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Before any thread exists (it writes the environment); see models::threads.
+    models::threads::pin_thread_count();
     let cli = Cli::parse();
     match cli.command {
         Command::Scenario { seed, telemetry } => {

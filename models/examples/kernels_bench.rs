@@ -36,6 +36,8 @@ fn fwd_bwd(x: &candle_core::Var, r: &Tensor, op: &dyn Fn(&Tensor) -> Res<Tensor>
 }
 
 fn main() -> Res<()> {
+    // Before any thread exists: candle otherwise re-reads /proc/cpuinfo per matmul.
+    aeronav_models::threads::pin_thread_count();
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = if quick { 3 } else { 11 };
     let threads = candle_core::utils::get_num_threads();

@@ -115,6 +115,8 @@ fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // Before any thread exists: candle otherwise re-reads /proc/cpuinfo per matmul.
+    aeronav_models::threads::pin_thread_count();
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--child") {
         let n: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);

@@ -26,6 +26,8 @@ fn paper_vit() -> Res<(PerceptionModule, candle_core::Tensor)> {
 }
 
 fn main() -> Res<()> {
+    // Before any thread exists: candle otherwise re-reads /proc/cpuinfo per matmul.
+    aeronav_models::threads::pin_thread_count();
     let reps = 41;
     let (vit, one) = paper_vit()?;
     if std::env::args().any(|a| a == "--encode") {

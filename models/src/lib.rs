@@ -21,6 +21,7 @@ pub mod params;
 pub mod runtime;
 pub mod sac;
 pub mod sac_runtime;
+pub mod threads;
 pub mod tokenizers;
 pub mod vae;
 pub mod vit;

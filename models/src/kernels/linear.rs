@@ -31,7 +31,7 @@ pub(super) fn matmul(
     scale: f32,
     may_thread: bool,
 ) {
-    let threads = candle_core::utils::get_num_threads();
+    let threads = super::gemm_threads();
     let par = if may_thread && threads > 1 && m * n * k >= PARALLEL_MIN_MACS {
         Parallelism::Rayon(threads)
     } else {

@@ -20,6 +20,7 @@ mod linear;
 mod softmax;
 
 use std::cell::Cell;
+use std::sync::OnceLock;
 
 use candle_core::{bail, CpuStorage, Layout, Shape, Storage, Tensor};
 
@@ -32,6 +33,17 @@ pub use softmax::{softmax_last, SoftmaxLast};
 
 thread_local! {
     static UNFUSED: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Threads the kernels' GEMMs may use: candle's count, read once per process.
+///
+/// `candle_core::utils::get_num_threads()` counts the physical cores by parsing `/proc/cpuinfo`
+/// on every call unless `RAYON_NUM_THREADS` is set (candle 0.11), and the kernels asked it on
+/// every matmul: the kernel's `show_cpuinfo` was 16 % of a SIL run's profile. See also
+/// [`crate::threads::pin_thread_count`], which does the same for candle's own matmuls.
+pub fn gemm_threads() -> usize {
+    static THREADS: OnceLock<usize> = OnceLock::new();
+    *THREADS.get_or_init(candle_core::utils::get_num_threads)
 }
 
 /// Whether the networks' layers use the fused kernels on this thread (the default).

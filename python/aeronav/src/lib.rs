@@ -19,6 +19,10 @@ mod rollout;
 /// The extension module.
 #[pymodule]
 fn _aeronav(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // At import, before this module starts a thread: candle otherwise re-reads /proc/cpuinfo on
+    // every matmul (models::threads). Writing the environment here is what `os.environ[...] =`
+    // does too; a user's RAYON_NUM_THREADS is kept.
+    models::threads::pin_thread_count();
     let py = m.py();
     m.add_class::<raw_env::RawEnv>()?;
     m.add_class::<raw_vec::RawVecEnv>()?;

@@ -3,7 +3,7 @@
 //! figures behind `kernels::GEMM_MIN_TOKENS` and the op-by-op account of the paper forward in
 //! docs/kernels.md (the table there is `kernels_bench`'s).
 //!
-//! cargo run --release -p aeronav-models --example paper_ops_bench [-- --encode]
+//! cargo run --release -p aeronav-models --example paper_ops_bench [-- --encode | --small]
 //!
 //! `--encode`: only the fused paper `encode_z`, 200 times (for `perf record`).
 
@@ -38,61 +38,13 @@ fn main() -> Res<()> {
         println!("fused encode_z {f:.2} ms");
         return Ok(());
     }
-    let t = 186;
-    for (din, dout) in [(256, 768), (256, 256), (256, 1024), (1024, 256)] {
-        let x = randn(1, &[1, t, din], 0.1)?;
-        let w = randn(2, &[dout, din], 0.1)?;
-        let b = randn(3, &[dout], 0.1)?;
-        let f = med(reps, || {
-            kernels::linear(&x, &w, &b)?;
-            Ok(())
-        })?;
-        let p = med(reps, || {
-            x.broadcast_matmul(&w.t()?)?.broadcast_add(&b)?;
-            Ok(())
-        })?;
-        println!("linear {din}->{dout}: fused {f:.3} plain {p:.3} ms");
+    // `--small`: the same ops at the small preset's shapes (50 tokens, d_model 64, 4 heads,
+    // MLP 128), where per-call overhead rather than GEMM decides.
+    if std::env::args().any(|a| a == "--small") {
+        ops(50, 64, 4, 128, reps)?;
+    } else {
+        ops(186, 256, 8, 1024, reps)?;
     }
-    let x = randn(4, &[1, t, 256], 0.1)?;
-    let g = randn(5, &[256], 0.1)?;
-    let be = randn(6, &[256], 0.1)?;
-    let f = med(reps, || {
-        kernels::layer_norm(&x, &g, &be, 1e-5)?;
-        Ok(())
-    })?;
-    let p = med(reps, || {
-        candle_nn::ops::layer_norm(&x, &g, &be, 1e-5)?;
-        Ok(())
-    })?;
-    println!("layer_norm: fused {f:.3} plain {p:.3} ms");
-    let h = randn(7, &[1, t, 1024], 0.1)?;
-    let f = med(reps, || {
-        kernels::gelu_erf(&h)?;
-        Ok(())
-    })?;
-    let p = med(reps, || {
-        h.gelu_erf()?;
-        Ok(())
-    })?;
-    println!("gelu: fused {f:.3} plain {p:.3} ms");
-    let qkv = randn(8, &[1, t, 768], 0.1)?;
-    let f = med(reps, || {
-        kernels::attention(&qkv, 8)?;
-        Ok(())
-    })?;
-    let p = med(reps, || {
-        let q = qkv.reshape((1, t, 3, 8, 32))?.permute((2, 0, 3, 1, 4))?;
-        let (q0, k0, v0) = (
-            q.get(0)?.contiguous()?,
-            q.get(1)?.contiguous()?,
-            q.get(2)?.contiguous()?,
-        );
-        let s = (q0.matmul(&k0.t()?)? * (1.0 / 32f64.sqrt()))?;
-        let a = candle_nn::ops::softmax(&s, D::Minus1)?;
-        a.matmul(&v0)?.transpose(1, 2)?.contiguous()?;
-        Ok(())
-    })?;
-    println!("attention: fused {f:.3} plain {p:.3} ms");
     for (b, t, h, dk) in [
         (1usize, 186usize, 8usize, 32usize),
         (1, 121, 8, 32),
@@ -117,6 +69,27 @@ fn main() -> Res<()> {
             r[0], r[1]
         );
     }
+    // Forward + backward at the training shape (BC minibatch 64, PPO minibatch 128 and 256).
+    for b in [64usize, 256] {
+        let x = candle_core::Var::from_tensor(&randn(9, &[b, 50, 192], 0.1)?)?;
+        let r = randn(10, &[b, 50, 64], 0.1)?;
+        let mut t = Vec::new();
+        for gm in [0usize, usize::MAX] {
+            let op = kernels::Attention {
+                n_heads: 4,
+                gemm_min_tokens: gm,
+            };
+            t.push(med(7, || {
+                let y = x.as_tensor().apply_op1(op)?;
+                (y * &r)?.sum_all()?.backward()?;
+                Ok(())
+            })?);
+        }
+        println!(
+            "attention fwd+bwd b{b} t50 h4 dk16: gemm {:.3} loops {:.3} ms",
+            t[0], t[1]
+        );
+    }
 
     for round in 0..3 {
         let f = med(11, || {
@@ -131,5 +104,67 @@ fn main() -> Res<()> {
         })?;
         println!("paper encode_z round {round}: fused {f:.2} plain {p:.2} ms");
     }
+    Ok(())
+}
+
+/// Each op of one encoder layer at batch 1, fused vs plain candle.
+fn ops(t: usize, d: usize, heads: usize, dff: usize, reps: usize) -> Res<()> {
+    let dk = d / heads;
+    for (din, dout) in [(d, 3 * d), (d, d), (d, dff), (dff, d)] {
+        let x = randn(1, &[1, t, din], 0.1)?;
+        let w = randn(2, &[dout, din], 0.1)?;
+        let b = randn(3, &[dout], 0.1)?;
+        let f = med(reps, || {
+            kernels::linear(&x, &w, &b)?;
+            Ok(())
+        })?;
+        let p = med(reps, || {
+            x.broadcast_matmul(&w.t()?)?.broadcast_add(&b)?;
+            Ok(())
+        })?;
+        println!("linear {din}->{dout}: fused {f:.3} plain {p:.3} ms");
+    }
+    let x = randn(4, &[1, t, d], 0.1)?;
+    let g = randn(5, &[d], 0.1)?;
+    let be = randn(6, &[d], 0.1)?;
+    let f = med(reps, || {
+        kernels::layer_norm(&x, &g, &be, 1e-5)?;
+        Ok(())
+    })?;
+    let p = med(reps, || {
+        candle_nn::ops::layer_norm(&x, &g, &be, 1e-5)?;
+        Ok(())
+    })?;
+    println!("layer_norm: fused {f:.3} plain {p:.3} ms");
+    let h = randn(7, &[1, t, dff], 0.1)?;
+    let f = med(reps, || {
+        kernels::gelu_erf(&h)?;
+        Ok(())
+    })?;
+    let p = med(reps, || {
+        h.gelu_erf()?;
+        Ok(())
+    })?;
+    println!("gelu: fused {f:.3} plain {p:.3} ms");
+    let qkv = randn(8, &[1, t, 3 * d], 0.1)?;
+    let f = med(reps, || {
+        kernels::attention(&qkv, heads)?;
+        Ok(())
+    })?;
+    let p = med(reps, || {
+        let q = qkv
+            .reshape((1, t, 3, heads, dk))?
+            .permute((2, 0, 3, 1, 4))?;
+        let (q0, k0, v0) = (
+            q.get(0)?.contiguous()?,
+            q.get(1)?.contiguous()?,
+            q.get(2)?.contiguous()?,
+        );
+        let s = (q0.matmul(&k0.t()?)? * (1.0 / (dk as f64).sqrt()))?;
+        let a = candle_nn::ops::softmax(&s, D::Minus1)?;
+        a.matmul(&v0)?.transpose(1, 2)?.contiguous()?;
+        Ok(())
+    })?;
+    println!("attention: fused {f:.3} plain {p:.3} ms");
     Ok(())
 }

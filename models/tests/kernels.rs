@@ -417,9 +417,9 @@ fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_e
     };
     let (one, many) = (pool(1).install(run), pool(3).install(run));
     assert_eq!(one, many, "1 thread vs 3: same bits");
-    // The paper preset's path (GEMM products from GEMM_MIN_TOKENS tokens), at batch 1: the
-    // heads run in parallel, again without changing a bit.
-    let t_big = kernels::GEMM_MIN_TOKENS;
+    // The default path (GEMM products from GEMM_MIN_TOKENS tokens) at a paper-like length and
+    // batch 1: the heads run in parallel, again without changing a bit.
+    let t_big = 96.max(kernels::GEMM_MIN_TOKENS);
     let long = Var::from_tensor(&tensor(
         &values(24, t_big * 3 * h * dk, 1.0),
         &[1, t_big, 3 * h * dk],

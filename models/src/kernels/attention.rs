@@ -22,11 +22,14 @@ use super::linear::matmul;
 use super::{cpu_tensor, f32_slice, with_f32};
 
 /// From this many tokens on, the scores `Q Kᵀ` and the context `P V` of a head are GEMMs (the
-/// `gemm` crate's microkernel); below it, the d_k-unrolled dot and axpy loops. Measured at batch
-/// 1 (`examples/paper_ops_bench.rs`): the loops win at ViT-small's 50 tokens (0.18 vs 0.29 ms),
-/// break even at 65 (the paper preset's LiDAR-only pass), and lose by 2× at 121 (its RGB-D-only
-/// pass) and 3× at 186 (the full pass); the small preset's bits stay those of the loops.
-pub const GEMM_MIN_TOKENS: usize = 96;
+/// `gemm` crate's microkernel); below it, the d_k-unrolled dot and axpy loops, kept as the
+/// reference path the tests compare against. GEMM everywhere: measured at batch 1
+/// (`examples/paper_ops_bench.rs [--small]`), 0.06 against the loops' 0.13–0.14 ms at ViT-small's
+/// 50 tokens, 0.26 vs 0.76 at 65, 0.79 vs 2.6 at 121 and 1.7 vs 6.7 at 186; at batch 256 and
+/// 50 tokens 10.5–13.5 vs 23.6–24.0 ms forward, 85 vs 98 ms forward + backward. (The threshold
+/// stood at 96 while every GEMM call re-counted the cores in `/proc/cpuinfo`, which made the
+/// small shapes' GEMMs look slower than the loops; see `crate::threads`.)
+pub const GEMM_MIN_TOKENS: usize = 0;
 
 /// The fused attention op; apply it through [`attention`].
 #[derive(Debug, Clone, Copy)]

@@ -183,16 +183,6 @@ fn make_envs(cfg: &EnvConfig, n: usize) -> Result<Vec<PlantEnv>> {
         .collect()
 }
 
-fn git_commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// Runs `aeronav train`.
 pub fn run(args: &TrainArgs) -> Result<()> {
     match &args.action {
@@ -607,7 +597,9 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "shipped_seed": best.0,
         "final_mean_reward_20": if best.1.is_finite() { serde_json::json!(best.1) } else { serde_json::Value::Null },
         "ppo": plant_ppo_config(args.timesteps, best.0, cfg.actor_critic.use_lstm),
-        "commit": git_commit(),
+        // The code that trained: the binary's build commit, not the tree's HEAD at the end of
+        // a run that may outlive several commits (build.rs).
+        "commit": env!("AERONAV_BUILD_COMMIT"),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "timesteps_to_800": timesteps_to(&curve, REWARD_THRESHOLD),
         "train_wall_s": t_start.elapsed().as_secs_f64(),

@@ -56,16 +56,6 @@ pub struct TrainSacArgs {
     pub resume: bool,
 }
 
-fn commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// Runs the job.
 pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
     let hyper = SacHyper {
@@ -101,7 +91,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
         resume: args.resume,
         checkpoint_every: args.checkpoint_every,
         command: std::env::args().collect::<Vec<_>>().join(" "),
-        commit: commit(),
+        commit: env!("AERONAV_BUILD_COMMIT").to_string(),
     };
     let bar = ProgressBar::new(1);
     bar.set_style(

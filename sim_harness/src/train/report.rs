@@ -42,8 +42,12 @@ pub fn read_curve(path: &Path) -> Result<Curve> {
         let bad = || TrainError::Checkpoint(format!("{}: bad row {}", path.display(), i + 2));
         let ts: u64 = f.next().and_then(|x| x.parse().ok()).ok_or_else(bad)?;
         let _episodes = f.next();
-        let r: f32 = f.next().and_then(|x| x.parse().ok()).ok_or_else(bad)?;
-        out.push((ts, r));
+        // No episode has ended yet: the row has no mean reward (SAC's first rows), no point.
+        match f.next().map(str::trim) {
+            Some("") => continue,
+            Some(x) => out.push((ts, x.parse().map_err(|_| bad())?)),
+            None => return Err(bad()),
+        }
     }
     Ok(out)
 }
@@ -165,4 +169,29 @@ pub fn plot_convergence(methods: &[(String, Vec<Curve>)], path: &Path) -> Result
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// TRN-026: a log row logged before any episode ended (empty mean reward, SAC's first rows)
+    /// is no point of the curve, not an error; a malformed row still is.
+    #[test]
+    fn trn_026_rows_without_a_finished_episode_are_skipped() {
+        let dir = std::env::temp_dir().join(format!("aeronav-trn026-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("log.csv");
+        std::fs::write(
+            &p,
+            format!(
+                "{LOG_HEADER}\n500,0,,,0.7,6.0,-10.6,,,0.4\n1000,1,-12.5,0,0.6,1.6,-9.3,,,4.4\n"
+            ),
+        )
+        .unwrap();
+        assert_eq!(read_curve(&p).unwrap(), vec![(1000, -12.5)]);
+        std::fs::write(&p, format!("{LOG_HEADER}\n500,0,x,,0.7\n")).unwrap();
+        assert!(read_curve(&p).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -146,6 +146,18 @@ pub fn success_interval(metrics: &[EpisodeMetrics]) -> Option<Interval> {
     wilson(k, metrics.len())
 }
 
+/// The share of recoveries SPEC §4 counts at once, and what it means when there are any.
+fn quick_recoveries(quick: usize, n: usize) -> String {
+    if quick == 0 {
+        format!("None of the {n} recoveries came within 0.5 s of the onset.")
+    } else {
+        format!(
+            "{quick} of {n} recoveries came within 0.5 s of the onset: in those the vehicle kept \
+             closing on the goal through the fault, which SPEC §4's definition counts as recovered at once."
+        )
+    }
+}
+
 /// Recovery times of the recovered episodes, s.
 pub fn recovery_times(metrics: &[EpisodeMetrics]) -> Vec<f64> {
     metrics
@@ -541,10 +553,9 @@ pub fn discussion(inp: &PaperInputs) -> String {
                 .collect();
             let _ = writeln!(
                 s,
-                "- **{} recovery, read with care.** {quick} of {} recoveries came within 0.5 s of the onset: the vehicle kept \
-                 closing on the goal through the fault, which SPEC §4's definition counts as recovered at once.{}",
+                "- **{} recovery, read with care.** {}{}",
                 m.name(),
-                rec.len(),
+                quick_recoveries(quick, rec.len()),
                 if back.is_empty() {
                     String::new()
                 } else {
@@ -930,4 +941,23 @@ pub fn fig4_method(result: &CampaignResult) -> Option<Method> {
     [Method::TaPpo, Method::MpcFdir]
         .into_iter()
         .find(|&m| run_of(result, m).is_some())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quick_recoveries;
+
+    /// RES-005: the "kept closing through the fault" reading is only given for the recoveries
+    /// that came at once; with none, the page says so instead.
+    #[test]
+    fn res_005_quick_recovery_reading_only_when_there_are_quick_ones() {
+        let none = quick_recoveries(0, 2);
+        assert_eq!(
+            none,
+            "None of the 2 recoveries came within 0.5 s of the onset."
+        );
+        let some = quick_recoveries(71, 82);
+        assert!(some.starts_with("71 of 82 recoveries came within 0.5 s"));
+        assert!(some.contains("kept closing on the goal"));
+    }
 }

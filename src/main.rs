@@ -14,6 +14,11 @@ mod sil;
 mod train;
 mod train_sac;
 
+/// See models::heap: candle allocates per op, and glibc's mmap per large block cost the PPO
+/// update a third of its time.
+#[global_allocator]
+static HEAP: models::heap::Heap = models::heap::Heap;
+
 #[derive(Parser)]
 #[command(
     name = "aeronav",
@@ -58,6 +63,7 @@ enum Command {
 fn main() -> ExitCode {
     // Before any thread exists (it writes the environment); see models::threads.
     models::threads::pin_thread_count();
+    models::heap::keep_freed_pages();
     let cli = Cli::parse();
     match cli.command {
         Command::Scenario { seed, telemetry } => {

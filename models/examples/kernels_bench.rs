@@ -35,9 +35,14 @@ fn fwd_bwd(x: &candle_core::Var, r: &Tensor, op: &dyn Fn(&Tensor) -> Res<Tensor>
     Ok(())
 }
 
+/// The heap `aeronav` trains with (models::heap), so the fused column is what training gets.
+#[global_allocator]
+static HEAP: aeronav_models::heap::Heap = aeronav_models::heap::Heap;
+
 fn main() -> Res<()> {
     // Before any thread exists: candle otherwise re-reads /proc/cpuinfo per matmul.
     aeronav_models::threads::pin_thread_count();
+    aeronav_models::heap::keep_freed_pages();
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = if quick { 3 } else { 11 };
     let threads = candle_core::utils::get_num_threads();
@@ -190,7 +195,7 @@ fn main() -> Res<()> {
 
     let table = format!(
         "Run: `cargo run --release -p aeronav-models --example kernels_bench{}`, {threads} candle \
-         thread(s), median of {reps} (train step: {train_reps}) runs, ms.\n\n\
+         thread(s), mimalloc heap (models::heap), median of {reps} (train step: {train_reps}) runs, ms.\n\n\
          | figure | plain candle ms | fused ms | speed-up | PyTorch ms | fused / PyTorch |\n\
          |---|---:|---:|---:|---:|---:|\n{}\n",
         if quick { " -- --quick" } else { "" },

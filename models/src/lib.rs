@@ -15,6 +15,7 @@ pub mod detector;
 pub mod encoder;
 pub mod error;
 pub mod features;
+pub mod heap;
 pub mod kernels;
 pub mod layers;
 pub mod params;

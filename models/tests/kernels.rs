@@ -419,7 +419,11 @@ fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_e
     assert_eq!(one, many, "1 thread vs 3: same bits");
     // The default path (GEMM products from GEMM_MIN_TOKENS tokens) at a paper-like length and
     // batch 1: the heads run in parallel, again without changing a bit.
-    let t_big = 96.max(kernels::GEMM_MIN_TOKENS);
+    let t_big = 96;
+    // Always true while the threshold is 0; it guards the day it is raised again.
+    #[allow(clippy::absurd_extreme_comparisons)]
+    let on_gemm_path = kernels::GEMM_MIN_TOKENS <= t_big;
+    assert!(on_gemm_path, "the long case must take the GEMM path");
     let long = Var::from_tensor(&tensor(
         &values(24, t_big * 3 * h * dk, 1.0),
         &[1, t_big, 3 * h * dk],

@@ -23,23 +23,28 @@ fn main() {
     };
     println!("cargo:rustc-env=AERONAV_BUILD_COMMIT={commit}");
     // A commit moves the branch ref and rewrites the index; an edit to a source of the binary
-    // makes "+dirty" true (directories: cargo reruns on any file's change beneath them).
-    for p in [
-        ".git/HEAD",
-        ".git/index",
-        "src",
-        "fsw/src",
-        "gnc/src",
-        "models/src",
-        "sim_harness/src",
-        "Cargo.lock",
-    ] {
-        if std::path::Path::new(p).exists() {
-            println!("cargo:rerun-if-changed={p}");
-        }
-    }
+    // makes "+dirty" true (directories: cargo reruns on any file's change beneath them). The
+    // git files are located through git itself: in a linked worktree `.git` is a file, and a
+    // watch on `.git/HEAD` there would silently never fire (a stale commit in the manifests).
+    let mut watched: Vec<String> = ["HEAD", "index"]
+        .iter()
+        .filter_map(|f| git(&["rev-parse", "--git-path", f]))
+        .collect();
     if let Some(r) = git(&["symbolic-ref", "-q", "HEAD"]) {
-        let p = format!(".git/{r}");
+        watched.extend(git(&["rev-parse", "--git-path", &r]));
+    }
+    watched.extend(
+        [
+            "src",
+            "fsw/src",
+            "gnc/src",
+            "models/src",
+            "sim_harness/src",
+            "Cargo.lock",
+        ]
+        .map(String::from),
+    );
+    for p in watched {
         if std::path::Path::new(&p).exists() {
             println!("cargo:rerun-if-changed={p}");
         }

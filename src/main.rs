@@ -14,8 +14,8 @@ mod sil;
 mod train;
 mod train_sac;
 
-/// See models::heap: candle allocates per op, and glibc's mmap per large block cost the PPO
-/// update a third of its time.
+/// See models::heap: candle allocates per op, and glibc's mmap per large block cost training a
+/// quarter of its CPU time.
 #[global_allocator]
 static HEAP: models::heap::Heap = models::heap::Heap;
 

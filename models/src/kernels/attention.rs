@@ -21,9 +21,9 @@ use rayon::prelude::*;
 use super::linear::matmul;
 use super::{cpu_tensor, f32_slice, with_f32};
 
-/// From this many tokens on, the scores `Q Kᵀ` and the context `P V` of a head are GEMMs (the
-/// `gemm` crate's microkernel); below it, the d_k-unrolled dot and axpy loops, kept as the
-/// reference path the tests compare against. GEMM everywhere: measured at batch 1
+/// From this many tokens on, a head's products are GEMMs (the `gemm` crate's microkernel): the
+/// scores `Q Kᵀ` and the context `P V` forward, `dP`, `dQ`, `dK` and `dV` backward; below it,
+/// the d_k-unrolled dot and axpy loops, kept as the reference path the tests compare against. GEMM everywhere: measured at batch 1
 /// (`examples/paper_ops_bench.rs [--small]`), 0.06 against the loops' 0.13–0.14 ms at ViT-small's
 /// 50 tokens, 0.26 vs 0.76 at 65, 0.79 vs 2.6 at 121 and 1.7 vs 6.7 at 186; at batch 256 and
 /// 50 tokens 10.5–13.5 vs 23.6–24.0 ms forward, 85 vs 98 ms forward + backward. (The threshold
@@ -113,12 +113,14 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
 
 /// Scratch of one (sample, head): Q, K, V gathered into `[T, d_k]` row-major buffers, the
 /// probabilities `[T, T]`, the head's results (`o`: context or dQ, `dk`, `dv`) before they are
-/// copied out, and the backward's row buffers. One per worker task.
+/// copied out, and the backward's buffers (`dp`: dP, then dS, `[T, T]`, GEMM path only; `ds`:
+/// one row of them, loop path). One per worker task.
 struct Scratch {
     q: Vec<f32>,
     k: Vec<f32>,
     v: Vec<f32>,
     p: Vec<f32>,
+    dp: Vec<f32>,
     go: Vec<f32>,
     ds: Vec<f32>,
     o: Vec<f32>,
@@ -134,6 +136,11 @@ impl Scratch {
             k: vec![0.0; len],
             v: vec![0.0; len],
             p: vec![0.0; n.t * n.t],
+            dp: if n.gemm {
+                vec![0.0; n.t * n.t]
+            } else {
+                Vec::new()
+            },
             go: vec![0.0; len],
             ds: vec![0.0; n.t],
             o: vec![0.0; len],
@@ -357,6 +364,10 @@ fn backward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], g: &[f32], h: u
     for i in 0..t {
         w.go[i * dk..(i + 1) * dk].copy_from_slice(&g[i * d + h * dk..i * d + (h + 1) * dk]);
     }
+    if n.gemm {
+        backward_gemm(t, dk, s, w);
+        return;
+    }
     w.o.iter_mut().for_each(|x| *x = 0.0);
     w.dk.iter_mut().for_each(|x| *x = 0.0);
     w.dv.iter_mut().for_each(|x| *x = 0.0);
@@ -376,6 +387,55 @@ fn backward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], g: &[f32], h: u
             axpy(&mut w.dk[j * dk..(j + 1) * dk], dsij, qi);
             axpy(&mut w.dv[j * dk..(j + 1) * dk], pij, gi);
         }
+    }
+}
+
+/// The GEMM path of [`backward_w`], from `w.p` (P) and `w.go` (dO): the five products of the
+/// loop path as four `[T, T]`-sized GEMMs, the transposes read through strides.
+#[inline(always)]
+fn backward_gemm(t: usize, dk: usize, s: f32, w: &mut Scratch) {
+    // dP = dO Vᵀ.
+    matmul(
+        (t, t, dk),
+        &mut w.dp,
+        (t, 1),
+        false,
+        &w.go,
+        (dk, 1),
+        &w.v,
+        (1, dk),
+        1.0,
+        false,
+    );
+    // dS = s · P ⊙ (dP − rowsum(dP ⊙ P)), in place; the row sum in the loop path's order.
+    for (dpi, pi) in w.dp.chunks_exact_mut(t).zip(w.p.chunks_exact(t)) {
+        let mut rowdot = 0f32;
+        for (&dpij, &pij) in dpi.iter().zip(pi) {
+            rowdot += dpij * pij;
+        }
+        for (x, &pij) in dpi.iter_mut().zip(pi) {
+            *x = pij * (*x - rowdot) * s;
+        }
+    }
+    // dQ = dS K, dK = dSᵀ Q, dV = Pᵀ dO.
+    let products: [(&mut Vec<f32>, &Vec<f32>, (usize, usize), &Vec<f32>); 3] = [
+        (&mut w.o, &w.dp, (t, 1), &w.k),
+        (&mut w.dk, &w.dp, (1, t), &w.q),
+        (&mut w.dv, &w.p, (1, t), &w.go),
+    ];
+    for (dst, lhs, lhs_strides, rhs) in products {
+        matmul(
+            (t, dk, t),
+            dst,
+            (dk, 1),
+            false,
+            lhs,
+            lhs_strides,
+            rhs,
+            (dk, 1),
+            1.0,
+            false,
+        );
     }
 }
 

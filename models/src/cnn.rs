@@ -39,7 +39,7 @@ fn branch(
     let mut convs = Vec::with_capacity(3);
     for (i, (spec, c_out)) in specs.into_iter().zip(chans).enumerate() {
         let (k, s, p) = spec;
-        let im2col = Im2col::new(c_in, h, w, k, s, p, store.device())?;
+        let im2col = Im2col::new(c_in, h, w, k, s, p)?;
         h = conv_out(h, spec).filter(|&v| v > 0).map_or_else(
             || config_err(format!("{name}: input too small for conv{i}")),
             Ok,

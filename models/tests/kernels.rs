@@ -1,4 +1,4 @@
-//! KER-001..004, KER-009: every fused kernel's forward matches the plain candle composition within 1e-5,
+//! KER-001..004, KER-009, KER-012: every fused kernel's forward matches the plain candle composition within 1e-5,
 //! and its backward matches both central finite differences of the exact (f64) function and
 //! candle's autograd through the unfused composition, to a relative error ≤ 1e-4
 //! (max-norm: max |a − b| / max |b|), over random shapes and values.
@@ -471,4 +471,127 @@ fn ker_003_gelu_erf_large_tensors_split_over_threads_change_no_bit() {
     let (one, many) = (pool(1).install(run), pool(3).install(run));
     assert_eq!(one, many, "1 thread vs 3: same bits");
     assert_eq!(one.0, flat(&x.as_tensor().gelu_erf().unwrap()));
+}
+
+/// The gather the im2col op replaced: zero padding, `index_select` over the padded planes, and
+/// a permute to `[B·pixels, c·k²]`.
+fn im2col_plain(x: &Tensor, k: usize, s: usize, p: usize) -> Tensor {
+    let (b, c, h, w) = x.dims4().unwrap();
+    let (hp, wp) = (h + 2 * p, w + 2 * p);
+    let (ho, wo) = ((hp - k) / s + 1, (wp - k) / s + 1);
+    let mut idx = Vec::new();
+    for oy in 0..ho {
+        for ox in 0..wo {
+            for ki in 0..k {
+                for kj in 0..k {
+                    idx.push(((oy * s + ki) * wp + ox * s + kj) as u32);
+                }
+            }
+        }
+    }
+    let n = idx.len();
+    let idx = Tensor::from_vec(idx, n, &Device::Cpu).unwrap();
+    x.pad_with_zeros(2, p, p)
+        .unwrap()
+        .pad_with_zeros(3, p, p)
+        .unwrap()
+        .reshape((b, c, hp * wp))
+        .unwrap()
+        .index_select(&idx, 2)
+        .unwrap()
+        .reshape((b, c, ho * wo, k * k))
+        .unwrap()
+        .permute((0, 2, 1, 3))
+        .unwrap()
+        .reshape((b * ho * wo, c * k * k))
+        .unwrap()
+}
+
+/// The same gather in f64 on flat `[b, c, h, w]` values.
+#[allow(clippy::too_many_arguments)]
+fn im2col_ref(
+    x: &[f64],
+    b: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+) -> Vec<f64> {
+    let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+    let mut out = Vec::new();
+    for bi in 0..b {
+        for oy in 0..ho {
+            for ox in 0..wo {
+                for ci in 0..c {
+                    for ki in 0..k {
+                        for kj in 0..k {
+                            let (y, xx) = (oy * s + ki, ox * s + kj);
+                            let inside = y >= p && y < p + h && xx >= p && xx < p + w;
+                            out.push(if inside {
+                                x[((bi * c + ci) * h + y - p) * w + xx - p]
+                            } else {
+                                0.0
+                            });
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 32,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x1a2c_0012),
+        ..ProptestConfig::default()
+    })]
+
+    /// KER-012: the im2col gather as one op equals the padding + `index_select` + permute
+    /// composition it replaced bit for bit forward (the same copies), and its backward (one
+    /// scatter-add) matches candle's autograd through that composition and finite differences,
+    /// over random geometries with and without padding and stride.
+    #[test]
+    fn ker_012_im2col_gather_matches_index_select_composition(
+        b in 1usize..3, c in 1usize..4, h in 3usize..10, w in 3usize..10,
+        k in 1usize..5, s in 1usize..4, p in 0usize..3, seed in any::<u64>()
+    ) {
+        prop_assume!(k <= h + 2 * p && k <= w + 2 * p);
+        let geom = kernels::Im2col::new(c, h, w, k, s, p).unwrap();
+        let x = values(seed, b * c * h * w, 1.0);
+        let xt = tensor(&x, &[b, c, h, w]);
+        let fused = flat(&geom.cols(&xt).unwrap());
+        let plain = flat(&im2col_plain(&xt, k, s, p));
+        prop_assert_eq!(&fused, &plain, "forward is a copy: same bits");
+        let (ho, wo) = geom.out_hw();
+        check_op(
+            &[(x, vec![b, c, h, w])],
+            b * ho * wo * c * k * k,
+            seed,
+            |t| geom.cols(&t[0]).unwrap(),
+            |t| im2col_plain(&t[0], k, s, p),
+            &|inp| im2col_ref(&inp[0], b, c, h, w, k, s, p),
+        )?;
+    }
+}
+
+#[test]
+fn ker_012_im2col_rejects_bad_geometry_and_input() {
+    assert!(
+        kernels::Im2col::new(2, 3, 3, 5, 1, 0).is_err(),
+        "kernel larger than the image"
+    );
+    assert!(
+        kernels::Im2col::new(2, 3, 3, 2, 0, 0).is_err(),
+        "zero stride"
+    );
+    let geom = kernels::Im2col::new(2, 4, 4, 3, 1, 1).unwrap();
+    let wrong = tensor(&values(1, 3 * 16, 1.0), &[1, 3, 4, 4]);
+    assert!(
+        geom.cols(&wrong).is_err(),
+        "three channels into a two-channel gather"
+    );
 }

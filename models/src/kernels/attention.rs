@@ -331,18 +331,7 @@ fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize) {
     w.gather(n, dk, qkv, h);
     probs(n, dk, &w.q, &w.k, &mut w.p);
     if n.gemm {
-        matmul(
-            (t, dk, t),
-            &mut w.o,
-            (dk, 1),
-            false,
-            &w.p,
-            (t, 1),
-            &w.v,
-            (dk, 1),
-            1.0,
-            false,
-        );
+        head_product(t, dk, &mut w.o, &w.p, (t, 1), &w.v);
         return;
     }
     w.o.iter_mut().for_each(|x| *x = 0.0);
@@ -418,25 +407,34 @@ fn backward_gemm(t: usize, dk: usize, s: f32, w: &mut Scratch) {
         }
     }
     // dQ = dS K, dK = dSᵀ Q, dV = Pᵀ dO.
-    let products: [(&mut Vec<f32>, &Vec<f32>, (usize, usize), &Vec<f32>); 3] = [
-        (&mut w.o, &w.dp, (t, 1), &w.k),
-        (&mut w.dk, &w.dp, (1, t), &w.q),
-        (&mut w.dv, &w.p, (1, t), &w.go),
-    ];
-    for (dst, lhs, lhs_strides, rhs) in products {
-        matmul(
-            (t, dk, t),
-            dst,
-            (dk, 1),
-            false,
-            lhs,
-            lhs_strides,
-            rhs,
-            (dk, 1),
-            1.0,
-            false,
-        );
-    }
+    head_product(t, dk, &mut w.o, &w.dp, (t, 1), &w.k);
+    head_product(t, dk, &mut w.dk, &w.dp, (1, t), &w.q);
+    head_product(t, dk, &mut w.dv, &w.p, (1, t), &w.go);
+}
+
+/// `dst [T, d_k] = lhs [T, T] · rhs [T, d_k]`, `lhs` read through `lhs_strides` (so `(1, T)`
+/// is its transpose), serial (the caller is one job of many).
+#[inline(always)]
+fn head_product(
+    t: usize,
+    dk: usize,
+    dst: &mut [f32],
+    lhs: &[f32],
+    lhs_strides: (usize, usize),
+    rhs: &[f32],
+) {
+    matmul(
+        (t, dk, t),
+        dst,
+        (dk, 1),
+        false,
+        lhs,
+        lhs_strides,
+        rhs,
+        (dk, 1),
+        1.0,
+        false,
+    );
 }
 
 impl CustomOp1 for Attention {

@@ -1,7 +1,7 @@
 //! KER-011: the training heap (mimalloc, purging off, models::heap) serves a buffer freed and
 //! asked for again without a page fault: the cost it removes from every candle op.
 
-use aeronav_models::heap::{keep_freed_pages, Heap};
+use aeronav_models::heap::{keep_freed_pages, Heap, MI_OPTION_PURGE_DELAY};
 
 #[global_allocator]
 static HEAP: Heap = Heap;
@@ -28,9 +28,9 @@ fn touched() -> Vec<f32> {
 #[test]
 fn ker_011_freed_buffers_come_back_without_page_faults() {
     keep_freed_pages();
-    // SAFETY: reads mimalloc's option table; 15 is mi_option_purge_delay (models::heap).
+    // SAFETY: reads mimalloc's option table.
     assert_eq!(
-        unsafe { libmimalloc_sys::mi_option_get(15) },
+        unsafe { libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY) },
         -1,
         "purging must be off"
     );

@@ -1,7 +1,7 @@
 //! Fused kernels vs plain candle (issue 6, SPEC §6): per-op and per-network timings on the
 //! shapes of the PyTorch reference figures; rewrites the table in docs/kernels.md.
 //!
-//! cargo run --release -p aeronav-models --example kernels_bench [-- --quick]
+//! cargo run --release -p aeronav-models --example kernels_bench [-- --quick | --train]
 //!
 //! Each figure is the median of several repetitions after one warm-up (the machine is shared:
 //! medians, not means). Threads: candle's rayon pool (RAYON_NUM_THREADS, default all cores).
@@ -39,10 +39,41 @@ fn fwd_bwd(x: &candle_core::Var, r: &Tensor, op: &dyn Fn(&Tensor) -> Res<Tensor>
 #[global_allocator]
 static HEAP: aeronav_models::heap::Heap = aeronav_models::heap::Heap;
 
+/// The small ViT's training-step figure: the encoder, AdamW over its layers, a token batch.
+fn small_vit_training(batch: usize) -> Res<(PerceptionModule, AdamW, Tensor)> {
+    let cfg = PerceptionConfig::small();
+    let mut store = ParamStore::new(11);
+    let vit = PerceptionModule::new(&mut store, &cfg)?;
+    let vars: Vec<_> = store
+        .vars()
+        .iter()
+        .filter(|(k, _)| k.contains(".layer") || k.contains("ln_f"))
+        .map(|(_, v)| v.clone())
+        .collect();
+    let opt = AdamW::new(vars, ParamsAdamW::default())?;
+    let toks = randn(12, &[batch, 50, cfg.d_model], 1.0)?;
+    Ok((vit, opt, toks))
+}
+
+/// One step: forward, a mean-square loss on z, backward, AdamW.
+fn train_step(vit: &PerceptionModule, opt: &mut AdamW, toks: &Tensor) -> Res<()> {
+    let z = vit.encode_z(toks)?;
+    let loss = z.sqr()?.mean_all()?;
+    opt.backward_step(&loss)?;
+    Ok(())
+}
+
 fn main() -> Res<()> {
     // Before any thread exists: candle otherwise re-reads /proc/cpuinfo per matmul.
     aeronav_models::threads::pin_thread_count();
     aeronav_models::heap::keep_freed_pages();
+    // `--train`: only the fused small-ViT training step at batch 256, 40 times (for `perf record`).
+    if std::env::args().any(|a| a == "--train") {
+        let (vit, mut opt, toks) = small_vit_training(256)?;
+        let ms = median_ms(40, || train_step(&vit, &mut opt, &toks))?;
+        println!("fused small ViT train step {:.3} ms per sample", ms / 256.0);
+        return Ok(());
+    }
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = if quick { 3 } else { 11 };
     let threads = candle_core::utils::get_num_threads();
@@ -140,24 +171,9 @@ fn main() -> Res<()> {
     );
 
     // Small ViT training step per sample: batch 256, 50 tokens, forward + backward + AdamW.
-    let cfg = PerceptionConfig::small();
-    let mut store = ParamStore::new(11);
-    let vit = PerceptionModule::new(&mut store, &cfg)?;
-    let vars: Vec<_> = store
-        .vars()
-        .iter()
-        .filter(|(k, _)| k.contains(".layer") || k.contains("ln_f"))
-        .map(|(_, v)| v.clone())
-        .collect();
-    let mut opt = AdamW::new(vars, ParamsAdamW::default())?;
     let batch = if quick { 32 } else { 256 };
-    let toks = randn(12, &[batch, 50, cfg.d_model], 1.0)?;
-    let step = |opt: &mut AdamW| -> Res<()> {
-        let z = vit.encode_z(&toks)?;
-        let loss = z.sqr()?.mean_all()?;
-        opt.backward_step(&loss)?;
-        Ok(())
-    };
+    let (vit, mut opt, toks) = small_vit_training(batch)?;
+    let step = |opt: &mut AdamW| train_step(&vit, opt, &toks);
     let train_reps = if quick { 2 } else { 5 };
     let plain = kernels::unfused(|| median_ms(train_reps, || step(&mut opt)))?;
     let fused = median_ms(train_reps, || step(&mut opt))?;
@@ -169,6 +185,7 @@ fn main() -> Res<()> {
     );
 
     // Inference: parameters without autograd, batch 1.
+    let cfg = PerceptionConfig::small();
     let mut istore = ParamStore::with_mode(11, ParamMode::Inference);
     let ivit = PerceptionModule::new(&mut istore, &cfg)?;
     let one = randn(13, &[1, 50, cfg.d_model], 1.0)?;

@@ -155,7 +155,9 @@ impl CnnEncoder {
         &self.cfg
     }
 
-    fn features(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
+    /// The branch features (LiDAR, camera) and the raw vectors (IMU, radiation), in `Channel`
+    /// order: what z and the single-channel latents share.
+    pub fn features(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
         let c = &self.cfg;
         input.check(
             c.lidar_grid,
@@ -175,7 +177,8 @@ impl CnnEncoder {
         ])
     }
 
-    fn head(&self, feats: &[Tensor]) -> Result<Tensor> {
+    /// z from [`Self::features`]' output: the fusion layer.
+    pub fn head(&self, feats: &[Tensor]) -> Result<Tensor> {
         Ok(self.fc.forward(&Tensor::cat(feats, D::Minus1)?)?.relu()?)
     }
 
@@ -187,7 +190,14 @@ impl CnnEncoder {
     /// The four single-channel latents: every other modality's features zeroed (a CNN has no
     /// tokens to drop, so masking is at the fusion layer).
     pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
-        let feats = self.features(input)?;
+        self.channels_from_features(&self.features(input)?)
+    }
+
+    /// The four single-channel latents from [`Self::features`]' output.
+    pub fn channels_from_features(
+        &self,
+        feats: &[Tensor; NUM_CHANNELS],
+    ) -> Result<[Tensor; NUM_CHANNELS]> {
         let mut per = Vec::with_capacity(NUM_CHANNELS);
         for keep in Channel::ALL {
             let masked = feats

@@ -15,8 +15,9 @@ pub fn score_batch(
     vae: &Vae,
     input: &PerceptionInput,
 ) -> Result<Vec<AnomalyScores>> {
-    let z = encoder.forward(input)?;
-    let per = encoder.forward_channels(input)?;
+    let features = encoder.features(input)?;
+    let z = encoder.z_from(&features)?;
+    let per = encoder.channels_from(&features)?;
     scores_from_latents(vae, &z, &per)
 }
 

@@ -10,6 +10,12 @@ use crate::params::ParamStore;
 use crate::tokenizers::PerceptionInput;
 use crate::vit::PerceptionModule;
 
+/// One input's per-modality tensors, in `Channel` order, from [`Encoder::features`]; only the
+/// encoder that made them reads them (a ViT's tokens and a CNN's features differ in shape, and
+/// the layers reject the wrong one as a shape error).
+#[derive(Debug, Clone)]
+pub struct Features([Tensor; NUM_CHANNELS]);
+
 /// Either encoder, behind one interface.
 #[derive(Debug)]
 pub enum Encoder {
@@ -30,17 +36,38 @@ impl Encoder {
 
     /// z_perct `[B, d]`.
     pub fn forward(&self, input: &PerceptionInput) -> Result<Tensor> {
-        match self {
-            Encoder::Vit(m) => m.forward(input),
-            Encoder::Cnn(m) => m.forward(input),
-        }
+        self.z_from(&self.features(input)?)
     }
 
     /// The single-channel latents (every other modality masked), in `Channel` order.
     pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
+        self.channels_from(&self.features(input)?)
+    }
+
+    /// The per-modality work before fusion (ViT: the tokens; CNN: the branch features), which
+    /// z_perct and the detector's single-channel latents share: a flight decision computes it
+    /// once ([`Self::z_from`], [`Self::channels_from`]), the same values as `forward` and
+    /// `forward_channels` each computing it again.
+    pub fn features(&self, input: &PerceptionInput) -> Result<Features> {
+        Ok(Features(match self {
+            Encoder::Vit(m) => m.tokens(input)?,
+            Encoder::Cnn(m) => m.features(input)?,
+        }))
+    }
+
+    /// z_perct `[B, d]` from [`Self::features`].
+    pub fn z_from(&self, f: &Features) -> Result<Tensor> {
         match self {
-            Encoder::Vit(m) => m.forward_channels(input),
-            Encoder::Cnn(m) => m.forward_channels(input),
+            Encoder::Vit(m) => m.z_from_tokens(&f.0),
+            Encoder::Cnn(m) => m.head(&f.0),
+        }
+    }
+
+    /// The single-channel latents from [`Self::features`], in `Channel` order.
+    pub fn channels_from(&self, f: &Features) -> Result<[Tensor; NUM_CHANNELS]> {
+        match self {
+            Encoder::Vit(m) => m.channels_from_tokens(&f.0),
+            Encoder::Cnn(m) => m.channels_from_features(&f.0),
         }
     }
 

@@ -102,7 +102,10 @@ impl InferenceRuntime {
         let dev = self.agent.store().device().clone();
         let t0 = Instant::now();
         let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
-        let z = self.agent.encoder.forward(&input)?;
+        // Tokenized (or CNN branch features) once: z_perct and the detector's single-channel
+        // latents both start from them.
+        let features = self.agent.encoder.features(&input)?;
+        let z = self.agent.encoder.z_from(&features)?;
         let t1 = Instant::now();
         let mean = self
             .agent
@@ -116,7 +119,7 @@ impl InferenceRuntime {
         let t2 = Instant::now();
         let scores = match &self.agent.vae {
             Some(vae) => {
-                let per = self.agent.encoder.forward_channels(&input)?;
+                let per = self.agent.encoder.channels_from(&features)?;
                 scores_from_latents(vae, &z, &per)?.first().copied()
             }
             None => None,

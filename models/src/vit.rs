@@ -220,8 +220,12 @@ impl PerceptionModule {
 
     /// z_perct `[B, d]` from all 186 (paper) tokens.
     pub fn forward(&self, input: &PerceptionInput) -> Result<Tensor> {
-        let toks = self.tokens(input)?;
-        self.encode_z(&Tensor::cat(&toks, 1)?)
+        self.z_from_tokens(&self.tokens(input)?)
+    }
+
+    /// z_perct from [`Self::tokens`]' output.
+    pub fn z_from_tokens(&self, toks: &[Tensor; NUM_CHANNELS]) -> Result<Tensor> {
+        self.encode_z(&Tensor::cat(toks, 1)?)
     }
 
     /// z_perct plus every layer's attention weights `[B, H, T, T]` (rows sum to 1), for
@@ -241,12 +245,19 @@ impl PerceptionModule {
 
     /// The four single-channel latents of [`Self::forward_channel`], tokenizing once.
     pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
-        let [a, b, c, d] = self.tokens(input)?;
+        self.channels_from_tokens(&self.tokens(input)?)
+    }
+
+    /// The four single-channel latents from [`Self::tokens`]' output.
+    pub fn channels_from_tokens(
+        &self,
+        [a, b, c, d]: &[Tensor; NUM_CHANNELS],
+    ) -> Result<[Tensor; NUM_CHANNELS]> {
         Ok([
-            self.encode_z(&a)?,
-            self.encode_z(&b)?,
-            self.encode_z(&c)?,
-            self.encode_z(&d)?,
+            self.encode_z(a)?,
+            self.encode_z(b)?,
+            self.encode_z(c)?,
+            self.encode_z(d)?,
         ])
     }
 }

@@ -246,3 +246,32 @@ fn mod_011_sac_actions_are_squashed_and_log_prob_has_the_tanh_correction() {
         vec_f32(&sac.q1_target.forward(&z, &a).unwrap())
     );
 }
+
+/// MOD-014: a decision tokenizes (or runs the CNN branches) once: z_perct and the single-channel
+/// latents from one `Encoder::features` equal `forward` and `forward_channels` bit for bit, for
+/// both encoders, and one encoder's features fed to the other are an error, not a latent.
+#[test]
+fn mod_014_shared_features_give_the_same_latents_bit_for_bit() {
+    let vit = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 15).unwrap();
+    let cnn = Agent::new(&AgentConfig::without_vit(Preset::Small), 16).unwrap();
+    for agent in [&vit, &cnn] {
+        let (grid, cam, ..) = agent.encoder.input_shape();
+        let x = input(grid, cam, 2, 17);
+        let f = agent.encoder.features(&x).unwrap();
+        assert_eq!(
+            vec_f32(&agent.encoder.z_from(&f).unwrap()),
+            vec_f32(&agent.encoder.forward(&x).unwrap())
+        );
+        let (shared, separate) = (
+            agent.encoder.channels_from(&f).unwrap(),
+            agent.encoder.forward_channels(&x).unwrap(),
+        );
+        for (a, b) in shared.iter().zip(&separate) {
+            assert_eq!(vec_f32(a), vec_f32(b));
+        }
+    }
+    let (grid, cam, ..) = vit.encoder.input_shape();
+    let vit_features = vit.encoder.features(&input(grid, cam, 1, 18)).unwrap();
+    assert!(cnn.encoder.z_from(&vit_features).is_err());
+    assert!(cnn.encoder.channels_from(&vit_features).is_err());
+}

@@ -287,8 +287,9 @@ impl Encoding {
         let flat = |t: &Tensor| -> Result<Vec<f32>, CalibrateError> {
             Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
         };
-        let z = flat(&agent.encoder.forward(&input)?)?;
-        let per = agent.encoder.forward_channels(&input)?;
+        let features = agent.encoder.features(&input)?;
+        let z = flat(&agent.encoder.z_from(&features)?)?;
+        let per = agent.encoder.channels_from(&features)?;
         let channels = [
             flat(&per[0])?,
             flat(&per[1])?,

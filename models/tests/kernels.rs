@@ -437,6 +437,19 @@ fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_e
     };
     let (one, many) = (pool(1).install(run_long), pool(3).install(run_long));
     assert_eq!(one, many, "GEMM path, 1 thread vs 3: same bits");
+    // `kernels::attention` on a tracked input keeps the forward's probabilities for the
+    // backward; the op itself recomputes them. Same function, same bits.
+    let recomputed = grads(std::slice::from_ref(&long), &r_long, |x| {
+        x[0].apply_op1(kernels::Attention {
+            n_heads: h,
+            gemm_min_tokens: kernels::GEMM_MIN_TOKENS,
+        })
+        .unwrap()
+    });
+    assert_eq!(
+        one, recomputed,
+        "saved vs recomputed probabilities: same bits"
+    );
     let plain = flat(&attention_plain(long.as_tensor(), h));
     assert!(
         max_abs(&one.0, &plain) <= FWD_TOL,

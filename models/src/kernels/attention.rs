@@ -7,13 +7,15 @@
 //! and about as many ops again in the backward; at ViT-small's shapes (T 50, d_k 16) those are
 //! overhead, not arithmetic.
 //!
-//! The backward recomputes the attention probabilities from Q and K (as FlashAttention does)
-//! instead of keeping `[B, H, T, T]` alive between the passes:
+//! [`attention`] keeps the probabilities `[B, H, T, T]` from the forward when the graph will be
+//! differentiated (training), and the op alone recomputes them from Q and K in the backward
+//! (as FlashAttention does; the same bits, since it is the same function of the same inputs):
 //! `dV = Pᵀ dO`, `dP = dO Vᵀ`, `dS = P ⊙ (dP − rowsum(dP ⊙ P))`, `dQ = s·dS K`, `dK = s·dSᵀ Q`.
 //! Every (sample, head) is independent and every sum runs in a fixed order, so the bits do not
 //! depend on the thread count.
 
 use std::marker::PhantomData;
+use std::sync::OnceLock;
 
 use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
@@ -276,15 +278,21 @@ fn sample<'a>(n: &Dims, qkv: &'a [f32], b: usize) -> &'a [f32] {
     &qkv[b * row..(b + 1) * row]
 }
 
-fn forward(n: &Dims, qkv: &[f32]) -> Vec<f32> {
-    let (t, d, dk) = (n.t, n.d(), n.dk);
+/// The context `[B, T, d]`; with `probs_out` (`[B, H, T, T]`), every head's probabilities too.
+fn forward(n: &Dims, qkv: &[f32], probs_out: Option<&mut [f32]>) -> Vec<f32> {
+    let (t, d, dk, tt) = (n.t, n.d(), n.dk, n.t * n.t);
     let mut ctx = vec![0f32; n.b * t * d];
     let out = Segments::of(&mut ctx);
+    let saved = probs_out.map(Segments::of);
     jobs(n, |w, b, h| {
         by_width!(forward_w, n, w, sample(n, qkv, b), h);
         for i in 0..t {
             // SAFETY: row i of sample b, columns of head h: this job's segment alone.
             unsafe { out.write((b * t + i) * d + h * dk, &w.o[i * dk..(i + 1) * dk]) };
+        }
+        if let Some(saved) = &saved {
+            // SAFETY: the [T, T] block of (b, h): this job's alone.
+            unsafe { saved.write((b * n.h + h) * tt, &w.p) };
         }
     });
     ctx
@@ -303,13 +311,16 @@ fn weights(n: &Dims, qkv: &[f32]) -> Vec<f32> {
     probs_out
 }
 
-fn backward(n: &Dims, qkv: &[f32], g: &[f32]) -> Vec<f32> {
-    let (t, d, dk) = (n.t, n.d(), n.dk);
+/// dQKV; `saved`: the forward's probabilities `[B, H, T, T]`, else they are recomputed (the
+/// same function of Q and K, so the same bits either way).
+fn backward(n: &Dims, qkv: &[f32], g: &[f32], saved: Option<&[f32]>) -> Vec<f32> {
+    let (t, d, dk, tt) = (n.t, n.d(), n.dk, n.t * n.t);
     let mut dqkv = vec![0f32; qkv.len()];
     let out = Segments::of(&mut dqkv);
     jobs(n, |w, b, h| {
         let gb = &g[b * t * d..(b + 1) * t * d];
-        by_width!(backward_w, n, w, sample(n, qkv, b), gb, h);
+        let p = saved.map(|p| &p[(b * n.h + h) * tt..(b * n.h + h + 1) * tt]);
+        by_width!(backward_w, n, w, sample(n, qkv, b), gb, p, h);
         for i in 0..t {
             let row = (b * t + i) * 3 * d + h * dk;
             let seg = i * dk..(i + 1) * dk;
@@ -343,13 +354,24 @@ fn forward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], h: usize) {
     }
 }
 
-/// One head of one sample: `qkv` `[T, 3d]` and `dctx` `[T, d]` → that head's dQ, dK, dV, each
-/// `[T, d_k]`, in `w.o`, `w.dk`, `w.dv`.
+/// One head of one sample: `qkv` `[T, 3d]` and `dctx` `[T, d]` (and the head's saved
+/// probabilities, if any) → that head's dQ, dK, dV, each `[T, d_k]`, in `w.o`, `w.dk`, `w.dv`.
 #[inline(always)]
-fn backward_w(n: &Dims, dk: usize, w: &mut Scratch, qkv: &[f32], g: &[f32], h: usize) {
+fn backward_w(
+    n: &Dims,
+    dk: usize,
+    w: &mut Scratch,
+    qkv: &[f32],
+    g: &[f32],
+    saved: Option<&[f32]>,
+    h: usize,
+) {
     let (t, d, s) = (n.t, n.d(), n.scale());
     w.gather(n, dk, qkv, h);
-    probs(n, dk, &w.q, &w.k, &mut w.p);
+    match saved {
+        Some(p) => w.p.copy_from_slice(p),
+        None => probs(n, dk, &w.q, &w.k, &mut w.p),
+    }
     for i in 0..t {
         w.go[i * dk..(i + 1) * dk].copy_from_slice(&g[i * d + h * dk..i * d + (h + 1) * dk]);
     }
@@ -446,25 +468,74 @@ impl CustomOp1 for Attention {
         let qkv = f32_slice(self.name(), s, l)?;
         let n = Dims::of(self.n_heads, self.gemm_min_tokens, l.shape())?;
         let shape = Shape::from((n.b, n.t, n.d()));
-        Ok((CpuStorage::F32(forward(&n, qkv)), shape))
+        Ok((CpuStorage::F32(forward(&n, qkv, None)), shape))
     }
 
     fn bwd(&self, qkv: &Tensor, _ctx: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        let n = Dims::of(self.n_heads, self.gemm_min_tokens, qkv.shape())?;
-        let dqkv = with_f32(self.name(), qkv, |qkv| {
-            with_f32(self.name(), g, |g| Ok(backward(&n, qkv, g)))
-        })?;
-        Ok(Some(cpu_tensor(dqkv, qkv.shape())?))
+        attention_bwd(self, qkv, g, None)
+    }
+}
+
+fn attention_bwd(
+    op: &Attention,
+    qkv: &Tensor,
+    g: &Tensor,
+    saved: Option<&[f32]>,
+) -> candle_core::Result<Option<Tensor>> {
+    let n = Dims::of(op.n_heads, op.gemm_min_tokens, qkv.shape())?;
+    let dqkv = with_f32(op.name(), qkv, |qkv| {
+        with_f32(op.name(), g, |g| Ok(backward(&n, qkv, g, saved)))
+    })?;
+    Ok(Some(cpu_tensor(dqkv, qkv.shape())?))
+}
+
+/// [`Attention`] for a graph that will be differentiated: the forward keeps the probabilities
+/// `[B, H, T, T]` (one copy per head, 10 MB at the PPO minibatch of 256), so the backward skips
+/// recomputing `softmax(s·QKᵀ)` — its bits are the recomputation's.
+#[derive(Debug)]
+struct AttentionSaving {
+    op: Attention,
+    probs: OnceLock<Vec<f32>>,
+}
+
+impl CustomOp1 for AttentionSaving {
+    fn name(&self) -> &'static str {
+        "fused-attention"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let qkv = f32_slice(self.name(), s, l)?;
+        let n = Dims::of(self.op.n_heads, self.op.gemm_min_tokens, l.shape())?;
+        let mut probs = vec![0f32; n.b * n.h * n.t * n.t];
+        let ctx = forward(&n, qkv, Some(&mut probs));
+        // One forward per op instance (candle applies it once); were it called again on the
+        // same input, the probabilities would be the same ones.
+        let _ = self.probs.set(probs);
+        Ok((CpuStorage::F32(ctx), Shape::from((n.b, n.t, n.d()))))
+    }
+
+    fn bwd(&self, qkv: &Tensor, _ctx: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        attention_bwd(&self.op, qkv, g, self.probs.get().map(Vec::as_slice))
     }
 }
 
 /// Multi-head self-attention of `qkv` `[B, T, 3·d]` (per token Q, K, V, each `[H, d_k]`) →
-/// context `[B, T, d]`, one autograd node.
+/// context `[B, T, d]`, one autograd node. When `qkv` is tracked for gradients the forward keeps
+/// the probabilities for the backward; inference keeps nothing.
 pub fn attention(qkv: &Tensor, n_heads: usize) -> candle_core::Result<Tensor> {
-    qkv.contiguous()?.apply_op1(Attention {
+    let op = Attention {
         n_heads,
         gemm_min_tokens: GEMM_MIN_TOKENS,
-    })
+    };
+    let qkv = qkv.contiguous()?;
+    if qkv.track_op() {
+        qkv.apply_op1(AttentionSaving {
+            op,
+            probs: OnceLock::new(),
+        })
+    } else {
+        qkv.apply_op1(op)
+    }
 }
 
 impl CustomOp1 for AttentionWeights {

@@ -484,6 +484,20 @@ fn ker_003_gelu_erf_large_tensors_split_over_threads_change_no_bit() {
     let (one, many) = (pool(1).install(run), pool(3).install(run));
     assert_eq!(one, many, "1 thread vs 3: same bits");
     assert_eq!(one.0, flat(&x.as_tensor().gelu_erf().unwrap()));
+    // `kernels::gelu_erf` on a tracked input keeps erf(x/√2) for the backward; the op alone
+    // evaluates it again. The same values, so the same gradient bits, on both sides of the
+    // parallel threshold.
+    for len in [n, 1000] {
+        let x = Var::from_tensor(&tensor(&values(33, len, 2.5), &[len])).unwrap();
+        let r = tensor(&values(34, len, 1.0), &[len]);
+        let saved = grads(std::slice::from_ref(&x), &r, |t| {
+            kernels::gelu_erf(&t[0]).unwrap()
+        });
+        let recomputed = grads(std::slice::from_ref(&x), &r, |t| {
+            t[0].apply_op1(kernels::GeluErf).unwrap()
+        });
+        assert_eq!(saved, recomputed, "saved vs recomputed erf, {len} elements");
+    }
 }
 
 /// The gather the im2col op replaced: zero padding, `index_select` over the padded planes, and

@@ -5,6 +5,7 @@ use candle_core::cpu::erf::erf_f32;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 use std::f32::consts::FRAC_1_SQRT_2;
+use std::sync::OnceLock;
 
 use super::{cpu_tensor, f32_slice, with_f32};
 
@@ -33,6 +34,26 @@ fn elementwise(out: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f3
     }
 }
 
+/// `erf(x/√2)`, the one transcendental of the forward (candle's `erf_f32`).
+#[inline(always)]
+fn erf_half(v: f32) -> f32 {
+    erf_f32(v * FRAC_1_SQRT_2)
+}
+
+/// `y` from `x` and its `erf(x/√2)`, as `Tensor::gelu_erf` computes it.
+#[inline(always)]
+fn gelu_of(v: f32, e: f32) -> f32 {
+    (e + 1.0) * 0.5 * v
+}
+
+/// `∂y/∂x · g` from `x`, its `erf(x/√2)` and `g`: `Φ(x) + x·φ(x)`, `Φ = (1 + erf)/2`.
+#[inline(always)]
+fn grad_of(v: f32, e: f32, g: f32) -> f32 {
+    let cdf = 0.5 * (1.0 + e);
+    let pdf = INV_SQRT_2PI * (-0.5 * v * v).exp();
+    g * (cdf + v * pdf)
+}
+
 /// The fused GELU op; apply it through [`gelu_erf`].
 #[derive(Debug, Clone, Copy)]
 pub struct GeluErf;
@@ -45,29 +66,87 @@ impl CustomOp1 for GeluErf {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), s, l)?;
         let mut y = vec![0f32; x.len()];
-        elementwise(&mut y, x, x, |v, _| {
-            (erf_f32(v * FRAC_1_SQRT_2) + 1.0) * 0.5 * v
-        });
+        elementwise(&mut y, x, x, |v, _| gelu_of(v, erf_half(v)));
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, _y: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
-        let dx = with_f32(self.name(), x, |x| {
-            with_f32(self.name(), g, |g| {
-                let mut dx = vec![0f32; x.len()];
-                elementwise(&mut dx, x, g, |v, gi| {
-                    let cdf = 0.5 * (1.0 + erf_f32(v * FRAC_1_SQRT_2));
-                    let pdf = INV_SQRT_2PI * (-0.5 * v * v).exp();
-                    gi * (cdf + v * pdf)
-                });
-                Ok(dx)
-            })
-        })?;
-        Ok(Some(cpu_tensor(dx, x.shape())?))
+        gelu_bwd(self.name(), x, g, None)
     }
 }
 
-/// `x · Φ(x)` elementwise on an f32 CPU tensor, one autograd node.
+fn gelu_bwd(
+    name: &str,
+    x: &Tensor,
+    g: &Tensor,
+    saved_erf: Option<&[f32]>,
+) -> candle_core::Result<Option<Tensor>> {
+    let dx = with_f32(name, x, |x| {
+        with_f32(name, g, |g| {
+            let mut dx = vec![0f32; x.len()];
+            match saved_erf {
+                // One input more than `elementwise` takes: x and g zipped with the saved erf by
+                // index, in the same chunks.
+                Some(e) if e.len() == x.len() => {
+                    let run = |o: &mut [f32], off: usize| {
+                        for (i, o) in o.iter_mut().enumerate() {
+                            let j = off + i;
+                            *o = grad_of(x[j], e[j], g[j]);
+                        }
+                    };
+                    if dx.len() < PARALLEL_MIN_ELEMS {
+                        run(&mut dx, 0);
+                    } else {
+                        dx.par_chunks_mut(CHUNK)
+                            .enumerate()
+                            .for_each(|(c, o)| run(o, c * CHUNK));
+                    }
+                }
+                _ => elementwise(&mut dx, x, g, |v, gi| grad_of(v, erf_half(v), gi)),
+            }
+            Ok(dx)
+        })
+    })?;
+    Ok(Some(cpu_tensor(dx, x.shape())?))
+}
+
+/// [`GeluErf`] for a graph that will be differentiated: the forward keeps `erf(x/√2)` of every
+/// element, so the backward does not evaluate erf again (the same values, so the same bits).
+#[derive(Debug)]
+struct GeluSaving {
+    erf: OnceLock<Vec<f32>>,
+}
+
+impl CustomOp1 for GeluSaving {
+    fn name(&self) -> &'static str {
+        "fused-gelu-erf"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = f32_slice(self.name(), s, l)?;
+        let mut e = vec![0f32; x.len()];
+        elementwise(&mut e, x, x, |v, _| erf_half(v));
+        let mut y = vec![0f32; x.len()];
+        elementwise(&mut y, x, &e, gelu_of);
+        // One forward per op instance (candle applies it once).
+        let _ = self.erf.set(e);
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, _y: &Tensor, g: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        gelu_bwd(self.name(), x, g, self.erf.get().map(Vec::as_slice))
+    }
+}
+
+/// `x · Φ(x)` elementwise on an f32 CPU tensor, one autograd node; when `x` is tracked for
+/// gradients the forward keeps `erf(x/√2)` for the backward.
 pub fn gelu_erf(x: &Tensor) -> candle_core::Result<Tensor> {
-    x.contiguous()?.apply_op1(GeluErf)
+    let x = x.contiguous()?;
+    if x.track_op() {
+        x.apply_op1(GeluSaving {
+            erf: OnceLock::new(),
+        })
+    } else {
+        x.apply_op1(GeluErf)
+    }
 }

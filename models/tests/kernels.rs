@@ -615,6 +615,14 @@ fn ker_012_im2col_rejects_bad_geometry_and_input() {
         kernels::Im2col::new(2, 3, 3, 2, 0, 0).is_err(),
         "zero stride"
     );
+    assert!(
+        kernels::Im2col::new(0, 3, 3, 1, 1, 0).is_err(),
+        "no channels"
+    );
+    assert!(
+        kernels::Im2col::new(2, 0, 3, 1, 1, 1).is_err(),
+        "an empty image, padded"
+    );
     let geom = kernels::Im2col::new(2, 4, 4, 3, 1, 1).unwrap();
     let wrong = tensor(&values(1, 3 * 16, 1.0), &[1, 3, 4, 4]);
     assert!(

@@ -171,9 +171,9 @@ impl Im2col {
     /// The geometry of a `k`/`s`/`p` convolution over `c_in` × `h` × `w` inputs.
     pub fn new(c_in: usize, h: usize, w: usize, k: usize, s: usize, p: usize) -> Result<Self> {
         let (hp, wp) = (h + 2 * p, w + 2 * p);
-        if k == 0 || s == 0 || hp < k || wp < k {
+        if c_in == 0 || h == 0 || w == 0 || k == 0 || s == 0 || hp < k || wp < k {
             return config_err(format!(
-                "conv: kernel {k} stride {s} does not fit {h}x{w} (pad {p})"
+                "conv: kernel {k} stride {s} does not fit {c_in}x{h}x{w} (pad {p})"
             ));
         }
         let (h_out, w_out) = ((hp - k) / s + 1, (wp - k) / s + 1);

@@ -187,13 +187,8 @@ impl CnnEncoder {
         self.head(&self.features(input)?)
     }
 
-    /// The four single-channel latents: every other modality's features zeroed (a CNN has no
-    /// tokens to drop, so masking is at the fusion layer).
-    pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
-        self.channels_from_features(&self.features(input)?)
-    }
-
-    /// The four single-channel latents from [`Self::features`]' output.
+    /// The four single-channel latents from [`Self::features`]' output: every other modality's
+    /// features zeroed (a CNN has no tokens to drop, so masking is at the fusion layer).
     pub fn channels_from_features(
         &self,
         feats: &[Tensor; NUM_CHANNELS],

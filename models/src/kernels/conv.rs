@@ -157,13 +157,9 @@ impl CustomOp1 for Im2colOp {
 /// zero padding `p`, and its im2col gather.
 #[derive(Debug, Clone)]
 pub struct Im2col {
-    c_in: usize,
-    k: usize,
-    h: usize,
-    w: usize,
     h_out: usize,
     w_out: usize,
-    /// The gather, with this geometry's window table.
+    /// The gather: the input geometry and this convolution's window table.
     op: Im2colOp,
 }
 
@@ -200,10 +196,6 @@ impl Im2col {
             }
         }
         Ok(Im2col {
-            c_in,
-            k,
-            h,
-            w,
             h_out,
             w_out,
             op: Im2colOp {
@@ -230,16 +222,16 @@ impl Im2col {
     /// `x [B, c_in, h, w]` ∗ `weight [c_out, c_in, k, k]` + `bias [c_out]` → `[B, c_out, h_out, w_out]`.
     pub fn forward(&self, x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
-        if (c, h, w) != (self.c_in, self.h, self.w) {
+        let op = &self.op;
+        if (c, h, w) != (op.c_in, op.h, op.w) {
             return config_err(format!(
                 "conv: input {c}x{h}x{w}, expected {}x{}x{}",
-                self.c_in, self.h, self.w
+                op.c_in, op.h, op.w
             ));
         }
         let c_out = weight.dim(0)?;
-        let kk = self.k * self.k;
         let cols = self.cols(x)?;
-        let wm = weight.reshape((c_out, c * kk))?;
+        let wm = weight.reshape((c_out, op.row()))?;
         let y = cols.matmul(&wm.t()?)?.broadcast_add(bias)?;
         Ok(y.reshape((b, self.h_out, self.w_out, c_out))?
             .permute((0, 3, 1, 2))?

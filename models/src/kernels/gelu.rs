@@ -2,7 +2,7 @@
 //! `erf_f32` so the forward matches `Tensor::gelu_erf` exactly; backward `Φ(x) + x · φ(x)`.
 
 use candle_core::cpu::erf::erf_f32;
-use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 use std::f32::consts::FRAC_1_SQRT_2;
 use std::sync::OnceLock;
@@ -18,19 +18,26 @@ const INV_SQRT_2PI: f32 = 0.398_942_3;
 const PARALLEL_MIN_ELEMS: usize = 1 << 16;
 const CHUNK: usize = 1 << 14;
 
-/// `out[i] = f(a[i], b[i])`, in parallel chunks when large.
-fn elementwise(out: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) {
-    let run = |o: &mut [f32], a: &[f32], b: &[f32]| {
-        for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-            *o = f(a, b);
+/// `out[i] = f([a[i], b[i], …])` over the `N` inputs, each as long as `out` (the callers'
+/// tensors share one shape), in parallel chunks when large.
+fn elementwise<const N: usize>(
+    out: &mut [f32],
+    inputs: [&[f32]; N],
+    f: impl Fn([f32; N]) -> f32 + Sync,
+) {
+    debug_assert!(inputs.iter().all(|x| x.len() == out.len()));
+    let run = |o: &mut [f32], off: usize| {
+        let ins = inputs.map(|x| &x[off..off + o.len()]);
+        for (i, o) in o.iter_mut().enumerate() {
+            *o = f(ins.map(|x| x[i]));
         }
     };
     if out.len() < PARALLEL_MIN_ELEMS {
-        run(out, a, b);
+        run(out, 0);
     } else {
         out.par_chunks_mut(CHUNK)
-            .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-            .for_each(|(o, (a, b))| run(o, a, b));
+            .enumerate()
+            .for_each(|(c, o)| run(o, c * CHUNK));
     }
 }
 
@@ -66,7 +73,7 @@ impl CustomOp1 for GeluErf {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), s, l)?;
         let mut y = vec![0f32; x.len()];
-        elementwise(&mut y, x, x, |v, _| gelu_of(v, erf_half(v)));
+        elementwise(&mut y, [x], |[v]| gelu_of(v, erf_half(v)));
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
@@ -83,26 +90,15 @@ fn gelu_bwd(
 ) -> candle_core::Result<Option<Tensor>> {
     let dx = with_f32(name, x, |x| {
         with_f32(name, g, |g| {
+            if g.len() != x.len() {
+                bail!("{name}: gradient of {} elements for {}", g.len(), x.len());
+            }
             let mut dx = vec![0f32; x.len()];
             match saved_erf {
-                // One input more than `elementwise` takes: x and g zipped with the saved erf by
-                // index, in the same chunks.
                 Some(e) if e.len() == x.len() => {
-                    let run = |o: &mut [f32], off: usize| {
-                        for (i, o) in o.iter_mut().enumerate() {
-                            let j = off + i;
-                            *o = grad_of(x[j], e[j], g[j]);
-                        }
-                    };
-                    if dx.len() < PARALLEL_MIN_ELEMS {
-                        run(&mut dx, 0);
-                    } else {
-                        dx.par_chunks_mut(CHUNK)
-                            .enumerate()
-                            .for_each(|(c, o)| run(o, c * CHUNK));
-                    }
+                    elementwise(&mut dx, [x, e, g], |[v, e, gi]| grad_of(v, e, gi));
                 }
-                _ => elementwise(&mut dx, x, g, |v, gi| grad_of(v, erf_half(v), gi)),
+                _ => elementwise(&mut dx, [x, g], |[v, gi]| grad_of(v, erf_half(v), gi)),
             }
             Ok(dx)
         })
@@ -125,9 +121,9 @@ impl CustomOp1 for GeluSaving {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), s, l)?;
         let mut e = vec![0f32; x.len()];
-        elementwise(&mut e, x, x, |v, _| erf_half(v));
+        elementwise(&mut e, [x], |[v]| erf_half(v));
         let mut y = vec![0f32; x.len()];
-        elementwise(&mut y, x, &e, gelu_of);
+        elementwise(&mut y, [x, &e], |[v, e]| gelu_of(v, e));
         // One forward per op instance (candle applies it once).
         let _ = self.erf.set(e);
         Ok((CpuStorage::F32(y), l.shape().clone()))

@@ -63,6 +63,7 @@ enum Command {
 fn main() -> ExitCode {
     // Before any thread exists (it writes the environment); see models::threads.
     models::threads::pin_thread_count();
+    models::threads::elementwise_on_caller();
     models::heap::keep_freed_pages();
     let cli = Cli::parse();
     match cli.command {

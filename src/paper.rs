@@ -57,7 +57,8 @@ fn git(args: &[&str]) -> Option<String> {
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
-fn machine() -> String {
+/// The machine, in words, for a figure's provenance.
+pub(crate) fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| {
@@ -78,7 +79,8 @@ fn machine() -> String {
     )
 }
 
-fn utc_now() -> String {
+/// Now, in UTC to the minute.
+pub(crate) fn utc_now() -> String {
     Command::new("date")
         .args(["-u", "+%Y-%m-%d %H:%M UTC"])
         .output()

@@ -133,12 +133,17 @@ pub enum Action {
     },
     /// PPO end-to-end environment steps per second (rollout + update) with the small preset.
     Bench {
-        /// Method.
+        /// Method, or comma-separated methods (one row each).
         #[arg(long, default_value = "ta-ppo")]
         method: String,
         /// PPO iterations to time (after one warm-up).
         #[arg(long, default_value_t = 2)]
         iterations: u64,
+        /// Also write the table into this Markdown file, between its
+        /// `<!-- throughput-table:begin -->` and `<!-- throughput-table:end -->` markers
+        /// (docs/training.md has them).
+        #[arg(long)]
+        write: Option<PathBuf>,
     },
 }
 
@@ -226,7 +231,18 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         Some(Action::Bench {
             method: m,
             iterations,
-        }) => run_bench(method(m)?, *iterations),
+            write,
+        }) => {
+            let methods = m.split(',').map(method).collect::<Result<Vec<_>>>()?;
+            let mut rows = Vec::with_capacity(methods.len());
+            for m in methods {
+                rows.push(run_bench(m, *iterations)?);
+            }
+            match write {
+                Some(path) => write_bench(path, &rows, *iterations),
+                None => Ok(()),
+            }
+        }
         None => {
             let m = args
                 .method
@@ -300,7 +316,17 @@ fn run_plot(logs: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn run_bench(m: Method, iterations: u64) -> Result<()> {
+/// One method's throughput figures.
+struct BenchRow {
+    method: &'static str,
+    steps: u64,
+    secs: f64,
+    rollout_s: f64,
+    update_s: f64,
+    cfg: sim_harness::train::ppo::PpoConfig,
+}
+
+fn run_bench(m: Method, iterations: u64) -> Result<BenchRow> {
     let cfg = agent_config(m, models::Preset::Small)?;
     let agent = models::Agent::new(&cfg, 1)?;
     let ppo_cfg = plant_ppo_config(1 << 40, 1, cfg.actor_critic.use_lstm);
@@ -322,13 +348,14 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
     let steps = ppo.timesteps() - start;
     let secs = t0.elapsed().as_secs_f64();
     println!(
-        "{}: {steps} env steps in {secs:.2} s = {:.1} env steps/s end to end (rollout + update; {} envs x {} steps, {} epochs, minibatch {}, {} rayon threads)",
+        "{}: {steps} env steps in {secs:.2} s = {:.1} env steps/s end to end (rollout + update; {} envs x {} steps, {} epochs, minibatch {} in {} gradient shard(s), {} rayon threads)",
         m.name(),
         steps as f64 / secs,
         ppo_cfg.n_envs,
         ppo_cfg.n_steps,
         ppo_cfg.n_epochs,
         ppo_cfg.minibatch_size,
+        ppo_cfg.grad_shards,
         rayon::current_num_threads()
     );
     println!(
@@ -336,6 +363,62 @@ fn run_bench(m: Method, iterations: u64) -> Result<()> {
         100.0 * rollout_s / secs,
         100.0 * update_s / secs
     );
+    Ok(BenchRow {
+        method: m.name(),
+        steps,
+        secs,
+        rollout_s,
+        update_s,
+        cfg: ppo_cfg,
+    })
+}
+
+/// The throughput table, with the machine, commit, time and command, into `path`'s markers.
+fn write_bench(path: &Path, rows: &[BenchRow], iterations: u64) -> Result<()> {
+    let io = |e: std::io::Error| TrainError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
+    let methods: Vec<&str> = rows.iter().map(|r| r.method).collect();
+    let mut table = format!(
+        "Run: `cargo run --release -- train bench --method {} --iterations {iterations} --write {}` \
+         at {}, commit {}; {}.\n\n\
+         | method | env steps | s | env steps/s | rollout s | update s | rollout | update |\n\
+         |---|---:|---:|---:|---:|---:|---|---|\n",
+        methods.join(","),
+        path.display(),
+        crate::paper::utc_now(),
+        env!("AERONAV_BUILD_COMMIT"),
+        crate::paper::machine(),
+    );
+    for r in rows {
+        let c = &r.cfg;
+        table.push_str(&format!(
+            "| {} | {} | {:.2} | **{:.1}** | {:.2} | {:.2} | {} envs × {} steps | {} epochs, minibatch {} (sequences of {}) in {} shard(s) |\n",
+            r.method,
+            r.steps,
+            r.secs,
+            r.steps as f64 / r.secs,
+            r.rollout_s,
+            r.update_s,
+            c.n_envs,
+            c.n_steps,
+            c.n_epochs,
+            c.minibatch_size,
+            c.seq_len,
+            c.grad_shards,
+        ));
+    }
+    let doc = std::fs::read_to_string(path).map_err(io)?;
+    let new = sim_harness::train::report::splice_marked(&doc, "throughput-table", &table)
+        .ok_or_else(|| {
+            TrainError::Config(format!(
+            "{} has no <!-- throughput-table:begin --> ... <!-- throughput-table:end --> markers",
+            path.display()
+        ))
+        })?;
+    std::fs::write(path, new).map_err(io)?;
+    println!("wrote {}", path.display());
     Ok(())
 }
 

@@ -1,4 +1,4 @@
-//! The CPU thread count, fixed once per process.
+//! The CPU thread count, fixed once per process, and where candle's elementwise ops run.
 //!
 //! candle 0.11's `utils::get_num_threads()` returns `RAYON_NUM_THREADS` if it is set and otherwise
 //! counts the physical cores by opening and parsing `/proc/cpuinfo`, on every call; its CPU
@@ -24,6 +24,31 @@ pub fn pin_thread_count() -> usize {
     let n = std::thread::available_parallelism().map_or(1, |n| n.get());
     std::env::set_var("RAYON_NUM_THREADS", n.to_string());
     n
+}
+
+/// The environment variable candle 0.11 reads, once, for the size of its elementwise pool.
+pub const CANDLE_NUM_THREADS: &str = "CANDLE_NUM_THREADS";
+
+/// Sets `CANDLE_NUM_THREADS=1` unless the variable is set: candle's large elementwise ops then
+/// run on the calling thread instead of on a pool of their own.
+///
+/// Why: candle 0.11 runs them (`binary_map_vec_par`: residual adds, broadcast products,
+/// backprop's gradient sums) on a barrier pool of `CANDLE_NUM_THREADS − 1` workers (default:
+/// rayon's count) that spin 25,000 times after each op before they park, and that serialize
+/// concurrent callers on one lock. Everything else here runs on rayon's threads (GEMMs, our
+/// custom ops, the environments, a PPO minibatch's gradient shards), so on two cores the pool
+/// spins on the core rayon needs and two shards evaluated side by side queue on its lock
+/// (`aeronav train bench --method ta-ppo`: update 1.5–1.6 s with it, 0.95 s without;
+/// docs/training.md). The variable sizes only that pool (candle's `candle_num_threads`; its
+/// matmuls use rayon's count). An elementwise op computes every element alone, so where it
+/// runs changes no bit.
+///
+/// Call it first thing in `main`, with [`pin_thread_count`] and for the same reason; library
+/// code never calls it.
+pub fn elementwise_on_caller() {
+    if std::env::var_os(CANDLE_NUM_THREADS).is_none() {
+        std::env::set_var(CANDLE_NUM_THREADS, "1");
+    }
 }
 
 /// A positive thread count in `RAYON_NUM_THREADS`, the way rayon and candle read it.

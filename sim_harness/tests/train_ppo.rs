@@ -80,8 +80,12 @@ fn toy_return(net: &ToyNet) -> f32 {
 
 #[test]
 fn trn_012_ratio_is_exactly_one_on_the_first_minibatch() {
-    for lstm in [false, true] {
-        let mut ppo = toy_run(toy_cfg(3), lstm, 3);
+    for (lstm, grad_shards) in [(false, 1), (true, 1), (true, 2)] {
+        let cfg = PpoConfig {
+            grad_shards,
+            ..toy_cfg(3)
+        };
+        let mut ppo = toy_run(cfg, lstm, 3);
         for _ in 0..2 {
             ppo.iterate().unwrap();
             assert_eq!(ppo.last_stats().first_minibatch_max_ratio_dev, 0.0);
@@ -137,6 +141,7 @@ fn trn_015_resume_equals_uninterrupted_run() {
         minibatch_size: 32,
         n_envs: 4,
         total_timesteps: 256,
+        grad_shards: 2,
         ..toy_cfg(9)
     };
     let mut straight = toy_run(cfg.clone(), true, 9);
@@ -229,6 +234,15 @@ fn trn_017_training_is_deterministic() {
     };
     let (a, b) = (run(cfg.clone()), run(cfg.clone()));
     for (x, y) in a.rows().iter().zip(b.rows()) {
+        assert!(x.same_numbers(y));
+    }
+    // The same with each minibatch's gradient in two shards on rayon's threads.
+    let sharded = PpoConfig {
+        grad_shards: 2,
+        ..cfg.clone()
+    };
+    let (c, d) = (run(sharded.clone()), run(sharded));
+    for (x, y) in c.rows().iter().zip(d.rows()) {
         assert!(x.same_numbers(y));
     }
     let other = run(PpoConfig { seed: 22, ..cfg });

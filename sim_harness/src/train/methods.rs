@@ -34,7 +34,8 @@ pub fn agent_config(method: Method, preset: Preset) -> Result<AgentConfig> {
 
 /// The PPO settings of a plant run (ours, for the 2-core CPU): 2 environments × 128 steps per
 /// rollout (two, so that a short budget still finishes 2,400-decision episodes), 2 epochs over
-/// minibatches of 128, critic sequences of 16 for the LSTM critic.
+/// minibatches of 128, critic sequences of 16 for the LSTM critic, each minibatch's gradient
+/// computed in two shards side by side (one per core).
 pub fn plant_ppo_config(total_timesteps: u64, seed: u64, recurrent: bool) -> PpoConfig {
     PpoConfig {
         n_envs: 2,
@@ -43,6 +44,7 @@ pub fn plant_ppo_config(total_timesteps: u64, seed: u64, recurrent: bool) -> Ppo
         n_epochs: 2,
         minibatch_size: 128,
         learning_rate: 1e-4,
+        grad_shards: 2,
         ..PpoConfig::paper(total_timesteps, seed)
     }
 }

@@ -38,6 +38,16 @@ pub struct PpoConfig {
     pub total_timesteps: u64,
     /// Run seed: episode seeds, exploration noise, minibatch order.
     pub seed: u64,
+    /// Groups of sequences each minibatch's loss and gradient are computed in, side by side
+    /// on rayon's threads, their gradients then summed in a fixed order. The objective is the
+    /// same for any count; the rounding is not, so it is a setting (never the thread count)
+    /// and results stay the same on any machine. 1 (one pass) for files written before it.
+    #[serde(default = "one_shard")]
+    pub grad_shards: usize,
+}
+
+fn one_shard() -> usize {
+    1
 }
 
 impl PpoConfig {
@@ -60,6 +70,7 @@ impl PpoConfig {
             max_grad_norm: 0.5,
             total_timesteps,
             seed,
+            grad_shards: 1,
         }
     }
 
@@ -82,6 +93,9 @@ impl PpoConfig {
             || self.minibatch_size > self.rollout_len()
         {
             return bad("minibatch_size must be a multiple of seq_len within the rollout");
+        }
+        if self.grad_shards == 0 || self.grad_shards > self.minibatch_size / self.seq_len {
+            return bad("grad_shards must lie between 1 and the sequences of a minibatch");
         }
         let finite_pos = |x: f64| x.is_finite() && x > 0.0;
         if !finite_pos(self.learning_rate)

@@ -11,6 +11,8 @@ pub struct PolicyLoss {
     pub loss: Tensor,
     /// Probability ratios r = π_θ(a|s) / π_old(a|s), `[N]`.
     pub ratio: Tensor,
+    /// ln r, `[N]`.
+    pub log_ratio: Tensor,
     /// Fraction of samples with |r − 1| > ε.
     pub clip_fraction: f32,
     /// mean((r − 1) − ln r), the low-variance estimator of KL(π_old ‖ π_θ).
@@ -31,6 +33,18 @@ pub fn clipped_surrogate(
     let loss = s1.minimum(&s2)?.mean_all()?.neg()?;
     let r: Vec<f32> = ratio.detach().to_vec1()?;
     let lr: Vec<f32> = log_ratio.detach().to_vec1()?;
+    let (clip_fraction, approx_kl) = ratio_diagnostics(&r, &lr, clip);
+    Ok(PolicyLoss {
+        loss,
+        ratio,
+        log_ratio,
+        clip_fraction,
+        approx_kl,
+    })
+}
+
+/// (clip fraction, approx-KL) of the probability ratios `r` and their logarithms `log_r`.
+pub fn ratio_diagnostics(r: &[f32], log_r: &[f32], clip: f64) -> (f32, f32) {
     let n = r.len().max(1) as f64;
     let clipped = r
         .iter()
@@ -38,14 +52,9 @@ pub fn clipped_surrogate(
         .count();
     let kl = r
         .iter()
-        .zip(&lr)
+        .zip(log_r)
         .map(|(&x, &l)| f64::from(x - 1.0) - f64::from(l))
         .sum::<f64>()
         / n;
-    Ok(PolicyLoss {
-        loss,
-        ratio,
-        clip_fraction: (clipped as f64 / n) as f32,
-        approx_kl: kl as f32,
-    })
+    ((clipped as f64 / n) as f32, kl as f32)
 }

@@ -19,8 +19,9 @@ pub struct Evaluation {
     pub value: Tensor,
 }
 
-/// A policy-value network PPO trains.
-pub trait PolicyNet {
+/// A policy-value network PPO trains (`Sync`: the shards of a minibatch evaluate it side by
+/// side).
+pub trait PolicyNet: Sync {
     /// One stored observation.
     type Obs: Clone + Send + Sync;
 

@@ -6,7 +6,8 @@
 use std::collections::VecDeque;
 use std::time::Instant;
 
-use candle_core::{Tensor, D};
+use candle_core::backprop::GradStore;
+use candle_core::{Device, Tensor, Var, D};
 use models::actor_critic::LstmState;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -14,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::config::PpoConfig;
 use super::env::{EnvStep, TrainEnv};
 use super::gae::{gae, normalize};
-use super::loss::clipped_surrogate;
+use super::loss::{clipped_surrogate, ratio_diagnostics};
 use super::net::PolicyNet;
 use super::optim::{Adam, AdamConfig};
 use crate::train::error::{Result, TrainError};
@@ -203,6 +204,120 @@ struct Rollout<O> {
 
 fn rows_of(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.flatten_all()?.to_vec1()?)
+}
+
+/// One minibatch of an update: `n_seq` critic sequences of `seq_len` steps; `idx` holds
+/// their rollout indices time-major (step t of sequence j at `t · n_seq + j`), `adv` the
+/// minibatch's normalized advantages in the same order.
+struct Minibatch<'a, O> {
+    ro: &'a Rollout<O>,
+    idx: &'a [usize],
+    adv: &'a [f32],
+    ret: &'a [f32],
+    seq_len: usize,
+    n_seq: usize,
+    a_dim: usize,
+    h_dim: usize,
+}
+
+/// One shard's parts of a minibatch's figures.
+struct ShardFigures {
+    /// Its share of the clipped-surrogate loss (summed over shards: the minibatch's).
+    policy_loss: f64,
+    /// Its share of the value loss.
+    value_loss: f64,
+    ratio: Vec<f32>,
+    log_ratio: Vec<f32>,
+}
+
+/// The loss over sequences `seqs` of `b`, weighted by their share of the minibatch, so that
+/// the shards' losses sum to the minibatch's (the entropy bonus is counted by the first
+/// shard only), and its gradients.
+fn shard_gradients<N: PolicyNet>(
+    net: &N,
+    cfg: &PpoConfig,
+    b: &Minibatch<'_, N::Obs>,
+    seqs: std::ops::Range<usize>,
+    dev: &Device,
+) -> Result<(GradStore, ShardFigures)> {
+    let (l, k) = (b.seq_len, seqs.len());
+    let pos: Vec<usize> = (0..l)
+        .flat_map(|t| seqs.clone().map(move |j| t * b.n_seq + j))
+        .collect();
+    let sample: Vec<usize> = pos.iter().map(|&p| b.idx[p]).collect();
+    let pick = |v: &[f32]| sample.iter().map(|&i| v[i]).collect::<Vec<f32>>();
+    let obs: Vec<&N::Obs> = sample.iter().map(|&i| &b.ro.obs[i]).collect();
+    let acts: Vec<f32> = sample
+        .iter()
+        .flat_map(|&i| b.ro.actions[i * b.a_dim..(i + 1) * b.a_dim].iter().copied())
+        .collect();
+    let acts = Tensor::from_vec(acts, (sample.len(), b.a_dim), dev)?;
+    let old = Tensor::from_vec(pick(&b.ro.log_prob), sample.len(), dev)?;
+    let adv = Tensor::from_vec(
+        pos.iter().map(|&p| b.adv[p]).collect::<Vec<f32>>(),
+        sample.len(),
+        dev,
+    )?;
+    let ret = Tensor::from_vec(pick(b.ret), sample.len(), dev)?;
+    let starts = Tensor::from_vec(pick(&b.ro.start), (l, k), dev)?;
+    // The critic state stored at each sequence's first step (the first k samples).
+    let first_rows = |v: &[f32]| {
+        sample[..k]
+            .iter()
+            .flat_map(|&i| v[i * b.h_dim..(i + 1) * b.h_dim].iter().copied())
+            .collect::<Vec<f32>>()
+    };
+    let init = LstmState {
+        h: Tensor::from_vec(first_rows(&b.ro.h_in), (k, b.h_dim), dev)?,
+        c: Tensor::from_vec(first_rows(&b.ro.c_in), (k, b.h_dim), dev)?,
+    };
+    let ev = net.evaluate(&obs, &acts, l, k, &starts, &init)?;
+    let pl = clipped_surrogate(&ev.log_prob, &old, &adv, cfg.clip)?;
+    let vl = (&ev.value - &ret)?.sqr()?.mean_all()?;
+    let share = k as f64 / b.n_seq as f64;
+    let mut loss = (&pl.loss + (&vl * cfg.vf_coef)?)?;
+    if k != b.n_seq {
+        loss = (loss * share)?;
+    }
+    if seqs.start == 0 {
+        loss = (loss - (&ev.entropy * cfg.ent_coef)?)?;
+    }
+    let figures = ShardFigures {
+        policy_loss: f64::from(pl.loss.to_scalar::<f32>()?) * share,
+        value_loss: f64::from(vl.to_scalar::<f32>()?) * share,
+        ratio: rows_of(&pl.ratio)?,
+        log_ratio: rows_of(&pl.log_ratio)?,
+    };
+    Ok((loss.backward()?, figures))
+}
+
+/// The minibatch's gradient (the shards' summed in shard order, so the same on any thread
+/// count) and its figures.
+fn sum_shards(
+    parts: Vec<(GradStore, ShardFigures)>,
+    vars: &[(String, Var)],
+) -> Result<(GradStore, ShardFigures)> {
+    let mut parts = parts.into_iter();
+    let Some((mut grads, mut total)) = parts.next() else {
+        return Err(TrainError::Config("a minibatch with no shard".to_string()));
+    };
+    for (g_shard, f) in parts {
+        for (_, var) in vars {
+            let Some(g) = g_shard.get(var.as_tensor()) else {
+                continue;
+            };
+            let sum = match grads.get(var.as_tensor()) {
+                Some(g0) => (g0 + g)?,
+                None => g.clone(),
+            };
+            grads.insert(var.as_tensor(), sum);
+        }
+        total.policy_loss += f.policy_loss;
+        total.value_loss += f.value_loss;
+        total.ratio.extend(f.ratio);
+        total.log_ratio.extend(f.log_ratio);
+    }
+    Ok((grads, total))
 }
 
 impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
@@ -428,6 +543,45 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         Ok((ro, last))
     }
 
+    /// The gradient of the loss over the critic sequences `mb` ((environment, chunk) pairs) of
+    /// rollout `ro`, computed in `shards` groups of sequences side by side, and its figures.
+    fn minibatch_gradient(
+        &self,
+        ro: &Rollout<N::Obs>,
+        adv: &[f32],
+        ret: &[f32],
+        mb: &[(usize, usize)],
+        shards: usize,
+    ) -> Result<(GradStore, ShardFigures)> {
+        let (n, l, m) = (self.cfg.n_envs, self.cfg.seq_len, mb.len());
+        let idx: Vec<usize> = (0..l)
+            .flat_map(|t| mb.iter().map(move |&(e, k)| (k * l + t) * n + e))
+            .collect();
+        // Advantages are normalized over the whole minibatch, before any split.
+        let adv_mb = normalize(&idx.iter().map(|&i| adv[i]).collect::<Vec<f32>>());
+        let batch = Minibatch {
+            ro,
+            idx: &idx,
+            adv: &adv_mb,
+            ret,
+            seq_len: l,
+            n_seq: m,
+            a_dim: self.net.actor().log_std().dim(0)?,
+            h_dim: self.state.h.dim(D::Minus1)?,
+        };
+        let per_shard = m.div_ceil(shards.max(1));
+        let firsts: Vec<usize> = (0..m).step_by(per_shard.max(1)).collect();
+        let dev = self.net.params().device();
+        let (net, cfg) = (&self.net, &self.cfg);
+        let parts = firsts
+            .par_iter()
+            .map(|&j| shard_gradients(net, cfg, &batch, j..(j + per_shard).min(m), dev))
+            .collect::<Vec<Result<(GradStore, ShardFigures)>>>()
+            .into_iter()
+            .collect::<Result<Vec<_>>>()?;
+        sum_shards(parts, self.adam.vars())
+    }
+
     /// One rollout and one update; returns the log row.
     pub fn iterate(&mut self) -> Result<LogRow> {
         let t0 = Instant::now();
@@ -443,14 +597,11 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             self.cfg.gae_lambda,
         );
         let (n, l) = (self.cfg.n_envs, self.cfg.seq_len);
-        let a_dim = self.net.actor().log_std().dim(0)?;
-        let h_dim = self.state.h.dim(D::Minus1)?;
         let chunks = self.cfg.n_steps / l;
         let mut seqs: Vec<(usize, usize)> = (0..n)
             .flat_map(|e| (0..chunks).map(move |k| (e, k)))
             .collect();
         let per_mb = self.cfg.minibatch_size / l;
-        let dev = self.net.params().device().clone();
         let (mut pl_sum, mut vl_sum, mut kl_sum, mut cf_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0);
         let mut stats = UpdateStats::default();
         let mut first = true;
@@ -460,49 +611,24 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 if mb.len() < per_mb {
                     continue;
                 }
-                let m = mb.len();
-                let idx: Vec<usize> = (0..l)
-                    .flat_map(|t| mb.iter().map(move |&(e, k)| (k * l + t) * n + e))
-                    .collect();
-                let obs: Vec<&N::Obs> = idx.iter().map(|&i| &ro.obs[i]).collect();
-                let acts: Vec<f32> = idx
-                    .iter()
-                    .flat_map(|&i| ro.actions[i * a_dim..(i + 1) * a_dim].iter().copied())
-                    .collect();
-                let pick = |v: &[f32]| idx.iter().map(|&i| v[i]).collect::<Vec<f32>>();
-                let old = Tensor::from_vec(pick(&ro.log_prob), idx.len(), &dev)?;
-                let adv_mb = Tensor::from_vec(normalize(&pick(&adv)), idx.len(), &dev)?;
-                let ret_mb = Tensor::from_vec(pick(&ret), idx.len(), &dev)?;
-                let starts = Tensor::from_vec(pick(&ro.start), (l, m), &dev)?;
-                let gather = |v: &[f32]| {
-                    idx[..m]
-                        .iter()
-                        .flat_map(|&i| v[i * h_dim..(i + 1) * h_dim].iter().copied())
-                        .collect::<Vec<f32>>()
-                };
-                let init = LstmState {
-                    h: Tensor::from_vec(gather(&ro.h_in), (m, h_dim), &dev)?,
-                    c: Tensor::from_vec(gather(&ro.c_in), (m, h_dim), &dev)?,
-                };
-                let acts = Tensor::from_vec(acts, (idx.len(), a_dim), &dev)?;
-                let ev = self.net.evaluate(&obs, &acts, l, m, &starts, &init)?;
-                let pl = clipped_surrogate(&ev.log_prob, &old, &adv_mb, self.cfg.clip)?;
+                let (grads, part) =
+                    self.minibatch_gradient(&ro, &adv, &ret, mb, self.cfg.grad_shards)?;
+                let (clip_fraction, approx_kl) =
+                    ratio_diagnostics(&part.ratio, &part.log_ratio, self.cfg.clip);
                 if first {
-                    let r = rows_of(&pl.ratio)?;
-                    stats.first_minibatch_max_ratio_dev =
-                        r.iter().map(|x| (x - 1.0).abs()).fold(0.0, f32::max);
+                    stats.first_minibatch_max_ratio_dev = part
+                        .ratio
+                        .iter()
+                        .map(|x| (x - 1.0).abs())
+                        .fold(0.0, f32::max);
                     first = false;
                 }
-                let vl = (&ev.value - &ret_mb)?.sqr()?.mean_all()?;
-                let loss =
-                    ((&pl.loss + (&vl * self.cfg.vf_coef)?)? - (&ev.entropy * self.cfg.ent_coef)?)?;
-                let grads = loss.backward()?;
                 let norm = self.adam.step(&grads, lr, self.cfg.max_grad_norm)?;
                 stats.max_grad_norm_seen = stats.max_grad_norm_seen.max(norm);
-                pl_sum += f64::from(pl.loss.to_scalar::<f32>()?);
-                vl_sum += f64::from(vl.to_scalar::<f32>()?);
-                kl_sum += f64::from(pl.approx_kl);
-                cf_sum += f64::from(pl.clip_fraction);
+                pl_sum += part.policy_loss;
+                vl_sum += part.value_loss;
+                kl_sum += f64::from(approx_kl);
+                cf_sum += f64::from(clip_fraction);
                 count += 1;
             }
         }
@@ -613,5 +739,76 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             .map(|l| LogRow::parse(l).ok_or(TrainError::Checkpoint(format!("bad log row `{l}`"))))
             .collect::<Result<Vec<_>>>()?;
         Ok(ppo)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::ppo::{ToyEnv, ToyNet};
+    use crate::train::toy::{TOY_ACTION_DIM, TOY_OBS_DIM};
+
+    /// Every parameter's gradient as a flat vector, in the optimizer's order.
+    fn flat(grads: &GradStore, vars: &[(String, Var)]) -> Vec<(String, Vec<f32>)> {
+        vars.iter()
+            .filter_map(|(k, v)| {
+                let g = grads.get(v.as_tensor())?;
+                Some((k.clone(), g.flatten_all().ok()?.to_vec1().ok()?))
+            })
+            .collect()
+    }
+
+    /// TRN-027: a minibatch's gradient computed in shards (two even, two uneven, one per
+    /// sequence) is its one-pass gradient: every parameter within 1e-5 of the largest
+    /// component (f32 sums in another order), the entropy bonus counted once, and the loss
+    /// figures and ratios the same.
+    #[test]
+    fn trn_027_sharded_minibatch_gradient_is_the_one_pass_gradient() {
+        let cfg = PpoConfig {
+            n_envs: 5,
+            n_steps: 10,
+            seq_len: 10,
+            n_epochs: 1,
+            minibatch_size: 50,
+            ..PpoConfig::paper(1000, 27)
+        };
+        let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 27).unwrap();
+        let mut ppo = Ppo::new(cfg, net, vec![ToyEnv::default(); 5]).unwrap();
+        let (ro, last) = ppo.collect().unwrap();
+        let (adv, ret) = gae(&ro.rewards, &ro.values, &ro.done, &last, 0.99, 0.95);
+        let mb: Vec<(usize, usize)> = (0..5).map(|e| (e, 0)).collect();
+        let (g1, f1) = ppo.minibatch_gradient(&ro, &adv, &ret, &mb, 1).unwrap();
+        let one = flat(&g1, ppo.adam.vars());
+        assert_eq!(
+            one.len(),
+            ppo.adam.vars().len(),
+            "every parameter has a gradient"
+        );
+        for shards in [2, 3, 5] {
+            let (g, f) = ppo
+                .minibatch_gradient(&ro, &adv, &ret, &mb, shards)
+                .unwrap();
+            for ((k, a), (_, b)) in one.iter().zip(flat(&g, ppo.adam.vars())) {
+                let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);
+                let err = a
+                    .iter()
+                    .zip(&b)
+                    .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{shards} shards: {k} off by {err} of {scale}"
+                );
+            }
+            assert!(
+                (f.policy_loss - f1.policy_loss).abs() < 1e-6,
+                "{shards} shards"
+            );
+            assert!((f.value_loss - f1.value_loss).abs() < 1e-5 * f1.value_loss.max(1.0));
+            let mut r1 = f1.ratio.clone();
+            let mut r = f.ratio.clone();
+            r1.sort_by(f32::total_cmp);
+            r.sort_by(f32::total_cmp);
+            assert_eq!(r1, r, "{shards} shards: the same samples");
+        }
     }
 }

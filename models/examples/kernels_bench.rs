@@ -9,8 +9,9 @@
 use aeronav_models::config::PerceptionConfig;
 use aeronav_models::kernels;
 use aeronav_models::params::{ParamMode, ParamStore};
+use aeronav_models::shards::sharded_gradients;
 use aeronav_models::vit::PerceptionModule;
-use candle_core::{Module, Tensor, D};
+use candle_core::{Module, Tensor, Var, D};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 
 /// SPEC §6/§7's PyTorch 2.15 CPU figures on this machine (2 threads), ms; not re-measured here.
@@ -40,7 +41,7 @@ fn fwd_bwd(x: &candle_core::Var, r: &Tensor, op: &dyn Fn(&Tensor) -> Res<Tensor>
 static HEAP: aeronav_models::heap::Heap = aeronav_models::heap::Heap;
 
 /// The small ViT's training-step figure: the encoder, AdamW over its layers, a token batch.
-fn small_vit_training(batch: usize) -> Res<(PerceptionModule, AdamW, Tensor)> {
+fn small_vit_training(batch: usize) -> Res<(PerceptionModule, AdamW, Tensor, Vec<Var>)> {
     let cfg = PerceptionConfig::small();
     let mut store = ParamStore::new(11);
     let vit = PerceptionModule::new(&mut store, &cfg)?;
@@ -50,9 +51,9 @@ fn small_vit_training(batch: usize) -> Res<(PerceptionModule, AdamW, Tensor)> {
         .filter(|(k, _)| k.contains(".layer") || k.contains("ln_f"))
         .map(|(_, v)| v.clone())
         .collect();
-    let opt = AdamW::new(vars, ParamsAdamW::default())?;
+    let opt = AdamW::new(vars.clone(), ParamsAdamW::default())?;
     let toks = randn(12, &[batch, 50, cfg.d_model], 1.0)?;
-    Ok((vit, opt, toks))
+    Ok((vit, opt, toks, vars))
 }
 
 /// One step: forward, a mean-square loss on z, backward, AdamW.
@@ -63,15 +64,46 @@ fn train_step(vit: &PerceptionModule, opt: &mut AdamW, toks: &Tensor) -> Res<()>
     Ok(())
 }
 
+/// The same step with the batch in `shards` gradient shards side by side (`models::shards`,
+/// as the PPO update runs): each shard's loss is its share of the batch mean.
+fn train_step_sharded(
+    vit: &PerceptionModule,
+    opt: &mut AdamW,
+    toks: &Tensor,
+    vars: &[Var],
+    shards: usize,
+) -> Res<()> {
+    let b = toks.dim(0)?;
+    let refs: Vec<&Var> = vars.iter().collect();
+    let (grads, _) = sharded_gradients(b, shards, &refs, |r| {
+        let z = vit.encode_z(&toks.narrow(0, r.start, r.len())?)?;
+        let loss = (z.sqr()?.sum_all()? / (b * z.dim(1)?) as f64)?;
+        Ok::<_, aeronav_models::ModelError>((loss, ()))
+    })?;
+    opt.step(&grads)?;
+    Ok(())
+}
+
+/// Gradient shards of the sharded train-step row: one per core of this machine's two.
+const SHARDS: usize = 2;
+
 fn main() -> Res<()> {
     // Before any thread exists: candle otherwise re-reads /proc/cpuinfo per matmul.
     aeronav_models::threads::pin_thread_count();
+    aeronav_models::threads::elementwise_on_caller();
     aeronav_models::heap::keep_freed_pages();
     // `--train`: only the fused small-ViT training step at batch 256, 40 times (for `perf record`).
     if std::env::args().any(|a| a == "--train") {
-        let (vit, mut opt, toks) = small_vit_training(256)?;
+        let (vit, mut opt, toks, vars) = small_vit_training(256)?;
         let ms = median_ms(40, || train_step(&vit, &mut opt, &toks))?;
         println!("fused small ViT train step {:.3} ms per sample", ms / 256.0);
+        let ms = median_ms(40, || {
+            train_step_sharded(&vit, &mut opt, &toks, &vars, SHARDS)
+        })?;
+        println!(
+            "fused small ViT train step in {SHARDS} gradient shards {:.3} ms per sample",
+            ms / 256.0
+        );
         return Ok(());
     }
     let quick = std::env::args().any(|a| a == "--quick");
@@ -172,7 +204,7 @@ fn main() -> Res<()> {
 
     // Small ViT training step per sample: batch 256, 50 tokens, forward + backward + AdamW.
     let batch = if quick { 32 } else { 256 };
-    let (vit, mut opt, toks) = small_vit_training(batch)?;
+    let (vit, mut opt, toks, vars) = small_vit_training(batch)?;
     let step = |opt: &mut AdamW| train_step(&vit, opt, &toks);
     let train_reps = if quick { 2 } else { 5 };
     let plain = kernels::unfused(|| median_ms(train_reps, || step(&mut opt)))?;
@@ -181,6 +213,18 @@ fn main() -> Res<()> {
     row(
         &format!("small ViT train step per sample (batch {batch}, 50 tokens)"),
         (per(plain), per(fused)),
+        Some(TORCH_TRAIN_MS),
+    );
+    // `kernels::unfused` is per thread, so the sharded step is timed fused only; its plain
+    // column is the one-pass plain figure above.
+    let sharded = median_ms(train_reps, || {
+        train_step_sharded(&vit, &mut opt, &toks, &vars, SHARDS)
+    })?;
+    row(
+        &format!(
+            "the same in {SHARDS} gradient shards side by side (`models::shards`, as PPO trains)"
+        ),
+        (per(plain), per(sharded)),
         Some(TORCH_TRAIN_MS),
     );
 
@@ -212,10 +256,12 @@ fn main() -> Res<()> {
 
     let table = format!(
         "Run: `cargo run --release -p aeronav-models --example kernels_bench{}`, {threads} candle \
-         thread(s), mimalloc heap (models::heap), median of {reps} (train step: {train_reps}) runs, ms.\n\n\
+         thread(s) (its elementwise ops on the calling thread: CANDLE_NUM_THREADS={}), mimalloc heap \
+         (models::heap), median of {reps} (train step: {train_reps}) runs, ms.\n\n\
          | figure | plain candle ms | fused ms | speed-up | PyTorch ms | fused / PyTorch |\n\
          |---|---:|---:|---:|---:|---:|\n{}\n",
         if quick { " -- --quick" } else { "" },
+        std::env::var(aeronav_models::threads::CANDLE_NUM_THREADS).unwrap_or_default(),
         rows.join("\n")
     );
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/kernels.md");

@@ -22,6 +22,7 @@ pub mod params;
 pub mod runtime;
 pub mod sac;
 pub mod sac_runtime;
+pub mod shards;
 pub mod threads;
 pub mod tokenizers;
 pub mod vae;

@@ -9,6 +9,7 @@ use std::time::Instant;
 use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor, Var, D};
 use models::actor_critic::LstmState;
+use models::shards::sharded_gradients;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -232,14 +233,14 @@ struct ShardFigures {
 
 /// The loss over sequences `seqs` of `b`, weighted by their share of the minibatch, so that
 /// the shards' losses sum to the minibatch's (the entropy bonus is counted by the first
-/// shard only), and its gradients.
-fn shard_gradients<N: PolicyNet>(
+/// shard only), and its figures.
+fn shard_loss<N: PolicyNet>(
     net: &N,
     cfg: &PpoConfig,
     b: &Minibatch<'_, N::Obs>,
     seqs: std::ops::Range<usize>,
     dev: &Device,
-) -> Result<(GradStore, ShardFigures)> {
+) -> Result<(Tensor, ShardFigures)> {
     let (l, k) = (b.seq_len, seqs.len());
     let pos: Vec<usize> = (0..l)
         .flat_map(|t| seqs.clone().map(move |j| t * b.n_seq + j))
@@ -288,36 +289,24 @@ fn shard_gradients<N: PolicyNet>(
         ratio: rows_of(&pl.ratio)?,
         log_ratio: rows_of(&pl.log_ratio)?,
     };
-    Ok((loss.backward()?, figures))
+    Ok((loss, figures))
 }
 
-/// The minibatch's gradient (the shards' summed in shard order, so the same on any thread
-/// count) and its figures.
-fn sum_shards(
-    parts: Vec<(GradStore, ShardFigures)>,
-    vars: &[(String, Var)],
-) -> Result<(GradStore, ShardFigures)> {
-    let mut parts = parts.into_iter();
-    let Some((mut grads, mut total)) = parts.next() else {
-        return Err(TrainError::Config("a minibatch with no shard".to_string()));
+/// The shards' figures as the minibatch's: losses summed, ratios in shard order.
+fn sum_figures(parts: Vec<ShardFigures>) -> ShardFigures {
+    let mut total = ShardFigures {
+        policy_loss: 0.0,
+        value_loss: 0.0,
+        ratio: Vec::new(),
+        log_ratio: Vec::new(),
     };
-    for (g_shard, f) in parts {
-        for (_, var) in vars {
-            let Some(g) = g_shard.get(var.as_tensor()) else {
-                continue;
-            };
-            let sum = match grads.get(var.as_tensor()) {
-                Some(g0) => (g0 + g)?,
-                None => g.clone(),
-            };
-            grads.insert(var.as_tensor(), sum);
-        }
+    for f in parts {
         total.policy_loss += f.policy_loss;
         total.value_loss += f.value_loss;
         total.ratio.extend(f.ratio);
         total.log_ratio.extend(f.log_ratio);
     }
-    Ok((grads, total))
+    total
 }
 
 impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
@@ -569,17 +558,13 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             a_dim: self.net.actor().log_std().dim(0)?,
             h_dim: self.state.h.dim(D::Minus1)?,
         };
-        let per_shard = m.div_ceil(shards.max(1));
-        let firsts: Vec<usize> = (0..m).step_by(per_shard.max(1)).collect();
         let dev = self.net.params().device();
+        let vars: Vec<&Var> = self.adam.vars().iter().map(|(_, v)| v).collect();
         let (net, cfg) = (&self.net, &self.cfg);
-        let parts = firsts
-            .par_iter()
-            .map(|&j| shard_gradients(net, cfg, &batch, j..(j + per_shard).min(m), dev))
-            .collect::<Vec<Result<(GradStore, ShardFigures)>>>()
-            .into_iter()
-            .collect::<Result<Vec<_>>>()?;
-        sum_shards(parts, self.adam.vars())
+        let (grads, parts) = sharded_gradients(m, shards, &vars, |seqs| {
+            shard_loss(net, cfg, &batch, seqs, dev)
+        })?;
+        Ok((grads, sum_figures(parts)))
     }
 
     /// One rollout and one update; returns the log row.

@@ -17,6 +17,17 @@ fn randn(seed: u64, shape: &[usize]) -> Tensor {
     Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
 }
 
+/// `v`'s gradient in `grads`, flattened.
+fn grad_of(grads: &candle_core::backprop::GradStore, v: &Var) -> Vec<f32> {
+    grads
+        .get(v.as_tensor())
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap()
+}
+
 proptest! {
     /// MOD-015: the ranges cover 0..n in order without gaps or overlaps, none is empty, there
     /// are at most max(shards, 1), and all but the last have ⌈n / shards⌉ items.
@@ -76,20 +87,7 @@ fn mod_015_sharded_gradient_is_the_one_pass_gradient() {
         );
         assert!(g.get(unused.as_tensor()).is_none());
         for v in &vars[..4] {
-            let a: Vec<f32> = one
-                .get(v.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
-            let b: Vec<f32> = g
-                .get(v.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
+            let (a, b) = (grad_of(&one, v), grad_of(&g, v));
             if shards == 1 {
                 assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()));
                 continue;

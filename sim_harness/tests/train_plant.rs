@@ -89,3 +89,49 @@ fn trn_020_one_ppo_iteration_on_the_plant() {
     assert!(row.policy_loss.is_finite() && row.value_loss.is_finite() && row.entropy.is_finite());
     assert!(ppo.finished());
 }
+
+/// TRN-029: the rollout's encoder in shards (one group of environments per rayon thread)
+/// gives the batched call's z: bit for bit for the ViT (row by row throughout), and within
+/// 1e-6 of the largest component for the CNN, whose GEMM sums in another order when the batch
+/// has other rows.
+#[test]
+fn trn_029_sharded_rollout_encoding_is_the_batched_encoding() {
+    use aeronav_sim::train::ppo::trainer::encode_in_shards;
+    use aeronav_sim::train::ppo::PolicyNet;
+    for method in [Method::TaPpo, Method::PpoCnn] {
+        let net =
+            AgentNet::new(Agent::new(&agent_config(method, Preset::Small).unwrap(), 5).unwrap())
+                .unwrap();
+        let obs: Vec<_> = (0..3)
+            .map(|s| {
+                let mut pe = PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap();
+                pe.reset(100 + s, 0).unwrap()
+            })
+            .collect();
+        let flat =
+            |t: candle_core::Tensor| -> Vec<f32> { t.flatten_all().unwrap().to_vec1().unwrap() };
+        let batched = flat(net.encode(&obs.iter().collect::<Vec<_>>()).unwrap());
+        let scale = batched.iter().fold(0f32, |m, x| m.max(x.abs()));
+        assert!(scale > 0.0);
+        for shards in [1, 2, 3] {
+            let z = flat(encode_in_shards(&net, &obs, shards).unwrap());
+            assert_eq!(z.len(), batched.len());
+            if method == Method::TaPpo || shards == 1 {
+                let same = z
+                    .iter()
+                    .zip(&batched)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "{method:?}, {shards} shards: not bit for bit");
+            } else {
+                let err = z
+                    .iter()
+                    .zip(&batched)
+                    .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(
+                    err <= 1e-6 * scale,
+                    "{method:?}, {shards} shards: off by {err}"
+                );
+            }
+        }
+    }
+}

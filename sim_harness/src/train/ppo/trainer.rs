@@ -292,6 +292,21 @@ fn shard_loss<N: PolicyNet>(
     Ok((loss, figures))
 }
 
+/// z of the observations `obs`, encoded in `shards` groups side by side on rayon's threads and
+/// stacked in order, so that the rollout's largest serial step runs on both cores. The rows
+/// are those of one batched call: bit for bit for the ViT, within rounding for the CNN, whose
+/// GEMM sums in another order for another batch (TRN-029). The count is the run's setting
+/// (`grad_shards`), so a run gives the same bits on any machine.
+pub fn encode_in_shards<N: PolicyNet>(net: &N, obs: &[N::Obs], shards: usize) -> Result<Tensor> {
+    let parts = models::shards::shard_ranges(obs.len(), shards)
+        .into_par_iter()
+        .map(|r| net.encode(&obs[r].iter().collect::<Vec<_>>()))
+        .collect::<Vec<Result<Tensor>>>()
+        .into_iter()
+        .collect::<Result<Vec<Tensor>>>()?;
+    Ok(Tensor::cat(&parts, 0)?)
+}
+
 /// The shards' figures as the minibatch's: losses summed, ratios in shard order.
 fn sum_figures(parts: Vec<ShardFigures>) -> ShardFigures {
     let mut total = ShardFigures {
@@ -419,8 +434,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         };
         let std: Vec<f32> = rows_of(&self.net.actor().log_std().exp()?)?;
         for _ in 0..t_len {
-            let refs: Vec<&N::Obs> = self.obs.iter().collect();
-            let z = self.net.encode(&refs)?.detach();
+            let z = encode_in_shards(&self.net, &self.obs, self.cfg.grad_shards)?.detach();
             let mean = rows_of(&self.net.actor().mean(&z)?)?;
             let mut act = vec![0.0f32; n * a_dim];
             for (i, a) in act.iter_mut().enumerate() {

@@ -135,3 +135,63 @@ fn trn_029_sharded_rollout_encoding_is_the_batched_encoding() {
         }
     }
 }
+
+/// TRN-030: PPO on the plant with the ViT agent, minibatches in two gradient shards, gives the
+/// same log and the same parameters bit for bit on one, two and three rayon threads (the GEMMs,
+/// our kernels' threading and the shards all leave the bits alone).
+#[test]
+fn trn_030_plant_training_is_the_same_on_any_thread_count() {
+    let cfg = PpoConfig {
+        n_envs: 2,
+        n_steps: 16,
+        seq_len: 8,
+        n_epochs: 1,
+        minibatch_size: 16,
+        grad_shards: 2,
+        ..PpoConfig::paper(32, 4)
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let ac = agent_config(Method::TaPpo, Preset::Small).unwrap();
+            let net = AgentNet::new(Agent::new(&ac, 4).unwrap()).unwrap();
+            let envs = (0..2)
+                .map(|_| PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap())
+                .collect();
+            let mut ppo = Ppo::new(cfg.clone(), net, envs).unwrap();
+            ppo.iterate().unwrap();
+            ppo
+        })
+    };
+    let params = |p: &Ppo<AgentNet, PlantEnv>| -> Vec<u32> {
+        use aeronav_sim::train::ppo::PolicyNet;
+        p.net()
+            .params()
+            .vars()
+            .values()
+            .flat_map(|v| {
+                v.as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            })
+            .map(f32::to_bits)
+            .collect()
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        let other = run(threads);
+        assert!(
+            one.rows()[0].same_numbers(&other.rows()[0]),
+            "{threads} threads: log"
+        );
+        assert!(
+            params(&one) == params(&other),
+            "{threads} threads: parameters"
+        );
+    }
+}

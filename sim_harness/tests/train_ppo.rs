@@ -241,9 +241,40 @@ fn trn_017_training_is_deterministic() {
         grad_shards: 2,
         ..cfg.clone()
     };
-    let (c, d) = (run(sharded.clone()), run(sharded));
+    let (c, d) = (run(sharded.clone()), run(sharded.clone()));
     for (x, y) in c.rows().iter().zip(d.rows()) {
         assert!(x.same_numbers(y));
+    }
+    // ... and on any thread count: the shards are the config's, not the machine's.
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| run(sharded.clone()))
+    };
+    let (one, three) = (on(1), on(3));
+    for (x, y) in one
+        .rows()
+        .iter()
+        .zip(three.rows())
+        .chain(one.rows().iter().zip(c.rows()))
+    {
+        assert!(x.same_numbers(y), "{x:?} vs {y:?}");
+    }
+    for ((k, va), (_, vb)) in one
+        .net()
+        .params()
+        .vars()
+        .iter()
+        .zip(three.net().params().vars())
+    {
+        let x: Vec<f32> = va.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let y: Vec<f32> = vb.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        assert!(
+            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
+            "{k} differs"
+        );
     }
     let other = run(PpoConfig { seed: 22, ..cfg });
     assert!(!a.rows()[1].same_numbers(&other.rows()[1]));

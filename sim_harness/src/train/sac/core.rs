@@ -190,12 +190,18 @@ impl<N: SacNets> SacLearner<N> {
 
         // Critic: y = r + γ (1 − d) (min Q̄(z̄′, a′) − α log π(a′|z̄′)), a′ ~ π(·|z̄′). z̄′ comes
         // from the target encoder (one encoder pass fewer than reading the online one too).
-        let z_next = self.nets.encode_target(&batch.next_obs)?.detach();
+        // The two encoder passes share nothing, so they run side by side (the same bits as one
+        // after the other: each pass is the same computation on its own thread).
+        let nets = &self.nets;
+        let (z_next, z) = rayon::join(
+            || nets.encode_target(&batch.next_obs),
+            || nets.encode(&batch.obs),
+        );
+        let (z_next, z) = (z_next?.detach(), z?);
         let (a_next, logp_next) = self.nets.actor().sample(&z_next, &eps_next)?;
         let (q1t, q2t) = self.nets.q_target(&z_next, &a_next.detach())?;
         let soft = (q1t.minimum(&q2t)? - (logp_next.detach() * alpha)?)?;
         let y = (&batch.reward + ((&batch.not_done * soft)? * h.gamma)?)?.detach();
-        let z = self.nets.encode(&batch.obs)?;
         let (q1, q2) = self.nets.q(&z, &batch.action)?;
         let l1 = (q1 - &y)?.sqr()?.mean_all()?;
         let l2 = (q2 - &y)?.sqr()?.mean_all()?;

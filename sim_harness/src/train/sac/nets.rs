@@ -7,12 +7,13 @@ use models::sac::{QNetwork, SquashedGaussianActor};
 
 use super::error::Result;
 
-/// Networks the SAC core can train.
-pub trait SacNets {
+/// Networks the SAC core can train (`Sync`: the update runs the online and the target encoder
+/// side by side).
+pub trait SacNets: Sync {
     /// One stored observation.
     type Obs: Clone;
     /// A batch of observations as the encoder reads it.
-    type Batch;
+    type Batch: Sync;
 
     /// Every parameter (targets included), by name.
     fn store(&self) -> &ParamStore;

@@ -75,6 +75,10 @@ pub struct TrainArgs {
     /// PPO environment timesteps per seed.
     #[arg(long, default_value_t = 4096)]
     pub timesteps: u64,
+    /// PPO rollouts at the start that train the critic alone (the policy stays the imitation
+    /// result while the value function catches up); their steps count toward --timesteps.
+    #[arg(long, default_value_t = 0)]
+    pub critic_warmup_iters: u64,
     /// Seeds (one run each).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub seeds: Vec<u64>,
@@ -316,6 +320,18 @@ fn run_plot(logs: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The PPO settings of a training run: the plant's, with this run's budget and warm-up.
+fn run_ppo_config(
+    args: &TrainArgs,
+    seed: u64,
+    recurrent: bool,
+) -> sim_harness::train::ppo::PpoConfig {
+    sim_harness::train::ppo::PpoConfig {
+        critic_warmup_iters: args.critic_warmup_iters,
+        ..plant_ppo_config(args.timesteps, seed, recurrent)
+    }
+}
+
 /// One method's throughput figures.
 struct BenchRow {
     method: &'static str,
@@ -506,7 +522,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         let run_dir = args.runs.join(format!("{}-seed{seed}", m.name()));
         let ckpt = run_dir.join("checkpoint");
         let log_path = logs_dir.join(format!("{}-seed{seed}.csv", m.name()));
-        let ppo_cfg = plant_ppo_config(args.timesteps, seed, cfg.actor_critic.use_lstm);
+        let ppo_cfg = run_ppo_config(args, seed, cfg.actor_critic.use_lstm);
         let mut ppo = if checkpoint::exists(&ckpt) && !args.fresh {
             println!("{} seed {seed}: resuming from {}", m.name(), ckpt.display());
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
@@ -679,7 +695,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "seeds": args.seeds,
         "shipped_seed": best.0,
         "final_mean_reward_20": if best.1.is_finite() { serde_json::json!(best.1) } else { serde_json::Value::Null },
-        "ppo": plant_ppo_config(args.timesteps, best.0, cfg.actor_critic.use_lstm),
+        "ppo": run_ppo_config(args, best.0, cfg.actor_critic.use_lstm),
         // The code that trained: the binary's build commit, not the tree's HEAD at the end of
         // a run that may outlive several commits (build.rs).
         "commit": env!("AERONAV_BUILD_COMMIT"),

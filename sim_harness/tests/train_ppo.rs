@@ -279,3 +279,52 @@ fn trn_017_training_is_deterministic() {
     let other = run(PpoConfig { seed: 22, ..cfg });
     assert!(!a.rows()[1].same_numbers(&other.rows()[1]));
 }
+
+/// TRN-031: the critic's warm-up rollouts train the critic alone — every actor parameter bit for
+/// bit unchanged, every critic parameter moved — and count their steps; the first update after
+/// them moves the actor.
+#[test]
+fn trn_031_critic_warmup_trains_the_critic_alone() {
+    let cfg = PpoConfig {
+        critic_warmup_iters: 2,
+        total_timesteps: 1200,
+        ..toy_cfg(31)
+    };
+    let mut ppo = toy_run(cfg.clone(), true, 31);
+    let snapshot = |p: &Ppo<ToyNet, ToyEnv>, prefix: &str| -> Vec<u32> {
+        p.net()
+            .params()
+            .vars()
+            .iter()
+            .filter(|(k, _)| k.starts_with(prefix))
+            .flat_map(|(_, v)| {
+                v.as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            })
+            .map(f32::to_bits)
+            .collect()
+    };
+    let (actor0, critic0) = (snapshot(&ppo, "actor."), snapshot(&ppo, "critic."));
+    assert!(!actor0.is_empty() && !critic0.is_empty());
+    for i in 1..=2u64 {
+        ppo.iterate().unwrap();
+        assert_eq!(
+            snapshot(&ppo, "actor."),
+            actor0,
+            "warm-up {i} moved the actor"
+        );
+        assert_eq!(ppo.timesteps(), i * cfg.rollout_len() as u64);
+    }
+    let critic1 = snapshot(&ppo, "critic.");
+    assert_eq!(critic1.len(), critic0.len());
+    assert!(critic1.iter().zip(&critic0).filter(|(a, b)| a != b).count() > critic0.len() / 2);
+    ppo.iterate().unwrap();
+    assert_ne!(
+        snapshot(&ppo, "actor."),
+        actor0,
+        "the update after the warm-up"
+    );
+}

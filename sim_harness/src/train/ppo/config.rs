@@ -44,6 +44,11 @@ pub struct PpoConfig {
     /// and results stay the same on any machine. 1 (one pass) for files written before it.
     #[serde(default = "one_shard")]
     pub grad_shards: usize,
+    /// Rollouts at the start whose update trains the critic alone (value loss, encoder
+    /// output detached), so that the advantages are the critic's before the policy moves. Their
+    /// environment steps count toward `total_timesteps`. 0 (none) for files written before it.
+    #[serde(default)]
+    pub critic_warmup_iters: u64,
 }
 
 fn one_shard() -> usize {
@@ -71,6 +76,7 @@ impl PpoConfig {
             total_timesteps,
             seed,
             grad_shards: 1,
+            critic_warmup_iters: 0,
         }
     }
 

@@ -17,7 +17,7 @@ use super::config::PpoConfig;
 use super::env::{EnvStep, TrainEnv};
 use super::gae::{gae, normalize};
 use super::loss::{clipped_surrogate, ratio_diagnostics};
-use super::net::PolicyNet;
+use super::net::{Evaluation, PolicyNet};
 use super::optim::{Adam, AdamConfig};
 use crate::train::error::{Result, TrainError};
 use crate::train::rng::TrainRng;
@@ -239,6 +239,7 @@ fn shard_loss<N: PolicyNet>(
     cfg: &PpoConfig,
     b: &Minibatch<'_, N::Obs>,
     seqs: std::ops::Range<usize>,
+    critic_only: bool,
     dev: &Device,
 ) -> Result<(Tensor, ShardFigures)> {
     let (l, k) = (b.seq_len, seqs.len());
@@ -272,15 +273,31 @@ fn shard_loss<N: PolicyNet>(
         h: Tensor::from_vec(first_rows(&b.ro.h_in), (k, b.h_dim), dev)?,
         c: Tensor::from_vec(first_rows(&b.ro.c_in), (k, b.h_dim), dev)?,
     };
-    let ev = net.evaluate(&obs, &acts, l, k, &starts, &init)?;
+    let ev = if critic_only {
+        // The critic's warm-up: z detached, so the value loss reaches neither the encoder nor
+        // the actor, and the policy the rollouts fly stays the imitation result.
+        let z = net.encode(&obs)?.detach();
+        let (value, _) = net.value_sequence(&z, l, k, &starts, &init)?;
+        Evaluation {
+            log_prob: net.log_prob(&z, &acts)?,
+            entropy: net.entropy()?,
+            value,
+        }
+    } else {
+        net.evaluate(&obs, &acts, l, k, &starts, &init)?
+    };
     let pl = clipped_surrogate(&ev.log_prob, &old, &adv, cfg.clip)?;
     let vl = (&ev.value - &ret)?.sqr()?.mean_all()?;
     let share = k as f64 / b.n_seq as f64;
-    let mut loss = (&pl.loss + (&vl * cfg.vf_coef)?)?;
+    let mut loss = if critic_only {
+        (&vl * cfg.vf_coef)?
+    } else {
+        (&pl.loss + (&vl * cfg.vf_coef)?)?
+    };
     if k != b.n_seq {
         loss = (loss * share)?;
     }
-    if seqs.start == 0 {
+    if seqs.start == 0 && !critic_only {
         loss = (loss - (&ev.entropy * cfg.ent_coef)?)?;
     }
     let figures = ShardFigures {
@@ -555,6 +572,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         ret: &[f32],
         mb: &[(usize, usize)],
         shards: usize,
+        critic_only: bool,
     ) -> Result<(GradStore, ShardFigures)> {
         let (n, l, m) = (self.cfg.n_envs, self.cfg.seq_len, mb.len());
         let idx: Vec<usize> = (0..l)
@@ -576,7 +594,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         let vars: Vec<&Var> = self.adam.vars().iter().map(|(_, v)| v).collect();
         let (net, cfg) = (&self.net, &self.cfg);
         let (grads, parts) = sharded_gradients(m, shards, &vars, |seqs| {
-            shard_loss(net, cfg, &batch, seqs, dev)
+            shard_loss(net, cfg, &batch, seqs, critic_only, dev)
         })?;
         Ok((grads, sum_figures(parts)))
     }
@@ -601,6 +619,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             .flat_map(|e| (0..chunks).map(move |k| (e, k)))
             .collect();
         let per_mb = self.cfg.minibatch_size / l;
+        let critic_only = self.iterations < self.cfg.critic_warmup_iters;
         let (mut pl_sum, mut vl_sum, mut kl_sum, mut cf_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0);
         let mut stats = UpdateStats::default();
         let mut first = true;
@@ -610,8 +629,14 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 if mb.len() < per_mb {
                     continue;
                 }
-                let (grads, part) =
-                    self.minibatch_gradient(&ro, &adv, &ret, mb, self.cfg.grad_shards)?;
+                let (grads, part) = self.minibatch_gradient(
+                    &ro,
+                    &adv,
+                    &ret,
+                    mb,
+                    self.cfg.grad_shards,
+                    critic_only,
+                )?;
                 let (clip_fraction, approx_kl) =
                     ratio_diagnostics(&part.ratio, &part.log_ratio, self.cfg.clip);
                 if first {
@@ -776,7 +801,9 @@ mod tests {
         let (ro, last) = ppo.collect().unwrap();
         let (adv, ret) = gae(&ro.rewards, &ro.values, &ro.done, &last, 0.99, 0.95);
         let mb: Vec<(usize, usize)> = (0..5).map(|e| (e, 0)).collect();
-        let (g1, f1) = ppo.minibatch_gradient(&ro, &adv, &ret, &mb, 1).unwrap();
+        let (g1, f1) = ppo
+            .minibatch_gradient(&ro, &adv, &ret, &mb, 1, false)
+            .unwrap();
         let one = flat(&g1, ppo.adam.vars());
         assert_eq!(
             one.len(),

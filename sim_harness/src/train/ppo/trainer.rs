@@ -812,7 +812,7 @@ mod tests {
         );
         for shards in [2, 3, 5] {
             let (g, f) = ppo
-                .minibatch_gradient(&ro, &adv, &ret, &mb, shards)
+                .minibatch_gradient(&ro, &adv, &ret, &mb, shards, false)
                 .unwrap();
             for ((k, a), (_, b)) in one.iter().zip(flat(&g, ppo.adam.vars())) {
                 let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);

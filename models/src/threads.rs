@@ -38,8 +38,8 @@ pub const CANDLE_NUM_THREADS: &str = "CANDLE_NUM_THREADS";
 /// concurrent callers on one lock. Everything else here runs on rayon's threads (GEMMs, our
 /// custom ops, the environments, a PPO minibatch's gradient shards), so on two cores the pool
 /// spins on the core rayon needs and two shards evaluated side by side queue on its lock
-/// (`aeronav train bench --method ta-ppo`: update 1.5–1.6 s with it, 0.95 s without;
-/// docs/training.md). The variable sizes only that pool (candle's `candle_num_threads`; its
+/// (`aeronav train bench --method ta-ppo`, two shards: update 1.77–2.35 s with the pool,
+/// 0.88–0.95 s without; docs/training.md). The variable sizes only that pool (candle's `candle_num_threads`; its
 /// matmuls use rayon's count). An elementwise op computes every element alone, so where it
 /// runs changes no bit.
 ///

@@ -75,10 +75,9 @@ fn gnc_011_mpc_keeps_out_of_placed_obstacle() {
     );
 }
 
-#[test]
-fn gnc_011_mpc_crosses_debris_field_without_contact() {
-    // A smaller version of the benchmark's field: 16 spheres of 0.25–2.5 m, half within 6 m of
-    // the 35 m start-goal segment, none within 3 m of either end.
+/// A smaller version of the benchmark's field: 16 spheres of 0.25–2.5 m, half within 6 m of
+/// the 35 m start-goal segment, none within 3 m of either end; and the start.
+fn small_debris_field() -> (Vector3<f64>, Vec<(Vector3<f64>, f64)>) {
     let mut rng = gnc::sim::Rng::new(99);
     let start = Vector3::new(30.0, -15.0, 8.0);
     let mut debris = Vec::new();
@@ -90,6 +89,12 @@ fn gnc_011_mpc_crosses_debris_field_without_contact() {
             debris.push((c, r));
         }
     }
+    (start, debris)
+}
+
+#[test]
+fn gnc_011_mpc_crosses_debris_field_without_contact() {
+    let (start, debris) = small_debris_field();
     let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
     let mut plant = plant_at(start.into());
     let run = fly(&mut mpc, &mut plant, &debris, 1600);
@@ -354,4 +359,60 @@ mod arbitrary_inputs {
             }
         }
     }
+}
+
+/// GNC-032: the KKT refinement the default configuration leaves off changes no decision. The
+/// debris crossing of GNC-011 is flown with refinement on; every cycle's problem is solved
+/// again without it: the same outcome, objectives within 1e-6 relative, first controls within
+/// 1e-3 (GNC-031's tolerances), at most two more IPM iterations, and not the same bits (the
+/// setting reaches the solver).
+#[test]
+fn gnc_032_kkt_refinement_off_gives_the_same_solutions() {
+    let (start, debris) = small_debris_field();
+    let mut refined = Mpc::new(MpcConfig {
+        kkt_refinement: true,
+        ..test_cfg()
+    })
+    .expect("test config is valid");
+    let mut plain = Mpc::new(test_cfg()).expect("test config is valid");
+    assert!(!plain.config().kkt_refinement, "the default is off");
+    let mut plant = plant_at(start.into());
+    let (mut solved, mut worst_u, mut worst_obj, mut extra_iter) = (0, 0.0f64, 0.0f64, 0i64);
+    let mut differs = false;
+    for cycle in 0..600 {
+        let nav = nav_of(&plant);
+        let obs = common::obstacles_of(&plant, &debris);
+        let a = refined.step_nav(&nav, &obs);
+        let b = plain.step_nav(&nav, &obs);
+        let cmd = match (&a, &b) {
+            (Ok(a), Ok(b)) => {
+                solved += 1;
+                worst_obj =
+                    worst_obj.max((a.objective - b.objective).abs() / a.objective.abs().max(1.0));
+                for (x, y) in a.u0.iter().zip(&b.u0) {
+                    worst_u = worst_u.max((x - y).abs());
+                }
+                differs |= a.objective.to_bits() != b.objective.to_bits();
+                extra_iter = extra_iter.max(i64::from(b.iterations) - i64::from(a.iterations));
+                a.command
+            }
+            (Err(ea), Err(eb)) => {
+                assert_eq!(ea, eb, "cycle {cycle}");
+                ActuatorCommand::ZERO
+            }
+            _ => panic!("cycle {cycle}: refined {a:?} vs plain {b:?}"),
+        };
+        let (w, _) = gnc::allocation::allocate(&cmd, gnc::allocation::Saturation::PerAxis);
+        plant.step(&w, Vector3::zeros(), gnc::vehicle::DT_S);
+    }
+    println!("solved {solved} worst objective {worst_obj:e} worst u0 {worst_u:e} extra iterations {extra_iter}");
+    assert!(solved >= 500, "solved {solved}");
+    // The setting reaches the solver: refinement moves the last bits somewhere.
+    assert!(
+        differs,
+        "refinement on and off gave the same bits on every cycle"
+    );
+    assert!(worst_obj <= 1e-6, "objective {worst_obj:e}");
+    assert!(worst_u <= 1e-3, "u0 {worst_u:e}");
+    assert!(extra_iter <= 2, "extra iterations {extra_iter}");
 }

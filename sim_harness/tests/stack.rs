@@ -9,7 +9,8 @@ use aeronav_sim::sil::{run_episode, Method, SilConfig};
 use aeronav_sim::EnvConfig;
 
 /// Golden telemetry of the executive as it was before the flight stack was extracted
-/// (commit 30c8fcf). Regenerate only on a deliberate change of the plant or of gnc, with
+/// (commit 30c8fcf), re-blessed once since: the MPC without KKT refinement (GNC-032; commands
+/// moved by ≤ 0.011, positions by ≤ 1.3e-5 m, every mode the same). Regenerate only on a deliberate change of the plant or of gnc, with
 /// `AERONAV_BLESS=1 cargo test -p aeronav-sim --test stack`, and say why in the commit.
 const GOLDEN: &str = "tests/data/stack_golden.csv";
 

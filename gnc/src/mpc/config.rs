@@ -44,6 +44,12 @@ pub struct MpcConfig {
     pub time_limit_s: f64,
     /// Solver iteration limit.
     pub max_iter: u32,
+    /// Iterative refinement of every KKT solve (Clarabel's default: on). Off here: on this
+    /// QP the refinement steps (a KKT product and another triangular solve per step, up to 10
+    /// per solve, chasing a 1e-13 residual) cost ~40 % of the MPC's time, while the solutions
+    /// agree with OSQP's as closely without them and the IPM takes the same iterations
+    /// (docs/gnc.md "KKT refinement"; GNC-032 checks both settings against each other).
+    pub kkt_refinement: bool,
 }
 
 impl Default for MpcConfig {
@@ -66,6 +72,7 @@ impl Default for MpcConfig {
             inflation_m: 1.0,
             time_limit_s: 0.02,
             max_iter: 50,
+            kkt_refinement: false,
         }
     }
 }

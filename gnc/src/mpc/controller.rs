@@ -133,6 +133,7 @@ impl Mpc {
             .input_sparse_dropzeros(false)
             .time_limit(cfg.time_limit_s)
             .max_iter(cfg.max_iter)
+            .iterative_refinement_enable(cfg.kkt_refinement)
             .max_threads(1)
             .build()
             .map_err(|e| MpcError::Setup(e.to_string()))?;

@@ -463,8 +463,8 @@ fn ker_009_attention_weights_match_candle_threads_change_no_bit_bad_shapes_are_e
 }
 
 /// KER-003, large tensors: from 2¹⁶ elements the GELU runs in chunks on rayon's threads; forward
-/// and backward are the same bits on 1 and 3 threads, and the forward equals candle's own
-/// `gelu_erf` bit for bit there as on small tensors.
+/// and backward are the same bits on 1 and 3 threads, and the forward is within `FWD_TOL` of
+/// candle's own `gelu_erf` there as on small tensors.
 #[test]
 fn ker_003_gelu_erf_large_tensors_split_over_threads_change_no_bit() {
     let n = (1 << 17) + 37;
@@ -483,7 +483,12 @@ fn ker_003_gelu_erf_large_tensors_split_over_threads_change_no_bit() {
     };
     let (one, many) = (pool(1).install(run), pool(3).install(run));
     assert_eq!(one, many, "1 thread vs 3: same bits");
-    assert_eq!(one.0, flat(&x.as_tensor().gelu_erf().unwrap()));
+    let plain = flat(&x.as_tensor().gelu_erf().unwrap());
+    assert!(
+        max_abs(&one.0, &plain) <= FWD_TOL,
+        "{}",
+        max_abs(&one.0, &plain)
+    );
     // `kernels::gelu_erf` on a tracked input keeps erf(x/√2) for the backward; the op alone
     // evaluates it again. The same values, so the same gradient bits, on both sides of the
     // parallel threshold.

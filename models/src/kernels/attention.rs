@@ -21,7 +21,7 @@ use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::linear::matmul;
-use super::{cpu_tensor, f32_slice, with_f32};
+use super::{cpu_tensor, f32_slice, vmath, with_f32};
 
 /// From this many tokens on, a head's products are GEMMs (the `gemm` crate's microkernel): the
 /// scores `Q Kᵀ` and the context `P V` forward, `dP`, `dQ`, `dK` and `dV` backward; below it,
@@ -191,16 +191,7 @@ fn probs(n: &Dims, dk: usize, q: &[f32], k: &[f32], p: &mut [f32]) {
             }
         }
     }
-    for row in p.chunks_exact_mut(t) {
-        let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let mut sum = 0f32;
-        for pij in row.iter_mut() {
-            *pij = (*pij - max).exp();
-            sum += *pij;
-        }
-        let inv = 1.0 / sum;
-        row.iter_mut().for_each(|x| *x *= inv);
-    }
+    p.chunks_exact_mut(t).for_each(vmath::softmax_row);
 }
 
 /// Calls `$f(n, d_k, args..)` with d_k a literal for the common head widths: `$f` is

@@ -1,13 +1,12 @@
-//! GELU, erf form (the one the encoder MLP uses, SPEC §7): `y = x · Φ(x)`, with candle's own
-//! `erf_f32` so the forward matches `Tensor::gelu_erf` exactly; backward `Φ(x) + x · φ(x)`.
-
-use candle_core::cpu::erf::erf_f32;
+//! GELU, erf form (the one the encoder MLP uses, SPEC §7): `y = x · Φ(x)`, backward
+//! `Φ(x) + x · φ(x)`, with the vectorizable [`vmath::erf`] and [`vmath::exp`] (within 5e-7 and
+//! 2 ulp; candle's `gelu_erf` calls libm's `erff` one element at a time).
 use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 use std::f32::consts::FRAC_1_SQRT_2;
 use std::sync::OnceLock;
 
-use super::{cpu_tensor, f32_slice, with_f32};
+use super::{cpu_tensor, f32_slice, vmath, with_f32};
 
 /// 1/√(2π), the standard normal density's scale.
 const INV_SQRT_2PI: f32 = 0.398_942_3;
@@ -41,13 +40,13 @@ fn elementwise<const N: usize>(
     }
 }
 
-/// `erf(x/√2)`, the one transcendental of the forward (candle's `erf_f32`).
+/// `erf(x/√2)`, the one transcendental of the forward.
 #[inline(always)]
 fn erf_half(v: f32) -> f32 {
-    erf_f32(v * FRAC_1_SQRT_2)
+    vmath::erf(v * FRAC_1_SQRT_2)
 }
 
-/// `y` from `x` and its `erf(x/√2)`, as `Tensor::gelu_erf` computes it.
+/// `y` from `x` and its `erf(x/√2)`, in `Tensor::gelu_erf`'s order of operations.
 #[inline(always)]
 fn gelu_of(v: f32, e: f32) -> f32 {
     (e + 1.0) * 0.5 * v
@@ -57,7 +56,7 @@ fn gelu_of(v: f32, e: f32) -> f32 {
 #[inline(always)]
 fn grad_of(v: f32, e: f32, g: f32) -> f32 {
     let cdf = 0.5 * (1.0 + e);
-    let pdf = INV_SQRT_2PI * (-0.5 * v * v).exp();
+    let pdf = INV_SQRT_2PI * vmath::exp(-0.5 * v * v);
     g * (cdf + v * pdf)
 }
 

@@ -18,6 +18,7 @@ mod gelu;
 mod layer_norm;
 mod linear;
 mod softmax;
+pub mod vmath;
 
 use std::cell::Cell;
 use std::sync::OnceLock;

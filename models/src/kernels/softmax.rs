@@ -1,9 +1,9 @@
 //! Row softmax over the last dimension (attention weights), max-shifted like
-//! `candle_nn::ops::softmax`, backward `dx = y ⊙ (g − Σ g ⊙ y)` in one pass per row.
+//! `candle_nn::ops::softmax` ([`vmath::softmax_row`]), backward `dx = y ⊙ (g − Σ g ⊙ y)` in one pass per row.
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 
-use super::{cpu_tensor, f32_slice, rows_of, with_f32};
+use super::{cpu_tensor, f32_slice, rows_of, vmath, with_f32};
 
 /// The fused softmax op; apply it through [`softmax_last`].
 #[derive(Debug, Clone, Copy)]
@@ -18,16 +18,8 @@ impl CustomOp1 for SoftmaxLast {
         let x = f32_slice(self.name(), s, l)?;
         let (_, d) = rows_of(self.name(), l.shape())?;
         let mut y = vec![0f32; x.len()];
-        for (xr, yr) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
-            let max = xr.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0f32;
-            for (yi, &xi) in yr.iter_mut().zip(xr) {
-                *yi = (xi - max).exp();
-                sum += *yi;
-            }
-            let inv = 1.0 / sum;
-            yr.iter_mut().for_each(|v| *v *= inv);
-        }
+        y.copy_from_slice(x);
+        y.chunks_exact_mut(d).for_each(vmath::softmax_row);
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 

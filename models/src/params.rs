@@ -149,6 +149,18 @@ impl ParamStore {
             .sum()
     }
 
+    /// The bits of every scalar parameter whose name starts with `prefix` ("" for all), in name
+    /// order: an exact fingerprint for the determinism checks (equal iff every value is
+    /// bit-identical).
+    pub fn bits_under(&self, prefix: &str) -> Result<Vec<u32>> {
+        let mut out = Vec::with_capacity(self.num_params_under(prefix));
+        for (_, v) in self.vars.iter().filter(|(k, _)| k.starts_with(prefix)) {
+            let values = v.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            out.extend(values.into_iter().map(f32::to_bits));
+        }
+        Ok(out)
+    }
+
     /// Polyak update `target ← (1 − τ)·target + τ·source` for every parameter under `target_prefix`
     /// whose counterpart under `source_prefix` exists (SAC target critics).
     pub fn soft_update(&self, target_prefix: &str, source_prefix: &str, tau: f64) -> Result<()> {

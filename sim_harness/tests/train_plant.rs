@@ -168,19 +168,7 @@ fn trn_030_plant_training_is_the_same_on_any_thread_count() {
     };
     let params = |p: &Ppo<AgentNet, PlantEnv>| -> Vec<u32> {
         use aeronav_sim::train::ppo::PolicyNet;
-        p.net()
-            .params()
-            .vars()
-            .values()
-            .flat_map(|v| {
-                v.as_tensor()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap()
-            })
-            .map(f32::to_bits)
-            .collect()
+        p.net().params().bits_under("").unwrap()
     };
     let one = run(1);
     for threads in [2, 3] {

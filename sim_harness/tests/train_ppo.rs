@@ -164,20 +164,11 @@ fn trn_015_resume_equals_uninterrupted_run() {
     for (a, b) in straight.rows().iter().zip(resumed.rows()) {
         assert!(a.same_numbers(b), "{a:?} vs {b:?}");
     }
-    for ((k, va), (_, vb)) in straight
-        .net()
-        .params()
-        .vars()
-        .iter()
-        .zip(resumed.net().params().vars())
-    {
-        let x: Vec<f32> = va.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-        let y: Vec<f32> = vb.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-        assert!(
-            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
-            "{k} differs"
-        );
-    }
+    assert_eq!(
+        straight.net().params().bits_under("").unwrap(),
+        resumed.net().params().bits_under("").unwrap(),
+        "parameters differ"
+    );
 }
 
 #[test]
@@ -262,20 +253,11 @@ fn trn_017_training_is_deterministic() {
     {
         assert!(x.same_numbers(y), "{x:?} vs {y:?}");
     }
-    for ((k, va), (_, vb)) in one
-        .net()
-        .params()
-        .vars()
-        .iter()
-        .zip(three.net().params().vars())
-    {
-        let x: Vec<f32> = va.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-        let y: Vec<f32> = vb.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-        assert!(
-            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()),
-            "{k} differs"
-        );
-    }
+    assert_eq!(
+        one.net().params().bits_under("").unwrap(),
+        three.net().params().bits_under("").unwrap(),
+        "parameters differ between 1 and 3 threads"
+    );
     let other = run(PpoConfig { seed: 22, ..cfg });
     assert!(!a.rows()[1].same_numbers(&other.rows()[1]));
 }
@@ -292,20 +274,7 @@ fn trn_031_critic_warmup_trains_the_critic_alone() {
     };
     let mut ppo = toy_run(cfg.clone(), true, 31);
     let snapshot = |p: &Ppo<ToyNet, ToyEnv>, prefix: &str| -> Vec<u32> {
-        p.net()
-            .params()
-            .vars()
-            .iter()
-            .filter(|(k, _)| k.starts_with(prefix))
-            .flat_map(|(_, v)| {
-                v.as_tensor()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap()
-            })
-            .map(f32::to_bits)
-            .collect()
+        p.net().params().bits_under(prefix).unwrap()
     };
     let (actor0, critic0) = (snapshot(&ppo, "actor."), snapshot(&ppo, "critic."));
     assert!(!actor0.is_empty() && !critic0.is_empty());

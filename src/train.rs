@@ -426,8 +426,8 @@ fn write_bench(path: &Path, rows: &[BenchRow], iterations: u64) -> Result<()> {
         ));
     }
     let doc = std::fs::read_to_string(path).map_err(io)?;
-    let new = sim_harness::train::report::splice_marked(&doc, "throughput-table", &table)
-        .ok_or_else(|| {
+    let new =
+        models::doc_table::splice_marked(&doc, "throughput-table", &table).ok_or_else(|| {
             TrainError::Config(format!(
             "{} has no <!-- throughput-table:begin --> ... <!-- throughput-table:end --> markers",
             path.display()

@@ -266,14 +266,12 @@ fn main() -> Res<()> {
     );
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/kernels.md");
     let doc = std::fs::read_to_string(path)?;
-    let (begin, end) = ("<!-- kernels-table:begin -->", "<!-- kernels-table:end -->");
-    match (doc.find(begin), doc.find(end)) {
-        (Some(a), Some(b)) if a < b => {
-            let out = format!("{}{begin}\n{table}{}", &doc[..a], &doc[b..]);
+    match aeronav_models::doc_table::splice_marked(&doc, "kernels-table", &table) {
+        Some(out) => {
             std::fs::write(path, out)?;
             println!("wrote {path}");
         }
-        _ => println!("{path} has no table markers; not written"),
+        None => println!("{path} has no kernels-table markers; not written"),
     }
     Ok(())
 }

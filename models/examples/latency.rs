@@ -151,13 +151,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rows.join("\n")
     );
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/latency.md");
-    let doc = std::fs::read_to_string(&path).unwrap_or_default();
-    let (start, end) = ("<!-- latency-table:begin -->", "<!-- latency-table:end -->");
-    let new = match (doc.find(start), doc.find(end)) {
-        (Some(s), Some(e)) if s < e => format!("{}{start}\n{table}{}", &doc[..s], &doc[e..]),
-        _ => format!("{doc}\n{start}\n{table}{end}\n"),
-    };
-    std::fs::write(&path, new)?;
-    println!("wrote {}", path.display());
+    let doc = std::fs::read_to_string(&path)?;
+    match aeronav_models::doc_table::splice_marked(&doc, "latency-table", &table) {
+        Some(new) => {
+            std::fs::write(&path, new)?;
+            println!("wrote {}", path.display());
+        }
+        None => println!(
+            "{} has no latency-table markers; not written",
+            path.display()
+        ),
+    }
     Ok(())
 }

@@ -12,6 +12,7 @@ pub mod agent;
 pub mod cnn;
 pub mod config;
 pub mod detector;
+pub mod doc_table;
 pub mod encoder;
 pub mod error;
 pub mod features;

@@ -171,19 +171,6 @@ pub fn plot_convergence(methods: &[(String, Vec<Curve>)], path: &Path) -> Result
     Ok(())
 }
 
-/// `doc` with the text between `<!-- {name}:begin -->` and `<!-- {name}:end -->` replaced by
-/// `body`; `None` when the markers are missing or out of order (a generated table is never
-/// appended somewhere a reader does not expect it).
-pub fn splice_marked(doc: &str, name: &str, body: &str) -> Option<String> {
-    let (begin, end) = (
-        format!("<!-- {name}:begin -->"),
-        format!("<!-- {name}:end -->"),
-    );
-    let a = doc.find(&begin)?;
-    let b = doc.find(&end)?;
-    (a < b).then(|| format!("{}{begin}\n{body}{}", &doc[..a], &doc[b..]))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -206,21 +193,5 @@ mod tests {
         std::fs::write(&p, format!("{LOG_HEADER}\n500,0,x,,0.7\n")).unwrap();
         assert!(read_curve(&p).is_err());
         std::fs::remove_dir_all(&dir).ok();
-    }
-
-    /// TRN-028: a generated table replaces only the text between its markers; a file
-    /// without them (or with them out of order) is refused, never appended to.
-    #[test]
-    fn trn_028_bench_table_replaces_only_its_marked_block() {
-        let doc = "# T\nbefore\n<!-- t:begin -->\nold\n<!-- t:end -->\nafter\n";
-        let new = splice_marked(doc, "t", "| new |\n").unwrap();
-        assert_eq!(
-            new,
-            "# T\nbefore\n<!-- t:begin -->\n| new |\n<!-- t:end -->\nafter\n"
-        );
-        assert_eq!(splice_marked(&new, "t", "| new |\n").unwrap(), new);
-        assert!(splice_marked("no markers", "t", "x").is_none());
-        assert!(splice_marked("<!-- t:end --> <!-- t:begin -->", "t", "x").is_none());
-        assert!(splice_marked(doc, "other", "x").is_none());
     }
 }

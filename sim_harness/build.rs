@@ -3,7 +3,8 @@
 //! A stored SIL episode is reused (resume, `aeronav paper`) only when its key matches; the key
 //! hashes the configuration and the weights, and — from this script — the source of every crate
 //! that takes part in a flight (less the training and report code, [`NOT_FLIGHT`]) and the locked
-//! dependency versions. Without it, a campaign
+//! dependency versions, and how they are compiled (optimization level, debug assertions,
+//! target features). Without it, a campaign
 //! resumed after a code change (a kernel that rounds differently, a new filter gain) would mix
 //! episodes of two programs in one table. The digest is conservative: a change anywhere in
 //! these sources, even a comment, gives new keys, and the episodes are flown again.
@@ -85,5 +86,20 @@ fn main() {
             h = fnv1a64(h, &bytes);
         }
     }
+    // The same sources built another way are another program to the bit: the dev profile
+    // (opt-level 1, debug assertions) and release fly the same episode identically for a few
+    // hundred cycles and then part in the last digits (found 2026-12-17, SIL-050's golden, before
+    // and after that day's changes). So the optimization level, the debug assertions, the
+    // target and its compile-time features are part of the identity; `release` and `campaign`
+    // (fat LTO, verified bit-identical to release) share theirs.
+    let codegen = [
+        "TARGET",
+        "OPT_LEVEL",
+        "CARGO_CFG_DEBUG_ASSERTIONS",
+        "CARGO_CFG_TARGET_FEATURE",
+    ]
+    .map(|k| format!("{k}={}", std::env::var(k).unwrap_or_default()))
+    .join(";");
+    h = fnv1a64(h, codegen.as_bytes());
     println!("cargo:rustc-env=AERONAV_FLIGHT_CODE_DIGEST={h:016x}");
 }

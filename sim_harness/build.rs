@@ -89,7 +89,9 @@ fn main() {
     // The same sources built another way are another program to the bit: the dev profile
     // (opt-level 1, debug assertions) and release fly the same episode identically for a few
     // hundred cycles and then part in the last digits (found 2026-12-17, SIL-050's golden, before
-    // and after that day's changes). So the optimization level, the debug assertions, the
+    // and after that day's changes; it is this crate's own optimization level: the dev build with
+    // `profile.dev.package.aeronav-sim.opt-level=3` flies release's bits, with gnc's or fsw's
+    // instead it flies dev's). So the optimization level, the debug assertions, the
     // target and its compile-time features are part of the identity; `release` and `campaign`
     // (fat LTO, verified bit-identical to release) share theirs.
     let codegen = [

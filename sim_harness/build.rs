@@ -86,12 +86,11 @@ fn main() {
             h = fnv1a64(h, &bytes);
         }
     }
-    // The same sources built another way are another program to the bit: the dev profile
-    // (opt-level 1, debug assertions) and release fly the same episode identically for a few
-    // hundred cycles and then part in the last digits (found 2026-12-17, SIL-050's golden, before
-    // and after that day's changes; it is this crate's own optimization level: the dev build with
-    // `profile.dev.package.aeronav-sim.opt-level=3` flies release's bits, with gnc's or fsw's
-    // instead it flies dev's). So the optimization level, the debug assertions, the
+    // The same sources built another way can be another program to the bit: until SIM-018 the
+    // dev profile and release flew an episode identically for a few hundred cycles and then
+    // parted in the last digits (an optimized build folded `sinf` over the LiDAR's constant
+    // elevation table at compile time, in double; opt-level 1 called glibc's `sinf`, one ulp off
+    // at −13°). That one is fixed; others like it would be silent. So the optimization level, the debug assertions, the
     // target and its compile-time features are part of the identity; `release` and `campaign`
     // (fat LTO, verified bit-identical to release) share theirs.
     let codegen = [

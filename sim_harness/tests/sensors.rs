@@ -1,4 +1,4 @@
-//! Sensor geometry and models against analytic answers (SIM-010..SIM-017).
+//! Sensor geometry and models against analytic answers (SIM-010..SIM-018).
 
 use aeronav_sim::config::{
     EnvConfig, SensorConfig, VehicleConfig, WorldConfig, VLP16_ELEVATIONS_DEG,
@@ -77,6 +77,29 @@ fn sim_010_vlp16_channel_elevations_and_columns() {
     }
     let train = SensorConfig::train();
     assert!(train.lidar.columns() < paper.lidar.columns() / 4);
+}
+
+/// SIM-018: the elevation table is sin/cos in double rounded to f32 — what an optimizing build
+/// folds over the constant table — so a dev build (which would call glibc's `sinf` at run
+/// time, one ulp off at −13°) flies the release build's rays bit for bit.
+#[test]
+fn sim_018_elevation_table_is_the_same_in_every_build() {
+    let lidar = Lidar::new(&SensorConfig::paper().lidar, SimRng::new(1, Stream::Lidar));
+    for (k, e) in VLP16_ELEVATIONS_DEG.iter().enumerate() {
+        let r = f64::from(std::hint::black_box(e.to_radians()));
+        // Column 0: azimuth 0, cos 1 exactly, so the direction is (cos e, 0, sin e).
+        let d = lidar.ray_dir_body(k, 0);
+        assert_eq!(
+            d[2].to_bits(),
+            (r.sin() as f32).to_bits(),
+            "sin, channel {k}"
+        );
+        assert_eq!(
+            d[0].to_bits(),
+            (r.cos() as f32).to_bits(),
+            "cos, channel {k}"
+        );
+    }
 }
 
 #[test]

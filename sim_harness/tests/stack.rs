@@ -10,10 +10,10 @@ use aeronav_sim::EnvConfig;
 
 /// Golden telemetry of the executive as it was before the flight stack was extracted
 /// (commit 30c8fcf), re-blessed once since: the MPC without KKT refinement (GNC-032; commands
-/// moved by ≤ 0.011, positions by ≤ 1.3e-5 m, every mode the same). Blessed in the test
-/// profile (dev), which is what `cargo test` runs: a release build gives the same lines for
-/// ~200 cycles and then other last digits (it did before that change too), which is why the
-/// build profile is part of the flight key (`build.rs`). Regenerate only on a deliberate change of the plant or of gnc, with
+/// moved by ≤ 0.011, positions by ≤ 1.3e-5 m, every mode the same), and once for SIM-018:
+/// until then a dev build (what `cargo test` runs) and a release build parted in the last
+/// digits after ~200 cycles (the LiDAR's elevation table, folded at compile time in one and
+/// computed by glibc in the other); since, both give this file. Regenerate only on a deliberate change of the plant or of gnc, with
 /// `AERONAV_BLESS=1 cargo test -p aeronav-sim --test stack` (no `--release`), and say why in
 /// the commit.
 const GOLDEN: &str = "tests/data/stack_golden.csv";

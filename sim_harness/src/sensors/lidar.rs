@@ -155,7 +155,13 @@ impl Lidar {
         for (k, e) in VLP16_ELEVATIONS_DEG.iter().enumerate() {
             let r = e.to_radians();
             elev_rad[k] = r;
-            elev[k] = (r.sin(), r.cos());
+            // Not `r.sin()`: over this constant table an optimized build folds `sinf` at compile
+            // time (in double, then rounded) while an opt-level-1 build calls glibc's `sinf`,
+            // and for −13° the two differ by one ulp — the whole dev/release divergence of the
+            // SIL (SIM-018). libm's double functions rounded to f32 are the folded values, in
+            // every build.
+            let rd = f64::from(r);
+            elev[k] = (libm::sin(rd) as f32, libm::cos(rd) as f32);
         }
         let azim = (0..columns)
             .map(|j| {

@@ -89,10 +89,11 @@ fn main() {
     // The same sources built another way can be another program to the bit: until SIM-018 the
     // dev profile and release flew an episode identically for a few hundred cycles and then
     // parted in the last digits (an optimized build folded `sinf` over the LiDAR's constant
-    // elevation table at compile time, in double; opt-level 1 called glibc's `sinf`, one ulp off
-    // at −13°). That one is fixed; others like it would be silent. So the optimization level, the debug assertions, the
-    // target and its compile-time features are part of the identity; `release` and `campaign`
-    // (fat LTO, verified bit-identical to release) share theirs.
+    // elevation table at compile time, in double; opt-level 1 called glibc's `sinf`, one ulp
+    // off at −13°). That one is fixed; others like it would be silent. So the optimization
+    // level, the debug assertions, the target and its compile-time features are part of the
+    // identity; `release` and `campaign` (fat LTO, verified bit-identical to release) share
+    // theirs.
     let codegen = [
         "TARGET",
         "OPT_LEVEL",

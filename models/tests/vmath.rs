@@ -9,8 +9,8 @@ fn ulps(y: f32, reference: f64) -> f64 {
     (y as f64 - reference).abs() / ulp
 }
 
-/// Every `step`-th f32 bit pattern in [lo, hi] (both signs handled by the caller), so the grid
-/// is dense in every binade rather than only where the spacing is wide.
+/// `n + 1` evenly spaced points from `lo` to `hi` (the callers add a finer grid near 0, where
+/// an even grid over the whole range is sparse in ulps).
 fn grid(lo: f32, hi: f32, n: usize) -> impl Iterator<Item = f32> {
     (0..=n).map(move |i| lo + (hi - lo) * (i as f32 / n as f32))
 }

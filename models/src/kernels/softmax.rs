@@ -1,5 +1,6 @@
 //! Row softmax over the last dimension (attention weights), max-shifted like
-//! `candle_nn::ops::softmax` ([`vmath::softmax_row`]), backward `dx = y ⊙ (g − Σ g ⊙ y)` in one pass per row.
+//! `candle_nn::ops::softmax` ([`vmath::softmax_row`]), backward `dx = y ⊙ (g − Σ g ⊙ y)` in
+//! one pass per row.
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 
@@ -17,8 +18,7 @@ impl CustomOp1 for SoftmaxLast {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), s, l)?;
         let (_, d) = rows_of(self.name(), l.shape())?;
-        let mut y = vec![0f32; x.len()];
-        y.copy_from_slice(x);
+        let mut y = x.to_vec();
         y.chunks_exact_mut(d).for_each(vmath::softmax_row);
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }

@@ -1,5 +1,6 @@
 //! `exp` and `erf` for f32 that the compiler can vectorize: straight-line arithmetic with no
-//! call, no table and no branch, so a loop over a slice of them becomes SIMD code (libm's `expf`
+//! call and no table, whose only conditionals (clamps, `exp`'s edge cases) become selects, so
+//! a loop over a slice of them becomes SIMD code (libm's `expf`
 //! and `erff` are calls, one element at a time: 5–9 % of a learned method's SIL episode went to
 //! them). Plain multiply and add, never `mul_add`: without the `fma` target feature that is a
 //! libm call, and with it another rounding; these give the same bits on every x86-64 build.

@@ -2,13 +2,18 @@
 """PyTorch side of models/examples/kernels_bench.rs (issue 6): the same three figures on the
 same shapes, so the Rust column can be read against it.
 
-    python3 python/kernels_bench.py [--threads 2]
+    python3 python/kernels_bench.py [--threads 2] [--json]
+
+`--json`: one JSON object on stdout instead of the table rows, which is how
+`cargo run --release -p aeronav-models --example kernels_bench -- --torch PYTHON` runs this
+script before and after its own figures, so that both columns come from the same minutes.
 
 Opt-in: needs `torch` (about 5 GB with its CUDA libraries, SPEC section 7), which CI and the
 README's commands do not install. The ViT is the same pre-norm encoder as models/src/vit.rs
 (LN -> MHSA -> residual, LN -> MLP(GELU erf) -> residual, final LN, mean over tokens).
 """
 import argparse
+import json
 import statistics
 import sys
 import time
@@ -59,6 +64,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--reps", type=int, default=11)
+    ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -79,6 +85,17 @@ def main():
         paper = Vit(256, 6, 8, 1024)
         pone = torch.randn(1, 186, 256)
         fwd_paper = median_ms(args.reps, lambda: paper(pone))
+    if args.json:
+        figures = {
+            "torch": torch.__version__,
+            "threads": args.threads,
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "train_step_ms_per_sample": train,
+            "small_forward_ms": fwd_small,
+            "paper_forward_ms": fwd_paper,
+        }
+        print(json.dumps(figures))
+        return
     print(f"torch {torch.__version__}, {args.threads} threads, ms")
     print(f"| small ViT train step per sample (batch 256, 50 tokens) | {train:.3f} |")
     print(f"| small ViT forward, batch 1 (50 tokens) | {fwd_small:.3f} |")

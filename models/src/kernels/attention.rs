@@ -21,7 +21,8 @@ use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::linear::matmul;
-use super::{cpu_tensor, f32_slice, vmath, with_f32};
+use super::softmax::softmax_rows;
+use super::{cpu_tensor, f32_slice, with_f32};
 
 /// From this many tokens on, a head's products are GEMMs (the `gemm` crate's microkernel): the
 /// scores `Q Kᵀ` and the context `P V` forward, `dP`, `dQ`, `dK` and `dV` backward; below it,
@@ -191,7 +192,7 @@ fn probs(n: &Dims, dk: usize, q: &[f32], k: &[f32], p: &mut [f32]) {
             }
         }
     }
-    p.chunks_exact_mut(t).for_each(vmath::softmax_row);
+    softmax_rows(p, t);
 }
 
 /// Calls `$f(n, d_k, args..)` with d_k a literal for the common head widths: `$f` is

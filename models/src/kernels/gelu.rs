@@ -1,11 +1,14 @@
 //! GELU, erf form (the one the encoder MLP uses, SPEC §7): `y = x · Φ(x)`, backward
 //! `Φ(x) + x · φ(x)`, with the vectorizable [`vmath::erf`] and [`vmath::exp`] (within 5e-7 and
-//! 2 ulp; candle's `gelu_erf` calls libm's `erff` one element at a time).
+//! 2 ulp; candle's `gelu_erf` calls libm's `erff` one element at a time), each map compiled for
+//! AVX2 too and chosen at run time ([`super::simd`]; the same bits either way).
+
 use candle_core::{bail, CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 use std::f32::consts::FRAC_1_SQRT_2;
 use std::sync::OnceLock;
 
+use super::simd::avx2_dispatch;
 use super::{cpu_tensor, f32_slice, vmath, with_f32};
 
 /// 1/√(2π), the standard normal density's scale.
@@ -17,26 +20,66 @@ const INV_SQRT_2PI: f32 = 0.398_942_3;
 const PARALLEL_MIN_ELEMS: usize = 1 << 16;
 const CHUNK: usize = 1 << 14;
 
-/// `out[i] = f([a[i], b[i], …])` over the `N` inputs, each as long as `out` (the callers'
-/// tensors share one shape), in parallel chunks when large.
+/// Runs `f(out_chunk, input_chunks)` over `out` and the `N` inputs (each as long as `out`: the
+/// callers' tensors share one shape), in parallel chunks when large.
 fn elementwise<const N: usize>(
     out: &mut [f32],
     inputs: [&[f32]; N],
-    f: impl Fn([f32; N]) -> f32 + Sync,
+    f: impl Fn(&mut [f32], [&[f32]; N]) + Sync,
 ) {
     debug_assert!(inputs.iter().all(|x| x.len() == out.len()));
-    let run = |o: &mut [f32], off: usize| {
-        let ins = inputs.map(|x| &x[off..off + o.len()]);
-        for (i, o) in o.iter_mut().enumerate() {
-            *o = f(ins.map(|x| x[i]));
-        }
-    };
     if out.len() < PARALLEL_MIN_ELEMS {
-        run(out, 0);
+        f(out, inputs);
     } else {
-        out.par_chunks_mut(CHUNK)
-            .enumerate()
-            .for_each(|(c, o)| run(o, c * CHUNK));
+        out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, o)| {
+            let off = c * CHUNK;
+            f(o, inputs.map(|x| &x[off..off + o.len()]));
+        });
+    }
+}
+
+avx2_dispatch! {
+    /// `y = x · Φ(x)`.
+    fn gelu_slice(y: &mut [f32], x: &[f32]) {
+        for (o, &v) in y.iter_mut().zip(x) {
+            *o = gelu_of(v, erf_half(v));
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// `e = erf(x/√2)`.
+    fn erf_half_slice(e: &mut [f32], x: &[f32]) {
+        for (o, &v) in e.iter_mut().zip(x) {
+            *o = erf_half(v);
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// `y` from `x` and its `erf(x/√2)`.
+    fn gelu_from_erf_slice(y: &mut [f32], x: &[f32], e: &[f32]) {
+        for ((o, &v), &ei) in y.iter_mut().zip(x).zip(e) {
+            *o = gelu_of(v, ei);
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// `dx = ∂y/∂x · g` from `x`, its `erf(x/√2)` and `g`.
+    fn grad_slice(dx: &mut [f32], x: &[f32], e: &[f32], g: &[f32]) {
+        for (((o, &v), &ei), &gi) in dx.iter_mut().zip(x).zip(e).zip(g) {
+            *o = grad_of(v, ei, gi);
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// `dx = ∂y/∂x · g` from `x` and `g`, erf evaluated afresh.
+    fn grad_fresh_slice(dx: &mut [f32], x: &[f32], g: &[f32]) {
+        for ((o, &v), &gi) in dx.iter_mut().zip(x).zip(g) {
+            *o = grad_of(v, erf_half(v), gi);
+        }
     }
 }
 
@@ -72,7 +115,7 @@ impl CustomOp1 for GeluErf {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), s, l)?;
         let mut y = vec![0f32; x.len()];
-        elementwise(&mut y, [x], |[v]| gelu_of(v, erf_half(v)));
+        elementwise(&mut y, [x], |y, [x]| gelu_slice(y, x));
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
@@ -95,9 +138,9 @@ fn gelu_bwd(
             let mut dx = vec![0f32; x.len()];
             match saved_erf {
                 Some(e) if e.len() == x.len() => {
-                    elementwise(&mut dx, [x, e, g], |[v, e, gi]| grad_of(v, e, gi));
+                    elementwise(&mut dx, [x, e, g], |dx, [x, e, g]| grad_slice(dx, x, e, g));
                 }
-                _ => elementwise(&mut dx, [x, g], |[v, gi]| grad_of(v, erf_half(v), gi)),
+                _ => elementwise(&mut dx, [x, g], |dx, [x, g]| grad_fresh_slice(dx, x, g)),
             }
             Ok(dx)
         })
@@ -120,9 +163,9 @@ impl CustomOp1 for GeluSaving {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), s, l)?;
         let mut e = vec![0f32; x.len()];
-        elementwise(&mut e, [x], |[v]| erf_half(v));
+        elementwise(&mut e, [x], |e, [x]| erf_half_slice(e, x));
         let mut y = vec![0f32; x.len()];
-        elementwise(&mut y, [x, &e], |[v, e]| gelu_of(v, e));
+        elementwise(&mut y, [x, &e], |y, [x, e]| gelu_from_erf_slice(y, x, e));
         // One forward per op instance (candle applies it once).
         let _ = self.erf.set(e);
         Ok((CpuStorage::F32(y), l.shape().clone()))

@@ -4,6 +4,7 @@
 
 use candle_core::{bail, CpuStorage, CustomOp3, Layout, Shape, Tensor};
 
+use super::simd::avx2_dispatch;
 use super::{cpu_tensor, f32_slice, rows_of, with_f32};
 
 /// The fused layer-norm op over (x, γ, β); apply it through [`layer_norm`].
@@ -14,11 +15,74 @@ pub struct LayerNormOp {
 }
 
 /// (μ, 1/√(σ² + ε)) of one row, σ² the biased variance (as PyTorch and the unfused form).
+#[inline(always)]
 fn moments(row: &[f32], eps: f32) -> (f32, f32) {
     let n = row.len() as f32;
     let mean = row.iter().sum::<f32>() / n;
     let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
     (mean, 1.0 / (var + eps).sqrt())
+}
+
+/// Rows advanced side by side in [`forward_rows`].
+const LANES: usize = 4;
+
+/// [`moments`] of four rows of equal width, the same arithmetic in the same order (so the same
+/// bits): each row's sums still run left to right, but four of those dependent chains advance
+/// together, which is what the row sums of a 256-wide row spent their time waiting on.
+#[inline(always)]
+fn moments4(rows: [&[f32]; LANES], eps: f32) -> [(f32, f32); LANES] {
+    let n = rows[0].len() as f32;
+    let cols = || rows[0].iter().zip(rows[1]).zip(rows[2]).zip(rows[3]);
+    // `Sum for f32` starts from -0.0.
+    let mut s = [-0.0f32; LANES];
+    for (((&a, &b), &c), &e) in cols() {
+        s = [s[0] + a, s[1] + b, s[2] + c, s[3] + e];
+    }
+    let mean = s.map(|v| v / n);
+    let mut q = [-0.0f32; LANES];
+    for (((&a, &b), &c), &e) in cols() {
+        let dev = [a - mean[0], b - mean[1], c - mean[2], e - mean[3]];
+        q = [
+            q[0] + dev[0] * dev[0],
+            q[1] + dev[1] * dev[1],
+            q[2] + dev[2] * dev[2],
+            q[3] + dev[3] * dev[3],
+        ];
+    }
+    [0, 1, 2, 3].map(|r| (mean[r], 1.0 / (q[r] / n + eps).sqrt()))
+}
+
+/// `y = x̂ · γ + β` of one row from its moments.
+#[inline(always)]
+fn normalize(yr: &mut [f32], xr: &[f32], (mean, rstd): (f32, f32), gamma: &[f32], beta: &[f32]) {
+    for (((yi, &xi), &g), &b) in yr.iter_mut().zip(xr).zip(gamma).zip(beta) {
+        *yi = (xi - mean) * rstd * g + b;
+    }
+}
+
+avx2_dispatch! {
+    /// The forward over every `d`-wide row of `x` (d = γ's width), four rows at a time.
+    fn forward_rows(y: &mut [f32], x: &[f32], gamma: &[f32], beta: &[f32], eps: f32) {
+        let d = gamma.len();
+        if d == 0 {
+            return;
+        }
+        let mut ys = y.chunks_exact_mut(LANES * d);
+        let mut xs = x.chunks_exact(LANES * d);
+        for (yg, xg) in (&mut ys).zip(&mut xs) {
+            let (x0, rest) = xg.split_at(d);
+            let (x1, rest) = rest.split_at(d);
+            let (x2, x3) = rest.split_at(d);
+            let m = moments4([x0, x1, x2, x3], eps);
+            for ((yr, xr), m) in yg.chunks_exact_mut(d).zip(xg.chunks_exact(d)).zip(m) {
+                normalize(yr, xr, m, gamma, beta);
+            }
+        }
+        let rows = ys.into_remainder().chunks_exact_mut(d).zip(xs.remainder().chunks_exact(d));
+        for (yr, xr) in rows {
+            normalize(yr, xr, moments(xr, eps), gamma, beta);
+        }
+    }
 }
 
 impl CustomOp3 for LayerNormOp {
@@ -43,12 +107,7 @@ impl CustomOp3 for LayerNormOp {
             bail!("{}: γ, β must have the last dimension {d}", self.name());
         }
         let mut y = vec![0f32; x.len()];
-        for (xr, yr) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
-            let (mean, rstd) = moments(xr, self.eps);
-            for (((yi, &xi), &g), &b) in yr.iter_mut().zip(xr).zip(gamma).zip(beta) {
-                *yi = (xi - mean) * rstd * g + b;
-            }
-        }
+        forward_rows(&mut y, x, gamma, beta, self.eps);
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 

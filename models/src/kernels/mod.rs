@@ -17,6 +17,7 @@ mod conv;
 mod gelu;
 mod layer_norm;
 mod linear;
+pub mod simd;
 mod softmax;
 pub mod vmath;
 
@@ -55,13 +56,19 @@ pub fn fused_enabled() -> bool {
 /// Runs `f` with the networks' layers on the plain candle compositions (this thread only); the
 /// previous setting is restored afterwards, also when `f` unwinds.
 pub fn unfused<T>(f: impl FnOnce() -> T) -> T {
-    struct Restore(bool);
+    with_flag_set(&UNFUSED, f)
+}
+
+/// Runs `f` with a thread-local flag set, restoring its previous value afterwards, also when
+/// `f` unwinds.
+fn with_flag_set<T>(flag: &'static std::thread::LocalKey<Cell<bool>>, f: impl FnOnce() -> T) -> T {
+    struct Restore(&'static std::thread::LocalKey<Cell<bool>>, bool);
     impl Drop for Restore {
         fn drop(&mut self) {
-            UNFUSED.with(|c| c.set(self.0));
+            self.0.with(|c| c.set(self.1));
         }
     }
-    let _restore = Restore(UNFUSED.with(|c| c.replace(true)));
+    let _restore = Restore(flag, flag.with(|c| c.replace(true)));
     f()
 }
 

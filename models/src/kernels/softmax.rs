@@ -4,7 +4,51 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 
+use super::simd::avx2_dispatch;
 use super::{cpu_tensor, f32_slice, rows_of, vmath, with_f32};
+
+/// Rows advanced side by side in [`softmax_rows`].
+const LANES: usize = 4;
+
+avx2_dispatch! {
+    /// [`vmath::softmax_row`] of every `d`-wide row of `x`, in place, with the same arithmetic in
+    /// the same order, so the same bits. A row's max and sum run left to right, a chain of
+    /// dependent operations; here four rows advance together, so four independent chains share
+    /// the time one took (the scores of the paper preset's attention spent ~2/3 of their softmax
+    /// waiting on those chains).
+    pub(super) fn softmax_rows(x: &mut [f32], d: usize) {
+        if d == 0 {
+            return;
+        }
+        let mut groups = x.chunks_exact_mut(LANES * d);
+        for group in &mut groups {
+            let (r0, rest) = group.split_at_mut(d);
+            let (r1, rest) = rest.split_at_mut(d);
+            let (r2, r3) = rest.split_at_mut(d);
+            let mut rows = [r0, r1, r2, r3];
+            // softmax_row's folds: max from -inf, the sum from +0.
+            let mut max = [f32::NEG_INFINITY; LANES];
+            let mut sum = [0.0f32; LANES];
+            for (((&a, &b), &c), &e) in rows[0].iter().zip(&*rows[1]).zip(&*rows[2]).zip(&*rows[3]) {
+                max = [max[0].max(a), max[1].max(b), max[2].max(c), max[3].max(e)];
+            }
+            for (row, &m) in rows.iter_mut().zip(&max) {
+                row.iter_mut().for_each(|v| *v = vmath::exp(*v - m));
+            }
+            for (((&a, &b), &c), &e) in rows[0].iter().zip(&*rows[1]).zip(&*rows[2]).zip(&*rows[3]) {
+                sum = [sum[0] + a, sum[1] + b, sum[2] + c, sum[3] + e];
+            }
+            for (row, &s) in rows.iter_mut().zip(&sum) {
+                let inv = 1.0 / s;
+                row.iter_mut().for_each(|v| *v *= inv);
+            }
+        }
+        groups
+            .into_remainder()
+            .chunks_exact_mut(d)
+            .for_each(vmath::softmax_row);
+    }
+}
 
 /// The fused softmax op; apply it through [`softmax_last`].
 #[derive(Debug, Clone, Copy)]
@@ -19,7 +63,7 @@ impl CustomOp1 for SoftmaxLast {
         let x = f32_slice(self.name(), s, l)?;
         let (_, d) = rows_of(self.name(), l.shape())?;
         let mut y = x.to_vec();
-        y.chunks_exact_mut(d).for_each(vmath::softmax_row);
+        softmax_rows(&mut y, d);
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 

@@ -9,12 +9,15 @@ use candle_nn::Linear;
 
 use crate::error::Result;
 use crate::kernels;
-use crate::params::{Init, ParamStore};
+use crate::params::{Init, ParamMode, ParamStore};
 
 /// A fully connected layer `y = x Wᵀ + b`, PyTorch's default U(±1/√fan_in) initialization.
 #[derive(Debug, Clone)]
 pub struct Dense {
     inner: Linear,
+    /// Inference mode: the weight's `[in, out]` copy the fused forward reads (kept equal to the
+    /// weight by the parameter store; see [`ParamStore::param_transposed`]).
+    weight_t: Option<Tensor>,
     in_dim: usize,
     out_dim: usize,
 }
@@ -40,8 +43,13 @@ impl Dense {
             Init::Uniform(bound),
         )?;
         let b = store.param(&format!("{name}.bias"), &[out_dim], Init::Zeros)?;
+        let weight_t = match store.mode() {
+            ParamMode::Inference => Some(store.param_transposed(&format!("{name}.weight"))?),
+            ParamMode::Train => None,
+        };
         Ok(Dense {
             inner: Linear::new(w, Some(b)),
+            weight_t,
             in_dim,
             out_dim,
         })
@@ -49,8 +57,13 @@ impl Dense {
 
     /// Applies the layer over the last dimension of `x` (any leading dimensions).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        match self.inner.bias() {
-            Some(b) if kernels::fused_enabled() => Ok(kernels::linear(x, self.inner.weight(), b)?),
+        match (self.inner.bias(), &self.weight_t) {
+            (Some(b), Some(wt)) if kernels::fused_enabled() => {
+                Ok(kernels::linear_inference(x, self.inner.weight(), wt, b)?)
+            }
+            (Some(b), _) if kernels::fused_enabled() => {
+                Ok(kernels::linear(x, self.inner.weight(), b)?)
+            }
             _ => Ok(self.inner.forward(x)?),
         }
     }

@@ -59,6 +59,9 @@ pub enum Init {
 #[derive(Debug)]
 pub struct ParamStore {
     vars: BTreeMap<String, Var>,
+    /// Inference mode: `[in, out]` copies of 2-D parameters, by the parameter's name (see
+    /// [`ParamStore::param_transposed`]). Not parameters themselves: never saved or counted.
+    transposed: BTreeMap<String, Var>,
     rng: SplitMix64,
     device: Device,
     mode: ParamMode,
@@ -84,6 +87,7 @@ impl ParamStore {
     pub fn with_mode(seed: u64, mode: ParamMode) -> Self {
         ParamStore {
             vars: BTreeMap::new(),
+            transposed: BTreeMap::new(),
             rng: SplitMix64::new(seed),
             device: Device::Cpu,
             mode,
@@ -123,6 +127,46 @@ impl ParamStore {
         };
         self.vars.insert(name.to_string(), var);
         Ok(out)
+    }
+
+    /// The transpose of the 2-D parameter `name` as its own contiguous tensor, for layers that
+    /// read a weight `[out, in]` as `[in, out]` (the fused linear's inference GEMM reads it
+    /// without repacking it on every call). Inference mode only, one per parameter.
+    ///
+    /// The copy is kept equal to the parameter by [`ParamStore::refresh_transposed`], which
+    /// `weights::assign` and [`ParamStore::soft_update`] call after writing: in inference mode,
+    /// write parameters only through those two (nothing else in this workspace writes an
+    /// inference store; MOD-017 checks that a load into a network that already ran reaches it).
+    pub fn param_transposed(&mut self, name: &str) -> Result<Tensor> {
+        if self.mode != ParamMode::Inference {
+            return Err(ModelError::Config(format!(
+                "{name}: transposed copies are for inference-mode stores"
+            )));
+        }
+        if self.transposed.contains_key(name) {
+            return Err(ModelError::DuplicateParam(format!("{name} (transposed)")));
+        }
+        let var = self
+            .vars
+            .get(name)
+            .ok_or_else(|| ModelError::Config(format!("{name}: no such parameter")))?;
+        let copy = Var::from_tensor(&var.as_tensor().t()?.contiguous()?)?;
+        let out = copy.as_tensor().detach();
+        self.transposed.insert(name.to_string(), copy);
+        Ok(out)
+    }
+
+    /// Rewrites every transposed copy from its parameter (in place, so the layers holding the
+    /// copies see the new values). A copy of exact values: no rounding.
+    pub fn refresh_transposed(&self) -> Result<()> {
+        for (name, copy) in &self.transposed {
+            let var = self
+                .vars
+                .get(name)
+                .ok_or_else(|| ModelError::Config(format!("{name}: no such parameter")))?;
+            copy.set(&var.as_tensor().t()?.contiguous()?)?;
+        }
+        Ok(())
     }
 
     /// Every parameter, sorted by name.
@@ -180,7 +224,7 @@ impl ParamStore {
             let mixed = ((target.as_tensor() * (1.0 - tau))? + (src.as_tensor() * tau)?)?;
             target.set(&mixed)?;
         }
-        Ok(())
+        self.refresh_transposed()
     }
 
     /// The dtype of every parameter.

@@ -386,7 +386,12 @@ pub fn assign(file: &WeightsFile, store: &ParamStore) -> Result<(), WeightsError
         let t = Tensor::from_slice(values, shape.as_slice(), store.device()).map_err(tensor_err)?;
         var.set(&t).map_err(tensor_err)?;
     }
-    Ok(())
+    store
+        .refresh_transposed()
+        .map_err(|e| WeightsError::Tensor {
+            name: "transposed copies".into(),
+            reason: e.to_string(),
+        })
 }
 
 /// Reads a file into memory.

@@ -15,6 +15,15 @@ const PARALLEL_MIN_MACS: usize = 1 << 20;
 #[derive(Debug, Clone, Copy)]
 pub struct LinearOp;
 
+/// The same product with the weight stored transposed, (x `[n, k]`, Wᵀ `[k, o]`, b `[o]`), for
+/// inference; apply it through [`linear_transposed`]. `gemm` multiplies with the weight as its
+/// left operand, and reads a column-major one in place where it packs a row-major one on every
+/// call (a third of the small preset's linear time): the same products in the same order, so
+/// the same bits, for the products [`transposed_keeps_bits`] admits (KER-015). No backward:
+/// inference parameters are not differentiated.
+#[derive(Debug, Clone, Copy)]
+pub struct LinearTransposedOp;
+
 /// `dst[m×n] = (read_dst ? dst : 0) + scale · lhs[m×k] · rhs[k×n]`, each operand given by its
 /// row and column strides (elements). `may_thread`: split over candle's threads when the product
 /// is large enough; callers already running in parallel (one attention head per job) pass false.
@@ -68,6 +77,76 @@ pub(super) fn matmul(
     }
 }
 
+/// `y [n, o] = x Wᵀ + b` with W given as its `(rs, cs)` strides over `[o, k]` (`(k, 1)` stored
+/// `[o, k]`, `(1, o)` stored transposed): the bias preloaded, one GEMM accumulating onto it.
+fn forward(
+    name: &str,
+    (x, lx): (&[f32], &Layout),
+    (w, lw): (&[f32], &Layout),
+    (b, lb): (&[f32], &Layout),
+    transposed: bool,
+) -> candle_core::Result<(CpuStorage, Shape)> {
+    let (n, k) = lx.shape().dims2()?;
+    let (o, k2) = match (lw.shape().dims2()?, transposed) {
+        ((o, k2), false) => (o, k2),
+        ((k2, o), true) => (o, k2),
+    };
+    if k != k2 || b.len() != o || o == 0 {
+        bail!(
+            "{name}: x {:?}, W {:?}, b {:?} do not fit",
+            lx.shape(),
+            lw.shape(),
+            lb.shape()
+        );
+    }
+    let mut y: Vec<f32> = Vec::with_capacity(n * o);
+    for _ in 0..n {
+        y.extend_from_slice(b);
+    }
+    // W as the right operand `[k, o]`: element (k_i, o_j) is W[o_j][k_i].
+    let w_strides = if transposed { (o, 1) } else { (1, k) };
+    if n > 0 && k > 0 {
+        matmul(
+            (n, o, k),
+            &mut y,
+            (o, 1),
+            true,
+            x,
+            (k, 1),
+            w,
+            w_strides,
+            1.0,
+            true,
+        );
+    }
+    Ok((CpuStorage::F32(y), Shape::from((n, o))))
+}
+
+impl CustomOp3 for LinearTransposedOp {
+    fn name(&self) -> &'static str {
+        "fused-linear-transposed"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        forward(
+            name,
+            (f32_slice(name, s1, l1)?, l1),
+            (f32_slice(name, s2, l2)?, l2),
+            (f32_slice(name, s3, l3)?, l3),
+            true,
+        )
+    }
+}
+
 impl CustomOp3 for LinearOp {
     fn name(&self) -> &'static str {
         "fused-linear"
@@ -82,38 +161,14 @@ impl CustomOp3 for LinearOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = f32_slice(self.name(), s1, l1)?;
-        let w = f32_slice(self.name(), s2, l2)?;
-        let b = f32_slice(self.name(), s3, l3)?;
-        let ((n, k), (o, k2)) = (l1.shape().dims2()?, l2.shape().dims2()?);
-        if k != k2 || b.len() != o || o == 0 {
-            bail!(
-                "{}: x {:?}, W {:?}, b {:?} do not fit",
-                self.name(),
-                l1.shape(),
-                l2.shape(),
-                l3.shape()
-            );
-        }
-        let mut y: Vec<f32> = Vec::with_capacity(n * o);
-        for _ in 0..n {
-            y.extend_from_slice(b);
-        }
-        if n > 0 && k > 0 {
-            matmul(
-                (n, o, k),
-                &mut y,
-                (o, 1),
-                true,
-                x,
-                (k, 1),
-                w,
-                (1, k),
-                1.0,
-                true,
-            );
-        }
-        Ok((CpuStorage::F32(y), Shape::from((n, o))))
+        let name = self.name();
+        forward(
+            name,
+            (f32_slice(name, s1, l1)?, l1),
+            (f32_slice(name, s2, l2)?, l2),
+            (f32_slice(name, s3, l3)?, l3),
+            false,
+        )
     }
 
     fn bwd(
@@ -176,16 +231,64 @@ impl CustomOp3 for LinearOp {
 /// `x Wᵀ + b` over the last dimension of an f32 CPU tensor (any leading dimensions), W `[o, k]`,
 /// b `[o]`, one autograd node.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    let o = w.dim(0)?;
+    apply(x, w, b, o, LinearOp)
+}
+
+/// [`linear`] with the weight given transposed, `wt` `[k, o]` (see [`LinearTransposedOp`]).
+/// The same bits as [`linear`] only where [`transposed_keeps_bits`] says so: inference goes
+/// through [`linear_inference`], which checks.
+pub fn linear_transposed(x: &Tensor, wt: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    let o = wt.dim(1)?;
+    apply(x, wt, b, o, LinearTransposedOp)
+}
+
+/// Whether an `[n, k] → [n, o]` product takes the same path through `gemm` (0.19) with the
+/// weight stored `[in, out]` as with `[out, in]`, and so gives the same bits. `gemm` sends
+/// small products to kernels of their own chosen by the operands' layout: a single row or
+/// output (matrix-vector loops that sum in another order per layout), `k ≤ 2`, and, for the
+/// `[out, in]` layout only, products of at most 16 × 16 outputs. Everything larger takes the
+/// blocked path whatever the layout (KER-015 tries the boundaries, so a `gemm` that moves them
+/// fails it).
+pub fn transposed_keeps_bits(n: usize, k: usize, o: usize) -> bool {
+    n >= 2 && o >= 2 && k > 2 && n * o > 16 * 16
+}
+
+/// The inference linear layer: `x Wᵀ + b` from the transposed copy `wt` `[k, o]` where that
+/// gives [`linear`]'s bits ([`transposed_keeps_bits`]: the token-wise layers of the encoders),
+/// from `w` `[o, k]` elsewhere (the batch-1 heads, which `gemm` does not repack anyway).
+pub fn linear_inference(
+    x: &Tensor,
+    w: &Tensor,
+    wt: &Tensor,
+    b: &Tensor,
+) -> candle_core::Result<Tensor> {
+    let (o, k) = w.dims2()?;
+    let n = x.elem_count() / k.max(1);
+    if transposed_keeps_bits(n, k, o) {
+        linear_transposed(x, wt, b)
+    } else {
+        linear(x, w, b)
+    }
+}
+
+/// `op` over x flattened to `[n, k]`, the result reshaped to x's leading dimensions and `o`.
+fn apply(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    o: usize,
+    op: impl CustomOp3 + Send + Sync + 'static,
+) -> candle_core::Result<Tensor> {
     let dims = x.dims();
     let Some((&k, lead)) = dims.split_last() else {
         bail!("fused-linear: x must have at least one dimension");
     };
     let n: usize = lead.iter().product();
-    let o = w.dim(0)?;
-    let y =
-        x.contiguous()?
-            .reshape((n, k))?
-            .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp)?;
+    let y = x
+        .contiguous()?
+        .reshape((n, k))?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)?;
     let mut out = lead.to_vec();
     out.push(o);
     y.reshape(out)

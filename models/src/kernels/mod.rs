@@ -30,7 +30,10 @@ pub use attention::{attention, attention_weights, Attention, AttentionWeights, G
 pub use conv::Im2col;
 pub use gelu::{gelu_erf, GeluErf};
 pub use layer_norm::{layer_norm, LayerNormOp};
-pub use linear::{linear, LinearOp};
+pub use linear::{
+    linear, linear_inference, linear_transposed, transposed_keeps_bits, LinearOp,
+    LinearTransposedOp,
+};
 pub use softmax::{softmax_last, SoftmaxLast};
 
 thread_local! {

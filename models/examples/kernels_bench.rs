@@ -70,15 +70,17 @@ fn measure_torch(python: &str, threads: usize) -> Res<(TorchFigures, String)> {
         )
         .into());
     }
-    let line = String::from_utf8(out.stdout)?;
-    let figures: TorchFigures = serde_json::from_str(line.trim())?;
-    let meta: serde_json::Value = serde_json::from_str(line.trim())?;
-    let about = format!(
-        "torch {} ({} kernels)",
-        meta["torch"].as_str().unwrap_or("?"),
-        meta["cpu_capability"].as_str().unwrap_or("?")
-    );
-    Ok((figures, about))
+    /// The script's JSON line: the figures and what ran them.
+    #[derive(serde::Deserialize)]
+    struct TorchRun {
+        torch: String,
+        cpu_capability: String,
+        #[serde(flatten)]
+        figures: TorchFigures,
+    }
+    let run: TorchRun = serde_json::from_str(String::from_utf8(out.stdout)?.trim())?;
+    let about = format!("torch {} ({} kernels)", run.torch, run.cpu_capability);
+    Ok((run.figures, about))
 }
 
 mod common;

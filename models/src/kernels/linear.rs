@@ -81,11 +81,14 @@ pub(super) fn matmul(
 /// `[o, k]`, `(1, o)` stored transposed): the bias preloaded, one GEMM accumulating onto it.
 fn forward(
     name: &str,
-    (x, lx): (&[f32], &Layout),
-    (w, lw): (&[f32], &Layout),
-    (b, lb): (&[f32], &Layout),
+    [(sx, lx), (sw, lw), (sb, lb)]: [(&CpuStorage, &Layout); 3],
     transposed: bool,
 ) -> candle_core::Result<(CpuStorage, Shape)> {
+    let (x, w, b) = (
+        f32_slice(name, sx, lx)?,
+        f32_slice(name, sw, lw)?,
+        f32_slice(name, sb, lb)?,
+    );
     let (n, k) = lx.shape().dims2()?;
     let (o, k2) = match (lw.shape().dims2()?, transposed) {
         ((o, k2), false) => (o, k2),
@@ -136,14 +139,7 @@ impl CustomOp3 for LinearTransposedOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let name = self.name();
-        forward(
-            name,
-            (f32_slice(name, s1, l1)?, l1),
-            (f32_slice(name, s2, l2)?, l2),
-            (f32_slice(name, s3, l3)?, l3),
-            true,
-        )
+        forward(self.name(), [(s1, l1), (s2, l2), (s3, l3)], true)
     }
 }
 
@@ -161,14 +157,7 @@ impl CustomOp3 for LinearOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let name = self.name();
-        forward(
-            name,
-            (f32_slice(name, s1, l1)?, l1),
-            (f32_slice(name, s2, l2)?, l2),
-            (f32_slice(name, s3, l3)?, l3),
-            false,
-        )
+        forward(self.name(), [(s1, l1), (s2, l2), (s3, l3)], false)
     }
 
     fn bwd(

@@ -48,6 +48,10 @@ pub struct PaperArgs {
     /// Episode length in decisions instead of 2400 (120 s), for quick runs and tests.
     #[arg(long)]
     pub max_steps: Option<u32>,
+    /// π_safe's law in SafeHold: station-keeping (the paper's: zero thrust, hold attitude) or
+    /// velocity-nulling (also brakes the translation). Default: the SIL's.
+    #[arg(long)]
+    pub safe_law: Option<String>,
 }
 
 fn git(args: &[&str]) -> Option<String> {
@@ -97,6 +101,7 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
     }
     spec.preset = args.preset.clone();
     spec.max_steps = args.max_steps;
+    spec.safe_law = args.safe_law.clone();
     let cfg = spec.config(&args.weights, true)?;
     let flyable: Vec<Method> = cfg
         .methods

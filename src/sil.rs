@@ -44,6 +44,10 @@ pub struct SilArgs {
     /// Episode length in decisions instead of the preset's 2400 (120 s), for quick runs.
     #[arg(long)]
     pub max_steps: Option<u32>,
+    /// π_safe's law in SafeHold: station-keeping (the paper's: zero thrust, hold attitude) or
+    /// velocity-nulling (also brakes the translation). Default: the SIL's.
+    #[arg(long)]
+    pub safe_law: Option<String>,
 }
 
 /// Options of `aeronav merge`.
@@ -89,6 +93,7 @@ pub fn spec(args: &SilArgs) -> CampaignSpec {
     spec.fault_kinds = args.fault_type.as_ref().map(|k| vec![k.clone()]);
     spec.preset = args.preset.clone();
     spec.max_steps = args.max_steps;
+    spec.safe_law = args.safe_law.clone();
     spec
 }
 

@@ -15,7 +15,7 @@ use sim_harness::train::ppo::{checkpoint, Ppo};
 use sim_harness::train::report::{
     plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
 };
-use sim_harness::train::teacher::{self, BcConfig, NearGoalWeight, TeacherConfig, TeacherData};
+use sim_harness::train::teacher::{self, BcConfig, ProximityWeight, TeacherConfig, TeacherData};
 use sim_harness::train::{Result, TrainError};
 use sim_harness::EnvConfig;
 
@@ -56,6 +56,13 @@ pub struct TrainArgs {
     /// weight to 1).
     #[arg(long, requires = "bc_near_goal_m")]
     pub bc_near_goal_weight: Option<f32>,
+    /// Weigh the BC samples whose LiDAR sweep has a return under this range (m) by
+    /// `--bc-near-obstacle-weight` (the avoidance manoeuvres; multiplies the near-goal weight).
+    #[arg(long, requires = "bc_near_obstacle_weight")]
+    pub bc_near_obstacle_m: Option<f32>,
+    /// Weight of the near-obstacle BC samples relative to the others (before normalizing).
+    #[arg(long, requires = "bc_near_obstacle_m")]
+    pub bc_near_obstacle_weight: Option<f32>,
     /// DAgger rounds after the BC warm start (0: none): the policy flies, the MPC teacher
     /// labels its states, BC again on the aggregate.
     #[arg(long, default_value_t = 0)]
@@ -480,10 +487,17 @@ fn write_manifest(path: &Path, manifest: &serde_json::Value) -> Result<()> {
     })
 }
 
-fn near_goal(args: &TrainArgs) -> Option<NearGoalWeight> {
-    Some(NearGoalWeight {
+fn near_goal(args: &TrainArgs) -> Option<ProximityWeight> {
+    Some(ProximityWeight {
         radius_m: args.bc_near_goal_m?,
         weight: args.bc_near_goal_weight?,
+    })
+}
+
+fn near_obstacle(args: &TrainArgs) -> Option<ProximityWeight> {
+    Some(ProximityWeight {
+        radius_m: args.bc_near_obstacle_m?,
+        weight: args.bc_near_obstacle_weight?,
     })
 }
 
@@ -512,6 +526,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         seed,
         standardize: args.bc_standardize,
         near_goal: near_goal(args),
+        near_obstacle: near_obstacle(args),
     };
     let mut samples = None;
     let mut bc_samples = 0usize;
@@ -573,6 +588,19 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                         n.weight
                     );
                 }
+                if let Some(n) = near_obstacle(args) {
+                    let k = s
+                        .iter()
+                        .filter(|x| teacher::is_near_obstacle(x, n.radius_m))
+                        .count();
+                    println!(
+                        "{} seed {seed}: {k} of {} samples with a LiDAR return within {} m weigh {}",
+                        m.name(),
+                        s.len(),
+                        n.radius_m,
+                        n.weight
+                    );
+                }
                 let dcfg = dagger_config(args, seed);
                 let mut data = s.to_vec();
                 for r in 0..dcfg.rounds {
@@ -610,6 +638,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                         "mean_final_distance_m": st.mean_final_distance_m,
                         "labels": st.labels, "samples": data.len(), "bc_mse": loss,
                         "near_goal_samples": near_goal(args).map(|n| data.iter().filter(|x| teacher::is_near_goal(x, n.radius_m)).count()),
+                        "near_obstacle_samples": near_obstacle(args).map(|n| data.iter().filter(|x| teacher::is_near_obstacle(x, n.radius_m)).count()),
                     }));
                 }
                 bc_samples = bc_samples.max(data.len());
@@ -688,6 +717,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "bc_epochs": args.bc_epochs,
         "bc_standardize": args.bc_standardize,
         "bc_near_goal": near_goal(args),
+        "bc_near_obstacle": near_obstacle(args),
         "imitation_from": args.imitation_from.as_ref().map(|p| p.display().to_string()),
         "dagger": dagger_config(args, best.0),
         "dagger_rounds_log": dagger_log,

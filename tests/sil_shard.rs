@@ -468,3 +468,43 @@ fn sil_036_episodes_of_another_build_are_flown_again() {
     let _ = fs::remove_dir_all(&dir);
     let _ = fs::remove_dir_all(&weights);
 }
+
+/// SIL-037: `--safe-law` selects π_safe's law in SafeHold (`station-keeping`, the default, or
+/// `velocity-nulling`); another law gives another flight key (its episodes are never mixed with
+/// the default's), an unknown name is refused naming the option, and a shard manifest written
+/// before the option existed reads as the default.
+#[test]
+fn sil_037_safe_law_selected_by_name_and_keyed() {
+    use gnc::safe::SafeMode;
+    use sim_harness::sil::spec::flight_key;
+    use sim_harness::sil::Method;
+    let w = tmp("w-safe-law");
+    let base = spec(2, 1);
+    let law = |name: Option<&str>| {
+        let s = CampaignSpec {
+            safe_law: name.map(String::from),
+            ..base.clone()
+        };
+        s.config(&w, false)
+    };
+    let default = law(None).expect("default law");
+    assert_eq!(default.sil.safe.mode, SafeMode::StationKeeping);
+    let keeping = law(Some("station-keeping")).expect("station-keeping");
+    let nulling = law(Some("velocity-nulling")).expect("velocity-nulling");
+    assert_eq!(nulling.sil.safe.mode, SafeMode::VelocityNulling);
+    for m in [Method::MpcFdir, Method::TaPpo] {
+        assert_eq!(flight_key(&default, m), flight_key(&keeping, m));
+        assert_ne!(flight_key(&default, m), flight_key(&nulling, m));
+    }
+    match law(Some("brake")) {
+        Err(SilError::InvalidParameter { field, reason }) => {
+            assert_eq!(field, "safe-law");
+            assert!(reason.contains("velocity-nulling"), "{reason}");
+        }
+        other => panic!("`brake` accepted: {other:?}"),
+    }
+    let mut old = serde_json::to_value(&base).expect("serializes");
+    old.as_object_mut().expect("an object").remove("safe_law");
+    let read: CampaignSpec = serde_json::from_value(old).expect("an old manifest reads");
+    assert_eq!(read.safe_law, None);
+}

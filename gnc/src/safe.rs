@@ -18,6 +18,19 @@ pub enum SafeMode {
     VelocityNulling,
 }
 
+impl SafeMode {
+    /// Every law, in the order the CLI lists them.
+    pub const ALL: [SafeMode; 2] = [SafeMode::StationKeeping, SafeMode::VelocityNulling];
+
+    /// The law's name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            SafeMode::StationKeeping => "station-keeping",
+            SafeMode::VelocityNulling => "velocity-nulling",
+        }
+    }
+}
+
 /// Gains of π_safe.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafeConfig {

@@ -9,7 +9,7 @@ use aeronav_sim::train::methods::agent_config;
 use aeronav_sim::train::plant::{sil_nav_config, AgentNet, PlantEnv};
 use aeronav_sim::train::ppo::{PolicyNet, TrainEnv};
 use aeronav_sim::train::teacher::{
-    behaviour_clone, label_weights, replay, sample_weights, BcConfig, Labeller, NearGoalWeight,
+    behaviour_clone, label_weights, replay, sample_weights, BcConfig, Labeller, ProximityWeight,
     Sample, TeacherConfig, TeacherData,
 };
 use aeronav_sim::{Env, EnvConfig};
@@ -235,17 +235,17 @@ fn mean_bits(net: &AgentNet, samples: &[Sample]) -> Vec<u32> {
 #[test]
 fn trn_025_near_goal_bc_weighting_weighs_the_final_approach() {
     let samples = samples_at_distances();
-    let near = NearGoalWeight {
+    let near = ProximityWeight {
         radius_m: 3.0,
         weight: 10.0,
     };
-    let w = sample_weights(&samples, Some(near));
+    let w = sample_weights(&samples, Some(near), None);
     // Raw weights 10, 10, 1, 1: mean 5.5.
     let want = [10.0 / 5.5, 10.0 / 5.5, 1.0 / 5.5, 1.0 / 5.5];
     for (g, e) in w.iter().zip(&want) {
         assert!((g - e).abs() <= 1e-6, "{w:?}");
     }
-    assert_eq!(sample_weights(&samples, None), vec![1.0; 4]);
+    assert_eq!(sample_weights(&samples, None, None), vec![1.0; 4]);
 
     let bc = |near_goal| BcConfig {
         epochs: 2,
@@ -255,6 +255,7 @@ fn trn_025_near_goal_bc_weighting_weighs_the_final_approach() {
         seed: 5,
         standardize: true,
         near_goal,
+        near_obstacle: None,
     };
     let fit = |near_goal| {
         let net = small_vit_net(9);
@@ -262,7 +263,7 @@ fn trn_025_near_goal_bc_weighting_weighs_the_final_approach() {
             .map(|_| mean_bits(&net, &samples))
     };
     let plain = fit(None).unwrap();
-    let unit = fit(Some(NearGoalWeight {
+    let unit = fit(Some(ProximityWeight {
         radius_m: 3.0,
         weight: 1.0,
     }))
@@ -273,10 +274,86 @@ fn trn_025_near_goal_bc_weighting_weighs_the_final_approach() {
     );
     assert_ne!(plain, fit(Some(near)).unwrap());
     for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-        let r = fit(Some(NearGoalWeight {
+        let r = fit(Some(ProximityWeight {
             radius_m: 3.0,
             weight: bad,
         }));
         assert!(r.is_err(), "weight {bad} accepted");
+    }
+}
+
+/// TRN-032: with `--bc-near-obstacle-m R --bc-near-obstacle-weight W` a sample whose valid LiDAR
+/// sweep has a return under R weighs W times one without (a blacked-out sweep never counts), the
+/// near-goal weight multiplies it, the weights average 1; W = 1 is bit-identical to no
+/// weighting, another weight changes BC; a weight that is not finite and positive is refused.
+#[test]
+fn trn_032_near_obstacle_bc_weighting_weighs_the_avoidance() {
+    let mut samples = samples_at_distances();
+    // Nearest returns 2.0, 3.9 (a blacked-out sweep), 4.1 and 20 m; goal distances as above.
+    for (s, (range, valid)) in
+        samples
+            .iter_mut()
+            .zip([(2.0f32, true), (3.9, false), (4.1, true), (20.0, true)])
+    {
+        // The grid the encoder reads stays the reset's; only what the weighting reads changes.
+        let mut scan = (*s.0.obs.lidar).clone();
+        scan.valid = valid;
+        scan.points = vec![[0.0, 30.0, 0.0], [0.6 * range, 0.0, -0.8 * range]];
+        s.0.obs.lidar = std::sync::Arc::new(scan);
+    }
+    let near = ProximityWeight {
+        radius_m: 4.0,
+        weight: 5.0,
+    };
+    let close = |w: &[f32], want: &[f32]| {
+        w.iter()
+            .zip(want)
+            .all(|(g, e)| (g - e).abs() <= 1e-6 * e.max(1.0))
+    };
+    // Raw weights 5, 1, 1, 1: mean 2.
+    let w = sample_weights(&samples, None, Some(near));
+    assert!(close(&w, &[2.5, 0.5, 0.5, 0.5]), "{w:?}");
+    // With near-goal ×10 under 3 m (samples 0 and 1): raw 50, 10, 1, 1, mean 15.5.
+    let goal = ProximityWeight {
+        radius_m: 3.0,
+        weight: 10.0,
+    };
+    let w = sample_weights(&samples, Some(goal), Some(near));
+    let want = [50.0 / 15.5, 10.0 / 15.5, 1.0 / 15.5, 1.0 / 15.5];
+    assert!(close(&w, &want), "{w:?}");
+
+    let fit = |near_obstacle| {
+        let net = small_vit_net(9);
+        let bc = BcConfig {
+            epochs: 2,
+            batch: 2,
+            learning_rate: 1e-3,
+            post_bc_std: 0.3,
+            seed: 5,
+            standardize: true,
+            near_goal: None,
+            near_obstacle,
+        };
+        behaviour_clone(&net, &samples, &bc, &|_, _| {}).map(|_| mean_bits(&net, &samples))
+    };
+    let plain = fit(None).unwrap();
+    let unit = fit(Some(ProximityWeight {
+        radius_m: 4.0,
+        weight: 1.0,
+    }))
+    .unwrap();
+    assert_eq!(
+        plain, unit,
+        "weight 1 must be the unweighted loss bit for bit"
+    );
+    assert_ne!(plain, fit(Some(near)).unwrap());
+    for (radius_m, weight) in [
+        (4.0, 0.0),
+        (4.0, f32::NAN),
+        (-1.0, 5.0),
+        (f32::INFINITY, 5.0),
+    ] {
+        let r = fit(Some(ProximityWeight { radius_m, weight }));
+        assert!(r.is_err(), "radius {radius_m} weight {weight} accepted");
     }
 }

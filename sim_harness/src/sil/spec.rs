@@ -17,6 +17,7 @@ use super::executive::SilConfig;
 use super::method::Method;
 use crate::config::EnvConfig;
 use crate::faults::FaultKind;
+use gnc::safe::SafeMode;
 
 /// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
@@ -49,6 +50,10 @@ pub struct CampaignSpec {
     pub fault_duration_s: Option<(f64, f64)>,
     /// Keep the figure data of episode 0 (Fig. 1 and Fig. 4 of the report).
     pub record_figures: bool,
+    /// π_safe's law by name (`station-keeping`, `velocity-nulling`); `None`: the SIL default.
+    /// Absent from shard manifests written before the option existed, which flew the default.
+    #[serde(default)]
+    pub safe_law: Option<String>,
 }
 
 fn invalid(field: &'static str, reason: String) -> SilError {
@@ -65,6 +70,20 @@ pub fn parse_kind(s: &str) -> Result<FaultKind, SilError> {
             invalid(
                 "fault-type",
                 format!("`{s}` is not one of blackout, bias, noise, multi"),
+            )
+        })
+}
+
+/// Parses π_safe's law name.
+pub fn parse_safe_law(s: &str) -> Result<SafeMode, SilError> {
+    SafeMode::ALL
+        .iter()
+        .copied()
+        .find(|m| m.name() == s)
+        .ok_or_else(|| {
+            invalid(
+                "safe-law",
+                format!("`{s}` is not one of station-keeping, velocity-nulling"),
             )
         })
 }
@@ -94,6 +113,7 @@ impl CampaignSpec {
             fault_onset_s: None,
             fault_duration_s: None,
             record_figures: true,
+            safe_law: None,
         }
     }
 
@@ -124,6 +144,9 @@ impl CampaignSpec {
             sil.env.faults.duration_s = range(r, "fault-duration")?;
         }
         sil.record_figures = self.record_figures;
+        if let Some(law) = &self.safe_law {
+            sil.safe.mode = parse_safe_law(law)?;
+        }
         let cfg = CampaignConfig {
             methods,
             episodes: self.episodes,

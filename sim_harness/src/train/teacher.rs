@@ -296,16 +296,37 @@ pub struct BcConfig {
     /// success radius, with near-zero commands: the final approach is a few percent of the
     /// samples, and its small label errors hardly enter a loss dominated by cruise.
     #[serde(default)]
-    pub near_goal: Option<NearGoalWeight>,
+    pub near_goal: Option<ProximityWeight>,
+    /// Weigh the samples with a LiDAR return close by more: the avoidance manoeuvres are a
+    /// small share of a flight, and the clones' collisions are their main failure.
+    #[serde(default)]
+    pub near_obstacle: Option<ProximityWeight>,
 }
 
-/// Extra weight of the samples whose estimated goal distance is under a radius.
+/// Extra weight of the samples within a radius of something (the goal, a LiDAR return).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct NearGoalWeight {
-    /// Goal distance (navigation estimate) under which a sample weighs `weight`, m.
+pub struct ProximityWeight {
+    /// Distance under which a sample weighs `weight`, m.
     pub radius_m: f32,
     /// Weight of those samples, relative to 1 for the others (before normalization).
     pub weight: f32,
+}
+
+impl ProximityWeight {
+    /// Refuses a radius or weight that is not finite, or not positive.
+    fn validate(&self, what: &str) -> Result<()> {
+        let ok = self.radius_m.is_finite()
+            && self.radius_m >= 0.0
+            && self.weight.is_finite()
+            && self.weight > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(TrainError::Config(format!(
+                "{what} BC weight needs a finite radius >= 0 and a finite weight > 0, got {self:?}"
+            )))
+        }
+    }
 }
 
 /// Variance below which a label component counts as constant (its weight stops growing).
@@ -336,21 +357,35 @@ pub fn is_near_goal(sample: &Sample, radius_m: f32) -> bool {
     (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() < radius_m
 }
 
-/// Per-sample loss weights: `near.weight` for the samples whose estimated goal distance is under
-/// `near.radius_m`, 1 for the others, scaled so that their mean is 1 (the loss, and with it the
-/// learning rate's effect, stays on the scale of the unweighted one). All 1 without `near`.
-pub fn sample_weights(samples: &[Sample], near: Option<NearGoalWeight>) -> Vec<f32> {
-    let Some(near) = near else {
+/// The sample's latest LiDAR sweep is valid and has a return under `radius_m` from the sensor.
+pub fn is_near_obstacle(sample: &Sample, radius_m: f32) -> bool {
+    let scan = &sample.0.obs.lidar;
+    let r2 = radius_m * radius_m;
+    scan.valid
+        && scan
+            .points
+            .iter()
+            .any(|p| p[0] * p[0] + p[1] * p[1] + p[2] * p[2] < r2)
+}
+
+/// Per-sample loss weights: the product of `near_goal.weight` (estimated goal distance under
+/// its radius) and `near_obstacle.weight` (a LiDAR return under its radius), each 1 where it
+/// does not apply or is `None`, scaled so that their mean is 1 (the loss, and with it the
+/// learning rate's effect, stays on the scale of the unweighted one). All 1 without either.
+pub fn sample_weights(
+    samples: &[Sample],
+    near_goal: Option<ProximityWeight>,
+    near_obstacle: Option<ProximityWeight>,
+) -> Vec<f32> {
+    if near_goal.is_none() && near_obstacle.is_none() {
         return vec![1.0; samples.len()];
-    };
+    }
     let raw: Vec<f32> = samples
         .iter()
         .map(|s| {
-            if is_near_goal(s, near.radius_m) {
-                near.weight
-            } else {
-                1.0
-            }
+            let g = near_goal.filter(|n| is_near_goal(s, n.radius_m));
+            let o = near_obstacle.filter(|n| is_near_obstacle(s, n.radius_m));
+            g.map_or(1.0, |n| n.weight) * o.map_or(1.0, |n| n.weight)
         })
         .collect();
     let mean = raw.iter().map(|&w| f64::from(w)).sum::<f64>() / raw.len().max(1) as f64;
@@ -380,14 +415,12 @@ pub fn behaviour_clone(
         &dev,
     )?;
     if let Some(n) = cfg.near_goal {
-        if !(n.radius_m.is_finite() && n.radius_m >= 0.0 && n.weight.is_finite() && n.weight > 0.0)
-        {
-            return Err(TrainError::Config(format!(
-                "near-goal BC weight needs a finite radius >= 0 and a finite weight > 0, got {n:?}"
-            )));
-        }
+        n.validate("near-goal")?;
     }
-    let per_sample = sample_weights(samples, cfg.near_goal);
+    if let Some(n) = cfg.near_obstacle {
+        n.validate("near-obstacle")?;
+    }
+    let per_sample = sample_weights(samples, cfg.near_goal, cfg.near_obstacle);
     for epoch in 0..cfg.epochs {
         rng.shuffle(&mut order);
         let (mut sum, mut n) = (0.0f64, 0usize);

@@ -54,13 +54,6 @@ pub struct PaperArgs {
     pub safe_law: Option<String>,
 }
 
-fn git(args: &[&str]) -> Option<String> {
-    let out = Command::new("git").args(args).output().ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
-}
-
 /// The machine, in words, for a figure's provenance.
 pub(crate) fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
@@ -115,12 +108,9 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let machine = machine();
-    // The tree as the binary runs, before anything is written (the run writes docs/).
-    let commit = match (git(&["rev-parse", "HEAD"]), git(&["status", "--porcelain"])) {
-        (Some(c), Some(st)) if st.is_empty() => c,
-        (Some(c), Some(_)) => format!("{c} (working tree with uncommitted changes)"),
-        _ => "unknown (not a git checkout)".into(),
-    };
+    // The code that flies is the binary's, not whatever the checkout holds when the run starts
+    // (a campaign outlives commits; a worktree's binary can run from another checkout).
+    let commit = format!("{} (the binary's build)", env!("AERONAV_BUILD_COMMIT"));
     let started = Instant::now();
     let store = args.work.join("episodes");
     let ticks = AtomicUsize::new(0);

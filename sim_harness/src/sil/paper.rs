@@ -424,7 +424,7 @@ fn latency_section(latency_md: Option<&str>) -> String {
             s.push_str(
                 "Ours, read from `docs/latency.md` (not re-run by `aeronav paper`: the full bench takes \
                  minutes; it was measured by `cargo run -p aeronav-models --release --example latency`, \
-                 plain candle on this CPU; p50 / p99 / max ms per module):\n\n",
+                 candle with this project's fused kernels (`models::kernels`) on this CPU; p50 / p99 / max ms per module):\n\n",
             );
             s.push_str(&t);
             s.push('\n');

@@ -15,7 +15,9 @@ use sim_harness::train::ppo::{checkpoint, Ppo};
 use sim_harness::train::report::{
     plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
 };
-use sim_harness::train::teacher::{self, BcConfig, ProximityWeight, TeacherConfig, TeacherData};
+use sim_harness::train::teacher::{
+    self, Approach, BcConfig, ProximityWeight, TeacherConfig, TeacherData,
+};
 use sim_harness::train::{Result, TrainError};
 use sim_harness::EnvConfig;
 
@@ -127,6 +129,12 @@ pub enum Action {
         /// Output file.
         #[arg(long, default_value = "models/weights/teacher/mpc-teacher.json")]
         out: PathBuf,
+        /// The teacher MPC's final approach: exponential (the teacher of every policy shipped
+        /// before 2026-12-20, so their manifests' commands reproduce them) or
+        /// constant-deceleration (the SIL MPC's default since). Recorded in the file; DAgger
+        /// labels with the same.
+        #[arg(long, default_value = "exponential", value_parser = parse_approach)]
+        approach: Approach,
     },
     /// Print "timesteps to 800 mean reward" of each log.
     Stats {
@@ -178,6 +186,14 @@ fn env_for(p: models::Preset) -> EnvConfig {
     }
 }
 
+/// Parses a teacher approach's name (`aeronav train teacher`, `aeronav train-sac`).
+pub(crate) fn parse_approach(s: &str) -> std::result::Result<Approach, String> {
+    Approach::ALL
+        .into_iter()
+        .find(|a| a.name() == s)
+        .ok_or_else(|| format!("`{s}` is not one of exponential, constant-deceleration"))
+}
+
 fn method(name: &str) -> Result<Method> {
     Method::parse(name).map_err(|e| TrainError::Config(e.to_string()))
 }
@@ -209,6 +225,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             sigma,
             seed,
             out,
+            approach,
         }) => run_teacher(
             &preset(&args.preset)?,
             &TeacherConfig {
@@ -217,6 +234,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                 max_steps: *max_steps,
                 perturb_sigma: *sigma,
                 seed: *seed,
+                approach: *approach,
             },
             out,
         ),
@@ -501,7 +519,7 @@ fn near_obstacle(args: &TrainArgs) -> Option<ProximityWeight> {
     })
 }
 
-fn dagger_config(args: &TrainArgs, seed: u64) -> DaggerConfig {
+fn dagger_config(args: &TrainArgs, seed: u64, teacher_approach: Approach) -> DaggerConfig {
     DaggerConfig {
         rounds: args.dagger_rounds,
         episodes: args.dagger_episodes,
@@ -510,6 +528,7 @@ fn dagger_config(args: &TrainArgs, seed: u64) -> DaggerConfig {
         explore_sigma: args.dagger_sigma,
         bc_epochs: args.dagger_epochs,
         seed: seed ^ 0xDA66E5,
+        teacher_approach,
     }
 }
 
@@ -528,6 +547,12 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         near_goal: near_goal(args),
         near_obstacle: near_obstacle(args),
     };
+    // The teacher file, read once: its replay for BC, its approach for DAgger's labels (without
+    // a teacher there is no DAgger and the approach is moot).
+    let teacher_data = args.teacher.as_deref().map(TeacherData::load).transpose()?;
+    let teacher_approach = teacher_data
+        .as_ref()
+        .map_or(teacher::legacy_approach(), |d| d.cfg.approach);
     let mut samples = None;
     let mut bc_samples = 0usize;
     let mut dagger_log: Vec<serde_json::Value> = Vec::new();
@@ -552,15 +577,14 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     m.name(),
                     src.display()
                 );
-            } else if let Some(tp) = &args.teacher {
+            } else if let Some(data) = &teacher_data {
                 if samples.is_none() {
-                    let data = TeacherData::load(tp)?;
                     println!(
                         "replaying {} teacher episodes ({} samples) ...",
                         data.episodes.len(),
                         data.samples()
                     );
-                    samples = Some(teacher::replay(&env, gnc_nav_default(), &data)?);
+                    samples = Some(teacher::replay(&env, gnc_nav_default(), data)?);
                 }
                 let s = samples.as_deref().unwrap_or(&[]);
                 bc_samples = s.len();
@@ -601,7 +625,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                         n.weight
                     );
                 }
-                let dcfg = dagger_config(args, seed);
+                let dcfg = dagger_config(args, seed, teacher_approach);
                 let mut data = s.to_vec();
                 for r in 0..dcfg.rounds {
                     let t0 = Instant::now();
@@ -651,9 +675,9 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
             }
             Ppo::new(ppo_cfg.clone(), net, make_envs(&env, ppo_cfg.n_envs)?)?
         };
-        if let Some(tp) = &args.teacher {
+        if let Some(data) = &teacher_data {
             if bc_samples == 0 {
-                bc_samples = TeacherData::load(tp)?.samples();
+                bc_samples = data.samples();
             }
         }
         let b = bar(args.timesteps, "timesteps");
@@ -719,7 +743,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "bc_near_goal": near_goal(args),
         "bc_near_obstacle": near_obstacle(args),
         "imitation_from": args.imitation_from.as_ref().map(|p| p.display().to_string()),
-        "dagger": dagger_config(args, best.0),
+        "dagger": dagger_config(args, best.0, teacher_approach),
         "dagger_rounds_log": dagger_log,
         "timesteps": args.timesteps,
         "seeds": args.seeds,

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::train::sac::job::{run_job, JobConfig};
 use sim_harness::train::sac::{Phase, SacError, SacHyper, SacRunConfig};
+use sim_harness::train::teacher::Approach;
 
 /// Options of `aeronav train-sac`.
 #[derive(clap::Args, Debug, Clone)]
@@ -54,6 +55,10 @@ pub struct TrainSacArgs {
     /// Continue from the checkpoints in --checkpoints.
     #[arg(long)]
     pub resume: bool,
+    /// The teacher MPC's final approach: exponential (the shipped sac-cnn's teacher) or
+    /// constant-deceleration (the SIL MPC's default since 2026-12-20).
+    #[arg(long, default_value = "exponential", value_parser = crate::train::parse_approach)]
+    pub teacher_approach: Approach,
 }
 
 /// Runs the job.
@@ -92,6 +97,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
         checkpoint_every: args.checkpoint_every,
         command: std::env::args().collect::<Vec<_>>().join(" "),
         commit: env!("AERONAV_BUILD_COMMIT").to_string(),
+        teacher_approach: args.teacher_approach,
     };
     let bar = ProgressBar::new(1);
     bar.set_style(

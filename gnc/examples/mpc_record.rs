@@ -5,7 +5,7 @@
 //!
 //! Run: `cargo run -p aeronav-gnc --example mpc_record`
 
-use gnc::mpc::{Mpc, MpcConfig, MpcResultExt, MpcState, Obstacle};
+use gnc::mpc::{Approach, Mpc, MpcConfig, MpcResultExt, MpcState, Obstacle};
 use serde_json::json;
 
 fn cases() -> Vec<(&'static str, MpcState, Vec<Obstacle>)> {
@@ -69,6 +69,10 @@ fn main() {
     for (name, state, obstacles) in cases() {
         let mut mpc = match Mpc::new(MpcConfig {
             time_limit_s: 10.0,
+            // The committed recordings and their OSQP references were made with the
+            // exponential approach (before `approach` existed); it only moves the target in q,
+            // and the cross-check is of the solver, so they keep it.
+            approach: Approach::Exponential,
             ..MpcConfig::default()
         }) {
             Ok(m) => m,

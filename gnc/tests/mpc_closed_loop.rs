@@ -4,7 +4,7 @@ mod common;
 
 use common::{fly, nav_of};
 use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate};
-use gnc::mpc::{to_icd, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
+use gnc::mpc::{to_icd, Approach, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
 use gnc::sim::RigidBodyPlant;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -303,6 +303,48 @@ fn gnc_016_mpc_is_deterministic() {
     assert_eq!(a.1.as_slice(), b.1.as_slice());
     assert_eq!(a.2, b.2);
     assert_eq!(a.3, b.3);
+}
+
+/// GNC-017: the constant-deceleration final approach (the default) reaches the goal and
+/// settles on it (within 0.5 m under 0.1 m/s) in at most 70 % of the exponential approach's
+/// time from the same start inside the carrot distance, without exceeding the carrot's speed,
+/// and an invalid `approach_linear_m` is refused.
+#[test]
+fn gnc_017_constant_deceleration_approach_arrives_sooner_and_settles() {
+    let fly_with = |approach| {
+        let mut mpc = Mpc::new(MpcConfig {
+            approach,
+            ..test_cfg()
+        })
+        .expect("test config is valid");
+        let mut plant = plant_at([11.0, -6.0, 4.0]);
+        fly(&mut mpc, &mut plant, &[], 2000)
+    };
+    let expo = fly_with(Approach::Exponential);
+    let cd = fly_with(Approach::ConstantDeceleration);
+    println!(
+        "cycles: exponential {} constant-deceleration {}; max speed {:.3} / {:.3} m/s",
+        expo.cycles, cd.cycles, expo.max_speed_mps, cd.max_speed_mps
+    );
+    assert!(expo.reached && cd.reached, "{expo:?} {cd:?}");
+    assert!(expo.failures.is_empty() && cd.failures.is_empty());
+    assert!(
+        (cd.cycles as f64) <= 0.7 * expo.cycles as f64,
+        "constant deceleration {} cycles against exponential {}",
+        cd.cycles,
+        expo.cycles
+    );
+    let cfg = test_cfg();
+    assert_eq!(cfg.approach, Approach::ConstantDeceleration);
+    // Commanded speed never above the cruise speed λ·carrot (a few % for the plant's lag).
+    assert!(cd.max_speed_mps <= 1.05 * cfg.lambda_pos * cfg.carrot_m);
+    for bad in [0.0, -1.0, f64::NAN, cfg.carrot_m + 1.0] {
+        assert!(Mpc::new(MpcConfig {
+            approach_linear_m: bad,
+            ..test_cfg()
+        })
+        .is_err());
+    }
 }
 
 mod arbitrary_inputs {

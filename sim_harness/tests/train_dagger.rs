@@ -9,8 +9,8 @@ use aeronav_sim::train::methods::agent_config;
 use aeronav_sim::train::plant::{sil_nav_config, AgentNet, PlantEnv};
 use aeronav_sim::train::ppo::{PolicyNet, TrainEnv};
 use aeronav_sim::train::teacher::{
-    behaviour_clone, label_weights, replay, sample_weights, BcConfig, Labeller, ProximityWeight,
-    Sample, TeacherConfig, TeacherData,
+    behaviour_clone, label_weights, replay, sample_weights, Approach, BcConfig, Labeller,
+    ProximityWeight, Sample, TeacherConfig, TeacherData,
 };
 use aeronav_sim::{Env, EnvConfig};
 use fsw::icd::ActuatorCommand;
@@ -36,6 +36,7 @@ fn tiny_round() -> DaggerConfig {
         explore_sigma: 0.1,
         bc_epochs: 1,
         seed: 9,
+        teacher_approach: Approach::ConstantDeceleration,
     }
 }
 
@@ -72,6 +73,7 @@ fn trn_021_dagger_round_is_deterministic_and_replays_bit_for_bit() {
             max_steps: 10,
             perturb_sigma: 0.0,
             seed: 0,
+            approach: Approach::ConstantDeceleration,
         },
         episodes: eps_a,
     };
@@ -96,7 +98,7 @@ fn trn_022_teacher_torque_label_is_rate_damping_at_the_current_attitude() {
     env.set_training_timesteps(0);
     let (mut obs, _) = env.reset(31);
     let q_start = env.plant().unwrap().vehicle_state().att_q_ib;
-    let mut teacher = Labeller::new().unwrap();
+    let mut teacher = Labeller::new(Approach::Exponential).unwrap();
     teacher.observe(&obs);
     teacher.label(&env).unwrap();
     // Yaw the vehicle by a torque pulse and stop it again: the attitude has turned, the rate

@@ -6,7 +6,7 @@ use aeronav_sim::sil::Method;
 use aeronav_sim::train::methods::agent_config;
 use aeronav_sim::train::plant::{sil_nav_config, AgentNet, PlantEnv};
 use aeronav_sim::train::ppo::{Ppo, PpoConfig, TrainEnv};
-use aeronav_sim::train::teacher::{collect, replay, TeacherConfig};
+use aeronav_sim::train::teacher::{collect, replay, Approach, TeacherConfig, TeacherData};
 use aeronav_sim::{Env, EnvConfig};
 use gnc::attitude::quat_from_icd;
 use gnc::nav::NavFilter;
@@ -49,6 +49,7 @@ fn trn_019_teacher_data_replays_bit_for_bit() {
         max_steps: 9,
         perturb_sigma: 0.2,
         seed: 5,
+        approach: Approach::ConstantDeceleration,
     };
     let a = collect(&env, &cfg, &|_| {}).unwrap();
     let b = collect(&env, &cfg, &|_| {}).unwrap();
@@ -65,6 +66,43 @@ fn trn_019_teacher_data_replays_bit_for_bit() {
     }
     // The labels are the teacher's commands, within the actuator range.
     assert!(r1.iter().all(|(_, l)| l.iter().all(|x| x.abs() <= 1.0)));
+}
+
+/// TRN-033: a teacher file records its MPC's final approach and reads it back; a file without
+/// the field (the shipped one, flown before the field existed) reads as the exponential approach
+/// its teacher flew; outside the carrot distance the two teachers label alike.
+#[test]
+fn trn_033_teacher_file_records_its_approach() {
+    let env = EnvConfig::train();
+    let cfg = |approach| TeacherConfig {
+        episodes: 1,
+        stride: 1,
+        max_steps: 3,
+        perturb_sigma: 0.0,
+        seed: 5,
+        approach,
+    };
+    let cd = collect(&env, &cfg(Approach::ConstantDeceleration), &|_| {}).unwrap();
+    let path = std::env::temp_dir().join(format!("aeronav-trn033-{}.json", std::process::id()));
+    cd.save(&path).unwrap();
+    let back = TeacherData::load(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(back, cd);
+    assert_eq!(back.cfg.approach, Approach::ConstantDeceleration);
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models/weights/teacher/mpc-teacher.json");
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    assert!(
+        !text.contains("\"approach\""),
+        "the shipped file predates the field"
+    );
+    assert_eq!(
+        TeacherData::load(&shipped).unwrap().cfg.approach,
+        Approach::Exponential
+    );
+    // Outside the 15 m carrot both teachers command the same; the episode starts 90-110 m out.
+    let expo = collect(&env, &cfg(Approach::Exponential), &|_| {}).unwrap();
+    assert_eq!(expo.episodes[0].labels, cd.episodes[0].labels);
 }
 
 #[test]

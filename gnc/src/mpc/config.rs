@@ -1,5 +1,35 @@
 //! Tuning of the MPC.
 
+/// How the tracked point moves inside the carrot distance: the shape of the final approach.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Approach {
+    /// The goal itself is tracked, so the sliding surface makes the approach exponential with
+    /// time constant 1/λ: from `carrot_m` to 0.5 m in ln(30)/λ, ~34 s at the defaults, most
+    /// of it creeping (the MPC's truncated episodes end 0.5–1.6 m out and still closing).
+    Exponential,
+    /// The tracked point sits `sqrt(carrot_m · d)` along the line to the goal (d: the goal
+    /// distance; past the goal), so the surface commands `λ·sqrt(carrot_m · d)`: the
+    /// constant-deceleration profile `v² = 2 a_b d` with `a_b = λ² carrot_m / 2` (0.075 m/s²
+    /// at the defaults, well inside the 0.2 m/s² available), continuous with the cruise speed
+    /// `λ·carrot_m` at the carrot distance. From `carrot_m` to 0.5 m in ~16 s, arriving at
+    /// 0.27 m/s; inside `approach_linear_m` it turns exponential again (ours).
+    ConstantDeceleration,
+}
+
+impl Approach {
+    /// Every profile, in the order of the command line's help.
+    pub const ALL: [Approach; 2] = [Approach::Exponential, Approach::ConstantDeceleration];
+
+    /// The profile's name on the command line, in files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Approach::Exponential => "exponential",
+            Approach::ConstantDeceleration => "constant-deceleration",
+        }
+    }
+}
+
 /// Horizon, weights, limits and solver settings. Values are ours unless SPEC says otherwise.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MpcConfig {
@@ -27,6 +57,13 @@ pub struct MpcConfig {
     /// Distance of the "carrot": a goal farther than this is tracked through a point this far
     /// along the line to it, which bounds the commanded approach speed to `λ · carrot`, m.
     pub carrot_m: f64,
+    /// The final approach's profile inside `carrot_m`.
+    pub approach: Approach,
+    /// Inside this distance [`Approach::ConstantDeceleration`] tracks the point
+    /// `d·sqrt(carrot_m / approach_linear_m)` along the line instead (continuous at the
+    /// boundary): an exponential of rate `λ·sqrt(carrot_m / approach_linear_m)`, 0.55 /s at the
+    /// defaults, so the vehicle settles on the goal instead of crossing it back and forth. m.
+    pub approach_linear_m: f64,
     /// Braking look-ahead τ_b of the keep-out constraint, s: the half-space holds for the
     /// position projected τ_b ahead along the velocity, so that approaching at speed s needs a
     /// clearance of τ_b·s. At τ_b = s_max / a_max (1.5 m/s over 0.2 m/s²) the constraint's
@@ -66,6 +103,8 @@ impl Default for MpcConfig {
             w_input: 0.01,
             terminal_scale: 5.0,
             carrot_m: 15.0,
+            approach: Approach::ConstantDeceleration,
+            approach_linear_m: 0.5,
             brake_horizon_s: 7.5,
             max_obstacles: 8,
             obstacle_range_m: 20.0,

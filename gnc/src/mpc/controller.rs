@@ -1,7 +1,7 @@
 //! The MPC controller: builds the QP once, then each cycle writes the new initial state, target
 //! and keep-out half-spaces into Clarabel's data in place and solves.
 
-use super::config::MpcConfig;
+use super::config::{Approach, MpcConfig};
 use super::model::{discrete_model, NU, NX};
 use super::obstacles::{self, Obstacle};
 use super::outcome::MpcError;
@@ -99,6 +99,7 @@ fn validate(cfg: &MpcConfig) -> Result<(), MpcError> {
         cfg.w_att,
         cfg.terminal_scale,
         cfg.carrot_m,
+        cfg.approach_linear_m,
         cfg.obstacle_range_m,
         cfg.inflation_m,
         cfg.brake_horizon_s,
@@ -112,6 +113,9 @@ fn validate(cfg: &MpcConfig) -> Result<(), MpcError> {
         && cfg.w_input > 0.0
         && cfg.time_limit_s > 0.0
         && cfg.max_iter > 0
+        // The constant-deceleration profile divides by it, and is shaped inside the carrot.
+        && cfg.approach_linear_m > 0.0
+        && cfg.approach_linear_m <= cfg.carrot_m
         && weights.iter().all(|w| w.is_finite() && *w >= 0.0);
     if ok {
         Ok(())
@@ -233,11 +237,19 @@ impl Mpc {
         result
     }
 
-    /// The tracked point: the goal itself, or the point `carrot_m` along the line to it.
+    /// The tracked point: the point `carrot_m` along the line to the goal when the goal is
+    /// farther; inside, the goal itself ([`Approach::Exponential`]) or a point past it whose
+    /// distance shapes a constant-deceleration approach ([`Approach::ConstantDeceleration`]).
     fn carrot(&self, p0: &Vector3<f64>) -> Vector3<f64> {
-        let d = p0.norm();
-        if d > self.cfg.carrot_m {
-            p0 * (1.0 - self.cfg.carrot_m / d)
+        let (d, c, l) = (p0.norm(), self.cfg.carrot_m, self.cfg.approach_linear_m);
+        let ahead = match self.cfg.approach {
+            _ if d > c => c,
+            Approach::Exponential => return Vector3::zeros(),
+            Approach::ConstantDeceleration if d > l => (c * d).sqrt(),
+            Approach::ConstantDeceleration => d * (c / l).sqrt(),
+        };
+        if d > 0.0 {
+            p0 * (1.0 - ahead / d)
         } else {
             Vector3::zeros()
         }

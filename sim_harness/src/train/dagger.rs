@@ -8,6 +8,7 @@
 //! every episode still running, the plant steps and the teacher's labels in parallel (rayon).
 
 use fsw::icd::ACTION_DIM;
+use gnc::mpc::Approach;
 use gnc::nav::NavConfig;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -40,6 +41,9 @@ pub struct DaggerConfig {
     pub bc_epochs: usize,
     /// Seed of the episode seeds and the exploration noise.
     pub seed: u64,
+    /// The labelling MPC's final approach: the teacher file's ([`super::teacher::TeacherConfig::approach`]).
+    #[serde(default = "super::teacher::legacy_approach")]
+    pub teacher_approach: Approach,
 }
 
 /// What one round's flights showed (the policy before that round's cloning).
@@ -94,7 +98,7 @@ impl Slot {
         let obs = env.reset(seed, timesteps)?;
         Ok(Slot {
             env,
-            teacher: Labeller::new()?,
+            teacher: Labeller::new(cfg.teacher_approach)?,
             obs,
             rng,
             ep: TeacherEpisode {

@@ -13,6 +13,8 @@ use std::path::Path;
 use candle_core::Tensor;
 use fsw::icd::{NavEstimate, ACTION_DIM};
 use gnc::attitude::quat_from_icd;
+/// The teacher MPC's final approach, named in [`TeacherConfig`].
+pub use gnc::mpc::Approach;
 use gnc::mpc::{Mpc, MpcConfig, Obstacle};
 use gnc::nav::NavConfig;
 use gnc::safe::{PiSafe, SafeConfig, SafeMode};
@@ -42,6 +44,15 @@ pub struct TeacherConfig {
     pub perturb_sigma: f32,
     /// Seed of the episode seeds and perturbations.
     pub seed: u64,
+    /// The teacher MPC's final approach; DAgger's labels use the same teacher as the file.
+    #[serde(default = "legacy_approach")]
+    pub approach: Approach,
+}
+
+/// The approach of teacher files written before [`TeacherConfig::approach`] existed (and of
+/// every shipped policy trained before 2026-12-20): the MPC had only the exponential one.
+pub fn legacy_approach() -> Approach {
+    Approach::Exponential
 }
 
 /// One teacher episode as a replay.
@@ -124,10 +135,12 @@ pub struct Labeller {
 }
 
 impl Labeller {
-    /// A fresh teacher (call at every episode start: the MPC holds the first attitude it sees).
-    pub fn new() -> Result<Self> {
+    /// A fresh teacher flying `approach` (call at every episode start: the MPC holds the
+    /// first attitude it sees).
+    pub fn new(approach: Approach) -> Result<Self> {
         let mpc = Mpc::new(MpcConfig {
             time_limit_s: SIL_MPC_TIME_LIMIT_S,
+            approach,
             ..MpcConfig::default()
         })
         .map_err(|e| TrainError::Setup(e.to_string()))?;
@@ -186,7 +199,7 @@ fn fly_teacher(env_cfg: &EnvConfig, cfg: &TeacherConfig, index: usize) -> Result
     let mut env = crate::env::Env::new(env_cfg.clone())?;
     env.set_training_timesteps(timesteps);
     let (mut obs, _) = env.reset(seed);
-    let mut teacher = Labeller::new()?;
+    let mut teacher = Labeller::new(cfg.approach)?;
     let mut ep = TeacherEpisode {
         seed,
         timesteps,

@@ -13,6 +13,7 @@ use super::error::{io_err, Result, SacError};
 use super::plant_env::PlantSacEnv;
 use super::trainer::{LogRow, Progress, SacRunConfig, SacTrainer, CSV_HEADER};
 use crate::config::EnvConfig;
+use crate::train::teacher::Approach;
 
 /// The shipped file's method name.
 pub const METHOD: &str = "sac-cnn";
@@ -36,6 +37,8 @@ pub struct JobConfig {
     pub command: String,
     /// The source commit, for the manifest.
     pub commit: String,
+    /// The warm-start teacher MPC's final approach.
+    pub teacher_approach: Approach,
 }
 
 /// One seed's outcome.
@@ -120,7 +123,11 @@ pub fn run_job(
             seed,
             ..job.run.clone()
         };
-        let env = PlantSacEnv::new(EnvConfig::train(), NavConfig::default())?;
+        let env = PlantSacEnv::new(
+            EnvConfig::train(),
+            NavConfig::default(),
+            job.teacher_approach,
+        )?;
         let nets = SacNetworks::new(&sac_config(), seed)?;
         let ckpt = job
             .checkpoint_dir
@@ -180,6 +187,7 @@ pub fn run_job(
             "env": "EnvConfig::train() (curriculum, per-step blackouts p=0.05, training faults)",
             "nav": "NavConfig::default(), built as sil::executive::fly builds it",
             "teacher": "the SIL MPC method (gnc::mpc::Mpc on the navigation estimate, velocity-nulling brake when infeasible)",
+            "teacher_approach": job.teacher_approach.name(),
         }),
         bc_samples: job.run.teacher_samples,
         timesteps: job.run.timesteps,

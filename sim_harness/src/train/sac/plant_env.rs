@@ -18,7 +18,7 @@ use crate::config::EnvConfig;
 use crate::env::{Env, Observation};
 use crate::sensors::camera::RgbdImage;
 use crate::sensors::lidar::LidarScan;
-use crate::train::teacher::Labeller;
+use crate::train::teacher::{Approach, Labeller};
 
 /// Compact frames of the last step, reused while the sensor has not refreshed.
 #[derive(Default)]
@@ -72,12 +72,14 @@ pub struct PlantSacEnv {
     est: NavEstimate,
     obs: Option<Observation>,
     teacher: Option<Labeller>,
+    teacher_approach: Approach,
     cache: FrameCache,
 }
 
 impl PlantSacEnv {
-    /// The training plant (`EnvConfig::train()` unless given another) and the default filter.
-    pub fn new(cfg: EnvConfig, nav: NavConfig) -> Result<Self> {
+    /// The training plant (`EnvConfig::train()` unless given another), the default filter and
+    /// the teacher MPC's final approach.
+    pub fn new(cfg: EnvConfig, nav: NavConfig, teacher_approach: Approach) -> Result<Self> {
         Ok(PlantSacEnv {
             env: Env::new(cfg)?,
             nav_cfg: nav,
@@ -85,6 +87,7 @@ impl PlantSacEnv {
             est: NavEstimate::default(),
             obs: None,
             teacher: None,
+            teacher_approach,
             cache: FrameCache::default(),
         })
     }
@@ -145,7 +148,7 @@ impl SacEnv for PlantSacEnv {
     fn teacher_action(&mut self) -> Result<Vec<f32>> {
         let setup = |e: crate::train::TrainError| SacError::Setup(e.to_string());
         if self.teacher.is_none() {
-            self.teacher = Some(Labeller::new().map_err(setup)?);
+            self.teacher = Some(Labeller::new(self.teacher_approach).map_err(setup)?);
         }
         let (Some(t), Some(obs)) = (self.teacher.as_mut(), self.obs.as_ref()) else {
             return Err(SacError::Sim(crate::error::SimError::NotReset));

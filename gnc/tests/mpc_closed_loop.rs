@@ -4,8 +4,10 @@ mod common;
 
 use common::{fly, nav_of};
 use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate};
+use gnc::allocation::{allocate, Saturation};
 use gnc::mpc::{to_icd, Approach, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
 use gnc::sim::RigidBodyPlant;
+use gnc::vehicle::DT_S;
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// The default configuration with a time limit no loaded test machine can hit: the tests judge
@@ -305,10 +307,25 @@ fn gnc_016_mpc_is_deterministic() {
     assert_eq!(a.3, b.3);
 }
 
-/// GNC-017: the constant-deceleration final approach (the default) reaches the goal and
-/// settles on it (within 0.5 m under 0.1 m/s) in at most 70 % of the exponential approach's
-/// time from the same start inside the carrot distance, without exceeding the carrot's speed,
-/// and an invalid `approach_linear_m` is refused.
+/// Flies the MPC on the test plant for `cycles` more cycles with no debris (after `fly` stopped
+/// on arrival): the largest distance to the goal and the final distance and speed.
+fn hold(mpc: &mut Mpc, plant: &mut RigidBodyPlant, cycles: usize) -> (f64, f64, f64) {
+    let mut max_d: f64 = 0.0;
+    for _ in 0..cycles {
+        let cmd = mpc
+            .step_nav(&nav_of(plant), &[])
+            .map_or(ActuatorCommand::ZERO, |s| s.command);
+        let (w, _) = allocate(&cmd, Saturation::PerAxis);
+        plant.step(&w, Vector3::zeros(), DT_S);
+        max_d = max_d.max(plant.pos_i.norm());
+    }
+    (max_d, plant.pos_i.norm(), plant.vel_i.norm())
+}
+
+/// GNC-017: the constant-deceleration final approach (the default) arrives (within 0.5 m under
+/// 0.1 m/s) in at most 70 % of the exponential approach's time from the same start inside the
+/// carrot distance, never above the cruise speed, then settles: 20 s more on the goal stay
+/// within 0.5 m and end within 5 cm; an invalid `approach_linear_m` is refused.
 #[test]
 fn gnc_017_constant_deceleration_approach_arrives_sooner_and_settles() {
     let fly_with = |approach| {
@@ -318,12 +335,15 @@ fn gnc_017_constant_deceleration_approach_arrives_sooner_and_settles() {
         })
         .expect("test config is valid");
         let mut plant = plant_at([11.0, -6.0, 4.0]);
-        fly(&mut mpc, &mut plant, &[], 2000)
+        let run = fly(&mut mpc, &mut plant, &[], 2000);
+        (run, mpc, plant)
     };
-    let expo = fly_with(Approach::Exponential);
-    let cd = fly_with(Approach::ConstantDeceleration);
+    let (expo, _, _) = fly_with(Approach::Exponential);
+    let (cd, mut mpc, mut plant) = fly_with(Approach::ConstantDeceleration);
+    let (max_d, end_d, end_v) = hold(&mut mpc, &mut plant, 400);
     println!(
-        "cycles: exponential {} constant-deceleration {}; max speed {:.3} / {:.3} m/s",
+        "cycles: exponential {} constant-deceleration {}; max speed {:.3} / {:.3} m/s; \
+         holding: max {max_d:.3} m, end {end_d:.4} m at {end_v:.4} m/s",
         expo.cycles, cd.cycles, expo.max_speed_mps, cd.max_speed_mps
     );
     assert!(expo.reached && cd.reached, "{expo:?} {cd:?}");
@@ -334,10 +354,11 @@ fn gnc_017_constant_deceleration_approach_arrives_sooner_and_settles() {
         cd.cycles,
         expo.cycles
     );
+    assert!(max_d < 0.5 && end_d < 0.05, "{max_d} {end_d} {end_v}");
     let cfg = test_cfg();
     assert_eq!(cfg.approach, Approach::ConstantDeceleration);
-    // Commanded speed never above the cruise speed λ·carrot (a few % for the plant's lag).
-    assert!(cd.max_speed_mps <= 1.05 * cfg.lambda_pos * cfg.carrot_m);
+    // Never above the cruise speed λ·carrot (the profile's own peak from 13.2 m is 1.41 m/s).
+    assert!(cd.max_speed_mps <= cfg.lambda_pos * cfg.carrot_m);
     for bad in [0.0, -1.0, f64::NAN, cfg.carrot_m + 1.0] {
         assert!(Mpc::new(MpcConfig {
             approach_linear_m: bad,

@@ -69,8 +69,8 @@ fn trn_019_teacher_data_replays_bit_for_bit() {
 }
 
 /// TRN-033: a teacher file records its MPC's final approach and reads it back; a file without
-/// the field (the shipped one, flown before the field existed) reads as the exponential approach
-/// its teacher flew; outside the carrot distance the two teachers label alike.
+/// the field (written before it existed, as the shipped one was) reads as the exponential
+/// approach its teacher flew; outside the carrot distance the two teachers label alike.
 #[test]
 fn trn_033_teacher_file_records_its_approach() {
     let env = EnvConfig::train();
@@ -89,13 +89,19 @@ fn trn_033_teacher_file_records_its_approach() {
     let _ = std::fs::remove_file(&path);
     assert_eq!(back, cd);
     assert_eq!(back.cfg.approach, Approach::ConstantDeceleration);
+    // A file written before the field existed reads as the exponential approach.
+    let mut legacy = serde_json::to_value(&cd).unwrap();
+    legacy["cfg"]
+        .as_object_mut()
+        .unwrap()
+        .remove("approach")
+        .unwrap();
+    let legacy: TeacherData = serde_json::from_value(legacy).unwrap();
+    assert_eq!(legacy.cfg.approach, Approach::Exponential);
+    assert_eq!(legacy.episodes, cd.episodes);
+    // The shipped file (the teacher of every shipped policy) is one of those.
     let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../models/weights/teacher/mpc-teacher.json");
-    let text = std::fs::read_to_string(&shipped).unwrap();
-    assert!(
-        !text.contains("\"approach\""),
-        "the shipped file predates the field"
-    );
     assert_eq!(
         TeacherData::load(&shipped).unwrap().cfg.approach,
         Approach::Exponential

@@ -62,7 +62,9 @@ pub struct MpcConfig {
     /// Inside this distance [`Approach::ConstantDeceleration`] tracks the point
     /// `d·sqrt(carrot_m / approach_linear_m)` along the line instead (continuous at the
     /// boundary): an exponential of rate `λ·sqrt(carrot_m / approach_linear_m)`, 0.55 /s at the
-    /// defaults, so the vehicle settles on the goal instead of crossing it back and forth. m.
+    /// defaults. It bounds the profile's gain, which `sqrt` makes unbounded as d → 0; on the
+    /// test plant the MPC's input weight settles the vehicle with or without it (GNC-017's
+    /// hold: 0.10 m at most with 0.5 m, 0.02 m with 1e-3 m). m.
     pub approach_linear_m: f64,
     /// Braking look-ahead τ_b of the keep-out constraint, s: the half-space holds for the
     /// position projected τ_b ahead along the velocity, so that approaching at speed s needs a

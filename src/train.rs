@@ -191,7 +191,10 @@ pub(crate) fn parse_approach(s: &str) -> std::result::Result<Approach, String> {
     Approach::ALL
         .into_iter()
         .find(|a| a.name() == s)
-        .ok_or_else(|| format!("`{s}` is not one of exponential, constant-deceleration"))
+        .ok_or_else(|| {
+            let names: Vec<_> = Approach::ALL.iter().map(|a| a.name()).collect();
+            format!("`{s}` is not one of {}", names.join(", "))
+        })
 }
 
 fn method(name: &str) -> Result<Method> {

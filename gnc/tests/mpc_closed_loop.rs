@@ -2,12 +2,10 @@
 
 mod common;
 
-use common::{fly, nav_of};
+use common::{fly, hold, nav_of};
 use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate};
-use gnc::allocation::{allocate, Saturation};
 use gnc::mpc::{to_icd, Approach, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
 use gnc::sim::RigidBodyPlant;
-use gnc::vehicle::DT_S;
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// The default configuration with a time limit no loaded test machine can hit: the tests judge
@@ -305,21 +303,6 @@ fn gnc_016_mpc_is_deterministic() {
     assert_eq!(a.1.as_slice(), b.1.as_slice());
     assert_eq!(a.2, b.2);
     assert_eq!(a.3, b.3);
-}
-
-/// Flies the MPC on the test plant for `cycles` more cycles with no debris (after `fly` stopped
-/// on arrival): the largest distance to the goal and the final distance and speed.
-fn hold(mpc: &mut Mpc, plant: &mut RigidBodyPlant, cycles: usize) -> (f64, f64, f64) {
-    let mut max_d: f64 = 0.0;
-    for _ in 0..cycles {
-        let cmd = mpc
-            .step_nav(&nav_of(plant), &[])
-            .map_or(ActuatorCommand::ZERO, |s| s.command);
-        let (w, _) = allocate(&cmd, Saturation::PerAxis);
-        plant.step(&w, Vector3::zeros(), DT_S);
-        max_d = max_d.max(plant.pos_i.norm());
-    }
-    (max_d, plant.pos_i.norm(), plant.vel_i.norm())
 }
 
 /// GNC-017: the constant-deceleration final approach (the default) arrives (within 0.5 m under

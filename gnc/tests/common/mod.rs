@@ -70,8 +70,7 @@ pub fn fly(
                 fsw::icd::ActuatorCommand::ZERO
             }
         };
-        let (w, _) = allocate(&cmd, Saturation::PerAxis);
-        plant.step(&w, Vector3::zeros(), DT_S);
+        apply(plant, &cmd);
         for (c, r) in debris {
             run.min_clearance_m = run.min_clearance_m.min((plant.pos_i - c).norm() - r);
         }
@@ -83,4 +82,25 @@ pub fn fly(
         }
     }
     run
+}
+
+/// Flies the MPC `cycles` more cycles in an empty field (after [`fly`] stopped on arrival; a
+/// failed cycle flies zero thrust, as there): the largest distance to the goal, then the final
+/// distance and speed.
+pub fn hold(mpc: &mut Mpc, plant: &mut RigidBodyPlant, cycles: usize) -> (f64, f64, f64) {
+    let mut max_d: f64 = 0.0;
+    for _ in 0..cycles {
+        let cmd = mpc
+            .step_nav(&nav_of(plant), &[])
+            .map_or(fsw::icd::ActuatorCommand::ZERO, |s| s.command);
+        apply(plant, &cmd);
+        max_d = max_d.max(plant.pos_i.norm());
+    }
+    (max_d, plant.pos_i.norm(), plant.vel_i.norm())
+}
+
+/// One decision period of the plant under `cmd`, allocated as the flight core does.
+fn apply(plant: &mut RigidBodyPlant, cmd: &fsw::icd::ActuatorCommand) {
+    let (w, _) = allocate(cmd, Saturation::PerAxis);
+    plant.step(&w, Vector3::zeros(), DT_S);
 }

@@ -156,4 +156,14 @@ impl SacEnv for PlantSacEnv {
         t.observe(obs);
         Ok(t.label(&self.env).map_err(setup)?.to_vec())
     }
+
+    fn identity(&self) -> String {
+        format!("teacher_approach={}", self.teacher_approach.name())
+    }
+
+    /// Checkpoints before the record were all taught by the exponential approach (the only
+    /// one then).
+    fn legacy_identity(&self) -> String {
+        format!("teacher_approach={}", Approach::Exponential.name())
+    }
 }

@@ -7,7 +7,7 @@ use super::nets::{SacNets, ToyNets};
 use super::replay::{Replay, Transition};
 use super::rng::TrainRng;
 use super::toy_env::ToySacEnv;
-use super::trainer::{SacRunConfig, SacTrainer};
+use super::trainer::{EnvStep, SacEnv, SacRunConfig, SacTrainer};
 use crate::train::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
 
 fn vals(t: &Tensor) -> Vec<f32> {
@@ -287,6 +287,102 @@ fn trn_054_resume_equals_an_uninterrupted_run_bit_for_bit() {
     let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 1).unwrap();
     assert!(SacTrainer::resume(other, ToySacEnv::default(), nets, &path2).is_err());
     std::fs::remove_file(&path2).ok();
+}
+
+/// The toy task under a name, as the plant names its teacher's approach.
+struct NamedToy {
+    inner: ToySacEnv,
+    id: &'static str,
+    legacy: &'static str,
+}
+
+fn named(id: &'static str, legacy: &'static str) -> NamedToy {
+    NamedToy {
+        inner: ToySacEnv::default(),
+        id,
+        legacy,
+    }
+}
+
+impl SacEnv for NamedToy {
+    type Obs = Vec<f32>;
+    fn reset(&mut self, seed: u64, timesteps: u64) -> super::error::Result<Vec<f32>> {
+        self.inner.reset(seed, timesteps)
+    }
+    fn step(&mut self, action: &[f32]) -> super::error::Result<EnvStep<Vec<f32>>> {
+        self.inner.step(action)
+    }
+    fn teacher_action(&mut self) -> super::error::Result<Vec<f32>> {
+        self.inner.teacher_action()
+    }
+    fn identity(&self) -> String {
+        self.id.into()
+    }
+    fn legacy_identity(&self) -> String {
+        self.legacy.into()
+    }
+}
+
+#[test]
+fn trn_057_resume_refuses_another_environment() {
+    let nets = || ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 3).unwrap();
+    let dir = std::env::temp_dir().join(format!("aeronav-sac-envid-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("ckpt.safetensors");
+    let mut tr = SacTrainer::new(
+        warm_cfg(),
+        named("teacher_approach=exponential", ""),
+        nets(),
+    )
+    .unwrap();
+    tr.run_until(10, &mut |_| {}).unwrap();
+    tr.save_checkpoint(&path).unwrap();
+
+    let other = named("teacher_approach=constant-deceleration", "");
+    let err = SacTrainer::resume(warm_cfg(), other, nets(), &path)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("teacher_approach=exponential"), "{err}");
+    assert!(
+        err.contains("teacher_approach=constant-deceleration"),
+        "{err}"
+    );
+    let same = named("teacher_approach=exponential", "");
+    let tr = SacTrainer::resume(warm_cfg(), same, nets(), &path).unwrap();
+    assert_eq!(tr.timesteps(), 10);
+
+    // A checkpoint written before the record reads as the environment's legacy identity.
+    let mut map = models::candle_core::safetensors::load(&path, &Device::Cpu).unwrap();
+    assert!(map.remove("env_identity").is_some());
+    let legacy = dir.join("legacy.safetensors");
+    models::candle_core::safetensors::save(&map, &legacy).unwrap();
+    let env = named(
+        "teacher_approach=exponential",
+        "teacher_approach=exponential",
+    );
+    assert!(SacTrainer::resume(warm_cfg(), env, nets(), &legacy).is_ok());
+    let env = named(
+        "teacher_approach=constant-deceleration",
+        "teacher_approach=exponential",
+    );
+    assert!(SacTrainer::resume(warm_cfg(), env, nets(), &legacy).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn trn_057_the_plant_names_its_teacher_approach() {
+    use crate::config::EnvConfig;
+    use crate::train::teacher::Approach;
+    use gnc::nav::NavConfig;
+    let env = super::plant_env::PlantSacEnv::new(
+        EnvConfig::train(),
+        NavConfig::default(),
+        Approach::ConstantDeceleration,
+    )
+    .unwrap();
+    assert_eq!(env.identity(), "teacher_approach=constant-deceleration");
+    assert_eq!(env.legacy_identity(), "teacher_approach=exponential");
 }
 
 #[test]

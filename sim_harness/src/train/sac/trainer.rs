@@ -1,8 +1,8 @@
 //! The SAC run: teacher collection → behaviour cloning → critic warm-up → online SAC, with the
 //! episode bookkeeping, the CSV rows and the checkpoints.
 //!
-//! A checkpoint holds the networks, α, every optimizer's moments, the RNG and the counters, and
-//! the *episode log* (seed, curriculum time and actions of every episode flown) instead of the
+//! A checkpoint holds the networks, α, every optimizer's moments, the RNG and the counters, the
+//! environment's identity ([`SacEnv::identity`], checked on resume), and the *episode log* (seed, curriculum time and actions of every episode flown) instead of the
 //! replay buffer: the plant is deterministic, so a resume re-flies the log to rebuild the buffer
 //! and the open episode exactly, from ~24 bytes a step instead of ~25 KB.
 
@@ -43,6 +43,18 @@ pub trait SacEnv {
     fn step(&mut self, action: &[f32]) -> Result<EnvStep<Self::Obs>>;
     /// The teacher's action for the current state.
     fn teacher_action(&mut self) -> Result<Vec<f32>>;
+    /// What of the environment is not in [`SacRunConfig`] but shapes the run (the plant's
+    /// teacher MPC approach, say). A checkpoint records it and a resume over an environment
+    /// that describes itself otherwise is refused, so a manifest never names a teacher the
+    /// run did not have.
+    fn identity(&self) -> String {
+        String::new()
+    }
+    /// The identity of a run whose checkpoint predates the record (what such runs were
+    /// trained with).
+    fn legacy_identity(&self) -> String {
+        self.identity()
+    }
 }
 
 /// A run's schedule and sizes (the budget).
@@ -600,6 +612,10 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         ));
         let cfg = serde_json::to_vec(&self.cfg).map_err(|e| SacError::Checkpoint(e.to_string()))?;
         t.push(("config_json".into(), Tensor::new(cfg.as_slice(), &dev)?));
+        // A leading marker byte: zero-size tensors do not round-trip, and the identity may be "".
+        let mut id = vec![b'#'];
+        id.extend_from_slice(self.env.identity().as_bytes());
+        t.push(("env_identity".into(), Tensor::new(id.as_slice(), &dev)?));
         let n = self.log.len();
         let mut meta: Vec<i64> = Vec::with_capacity(4 * n + 1);
         let mut actions: Vec<f32> = vec![0.0]; // never empty: zero-size tensors do not round-trip
@@ -653,6 +669,20 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             return Err(SacError::Checkpoint(
                 "the run config differs from the checkpoint's (only `timesteps` may change)".into(),
             ));
+        }
+        let recorded = match get("env_identity") {
+            Some(t) => {
+                let b = t.to_vec1::<u8>()?;
+                String::from_utf8(b.get(1..).unwrap_or_default().to_vec())
+                    .map_err(|_| SacError::Checkpoint("`env_identity` is not UTF-8".into()))?
+            }
+            None => env.legacy_identity(),
+        };
+        if recorded != env.identity() {
+            return Err(SacError::Checkpoint(format!(
+                "the checkpoint's environment was `{recorded}`, this run's is `{}`",
+                env.identity()
+            )));
         }
         let mut tr = SacTrainer::new(cfg, env, nets)?;
         for (name, var) in tr.learner.nets.store().vars() {

@@ -52,6 +52,11 @@ pub struct PaperArgs {
     /// velocity-nulling (also brakes the translation). Default: the SIL's.
     #[arg(long)]
     pub safe_law: Option<String>,
+    /// Also write each learned method's figures into the `evaluation` field of its
+    /// `<weights>/<method>.manifest.json` (every other field kept). Off by default, so that a
+    /// quick run never overwrites the shipped manifests' figures with a few episodes' worth.
+    #[arg(long)]
+    pub write_manifests: bool,
 }
 
 /// The machine, in words, for a figure's provenance.
@@ -162,7 +167,14 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
             date: utc_now(),
         },
     };
-    let files = paper::write_results(&inputs, &args.out, &args.figures)?;
+    let mut files = paper::write_results(&inputs, &args.out, &args.figures)?;
+    if args.write_manifests {
+        let command = format!(
+            "cargo run --release -- {}",
+            cmdline.get(1..).unwrap_or_default().join(" ")
+        );
+        files.extend(paper::write_manifest_evaluations(&inputs, &command)?);
+    }
     println!(
         "{} episodes ({} flown now, {} read back from {}) in {wall_s:.1} s",
         ticks.load(Ordering::Relaxed),

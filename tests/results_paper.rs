@@ -425,3 +425,102 @@ fn res_004_killed_then_restarted_paper_run_equals_a_straight_run() {
         let _ = fs::remove_dir_all(d);
     }
 }
+
+/// RES-006: `aeronav paper --write-manifests` puts what the campaign measured of a learned
+/// method into its manifest's `evaluation` field: the outcome counts and success rate equal the
+/// campaign's metrics, the digests name the files that flew, every training field is kept, a
+/// method without a manifest is left alone, a second write gives the same bytes, and a manifest
+/// that is not a JSON object is refused and left as it was.
+#[test]
+fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
+    use sim_harness::sil::executive::Outcome;
+    let weights = tmp("manifest-weights");
+    fs::create_dir_all(&weights).expect("dir");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/weights");
+    for f in [
+        "ta-ppo.safetensors",
+        "ta-ppo.calibration.json",
+        "ta-ppo.manifest.json",
+    ] {
+        fs::copy(shipped.join(f), weights.join(f)).expect("copy the shipped files");
+    }
+    let manifest = weights.join("ta-ppo.manifest.json");
+    let before: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&manifest).expect("read")).expect("json");
+    let spec = CampaignSpec {
+        methods: vec!["mpc".into(), "ta-ppo".into()],
+        ..tiny_spec()
+    };
+    let cfg = spec.config(&weights, true).expect("spec");
+    let result = run_campaign_part(&cfg, 0..2, None, &|_| {}).expect("campaign");
+    let inputs = PaperInputs {
+        result: &result,
+        threads: 1,
+        fig4: None,
+        weights_dir: &weights,
+        latency_md: None,
+        fig3_present: false,
+        provenance: Provenance {
+            machine: "test".into(),
+            commit: "abc".into(),
+            date: "today".into(),
+            ..Provenance::default()
+        },
+    };
+    let written = paper::write_manifest_evaluations(&inputs, "aeronav paper --x").expect("written");
+    assert_eq!(written, vec![manifest.clone()], "mpc has no manifest");
+    let bytes = fs::read(&manifest).expect("read");
+    let after: serde_json::Value = serde_json::from_slice(&bytes).expect("json");
+
+    let run = result
+        .methods
+        .iter()
+        .find(|m| m.method == Method::TaPpo)
+        .and_then(|m| m.status.as_ref().ok())
+        .expect("ta-ppo flew");
+    let n = |o: Outcome| run.metrics.iter().filter(|x| x.outcome == o).count();
+    let ev = &after[paper::MANIFEST_EVALUATION];
+    assert_eq!(ev["episodes"], 2);
+    assert_eq!(ev["first_seed"], 21);
+    assert_eq!(ev["command"], "aeronav paper --x");
+    assert_eq!(ev["commit"], "abc");
+    assert_eq!(ev["collided"], n(Outcome::Collision));
+    assert_eq!(ev["truncated"], n(Outcome::Truncated));
+    assert_eq!(ev["out_of_workspace"], n(Outcome::OutOfWorkspace));
+    let pct = ev["success_pct"].as_f64().expect("a rate");
+    assert!(close(pct, 50.0 * n(Outcome::Success) as f64, 1e-9), "{pct}");
+    let per_fault: u64 = ev["per_fault"]
+        .as_object()
+        .expect("per fault")
+        .values()
+        .map(|v| v["episodes"].as_u64().expect("count"))
+        .sum();
+    assert_eq!(per_fault, 2, "every episode has one fault");
+    let fnv = |f: &str| {
+        let b = fs::read(weights.join(f)).expect("file");
+        format!("{:016x}", sim_harness::sil::spec::fnv1a64(&b))
+    };
+    assert_eq!(ev["weights_fnv1a64"], fnv("ta-ppo.safetensors"));
+    assert_eq!(ev["calibration_fnv1a64"], fnv("ta-ppo.calibration.json"));
+    assert_eq!(
+        ev["flight_key"],
+        sim_harness::sil::spec::flight_key(&cfg, Method::TaPpo)
+    );
+    let mut kept = after.clone();
+    kept.as_object_mut()
+        .expect("object")
+        .remove(paper::MANIFEST_EVALUATION);
+    assert_eq!(kept, before, "the training fields are kept");
+
+    paper::write_manifest_evaluations(&inputs, "aeronav paper --x").expect("again");
+    assert_eq!(
+        fs::read(&manifest).expect("read"),
+        bytes,
+        "replaced, not appended"
+    );
+
+    fs::write(&manifest, "[1, 2]").expect("write");
+    assert!(paper::write_manifest_evaluations(&inputs, "x").is_err());
+    assert_eq!(fs::read_to_string(&manifest).expect("read"), "[1, 2]");
+    fs::remove_dir_all(&weights).ok();
+}

@@ -227,3 +227,95 @@ fn trn_030_plant_training_is_the_same_on_any_thread_count() {
         );
     }
 }
+
+/// TRN-034 (issue 8 item 6): every learned method has shipped weights in `models/weights/`, the
+/// folder `aeronav sil` reads by default; each loads into the SIL's pilot for the training plant's
+/// sensors, carries a detector exactly when the method has a fault module (with a calibration
+/// that gives a latch), has a manifest naming the method whose config is the config inside the
+/// weights file, and flies two seconds (boot, then Nominal) with its inference Ok on every cycle.
+#[test]
+fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
+    use aeronav_sim::config::FaultConfig;
+    use aeronav_sim::sil::calibration::{calibration_path, DetectorCalibration};
+    use aeronav_sim::sil::campaign::DEFAULT_WEIGHTS_DIR;
+    use aeronav_sim::sil::learned::LearnedPilot;
+    use aeronav_sim::sil::{run_episode, SilConfig};
+
+    let evaluation = SilConfig::evaluation(EnvConfig::train());
+    assert_eq!(
+        evaluation.weights_dir,
+        std::path::Path::new(DEFAULT_WEIGHTS_DIR)
+    );
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(DEFAULT_WEIGHTS_DIR);
+    let learned: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| m.needs_weights())
+        .collect();
+    assert_eq!(
+        learned.len(),
+        7,
+        "ta-ppo, ppo-cnn, sac-cnn and four ablations"
+    );
+    for m in learned {
+        let path = m.weights_path(&dir);
+        m.check_available(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let pilot = LearnedPilot::load(m, &path, &EnvConfig::train())
+            .unwrap_or_else(|e| panic!("{}: {e}", m.name()));
+        assert_eq!(pilot.has_detector(), m.has_fault_module(), "{}", m.name());
+        if m.has_fault_module() {
+            let cal = calibration_path(&path);
+            let c = DetectorCalibration::load(&cal).unwrap_or_else(|e| panic!("{e}"));
+            c.latch_config(&cal).unwrap_or_else(|e| panic!("{e}"));
+        }
+
+        let manifest: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{}.manifest.json", m.name())))
+                .unwrap_or_else(|e| panic!("{}: no manifest: {e}", m.name())),
+        )
+        .expect("manifest is JSON");
+        assert_eq!(manifest["method"], m.name());
+        let file = models::weights::parse(&std::fs::read(&path).expect("weights")).expect("parse");
+        let inside: serde_json::Value =
+            serde_json::from_str(file.meta(models::weights::META_CONFIG).expect("config"))
+                .expect("config is JSON");
+        let stated = if m == Method::SacCnn {
+            &manifest["config"]["networks"]
+        } else {
+            &manifest["config"]
+        };
+        assert_eq!(
+            stated,
+            &inside,
+            "{}: manifest config vs the file's",
+            m.name()
+        );
+        for key in ["preset", "timesteps", "seeds", "commit", "command"] {
+            assert!(
+                !manifest[key].is_null(),
+                "{}: manifest lacks {key}",
+                m.name()
+            );
+        }
+
+        let mut cfg = evaluation.clone();
+        cfg.weights_dir = dir.clone();
+        cfg.env.max_steps = 40;
+        cfg.env.faults = FaultConfig::none();
+        let ep = run_episode(m, &cfg, 500_123).unwrap_or_else(|e| panic!("{}: {e}", m.name()));
+        assert_eq!(ep.rows.len(), 40);
+        assert!(
+            ep.rows.iter().all(|r| r.policy_status == 0),
+            "{}: inference Ok every cycle",
+            m.name()
+        );
+        assert!(
+            ep.rows
+                .iter()
+                .any(|r| r.mode == fsw::Mode::Nominal && r.source == 1),
+            "{}: π_θ flies",
+            m.name()
+        );
+    }
+}

@@ -9,6 +9,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::sil::Method;
 use sim_harness::train::dagger::{self, DaggerConfig};
+use sim_harness::train::imitation_record::ImitationRecord;
 use sim_harness::train::methods::{agent_config, plant_ppo_config};
 use sim_harness::train::plant::{sil_nav_config as gnc_nav_default, AgentNet, PlantEnv};
 use sim_harness::train::ppo::{checkpoint, Ppo};
@@ -559,6 +560,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     let mut samples = None;
     let mut bc_samples = 0usize;
     let mut dagger_log: Vec<serde_json::Value> = Vec::new();
+    let mut resumed_seeds: Vec<u64> = Vec::new();
     let logs_dir = args.out.join("logs");
     let mut finals: Vec<(u64, f32, PathBuf, PathBuf)> = Vec::new();
     for &seed in &args.seeds {
@@ -568,6 +570,12 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         let ppo_cfg = run_ppo_config(args, seed, cfg.actor_critic.use_lstm);
         let mut ppo = if checkpoint::exists(&ckpt) && !args.fresh {
             println!("{} seed {seed}: resuming from {}", m.name(), ckpt.display());
+            resumed_seeds.push(seed);
+            // The imitation phase is not flown again: its record keeps what it did.
+            if let Some(rec) = ImitationRecord::load(&run_dir, seed)? {
+                bc_samples = bc_samples.max(rec.bc_samples);
+                dagger_log.extend(rec.dagger_rounds_log);
+            }
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
             checkpoint::load(&ckpt, net, make_envs(&env, ppo_cfg.n_envs)?)?
         } else {
@@ -590,7 +598,9 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     samples = Some(teacher::replay(&env, gnc_nav_default(), data)?);
                 }
                 let s = samples.as_deref().unwrap_or(&[]);
-                bc_samples = s.len();
+                bc_samples = bc_samples.max(s.len());
+                let imitation_started = Instant::now();
+                let seed_log_start = dagger_log.len();
                 let b = bar(args.bc_epochs as u64, "BC epochs");
                 let loss = teacher::behaviour_clone(&net, s, &bc_cfg(seed), &|_, l| {
                     b.inc(1);
@@ -675,6 +685,13 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     reason: e.to_string(),
                 })?;
                 net.agent().save(&run_dir.join("imitation.safetensors"))?;
+                ImitationRecord {
+                    seed,
+                    bc_samples: data.len(),
+                    dagger_rounds_log: dagger_log[seed_log_start..].to_vec(),
+                    wall_s: imitation_started.elapsed().as_secs_f64(),
+                }
+                .save(&run_dir)?;
             }
             Ppo::new(ppo_cfg.clone(), net, make_envs(&env, ppo_cfg.n_envs)?)?
         };
@@ -758,7 +775,9 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "commit": env!("AERONAV_BUILD_COMMIT"),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "timesteps_to_800": timesteps_to(&curve, REWARD_THRESHOLD),
+        // This invocation's wall time; a resumed seed's earlier part is not in it.
         "train_wall_s": t_start.elapsed().as_secs_f64(),
+        "resumed_seeds": resumed_seeds,
         "log": best.3.display().to_string(),
         "logs": finals.iter().map(|f| f.3.display().to_string()).collect::<Vec<_>>(),
     });

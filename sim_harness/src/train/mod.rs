@@ -3,6 +3,7 @@
 
 pub mod dagger;
 pub mod error;
+pub mod imitation_record;
 pub mod methods;
 pub mod plant;
 pub mod ppo;

@@ -1,0 +1,110 @@
+//! `aeronav train` end to end on the plant (issue 8 item 5): a run stopped after one PPO
+//! iteration and resumed equals the straight run, and its manifest still says what its
+//! imitation phase did. Tiny budget: a 200-decision teacher episode, one BC epoch, one DAgger
+//! episode, two PPO iterations.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("aeronav-train-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn aeronav(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_aeronav"))
+        .args(args)
+        .output()
+        .expect("aeronav runs");
+    assert!(
+        out.status.success(),
+        "aeronav {}: {}\n{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
+    let (out, runs) = (dir.join("out"), dir.join("runs"));
+    let mut args = vec![
+        "train",
+        "--method",
+        "ta-ppo",
+        "--teacher",
+        teacher.to_str().expect("utf-8 path"),
+        "--bc-epochs",
+        "1",
+        "--dagger-rounds",
+        "1",
+        "--dagger-episodes",
+        "1",
+        "--dagger-epochs",
+        "1",
+        "--timesteps",
+        "512",
+        "--seeds",
+        "1",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--runs",
+        runs.to_str().expect("utf-8 path"),
+    ];
+    args.extend_from_slice(extra);
+    aeronav(&args);
+}
+
+fn manifest(dir: &Path) -> serde_json::Value {
+    let p = dir.join("out/ta-ppo.manifest.json");
+    serde_json::from_str(&std::fs::read_to_string(&p).expect("manifest")).expect("json")
+}
+
+/// TRN-036: `aeronav train --stop-after 1`, then the same command again, gives the straight
+/// run's weights bit for bit (the plant's episodes in progress replayed from the checkpoint), and
+/// the resumed manifest keeps the imitation phase's DAgger log and sample count (from
+/// `imitation.json` in the run folder) and names the resumed seed.
+#[test]
+fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_record() {
+    let d = tmp("resume");
+    let teacher = d.join("teacher.json");
+    aeronav(&[
+        "train",
+        "teacher",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "200",
+        "--out",
+        teacher.to_str().expect("utf-8 path"),
+    ]);
+    let (straight, resumed) = (d.join("straight"), d.join("resumed"));
+    train(&teacher, &straight, &[]);
+    train(&teacher, &resumed, &["--stop-after", "1"]);
+    assert!(
+        !resumed.join("out/ta-ppo.safetensors").exists(),
+        "stopped before shipping"
+    );
+    assert!(resumed.join("runs/ta-ppo-seed1/imitation.json").is_file());
+    train(&teacher, &resumed, &[]);
+
+    let bytes = |dir: &Path| std::fs::read(dir.join("out/ta-ppo.safetensors")).expect("weights");
+    assert!(
+        bytes(&straight) == bytes(&resumed),
+        "the resumed run's weights differ from the straight run's"
+    );
+    let (a, b) = (manifest(&straight), manifest(&resumed));
+    assert_eq!(a["dagger_rounds_log"].as_array().map(Vec::len), Some(1));
+    assert_eq!(a["dagger_rounds_log"], b["dagger_rounds_log"]);
+    assert_eq!(a["bc_samples"], b["bc_samples"]);
+    assert!(
+        a["bc_samples"].as_u64() > Some(0)
+            && a["bc_samples"] == a["dagger_rounds_log"][0]["samples"],
+        "the sample count is the last cloning's"
+    );
+    assert_eq!(a["final_mean_reward_20"], b["final_mean_reward_20"]);
+    assert_eq!(a["resumed_seeds"], serde_json::json!([]));
+    assert_eq!(b["resumed_seeds"], serde_json::json!([1]));
+    std::fs::remove_dir_all(&d).ok();
+}

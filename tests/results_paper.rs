@@ -445,8 +445,13 @@ fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
         fs::copy(shipped.join(f), weights.join(f)).expect("copy the shipped files");
     }
     let manifest = weights.join("ta-ppo.manifest.json");
-    let before: serde_json::Value =
+    let mut before: serde_json::Value =
         serde_json::from_str(&fs::read_to_string(&manifest).expect("read")).expect("json");
+    // The shipped manifest may carry an evaluation already: the one written here replaces it.
+    before
+        .as_object_mut()
+        .expect("object")
+        .remove(paper::MANIFEST_EVALUATION);
     let spec = CampaignSpec {
         methods: vec!["mpc".into(), "ta-ppo".into()],
         ..tiny_spec()

@@ -112,6 +112,53 @@ fn trn_013_global_grad_norm_clipping() {
     assert_eq!(clip_scale(f64::NAN, 0.5), 0.0);
 }
 
+/// TRN-037: the policy output starts small (the mean head's 0.01 gain: every initial mean action
+/// within 0.05 of zero over observations of the toy task's scale, where a gain-1 head would
+/// reach ~1), log σ starts at the config's value and is one learned parameter per action
+/// dimension that an update moves, and the learning rate anneals linearly to 0 over the run.
+#[test]
+fn trn_037_small_gain_output_learned_log_std_and_annealed_learning_rate() {
+    let mut ppo = toy_run(toy_cfg(9), false, 9);
+    for x in [-3.0f32, -1.0, 0.0, 1.0, 3.0] {
+        for v in [-2.0f32, 0.0, 2.0] {
+            let mu = ppo.net().mean_action(&[x, v]).unwrap();
+            assert!(mu.iter().all(|m| m.abs() < 0.05), "μ({x}, {v}) = {mu:?}");
+        }
+    }
+    let log_std = |p: &Ppo<ToyNet, ToyEnv>| -> Vec<f32> {
+        p.net().actor().log_std().to_vec1::<f32>().unwrap()
+    };
+    assert_eq!(log_std(&ppo), vec![-0.5; TOY_ACTION_DIM]);
+    let cfg = toy_cfg(9);
+    let per_iter = (cfg.n_envs * cfg.n_steps) as f64;
+    assert_eq!(ppo.learning_rate(), cfg.learning_rate);
+    for k in 1..=3 {
+        ppo.iterate().unwrap();
+        let want = cfg.learning_rate * (1.0 - k as f64 * per_iter / cfg.total_timesteps as f64);
+        assert!(
+            (ppo.learning_rate() - want).abs() < 1e-12,
+            "after {k} iterations: {} vs {want}",
+            ppo.learning_rate()
+        );
+    }
+    assert_ne!(
+        log_std(&ppo),
+        vec![-0.5; TOY_ACTION_DIM],
+        "log σ is learned"
+    );
+    let flat = PpoConfig {
+        anneal_lr: false,
+        ..toy_cfg(9)
+    };
+    let mut p2 = toy_run(flat, false, 9);
+    p2.iterate().unwrap();
+    assert_eq!(
+        p2.learning_rate(),
+        cfg.learning_rate,
+        "no annealing when off"
+    );
+}
+
 #[test]
 fn trn_014_ppo_improves_the_toy_return() {
     let mut ppo = toy_run(toy_cfg(5), false, 5);

@@ -175,6 +175,25 @@ pub fn plot_convergence(methods: &[(String, Vec<Curve>)], path: &Path) -> Result
 mod tests {
     use super::*;
 
+    /// TRN-038: "timesteps to 800" is the first logged timestep whose moving mean reaches the
+    /// threshold (NaN rows skipped; never reached: none), and the ±1σ band is the mean and
+    /// population σ over seeds on the first curve's grid, a shorter curve holding its last value.
+    #[test]
+    fn trn_038_timesteps_to_threshold_and_band_match_hand_computed() {
+        let c = vec![(100, 700.0), (200, f32::NAN), (300, 800.0), (400, 900.0)];
+        assert_eq!(timesteps_to(&c, 800.0), Some(300));
+        assert_eq!(timesteps_to(&c, 950.0), None);
+        assert_eq!(timesteps_to(&[], 800.0), None);
+        let a = vec![(100, 1.0), (200, 3.0), (300, 5.0)];
+        let b = vec![(100, 3.0), (200, 5.0)];
+        // At 300, b holds 5: mean 5, σ 0. At 100: mean 2, σ 1. At 200: mean 4, σ 1.
+        assert_eq!(
+            mean_band(&[a, b]),
+            vec![(100, 2.0, 1.0), (200, 4.0, 1.0), (300, 5.0, 0.0)]
+        );
+        assert!(mean_band(&[]).is_empty());
+    }
+
     /// TRN-026: a log row logged before any episode ended (empty mean reward, SAC's first rows)
     /// is no point of the curve, not an error; a malformed row still is.
     #[test]

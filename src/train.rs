@@ -89,6 +89,11 @@ pub struct TrainArgs {
     /// result while the value function catches up); their steps count toward --timesteps.
     #[arg(long, default_value_t = 0)]
     pub critic_warmup_iters: u64,
+    /// The sensor-noise scale the PPO phase's curriculum starts from (the plant's: 0.2, ramping
+    /// to 1.0 over 5·10⁵ timesteps, so a 10,240-step fine-tuning flies at ~0.22). 1.0: the
+    /// PPO phase flies at the evaluation's noise throughout. The imitation phase is not changed.
+    #[arg(long)]
+    pub ppo_noise_start: Option<f32>,
     /// Seeds (one run each).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub seeds: Vec<u64>,
@@ -211,6 +216,20 @@ fn bar(len: u64, what: &str) -> ProgressBar {
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     b
+}
+
+/// The PPO phase's plant: `env` with its curriculum starting at `noise_start` if given.
+fn ppo_env_for(env: &EnvConfig, noise_start: Option<f32>) -> Result<EnvConfig> {
+    let mut e = env.clone();
+    if let Some(s) = noise_start {
+        if !(0.0..=1.0).contains(&s) {
+            return Err(TrainError::Config(format!(
+                "--ppo-noise-start {s}: a noise scale lies in [0, 1]"
+            )));
+        }
+        e.curriculum.start_scale = s;
+    }
+    Ok(e)
 }
 
 fn make_envs(cfg: &EnvConfig, n: usize) -> Result<Vec<PlantEnv>> {
@@ -541,6 +560,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     let p = preset(&args.preset)?;
     let cfg = agent_config(m, p)?;
     let env = env_for(p);
+    let ppo_env = ppo_env_for(&env, args.ppo_noise_start)?;
     let bc_cfg = |seed| BcConfig {
         epochs: args.bc_epochs,
         batch: 64,
@@ -577,7 +597,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                 dagger_log.extend(rec.dagger_rounds_log);
             }
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
-            checkpoint::load(&ckpt, net, make_envs(&env, ppo_cfg.n_envs)?)?
+            checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
         } else {
             let agent = models::Agent::new(&cfg, seed)?;
             let net = AgentNet::new(agent)?;
@@ -693,7 +713,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                 }
                 .save(&run_dir)?;
             }
-            Ppo::new(ppo_cfg.clone(), net, make_envs(&env, ppo_cfg.n_envs)?)?
+            Ppo::new(ppo_cfg.clone(), net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
         };
         if let Some(data) = &teacher_data {
             if bc_samples == 0 {
@@ -770,6 +790,11 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "shipped_seed": best.0,
         "final_mean_reward_20": if best.1.is_finite() { serde_json::json!(best.1) } else { serde_json::Value::Null },
         "ppo": run_ppo_config(args, best.0, cfg.actor_critic.use_lstm),
+        "ppo_curriculum": {
+            "start_scale": ppo_env.curriculum.start_scale,
+            "end_scale": ppo_env.curriculum.end_scale,
+            "ramp_timesteps": ppo_env.curriculum.ramp_timesteps,
+        },
         // The code that trained: the binary's build commit, not the tree's HEAD at the end of
         // a run that may outlive several commits (build.rs).
         "commit": env!("AERONAV_BUILD_COMMIT"),
@@ -822,4 +847,30 @@ fn write_without_fdrm(
     write_manifest(&mp, &manifest)?;
     println!("wrote {} and {}", weights.display(), mp.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// TRN-039: `--ppo-noise-start` moves only the PPO phase's curriculum start (the end and the
+    /// ramp stay the plant's) and refuses a scale outside [0, 1]; without it the plant's
+    /// curriculum is kept.
+    #[test]
+    fn trn_039_ppo_noise_start_sets_the_ppo_curriculum_start_only() {
+        let env = env_for(models::Preset::Small);
+        assert_eq!(ppo_env_for(&env, None).unwrap(), env);
+        let full = ppo_env_for(&env, Some(1.0)).unwrap();
+        assert_eq!(full.curriculum.start_scale, 1.0);
+        assert_eq!(full.curriculum.end_scale, env.curriculum.end_scale);
+        assert_eq!(
+            full.curriculum.ramp_timesteps,
+            env.curriculum.ramp_timesteps
+        );
+        assert_eq!(full.curriculum.noise_scale(10_240), 1.0);
+        assert!(env.curriculum.noise_scale(10_240) < 0.22);
+        for bad in [1.5, -0.1, f32::NAN] {
+            assert!(ppo_env_for(&env, Some(bad)).is_err(), "{bad}");
+        }
+    }
 }

@@ -852,6 +852,7 @@ fn write_without_fdrm(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sim_harness::train::ppo::TrainEnv;
 
     /// TRN-039: `--ppo-noise-start` moves only the PPO phase's curriculum start (the end and the
     /// ramp stay the plant's) and refuses a scale outside [0, 1]; without it the plant's
@@ -872,5 +873,26 @@ mod tests {
         for bad in [1.5, -0.1, f32::NAN] {
             assert!(ppo_env_for(&env, Some(bad)).is_err(), "{bad}");
         }
+    }
+
+    /// TRN-040: the plant's identity, which a PPO checkpoint records, is its curriculum, so a
+    /// resume with another `--ppo-noise-start` is refused; a checkpoint from before the record
+    /// reads as the default start.
+    #[test]
+    fn trn_040_the_plant_identity_is_its_curriculum() {
+        let env = env_for(models::Preset::Small);
+        let plant = |cfg: &EnvConfig| PlantEnv::new(cfg.clone(), gnc_nav_default()).unwrap();
+        let default = plant(&env);
+        let full = plant(&ppo_env_for(&env, Some(1.0)).unwrap());
+        assert_ne!(default.identity(), full.identity());
+        assert!(
+            full.identity().contains("start_scale=1 "),
+            "{}",
+            full.identity()
+        );
+        assert_eq!(full.legacy_identity(), default.identity());
+        assert_eq!(default.legacy_identity(), default.identity());
+        let near = plant(&ppo_env_for(&env, Some(0.2 + f32::EPSILON)).unwrap());
+        assert_ne!(near.identity(), default.identity());
     }
 }

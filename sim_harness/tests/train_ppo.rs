@@ -5,7 +5,9 @@
 use aeronav_sim::train::ppo::gae::{gae, normalize};
 use aeronav_sim::train::ppo::loss::clipped_surrogate;
 use aeronav_sim::train::ppo::optim::{clip_scale, global_grad_norm};
-use aeronav_sim::train::ppo::{checkpoint, PolicyNet, Ppo, PpoConfig, ToyEnv, ToyNet};
+use aeronav_sim::train::ppo::{
+    checkpoint, EnvStep, PolicyNet, Ppo, PpoConfig, ToyEnv, ToyNet, TrainEnv,
+};
 use aeronav_sim::train::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
 use candle_core::{Device, Tensor, Var};
 use models::actor_critic::LstmState;
@@ -216,6 +218,80 @@ fn trn_015_resume_equals_uninterrupted_run() {
         resumed.net().params().bits_under("").unwrap(),
         "parameters differ"
     );
+}
+
+/// The toy task under a name, standing for an environment whose settings a run depends on.
+#[derive(Clone)]
+struct NamedToy {
+    inner: ToyEnv,
+    id: &'static str,
+    legacy: &'static str,
+}
+
+impl TrainEnv for NamedToy {
+    type Obs = Vec<f32>;
+    fn reset(&mut self, seed: u64, timesteps: u64) -> aeronav_sim::train::error::Result<Vec<f32>> {
+        self.inner.reset(seed, timesteps)
+    }
+    fn step(&mut self, a: &[f32]) -> aeronav_sim::train::error::Result<EnvStep<Vec<f32>>> {
+        self.inner.step(a)
+    }
+    fn identity(&self) -> String {
+        self.id.into()
+    }
+    fn legacy_identity(&self) -> String {
+        self.legacy.into()
+    }
+}
+
+#[test]
+fn trn_040_resume_refuses_another_environment() {
+    let cfg = PpoConfig {
+        n_steps: 16,
+        seq_len: 8,
+        minibatch_size: 32,
+        n_envs: 2,
+        total_timesteps: 64,
+        ..toy_cfg(3)
+    };
+    let named = |id, legacy| {
+        vec![
+            NamedToy {
+                inner: ToyEnv::default(),
+                id,
+                legacy,
+            };
+            2
+        ]
+    };
+    let net = || ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 3).unwrap();
+    let dir = std::env::temp_dir().join(format!("aeronav-trn040-{}", std::process::id()));
+    let mut run = Ppo::new(cfg, net(), named("start=0.2", "start=0.2")).unwrap();
+    run.iterate().unwrap();
+    checkpoint::save(&run, &dir).unwrap();
+    // Another environment: refused, and the error names both.
+    let err = checkpoint::load(&dir, net(), named("start=1", "start=0.2"))
+        .err()
+        .expect("a resume over another environment must be refused")
+        .to_string();
+    assert!(
+        err.contains("start=0.2") && err.contains("start=1"),
+        "{err}"
+    );
+    // The same one resumes.
+    let same = checkpoint::load(&dir, net(), named("start=0.2", "start=0.2")).unwrap();
+    assert_eq!(same.rows().len(), run.rows().len());
+    // A checkpoint from before the record reads as the environment's legacy identity.
+    let sp = dir.join("state.json");
+    let mut state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sp).unwrap()).unwrap();
+    let map = state.as_object_mut().unwrap();
+    assert_eq!(map.remove("env_identity"), Some("start=0.2".into()));
+    std::fs::write(&sp, serde_json::to_string(&state).unwrap()).unwrap();
+    assert!(checkpoint::load(&dir, net(), named("start=0.2", "start=0.2")).is_ok());
+    assert!(checkpoint::load(&dir, net(), named("start=1", "start=0.2")).is_err());
+    assert!(checkpoint::load(&dir, net(), named("start=0.2", "start=1")).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

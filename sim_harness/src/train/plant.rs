@@ -21,6 +21,7 @@ use super::error::{Result, TrainError};
 use super::ppo::{EnvStep, PolicyNet, TrainEnv};
 use crate::config::EnvConfig;
 use crate::env::{Env, Observation};
+use crate::randomization::Curriculum;
 use crate::sil::obs_bridge::{fill_bulk, model_observation};
 
 /// The navigation filter settings the SIL flies with.
@@ -112,6 +113,29 @@ impl TrainEnv for PlantEnv {
     fn step(&mut self, action: &[f32]) -> Result<EnvStep<PlantObs>> {
         Ok(self.step_full(action)?.0)
     }
+
+    /// The curriculum: `aeronav train --ppo-noise-start` moves it, so a resume with another
+    /// start is refused rather than silently mixing two schedules in one run.
+    fn identity(&self) -> String {
+        curriculum_identity(&self.env.config().curriculum)
+    }
+
+    /// Checkpoints before the record all started at the default scale (there was no flag then).
+    fn legacy_identity(&self) -> String {
+        curriculum_identity(&Curriculum {
+            start_scale: Curriculum::default().start_scale,
+            ..self.env.config().curriculum
+        })
+    }
+}
+
+/// `f32`'s `Display` is the shortest text that reads back to the same bits, so two identities
+/// are equal exactly when the curricula are.
+fn curriculum_identity(c: &Curriculum) -> String {
+    format!(
+        "curriculum start_scale={} end_scale={} ramp_timesteps={}",
+        c.start_scale, c.end_scale, c.ramp_timesteps
+    )
 }
 
 /// `models::Agent` behind [`PolicyNet`].

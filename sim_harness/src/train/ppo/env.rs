@@ -27,6 +27,18 @@ pub trait TrainEnv: Send {
     fn reset(&mut self, seed: u64, timesteps: u64) -> Result<Self::Obs>;
     /// Applies `action`.
     fn step(&mut self, action: &[f32]) -> Result<EnvStep<Self::Obs>>;
+    /// What of the environment's settings a run's result depends on beyond the run config (the
+    /// plant's curriculum, say). A checkpoint records it and a resume over an environment that
+    /// describes itself otherwise is refused, so a manifest never names settings the run did
+    /// not have.
+    fn identity(&self) -> String {
+        String::new()
+    }
+    /// The identity of a run whose checkpoint predates the record (what such runs were
+    /// trained with).
+    fn legacy_identity(&self) -> String {
+        self.identity()
+    }
 }
 
 /// The toy double integrator as a [`TrainEnv`].

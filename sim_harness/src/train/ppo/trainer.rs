@@ -170,6 +170,10 @@ pub struct TrainerState {
     pub traces: Vec<EpisodeTrace>,
     /// The log so far, as CSV rows (JSON has no NaN).
     pub rows: Vec<String>,
+    /// The environments' [`TrainEnv::identity`]; `None` in a checkpoint written before it was
+    /// recorded, which reads as [`TrainEnv::legacy_identity`].
+    #[serde(default)]
+    pub env_identity: Option<String>,
 }
 
 /// A PPO run.
@@ -702,6 +706,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             state_c: rows_of(&self.state.c)?,
             traces: self.traces.clone(),
             rows: self.rows.iter().map(LogRow::csv).collect(),
+            env_identity: Some(self.envs.first().map(E::identity).unwrap_or_default()),
         })
     }
 
@@ -719,6 +724,15 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             return Err(TrainError::Checkpoint(
                 "state does not match the environments or the critic".into(),
             ));
+        }
+        let recorded = match &state.env_identity {
+            Some(id) => id.clone(),
+            None => ppo.envs.first().map(E::legacy_identity).unwrap_or_default(),
+        };
+        if let Some(other) = ppo.envs.iter().map(E::identity).find(|id| *id != recorded) {
+            return Err(TrainError::Checkpoint(format!(
+                "the checkpoint's environment was `{recorded}`, this run's is `{other}`"
+            )));
         }
         let a_dim = ppo.net.actor().log_std().dim(0)?;
         let replayed: Vec<Result<N::Obs>> = ppo

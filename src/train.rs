@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use sim_harness::sil::Method;
+use sim_harness::sil::{Method, SilConfig};
 use sim_harness::train::dagger::{self, DaggerConfig};
 use sim_harness::train::imitation_record::ImitationRecord;
 use sim_harness::train::methods::{agent_config, plant_ppo_config};
@@ -16,6 +16,7 @@ use sim_harness::train::ppo::{checkpoint, Ppo};
 use sim_harness::train::report::{
     plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
 };
+use sim_harness::train::select::{self, Candidate, Stage};
 use sim_harness::train::teacher::{
     self, Approach, BcConfig, ProximityWeight, TeacherConfig, TeacherData,
 };
@@ -94,6 +95,12 @@ pub struct TrainArgs {
     /// PPO phase flies at the evaluation's noise throughout. The imitation phase is not changed.
     #[arg(long)]
     pub ppo_noise_start: Option<f32>,
+    /// Choose the weights to ship by flying them: each seed's final weights and the policy
+    /// its PPO phase started from fly this many SIL episodes (detector unarmed, the
+    /// evaluation's faults, on training seeds) and the most successful ships. 0: ship the seed
+    /// with the best final training reward.
+    #[arg(long, default_value_t = 0)]
+    pub select_episodes: usize,
     /// Seeds (one run each).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub seeds: Vec<u64>,
@@ -582,7 +589,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     let mut dagger_log: Vec<serde_json::Value> = Vec::new();
     let mut resumed_seeds: Vec<u64> = Vec::new();
     let logs_dir = args.out.join("logs");
-    let mut finals: Vec<(u64, f32, PathBuf, PathBuf)> = Vec::new();
+    let mut finals: Vec<SeedRun> = Vec::new();
     for &seed in &args.seeds {
         let run_dir = args.runs.join(format!("{}-seed{seed}", m.name()));
         let ckpt = run_dir.join("checkpoint");
@@ -608,6 +615,12 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     m.name(),
                     src.display()
                 );
+                // The PPO start, a candidate of `--select-episodes`.
+                std::fs::create_dir_all(&run_dir).map_err(|e| TrainError::Io {
+                    path: run_dir.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                net.agent().save(&run_dir.join(PPO_START_FILE))?;
             } else if let Some(data) = &teacher_data {
                 if samples.is_none() {
                     println!(
@@ -704,7 +717,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     path: run_dir.display().to_string(),
                     reason: e.to_string(),
                 })?;
-                net.agent().save(&run_dir.join("imitation.safetensors"))?;
+                net.agent().save(&run_dir.join(PPO_START_FILE))?;
                 ImitationRecord {
                     seed,
                     bc_samples: data.len(),
@@ -759,16 +772,10 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         );
         finals.push((seed, last, final_path, log_path));
     }
-    // Ship the seed with the best final training reward (model selection on training data only).
-    let best = finals
-        .iter()
-        .max_by(|a, b| {
-            let k = |x: f32| if x.is_finite() { x } else { f32::NEG_INFINITY };
-            k(a.1).total_cmp(&k(b.1))
-        })
-        .ok_or_else(|| TrainError::Config("no seeds".into()))?;
+    let shipped = choose_shipped(args, m, &env, &finals)?;
+    let best = &shipped.run;
     let weights = m.weights_path(&args.out);
-    std::fs::copy(&best.2, &weights).map_err(|e| TrainError::Io {
+    std::fs::copy(&shipped.weights, &weights).map_err(|e| TrainError::Io {
         path: weights.display().to_string(),
         reason: e.to_string(),
     })?;
@@ -788,6 +795,8 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "timesteps": args.timesteps,
         "seeds": args.seeds,
         "shipped_seed": best.0,
+        "shipped_stage": shipped.stage.name(),
+        "selection": shipped.selection,
         "final_mean_reward_20": if best.1.is_finite() { serde_json::json!(best.1) } else { serde_json::Value::Null },
         "ppo": run_ppo_config(args, best.0, cfg.actor_critic.use_lstm),
         "ppo_curriculum": {
@@ -810,9 +819,138 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     write_manifest(&mp, &manifest)?;
     println!("wrote {} and {}", weights.display(), mp.display());
     if m == Method::TaPpo {
-        write_without_fdrm(&best.2, p, &args.out, manifest)?;
+        write_without_fdrm(&shipped.weights, p, &args.out, manifest)?;
     }
     Ok(())
+}
+
+/// The policy a seed's PPO phase started from, in its run folder.
+const PPO_START_FILE: &str = "imitation.safetensors";
+
+/// A seed's finished run: (seed, final mean training reward, final weights, log).
+type SeedRun = (u64, f32, PathBuf, PathBuf);
+
+/// The weights that ship and why.
+struct Shipped {
+    /// The seed they come from.
+    run: SeedRun,
+    /// Which of its weights.
+    stage: Stage,
+    /// The file.
+    weights: PathBuf,
+    /// The selection flights (`null` without `--select-episodes`).
+    selection: serde_json::Value,
+}
+
+/// Without `--select-episodes`, the seed with the best final training reward; with it, the
+/// candidate that flies best (`train::select`): every seed's final weights and the policy its
+/// PPO phase started from, where the run folder keeps it.
+fn choose_shipped(
+    args: &TrainArgs,
+    m: Method,
+    env: &EnvConfig,
+    finals: &[SeedRun],
+) -> Result<Shipped> {
+    let by_reward = finals
+        .iter()
+        .max_by(|a, b| {
+            let k = |x: f32| if x.is_finite() { x } else { f32::NEG_INFINITY };
+            k(a.1).total_cmp(&k(b.1))
+        })
+        .ok_or_else(|| TrainError::Config("no seeds".into()))?;
+    let n = args.select_episodes;
+    if n == 0 {
+        return Ok(Shipped {
+            run: by_reward.clone(),
+            stage: Stage::Final,
+            weights: by_reward.2.clone(),
+            selection: serde_json::Value::Null,
+        });
+    }
+    let mut candidates: Vec<Candidate> = finals
+        .iter()
+        .map(|f| Candidate {
+            seed: f.0,
+            stage: Stage::Final,
+            weights: f.2.clone(),
+            final_reward: f.1,
+        })
+        .collect();
+    // With --imitation-from every seed starts from the same encoder and actor (only the critic
+    // differs, and it never flies), so the first seed's start stands for all of them.
+    let starts = if args.imitation_from.is_some() {
+        &finals[..1]
+    } else {
+        finals
+    };
+    for f in starts {
+        let w = f.2.with_file_name(PPO_START_FILE);
+        if w.is_file() {
+            // No training reward of its own: a tie goes to the fine-tuned weights.
+            candidates.push(Candidate {
+                seed: f.0,
+                stage: Stage::PpoStart,
+                weights: w,
+                final_reward: f32::NAN,
+            });
+        }
+    }
+    let sil = SilConfig::evaluation(env.clone());
+    let b = bar((candidates.len() * n) as u64, "selection episodes");
+    let mut scores = Vec::with_capacity(candidates.len());
+    for c in &candidates {
+        let scratch = args.runs.join("select").join(format!(
+            "{}-seed{}-{}",
+            m.name(),
+            c.seed,
+            c.stage.name()
+        ));
+        let s = select::fly_candidate(m, &c.weights, &sil, &scratch, n, &|| b.inc(1))?;
+        b.println(format!(
+            "{} seed {} {}: {}/{} successes, {} collisions",
+            m.name(),
+            c.seed,
+            c.stage.name(),
+            s.successes,
+            s.episodes,
+            s.collisions
+        ));
+        scores.push(s);
+    }
+    b.finish_and_clear();
+    let i = select::choose(&candidates, &scores)
+        .ok_or_else(|| TrainError::Config("no candidate to select".into()))?;
+    let chosen = &candidates[i];
+    let run = finals
+        .iter()
+        .find(|f| f.0 == chosen.seed)
+        .cloned()
+        .ok_or_else(|| TrainError::Config("the chosen seed has no run".into()))?;
+    println!(
+        "shipping {} seed {} {} ({}/{} selection successes)",
+        m.name(),
+        chosen.seed,
+        chosen.stage.name(),
+        scores[i].successes,
+        n
+    );
+    let selection = serde_json::json!({
+        "episodes": n,
+        "first_seed": select::SELECTION_SEED_BASE,
+        "flight": "SIL, detector unarmed, evaluation faults",
+        "candidates": candidates.iter().zip(&scores).map(|(c, s)| serde_json::json!({
+            "seed": c.seed,
+            "stage": c.stage.name(),
+            "successes": s.successes,
+            "collisions": s.collisions,
+        })).collect::<Vec<_>>(),
+    });
+    Ok(Shipped {
+        run,
+        stage: chosen.stage,
+        weights: chosen.weights.clone(),
+        selection,
+    })
 }
 
 /// Table II's "w/o FDRM" row as the cleanest ablation: the very policy `ta-ppo` trained

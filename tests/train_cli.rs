@@ -65,6 +65,10 @@ fn manifest(dir: &Path) -> serde_json::Value {
 /// run's weights bit for bit (the plant's episodes in progress replayed from the checkpoint), and
 /// the resumed manifest keeps the imitation phase's DAgger log and sample count (from
 /// `imitation.json` in the run folder) and names the resumed seed.
+///
+/// TRN-042 (the same runs, to fly the plant once): with `--select-episodes` both candidates, the
+/// seed's final weights and its PPO start, fly the selection episodes; the one the manifest
+/// names is the file that ships, and the straight and resumed runs select alike.
 #[test]
 fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_record() {
     let d = tmp("resume");
@@ -80,21 +84,58 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
         teacher.to_str().expect("utf-8 path"),
     ]);
     let (straight, resumed) = (d.join("straight"), d.join("resumed"));
-    train(&teacher, &straight, &[]);
-    train(&teacher, &resumed, &["--stop-after", "1"]);
+    let select = ["--select-episodes", "2"];
+    train(&teacher, &straight, &select);
+    train(
+        &teacher,
+        &resumed,
+        &["--stop-after", "1", "--select-episodes", "2"],
+    );
     assert!(
         !resumed.join("out/ta-ppo.safetensors").exists(),
         "stopped before shipping"
     );
     assert!(resumed.join("runs/ta-ppo-seed1/imitation.json").is_file());
-    train(&teacher, &resumed, &[]);
+    train(&teacher, &resumed, &select);
 
-    let bytes = |dir: &Path| std::fs::read(dir.join("out/ta-ppo.safetensors")).expect("weights");
+    let bytes = |p: PathBuf| std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let run_file = |dir: &Path, f: &str| dir.join("runs/ta-ppo-seed1").join(f);
     assert!(
-        bytes(&straight) == bytes(&resumed),
+        bytes(run_file(&straight, "final.safetensors"))
+            == bytes(run_file(&resumed, "final.safetensors")),
         "the resumed run's weights differ from the straight run's"
     );
     let (a, b) = (manifest(&straight), manifest(&resumed));
+    // TRN-042: both candidates flew; the named one ships.
+    let sel = &a["selection"];
+    assert_eq!(sel["episodes"], 2);
+    let stages: Vec<_> = sel["candidates"]
+        .as_array()
+        .expect("candidates")
+        .iter()
+        .map(|c| (c["seed"].as_u64(), c["stage"].as_str().map(str::to_owned)))
+        .collect();
+    assert_eq!(
+        stages,
+        [
+            (Some(1), Some("final".into())),
+            (Some(1), Some("ppo-start".into()))
+        ]
+    );
+    for c in sel["candidates"].as_array().expect("candidates") {
+        assert!(c["successes"].as_u64() <= Some(2), "{c}");
+    }
+    assert_eq!(a["selection"], b["selection"]);
+    assert_eq!(a["shipped_stage"], b["shipped_stage"]);
+    let shipped_file = match a["shipped_stage"].as_str() {
+        Some("final") => "final.safetensors",
+        Some("ppo-start") => "imitation.safetensors",
+        other => panic!("shipped_stage {other:?}"),
+    };
+    assert!(
+        bytes(straight.join("out/ta-ppo.safetensors")) == bytes(run_file(&straight, shipped_file)),
+        "the shipped weights are not the selected candidate's"
+    );
     assert_eq!(a["dagger_rounds_log"].as_array().map(Vec::len), Some(1));
     assert_eq!(a["dagger_rounds_log"], b["dagger_rounds_log"]);
     assert_eq!(a["bc_samples"], b["bc_samples"]);

@@ -10,6 +10,7 @@ pub mod ppo;
 pub mod report;
 pub mod rng;
 pub mod sac;
+pub mod select;
 pub mod teacher;
 pub mod toy;
 

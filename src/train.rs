@@ -603,6 +603,14 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                 bc_samples = bc_samples.max(rec.bc_samples);
                 dagger_log.extend(rec.dagger_rounds_log);
             }
+            // A run folder older than the PPO start's file: with --imitation-from the start is
+            // rebuilt exactly as a fresh run builds it (the seed's agent, the adopted tensors).
+            let start_path = run_dir.join(PPO_START_FILE);
+            if let (Some(src), false) = (&args.imitation_from, start_path.is_file()) {
+                let start = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
+                adopt_imitation(&start, src)?;
+                start.agent().save(&start_path)?;
+            }
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
             checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
         } else {

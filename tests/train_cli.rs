@@ -27,12 +27,9 @@ fn aeronav(args: &[&str]) {
     );
 }
 
+/// The tiny budget from the teacher file `teacher`.
 fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
-    let (out, runs) = (dir.join("out"), dir.join("runs"));
-    let mut args = vec![
-        "train",
-        "--method",
-        "ta-ppo",
+    let imitation = [
         "--teacher",
         teacher.to_str().expect("utf-8 path"),
         "--bc-epochs",
@@ -43,6 +40,17 @@ fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
         "1",
         "--dagger-epochs",
         "1",
+    ];
+    train_ppo(dir, &[&imitation[..], extra].concat());
+}
+
+/// Two PPO iterations, with the imitation given in `extra`.
+fn train_ppo(dir: &Path, extra: &[&str]) {
+    let (out, runs) = (dir.join("out"), dir.join("runs"));
+    let mut args = vec![
+        "train",
+        "--method",
+        "ta-ppo",
         "--timesteps",
         "512",
         "--seeds",
@@ -147,5 +155,16 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
     assert_eq!(a["final_mean_reward_20"], b["final_mean_reward_20"]);
     assert_eq!(a["resumed_seeds"], serde_json::json!([]));
     assert_eq!(b["resumed_seeds"], serde_json::json!([1]));
+    // TRN-042: a run folder from before the PPO start was kept gets it rebuilt on resume, the
+    // same bits a fresh `--imitation-from` run writes.
+    let adopted = d.join("adopted");
+    let start = run_file(&straight, "imitation.safetensors");
+    let from = ["--imitation-from", start.to_str().expect("utf-8 path")];
+    train_ppo(&adopted, &[&from[..], &["--stop-after", "1"]].concat());
+    let kept = run_file(&adopted, "imitation.safetensors");
+    let fresh = bytes(kept.clone());
+    std::fs::remove_file(&kept).expect("remove the PPO start");
+    train_ppo(&adopted, &from);
+    assert!(bytes(kept) == fresh, "the rebuilt PPO start differs");
     std::fs::remove_dir_all(&d).ok();
 }

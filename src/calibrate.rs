@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::sil::calibrate::{calibrate, CalibrateConfig, CalibrateError, CalibrateReport};
 use sim_harness::sil::campaign::DEFAULT_WEIGHTS_DIR;
+use sim_harness::sil::paper::{file_digest, manifest_path, set_manifest_field};
 use sim_harness::sil::{Method, SilConfig};
 use sim_harness::EnvConfig;
 
@@ -68,6 +69,11 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
         bar.set_message(p.phase);
     })?;
     bar.finish_and_clear();
+    let manifest = manifest_path(&args.weights, cfg.method);
+    let record = calibration_record(&report, &cfg.provenance, &crate::paper::utc_now());
+    if set_manifest_field(&manifest, MANIFEST_CALIBRATION, record)? {
+        println!("calibration recorded in {}", manifest.display());
+    }
     let table = render(&report, &cfg.provenance, &cfg);
     print!("{table}");
     if !args.no_doc {
@@ -80,6 +86,38 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
         println!("results written to {}", args.doc.display());
     }
     Ok(())
+}
+
+/// The field of `<method>.manifest.json` that `aeronav calibrate` owns.
+const MANIFEST_CALIBRATION: &str = "calibration";
+
+/// The manifest's record of a calibration (issue 8 item 6): the command, the build and the
+/// date, what it measured, and FNV-1a 64 of the weights as calibrated (the VAE is written into
+/// them) and of the calibration file, so that a reader can tell whether the files beside the
+/// manifest are the ones this calibration wrote (the campaign's `evaluation` field carries the
+/// same two digests of the files that flew).
+fn calibration_record(r: &CalibrateReport, command: &str, date: &str) -> serde_json::Value {
+    let c = &r.calibration;
+    let detected: serde_json::Map<String, serde_json::Value> = r
+        .detection
+        .iter()
+        .map(|d| {
+            let v = serde_json::json!({ "faults_reached": d.faults, "detected": d.detected });
+            (d.kind.name().to_string(), v)
+        })
+        .collect();
+    serde_json::json!({
+        "command": command,
+        "commit": format!("{} (the binary's build)", env!("AERONAV_BUILD_COMMIT")),
+        "date": date,
+        "weights_fnv1a64": file_digest(&r.weights_path),
+        "calibration_fnv1a64": file_digest(&r.calibration_path),
+        "tau_fault": c.tau_fault(),
+        "held_out_samples": c.held_out_samples,
+        "false_alarm_episodes": r.false_alarm_episodes,
+        "false_alarm_latched_cycles_pct": 100.0 * r.false_alarm_rate(),
+        "detection": detected,
+    })
 }
 
 fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
@@ -214,6 +252,89 @@ mod tests {
             std::fs::read_to_string(&path).unwrap(),
             format!("# head\n\n{BEGIN}\nnew\n{END}\n\n## tail\n")
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// SIL-056: `aeronav calibrate` records itself in the method's manifest: command, build,
+    /// date, τ, detections, and the digests of the weights and calibration files it wrote; every
+    /// training field is kept, and a method without a manifest gets none.
+    #[test]
+    fn sil_056_the_manifest_records_the_calibration() {
+        use sim_harness::sil::calibrate::DetectionRow;
+        use sim_harness::sil::calibration::{DetectorCalibration, CALIBRATION_VERSION};
+        use sim_harness::sil::spec::fnv1a64;
+        let dir = std::env::temp_dir().join(format!("aeronav-cal-rec-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (w, c) = (
+            dir.join("ta-ppo.safetensors"),
+            dir.join("ta-ppo.calibration.json"),
+        );
+        std::fs::write(&w, b"weights").unwrap();
+        std::fs::write(&c, b"calibration").unwrap();
+        let report = CalibrateReport {
+            calibration: DetectorCalibration {
+                version: CALIBRATION_VERSION,
+                mu: 2.0,
+                sigma: 0.5,
+                k: 3.2,
+                channel_tau: [1.0; 4],
+                n: 3,
+                m: 5,
+                k_clear: 20,
+                held_out_samples: 40,
+                provenance: "aeronav calibrate ...".into(),
+            },
+            weights_path: w.clone(),
+            calibration_path: c.clone(),
+            train_samples: 80,
+            held_out_z: Vec::new(),
+            held_out_scores: Vec::new(),
+            held_out_channel_scores: Vec::new(),
+            epoch_loss: Vec::new(),
+            loss_before: 1.0,
+            loss_after: 0.5,
+            false_alarm_episodes: 2,
+            false_alarm_latched_episodes: 1,
+            false_alarm_cycles: 200,
+            false_alarm_latched_cycles: 10,
+            detection: vec![DetectionRow {
+                kind: sim_harness::faults::FaultKind::Blackout,
+                faults: 2,
+                detected: 1,
+                latencies_s: vec![0.4],
+            }],
+        };
+        let manifest = manifest_path(&dir, Method::TaPpo);
+        let record = || calibration_record(&report, "aeronav calibrate --method ta-ppo", "today");
+        assert!(!set_manifest_field(&manifest, MANIFEST_CALIBRATION, record()).unwrap());
+        assert!(!manifest.exists(), "no manifest, none written");
+        std::fs::write(&manifest, r#"{"method": "ta-ppo", "shipped_seed": 1}"#).unwrap();
+        assert!(set_manifest_field(&manifest, MANIFEST_CALIBRATION, record()).unwrap());
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+        assert_eq!(doc["method"], "ta-ppo");
+        assert_eq!(doc["shipped_seed"], 1);
+        let cal = &doc[MANIFEST_CALIBRATION];
+        assert_eq!(cal["command"], "aeronav calibrate --method ta-ppo");
+        assert_eq!(cal["date"], "today");
+        assert_eq!(
+            cal["weights_fnv1a64"],
+            format!("{:016x}", fnv1a64(b"weights"))
+        );
+        assert_eq!(
+            cal["calibration_fnv1a64"],
+            format!("{:016x}", fnv1a64(b"calibration"))
+        );
+        let near =
+            |v: &serde_json::Value, want: f64| v.as_f64().is_some_and(|x| (x - want).abs() < 1e-5);
+        assert!(near(&cal["tau_fault"], 3.6), "{}", cal["tau_fault"]);
+        assert!(near(&cal["false_alarm_latched_cycles_pct"], 5.0));
+        assert_eq!(cal["detection"]["blackout"]["detected"], 1);
+        assert!(cal["commit"].as_str().is_some_and(|s| !s.is_empty()));
+        std::fs::write(&manifest, "[1, 2]").unwrap();
+        assert!(set_manifest_field(&manifest, MANIFEST_CALIBRATION, record()).is_err());
+        assert_eq!(std::fs::read_to_string(&manifest).unwrap(), "[1, 2]");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

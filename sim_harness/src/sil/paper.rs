@@ -854,7 +854,7 @@ pub const MANIFEST_EVALUATION: &str = "evaluation";
 /// FNV-1a 64 of a file, hex, or `absent`. The same digest as the flight key's weights part; that
 /// function is the flight code's and not reused here, because changing it would re-key every
 /// stored flight.
-fn file_digest(path: &Path) -> String {
+pub fn file_digest(path: &Path) -> String {
     fs::read(path).map_or_else(
         |_| "absent".into(),
         |b| format!("{:016x}", super::spec::fnv1a64(&b)),
@@ -950,37 +950,54 @@ pub fn write_manifest_evaluations(
         if !mr.method.needs_weights() {
             continue;
         }
-        let path = inp
-            .weights_dir
-            .join(format!("{}.manifest.json", mr.method.name()));
-        let text = match fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
-            Err(e) => return Err(io(&path)(e)),
-        };
-        let bad = |reason: String| SilError::Record {
-            path: path.display().to_string(),
-            reason,
-        };
-        let mut doc: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| bad(format!("manifest is not JSON: {e}")))?;
-        let obj = doc
-            .as_object_mut()
-            .ok_or_else(|| bad("manifest is not a JSON object".into()))?;
-        obj.insert(
-            MANIFEST_EVALUATION.into(),
+        let path = manifest_path(inp.weights_dir, mr.method);
+        if set_manifest_field(
+            &path,
+            MANIFEST_EVALUATION,
             manifest_evaluation(inp, run, command),
-        );
-        let mut out = serde_json::to_string_pretty(&doc)
-            .map_err(|e| bad(format!("cannot serialize: {e}")))?;
-        out.push('\n');
-        // Written beside and renamed over, so an interrupted write never leaves half a manifest.
-        let tmp = path.with_extension("json.tmp");
-        fs::write(&tmp, out).map_err(io(&tmp))?;
-        fs::rename(&tmp, &path).map_err(io(&path))?;
-        written.push(path);
+        )? {
+            written.push(path);
+        }
     }
     Ok(written)
+}
+
+/// `<weights_dir>/<method>.manifest.json`.
+pub fn manifest_path(weights_dir: &Path, method: Method) -> PathBuf {
+    weights_dir.join(format!("{}.manifest.json", method.name()))
+}
+
+/// Sets `field` of the manifest at `path` to `value`, every other field kept; `false` (and
+/// nothing written) if there is no manifest. A manifest that is not a JSON object is an error,
+/// and nothing is written over it. Written beside and renamed over, so an interrupted write
+/// never leaves half a manifest.
+pub fn set_manifest_field(
+    path: &Path,
+    field: &str,
+    value: serde_json::Value,
+) -> Result<bool, SilError> {
+    let text = match fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => return Err(io(path)(e)),
+    };
+    let bad = |reason: String| SilError::Record {
+        path: path.display().to_string(),
+        reason,
+    };
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| bad(format!("manifest is not JSON: {e}")))?;
+    let obj = doc
+        .as_object_mut()
+        .ok_or_else(|| bad("manifest is not a JSON object".into()))?;
+    obj.insert(field.into(), value);
+    let mut out =
+        serde_json::to_string_pretty(&doc).map_err(|e| bad(format!("cannot serialize: {e}")))?;
+    out.push('\n');
+    let tmp = path.with_extension("json.tmp");
+    fs::write(&tmp, out).map_err(io(&tmp))?;
+    fs::rename(&tmp, path).map_err(io(path))?;
+    Ok(true)
 }
 
 /// Start and goal of the Fig. 4 scenario, `I`, m: 165 m apart, so that at the MPC's cruise

@@ -303,6 +303,29 @@ pub fn table_ii(inp: &PaperInputs) -> String {
     s
 }
 
+/// The episodes of each fault type that has any, in Table I's fault order.
+fn by_fault_type(metrics: &[EpisodeMetrics]) -> Vec<(&'static str, Vec<EpisodeMetrics>)> {
+    ["blackout", "bias", "noise", "multi"]
+        .into_iter()
+        .map(|kind| {
+            let ms: Vec<EpisodeMetrics> = metrics
+                .iter()
+                .filter(|x| x.fault == Some(kind))
+                .cloned()
+                .collect();
+            (kind, ms)
+        })
+        .filter(|(_, ms)| !ms.is_empty())
+        .collect()
+}
+
+/// Episodes whose fault the fault module detected.
+fn detected(ms: &[EpisodeMetrics]) -> usize {
+    ms.iter()
+        .filter(|x| x.detection_latency_s.is_some())
+        .count()
+}
+
 /// Per fault type: success and recovery of every method that flew.
 pub fn per_fault_table(result: &CampaignResult) -> String {
     let mut s = String::from(
@@ -310,27 +333,12 @@ pub fn per_fault_table(result: &CampaignResult) -> String {
     );
     for m in &result.methods {
         let Ok(run) = &m.status else { continue };
-        for kind in ["blackout", "bias", "noise", "multi"] {
-            let ms: Vec<EpisodeMetrics> = run
-                .metrics
-                .iter()
-                .filter(|x| x.fault == Some(kind))
-                .cloned()
-                .collect();
-            if ms.is_empty() {
-                continue;
-            }
+        for (kind, ms) in by_fault_type(&run.metrics) {
             let rec = recovery_times(&ms);
             let count = |r: Recovery| ms.iter().filter(|x| x.recovery == Some(r)).count();
             let reached_n = ms.iter().filter(|x| reached(x)).count();
             let det = if m.method.has_fault_module() {
-                format!(
-                    "{}/{}",
-                    ms.iter()
-                        .filter(|x| x.detection_latency_s.is_some())
-                        .count(),
-                    reached_n
-                )
+                format!("{}/{}", detected(&ms), reached_n)
             } else {
                 "no fault module".into()
             };
@@ -875,32 +883,18 @@ pub fn manifest_evaluation(inp: &PaperInputs, run: &MethodRun, command: &str) ->
     let interval = |i: Option<Interval>, scale: f64| {
         i.map(|i| serde_json::json!([scale * i.lo, scale * i.hi]))
     };
-    let per_fault: serde_json::Map<String, serde_json::Value> =
-        ["blackout", "bias", "noise", "multi"]
-            .iter()
-            .filter_map(|&kind| {
-                let ms: Vec<&EpisodeMetrics> = run
-                    .metrics
-                    .iter()
-                    .filter(|x| x.fault == Some(kind))
-                    .collect();
-                (!ms.is_empty()).then(|| {
-                    let reached_n = ms.iter().filter(|x| reached(x)).count();
-                    let detected = m.has_fault_module().then(|| {
-                        ms.iter()
-                            .filter(|x| x.detection_latency_s.is_some())
-                            .count()
-                    });
-                    let v = serde_json::json!({
-                        "episodes": ms.len(),
-                        "successes": ms.iter().filter(|x| x.outcome == Outcome::Success).count(),
-                        "faults_reached": reached_n,
-                        "detected": detected,
-                    });
-                    (kind.to_string(), v)
-                })
-            })
-            .collect();
+    let per_fault: serde_json::Map<String, serde_json::Value> = by_fault_type(&run.metrics)
+        .into_iter()
+        .map(|(kind, ms)| {
+            let v = serde_json::json!({
+                "episodes": ms.len(),
+                "successes": ms.iter().filter(|x| x.outcome == Outcome::Success).count(),
+                "faults_reached": ms.iter().filter(|x| reached(x)).count(),
+                "detected": m.has_fault_module().then(|| detected(&ms)),
+            });
+            (kind.to_string(), v)
+        })
+        .collect();
     let w = m.weights_path(inp.weights_dir);
     serde_json::json!({
         "what": format!(

@@ -588,6 +588,8 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     let mut bc_samples = 0usize;
     let mut dagger_log: Vec<serde_json::Value> = Vec::new();
     let mut resumed_seeds: Vec<u64> = Vec::new();
+    // Wall time of every seed's imitation phase, a resumed seed's from its record.
+    let mut imitation_wall_s = 0.0f64;
     let logs_dir = args.out.join("logs");
     let mut finals: Vec<SeedRun> = Vec::new();
     for &seed in &args.seeds {
@@ -600,6 +602,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
             resumed_seeds.push(seed);
             // The imitation phase is not flown again: its record keeps what it did.
             if let Some(rec) = ImitationRecord::load(&run_dir, seed)? {
+                imitation_wall_s += rec.wall_s;
                 bc_samples = bc_samples.max(rec.bc_samples);
                 dagger_log.extend(rec.dagger_rounds_log);
             }
@@ -726,11 +729,13 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     reason: e.to_string(),
                 })?;
                 net.agent().save(&run_dir.join(PPO_START_FILE))?;
+                let wall_s = imitation_started.elapsed().as_secs_f64();
+                imitation_wall_s += wall_s;
                 ImitationRecord {
                     seed,
                     bc_samples: data.len(),
                     dagger_rounds_log: dagger_log[seed_log_start..].to_vec(),
-                    wall_s: imitation_started.elapsed().as_secs_f64(),
+                    wall_s,
                 }
                 .save(&run_dir)?;
             }
@@ -819,6 +824,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "timesteps_to_800": timesteps_to(&curve, REWARD_THRESHOLD),
         // This invocation's wall time; a resumed seed's earlier part is not in it.
         "train_wall_s": t_start.elapsed().as_secs_f64(),
+        "imitation_wall_s": imitation_wall_s,
         "resumed_seeds": resumed_seeds,
         "log": best.3.display().to_string(),
         "logs": finals.iter().map(|f| f.3.display().to_string()).collect::<Vec<_>>(),

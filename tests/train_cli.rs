@@ -155,6 +155,14 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
     assert_eq!(a["final_mean_reward_20"], b["final_mean_reward_20"]);
     assert_eq!(a["resumed_seeds"], serde_json::json!([]));
     assert_eq!(b["resumed_seeds"], serde_json::json!([1]));
+    // The resumed call did no imitation; its manifest still has the phase's wall time.
+    for m in [&a, &b] {
+        assert!(
+            m["imitation_wall_s"].as_f64() > Some(0.0),
+            "{}",
+            m["imitation_wall_s"]
+        );
+    }
     // TRN-042: a run folder from before the PPO start was kept gets it rebuilt on resume, the
     // same bits a fresh `--imitation-from` run writes.
     let adopted = d.join("adopted");

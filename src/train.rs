@@ -920,7 +920,7 @@ fn choose_shipped(
             c.stage.name()
         ));
         let s = select::fly_candidate(m, &c.weights, &sil, &scratch, n, &|| b.inc(1))?;
-        b.println(format!(
+        let line = format!(
             "{} seed {} {}: {}/{} successes, {} collisions",
             m.name(),
             c.seed,
@@ -928,7 +928,13 @@ fn choose_shipped(
             s.successes,
             s.episodes,
             s.collisions
-        ));
+        );
+        // A hidden bar (output not a terminal) prints nothing of its own.
+        if b.is_hidden() {
+            println!("{line}");
+        } else {
+            b.println(line);
+        }
         scores.push(s);
     }
     b.finish_and_clear();

@@ -608,11 +608,11 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
             }
             // A run folder older than the PPO start's file: with --imitation-from the start is
             // rebuilt exactly as a fresh run builds it (the seed's agent, the adopted tensors).
-            let start_path = run_dir.join(PPO_START_FILE);
-            if let (Some(src), false) = (&args.imitation_from, start_path.is_file()) {
+            let kept = run_dir.join(PPO_START_FILE).is_file();
+            if let (Some(src), false) = (&args.imitation_from, kept) {
                 let start = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
                 adopt_imitation(&start, src)?;
-                start.agent().save(&start_path)?;
+                keep_ppo_start(&start, &run_dir)?;
             }
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
             checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
@@ -626,12 +626,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     m.name(),
                     src.display()
                 );
-                // The PPO start, a candidate of `--select-episodes`.
-                std::fs::create_dir_all(&run_dir).map_err(|e| TrainError::Io {
-                    path: run_dir.display().to_string(),
-                    reason: e.to_string(),
-                })?;
-                net.agent().save(&run_dir.join(PPO_START_FILE))?;
+                keep_ppo_start(&net, &run_dir)?;
             } else if let Some(data) = &teacher_data {
                 if samples.is_none() {
                     println!(
@@ -723,12 +718,7 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
                     }));
                 }
                 bc_samples = bc_samples.max(data.len());
-                // The policy before PPO, kept to show what fine-tuning changed.
-                std::fs::create_dir_all(&run_dir).map_err(|e| TrainError::Io {
-                    path: run_dir.display().to_string(),
-                    reason: e.to_string(),
-                })?;
-                net.agent().save(&run_dir.join(PPO_START_FILE))?;
+                keep_ppo_start(&net, &run_dir)?;
                 let wall_s = imitation_started.elapsed().as_secs_f64();
                 imitation_wall_s += wall_s;
                 ImitationRecord {
@@ -840,6 +830,17 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
 
 /// The policy a seed's PPO phase started from, in its run folder.
 const PPO_START_FILE: &str = "imitation.safetensors";
+
+/// Keeps `net`, the policy before PPO, in `run_dir`: it shows what fine-tuning changed, and it
+/// is a candidate of `--select-episodes`.
+fn keep_ppo_start(net: &AgentNet, run_dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(run_dir).map_err(|e| TrainError::Io {
+        path: run_dir.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    net.agent().save(&run_dir.join(PPO_START_FILE))?;
+    Ok(())
+}
 
 /// A seed's finished run: (seed, final mean training reward, final weights, log).
 type SeedRun = (u64, f32, PathBuf, PathBuf);

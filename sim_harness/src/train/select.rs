@@ -73,6 +73,8 @@ impl Stage {
 }
 
 /// Flies one selection episode of `method` (weights from `sil.weights_dir`); (success, collided).
+/// The loop of `sil::calibrate`'s nominal rollouts without their sampling; it is not shared
+/// because `sil/` is flight code, whose every edit re-keys the stored campaign episodes.
 fn fly_one(method: Method, sil: &SilConfig, seed: u64) -> Result<(bool, bool)> {
     let setup = |e: crate::sil::SilError| TrainError::Setup(e.to_string());
     let mut env = Env::new(sil.env.clone())?;

@@ -5,7 +5,7 @@
 //!
 //! Run: `cargo run -p aeronav-gnc --example mpc_record`
 
-use gnc::mpc::{Approach, Mpc, MpcConfig, MpcResultExt, MpcState, Obstacle};
+use gnc::mpc::{Approach, KeepOut, Mpc, MpcConfig, MpcResultExt, MpcState, Obstacle};
 use serde_json::json;
 
 fn cases() -> Vec<(&'static str, MpcState, Vec<Obstacle>)> {
@@ -73,6 +73,9 @@ fn main() {
             // exponential approach (before `approach` existed); it only moves the target in q,
             // and the cross-check is of the solver, so they keep it.
             approach: Approach::Exponential,
+            // And with hard keep-out rows (before `keep_out` existed): the infeasible
+            // recording is infeasible only so.
+            keep_out: KeepOut::Hard,
             ..MpcConfig::default()
         }) {
             Ok(m) => m,

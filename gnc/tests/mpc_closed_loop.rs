@@ -4,7 +4,9 @@ mod common;
 
 use common::{fly, hold, nav_of};
 use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate};
-use gnc::mpc::{to_icd, Approach, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle};
+use gnc::mpc::{
+    to_icd, Approach, KeepOut, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle,
+};
 use gnc::sim::RigidBodyPlant;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -122,11 +124,9 @@ fn gnc_011_mpc_crosses_debris_field_without_contact() {
     );
 }
 
-#[test]
-fn gnc_012_infeasible_problem_returns_typed_outcome() {
-    let mut mpc = Mpc::new(test_cfg()).expect("test config is valid");
-    // 1.5 m/s straight at an obstacle whose inflated surface is 0.3 m ahead: 0.2 m/s² cannot
-    // stop in time, so the keep-out half-spaces cannot all hold.
+/// 1.5 m/s straight at an obstacle whose inflated surface is 0.3 m ahead: 0.2 m/s² cannot stop
+/// in time, so the keep-out half-spaces cannot all hold.
+fn closing_on_obstacle() -> (MpcState, [Obstacle; 1]) {
     let x0 = MpcState {
         vel_mps: [-1.5, 0.0, 0.0],
         pos_m: [30.0, 0.0, 0.0],
@@ -136,6 +136,17 @@ fn gnc_012_infeasible_problem_returns_typed_outcome() {
         centre_body_m: [-3.3, 0.0, 0.0],
         radius_m: 2.0,
     }];
+    (x0, obs)
+}
+
+#[test]
+fn gnc_012_infeasible_problem_returns_typed_outcome() {
+    let mut mpc = Mpc::new(MpcConfig {
+        keep_out: KeepOut::Hard,
+        ..test_cfg()
+    })
+    .expect("test config is valid");
+    let (x0, obs) = closing_on_obstacle();
     let res = mpc.solve(&x0, &obs);
     assert_eq!(res, Err(MpcError::Infeasible));
     assert_eq!(res.status(), MpcStatus::Infeasible);
@@ -409,19 +420,38 @@ mod arbitrary_inputs {
 
 /// GNC-032: the KKT refinement the default configuration leaves off changes no decision. The
 /// debris crossing of GNC-011 is flown with refinement on; every cycle's problem is solved
-/// again without it: the same outcome, objectives within 1e-6 relative, first controls within
-/// 1e-3 (GNC-031's tolerances), at most two more IPM iterations, and not the same bits (the
-/// setting reaches the solver).
+/// again without it: the same outcome, first controls within 1e-3 (GNC-031's tolerance), at
+/// most two more IPM iterations, and not the same bits (the setting reaches the solver). With
+/// hard keep-out rows the objectives also agree within 1e-6 relative (GNC-031's tolerance).
+/// With the soft rows of the default the objective also prices the slacks at their interior-
+/// point values (~1e-10 m each, 160 of them), which moves it by ~1e-6 relative between the two
+/// settings without moving the plan, so there the check is the decision itself.
 #[test]
 fn gnc_032_kkt_refinement_off_gives_the_same_solutions() {
+    assert!(!test_cfg().kkt_refinement, "the default is off");
+    for keep_out in [KeepOut::Hard, KeepOut::SOFT] {
+        let cfg = MpcConfig {
+            keep_out,
+            ..test_cfg()
+        };
+        let (solved, worst_obj) = refinement_on_against_off(cfg);
+        assert!(solved >= 500, "{keep_out:?}: solved {solved}");
+        if keep_out == KeepOut::Hard {
+            assert!(worst_obj <= 1e-6, "objective {worst_obj:e}");
+        }
+    }
+}
+
+/// GNC-032's crossing for one configuration: the cycles both settings solved and the worst
+/// relative objective difference; panics on a differing outcome or decision.
+fn refinement_on_against_off(cfg: MpcConfig) -> (usize, f64) {
     let (start, debris) = small_debris_field();
     let mut refined = Mpc::new(MpcConfig {
         kkt_refinement: true,
-        ..test_cfg()
+        ..cfg
     })
     .expect("test config is valid");
-    let mut plain = Mpc::new(test_cfg()).expect("test config is valid");
-    assert!(!plain.config().kkt_refinement, "the default is off");
+    let mut plain = Mpc::new(cfg).expect("test config is valid");
     let mut plant = plant_at(start.into());
     let (mut solved, mut worst_u, mut worst_obj, mut extra_iter) = (0, 0.0f64, 0.0f64, 0i64);
     let mut differs = false;
@@ -451,14 +481,107 @@ fn gnc_032_kkt_refinement_off_gives_the_same_solutions() {
         let (w, _) = gnc::allocation::allocate(&cmd, gnc::allocation::Saturation::PerAxis);
         plant.step(&w, Vector3::zeros(), gnc::vehicle::DT_S);
     }
-    println!("solved {solved} worst objective {worst_obj:e} worst u0 {worst_u:e} extra iterations {extra_iter}");
-    assert!(solved >= 500, "solved {solved}");
+    let k = cfg.keep_out;
+    println!(
+        "{k:?}: solved {solved} worst objective {worst_obj:e} worst u0 {worst_u:e} extra \
+         iterations {extra_iter}"
+    );
     // The setting reaches the solver: refinement moves the last bits somewhere.
     assert!(
         differs,
-        "refinement on and off gave the same bits on every cycle"
+        "{k:?}: refinement on and off gave the same bits on every cycle"
     );
-    assert!(worst_obj <= 1e-6, "objective {worst_obj:e}");
+    assert!(worst_u <= 1e-3, "{k:?}: u0 {worst_u:e}");
+    assert!(extra_iter <= 2, "{k:?}: extra iterations {extra_iter}");
+    (solved, worst_obj)
+}
+
+/// GNC-018: the soft keep-out rows (the default) are an exact penalty. Where the hard rows are
+/// infeasible (GNC-012's closing obstacle) the soft MPC still solves, reports the violation, and
+/// brakes away from the obstacle at full thrust; on the debris crossing of GNC-011, flown with
+/// hard rows, every cycle's problem solved with soft rows gives the hard first control (1e-3,
+/// GNC-031's tolerance) with every slack at zero (1e-4 m), at most six more IPM iterations and
+/// 20 in all. A slack price that would make the rows free is refused.
+#[test]
+fn gnc_018_soft_keep_out_brakes_where_hard_is_infeasible_and_agrees_where_feasible() {
+    assert_eq!(
+        MpcConfig::default().keep_out,
+        KeepOut::SOFT,
+        "soft is the default"
+    );
+    let mut soft = Mpc::new(test_cfg()).expect("test config is valid");
+    let (x0, obs) = closing_on_obstacle();
+    let sol = soft
+        .solve(&x0, &obs)
+        .expect("the soft problem is always feasible");
+    assert!(
+        sol.keep_out_slack_m > 1.0,
+        "violation reported: {}",
+        sol.keep_out_slack_m
+    );
+    assert!(sol.command.force[0] > 0.99, "full brake: {:?}", sol.command);
+    assert_eq!(&sol.command.force[1..], &[0.0, 0.0]);
+
+    let hard_cfg = MpcConfig {
+        keep_out: KeepOut::Hard,
+        ..test_cfg()
+    };
+    let (start, debris) = small_debris_field();
+    let mut hard = Mpc::new(hard_cfg).expect("test config is valid");
+    let mut plant = plant_at(start.into());
+    let (mut solved, mut worst_u, mut worst_slack, mut extra_iter) = (0, 0.0f64, 0.0f64, 0i64);
+    let mut hard_infeasible = 0;
+    let mut iters = (0u64, 0u64, 0u32);
+    for cycle in 0..600 {
+        let nav = nav_of(&plant);
+        let obs = common::obstacles_of(&plant, &debris);
+        let h = hard.step_nav(&nav, &obs);
+        let s = soft.step_nav(&nav, &obs);
+        let cmd = match (&h, &s) {
+            (Ok(h), Ok(s)) => {
+                solved += 1;
+                for (x, y) in h.u0.iter().zip(&s.u0) {
+                    worst_u = worst_u.max((x - y).abs());
+                }
+                worst_slack = worst_slack.max(s.keep_out_slack_m);
+                assert_eq!(h.keep_out_slack_m, 0.0, "hard rows have no slack");
+                extra_iter = extra_iter.max(i64::from(s.iterations) - i64::from(h.iterations));
+                iters.0 += u64::from(h.iterations);
+                iters.1 += u64::from(s.iterations);
+                iters.2 = iters.2.max(s.iterations);
+                h.command
+            }
+            // Where the hard rows cannot hold, the soft problem still has its answer; the
+            // crossing flies the hard controller's (zero) command as GNC-032 does.
+            (Err(MpcError::Infeasible), Ok(_)) => {
+                hard_infeasible += 1;
+                ActuatorCommand::ZERO
+            }
+            _ => panic!("cycle {cycle}: hard {h:?} vs soft {s:?}"),
+        };
+        let (w, _) = gnc::allocation::allocate(&cmd, gnc::allocation::Saturation::PerAxis);
+        plant.step(&w, Vector3::zeros(), gnc::vehicle::DT_S);
+    }
+    println!(
+        "solved {solved} (hard infeasible {hard_infeasible}) worst u0 {worst_u:e} worst slack \
+         {worst_slack:e} extra iterations {extra_iter}; iterations hard {} soft {} (max {})",
+        iters.0, iters.1, iters.2
+    );
+    assert!(solved >= 500, "solved {solved}");
     assert!(worst_u <= 1e-3, "u0 {worst_u:e}");
-    assert!(extra_iter <= 2, "extra iterations {extra_iter}");
+    assert!(worst_slack <= 1e-4, "slack {worst_slack:e}");
+    // Measured: 4 more at most, 15 in all; the SIL's limit is 50.
+    assert!(extra_iter <= 6, "extra iterations {extra_iter}");
+    assert!(iters.2 <= 20, "soft iterations {}", iters.2);
+
+    for (linear, quadratic) in [(0.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (f64::NAN, 1.0)] {
+        let cfg = MpcConfig {
+            keep_out: KeepOut::Soft { linear, quadratic },
+            ..test_cfg()
+        };
+        assert!(
+            matches!(Mpc::new(cfg), Err(MpcError::Setup(_))),
+            "{linear} {quadratic}"
+        );
+    }
 }

@@ -7,7 +7,7 @@
 //! objective of order 10², and with the smallest Hessian eigenvalue 2·w_input = 0.02 that gap
 //! allows ‖Δz‖ up to sqrt(2·gap/λ_min) ≈ 1e-2, so 1e-3 is already tighter than guaranteed.
 
-use gnc::mpc::{Approach, Mpc, MpcConfig, MpcError, MpcState, Obstacle, QpSnapshot};
+use gnc::mpc::{Approach, KeepOut, Mpc, MpcConfig, MpcError, MpcState, Obstacle, QpSnapshot};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -63,6 +63,8 @@ fn gnc_031_clarabel_matches_independent_solver_on_recordings() {
             time_limit_s: 10.0,
             // As `examples/mpc_record.rs` recorded them (the approach only moves q's target).
             approach: Approach::Exponential,
+            // ... and with hard keep-out rows, which the slack's columns would change.
+            keep_out: KeepOut::Hard,
             ..MpcConfig::default()
         })
         .expect("config is valid");

@@ -30,6 +30,38 @@ impl Approach {
     }
 }
 
+/// How the keep-out half-spaces bind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum KeepOut {
+    /// Hard rows: a state from which no input sequence holds every row (an obstacle closing
+    /// faster than braking can answer, or the vehicle already inside a row) is `Infeasible`,
+    /// and the cycle has no command at all.
+    Hard,
+    /// Each row `(step, slot)` gets its own slack `σ ≥ 0`, priced `linear·σ + quadratic·σ²` in
+    /// the cost (ours). With `linear` above the rows' Lagrange multipliers the penalty is exact:
+    /// whenever the hard problem is feasible its solution is this one's with every σ = 0
+    /// (GNC-018 checks it on a debris crossing); when it is not, the solver returns the
+    /// command that violates the rows least over the horizon, i.e. brakes and steers away,
+    /// instead of no command. That is the case the MPC fallback meets most: it takes over from
+    /// a policy that flies closer to debris than the MPC would.
+    Soft {
+        /// Price of one metre of violation of one row, per step.
+        linear: f64,
+        /// Price of a square metre of violation (keeps the slack's Hessian block positive).
+        quadratic: f64,
+    },
+}
+
+impl KeepOut {
+    /// The default slack prices. On GNC-018's debris crossing every slack stays under 1e-9 m
+    /// (exact) and the IPM takes 11.6 iterations a solve against the hard rows' 10.0 (at most 4
+    /// more, 15 at most); 1e3 / 1e2 is as exact but takes 14.0 (8 more).
+    pub const SOFT: KeepOut = KeepOut::Soft {
+        linear: 1.0e2,
+        quadratic: 1.0,
+    };
+}
+
 /// Horizon, weights, limits and solver settings. Values are ours unless SPEC says otherwise.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MpcConfig {
@@ -78,6 +110,8 @@ pub struct MpcConfig {
     pub obstacle_range_m: f64,
     /// Vehicle radius plus safety margin added to every obstacle radius, m.
     pub inflation_m: f64,
+    /// Hard or slack-softened keep-out rows.
+    pub keep_out: KeepOut,
     /// Solver wall-clock limit per solve, s; Clarabel checks it once per iteration, so the
     /// limit sits well inside the 50 ms cycle.
     pub time_limit_s: f64,
@@ -111,6 +145,7 @@ impl Default for MpcConfig {
             max_obstacles: 8,
             obstacle_range_m: 20.0,
             inflation_m: 1.0,
+            keep_out: KeepOut::SOFT,
             time_limit_s: 0.02,
             max_iter: 50,
             kkt_refinement: false,

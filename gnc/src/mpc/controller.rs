@@ -1,7 +1,7 @@
 //! The MPC controller: builds the QP once, then each cycle writes the new initial state, target
 //! and keep-out half-spaces into Clarabel's data in place and solves.
 
-use super::config::{Approach, MpcConfig};
+use super::config::{Approach, KeepOut, MpcConfig};
 use super::model::{discrete_model, NU, NX};
 use super::obstacles::{self, Obstacle};
 use super::outcome::MpcError;
@@ -75,6 +75,9 @@ pub struct MpcSolution {
     pub reduced_accuracy: bool,
     /// Predicted positions p₁ … p_N, relative to the goal.
     pub predicted_pos: Vec<[f64; 3]>,
+    /// The largest keep-out slack σ of the solution, m: how far the least-violating plan
+    /// still enters a row ([`KeepOut::Soft`]); 0 when every row holds, and always 0 when hard.
+    pub keep_out_slack_m: f64,
     /// The full primal solution z.
     pub z: Vec<f64>,
 }
@@ -104,7 +107,15 @@ fn validate(cfg: &MpcConfig) -> Result<(), MpcError> {
         cfg.inflation_m,
         cfg.brake_horizon_s,
     ];
-    let ok = cfg.horizon >= 2
+    let slack_ok = match cfg.keep_out {
+        KeepOut::Hard => true,
+        // A zero linear price would make the slack free: the rows would not bind at all.
+        KeepOut::Soft { linear, quadratic } => {
+            linear.is_finite() && linear > 0.0 && quadratic.is_finite() && quadratic >= 0.0
+        }
+    };
+    let ok = slack_ok
+        && cfg.horizon >= 2
         && cfg.horizon <= 200
         && cfg.max_obstacles <= 64
         && cfg.dt_s.is_finite()
@@ -314,6 +325,10 @@ impl Mpc {
         let predicted_pos = (1..=self.cfg.horizon)
             .map(|k| [0, 1, 2].map(|d| sol.x[self.qp.x_col(k, d)]))
             .collect();
+        // Interior-point slacks sit a tolerance above zero even when the rows hold.
+        let keep_out_slack_m = sol.x[self.qp.slack_cols()]
+            .iter()
+            .fold(0.0f64, |m, &v| m.max(v));
         Ok(MpcSolution {
             command,
             u0,
@@ -322,6 +337,7 @@ impl Mpc {
             solve_time_s: sol.solve_time,
             reduced_accuracy,
             predicted_pos,
+            keep_out_slack_m,
             z: sol.x.clone(),
         })
     }

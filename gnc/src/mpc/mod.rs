@@ -14,7 +14,7 @@ mod obstacles;
 mod outcome;
 mod qp;
 
-pub use config::{Approach, MpcConfig};
+pub use config::{Approach, KeepOut, MpcConfig};
 pub use controller::{Mpc, MpcSolution, MpcState};
 pub use model::{discrete_model, NU, NX};
 pub use obstacles::Obstacle;

@@ -1,14 +1,16 @@
 //! The QP in Clarabel's standard form, `min ½ zᵀPz + qᵀz  s.t.  Az + s = b, s ∈ K`, with a
 //! sparsity pattern fixed at construction so that every cycle only overwrites values.
 //!
-//! Variables `z = [x₁ … x_N, u₀ … u_{N−1}]`. Rows of `A`, in order:
+//! Variables `z = [x₁ … x_N, u₀ … u_{N−1}, σ]`, where σ (soft keep-out only,
+//! [`KeepOut::Soft`]) holds one slack per keep-out row. Rows of `A`, in order:
 //! 1. dynamics `xₖ₊₁ − A xₖ − B uₖ = 0` (zero cone; for k = 0 the right side is `A x₀`),
 //! 2. input bounds `±u ≤ 1` (non-negative cone),
 //! 3. one keep-out half-space per (step, obstacle slot) (non-negative cone) on the position
-//!    projected `τ_b` seconds ahead, `nᵀ(pₖ + τ_b vₖ − c) ≥ r_inf`; an unused slot is the
-//!    always-true row `0 ≤ 1`, its coefficients structural zeros.
+//!    projected `τ_b` seconds ahead, `nᵀ(pₖ + τ_b vₖ − c) + σₖⱼ ≥ r_inf` (no σ when hard); an
+//!    unused slot is the always-true row `0 ≤ 1`, its coefficients structural zeros,
+//! 4. soft only: `σ ≥ 0` (non-negative cone).
 
-use super::config::MpcConfig;
+use super::config::{KeepOut, MpcConfig};
 use super::model::{NU, NX};
 use clarabel::algebra::CscMatrix;
 use nalgebra::{SMatrix, SVector, Vector3};
@@ -48,6 +50,8 @@ pub struct QpSnapshot {
 pub struct Qp {
     pub(super) horizon: usize,
     pub(super) slots: usize,
+    /// Slack variables: one per keep-out row when soft, none when hard.
+    slacks: usize,
     pub(super) p: CscMatrix<f64>,
     pub(super) q: Vec<f64>,
     pub(super) a: CscMatrix<f64>,
@@ -69,7 +73,7 @@ impl Qp {
     }
     /// Number of variables.
     pub fn n(&self) -> usize {
-        self.horizon * (NX + NU)
+        self.horizon * (NX + NU) + self.slacks
     }
     /// Rows of the zero cone.
     pub fn n_zero(&self) -> usize {
@@ -77,7 +81,7 @@ impl Qp {
     }
     /// Rows of the non-negative cone.
     pub fn n_nonneg(&self) -> usize {
-        self.horizon * 2 * NU + self.horizon * self.slots
+        self.horizon * 2 * NU + self.horizon * self.slots + self.slacks
     }
     fn obstacle_row(&self, k: usize, j: usize) -> usize {
         self.n_zero() + self.horizon * 2 * NU + (k - 1) * self.slots + j
@@ -92,7 +96,13 @@ impl Qp {
     ) -> Self {
         let n_h = cfg.horizon;
         let slots = cfg.max_obstacles;
+        let (slacks, slack_price) = match cfg.keep_out {
+            KeepOut::Hard => (0, (0.0, 0.0)),
+            KeepOut::Soft { linear, quadratic } => (n_h * slots, (linear, quadratic)),
+        };
         let nx_all = n_h * NX;
+        // Column of the slack of keep-out row (k = 1..=N, slot j).
+        let si = |k: usize, j: usize| n_h * (NX + NU) + (k - 1) * slots + j;
         let ui = |k: usize, j: usize| nx_all + k * NU + j;
         let xi = |k: usize, j: usize| (k - 1) * NX + j;
 
@@ -131,7 +141,12 @@ impl Qp {
                 pv.push(2.0 * cfg.w_input);
             }
         }
-        let n = n_h * (NX + NU);
+        for col in n_h * (NX + NU)..n_h * (NX + NU) + slacks {
+            pi.push(col);
+            pj.push(col);
+            pv.push(2.0 * slack_price.1);
+        }
+        let n = n_h * (NX + NU) + slacks;
         let p = CscMatrix::new_from_triplets(n, n, pi, pj, pv);
 
         let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
@@ -169,24 +184,41 @@ impl Qp {
         let obs0 = n_zero + n_h * 2 * NU;
         for k in 1..=n_h {
             for j in 0..slots {
+                let row = obs0 + (k - 1) * slots + j;
                 for d in 0..6 {
                     // Structural zeros: the pattern must not change when a slot is filled.
-                    push(obs0 + (k - 1) * slots + j, xi(k, d), 0.0);
+                    push(row, xi(k, d), 0.0);
+                }
+                if slacks > 0 {
+                    push(row, si(k, j), -1.0);
                 }
             }
         }
-        let m = obs0 + n_h * slots;
+        let slack0 = obs0 + n_h * slots;
+        if slacks > 0 {
+            for k in 1..=n_h {
+                for j in 0..slots {
+                    push(slack0 + (k - 1) * slots + j, si(k, j), -1.0);
+                }
+            }
+        }
+        let m = slack0 + slacks;
         let a = CscMatrix::new_from_triplets(m, n, ai, aj, av);
 
         let mut b = vec![0.0; m];
-        for v in b.iter_mut().skip(n_zero) {
+        for v in &mut b[n_zero..slack0] {
             *v = 1.0;
+        }
+        let mut q = vec![0.0; n];
+        for v in &mut q[n_h * (NX + NU)..] {
+            *v = slack_price.0;
         }
         let mut qp = Qp {
             horizon: n_h,
             slots,
+            slacks,
             p,
-            q: vec![0.0; n],
+            q,
             a,
             b,
             obstacle_nz: Vec::new(),
@@ -281,6 +313,11 @@ impl Qp {
     /// Column of state entry `j` at step `k` (1..=N).
     pub fn x_col(&self, k: usize, j: usize) -> usize {
         self.xi(k, j)
+    }
+
+    /// Columns of the keep-out slacks (empty when the rows are hard).
+    pub fn slack_cols(&self) -> std::ops::Range<usize> {
+        self.horizon * (NX + NU)..self.n()
     }
 
     /// A copy of the data as it stands.

@@ -51,9 +51,9 @@ pub struct Script {
 }
 
 impl Script {
-    /// The default script (ours): 120 s, a LiDAR noise fault at 20 s, an overrun at 40 s, a long
-    /// IMU bias fault at 55 s that escalates to the MPC, an MPC timeout at 62 s, ground inhibit at
-    /// 95 s and resume at 100 s.
+    /// The default script (ours): 120 s, a 4 s LiDAR noise fault at 20 s, an overrun at 40 s, a
+    /// long IMU bias fault at 55 s (both faults escalate to the MPC), an MPC timeout at 62 s,
+    /// ground inhibit at 95 s and resume at 100 s.
     pub fn standard() -> Self {
         Script {
             duration_s: 120.0,
@@ -384,8 +384,11 @@ mod tests {
             modes,
             [
                 (Boot, Nominal),
+                // The 4 s LiDAR fault outlasts the 1 s escalation: the MPC flies its rest.
                 (Nominal, SafeHold),
-                (SafeHold, Nominal),
+                (SafeHold, MpcFallback),
+                (MpcFallback, Nominal),
+                // The overrun lasts under the dwell: back to Nominal from SafeHold.
                 (Nominal, SafeHold),
                 (SafeHold, Nominal),
                 (Nominal, SafeHold),

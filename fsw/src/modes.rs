@@ -201,11 +201,18 @@ pub struct ModeConfig {
 }
 
 impl ModeConfig {
-    /// Defaults (ours): 1 s boot, 1 s dwell, 5 s to escalation, 10 s lockout after an MPC failure.
+    /// Defaults (ours): 1 s boot, 1 s dwell, 1 s to escalation, 10 s lockout after an MPC failure.
+    ///
+    /// Escalation waits one dwell, not longer: π_safe cuts the thrust and the vehicle coasts at
+    /// what it was flying, so every second in SafeHold near debris is a second closer to it. With
+    /// 5 s, 13 of `ta-ppo`'s 22 collisions in 100 SIL episodes (seeds 600000–600099) happened in
+    /// SafeHold, a median 3 s after entering it; with 1 s and the MPC's soft keep-out rows (which
+    /// answer even where the vehicle is already too close) it collided 11 times, 2 in SafeHold
+    /// (docs/modes.md "Escalation after one dwell").
     pub const DEFAULT: ModeConfig = ModeConfig {
         boot_cycles: 20,
         min_dwell_cycles: 20,
-        escalate_after_cycles: 100,
+        escalate_after_cycles: 20,
         mpc_lockout_cycles: 200,
     };
 }

@@ -121,7 +121,7 @@ fn sil_010_lidar_blackout_detected_safehold_recovers_to_nominal() {
     );
 }
 
-/// SIL-011: an injected decision overrun drives Nominal → SafeHold → (after 5 s) MpcFallback;
+/// SIL-011: an injected decision overrun drives Nominal → SafeHold → (after 1 s) MpcFallback;
 /// an MPC failure while in MpcFallback drives SafeHold; Nominal returns after the overrun ends.
 #[test]
 fn sil_011_overrun_escalates_to_mpc_fallback_and_mpc_failure_to_safehold() {
@@ -137,8 +137,8 @@ fn sil_011_overrun_escalates_to_mpc_fallback_and_mpc_failure_to_safehold() {
     assert!((t_hold - 3.0).abs() < 1e-3, "SafeHold at {t_hold}");
     let (t_mpc, from) = entry(rows, Mode::MpcFallback, 0.0).expect("MpcFallback");
     assert_eq!(from, Mode::SafeHold);
-    // escalate_after_cycles = 100 (5 s) of inference fault.
-    assert!((7.9..=8.6).contains(&t_mpc), "MpcFallback at {t_mpc}");
+    // escalate_after_cycles = 20 (1 s) of inference fault.
+    assert!((3.9..=4.6).contains(&t_mpc), "MpcFallback at {t_mpc}");
     let during: Vec<_> = rows
         .iter()
         .filter(|r| r.t_s > t_mpc && r.t_s < 10.0)

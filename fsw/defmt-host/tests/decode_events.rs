@@ -200,7 +200,12 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
     assert!(FAULT_END - FAULT_START >= u32::from(n));
     let latch_at = FAULT_START + u32::from(n) - 1;
     let clear_at = FAULT_END + k - 1;
-    assert!(clear_at - latch_at >= cfg.modes.min_dwell_cycles && clear_at < INHIBIT_CYCLE);
+    // The latch outlasts the escalation: SafeHold hands over to the MPC, which flies until the
+    // latch has cleared and its own dwell is spent.
+    let escalate_at = latch_at + cfg.modes.escalate_after_cycles.max(cfg.modes.min_dwell_cycles);
+    let recovered_at = clear_at.max(escalate_at + cfg.modes.min_dwell_cycles);
+    assert!(escalate_at < clear_at && recovered_at > clear_at && recovered_at < INHIBIT_CYCLE);
+    assert!(recovered_at < CLEAR_THROTTLES_CYCLE);
 
     let (ring, encoded) = run_script(cfg);
     // Simulated time and a pure core: the log itself is bit-identical from run to run, except that
@@ -256,14 +261,19 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
             "mode Nominal -> SafeHold on FaultLatched".into(),
         ),
         s(
+            escalate_at,
+            "info",
+            "mode SafeHold -> MpcFallback on Escalate".into(),
+        ),
+        s(
             clear_at,
             "info",
             format!("fault cleared after {} cycles", clear_at - latch_at),
         ),
         s(
-            clear_at,
+            recovered_at,
             "info",
-            "mode SafeHold -> Nominal on Recovered".into(),
+            "mode MpcFallback -> Nominal on Recovered".into(),
         ),
         s(
             CLEAR_THROTTLES_CYCLE,

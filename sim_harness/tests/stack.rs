@@ -13,9 +13,12 @@ use aeronav_sim::EnvConfig;
 /// moved by ≤ 0.011, positions by ≤ 1.3e-5 m, every mode the same), and once for SIM-018:
 /// until then a dev build (what `cargo test` runs) and a release build parted in the last
 /// digits after ~200 cycles (the LiDAR's elevation table, folded at compile time in one and
-/// computed by glibc in the other); since, both give this file. Regenerate only on a deliberate
-/// change of the plant or of gnc, with `AERONAV_BLESS=1 cargo test -p aeronav-sim --test
-/// stack`, and say why in the commit.
+/// computed by glibc in the other); since, both give this file. Re-blessed for the soft MPC
+/// keep-out rows and the 1 s escalation (2026-12-20): of the 400 rows, 6 cycles of each
+/// method's multi-fault episode (seed 22) were MPC Infeasible and now solve, and mpc-fdir's
+/// blackout episode (seed 21) flies 34 SafeHold cycles as MpcFallback; no outcome changed.
+/// Regenerate only on a deliberate change of the plant or of gnc, with `AERONAV_BLESS=1 cargo
+/// test -p aeronav-sim --test stack`, and say why in the commit.
 const GOLDEN: &str = "tests/data/stack_golden.csv";
 
 fn golden_config(kind: FaultKind) -> SilConfig {

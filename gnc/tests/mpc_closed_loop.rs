@@ -5,7 +5,8 @@ mod common;
 use common::{fly, hold, nav_of};
 use fsw::icd::{ActuatorCommand, MpcStatus, NavEstimate};
 use gnc::mpc::{
-    to_icd, Approach, KeepOut, Mpc, MpcConfig, MpcError, MpcResultExt, MpcState, Obstacle,
+    to_icd, Approach, KeepOut, Mpc, MpcConfig, MpcError, MpcResultExt, MpcSolution, MpcState,
+    Obstacle,
 };
 use gnc::sim::RigidBodyPlant;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -418,6 +419,31 @@ mod arbitrary_inputs {
     }
 }
 
+/// GNC-011's debris crossing, 600 cycles, flown by `flown` with `beside` solving every cycle's
+/// problem too; `each(cycle, flown's result, beside's result)` checks the pair and returns the
+/// command to fly.
+fn fly_crossing_beside(
+    flown: &mut Mpc,
+    beside: &mut Mpc,
+    mut each: impl FnMut(
+        usize,
+        &Result<MpcSolution, MpcError>,
+        &Result<MpcSolution, MpcError>,
+    ) -> ActuatorCommand,
+) {
+    let (start, debris) = small_debris_field();
+    let mut plant = plant_at(start.into());
+    for cycle in 0..600 {
+        let nav = nav_of(&plant);
+        let obs = common::obstacles_of(&plant, &debris);
+        let a = flown.step_nav(&nav, &obs);
+        let b = beside.step_nav(&nav, &obs);
+        let cmd = each(cycle, &a, &b);
+        let (w, _) = gnc::allocation::allocate(&cmd, gnc::allocation::Saturation::PerAxis);
+        plant.step(&w, Vector3::zeros(), gnc::vehicle::DT_S);
+    }
+}
+
 /// GNC-032: the KKT refinement the default configuration leaves off changes no decision. The
 /// debris crossing of GNC-011 is flown with refinement on; every cycle's problem is solved
 /// again without it: the same outcome, first controls within 1e-3 (GNC-031's tolerance), at
@@ -445,42 +471,32 @@ fn gnc_032_kkt_refinement_off_gives_the_same_solutions() {
 /// GNC-032's crossing for one configuration: the cycles both settings solved and the worst
 /// relative objective difference; panics on a differing outcome or decision.
 fn refinement_on_against_off(cfg: MpcConfig) -> (usize, f64) {
-    let (start, debris) = small_debris_field();
     let mut refined = Mpc::new(MpcConfig {
         kkt_refinement: true,
         ..cfg
     })
     .expect("test config is valid");
     let mut plain = Mpc::new(cfg).expect("test config is valid");
-    let mut plant = plant_at(start.into());
     let (mut solved, mut worst_u, mut worst_obj, mut extra_iter) = (0, 0.0f64, 0.0f64, 0i64);
     let mut differs = false;
-    for cycle in 0..600 {
-        let nav = nav_of(&plant);
-        let obs = common::obstacles_of(&plant, &debris);
-        let a = refined.step_nav(&nav, &obs);
-        let b = plain.step_nav(&nav, &obs);
-        let cmd = match (&a, &b) {
-            (Ok(a), Ok(b)) => {
-                solved += 1;
-                worst_obj =
-                    worst_obj.max((a.objective - b.objective).abs() / a.objective.abs().max(1.0));
-                for (x, y) in a.u0.iter().zip(&b.u0) {
-                    worst_u = worst_u.max((x - y).abs());
-                }
-                differs |= a.objective.to_bits() != b.objective.to_bits();
-                extra_iter = extra_iter.max(i64::from(b.iterations) - i64::from(a.iterations));
-                a.command
+    fly_crossing_beside(&mut refined, &mut plain, |cycle, a, b| match (a, b) {
+        (Ok(a), Ok(b)) => {
+            solved += 1;
+            worst_obj =
+                worst_obj.max((a.objective - b.objective).abs() / a.objective.abs().max(1.0));
+            for (x, y) in a.u0.iter().zip(&b.u0) {
+                worst_u = worst_u.max((x - y).abs());
             }
-            (Err(ea), Err(eb)) => {
-                assert_eq!(ea, eb, "cycle {cycle}");
-                ActuatorCommand::ZERO
-            }
-            _ => panic!("cycle {cycle}: refined {a:?} vs plain {b:?}"),
-        };
-        let (w, _) = gnc::allocation::allocate(&cmd, gnc::allocation::Saturation::PerAxis);
-        plant.step(&w, Vector3::zeros(), gnc::vehicle::DT_S);
-    }
+            differs |= a.objective.to_bits() != b.objective.to_bits();
+            extra_iter = extra_iter.max(i64::from(b.iterations) - i64::from(a.iterations));
+            a.command
+        }
+        (Err(ea), Err(eb)) => {
+            assert_eq!(ea, eb, "cycle {cycle}");
+            ActuatorCommand::ZERO
+        }
+        _ => panic!("cycle {cycle}: refined {a:?} vs plain {b:?}"),
+    });
     let k = cfg.keep_out;
     println!(
         "{k:?}: solved {solved} worst objective {worst_obj:e} worst u0 {worst_u:e} extra \
@@ -526,18 +542,12 @@ fn gnc_018_soft_keep_out_brakes_where_hard_is_infeasible_and_agrees_where_feasib
         keep_out: KeepOut::Hard,
         ..test_cfg()
     };
-    let (start, debris) = small_debris_field();
     let mut hard = Mpc::new(hard_cfg).expect("test config is valid");
-    let mut plant = plant_at(start.into());
     let (mut solved, mut worst_u, mut worst_slack, mut extra_iter) = (0, 0.0f64, 0.0f64, 0i64);
     let mut hard_infeasible = 0;
     let mut iters = (0u64, 0u64, 0u32);
-    for cycle in 0..600 {
-        let nav = nav_of(&plant);
-        let obs = common::obstacles_of(&plant, &debris);
-        let h = hard.step_nav(&nav, &obs);
-        let s = soft.step_nav(&nav, &obs);
-        let cmd = match (&h, &s) {
+    fly_crossing_beside(&mut hard, &mut soft, |cycle, h, s| {
+        match (h, s) {
             (Ok(h), Ok(s)) => {
                 solved += 1;
                 for (x, y) in h.u0.iter().zip(&s.u0) {
@@ -558,10 +568,8 @@ fn gnc_018_soft_keep_out_brakes_where_hard_is_infeasible_and_agrees_where_feasib
                 ActuatorCommand::ZERO
             }
             _ => panic!("cycle {cycle}: hard {h:?} vs soft {s:?}"),
-        };
-        let (w, _) = gnc::allocation::allocate(&cmd, gnc::allocation::Saturation::PerAxis);
-        plant.step(&w, Vector3::zeros(), gnc::vehicle::DT_S);
-    }
+        }
+    });
     println!(
         "solved {solved} (hard infeasible {hard_infeasible}) worst u0 {worst_u:e} worst slack \
          {worst_slack:e} extra iterations {extra_iter}; iterations hard {} soft {} (max {})",

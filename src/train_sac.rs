@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::train::sac::job::{run_job, JobConfig};
-use sim_harness::train::sac::{Phase, SacError, SacHyper, SacRunConfig};
+use sim_harness::train::sac::{Phase, SacDagger, SacError, SacHyper, SacRunConfig};
 use sim_harness::train::teacher::Approach;
 
 /// Options of `aeronav train-sac`.
@@ -21,6 +21,22 @@ pub struct TrainSacArgs {
     /// Behaviour-cloning gradient steps.
     #[arg(long, default_value_t = 1_500)]
     pub bc_updates: u64,
+    /// DAgger rounds after the behaviour cloning (0: none), as `aeronav train` runs them: the
+    /// cloned actor flies, the MPC teacher labels its states, BC again on the aggregate.
+    #[arg(long, default_value_t = 0)]
+    pub dagger_rounds: u64,
+    /// Episodes the actor flies per DAgger round.
+    #[arg(long, default_value_t = 8)]
+    pub dagger_episodes: u64,
+    /// Label every n-th decision of a DAgger flight.
+    #[arg(long, default_value_t = 4)]
+    pub dagger_stride: u64,
+    /// BC epochs over the aggregate (teacher transitions and every label) after each round.
+    #[arg(long, default_value_t = 2)]
+    pub dagger_epochs: u64,
+    /// σ of the exploration added to the actor's deterministic action in DAgger flights.
+    #[arg(long, default_value_t = 0.1)]
+    pub dagger_sigma: f32,
     /// Critic-only updates after cloning.
     #[arg(long, default_value_t = 300)]
     pub critic_warmup: u64,
@@ -76,6 +92,15 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             0
         },
         bc_batch: args.batch,
+        dagger: SacDagger {
+            rounds: args.dagger_rounds,
+            episodes: args.dagger_episodes,
+            stride: args.dagger_stride,
+            // The plant's episode length (120 s of 50 ms decisions), as `aeronav train` flies.
+            max_steps: 2400,
+            explore_sigma: args.dagger_sigma,
+            bc_epochs: args.dagger_epochs,
+        },
         critic_warmup_updates: args.critic_warmup,
         timesteps: args.timesteps,
         update_every: args.update_every,
@@ -114,6 +139,9 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             bar.set_message(format!("seed {seed}: {}", p.phase.name()));
         }
         bar.set_position(p.done);
+        if p.phase == Phase::Dagger {
+            bar.suspend(|| println!("seed {seed}: DAgger round {} of {} done", p.done, p.total));
+        }
         if let Some(r) = p.row {
             // `suspend` prints also when the bar is hidden (no terminal: logs to a file).
             bar.suspend(|| println!(
@@ -131,6 +159,12 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
     })?;
     bar.finish_and_clear();
     for s in &summaries {
+        for r in &s.dagger_rounds {
+            println!(
+                "seed {}: DAgger round {}: actor success {}/{} (failed early {}), mean return {:.1}, {} decisions, +{} labels, {} BC steps, mean NLL {:.3}",
+                s.seed, r.round, r.successes, r.episodes, r.failed_early, r.mean_return, r.decisions, r.labels, r.bc_updates, r.bc_mean_nll
+            );
+        }
         println!(
             "seed {}: final mean_reward_20 {:?}, success_20 {:?}, {} episodes, timesteps_to_800 {:?}, {:.0} s, log {}",
             s.seed,

@@ -175,6 +175,18 @@ impl<N: SacNets> SacLearner<N> {
         Ok(a.flatten_all()?.to_vec1::<f32>()?)
     }
 
+    /// The deterministic action tanh(μ) for one observation (what the SIL flies, and what a
+    /// DAgger round perturbs).
+    pub fn mean_action(&self, obs: &N::Obs) -> Result<Vec<f32>> {
+        let z = self.nets.encode(&self.nets.batch(&[obs])?)?.detach();
+        Ok(self
+            .nets
+            .actor()
+            .mean_action(&z)?
+            .flatten_all()?
+            .to_vec1::<f32>()?)
+    }
+
     /// One SAC update on `batch` with the minibatch noise drawn from `rng`.
     pub fn update(
         &mut self,

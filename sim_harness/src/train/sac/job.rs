@@ -9,6 +9,7 @@ use models::config::{Preset, SacConfig};
 use models::sac::SacNetworks;
 use serde::Serialize;
 
+use super::dagger::SacDaggerRound;
 use super::error::{io_err, Result, SacError};
 use super::plant_env::PlantSacEnv;
 use super::trainer::{LogRow, Progress, SacRunConfig, SacTrainer, CSV_HEADER};
@@ -60,6 +61,10 @@ pub struct SeedSummary {
     pub log: String,
     /// Last behaviour-cloning negative log-likelihood.
     pub bc_final_nll: Option<f32>,
+    /// Behaviour-cloning samples of the last cloning (teacher transitions and DAgger labels).
+    pub bc_samples: u64,
+    /// What each DAgger round flew and learned (empty without DAgger).
+    pub dagger_rounds: Vec<SacDaggerRound>,
 }
 
 #[derive(Serialize)]
@@ -158,6 +163,8 @@ pub fn run_job(
             wall_s: t0.elapsed().as_secs_f64(),
             log: csv_name,
             bc_final_nll: tr.last_bc_nll(),
+            bc_samples: tr.bc_samples(),
+            dagger_rounds: tr.dagger_log().to_vec(),
         };
         let score = s.final_mean_reward_20.unwrap_or(f32::NEG_INFINITY);
         if best.as_ref().is_none_or(|(b, _, _)| score > *b) {
@@ -174,10 +181,9 @@ pub fn run_job(
     };
     let weights = job.weights_dir.join(format!("{METHOD}.safetensors"));
     std::fs::write(&weights, bytes).map_err(|e| io_err(&weights, e))?;
-    let t800 = summaries
-        .iter()
-        .find(|s| s.seed == shipped_seed)
-        .and_then(|s| s.timesteps_to_800);
+    let shipped = summaries.iter().find(|s| s.seed == shipped_seed);
+    let t800 = shipped.and_then(|s| s.timesteps_to_800);
+    let bc_samples = shipped.map_or(job.run.teacher_samples, |s| s.bc_samples);
     let manifest = Manifest {
         method: METHOD,
         preset: "small",
@@ -189,7 +195,7 @@ pub fn run_job(
             "teacher": "the SIL MPC method (gnc::mpc::Mpc on the navigation estimate, velocity-nulling brake when infeasible)",
             "teacher_approach": job.teacher_approach.name(),
         }),
-        bc_samples: job.run.teacher_samples,
+        bc_samples,
         timesteps: job.run.timesteps,
         seeds: &job.seeds,
         shipped_seed,

@@ -2,13 +2,14 @@
 //! toy task. See `docs/training_sac.md`.
 //!
 //! [`core`] is the update rule, generic over [`nets::SacNets`]; [`trainer`] the run (teacher
-//! warm start, behaviour cloning, critic warm-up, online SAC), its CSV rows and checkpoints;
+//! warm start, behaviour cloning, DAgger ([`dagger`]), critic warm-up, online SAC), its CSV rows and checkpoints;
 //! [`plant_env`] the real plant with the SIL's navigation filter and MPC teacher; [`toy_env`]
 //! the double integrator.
 
 pub mod adam;
 pub mod cnn_nets;
 pub mod core;
+pub mod dagger;
 pub mod error;
 pub mod job;
 pub mod nets;
@@ -22,5 +23,6 @@ pub mod trainer;
 mod tests;
 
 pub use self::core::{SacHyper, SacLearner, UpdateParts, UpdateStats};
+pub use dagger::{SacDagger, SacDaggerRound};
 pub use error::{Result, SacError};
 pub use trainer::{LogRow, Phase, Progress, SacEnv, SacRunConfig, SacTrainer, CSV_HEADER};

@@ -146,15 +146,28 @@ impl SacEnv for PlantSacEnv {
     }
 
     fn teacher_action(&mut self) -> Result<Vec<f32>> {
-        let setup = |e: crate::train::TrainError| SacError::Setup(e.to_string());
+        self.teacher_observe()?;
+        let t = self
+            .teacher
+            .as_mut()
+            .ok_or(SacError::Sim(crate::error::SimError::NotReset))?;
+        Ok(t.label(&self.env)
+            .map_err(|e| SacError::Setup(e.to_string()))?
+            .to_vec())
+    }
+
+    fn teacher_observe(&mut self) -> Result<()> {
         if self.teacher.is_none() {
-            self.teacher = Some(Labeller::new(self.teacher_approach).map_err(setup)?);
+            self.teacher = Some(
+                Labeller::new(self.teacher_approach).map_err(|e| SacError::Setup(e.to_string()))?,
+            );
         }
         let (Some(t), Some(obs)) = (self.teacher.as_mut(), self.obs.as_ref()) else {
             return Err(SacError::Sim(crate::error::SimError::NotReset));
         };
+        // Taking the same frame twice (observe, then label) is idempotent.
         t.observe(obs);
-        Ok(t.label(&self.env).map_err(setup)?.to_vec())
+        Ok(())
     }
 
     fn identity(&self) -> String {

@@ -3,6 +3,7 @@ use models::params::ParamStore;
 use models::sac::SquashedGaussianActor;
 
 use super::core::{SacHyper, SacLearner, UpdateParts};
+use super::dagger::SacDagger;
 use super::nets::{SacNets, ToyNets};
 use super::replay::{Replay, Transition};
 use super::rng::TrainRng;
@@ -20,6 +21,7 @@ fn toy_cfg(seed: u64) -> SacRunConfig {
         teacher_samples: 0,
         bc_updates: 0,
         bc_batch: 64,
+        dagger: SacDagger::default(),
         critic_warmup_updates: 0,
         timesteps: 3000,
         update_every: 1,
@@ -420,4 +422,164 @@ fn trn_056_behaviour_cloning_fits_the_teacher() {
         after > -5.0 && after > before + 3.0,
         "before {before}, after {after}"
     );
+}
+
+fn dagger_cfg() -> SacDagger {
+    SacDagger {
+        rounds: 2,
+        episodes: 3,
+        stride: 3,
+        max_steps: 1_000,
+        explore_sigma: 0.1,
+        bc_epochs: 2,
+    }
+}
+
+#[test]
+fn trn_058_dagger_labels_the_states_the_actor_flies() {
+    use super::dagger::{dagger_seed, fly_round};
+    let cfg = dagger_cfg();
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 5).unwrap();
+    let learner = SacLearner::new(nets, toy_cfg(5).hyper).unwrap();
+    let mut env = ToySacEnv::default();
+    let mut rng = TrainRng::new(9);
+    let mut labelled = Vec::new();
+    let stats = fly_round(&mut env, &learner, &cfg, 5, 0, &mut rng, &mut labelled).unwrap();
+
+    // Toy episodes end by truncation at 50 steps: every episode flies them all, and every
+    // third decision (0, 3, …, 48) is labelled.
+    let steps = u64::from(crate::train::toy::TOY_EPISODE_STEPS);
+    assert_eq!(stats.decisions, cfg.episodes * steps);
+    assert_eq!(stats.labels, cfg.episodes * steps.div_ceil(cfg.stride));
+    assert_eq!(labelled.len() as u64, stats.labels);
+    // Each label is the PD teacher's action at the state it labels.
+    for (obs, label) in &labelled {
+        let pd = (-2.0 * obs[0] - 2.5 * obs[1]).clamp(-1.0, 1.0);
+        assert_eq!(label.as_slice(), &[pd]);
+    }
+    // The states are the actor's: the teacher flown from the first episode's start goes
+    // elsewhere (the untrained actor does not fly the PD law).
+    let mut teacher_env = ToySacEnv::default();
+    let mut obs = teacher_env.reset(dagger_seed(5, 0, 0), 0).unwrap();
+    assert_eq!(obs, labelled[0].0, "both start from the episode's seed");
+    for _ in 0..cfg.stride {
+        let a = teacher_env.teacher_action().unwrap();
+        obs = teacher_env.step(&a).unwrap().obs;
+    }
+    assert_ne!(obs, labelled[1].0);
+    // Episode seeds carry DAgger's bit and differ between episodes and rounds.
+    let seeds = [
+        dagger_seed(5, 0, 0),
+        dagger_seed(5, 0, 1),
+        dagger_seed(5, 1, 0),
+    ];
+    assert!(seeds.iter().all(|s| s & (1 << 60) != 0));
+    assert!(seeds[0] != seeds[1] && seeds[0] != seeds[2] && seeds[1] != seeds[2]);
+}
+
+#[test]
+fn trn_058_dagger_clones_on_the_teacher_transitions_and_the_labels() {
+    use super::dagger::aggregate_batch;
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 8, 1).unwrap();
+    let mut replay = Replay::new(10);
+    for k in 0..3 {
+        let o = vec![k as f32, 0.0];
+        replay.push(Transition {
+            obs: o.clone(),
+            action: vec![0.1 * k as f32],
+            reward: 0.0,
+            terminated: false,
+            next_obs: o,
+            teacher: true,
+        });
+    }
+    let labelled = vec![(vec![10.0, 1.0], vec![-0.5]), (vec![11.0, 1.0], vec![0.5])];
+    let (obs, action) = aggregate_batch(&nets, &[4, 0, 2, 3], &replay, 3, &labelled).unwrap();
+    assert_eq!(vals(&obs), vec![11.0, 1.0, 0.0, 0.0, 2.0, 0.0, 10.0, 1.0]);
+    assert_eq!(vals(&action), vec![0.5, 0.0, 0.2, -0.5]);
+    assert!(aggregate_batch(&nets, &[5], &replay, 3, &labelled).is_err());
+}
+
+#[test]
+fn trn_059_a_dagger_run_is_deterministic_resumes_bit_for_bit_and_extends() {
+    let cfg = |timesteps: u64| SacRunConfig {
+        dagger: dagger_cfg(),
+        timesteps,
+        ..warm_cfg()
+    };
+    let mut straight = toy_trainer(cfg(300));
+    straight.run(&mut |_| {}).unwrap();
+    assert_eq!(straight.dagger_log().len(), 2);
+    assert!(straight
+        .dagger_log()
+        .iter()
+        .all(|r| r.bc_updates > 0 && r.labels == 51));
+    assert_eq!(straight.bc_samples(), 150 + 2 * 51);
+
+    let dir = std::env::temp_dir().join(format!("aeronav-sac-dagger-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let same = |a: &SacTrainer<ToySacEnv, ToyNets>, b: &SacTrainer<ToySacEnv, ToyNets>| {
+        assert_eq!(
+            param_bits(a.learner.nets.store()),
+            param_bits(b.learner.nets.store())
+        );
+        assert_eq!(a.dagger_log(), b.dagger_log());
+        assert_eq!(a.rows().len(), b.rows().len());
+        assert!(a.rows().iter().zip(b.rows()).all(|(x, y)| x.same_as(y)));
+    };
+    // Stopped mid-flight after DAgger, resumed into networks of another seed.
+    let path = dir.join("mid.safetensors");
+    let mut first = toy_trainer(cfg(300));
+    first.run_until(117, &mut |_| {}).unwrap();
+    first.save_checkpoint(&path).unwrap();
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 77).unwrap();
+    let mut resumed = SacTrainer::resume(cfg(300), ToySacEnv::default(), nets, &path).unwrap();
+    resumed.run(&mut |_| {}).unwrap();
+    same(&straight, &resumed);
+    // A finished run (the DAgger clone alone, no online step) extended by `timesteps`.
+    let path = dir.join("done.safetensors");
+    let mut clone_only = toy_trainer(cfg(0));
+    clone_only.run(&mut |_| {}).unwrap();
+    clone_only.save_checkpoint(&path).unwrap();
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 78).unwrap();
+    let mut extended = SacTrainer::resume(cfg(300), ToySacEnv::default(), nets, &path).unwrap();
+    extended.run(&mut |_| {}).unwrap();
+    assert_eq!(extended.timesteps(), 300);
+    same(&straight, &extended);
+    std::fs::remove_dir_all(&dir).ok();
+
+    // Another seed flies other rounds.
+    let mut other = toy_trainer(SacRunConfig { seed: 22, ..cfg(0) });
+    other.run(&mut |_| {}).unwrap();
+    assert_ne!(other.dagger_log(), clone_only.dagger_log());
+}
+
+#[test]
+fn trn_059_dagger_schedules_that_cannot_run_are_refused() {
+    let nets = || ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 8, 1).unwrap();
+    let refused = |cfg: SacRunConfig| SacTrainer::new(cfg, ToySacEnv::default(), nets()).is_err();
+    let with = |d: SacDagger| SacRunConfig {
+        dagger: d,
+        ..warm_cfg()
+    };
+    assert!(!refused(with(dagger_cfg())));
+    assert!(refused(SacRunConfig {
+        bc_updates: 0,
+        ..with(dagger_cfg())
+    }));
+    assert!(refused(with(SacDagger {
+        episodes: 0,
+        ..dagger_cfg()
+    })));
+    assert!(refused(with(SacDagger {
+        stride: 0,
+        ..dagger_cfg()
+    })));
+    assert!(refused(with(SacDagger {
+        explore_sigma: f32::NAN,
+        ..dagger_cfg()
+    })));
+    // No rounds: nothing else is looked at (plain cloning, the old runs' reading).
+    assert!(!refused(with(SacDagger::default())));
+    assert_eq!(SacDagger::default().rounds, 0);
 }

@@ -13,6 +13,7 @@ use models::candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::core::{SacHyper, SacLearner, UpdateParts, UpdateStats};
+use super::dagger::{aggregate_batch, fly_round, SacDagger, SacDaggerRound};
 use super::error::{io_err, Result, SacError};
 use super::nets::SacNets;
 use super::replay::{Replay, Transition};
@@ -43,6 +44,13 @@ pub trait SacEnv {
     fn step(&mut self, action: &[f32]) -> Result<EnvStep<Self::Obs>>;
     /// The teacher's action for the current state.
     fn teacher_action(&mut self) -> Result<Vec<f32>>;
+    /// Lets the teacher see the current observation without labelling it. A DAgger round
+    /// calls it every decision and labels only every few: a teacher that keeps state from its
+    /// observations (the plant's MPC keeps the last LiDAR sweep's obstacles) must not miss the
+    /// decisions in between.
+    fn teacher_observe(&mut self) -> Result<()> {
+        Ok(())
+    }
     /// What of the environment is not in [`SacRunConfig`] but shapes the run (the plant's
     /// teacher MPC approach, say). A checkpoint records it and a resume over an environment
     /// that describes itself otherwise is refused, so a manifest never names a teacher the
@@ -68,6 +76,9 @@ pub struct SacRunConfig {
     pub bc_updates: u64,
     /// Behaviour-cloning minibatch.
     pub bc_batch: usize,
+    /// DAgger rounds after the behaviour cloning (none by default: plain cloning).
+    #[serde(default)]
+    pub dagger: SacDagger,
     /// Critic-only updates after cloning (policy evaluation before the actor moves).
     pub critic_warmup_updates: u64,
     /// Online SAC environment steps.
@@ -104,7 +115,12 @@ impl SacRunConfig {
                 "behaviour cloning needs teacher samples".into(),
             ));
         }
-        Ok(())
+        if self.dagger.rounds > 0 && self.bc_updates == 0 {
+            return Err(SacError::Config(
+                "DAgger flies the behaviour-cloned actor: it needs behaviour cloning first".into(),
+            ));
+        }
+        self.dagger.validate()
     }
 }
 
@@ -179,6 +195,9 @@ pub enum Phase {
     Online = 3,
     /// Budget spent.
     Done = 4,
+    /// DAgger rounds (after cloning, before the critic warm-up; numbered last so the older
+    /// checkpoints' phase numbers keep their meaning).
+    Dagger = 5,
 }
 
 impl Phase {
@@ -189,6 +208,7 @@ impl Phase {
             Phase::Warmup,
             Phase::Online,
             Phase::Done,
+            Phase::Dagger,
         ]
         .into_iter()
         .find(|p| *p as u8 == v)
@@ -199,6 +219,7 @@ impl Phase {
         match self {
             Phase::Teacher => "teacher",
             Phase::Clone => "behaviour cloning",
+            Phase::Dagger => "DAgger",
             Phase::Warmup => "critic warm-up",
             Phase::Online => "SAC",
             Phase::Done => "done",
@@ -257,6 +278,9 @@ pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
     rows: Vec<LogRow>,
     timesteps_to_800: Option<u64>,
     last_bc_nll: Option<f32>,
+    /// DAgger's labelled policy states (emptied when the imitation phase ends).
+    labelled: Vec<(E::Obs, Vec<f32>)>,
+    dagger_log: Vec<SacDaggerRound>,
     clock: (Instant, u64),
 }
 
@@ -285,6 +309,8 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             rows: Vec::new(),
             timesteps_to_800: None,
             last_bc_nll: None,
+            labelled: Vec::new(),
+            dagger_log: Vec::new(),
             clock: (Instant::now(), 0),
             cfg,
             env,
@@ -320,6 +346,17 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
     /// The last behaviour-cloning negative log-likelihood.
     pub fn last_bc_nll(&self) -> Option<f32> {
         self.last_bc_nll
+    }
+
+    /// What every DAgger round flew and learned.
+    pub fn dagger_log(&self) -> &[SacDaggerRound] {
+        &self.dagger_log
+    }
+
+    /// Behaviour-cloning samples of the last cloning: the teacher's transitions and every
+    /// DAgger label.
+    pub fn bc_samples(&self) -> u64 {
+        self.cfg.teacher_samples + self.dagger_log.iter().map(|r| r.labels).sum::<u64>()
     }
 
     /// Transitions in the buffer.
@@ -420,6 +457,53 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         Ok(nll)
     }
 
+    /// One DAgger round: the actor flies, the teacher labels, then behaviour cloning over
+    /// the teacher's transitions and every label so far.
+    fn dagger_round(&mut self) -> Result<()> {
+        let round = self.dagger_log.len() as u64;
+        let mut stats = fly_round(
+            &mut self.env,
+            &self.learner,
+            &self.cfg.dagger,
+            self.cfg.seed,
+            round,
+            &mut self.rng,
+            &mut self.labelled,
+        )?;
+        let n_teacher = self.replay.teacher_len();
+        let n = n_teacher + self.labelled.len();
+        let updates = self.cfg.dagger.bc_updates(n, self.cfg.bc_batch);
+        let dev: Device = self.learner.nets.store().device().clone();
+        let mut nll_sum = 0.0f64;
+        for _ in 0..updates {
+            let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
+            let (obs, action) = aggregate_batch(
+                &self.learner.nets,
+                &idx,
+                &self.replay,
+                n_teacher,
+                &self.labelled,
+            )?;
+            let nll = self.learner.bc_update(&obs, &action.to_device(&dev)?)?;
+            nll_sum += f64::from(nll);
+            self.last_bc_nll = Some(nll);
+        }
+        stats.bc_updates = updates;
+        stats.bc_mean_nll = (nll_sum / updates.max(1) as f64) as f32;
+        self.dagger_log.push(stats);
+        Ok(())
+    }
+
+    /// The end of imitation: the targets (encoder included) start from the cloned networks.
+    fn finish_imitation(&mut self) -> Result<()> {
+        if self.cfg.bc_updates > 0 {
+            self.learner.nets.update_targets(1.0)?;
+        }
+        self.labelled = Vec::new();
+        self.phase = Phase::Warmup;
+        Ok(())
+    }
+
     fn push_row(&mut self) -> LogRow {
         let (mean, succ) = self.window();
         let a = self.acc;
@@ -479,11 +563,11 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 }
                 Phase::Clone => {
                     if self.bc_done >= self.cfg.bc_updates {
-                        if self.cfg.bc_updates > 0 {
-                            // The targets (encoder included) start from the cloned networks.
-                            self.learner.nets.update_targets(1.0)?;
+                        if self.cfg.dagger.rounds > 0 {
+                            self.phase = Phase::Dagger;
+                        } else {
+                            self.finish_imitation()?;
                         }
-                        self.phase = Phase::Warmup;
                         continue;
                     }
                     self.bc_step()?;
@@ -492,6 +576,19 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                         phase: Phase::Clone,
                         done: self.bc_done,
                         total: self.cfg.bc_updates,
+                        row: None,
+                    });
+                }
+                Phase::Dagger => {
+                    if self.dagger_log.len() as u64 >= self.cfg.dagger.rounds {
+                        self.finish_imitation()?;
+                        continue;
+                    }
+                    self.dagger_round()?;
+                    progress(Progress {
+                        phase: Phase::Dagger,
+                        done: self.dagger_log.len() as u64,
+                        total: self.cfg.dagger.rounds,
                         row: None,
                     });
                 }
@@ -567,6 +664,12 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 "no checkpoint while the teacher flies".into(),
             ));
         }
+        if self.phase == Phase::Dagger {
+            // The labelled states are not in it (they are ~46 KB each).
+            return Err(SacError::Checkpoint(
+                "no checkpoint during the DAgger rounds".into(),
+            ));
+        }
         let dev = Device::Cpu;
         let mut t: Vec<(String, Tensor)> = Vec::new();
         for (name, var) in self.learner.nets.store().vars() {
@@ -612,6 +715,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         ));
         let cfg = serde_json::to_vec(&self.cfg).map_err(|e| SacError::Checkpoint(e.to_string()))?;
         t.push(("config_json".into(), Tensor::new(cfg.as_slice(), &dev)?));
+        let dagger = serde_json::to_vec(&self.dagger_log)
+            .map_err(|e| SacError::Checkpoint(e.to_string()))?;
+        t.push(("dagger_json".into(), Tensor::new(dagger.as_slice(), &dev)?));
         // A leading marker byte: zero-size tensors do not round-trip, and the identity may be "".
         let mut id = vec![b'#'];
         id.extend_from_slice(self.env.identity().as_bytes());
@@ -749,6 +855,15 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             )));
         }
         tr.timesteps_to_800 = (t800 != -1).then_some(u(t800));
+        // A checkpoint from before DAgger has no record: it flew none.
+        if let Some(d) = get("dagger_json") {
+            tr.dagger_log = serde_json::from_slice(&d.to_vec1::<u8>()?)
+                .map_err(|e| SacError::Checkpoint(format!("DAgger log: {e}")))?;
+        }
+        // A finished run resumed with more `timesteps` goes on flying.
+        if tr.phase == Phase::Done && tr.timesteps < tr.cfg.timesteps {
+            tr.phase = Phase::Online;
+        }
         Ok(tr)
     }
 

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::train::sac::job::{run_job, JobConfig};
-use sim_harness::train::sac::{Phase, SacDagger, SacError, SacHyper, SacRunConfig};
+use sim_harness::train::sac::{BcLoss, Phase, SacDagger, SacError, SacHyper, SacRunConfig};
 use sim_harness::train::teacher::Approach;
 
 /// Options of `aeronav train-sac`.
@@ -37,6 +37,11 @@ pub struct TrainSacArgs {
     /// σ of the exploration added to the actor's deterministic action in DAgger flights.
     #[arg(long, default_value_t = 0.1)]
     pub dagger_sigma: f32,
+    /// Behaviour-cloning loss: `likelihood` (log π of the teacher's action; fits μ and σ, the
+    /// shipped sac-cnn's) or `standardized-mse` (squared error of tanh(μ), each component
+    /// weighted by 1 / its label variance, as `aeronav train --bc-standardize`).
+    #[arg(long, default_value = "likelihood", value_parser = parse_bc_loss)]
+    pub bc_loss: BcLoss,
     /// Critic-only updates after cloning.
     #[arg(long, default_value_t = 300)]
     pub critic_warmup: u64,
@@ -77,6 +82,16 @@ pub struct TrainSacArgs {
     pub teacher_approach: Approach,
 }
 
+fn parse_bc_loss(s: &str) -> Result<BcLoss, String> {
+    match s {
+        "likelihood" => Ok(BcLoss::Likelihood),
+        "standardized-mse" => Ok(BcLoss::StandardizedMse),
+        other => Err(format!(
+            "unknown BC loss `{other}` (likelihood or standardized-mse)"
+        )),
+    }
+}
+
 /// Runs the job.
 pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
     let hyper = SacHyper {
@@ -92,6 +107,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             0
         },
         bc_batch: args.batch,
+        bc_loss: args.bc_loss,
         dagger: SacDagger {
             rounds: args.dagger_rounds,
             episodes: args.dagger_episodes,
@@ -161,8 +177,8 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
     for s in &summaries {
         for r in &s.dagger_rounds {
             println!(
-                "seed {}: DAgger round {}: actor success {}/{} (failed early {}), mean return {:.1}, {} decisions, +{} labels, {} BC steps, mean NLL {:.3}",
-                s.seed, r.round, r.successes, r.episodes, r.failed_early, r.mean_return, r.decisions, r.labels, r.bc_updates, r.bc_mean_nll
+                "seed {}: DAgger round {}: actor success {}/{} (failed early {}), mean return {:.1}, {} decisions, +{} labels, {} BC steps, mean BC loss {:.3}",
+                s.seed, r.round, r.successes, r.episodes, r.failed_early, r.mean_return, r.decisions, r.labels, r.bc_updates, r.bc_mean_loss
             );
         }
         println!(

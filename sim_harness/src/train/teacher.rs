@@ -350,18 +350,35 @@ pub fn label_weights(samples: &[Sample], standardize: bool) -> [f32; ACTION_DIM]
     if !standardize || samples.is_empty() {
         return [1.0; ACTION_DIM];
     }
-    let n = samples.len() as f64;
-    let mut w = [1.0f32; ACTION_DIM];
-    for (j, wj) in w.iter_mut().enumerate() {
-        let mean = samples.iter().map(|s| f64::from(s.1[j])).sum::<f64>() / n;
-        let var = samples
-            .iter()
-            .map(|s| (f64::from(s.1[j]) - mean).powi(2))
-            .sum::<f64>()
-            / n;
-        *wj = 1.0 / (var as f32).max(MIN_LABEL_VAR);
+    let w = inverse_label_variance(samples.iter().map(|s| s.1.as_slice()), ACTION_DIM);
+    let mut out = [1.0f32; ACTION_DIM];
+    out.copy_from_slice(&w);
+    out
+}
+
+/// 1 / variance of each of the `dim` components over `labels` (floored at [`MIN_LABEL_VAR`]),
+/// the standardization of [`label_weights`] for any set of labels (SAC's cloning uses it too).
+/// All 1 for no labels; a component a label lacks counts as 0.
+pub fn inverse_label_variance<'a>(
+    labels: impl Iterator<Item = &'a [f32]> + Clone,
+    dim: usize,
+) -> Vec<f32> {
+    let n = labels.clone().count() as f64;
+    if n == 0.0 {
+        return vec![1.0; dim];
     }
-    w
+    let at = |l: &[f32], j: usize| f64::from(l.get(j).copied().unwrap_or(0.0));
+    (0..dim)
+        .map(|j| {
+            let mean = labels.clone().map(|l| at(l, j)).sum::<f64>() / n;
+            let var = labels
+                .clone()
+                .map(|l| (at(l, j) - mean).powi(2))
+                .sum::<f64>()
+                / n;
+            1.0 / (var as f32).max(MIN_LABEL_VAR)
+        })
+        .collect()
 }
 
 /// The sample's estimated goal distance is under `radius_m`.

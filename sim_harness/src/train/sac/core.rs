@@ -14,6 +14,21 @@ use super::error::{Result, SacError};
 use super::nets::{vars_under, SacNets};
 use super::rng::TrainRng;
 
+/// How behaviour cloning fits the actor to the teacher.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BcLoss {
+    /// Maximize log π(a_teacher | z) under the squashed Gaussian: fits μ and σ (the shipped
+    /// `sac-cnn`'s, and what a checkpoint without the field was cloned with).
+    #[default]
+    Likelihood,
+    /// The PPO trainers' `--bc-standardize` loss: squared error of the deterministic action
+    /// tanh(μ), each component weighted by 1 / the variance of its labels. σ keeps its
+    /// initial value. A likelihood can explain a badly fitted state by a wide σ there instead
+    /// of moving μ; this loss cannot, and the SIL flies tanh(μ) alone.
+    StandardizedMse,
+}
+
 /// SAC's hyperparameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SacHyper {
@@ -248,18 +263,31 @@ impl<N: SacNets> SacLearner<N> {
         Ok(stats)
     }
 
-    /// One behaviour-cloning step: maximize log π(a_teacher | z) over encoder and actor.
-    /// Returns the negative log-likelihood.
-    pub fn bc_update(&mut self, obs: &N::Batch, teacher_action: &Tensor) -> Result<f32> {
+    /// One behaviour-cloning step over encoder and actor by `loss`; `weights` (`[1, A]`) are
+    /// the per-component weights of [`BcLoss::StandardizedMse`] (unused by the likelihood).
+    /// Returns the loss.
+    pub fn bc_update(
+        &mut self,
+        obs: &N::Batch,
+        teacher_action: &Tensor,
+        loss: BcLoss,
+        weights: &Tensor,
+    ) -> Result<f32> {
         let z = self.nets.encode(obs)?;
-        let nll = self
-            .nets
-            .actor()
-            .log_prob(&z, teacher_action)?
-            .mean_all()?
-            .neg()?;
-        let v = scalar(&nll)?;
-        self.bc_opt.step(&nll.backward()?)?;
+        let l = match loss {
+            BcLoss::Likelihood => self
+                .nets
+                .actor()
+                .log_prob(&z, teacher_action)?
+                .mean_all()?
+                .neg()?,
+            BcLoss::StandardizedMse => (self.nets.actor().mean_action(&z)? - teacher_action)?
+                .sqr()?
+                .broadcast_mul(weights)?
+                .mean_all()?,
+        };
+        let v = scalar(&l)?;
+        self.bc_opt.step(&l.backward()?)?;
         Ok(v)
     }
 }

@@ -93,8 +93,8 @@ pub struct SacDaggerRound {
     pub labels: u64,
     /// Behaviour-cloning steps run on the aggregate after the flights.
     pub bc_updates: u64,
-    /// Their mean negative log-likelihood.
-    pub bc_mean_nll: f32,
+    /// Their mean loss (the negative log-likelihood, or the standardized squared error).
+    pub bc_mean_loss: f32,
 }
 
 /// The seed of episode `e` of round `round` of run `run_seed`.
@@ -124,7 +124,7 @@ pub fn fly_round<E: SacEnv, N: SacNets<Obs = E::Obs>>(
         decisions: 0,
         labels: 0,
         bc_updates: 0,
-        bc_mean_nll: f32::NAN,
+        bc_mean_loss: f32::NAN,
     };
     let mut return_sum = 0.0f64;
     for e in 0..cfg.episodes {

@@ -2,7 +2,7 @@ use models::candle_core::{Device, Tensor};
 use models::params::ParamStore;
 use models::sac::SquashedGaussianActor;
 
-use super::core::{SacHyper, SacLearner, UpdateParts};
+use super::core::{BcLoss, SacHyper, SacLearner, UpdateParts};
 use super::dagger::SacDagger;
 use super::nets::{SacNets, ToyNets};
 use super::replay::{Replay, Transition};
@@ -21,6 +21,7 @@ fn toy_cfg(seed: u64) -> SacRunConfig {
         teacher_samples: 0,
         bc_updates: 0,
         bc_batch: 64,
+        bc_loss: BcLoss::default(),
         dagger: SacDagger::default(),
         critic_warmup_updates: 0,
         timesteps: 3000,
@@ -582,4 +583,42 @@ fn trn_059_dagger_schedules_that_cannot_run_are_refused() {
     // No rounds: nothing else is looked at (plain cloning, the old runs' reading).
     assert!(!refused(with(SacDagger::default())));
     assert_eq!(SacDagger::default().rounds, 0);
+}
+
+#[test]
+fn trn_063_standardized_bc_weighs_each_component_by_its_inverse_label_variance_and_fits() {
+    use crate::train::teacher::inverse_label_variance;
+    // Component 0: 0, 2 → variance 1; component 1: 0.1, 0.1 → constant, floored at 1e-3.
+    let labels: [&[f32]; 2] = [&[0.0, 0.1], &[2.0, 0.1]];
+    let w = inverse_label_variance(labels.iter().copied(), 2);
+    assert_eq!(w[0], 1.0);
+    assert!((w[1] - 1e3).abs() < 1e-3, "{w:?}");
+    assert_eq!(inverse_label_variance(std::iter::empty(), 3), vec![1.0; 3]);
+
+    // The toy's PD teacher cloned by the standardized squared error gets most of the way
+    // from the random start (as TRN-056 asks of the likelihood), and moves no σ parameter
+    // that only the log-std head owns.
+    let mut cfg = warm_cfg();
+    cfg.bc_loss = BcLoss::StandardizedMse;
+    cfg.bc_updates = 300;
+    cfg.timesteps = 0;
+    cfg.critic_warmup_updates = 0;
+    cfg.teacher_samples = 500;
+    let mut t = toy_trainer(cfg);
+    let before = toy_return(&t.learner.nets);
+    let log_std_head = |t: &SacTrainer<ToySacEnv, ToyNets>| {
+        param_bits(t.learner.nets.store())
+            .into_iter()
+            .filter(|(k, _)| k.contains("log_std"))
+            .collect::<Vec<_>>()
+    };
+    let head_before = log_std_head(&t);
+    t.run(&mut |_| {}).unwrap();
+    let after = toy_return(&t.learner.nets);
+    assert!(
+        after > -5.0 && after > before + 3.0,
+        "before {before}, after {after}"
+    );
+    assert!(!head_before.is_empty());
+    assert_eq!(head_before, log_std_head(&t));
 }

@@ -12,7 +12,7 @@ use std::time::Instant;
 use models::candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::core::{SacHyper, SacLearner, UpdateParts, UpdateStats};
+use super::core::{BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
 use super::dagger::{aggregate_batch, fly_round, SacDagger, SacDaggerRound};
 use super::error::{io_err, Result, SacError};
 use super::nets::SacNets;
@@ -76,6 +76,9 @@ pub struct SacRunConfig {
     pub bc_updates: u64,
     /// Behaviour-cloning minibatch.
     pub bc_batch: usize,
+    /// Behaviour-cloning loss (the likelihood by default, as the shipped `sac-cnn` was cloned).
+    #[serde(default)]
+    pub bc_loss: BcLoss,
     /// DAgger rounds after the behaviour cloning (none by default: plain cloning).
     #[serde(default)]
     pub dagger: SacDagger,
@@ -280,6 +283,8 @@ pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
     last_bc_nll: Option<f32>,
     /// DAgger's labelled policy states (emptied when the imitation phase ends).
     labelled: Vec<(E::Obs, Vec<f32>)>,
+    /// The standardized loss's per-component weights over the current cloning set.
+    bc_weights: Option<Tensor>,
     dagger_log: Vec<SacDaggerRound>,
     clock: (Instant, u64),
 }
@@ -310,6 +315,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             timesteps_to_800: None,
             last_bc_nll: None,
             labelled: Vec::new(),
+            bc_weights: None,
             dagger_log: Vec::new(),
             clock: (Instant::now(), 0),
             cfg,
@@ -449,12 +455,42 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         if n == 0 {
             return Err(SacError::Config("no teacher transitions to clone".into()));
         }
+        if self.bc_weights.is_none() {
+            self.bc_weights = Some(self.label_weights(n)?);
+        }
         let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
         let dev: Device = self.learner.nets.store().device().clone();
         let b = self.replay.batch(&self.learner.nets, &idx, &dev)?;
-        let nll = self.learner.bc_update(&b.obs, &b.action)?;
+        let w = self
+            .bc_weights
+            .clone()
+            .ok_or_else(|| SacError::Config("BC weights".into()))?;
+        let nll = self
+            .learner
+            .bc_update(&b.obs, &b.action, self.cfg.bc_loss, &w)?;
         self.last_bc_nll = Some(nll);
         Ok(nll)
+    }
+
+    /// `[1, A]`: 1 / the label variance per component over the cloning set (the replay's
+    /// first `n_teacher` transitions and DAgger's labels) for the standardized loss; all 1
+    /// for the likelihood, which does not read them.
+    fn label_weights(&self, n_teacher: usize) -> Result<Tensor> {
+        let a = self.learner.nets.action_dim();
+        let w = match self.cfg.bc_loss {
+            BcLoss::Likelihood => vec![1.0; a],
+            BcLoss::StandardizedMse => crate::train::teacher::inverse_label_variance(
+                (0..n_teacher)
+                    .filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice()))
+                    .chain(self.labelled.iter().map(|(_, l)| l.as_slice())),
+                a,
+            ),
+        };
+        Ok(Tensor::from_vec(
+            w,
+            (1, a),
+            self.learner.nets.store().device(),
+        )?)
     }
 
     /// One DAgger round: the actor flies, the teacher labels, then behaviour cloning over
@@ -474,6 +510,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         let n = n_teacher + self.labelled.len();
         let updates = self.cfg.dagger.bc_updates(n, self.cfg.bc_batch);
         let dev: Device = self.learner.nets.store().device().clone();
+        let w = self.label_weights(n_teacher)?;
         let mut nll_sum = 0.0f64;
         for _ in 0..updates {
             let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
@@ -484,12 +521,14 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 n_teacher,
                 &self.labelled,
             )?;
-            let nll = self.learner.bc_update(&obs, &action.to_device(&dev)?)?;
+            let nll =
+                self.learner
+                    .bc_update(&obs, &action.to_device(&dev)?, self.cfg.bc_loss, &w)?;
             nll_sum += f64::from(nll);
             self.last_bc_nll = Some(nll);
         }
         stats.bc_updates = updates;
-        stats.bc_mean_nll = (nll_sum / updates.max(1) as f64) as f32;
+        stats.bc_mean_loss = (nll_sum / updates.max(1) as f64) as f32;
         self.dagger_log.push(stats);
         Ok(())
     }

@@ -31,6 +31,10 @@ pub struct TrainSacArgs {
     /// Label every n-th decision of a DAgger flight.
     #[arg(long, default_value_t = 4)]
     pub dagger_stride: u64,
+    /// Decisions per DAgger flight at most (the plant's 2,400, 120 s, by default; shorter only
+    /// to try the command).
+    #[arg(long, default_value_t = 2400)]
+    pub dagger_max_steps: u64,
     /// BC epochs over the aggregate (teacher transitions and every label) after each round.
     #[arg(long, default_value_t = 2)]
     pub dagger_epochs: u64,
@@ -80,6 +84,12 @@ pub struct TrainSacArgs {
     /// constant-deceleration (the SIL MPC's default since 2026-12-20).
     #[arg(long, default_value = "exponential", value_parser = crate::train::parse_approach)]
     pub teacher_approach: Approach,
+    /// Selection episodes per candidate (0: ship the seed with the best final training
+    /// reward): each seed's final weights and the policy its SAC phase started from fly the
+    /// SIL on training seeds, and the most successful ships (as `aeronav train
+    /// --select-episodes`).
+    #[arg(long, default_value_t = 0)]
+    pub select_episodes: usize,
 }
 
 fn parse_bc_loss(s: &str) -> Result<BcLoss, String> {
@@ -112,8 +122,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             rounds: args.dagger_rounds,
             episodes: args.dagger_episodes,
             stride: args.dagger_stride,
-            // The plant's episode length (120 s of 50 ms decisions), as `aeronav train` flies.
-            max_steps: 2400,
+            max_steps: args.dagger_max_steps,
             explore_sigma: args.dagger_sigma,
             bc_epochs: args.dagger_epochs,
         },
@@ -139,6 +148,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         commit: env!("AERONAV_BUILD_COMMIT").to_string(),
         teacher_approach: args.teacher_approach,
+        select_episodes: args.select_episodes,
     };
     let bar = ProgressBar::new(1);
     bar.set_style(
@@ -147,20 +157,24 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             .progress_chars("=> "),
     );
     let mut shown: Option<(u64, Phase)> = None;
-    let summaries = run_job(&job, &mut |seed, p| {
-        if shown != Some((seed, p.phase)) {
-            shown = Some((seed, p.phase));
-            bar.set_length(p.total.max(1));
-            bar.reset();
-            bar.set_message(format!("seed {seed}: {}", p.phase.name()));
-        }
-        bar.set_position(p.done);
-        if p.phase == Phase::Dagger {
-            bar.suspend(|| println!("seed {seed}: DAgger round {} of {} done", p.done, p.total));
-        }
-        if let Some(r) = p.row {
-            // `suspend` prints also when the bar is hidden (no terminal: logs to a file).
-            bar.suspend(|| println!(
+    let summaries = run_job(
+        &job,
+        &mut |seed, p| {
+            if shown != Some((seed, p.phase)) {
+                shown = Some((seed, p.phase));
+                bar.set_length(p.total.max(1));
+                bar.reset();
+                bar.set_message(format!("seed {seed}: {}", p.phase.name()));
+            }
+            bar.set_position(p.done);
+            if p.phase == Phase::Dagger {
+                bar.suspend(|| {
+                    println!("seed {seed}: DAgger round {} of {} done", p.done, p.total)
+                });
+            }
+            if let Some(r) = p.row {
+                // `suspend` prints also when the bar is hidden (no terminal: logs to a file).
+                bar.suspend(|| println!(
                 "seed {seed} t={} episodes={} mean_reward_20={} success_20={} q_loss={} pi_loss={} entropy={} {:.0} steps/s",
                 r.timesteps,
                 r.episodes,
@@ -171,8 +185,10 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
                 r.entropy.map_or("-".into(), |v| format!("{v:.2}")),
                 r.steps_per_s
             ));
-        }
-    })?;
+            }
+        },
+        &|line| println!("{line}"),
+    )?;
     bar.finish_and_clear();
     for s in &summaries {
         for r in &s.dagger_rounds {

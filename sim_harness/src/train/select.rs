@@ -60,6 +60,9 @@ pub enum Stage {
     Final,
     /// The policy the PPO phase started from (behaviour cloning, DAgger or `--imitation-from`).
     PpoStart,
+    /// The policy SAC's online phase started from (behaviour cloning, DAgger and the critic
+    /// warm-up, which moves the encoder the actor reads).
+    SacStart,
 }
 
 impl Stage {
@@ -68,6 +71,7 @@ impl Stage {
         match self {
             Stage::Final => "final",
             Stage::PpoStart => "ppo-start",
+            Stage::SacStart => "sac-start",
         }
     }
 }

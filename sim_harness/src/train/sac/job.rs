@@ -12,8 +12,10 @@ use serde::Serialize;
 use super::dagger::SacDaggerRound;
 use super::error::{io_err, Result, SacError};
 use super::plant_env::PlantSacEnv;
-use super::trainer::{LogRow, Progress, SacRunConfig, SacTrainer, CSV_HEADER};
+use super::trainer::{LogRow, Phase, Progress, SacRunConfig, SacTrainer, CSV_HEADER};
 use crate::config::EnvConfig;
+use crate::sil::{Method, SilConfig};
+use crate::train::select::{self, Candidate, Stage};
 use crate::train::teacher::Approach;
 
 /// The shipped file's method name.
@@ -40,6 +42,10 @@ pub struct JobConfig {
     pub commit: String,
     /// The warm-start teacher MPC's final approach.
     pub teacher_approach: Approach,
+    /// Selection episodes per candidate (0: ship the best final training reward, as before):
+    /// every seed's final weights and the policy its online phase started from fly the SIL
+    /// on training seeds (`train::select`), and the most successful ships.
+    pub select_episodes: usize,
 }
 
 /// One seed's outcome.
@@ -83,6 +89,18 @@ struct Manifest<'a> {
     train_wall_s: f64,
     log: Vec<String>,
     per_seed: &'a [SeedSummary],
+    shipped_stage: &'static str,
+    selection: serde_json::Value,
+}
+
+/// The policy a seed's online phase started from, beside its checkpoint.
+pub fn sac_start_path(checkpoint_dir: &Path, seed: u64) -> PathBuf {
+    checkpoint_dir.join(format!("{METHOD}-seed{seed}.sac-start.safetensors"))
+}
+
+/// A seed's final weights, beside its checkpoint.
+pub fn final_path(checkpoint_dir: &Path, seed: u64) -> PathBuf {
+    checkpoint_dir.join(format!("{METHOD}-seed{seed}.safetensors"))
 }
 
 /// Writes the CSV of `rows`.
@@ -110,6 +128,7 @@ pub fn sac_config() -> SacConfig {
 pub fn run_job(
     job: &JobConfig,
     progress: &mut dyn FnMut(u64, Progress),
+    report: &(dyn Fn(String) + Sync),
 ) -> Result<Vec<SeedSummary>> {
     if job.seeds.is_empty() || job.checkpoint_every == 0 {
         return Err(SacError::Config(
@@ -144,6 +163,14 @@ pub fn run_job(
         };
         let csv_name = format!("logs/{METHOD}-seed{seed}.csv");
         let csv = job.weights_dir.join(&csv_name);
+        if tr.phase() != Phase::Online && tr.phase() != Phase::Done {
+            // Imitation and the critic warm-up (online step 0), then keep what SAC starts from.
+            tr.run_until(0, &mut |p| progress(seed, p))?;
+            tr.save_checkpoint(&ckpt)?;
+            tr.learner
+                .nets
+                .save(&sac_start_path(&job.checkpoint_dir, seed))?;
+        }
         loop {
             let stop = (tr.timesteps() / job.checkpoint_every + 1) * job.checkpoint_every;
             tr.run_until(stop, &mut |p| progress(seed, p))?;
@@ -170,14 +197,18 @@ pub fn run_job(
         if best.as_ref().is_none_or(|(b, _, _)| score > *b) {
             best = Some((score, seed, tr.learner.nets.to_bytes()?));
         }
-        tr.learner.nets.save(
-            &job.checkpoint_dir
-                .join(format!("{METHOD}-seed{seed}.safetensors")),
-        )?;
+        tr.learner
+            .nets
+            .save(&final_path(&job.checkpoint_dir, seed))?;
         summaries.push(s);
     }
-    let Some((_, shipped_seed, bytes)) = best else {
+    let Some((_, by_reward, bytes)) = best else {
         return Err(SacError::Config("no run finished".into()));
+    };
+    let (shipped_seed, stage, bytes, selection) = if job.select_episodes == 0 {
+        (by_reward, Stage::Final, bytes, serde_json::Value::Null)
+    } else {
+        select_by_flights(job, &summaries, report)?
     };
     let weights = job.weights_dir.join(format!("{METHOD}.safetensors"));
     std::fs::write(&weights, bytes).map_err(|e| io_err(&weights, e))?;
@@ -199,17 +230,89 @@ pub fn run_job(
         timesteps: job.run.timesteps,
         seeds: &job.seeds,
         shipped_seed,
-        shipped_because: "highest final mean_reward_20 over the training seeds (training returns only; no evaluation seed was looked at)",
+        shipped_because: if job.select_episodes == 0 {
+            "highest final mean_reward_20 over the training seeds (training returns only; no evaluation seed was looked at)"
+        } else {
+            "most successful of the candidates on the selection flights (SIL on training seeds, train::select; no evaluation seed was looked at)"
+        },
         commit: &job.commit,
         command: &job.command,
         timesteps_to_800: t800,
         train_wall_s: started.elapsed().as_secs_f64(),
         log: summaries.iter().map(|s| s.log.clone()).collect(),
         per_seed: &summaries,
+        shipped_stage: stage.name(),
+        selection,
     };
     let path = job.weights_dir.join(format!("{METHOD}.manifest.json"));
     let text =
         serde_json::to_string_pretty(&manifest).map_err(|e| SacError::Config(e.to_string()))?;
     std::fs::write(&path, text + "\n").map_err(|e| io_err(&path, e))?;
     Ok(summaries)
+}
+
+/// Flies every candidate (each seed's final weights and, where kept, its SAC start) through
+/// `job.select_episodes` selection episodes and returns the chosen one: (seed, stage, bytes,
+/// the manifest's `selection`).
+fn select_by_flights(
+    job: &JobConfig,
+    summaries: &[SeedSummary],
+    report: &(dyn Fn(String) + Sync),
+) -> Result<(u64, Stage, Vec<u8>, serde_json::Value)> {
+    let mut candidates = Vec::new();
+    for s in summaries {
+        candidates.push(Candidate {
+            seed: s.seed,
+            stage: Stage::Final,
+            weights: final_path(&job.checkpoint_dir, s.seed),
+            final_reward: s.final_mean_reward_20.unwrap_or(f32::NAN),
+        });
+        let start = sac_start_path(&job.checkpoint_dir, s.seed);
+        if start.is_file() {
+            // No training reward of its own: a tie goes to the fine-tuned weights.
+            candidates.push(Candidate {
+                seed: s.seed,
+                stage: Stage::SacStart,
+                weights: start,
+                final_reward: f32::NAN,
+            });
+        }
+    }
+    let sil = SilConfig::evaluation(EnvConfig::train());
+    let n = job.select_episodes;
+    let mut scores = Vec::with_capacity(candidates.len());
+    for c in &candidates {
+        let scratch = job.checkpoint_dir.join("select").join(format!(
+            "{METHOD}-seed{}-{}",
+            c.seed,
+            c.stage.name()
+        ));
+        let s = select::fly_candidate(Method::SacCnn, &c.weights, &sil, &scratch, n, &|| {})
+            .map_err(|e| SacError::Setup(e.to_string()))?;
+        report(format!(
+            "{METHOD} seed {} {}: {}/{} selection successes, {} collisions",
+            c.seed,
+            c.stage.name(),
+            s.successes,
+            s.episodes,
+            s.collisions
+        ));
+        scores.push(s);
+    }
+    let i = select::choose(&candidates, &scores)
+        .ok_or_else(|| SacError::Config("no candidate to select".into()))?;
+    let chosen = &candidates[i];
+    let bytes = std::fs::read(&chosen.weights).map_err(|e| io_err(&chosen.weights, e))?;
+    let selection = serde_json::json!({
+        "episodes": n,
+        "first_seed": select::SELECTION_SEED_BASE,
+        "flight": "SIL, evaluation faults",
+        "candidates": candidates.iter().zip(&scores).map(|(c, s)| serde_json::json!({
+            "seed": c.seed,
+            "stage": c.stage.name(),
+            "successes": s.successes,
+            "collisions": s.collisions,
+        })).collect::<Vec<_>>(),
+    });
+    Ok((chosen.seed, chosen.stage, bytes, selection))
 }

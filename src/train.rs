@@ -955,17 +955,12 @@ fn choose_shipped(
         scores[i].successes,
         n
     );
-    let selection = serde_json::json!({
-        "episodes": n,
-        "first_seed": select::SELECTION_SEED_BASE,
-        "flight": "SIL, detector unarmed, evaluation faults",
-        "candidates": candidates.iter().zip(&scores).map(|(c, s)| serde_json::json!({
-            "seed": c.seed,
-            "stage": c.stage.name(),
-            "successes": s.successes,
-            "collisions": s.collisions,
-        })).collect::<Vec<_>>(),
-    });
+    let selection = select::selection_record(
+        n,
+        "SIL, detector unarmed, evaluation faults",
+        &candidates,
+        &scores,
+    );
     Ok(Shipped {
         run,
         stage: chosen.stage,

@@ -139,6 +139,27 @@ pub fn fly_candidate(
     })
 }
 
+/// The manifest's `selection` record: how many episodes from which seed, how they were flown
+/// (`flight`), and every candidate's seed, stage, successes and collisions.
+pub fn selection_record(
+    episodes: usize,
+    flight: &str,
+    candidates: &[Candidate],
+    scores: &[SelectionScore],
+) -> serde_json::Value {
+    serde_json::json!({
+        "episodes": episodes,
+        "first_seed": SELECTION_SEED_BASE,
+        "flight": flight,
+        "candidates": candidates.iter().zip(scores).map(|(c, s)| serde_json::json!({
+            "seed": c.seed,
+            "stage": c.stage.name(),
+            "successes": s.successes,
+            "collisions": s.collisions,
+        })).collect::<Vec<_>>(),
+    })
+}
+
 /// The index of the candidate to ship: most successes, then fewest collisions, then the best
 /// final training reward (a NaN ranks last), then the earliest. `None` if there are none or
 /// the lengths differ.

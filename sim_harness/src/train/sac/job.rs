@@ -303,16 +303,6 @@ fn select_by_flights(
         .ok_or_else(|| SacError::Config("no candidate to select".into()))?;
     let chosen = &candidates[i];
     let bytes = std::fs::read(&chosen.weights).map_err(|e| io_err(&chosen.weights, e))?;
-    let selection = serde_json::json!({
-        "episodes": n,
-        "first_seed": select::SELECTION_SEED_BASE,
-        "flight": "SIL, evaluation faults",
-        "candidates": candidates.iter().zip(&scores).map(|(c, s)| serde_json::json!({
-            "seed": c.seed,
-            "stage": c.stage.name(),
-            "successes": s.successes,
-            "collisions": s.collisions,
-        })).collect::<Vec<_>>(),
-    });
+    let selection = select::selection_record(n, "SIL, evaluation faults", &candidates, &scores);
     Ok((chosen.seed, chosen.stage, bytes, selection))
 }

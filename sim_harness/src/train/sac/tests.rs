@@ -406,14 +406,21 @@ fn trn_055_same_seed_same_run_other_seed_other_run() {
     assert_ne!(a, c);
 }
 
+/// Behaviour cloning alone by `loss`: 500 teacher steps, 300 BC steps, nothing after.
+fn clone_only_cfg(loss: BcLoss) -> SacRunConfig {
+    SacRunConfig {
+        bc_loss: loss,
+        bc_updates: 300,
+        timesteps: 0,
+        critic_warmup_updates: 0,
+        teacher_samples: 500,
+        ..warm_cfg()
+    }
+}
+
 #[test]
 fn trn_056_behaviour_cloning_fits_the_teacher() {
-    let mut cfg = warm_cfg();
-    cfg.bc_updates = 300;
-    cfg.timesteps = 0;
-    cfg.critic_warmup_updates = 0;
-    cfg.teacher_samples = 500;
-    let mut t = toy_trainer(cfg);
+    let mut t = toy_trainer(clone_only_cfg(BcLoss::Likelihood));
     let before = toy_return(&t.learner.nets);
     t.run(&mut |_| {}).unwrap();
     let after = toy_return(&t.learner.nets);
@@ -598,13 +605,7 @@ fn trn_063_standardized_bc_weighs_each_component_by_its_inverse_label_variance_a
     // The toy's PD teacher cloned by the standardized squared error gets most of the way
     // from the random start (as TRN-056 asks of the likelihood), and moves no σ parameter
     // that only the log-std head owns.
-    let mut cfg = warm_cfg();
-    cfg.bc_loss = BcLoss::StandardizedMse;
-    cfg.bc_updates = 300;
-    cfg.timesteps = 0;
-    cfg.critic_warmup_updates = 0;
-    cfg.teacher_samples = 500;
-    let mut t = toy_trainer(cfg);
+    let mut t = toy_trainer(clone_only_cfg(BcLoss::StandardizedMse));
     let before = toy_return(&t.learner.nets);
     let log_std_head = |t: &SacTrainer<ToySacEnv, ToyNets>| {
         param_bits(t.learner.nets.store())

@@ -65,8 +65,10 @@ pub struct SeedSummary {
     pub wall_s: f64,
     /// The CSV log, relative to the weights folder.
     pub log: String,
-    /// Last behaviour-cloning negative log-likelihood.
-    pub bc_final_nll: Option<f32>,
+    /// Last behaviour-cloning loss: the negative log-likelihood, or the standardized squared
+    /// error under `--bc-loss standardized-mse` (the manifest's key predates that option).
+    #[serde(rename = "bc_final_nll")]
+    pub bc_final_loss: Option<f32>,
     /// Behaviour-cloning samples of the last cloning (teacher transitions and DAgger labels).
     pub bc_samples: u64,
     /// What each DAgger round flew and learned (empty without DAgger).
@@ -189,7 +191,7 @@ pub fn run_job(
             timesteps_to_800: tr.timesteps_to_800(),
             wall_s: t0.elapsed().as_secs_f64(),
             log: csv_name,
-            bc_final_nll: tr.last_bc_nll(),
+            bc_final_loss: tr.last_bc_loss(),
             bc_samples: tr.bc_samples(),
             dagger_rounds: tr.dagger_log().to_vec(),
         };

@@ -424,7 +424,7 @@ fn trn_056_behaviour_cloning_fits_the_teacher() {
     let before = toy_return(&t.learner.nets);
     t.run(&mut |_| {}).unwrap();
     let after = toy_return(&t.learner.nets);
-    assert!(t.last_bc_nll().is_some());
+    assert!(t.last_bc_loss().is_some());
     // The PD teacher scores −2.6; the clone has to get most of the way from the random start.
     assert!(
         after > -5.0 && after > before + 3.0,

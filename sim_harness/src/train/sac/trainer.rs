@@ -280,7 +280,7 @@ pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
     acc: Acc,
     rows: Vec<LogRow>,
     timesteps_to_800: Option<u64>,
-    last_bc_nll: Option<f32>,
+    last_bc_loss: Option<f32>,
     /// DAgger's labelled policy states (emptied when the imitation phase ends).
     labelled: Vec<(E::Obs, Vec<f32>)>,
     /// The standardized loss's per-component weights over the current cloning set.
@@ -313,7 +313,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             acc: Acc::default(),
             rows: Vec::new(),
             timesteps_to_800: None,
-            last_bc_nll: None,
+            last_bc_loss: None,
             labelled: Vec::new(),
             bc_weights: None,
             dagger_log: Vec::new(),
@@ -349,9 +349,10 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         self.timesteps_to_800
     }
 
-    /// The last behaviour-cloning negative log-likelihood.
-    pub fn last_bc_nll(&self) -> Option<f32> {
-        self.last_bc_nll
+    /// The last behaviour-cloning loss (the negative log-likelihood or the standardized
+    /// squared error, as `bc_loss` says).
+    pub fn last_bc_loss(&self) -> Option<f32> {
+        self.last_bc_loss
     }
 
     /// What every DAgger round flew and learned.
@@ -465,11 +466,11 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             .bc_weights
             .clone()
             .ok_or_else(|| SacError::Config("BC weights".into()))?;
-        let nll = self
+        let loss = self
             .learner
             .bc_update(&b.obs, &b.action, self.cfg.bc_loss, &w)?;
-        self.last_bc_nll = Some(nll);
-        Ok(nll)
+        self.last_bc_loss = Some(loss);
+        Ok(loss)
     }
 
     /// `[1, A]`: 1 / the label variance per component over the cloning set (the replay's
@@ -511,7 +512,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         let updates = self.cfg.dagger.bc_updates(n, self.cfg.bc_batch);
         let dev: Device = self.learner.nets.store().device().clone();
         let w = self.label_weights(n_teacher)?;
-        let mut nll_sum = 0.0f64;
+        let mut loss_sum = 0.0f64;
         for _ in 0..updates {
             let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
             let (obs, action) = aggregate_batch(
@@ -521,14 +522,14 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 n_teacher,
                 &self.labelled,
             )?;
-            let nll =
+            let loss =
                 self.learner
                     .bc_update(&obs, &action.to_device(&dev)?, self.cfg.bc_loss, &w)?;
-            nll_sum += f64::from(nll);
-            self.last_bc_nll = Some(nll);
+            loss_sum += f64::from(loss);
+            self.last_bc_loss = Some(loss);
         }
         stats.bc_updates = updates;
-        stats.bc_mean_loss = (nll_sum / updates.max(1) as f64) as f32;
+        stats.bc_mean_loss = (loss_sum / updates.max(1) as f64) as f32;
         self.dagger_log.push(stats);
         Ok(())
     }

@@ -17,12 +17,12 @@ use super::error::{Result, TrainError};
 use super::plant::{AgentNet, PlantEnv, PlantObs};
 use super::ppo::{PolicyNet, TrainEnv};
 use super::rng::TrainRng;
-use super::teacher::{Labeller, Sample, TeacherEpisode};
+use super::teacher::{Labeller, Sample, TeacherEpisode, FULL_NOISE_TIMESTEPS};
 use crate::config::EnvConfig;
 
 /// Bit set in every DAgger episode seed: disjoint from the teacher's (bit 61), PPO's (bit 62)
 /// and the evaluation seeds (small integers).
-const DAGGER_SEED_BIT: u64 = 1 << 60;
+pub(crate) const DAGGER_SEED_BIT: u64 = 1 << 60;
 
 /// How the policy's own states are gathered and learned.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,7 +93,7 @@ impl Slot {
         let mut rng = TrainRng::new(cfg.seed ^ ((round as u64) << 40) ^ ((i as u64) << 20));
         let seed = rng.next_u64() | DAGGER_SEED_BIT;
         // Half the episodes at the curriculum's start, half at full noise (as the teacher's).
-        let timesteps = if i % 2 == 0 { 0 } else { 500_000 };
+        let timesteps = if i % 2 == 0 { 0 } else { FULL_NOISE_TIMESTEPS };
         let mut env = PlantEnv::new(env_cfg.clone(), nav)?;
         let obs = env.reset(seed, timesteps)?;
         Ok(Slot {

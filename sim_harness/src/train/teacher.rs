@@ -195,7 +195,11 @@ fn fly_teacher(env_cfg: &EnvConfig, cfg: &TeacherConfig, index: usize) -> Result
     let mut rng = TrainRng::new(cfg.seed ^ ((index as u64) << 32));
     let seed = rng.next_u64() | (1 << 61);
     // Half the episodes at the curriculum's start, half at full noise.
-    let timesteps = if index % 2 == 0 { 0 } else { 500_000 };
+    let timesteps = if index % 2 == 0 {
+        0
+    } else {
+        FULL_NOISE_TIMESTEPS
+    };
     let mut env = crate::env::Env::new(env_cfg.clone())?;
     env.set_training_timesteps(timesteps);
     let (mut obs, _) = env.reset(seed);
@@ -341,6 +345,10 @@ impl ProximityWeight {
         }
     }
 }
+
+/// Curriculum timesteps at which the plant flies its full sensor noise: the odd episodes of the
+/// teacher file and of every DAgger round fly there, the even ones at the curriculum's start.
+pub const FULL_NOISE_TIMESTEPS: u64 = 500_000;
 
 /// Variance below which a label component counts as constant (its weight stops growing).
 const MIN_LABEL_VAR: f32 = 1e-3;

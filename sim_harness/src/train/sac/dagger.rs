@@ -18,15 +18,11 @@ use super::nets::SacNets;
 use super::replay::Replay;
 use super::rng::{episode_seed, TrainRng};
 use super::trainer::SacEnv;
+use crate::train::dagger::DAGGER_SEED_BIT;
+use crate::train::teacher::FULL_NOISE_TIMESTEPS;
 
-/// Bit set in every DAgger episode seed, as the PPO trainers' DAgger seeds carry it: never an
-/// evaluation seed (small integers) nor a selection seed.
-const DAGGER_SEED_BIT: u64 = 1 << 60;
 /// Mixed into the run seed so the DAgger episode seeds are not the teacher's or SAC's.
 const DAGGER_STREAM: u64 = 0xDA66_E500_0000_0000;
-/// Curriculum timesteps of the odd episodes: full noise (the even ones fly the curriculum's
-/// start), as the PPO trainers' teacher file and DAgger rounds are flown.
-const FULL_NOISE_TIMESTEPS: u64 = 500_000;
 
 /// How the policy's own states are gathered and learned. `rounds` 0 (the default, and what a
 /// checkpoint from before DAgger reads as) is plain behaviour cloning.
@@ -97,7 +93,8 @@ pub struct SacDaggerRound {
     pub bc_mean_loss: f32,
 }
 
-/// The seed of episode `e` of round `round` of run `run_seed`.
+/// The seed of episode `e` of round `round` of run `run_seed`, with the PPO trainers' DAgger
+/// bit: never an evaluation seed (small integers) nor a selection seed.
 pub fn dagger_seed(run_seed: u64, round: u64, e: u64) -> u64 {
     episode_seed(run_seed ^ DAGGER_STREAM, (round << 20) | e) | DAGGER_SEED_BIT
 }
@@ -132,9 +129,11 @@ pub fn fly_round<E: SacEnv, N: SacNets<Obs = E::Obs>>(
         let mut obs = env.reset(dagger_seed(run_seed, round, e), timesteps)?;
         let mut ret = 0.0f64;
         for k in 0..cfg.max_steps {
-            env.teacher_observe()?;
+            // A label observes the frame itself; between labels the teacher only observes.
             if k % cfg.stride == 0 {
                 labelled.push((obs.clone(), env.teacher_action()?));
+            } else {
+                env.teacher_observe()?;
             }
             let mean = learner.mean_action(&obs)?;
             let action: Vec<f32> = mean

@@ -165,7 +165,6 @@ impl SacEnv for PlantSacEnv {
         let (Some(t), Some(obs)) = (self.teacher.as_mut(), self.obs.as_ref()) else {
             return Err(SacError::Sim(crate::error::SimError::NotReset));
         };
-        // Taking the same frame twice (observe, then label) is idempotent.
         t.observe(obs);
         Ok(())
     }

@@ -44,10 +44,10 @@ pub trait SacEnv {
     fn step(&mut self, action: &[f32]) -> Result<EnvStep<Self::Obs>>;
     /// The teacher's action for the current state.
     fn teacher_action(&mut self) -> Result<Vec<f32>>;
-    /// Lets the teacher see the current observation without labelling it. A DAgger round
-    /// calls it every decision and labels only every few: a teacher that keeps state from its
-    /// observations (the plant's MPC keeps the last LiDAR sweep's obstacles) must not miss the
-    /// decisions in between.
+    /// Lets the teacher see the current observation without labelling it ([`Self::teacher_action`]
+    /// observes as it labels). A DAgger round labels only every few decisions and calls this on
+    /// the others: a teacher that keeps state from its observations (the plant's MPC keeps the
+    /// last LiDAR sweep's obstacles) must not miss them.
     fn teacher_observe(&mut self) -> Result<()> {
         Ok(())
     }
@@ -456,16 +456,18 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         if n == 0 {
             return Err(SacError::Config("no teacher transitions to clone".into()));
         }
-        if self.bc_weights.is_none() {
-            self.bc_weights = Some(self.label_weights(n)?);
-        }
+        // Over the teacher's transitions, which do not change while cloning: computed once.
+        let w = match &self.bc_weights {
+            Some(w) => w.clone(),
+            None => {
+                let w = self.label_weights(n)?;
+                self.bc_weights = Some(w.clone());
+                w
+            }
+        };
         let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
         let dev: Device = self.learner.nets.store().device().clone();
         let b = self.replay.batch(&self.learner.nets, &idx, &dev)?;
-        let w = self
-            .bc_weights
-            .clone()
-            .ok_or_else(|| SacError::Config("BC weights".into()))?;
         let loss = self
             .learner
             .bc_update(&b.obs, &b.action, self.cfg.bc_loss, &w)?;

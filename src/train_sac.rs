@@ -46,6 +46,11 @@ pub struct TrainSacArgs {
     /// weighted by 1 / its label variance, as `aeronav train --bc-standardize`).
     #[arg(long, default_value = "likelihood", value_parser = parse_bc_loss)]
     pub bc_loss: BcLoss,
+    /// κ of a TD3+BC term in SAC's actor loss (none: plain SAC): the actor also fits the
+    /// teacher's transitions by the standardized squared error, with SAC's objective weighted
+    /// κ / E|Q| (2.5 in Fujimoto & Gu 2021; larger leans on the critic).
+    #[arg(long)]
+    pub actor_bc: Option<f64>,
     /// Critic-only updates after cloning.
     #[arg(long, default_value_t = 300)]
     pub critic_warmup: u64,
@@ -126,6 +131,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             explore_sigma: args.dagger_sigma,
             bc_epochs: args.dagger_epochs,
         },
+        actor_bc_kappa: args.actor_bc,
         critic_warmup_updates: args.critic_warmup,
         timesteps: args.timesteps,
         update_every: args.update_every,

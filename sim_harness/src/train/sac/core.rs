@@ -107,6 +107,27 @@ pub struct UpdateStats {
     pub entropy: f32,
     /// α after the update.
     pub alpha: f32,
+    /// The TD3+BC cloning term of the actor loss (none without [`ActorBc`]).
+    pub actor_bc_loss: Option<f32>,
+}
+
+/// The TD3+BC term of an actor update (Fujimoto & Gu 2021, with SAC's objective in place of
+/// TD3's): the actor minimizes λ E[α log π − min Q] + E[Σ w (tanh μ(z_t) − a_t)²] / A over a
+/// minibatch of the teacher's transitions, with λ = κ / E|min Q|. Dividing by E|min Q| makes
+/// κ independent of the reward's scale (Q is in the hundreds here, the cloning loss near 1).
+/// Both encoder outputs are detached, as in every actor update: the term keeps the actor's
+/// head mapping the teacher's states to the teacher's actions under the encoder the critic
+/// keeps training.
+#[derive(Debug)]
+pub struct ActorBc<'a, B> {
+    /// The teacher's observations.
+    pub obs: &'a B,
+    /// The teacher's actions `[B, A]`.
+    pub action: &'a Tensor,
+    /// Per-component weights `[1, A]` (1 / label variance, as [`BcLoss::StandardizedMse`]).
+    pub weights: &'a Tensor,
+    /// κ: the SAC term's weight relative to the cloning term (2.5 in TD3+BC).
+    pub kappa: f64,
 }
 
 /// Which parts an update trains.
@@ -202,12 +223,14 @@ impl<N: SacNets> SacLearner<N> {
             .to_vec1::<f32>()?)
     }
 
-    /// One SAC update on `batch` with the minibatch noise drawn from `rng`.
+    /// One SAC update on `batch` with the minibatch noise drawn from `rng`; `bc` adds the
+    /// TD3+BC term to the actor's loss (read only when `parts` trains the actor).
     pub fn update(
         &mut self,
         batch: &TransitionBatch<N::Batch>,
         rng: &mut TrainRng,
         parts: UpdateParts,
+        bc: Option<ActorBc<'_, N::Batch>>,
     ) -> Result<UpdateStats> {
         let rows = batch.action.dim(0)?;
         let eps_next = self.noise(rng, rows)?;
@@ -245,7 +268,22 @@ impl<N: SacNets> SacLearner<N> {
             let zd = z.detach();
             let (a_pi, logp) = self.nets.actor().sample(&zd, &eps_pi)?;
             let (q1p, q2p) = self.nets.q(&zd, &a_pi)?;
-            let actor_loss = ((&logp * alpha)? - q1p.minimum(&q2p)?)?.mean_all()?;
+            let q_pi = q1p.minimum(&q2p)?;
+            let sac_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
+            let actor_loss = match bc {
+                None => sac_loss,
+                Some(bc) => {
+                    // λ is read out as a number, so no gradient flows through it.
+                    let lambda = bc.kappa / f64::from(scalar(&q_pi.abs()?.mean_all()?)?).max(1e-6);
+                    let zt = self.nets.encode(bc.obs)?.detach();
+                    let l_bc = (self.nets.actor().mean_action(&zt)? - bc.action)?
+                        .sqr()?
+                        .broadcast_mul(bc.weights)?
+                        .mean_all()?;
+                    stats.actor_bc_loss = Some(scalar(&l_bc)?);
+                    ((sac_loss * lambda)? + l_bc)?
+                }
+            };
             stats.actor_loss = scalar(&actor_loss)?;
             self.actor_opt.step(&actor_loss.backward()?)?;
             // α: minimize −log α · (log π + H̄), i.e. raise α while the entropy is below H̄.

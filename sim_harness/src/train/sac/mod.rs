@@ -22,7 +22,7 @@ pub mod trainer;
 #[cfg(test)]
 mod tests;
 
-pub use self::core::{BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
+pub use self::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
 pub use dagger::{SacDagger, SacDaggerRound};
 pub use error::{Result, SacError};
 pub use trainer::{LogRow, Phase, Progress, SacEnv, SacRunConfig, SacTrainer, CSV_HEADER};

@@ -23,6 +23,7 @@ fn toy_cfg(seed: u64) -> SacRunConfig {
         bc_batch: 64,
         bc_loss: BcLoss::default(),
         dagger: SacDagger::default(),
+        actor_bc_kappa: None,
         critic_warmup_updates: 0,
         timesteps: 3000,
         update_every: 1,
@@ -198,7 +199,7 @@ fn trn_052_entropy_temperature_moves_toward_the_target() {
         for _ in 0..20 {
             let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
             let b = replay.batch(&l.nets, &idx, &Device::Cpu).unwrap();
-            let s = l.update(&b, &mut rng, UpdateParts::All).unwrap();
+            let s = l.update(&b, &mut rng, UpdateParts::All, None).unwrap();
             // Entropy above the target lowers α, below raises it, every single step.
             assert_eq!(
                 s.alpha > last,

@@ -12,7 +12,9 @@ use std::time::Instant;
 use models::candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::core::{BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
+use super::core::{
+    ActorBc, BcLoss, SacHyper, SacLearner, TransitionBatch, UpdateParts, UpdateStats,
+};
 use super::dagger::{aggregate_batch, fly_round, SacDagger, SacDaggerRound};
 use super::error::{io_err, Result, SacError};
 use super::nets::SacNets;
@@ -82,6 +84,10 @@ pub struct SacRunConfig {
     /// DAgger rounds after the behaviour cloning (none by default: plain cloning).
     #[serde(default)]
     pub dagger: SacDagger,
+    /// κ of the TD3+BC term ([`ActorBc`]) in the online actor loss, over the teacher's
+    /// transitions still in the replay (none: plain SAC, what runs before this field were).
+    #[serde(default)]
+    pub actor_bc_kappa: Option<f64>,
     /// Critic-only updates after cloning (policy evaluation before the actor moves).
     pub critic_warmup_updates: u64,
     /// Online SAC environment steps.
@@ -122,6 +128,19 @@ impl SacRunConfig {
             return Err(SacError::Config(
                 "DAgger flies the behaviour-cloned actor: it needs behaviour cloning first".into(),
             ));
+        }
+        if let Some(k) = self.actor_bc_kappa {
+            if !(k.is_finite() && k >= 0.0) {
+                return Err(SacError::Config(format!(
+                    "the TD3+BC κ must be finite and ≥ 0, not {k}"
+                )));
+            }
+            if self.teacher_samples == 0 {
+                return Err(SacError::Config(
+                    "the TD3+BC term fits the teacher's transitions: it needs teacher samples"
+                        .into(),
+                ));
+            }
         }
         self.dagger.validate()
     }
@@ -285,6 +304,8 @@ pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
     labelled: Vec<(E::Obs, Vec<f32>)>,
     /// The standardized loss's per-component weights over the current cloning set.
     bc_weights: Option<Tensor>,
+    /// The TD3+BC term's weights and the teacher-transition count they were taken over.
+    actor_bc_weights: Option<(usize, Tensor)>,
     dagger_log: Vec<SacDaggerRound>,
     clock: (Instant, u64),
 }
@@ -316,6 +337,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             last_bc_loss: None,
             labelled: Vec::new(),
             bc_weights: None,
+            actor_bc_weights: None,
             dagger_log: Vec::new(),
             clock: (Instant::now(), 0),
             cfg,
@@ -441,7 +463,17 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.batch_size);
         let dev: Device = self.learner.nets.store().device().clone();
         let batch = self.replay.batch(&self.learner.nets, &idx, &dev)?;
-        let s = self.learner.update(&batch, &mut self.rng, parts)?;
+        let teacher = match (parts, self.cfg.actor_bc_kappa) {
+            (UpdateParts::All, Some(kappa)) => Some((self.actor_bc_batch(&dev)?, kappa)),
+            _ => None,
+        };
+        let bc = teacher.as_ref().map(|((b, w), kappa)| ActorBc {
+            obs: &b.obs,
+            action: &b.action,
+            weights: w,
+            kappa: *kappa,
+        });
+        let s = self.learner.update(&batch, &mut self.rng, parts, bc)?;
         if parts == UpdateParts::All {
             self.acc.pi += f64::from(s.actor_loss);
         }
@@ -449,6 +481,35 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         self.acc.ent += f64::from(s.entropy);
         self.acc.n += 1;
         Ok(s)
+    }
+
+    /// A minibatch of the teacher's transitions still in the replay, with the TD3+BC term's
+    /// weights over all of them (1 / label variance, recomputed only once eviction has
+    /// shortened the teacher's prefix).
+    fn actor_bc_batch(&mut self, dev: &Device) -> Result<(TransitionBatch<N::Batch>, Tensor)> {
+        let n = self.replay.teacher_len();
+        if n == 0 {
+            return Err(SacError::Config(
+                "the TD3+BC term has no teacher transitions left in the replay (raise \
+                 --replay-capacity)"
+                    .into(),
+            ));
+        }
+        let w = match &self.actor_bc_weights {
+            Some((m, w)) if *m == n => w.clone(),
+            _ => {
+                let a = self.learner.nets.action_dim();
+                let w = crate::train::teacher::inverse_label_variance(
+                    (0..n).filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice())),
+                    a,
+                );
+                let w = Tensor::from_vec(w, (1, a), dev)?;
+                self.actor_bc_weights = Some((n, w.clone()));
+                w
+            }
+        };
+        let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
+        Ok((self.replay.batch(&self.learner.nets, &idx, dev)?, w))
     }
 
     fn bc_step(&mut self) -> Result<f32> {

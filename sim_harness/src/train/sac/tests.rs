@@ -624,3 +624,136 @@ fn trn_063_standardized_bc_weighs_each_component_by_its_inverse_label_variance_a
     assert!(!head_before.is_empty());
     assert_eq!(head_before, log_std_head(&t));
 }
+
+/// `learner`'s actor parameters, bit for bit.
+fn actor_bits(l: &SacLearner<ToyNets>) -> Vec<(String, Vec<u32>)> {
+    param_bits(l.nets.store())
+        .into_iter()
+        .filter(|(k, _)| k.starts_with("sac.actor."))
+        .collect()
+}
+
+#[test]
+fn trn_065_the_td3_bc_term_weighs_sac_by_kappa_and_fits_the_teacher() {
+    use super::core::ActorBc;
+    let replay = toy_replay(256);
+    // The "teacher" batch: the toy's PD law at 64 of the replay's states.
+    let mut rng = TrainRng::new(3);
+    let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 64);
+    let pd = |o: &[f32]| (-2.0 * o[0] - 2.5 * o[1]).clamp(-1.0, 1.0);
+    let t_obs: Vec<f32> = idx
+        .iter()
+        .flat_map(|&i| replay.get(i).unwrap().obs.clone())
+        .collect();
+    let t_act: Vec<f32> = t_obs.chunks_exact(2).map(pd).collect();
+    let t_obs = Tensor::from_vec(t_obs, (64, 2), &Device::Cpu).unwrap();
+    let t_act = Tensor::from_vec(t_act, (64, 1), &Device::Cpu).unwrap();
+    let w = Tensor::new(&[[1.0f32]], &Device::Cpu).unwrap();
+
+    // Two learners with one actor and two different critics, `steps` updates each.
+    let run = |kappa: Option<f64>, steps: usize| {
+        let learners: Vec<(SacLearner<ToyNets>, Vec<f32>)> = [false, true]
+            .into_iter()
+            .map(|other_critic| {
+                let nets = ToyNets::new(2, 1, 16, 7).unwrap();
+                if other_critic {
+                    for (k, v) in nets.store().vars() {
+                        if k.starts_with("sac.q") {
+                            v.set(&(v.as_tensor() * 3.0).unwrap()).unwrap();
+                        }
+                    }
+                }
+                let hyper = SacHyper {
+                    lr_actor: 1e-2,
+                    ..SacHyper::standard(1)
+                };
+                let mut l = SacLearner::new(nets, hyper).unwrap();
+                let mut rng = TrainRng::new(1);
+                let mut bc_losses = Vec::new();
+                for _ in 0..steps {
+                    let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
+                    let b = replay.batch(&l.nets, &idx, &Device::Cpu).unwrap();
+                    let bc = kappa.map(|kappa| ActorBc {
+                        obs: &t_obs,
+                        action: &t_act,
+                        weights: &w,
+                        kappa,
+                    });
+                    let s = l.update(&b, &mut rng, UpdateParts::All, bc).unwrap();
+                    assert_eq!(s.actor_bc_loss.is_some(), kappa.is_some());
+                    bc_losses.extend(s.actor_bc_loss);
+                }
+                (l, bc_losses)
+            })
+            .collect();
+        learners
+    };
+    // κ = 0 is cloning alone: the actor's step cannot depend on the critic.
+    let zero = run(Some(0.0), 1);
+    assert_eq!(actor_bits(&zero[0].0), actor_bits(&zero[1].0));
+    // κ > 0 (and plain SAC) reads the critic: the same step with another critic differs.
+    for kappa in [Some(2.5), None] {
+        let r = run(kappa, 1);
+        assert_ne!(actor_bits(&r[0].0), actor_bits(&r[1].0), "κ {kappa:?}");
+    }
+    // The cloning term is fitted: 200 steps at κ = 0.1 cut it to under a third.
+    let long = run(Some(0.1), 200);
+    let l = &long[0].1;
+    let (first, last) = (l[0], l[l.len() - 1]);
+    assert!(last < first / 3.0, "{first} -> {last}");
+}
+
+#[test]
+fn trn_065_a_td3_bc_run_resumes_bit_for_bit_and_bad_kappas_are_refused() {
+    let cfg = SacRunConfig {
+        actor_bc_kappa: Some(2.5),
+        ..warm_cfg() // 150 teacher steps, 400 online, capacity 500: the teacher's prefix shrinks
+    };
+    let mut straight = toy_trainer(cfg.clone());
+    straight.run(&mut |_| {}).unwrap();
+    let mut plain = toy_trainer(warm_cfg());
+    plain.run(&mut |_| {}).unwrap();
+    assert_ne!(
+        param_bits(straight.learner.nets.store()),
+        param_bits(plain.learner.nets.store())
+    );
+
+    let path = std::env::temp_dir().join(format!(
+        "aeronav-sac-td3bc-{}.safetensors",
+        std::process::id()
+    ));
+    let mut first = toy_trainer(cfg.clone());
+    first.run_until(211, &mut |_| {}).unwrap();
+    first.save_checkpoint(&path).unwrap();
+    drop(first);
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 5).unwrap();
+    let mut resumed = SacTrainer::resume(cfg.clone(), ToySacEnv::default(), nets, &path).unwrap();
+    resumed.run(&mut |_| {}).unwrap();
+    // The κ is part of the run: resuming without it is refused.
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 5).unwrap();
+    assert!(SacTrainer::resume(warm_cfg(), ToySacEnv::default(), nets, &path).is_err());
+    std::fs::remove_file(&path).ok();
+    assert_eq!(
+        param_bits(straight.learner.nets.store()),
+        param_bits(resumed.learner.nets.store())
+    );
+
+    let refused = |c: SacRunConfig| {
+        let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 1).unwrap();
+        SacTrainer::new(c, ToySacEnv::default(), nets).is_err()
+    };
+    for k in [-0.1, f64::NAN, f64::INFINITY] {
+        assert!(refused(SacRunConfig {
+            actor_bc_kappa: Some(k),
+            ..warm_cfg()
+        }));
+    }
+    assert!(refused(SacRunConfig {
+        actor_bc_kappa: Some(1.0),
+        ..toy_cfg(1) // no teacher samples
+    }));
+    assert!(!refused(SacRunConfig {
+        actor_bc_kappa: Some(0.0),
+        ..warm_cfg()
+    }));
+}

@@ -90,6 +90,11 @@ pub struct TrainArgs {
     /// result while the value function catches up); their steps count toward --timesteps.
     #[arg(long, default_value_t = 0)]
     pub critic_warmup_iters: u64,
+    /// β of a KL penalty toward the policy the PPO phase started from (the imitation result,
+    /// `<runs>/<method>-seed<k>/imitation.safetensors`): the PPO loss gains β·KL(π_θ ‖ π₀) over
+    /// each minibatch's states. Needs an imitation phase (--teacher or --imitation-from).
+    #[arg(long)]
+    pub kl_to_start: Option<f64>,
     /// The sensor-noise scale the PPO phase's curriculum starts from (the plant's: 0.2, ramping
     /// to 1.0 over 5·10⁵ timesteps, so a 10,240-step fine-tuning flies at ~0.22). 1.0: the
     /// PPO phase flies at the evaluation's noise throughout. The imitation phase is not changed.
@@ -383,6 +388,7 @@ fn run_ppo_config(
 ) -> sim_harness::train::ppo::PpoConfig {
     sim_harness::train::ppo::PpoConfig {
         critic_warmup_iters: args.critic_warmup_iters,
+        kl_to_start: args.kl_to_start,
         ..plant_ppo_config(args.timesteps, seed, recurrent)
     }
 }
@@ -731,6 +737,18 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
             }
             Ppo::new(ppo_cfg.clone(), net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
         };
+        // π₀ of the KL penalty: the PPO start kept in the run folder, fresh or resumed alike.
+        if ppo_cfg.kl_to_start.is_some() {
+            let start = run_dir.join(PPO_START_FILE);
+            if !start.is_file() {
+                return Err(TrainError::Config(format!(
+                    "--kl-to-start needs the PPO start {} (an imitation phase: --teacher or \
+                     --imitation-from)",
+                    start.display()
+                )));
+            }
+            ppo = ppo.with_anchor(AgentNet::new(models::Agent::load(&start)?)?)?;
+        }
         if let Some(data) = &teacher_data {
             if bc_samples == 0 {
                 bc_samples = data.samples();
@@ -744,8 +762,12 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         while !ppo.finished() {
             let row = ppo.iterate()?;
             b.set_position(row.timesteps);
+            let kl0 = ppo_cfg
+                .kl_to_start
+                .map(|_| format!(" kl0 {:.4}", ppo.last_stats().kl_to_start))
+                .unwrap_or_default();
             b.set_message(format!(
-                "R20 {:.1} succ {:.2} kl {:.4} {:.0} steps/s",
+                "R20 {:.1} succ {:.2} kl {:.4}{kl0} {:.0} steps/s",
                 row.mean_reward_20, row.success_rate_20, row.approx_kl, row.steps_per_s
             ));
             write_log(&log_path, ppo.rows())?;

@@ -420,3 +420,170 @@ fn trn_031_critic_warmup_trains_the_critic_alone() {
         "the update after the warm-up"
     );
 }
+
+/// TRN-066: the KL of two diagonal Gaussians with state-independent log-stds, against values
+/// worked out by hand.
+#[test]
+fn trn_066_gaussian_kl_matches_hand_computed() {
+    use aeronav_sim::train::ppo::loss::gaussian_kl;
+    let dev = Device::Cpu;
+    let mean = Tensor::new(&[[1.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
+    let mean0 = Tensor::new(&[[0.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
+    let log_std = Tensor::new(&[0.0f32, 2.0f32.ln()], &dev).unwrap();
+    let log_std0 = Tensor::new(&[0.0f32, 0.0], &dev).unwrap();
+    let kl: Vec<f32> = gaussian_kl(&mean, &log_std, &mean0, &log_std0)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    // Dimension 0: σ = σ₀ = 1, μ − μ₀ = 1: (1 + 1)/2 − ½ = ½. Dimension 1: σ = 2, σ₀ = 1, same
+    // mean: −ln 2 + 4/2 − ½ = 1.5 − ln 2.
+    let d1 = 1.5 - 2.0f32.ln();
+    assert!(close(kl[0], 0.5 + d1) && close(kl[1], d1), "{kl:?}");
+    // The same policy: exactly zero, whatever the means and σ.
+    let zero: Vec<f32> = gaussian_kl(&mean, &log_std, &mean, &log_std)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(zero, vec![0.0, 0.0]);
+}
+
+/// The largest |μ − μ₀| of two toy networks over a grid of states.
+fn mean_gap(a: &ToyNet, b: &ToyNet) -> f32 {
+    let mut gap = 0.0f32;
+    for i in -4..=4 {
+        for j in -4..=4 {
+            let o = [i as f32 * 0.5, j as f32 * 0.5];
+            let (x, y) = (a.mean_action(&o).unwrap(), b.mean_action(&o).unwrap());
+            gap = gap.max((x[0] - y[0]).abs());
+        }
+    }
+    gap
+}
+
+/// TRN-066: `kl_to_start` penalizes KL(π_θ ‖ π₀) toward the frozen start: zero on the first
+/// update's first minibatch, and a strong β keeps the policy far nearer its start than plain
+/// PPO does; a run without its anchor, or with a negative β, is refused.
+#[test]
+fn trn_066_kl_to_start_keeps_ppo_near_its_start() {
+    let iters = 6;
+    let run = |beta: Option<f64>| {
+        let cfg = PpoConfig {
+            kl_to_start: beta,
+            ..toy_cfg(66)
+        };
+        let mut ppo = toy_run(cfg, true, 66);
+        if beta.is_some() {
+            let anchor = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 66).unwrap();
+            ppo = ppo.with_anchor(anchor).unwrap();
+        }
+        let mut kls = Vec::new();
+        for _ in 0..iters {
+            ppo.iterate().unwrap();
+            kls.push(ppo.last_stats().kl_to_start);
+        }
+        (ppo, kls)
+    };
+    let start = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 66).unwrap();
+    let (plain, plain_kl) = run(None);
+    let (held, held_kl) = run(Some(10.0));
+    assert!(plain_kl.iter().all(|&k| k == 0.0), "{plain_kl:?}");
+    assert!(
+        held_kl.iter().all(|&k| k.is_finite() && k > 0.0),
+        "{held_kl:?}"
+    );
+    let (g_plain, g_held) = (mean_gap(plain.net(), &start), mean_gap(held.net(), &start));
+    assert!(g_plain > 0.05, "plain PPO barely moved: {g_plain}");
+    assert!(g_held < g_plain / 2.0, "held {g_held}, plain {g_plain}");
+
+    // The first minibatch of the first update sees π_θ = π₀: its KL is 0 up to the rounding of
+    // a batch of 400 against the rollout's batches of 8 (the same weights, another GEMM
+    // blocking), so the first step is plain PPO's to within that rounding.
+    let one = |beta: Option<f64>| {
+        let cfg = PpoConfig {
+            kl_to_start: beta,
+            n_epochs: 1,
+            minibatch_size: 400, // the whole rollout: one minibatch, one step
+            ..toy_cfg(67)
+        };
+        let mut ppo = toy_run(cfg, true, 67);
+        if beta.is_some() {
+            let anchor = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 67).unwrap();
+            ppo = ppo.with_anchor(anchor).unwrap();
+        }
+        ppo.iterate().unwrap();
+        let kl = ppo.last_stats().kl_to_start;
+        assert!((0.0..1e-12).contains(&kl), "first-minibatch KL {kl}");
+        ppo.net().params().bits_under("").unwrap()
+    };
+    let (a, b) = (one(None), one(Some(10.0)));
+    assert_eq!(a.len(), b.len());
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(&x, &y)| (f32::from_bits(x) - f32::from_bits(y)).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-6,
+        "first step differs from plain PPO's by {worst}"
+    );
+
+    // No anchor: the rollout is refused; β < 0 or NaN: the config is.
+    let cfg = PpoConfig {
+        kl_to_start: Some(1.0),
+        ..toy_cfg(66)
+    };
+    assert!(toy_run(cfg, true, 66).iterate().is_err());
+    for beta in [-1.0, f64::NAN] {
+        let cfg = PpoConfig {
+            kl_to_start: Some(beta),
+            ..toy_cfg(66)
+        };
+        let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 66).unwrap();
+        assert!(Ppo::new(cfg, net, vec![ToyEnv::default(); 8]).is_err());
+    }
+}
+
+/// TRN-066: a run with the KL penalty, checkpointed and restored with its anchor again, equals
+/// the uninterrupted run bit for bit.
+#[test]
+fn trn_066_a_kl_run_resumes_bit_for_bit() {
+    let cfg = PpoConfig {
+        n_steps: 16,
+        seq_len: 8,
+        minibatch_size: 32,
+        n_envs: 4,
+        total_timesteps: 256,
+        kl_to_start: Some(1.0),
+        ..toy_cfg(68)
+    };
+    let anchor = || ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 68).unwrap();
+    let mut straight = toy_run(cfg.clone(), true, 68)
+        .with_anchor(anchor())
+        .unwrap();
+    for _ in 0..3 {
+        straight.iterate().unwrap();
+    }
+    let dir = std::env::temp_dir().join(format!("aeronav-trn066-{}", std::process::id()));
+    let mut first = toy_run(cfg.clone(), true, 68)
+        .with_anchor(anchor())
+        .unwrap();
+    first.iterate().unwrap();
+    checkpoint::save(&first, &dir).unwrap();
+    drop(first);
+    let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 4321).unwrap();
+    let mut resumed = checkpoint::load(&dir, net, vec![ToyEnv::default(); 4])
+        .unwrap()
+        .with_anchor(anchor())
+        .unwrap();
+    for _ in 0..2 {
+        resumed.iterate().unwrap();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(
+        straight.net().params().bits_under("").unwrap(),
+        resumed.net().params().bits_under("").unwrap()
+    );
+    for (a, b) in straight.rows().iter().zip(resumed.rows()) {
+        assert!(a.same_numbers(b), "{a:?} vs {b:?}");
+    }
+}

@@ -49,6 +49,12 @@ pub struct PpoConfig {
     /// environment steps count toward `total_timesteps`. 0 (none) for files written before it.
     #[serde(default)]
     pub critic_warmup_iters: u64,
+    /// β of a KL penalty toward the policy the PPO phase started from (the imitation result):
+    /// the loss gains β·E[KL(π_θ ‖ π₀)] over the minibatch's states, the KL-regularized
+    /// fine-tuning of a reference policy (Jaques et al. 2019; the KL term of RLHF's PPO). None
+    /// (plain PPO) for files written before it.
+    #[serde(default)]
+    pub kl_to_start: Option<f64>,
 }
 
 fn one_shard() -> usize {
@@ -77,6 +83,7 @@ impl PpoConfig {
             seed,
             grad_shards: 1,
             critic_warmup_iters: 0,
+            kl_to_start: None,
         }
     }
 
@@ -116,6 +123,9 @@ impl PpoConfig {
         let non_neg = |x: f64| x.is_finite() && x >= 0.0;
         if !non_neg(self.ent_coef) || !non_neg(self.vf_coef) {
             return bad("ent_coef and vf_coef must be non-negative");
+        }
+        if self.kl_to_start.is_some_and(|b| !non_neg(b)) {
+            return bad("kl_to_start must be finite and non-negative");
         }
         Ok(())
     }

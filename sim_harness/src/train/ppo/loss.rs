@@ -43,6 +43,21 @@ pub fn clipped_surrogate(
     })
 }
 
+/// KL(π_θ ‖ π₀) per sample of two diagonal Gaussians whose log-stds do not depend on the state:
+/// Σⱼ [ln σ₀ⱼ − ln σⱼ + (σⱼ² + (μⱼ − μ₀ⱼ)²) / (2σ₀ⱼ²) − ½], for means `[N, A]` and log-stds
+/// `[A]`. Returns `[N]`; exactly 0 where both policies are the same bits.
+pub fn gaussian_kl(
+    mean: &Tensor,
+    log_std: &Tensor,
+    mean0: &Tensor,
+    log_std0: &Tensor,
+) -> Result<Tensor> {
+    let two_var0 = ((log_std0 * 2.0)?.exp()? * 2.0)?;
+    let per_dim = (((log_std0 - log_std)? + ((log_std * 2.0)?.exp()? / &two_var0)?)? - 0.5)?;
+    let shift = (mean - mean0)?.sqr()?.broadcast_div(&two_var0)?;
+    Ok(shift.broadcast_add(&per_dim)?.sum(1)?)
+}
+
 /// (clip fraction, approx-KL) of the probability ratios `r` and their logarithms `log_r`.
 pub fn ratio_diagnostics(r: &[f32], log_r: &[f32], clip: f64) -> (f32, f32) {
     let n = r.len().max(1) as f64;

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::config::PpoConfig;
 use super::env::{EnvStep, TrainEnv};
 use super::gae::{gae, normalize};
-use super::loss::{clipped_surrogate, ratio_diagnostics};
+use super::loss::{clipped_surrogate, gaussian_kl, ratio_diagnostics};
 use super::net::{Evaluation, PolicyNet};
 use super::optim::{Adam, AdamConfig};
 use crate::train::error::{Result, TrainError};
@@ -119,6 +119,9 @@ pub struct UpdateStats {
     pub rollout_s: f64,
     /// Wall seconds of the update (the epochs of minibatch gradient steps).
     pub update_s: f64,
+    /// Mean KL(π_θ ‖ π₀) toward the PPO start over the update's minibatches (0 without
+    /// `kl_to_start`).
+    pub kl_to_start: f64,
 }
 
 /// What an episode in progress needs to be replayed on resume.
@@ -193,6 +196,8 @@ pub struct Ppo<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> {
     recent: VecDeque<(f32, bool)>,
     rows: Vec<LogRow>,
     last_stats: UpdateStats,
+    /// The policy the PPO phase started from, frozen (`kl_to_start`'s π₀).
+    anchor: Option<N>,
 }
 
 struct Rollout<O> {
@@ -205,6 +210,8 @@ struct Rollout<O> {
     start: Vec<f32>,
     h_in: Vec<f32>,
     c_in: Vec<f32>,
+    /// π₀'s mean action at each step `[·, A]` (empty without `kl_to_start`).
+    anchor_mean: Vec<f32>,
 }
 
 fn rows_of(t: &Tensor) -> Result<Vec<f32>> {
@@ -233,6 +240,8 @@ struct ShardFigures {
     value_loss: f64,
     ratio: Vec<f32>,
     log_ratio: Vec<f32>,
+    /// Its share of the mean KL toward the PPO start.
+    kl_to_start: f64,
 }
 
 /// The loss over sequences `seqs` of `b`, weighted by their share of the minibatch, so that
@@ -241,6 +250,7 @@ struct ShardFigures {
 fn shard_loss<N: PolicyNet>(
     net: &N,
     cfg: &PpoConfig,
+    anchor_log_std: Option<&Tensor>,
     b: &Minibatch<'_, N::Obs>,
     seqs: std::ops::Range<usize>,
     critic_only: bool,
@@ -286,6 +296,7 @@ fn shard_loss<N: PolicyNet>(
             log_prob: net.log_prob(&z, &acts)?,
             entropy: net.entropy()?,
             value,
+            mean: net.actor().mean(&z)?,
         }
     } else {
         net.evaluate(&obs, &acts, l, k, &starts, &init)?
@@ -304,11 +315,27 @@ fn shard_loss<N: PolicyNet>(
     if seqs.start == 0 && !critic_only {
         loss = (loss - (&ev.entropy * cfg.ent_coef)?)?;
     }
+    let mut kl_share = 0.0;
+    if let (Some(beta), Some(log_std0), false) = (cfg.kl_to_start, anchor_log_std, critic_only) {
+        let mean0: Vec<f32> = sample
+            .iter()
+            .flat_map(|&i| {
+                b.ro.anchor_mean[i * b.a_dim..(i + 1) * b.a_dim]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+        let mean0 = Tensor::from_vec(mean0, (sample.len(), b.a_dim), dev)?;
+        let kl = gaussian_kl(&ev.mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
+        kl_share = f64::from(kl.to_scalar::<f32>()?) * share;
+        loss = (loss + (kl * (beta * share))?)?;
+    }
     let figures = ShardFigures {
         policy_loss: f64::from(pl.loss.to_scalar::<f32>()?) * share,
         value_loss: f64::from(vl.to_scalar::<f32>()?) * share,
         ratio: rows_of(&pl.ratio)?,
         log_ratio: rows_of(&pl.log_ratio)?,
+        kl_to_start: kl_share,
     };
     Ok((loss, figures))
 }
@@ -335,9 +362,11 @@ fn sum_figures(parts: Vec<ShardFigures>) -> ShardFigures {
         value_loss: 0.0,
         ratio: Vec::new(),
         log_ratio: Vec::new(),
+        kl_to_start: 0.0,
     };
     for f in parts {
         total.policy_loss += f.policy_loss;
+        total.kl_to_start += f.kl_to_start;
         total.value_loss += f.value_loss;
         total.ratio.extend(f.ratio);
         total.log_ratio.extend(f.log_ratio);
@@ -387,7 +416,25 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             recent: VecDeque::new(),
             rows: Vec::new(),
             last_stats: UpdateStats::default(),
+            anchor: None,
         })
+    }
+
+    /// Sets π₀ of `kl_to_start`, the frozen policy the PPO phase started from (a restored run
+    /// gets it again from the same file: it is not in the checkpoint). Its action width must
+    /// be the trained network's.
+    pub fn with_anchor(mut self, anchor: N) -> Result<Self> {
+        let (a, b) = (
+            anchor.actor().log_std().dim(0)?,
+            self.net.actor().log_std().dim(0)?,
+        );
+        if a != b {
+            return Err(TrainError::Config(format!(
+                "the KL anchor acts in {a} dimensions, the network in {b}"
+            )));
+        }
+        self.anchor = Some(anchor);
+        Ok(self)
     }
 
     /// The network.
@@ -452,11 +499,25 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             start: Vec::with_capacity(cap),
             h_in: Vec::with_capacity(cap * h_dim),
             c_in: Vec::with_capacity(cap * h_dim),
+            anchor_mean: Vec::new(),
+        };
+        let anchor = match (self.cfg.kl_to_start, &self.anchor) {
+            (None, _) => None,
+            (Some(_), Some(a)) => Some(a),
+            (Some(_), None) => {
+                return Err(TrainError::Config(
+                    "kl_to_start is set but the run has no anchor (Ppo::with_anchor)".into(),
+                ))
+            }
         };
         let std: Vec<f32> = rows_of(&self.net.actor().log_std().exp()?)?;
         for _ in 0..t_len {
             let z = encode_in_shards(&self.net, &self.obs, self.cfg.grad_shards)?.detach();
             let mean = rows_of(&self.net.actor().mean(&z)?)?;
+            if let Some(a) = anchor {
+                let z0 = encode_in_shards(a, &self.obs, self.cfg.grad_shards)?.detach();
+                ro.anchor_mean.extend(rows_of(&a.actor().mean(&z0)?)?);
+            }
             let mut act = vec![0.0f32; n * a_dim];
             for (i, a) in act.iter_mut().enumerate() {
                 *a = mean[i] + std[i % a_dim] * self.rng.normal();
@@ -597,8 +658,9 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         let dev = self.net.params().device();
         let vars: Vec<&Var> = self.adam.vars().iter().map(|(_, v)| v).collect();
         let (net, cfg) = (&self.net, &self.cfg);
+        let log_std0 = self.anchor.as_ref().map(|a| a.actor().log_std().detach());
         let (grads, parts) = sharded_gradients(m, shards, &vars, |seqs| {
-            shard_loss(net, cfg, &batch, seqs, critic_only, dev)
+            shard_loss(net, cfg, log_std0.as_ref(), &batch, seqs, critic_only, dev)
         })?;
         Ok((grads, sum_figures(parts)))
     }
@@ -625,6 +687,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         let per_mb = self.cfg.minibatch_size / l;
         let critic_only = self.iterations < self.cfg.critic_warmup_iters;
         let (mut pl_sum, mut vl_sum, mut kl_sum, mut cf_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0);
+        let mut kl0_sum = 0.0;
         let mut stats = UpdateStats::default();
         let mut first = true;
         for _ in 0..self.cfg.n_epochs {
@@ -654,6 +717,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 let norm = self.adam.step(&grads, lr, self.cfg.max_grad_norm)?;
                 stats.max_grad_norm_seen = stats.max_grad_norm_seen.max(norm);
                 pl_sum += part.policy_loss;
+                kl0_sum += part.kl_to_start;
                 vl_sum += part.value_loss;
                 kl_sum += f64::from(approx_kl);
                 cf_sum += f64::from(clip_fraction);
@@ -663,8 +727,9 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         self.iterations += 1;
         stats.rollout_s = rollout_s;
         stats.update_s = t0.elapsed().as_secs_f64() - rollout_s;
-        self.last_stats = stats;
         let c = f64::from(count.max(1));
+        stats.kl_to_start = kl0_sum / c;
+        self.last_stats = stats;
         let (mr, sr) = if self.recent.is_empty() {
             (f32::NAN, f32::NAN)
         } else {

@@ -51,6 +51,10 @@ pub struct TrainSacArgs {
     /// κ / E|Q| (2.5 in Fujimoto & Gu 2021; larger leans on the critic).
     #[arg(long)]
     pub actor_bc: Option<f64>,
+    /// The TD3+BC term also fits DAgger's labels (the actor's own states), kept in memory:
+    /// such a run cannot resume once its imitation is over.
+    #[arg(long, requires = "actor_bc")]
+    pub actor_bc_labels: bool,
     /// Critic-only updates after cloning.
     #[arg(long, default_value_t = 300)]
     pub critic_warmup: u64,
@@ -132,6 +136,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
             bc_epochs: args.dagger_epochs,
         },
         actor_bc_kappa: args.actor_bc,
+        actor_bc_labels: args.actor_bc_labels,
         critic_warmup_updates: args.critic_warmup,
         timesteps: args.timesteps,
         update_every: args.update_every,

@@ -317,14 +317,13 @@ fn shard_loss<N: PolicyNet>(
     }
     let mut kl_share = 0.0;
     if let (Some(beta), Some(log_std0), false) = (cfg.kl_to_start, anchor_log_std, critic_only) {
-        let mean0: Vec<f32> = sample
-            .iter()
-            .flat_map(|&i| {
-                b.ro.anchor_mean[i * b.a_dim..(i + 1) * b.a_dim]
-                    .iter()
-                    .copied()
-            })
-            .collect();
+        let mut mean0: Vec<f32> = Vec::with_capacity(sample.len() * b.a_dim);
+        for &i in &sample {
+            let row = b.ro.anchor_mean.get(i * b.a_dim..(i + 1) * b.a_dim);
+            mean0.extend_from_slice(row.ok_or_else(|| {
+                TrainError::Config("the rollout has no anchor means for the KL term".into())
+            })?);
+        }
         let mean0 = Tensor::from_vec(mean0, (sample.len(), b.a_dim), dev)?;
         let kl = gaussian_kl(&ev.mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
         kl_share = f64::from(kl.to_scalar::<f32>()?) * share;

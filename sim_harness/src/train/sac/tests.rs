@@ -24,6 +24,7 @@ fn toy_cfg(seed: u64) -> SacRunConfig {
         bc_loss: BcLoss::default(),
         dagger: SacDagger::default(),
         actor_bc_kappa: None,
+        actor_bc_labels: false,
         critic_warmup_updates: 0,
         timesteps: 3000,
         update_every: 1,
@@ -755,5 +756,58 @@ fn trn_065_a_td3_bc_run_resumes_bit_for_bit_and_bad_kappas_are_refused() {
     assert!(!refused(SacRunConfig {
         actor_bc_kappa: Some(0.0),
         ..warm_cfg()
+    }));
+}
+
+#[test]
+fn trn_065_the_td3_bc_term_can_read_daggers_labels_and_such_a_run_does_not_resume() {
+    let cfg = |labels: bool| SacRunConfig {
+        dagger: dagger_cfg(),
+        actor_bc_kappa: Some(2.5),
+        actor_bc_labels: labels,
+        timesteps: 200,
+        ..warm_cfg()
+    };
+    // The same imitation, then another online phase: the term's data differ.
+    let mut teacher_only = toy_trainer(cfg(false));
+    teacher_only.run(&mut |_| {}).unwrap();
+    let mut with_labels = toy_trainer(cfg(true));
+    with_labels.run(&mut |_| {}).unwrap();
+    assert_eq!(teacher_only.dagger_log(), with_labels.dagger_log());
+    assert_ne!(
+        param_bits(teacher_only.learner.nets.store()),
+        param_bits(with_labels.learner.nets.store())
+    );
+
+    // Its checkpoint after the imitation is written, but resuming it is refused.
+    let path = std::env::temp_dir().join(format!(
+        "aeronav-sac-td3bc-labels-{}.safetensors",
+        std::process::id()
+    ));
+    let mut first = toy_trainer(cfg(true));
+    first.run_until(50, &mut |_| {}).unwrap();
+    first.save_checkpoint(&path).unwrap();
+    let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 5).unwrap();
+    let err = SacTrainer::resume(cfg(true), ToySacEnv::default(), nets, &path)
+        .err()
+        .map(|e| e.to_string());
+    std::fs::remove_file(&path).ok();
+    assert!(
+        err.as_deref().is_some_and(|e| e.contains("cannot resume")),
+        "{err:?}"
+    );
+
+    // The labels need the term and DAgger.
+    let refused = |c: SacRunConfig| {
+        let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 1).unwrap();
+        SacTrainer::new(c, ToySacEnv::default(), nets).is_err()
+    };
+    assert!(refused(SacRunConfig {
+        actor_bc_kappa: None,
+        ..cfg(true)
+    }));
+    assert!(refused(SacRunConfig {
+        dagger: SacDagger::default(),
+        ..cfg(true)
     }));
 }

@@ -12,9 +12,7 @@ use std::time::Instant;
 use models::candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::core::{
-    ActorBc, BcLoss, SacHyper, SacLearner, TransitionBatch, UpdateParts, UpdateStats,
-};
+use super::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
 use super::dagger::{aggregate_batch, fly_round, SacDagger, SacDaggerRound};
 use super::error::{io_err, Result, SacError};
 use super::nets::SacNets;
@@ -88,6 +86,11 @@ pub struct SacRunConfig {
     /// transitions still in the replay (none: plain SAC, what runs before this field were).
     #[serde(default)]
     pub actor_bc_kappa: Option<f64>,
+    /// The TD3+BC term's data also holds DAgger's labels (the actor's own states), kept in
+    /// memory past the imitation. They are not in a checkpoint (~46 KB an observation), so
+    /// such a run cannot resume once its imitation is over.
+    #[serde(default)]
+    pub actor_bc_labels: bool,
     /// Critic-only updates after cloning (policy evaluation before the actor moves).
     pub critic_warmup_updates: u64,
     /// Online SAC environment steps.
@@ -141,6 +144,12 @@ impl SacRunConfig {
                         .into(),
                 ));
             }
+        }
+        if self.actor_bc_labels && (self.actor_bc_kappa.is_none() || self.dagger.rounds == 0) {
+            return Err(SacError::Config(
+                "the DAgger labels join the TD3+BC term's data: they need the term and DAgger"
+                    .into(),
+            ));
         }
         self.dagger.validate()
     }
@@ -300,11 +309,12 @@ pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
     rows: Vec<LogRow>,
     timesteps_to_800: Option<u64>,
     last_bc_loss: Option<f32>,
-    /// DAgger's labelled policy states (emptied when the imitation phase ends).
+    /// DAgger's labelled policy states (emptied when the imitation phase ends, unless the
+    /// TD3+BC term reads them: `actor_bc_labels`).
     labelled: Vec<(E::Obs, Vec<f32>)>,
     /// The standardized loss's per-component weights over the current cloning set.
     bc_weights: Option<Tensor>,
-    /// The TD3+BC term's weights and the teacher-transition count they were taken over.
+    /// The TD3+BC term's weights and the size of the data they were taken over.
     actor_bc_weights: Option<(usize, Tensor)>,
     dagger_log: Vec<SacDaggerRound>,
     clock: (Instant, u64),
@@ -467,9 +477,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             (UpdateParts::All, Some(kappa)) => Some((self.actor_bc_batch(&dev)?, kappa)),
             _ => None,
         };
-        let bc = teacher.as_ref().map(|((b, w), kappa)| ActorBc {
-            obs: &b.obs,
-            action: &b.action,
+        let bc = teacher.as_ref().map(|((obs, action, w), kappa)| ActorBc {
+            obs,
+            action,
             weights: w,
             kappa: *kappa,
         });
@@ -483,12 +493,14 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         Ok(s)
     }
 
-    /// A minibatch of the teacher's transitions still in the replay, with the TD3+BC term's
-    /// weights over all of them (1 / label variance, recomputed only once eviction has
-    /// shortened the teacher's prefix).
-    fn actor_bc_batch(&mut self, dev: &Device) -> Result<(TransitionBatch<N::Batch>, Tensor)> {
-        let n = self.replay.teacher_len();
-        if n == 0 {
+    /// A minibatch (observations, teacher actions) of the TD3+BC term's data: the teacher's
+    /// transitions still in the replay, and DAgger's labels with `actor_bc_labels`. The weights
+    /// are 1 / label variance over all of it, recomputed only once eviction has shortened the
+    /// teacher's prefix.
+    fn actor_bc_batch(&mut self, dev: &Device) -> Result<(N::Batch, Tensor, Tensor)> {
+        let n_teacher = self.replay.teacher_len();
+        let n = n_teacher + self.labelled.len();
+        if n_teacher == 0 {
             return Err(SacError::Config(
                 "the TD3+BC term has no teacher transitions left in the replay (raise \
                  --replay-capacity)"
@@ -500,7 +512,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             _ => {
                 let a = self.learner.nets.action_dim();
                 let w = crate::train::teacher::inverse_label_variance(
-                    (0..n).filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice())),
+                    (0..n_teacher)
+                        .filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice()))
+                        .chain(self.labelled.iter().map(|(_, l)| l.as_slice())),
                     a,
                 );
                 let w = Tensor::from_vec(w, (1, a), dev)?;
@@ -509,7 +523,14 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             }
         };
         let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
-        Ok((self.replay.batch(&self.learner.nets, &idx, dev)?, w))
+        let (obs, action) = aggregate_batch(
+            &self.learner.nets,
+            &idx,
+            &self.replay,
+            n_teacher,
+            &self.labelled,
+        )?;
+        Ok((obs, action.to_device(dev)?, w))
     }
 
     fn bc_step(&mut self) -> Result<f32> {
@@ -602,7 +623,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         if self.cfg.bc_updates > 0 {
             self.learner.nets.update_targets(1.0)?;
         }
-        self.labelled = Vec::new();
+        if !self.cfg.actor_bc_labels {
+            self.labelled = Vec::new();
+        }
         self.phase = Phase::Warmup;
         Ok(())
     }
@@ -917,6 +940,14 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         l.bc_opt.restore("opt.bc", u(obc), &get)?;
         tr.phase = Phase::from_u8(phase as u8)
             .ok_or_else(|| SacError::Checkpoint(format!("phase {phase}")))?;
+        if tr.cfg.actor_bc_labels && matches!(tr.phase, Phase::Warmup | Phase::Online | Phase::Done)
+        {
+            return Err(SacError::Checkpoint(
+                "a run whose TD3+BC term reads DAgger's labels cannot resume after its \
+                 imitation: the labels are not in the checkpoint (start it again)"
+                    .into(),
+            ));
+        }
         tr.teacher_steps = u(teacher);
         tr.bc_done = u(bc);
         tr.warmup_done = u(warm);

@@ -510,18 +510,19 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         let w = match &self.actor_bc_weights {
             Some((m, w)) if *m == n => w.clone(),
             _ => {
-                let a = self.learner.nets.action_dim();
-                let w = crate::train::teacher::inverse_label_variance(
-                    (0..n_teacher)
-                        .filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice()))
-                        .chain(self.labelled.iter().map(|(_, l)| l.as_slice())),
-                    a,
-                );
-                let w = Tensor::from_vec(w, (1, a), dev)?;
+                let w = self.inverse_variance_weights(n_teacher)?;
                 self.actor_bc_weights = Some((n, w.clone()));
                 w
             }
         };
+        let (obs, action) = self.cloning_minibatch(n_teacher, dev)?;
+        Ok((obs, action, w))
+    }
+
+    /// A minibatch (observations, teacher actions) drawn from the cloning set: the replay's
+    /// first `n_teacher` transitions and DAgger's labels.
+    fn cloning_minibatch(&mut self, n_teacher: usize, dev: &Device) -> Result<(N::Batch, Tensor)> {
+        let n = n_teacher + self.labelled.len();
         let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
         let (obs, action) = aggregate_batch(
             &self.learner.nets,
@@ -530,7 +531,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             n_teacher,
             &self.labelled,
         )?;
-        Ok((obs, action.to_device(dev)?, w))
+        Ok((obs, action.to_device(dev)?))
     }
 
     fn bc_step(&mut self) -> Result<f32> {
@@ -561,16 +562,29 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
     /// first `n_teacher` transitions and DAgger's labels) for the standardized loss; all 1
     /// for the likelihood, which does not read them.
     fn label_weights(&self, n_teacher: usize) -> Result<Tensor> {
+        match self.cfg.bc_loss {
+            BcLoss::Likelihood => {
+                let a = self.learner.nets.action_dim();
+                Ok(Tensor::ones(
+                    (1, a),
+                    DType::F32,
+                    self.learner.nets.store().device(),
+                )?)
+            }
+            BcLoss::StandardizedMse => self.inverse_variance_weights(n_teacher),
+        }
+    }
+
+    /// `[1, A]`: 1 / the label variance per component over the cloning set (the replay's
+    /// first `n_teacher` transitions and DAgger's labels).
+    fn inverse_variance_weights(&self, n_teacher: usize) -> Result<Tensor> {
         let a = self.learner.nets.action_dim();
-        let w = match self.cfg.bc_loss {
-            BcLoss::Likelihood => vec![1.0; a],
-            BcLoss::StandardizedMse => crate::train::teacher::inverse_label_variance(
-                (0..n_teacher)
-                    .filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice()))
-                    .chain(self.labelled.iter().map(|(_, l)| l.as_slice())),
-                a,
-            ),
-        };
+        let w = crate::train::teacher::inverse_label_variance(
+            (0..n_teacher)
+                .filter_map(|i| self.replay.get(i).map(|t| t.action.as_slice()))
+                .chain(self.labelled.iter().map(|(_, l)| l.as_slice())),
+            a,
+        );
         Ok(Tensor::from_vec(
             w,
             (1, a),
@@ -598,17 +612,10 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         let w = self.label_weights(n_teacher)?;
         let mut loss_sum = 0.0f64;
         for _ in 0..updates {
-            let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.bc_batch);
-            let (obs, action) = aggregate_batch(
-                &self.learner.nets,
-                &idx,
-                &self.replay,
-                n_teacher,
-                &self.labelled,
-            )?;
-            let loss =
-                self.learner
-                    .bc_update(&obs, &action.to_device(&dev)?, self.cfg.bc_loss, &w)?;
+            let (obs, action) = self.cloning_minibatch(n_teacher, &dev)?;
+            let loss = self
+                .learner
+                .bc_update(&obs, &action, self.cfg.bc_loss, &w)?;
             loss_sum += f64::from(loss);
             self.last_bc_loss = Some(loss);
         }

@@ -181,30 +181,28 @@ fn trn_014_ppo_improves_the_toy_return() {
         .all(|r| r.approx_kl.is_finite() && r.clip_fraction >= 0.0));
 }
 
-#[test]
-fn trn_015_resume_equals_uninterrupted_run() {
-    // 16 steps per rollout with 50-step episodes: the checkpoint falls mid-episode.
-    let cfg = PpoConfig {
-        n_steps: 16,
-        seq_len: 8,
-        minibatch_size: 32,
-        n_envs: 4,
-        total_timesteps: 256,
-        grad_shards: 2,
-        ..toy_cfg(9)
-    };
-    let mut straight = toy_run(cfg.clone(), true, 9);
+/// Runs `cfg` three iterations straight, and one iteration, a checkpoint and two more from it
+/// (on a network of another seed: everything must come from the checkpoint), `attach` applied
+/// to each run as it is built or restored; asserts the two equal, every log number and every
+/// parameter bit. 16 steps per rollout with 50-step episodes: the checkpoint falls mid-episode.
+fn assert_resume_is_bit_for_bit(
+    cfg: PpoConfig,
+    net_seed: u64,
+    tag: &str,
+    attach: impl Fn(Ppo<ToyNet, ToyEnv>) -> Ppo<ToyNet, ToyEnv>,
+) {
+    let mut straight = attach(toy_run(cfg.clone(), true, net_seed));
     for _ in 0..3 {
         straight.iterate().unwrap();
     }
-    let dir = std::env::temp_dir().join(format!("aeronav-trn015-{}", std::process::id()));
-    let mut first = toy_run(cfg.clone(), true, 9);
+    let dir = std::env::temp_dir().join(format!("aeronav-{tag}-{}", std::process::id()));
+    let mut first = attach(toy_run(cfg.clone(), true, net_seed));
     first.iterate().unwrap();
     checkpoint::save(&first, &dir).unwrap();
     drop(first);
-    // A network built from another seed: everything must come from the checkpoint.
     let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 12345).unwrap();
-    let mut resumed = checkpoint::load(&dir, net, vec![ToyEnv::default(); 4]).unwrap();
+    let mut resumed =
+        attach(checkpoint::load(&dir, net, vec![ToyEnv::default(); cfg.n_envs]).unwrap());
     for _ in 0..2 {
         resumed.iterate().unwrap();
     }
@@ -218,6 +216,27 @@ fn trn_015_resume_equals_uninterrupted_run() {
         resumed.net().params().bits_under("").unwrap(),
         "parameters differ"
     );
+}
+
+/// Short rollouts for the resume tests.
+fn resume_cfg(seed: u64) -> PpoConfig {
+    PpoConfig {
+        n_steps: 16,
+        seq_len: 8,
+        minibatch_size: 32,
+        n_envs: 4,
+        total_timesteps: 256,
+        ..toy_cfg(seed)
+    }
+}
+
+#[test]
+fn trn_015_resume_equals_uninterrupted_run() {
+    let cfg = PpoConfig {
+        grad_shards: 2,
+        ..resume_cfg(9)
+    };
+    assert_resume_is_bit_for_bit(cfg, 9, "trn015", |p| p);
 }
 
 /// The toy task under a name, standing for an environment whose settings a run depends on.
@@ -548,42 +567,11 @@ fn trn_066_kl_to_start_keeps_ppo_near_its_start() {
 #[test]
 fn trn_066_a_kl_run_resumes_bit_for_bit() {
     let cfg = PpoConfig {
-        n_steps: 16,
-        seq_len: 8,
-        minibatch_size: 32,
-        n_envs: 4,
-        total_timesteps: 256,
         kl_to_start: Some(1.0),
-        ..toy_cfg(68)
+        ..resume_cfg(68)
     };
-    let anchor = || ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 68).unwrap();
-    let mut straight = toy_run(cfg.clone(), true, 68)
-        .with_anchor(anchor())
-        .unwrap();
-    for _ in 0..3 {
-        straight.iterate().unwrap();
-    }
-    let dir = std::env::temp_dir().join(format!("aeronav-trn066-{}", std::process::id()));
-    let mut first = toy_run(cfg.clone(), true, 68)
-        .with_anchor(anchor())
-        .unwrap();
-    first.iterate().unwrap();
-    checkpoint::save(&first, &dir).unwrap();
-    drop(first);
-    let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 4321).unwrap();
-    let mut resumed = checkpoint::load(&dir, net, vec![ToyEnv::default(); 4])
-        .unwrap()
-        .with_anchor(anchor())
-        .unwrap();
-    for _ in 0..2 {
-        resumed.iterate().unwrap();
-    }
-    let _ = std::fs::remove_dir_all(&dir);
-    assert_eq!(
-        straight.net().params().bits_under("").unwrap(),
-        resumed.net().params().bits_under("").unwrap()
-    );
-    for (a, b) in straight.rows().iter().zip(resumed.rows()) {
-        assert!(a.same_numbers(b), "{a:?} vs {b:?}");
-    }
+    assert_resume_is_bit_for_bit(cfg, 68, "trn066", |p| {
+        p.with_anchor(ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 68).unwrap())
+            .unwrap()
+    });
 }

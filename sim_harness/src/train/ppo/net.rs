@@ -17,8 +17,8 @@ pub struct Evaluation {
     pub entropy: Tensor,
     /// V(s) `[T·B]`.
     pub value: Tensor,
-    /// The actor's mean μ(s) `[T·B, A]` (what the KL toward the PPO start compares).
-    pub mean: Tensor,
+    /// z `[T·B, d]` the rest was computed from (the KL toward the PPO start reads μ(z)).
+    pub z: Tensor,
 }
 
 /// A policy-value network PPO trains (`Sync`: the shards of a minibatch evaluate it side by
@@ -80,7 +80,7 @@ pub trait PolicyNet: Sync {
             log_prob,
             entropy: self.entropy()?,
             value,
-            mean: self.actor().mean(&z)?,
+            z,
         })
     }
 }

@@ -296,7 +296,7 @@ fn shard_loss<N: PolicyNet>(
             log_prob: net.log_prob(&z, &acts)?,
             entropy: net.entropy()?,
             value,
-            mean: net.actor().mean(&z)?,
+            z,
         }
     } else {
         net.evaluate(&obs, &acts, l, k, &starts, &init)?
@@ -325,7 +325,8 @@ fn shard_loss<N: PolicyNet>(
             })?);
         }
         let mean0 = Tensor::from_vec(mean0, (sample.len(), b.a_dim), dev)?;
-        let kl = gaussian_kl(&ev.mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
+        let mean = net.actor().mean(&ev.z)?;
+        let kl = gaussian_kl(&mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
         kl_share = f64::from(kl.to_scalar::<f32>()?) * share;
         loss = (loss + (kl * (beta * share))?)?;
     }

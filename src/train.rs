@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use models::obs_norm::ObsNormConfig;
 use sim_harness::sil::{Method, SilConfig};
 use sim_harness::train::dagger::{self, DaggerConfig};
 use sim_harness::train::imitation_record::ImitationRecord;
@@ -52,6 +53,12 @@ pub struct TrainArgs {
     /// Standardize the BC loss per action component (inverse label variance).
     #[arg(long)]
     pub bc_standardize: bool,
+    /// Normalize the unscaled inputs (LiDAR hit counts, RGB-D) with running statistics
+    /// (`models::obs_norm`): set to the BC data's before each cloning fit, merged with every
+    /// PPO rollout after its update, saved in the weights. An `--imitation-from` file must
+    /// have been trained with it too.
+    #[arg(long)]
+    pub obs_norm: bool,
     /// Weigh the BC samples whose estimated goal distance is under this radius (m) by
     /// `--bc-near-goal-weight` (the final approach; none: every sample weighs the same).
     #[arg(long, requires = "bc_near_goal_weight")]
@@ -503,9 +510,18 @@ fn write_bench(path: &Path, rows: &[BenchRow], iterations: u64) -> Result<()> {
 /// one must exist there with the same shape (the same encoder family).
 fn adopt_imitation(net: &AgentNet, path: &Path) -> Result<usize> {
     let src = models::Agent::load(path)?;
+    // The statistics are part of what the encoder reads: a clone fitted on normalized inputs
+    // flown on raw ones (or the reverse) would see inputs it was never trained on.
+    let (want, found) = (net.agent().config().obs_norm, src.config().obs_norm);
+    if want != found {
+        return Err(TrainError::Config(format!(
+            "{}: input normalization {found:?}, this run's is {want:?} (--obs-norm must match the imitation's)",
+            path.display()
+        )));
+    }
     let mut n = 0;
     for (name, var) in net.agent().store().vars() {
-        if !["vit.", "cnn.", "actor."]
+        if !["vit.", "cnn.", "actor.", "obs_norm."]
             .iter()
             .any(|p| name.starts_with(p))
         {
@@ -571,7 +587,10 @@ fn dagger_config(args: &TrainArgs, seed: u64, teacher_approach: Approach) -> Dag
 fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
     let t_start = Instant::now();
     let p = preset(&args.preset)?;
-    let cfg = agent_config(m, p)?;
+    let mut cfg = agent_config(m, p)?;
+    if args.obs_norm {
+        cfg.obs_norm = Some(ObsNormConfig::standard());
+    }
     let env = env_for(p);
     let ppo_env = ppo_env_for(&env, args.ppo_noise_start)?;
     let bc_cfg = |seed| BcConfig {
@@ -1002,7 +1021,10 @@ fn write_without_fdrm(
     mut manifest: serde_json::Value,
 ) -> Result<()> {
     let full = models::Agent::load(trained)?;
-    let cfg = agent_config(Method::TaPpoNoFdrm, p)?;
+    let cfg = models::AgentConfig {
+        obs_norm: full.config().obs_norm,
+        ..agent_config(Method::TaPpoNoFdrm, p)?
+    };
     let bare = models::Agent::new(&cfg, 0)?;
     for (name, var) in bare.store().vars() {
         let src = full.store().vars().get(name).ok_or_else(|| {

@@ -42,6 +42,7 @@ pub fn tiny() -> AgentConfig {
             latent: 4,
             beta_kl: 0.5,
         }),
+        obs_norm: None,
     }
 }
 

@@ -44,7 +44,7 @@ impl Agent {
     pub fn with_mode(cfg: &AgentConfig, seed: u64, mode: ParamMode) -> Result<Self> {
         cfg.validate()?;
         let mut store = ParamStore::with_mode(seed, mode);
-        let encoder = Encoder::new(&mut store, &cfg.encoder)?;
+        let encoder = Encoder::new(&mut store, &cfg.encoder, cfg.obs_norm.as_ref())?;
         let actor = Actor::new(&mut store, &cfg.actor_critic)?;
         let critic = Critic::new(&mut store, &cfg.actor_critic)?;
         let vae = cfg

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{config_err, Result};
 use crate::features::{IMU_FEATURES, RADIATION_FEATURES};
+use crate::obs_norm::ObsNormConfig;
 use fsw::icd::{ACTION_DIM, CAMERA_TOKEN_RES_PAPER, LIDAR_GRID_DIMS};
 
 /// Which preset a config was built from (recorded so a file names its origin).
@@ -326,6 +327,11 @@ pub struct AgentConfig {
     pub actor_critic: ActorCriticConfig,
     /// The fault detector (`None` for "w/o fault module" and vanilla PPO).
     pub vae: Option<VaeConfig>,
+    /// Running normalization of the unscaled inputs (LiDAR counts, RGB-D), issue 8 item 1.
+    /// `None` (every weight file before it) leaves the inputs as `features` scales them, and
+    /// is left out of the config JSON, so those files still load.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obs_norm: Option<ObsNormConfig>,
 }
 
 impl AgentConfig {
@@ -348,6 +354,7 @@ impl AgentConfig {
             encoder: EncoderConfig::Vit(p),
             actor_critic: ac,
             vae: Some(vae),
+            obs_norm: None,
         }
     }
 
@@ -404,6 +411,9 @@ impl AgentConfig {
         }
         if !ac.log_std_init.is_finite() {
             return config_err("log_std_init must be finite");
+        }
+        if let Some(n) = &self.obs_norm {
+            n.validate()?;
         }
         Ok(())
     }

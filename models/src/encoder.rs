@@ -1,4 +1,5 @@
-//! The perception encoder under the heads: the ViT TPM or the CNN baseline.
+//! The perception encoder under the heads: the ViT TPM or the CNN baseline, behind the
+//! optional normalization of the unscaled inputs (`obs_norm`).
 
 use candle_core::Tensor;
 use fsw::icd::NUM_CHANNELS;
@@ -6,6 +7,7 @@ use fsw::icd::NUM_CHANNELS;
 use crate::cnn::CnnEncoder;
 use crate::config::EncoderConfig;
 use crate::error::Result;
+use crate::obs_norm::{ObsNorm, ObsNormConfig};
 use crate::params::ParamStore;
 use crate::tokenizers::PerceptionInput;
 use crate::vit::PerceptionModule;
@@ -16,22 +18,53 @@ use crate::vit::PerceptionModule;
 #[derive(Debug, Clone)]
 pub struct Features([Tensor; NUM_CHANNELS]);
 
-/// Either encoder, behind one interface.
+/// The network of an [`Encoder`].
 #[derive(Debug)]
-pub enum Encoder {
+pub enum EncoderNet {
     /// The ViT TPM.
     Vit(Box<PerceptionModule>),
     /// The 3-layer CNN.
     Cnn(Box<CnnEncoder>),
 }
 
+/// Either encoder, behind one interface, with its input normalization if configured.
+#[derive(Debug)]
+pub struct Encoder {
+    net: EncoderNet,
+    obs_norm: Option<ObsNorm>,
+}
+
 impl Encoder {
-    /// Builds the encoder `cfg` names.
-    pub fn new(store: &mut ParamStore, cfg: &EncoderConfig) -> Result<Self> {
-        Ok(match cfg {
-            EncoderConfig::Vit(c) => Encoder::Vit(Box::new(PerceptionModule::new(store, c)?)),
-            EncoderConfig::Cnn(c) => Encoder::Cnn(Box::new(CnnEncoder::new(store, c)?)),
-        })
+    /// Builds the encoder `cfg` names, normalizing its unscaled inputs if `obs_norm` is given.
+    pub fn new(
+        store: &mut ParamStore,
+        cfg: &EncoderConfig,
+        obs_norm: Option<&ObsNormConfig>,
+    ) -> Result<Self> {
+        let (net, camera_channels) = match cfg {
+            EncoderConfig::Vit(c) => (
+                EncoderNet::Vit(Box::new(PerceptionModule::new(store, c)?)),
+                c.camera_channels,
+            ),
+            EncoderConfig::Cnn(c) => (
+                EncoderNet::Cnn(Box::new(CnnEncoder::new(store, c)?)),
+                c.camera_channels,
+            ),
+        };
+        let obs_norm = obs_norm
+            .map(|n| ObsNorm::new(store, n, camera_channels))
+            .transpose()?;
+        Ok(Encoder { net, obs_norm })
+    }
+
+    /// The network.
+    pub fn net(&self) -> &EncoderNet {
+        &self.net
+    }
+
+    /// The input normalization, if configured.
+    pub fn obs_norm(&self) -> Option<&ObsNorm> {
+        self.obs_norm.as_ref()
     }
 
     /// z_perct `[B, d]`.
@@ -49,32 +82,40 @@ impl Encoder {
     /// once ([`Self::z_from`], [`Self::channels_from`]), the same values as `forward` and
     /// `forward_channels` each computing it again.
     pub fn features(&self, input: &PerceptionInput) -> Result<Features> {
-        Ok(Features(match self {
-            Encoder::Vit(m) => m.tokens(input)?,
-            Encoder::Cnn(m) => m.features(input)?,
+        let normalized;
+        let input = match &self.obs_norm {
+            Some(n) => {
+                normalized = n.apply(input)?;
+                &normalized
+            }
+            None => input,
+        };
+        Ok(Features(match &self.net {
+            EncoderNet::Vit(m) => m.tokens(input)?,
+            EncoderNet::Cnn(m) => m.features(input)?,
         }))
     }
 
     /// z_perct `[B, d]` from [`Self::features`].
     pub fn z_from(&self, f: &Features) -> Result<Tensor> {
-        match self {
-            Encoder::Vit(m) => m.z_from_tokens(&f.0),
-            Encoder::Cnn(m) => m.head(&f.0),
+        match &self.net {
+            EncoderNet::Vit(m) => m.z_from_tokens(&f.0),
+            EncoderNet::Cnn(m) => m.head(&f.0),
         }
     }
 
     /// The single-channel latents from [`Self::features`], in `Channel` order.
     pub fn channels_from(&self, f: &Features) -> Result<[Tensor; NUM_CHANNELS]> {
-        match self {
-            Encoder::Vit(m) => m.channels_from_tokens(&f.0),
-            Encoder::Cnn(m) => m.channels_from_features(&f.0),
+        match &self.net {
+            EncoderNet::Vit(m) => m.channels_from_tokens(&f.0),
+            EncoderNet::Cnn(m) => m.channels_from_features(&f.0),
         }
     }
 
     /// (LiDAR grid, camera W × H, camera channels, IMU width, radiation width) this encoder reads.
     pub fn input_shape(&self) -> ([usize; 3], [usize; 2], usize, usize, usize) {
-        match self {
-            Encoder::Vit(m) => {
+        match &self.net {
+            EncoderNet::Vit(m) => {
                 let c = m.config();
                 (
                     c.lidar_grid,
@@ -84,7 +125,7 @@ impl Encoder {
                     c.radiation_features,
                 )
             }
-            Encoder::Cnn(m) => {
+            EncoderNet::Cnn(m) => {
                 let c = m.config();
                 (
                     c.lidar_grid,

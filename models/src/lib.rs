@@ -19,6 +19,7 @@ pub mod features;
 pub mod heap;
 pub mod kernels;
 pub mod layers;
+pub mod obs_norm;
 pub mod params;
 pub mod runtime;
 pub mod sac;

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use aeronav_models::detector::score_batch;
-use aeronav_models::encoder::Encoder;
+use aeronav_models::encoder::EncoderNet;
 use aeronav_models::tokenizers::PerceptionInput;
 use aeronav_models::Agent;
 use candle_core::{Device, Tensor};
@@ -52,7 +52,7 @@ fn mod_013_matches_independent_numpy_implementation() {
         imu: inp["imu"].clone(),
         radiation: inp["radiation"].clone(),
     };
-    let Encoder::Vit(vit) = &agent.encoder else {
+    let EncoderNet::Vit(vit) = agent.encoder.net() else {
         panic!("fixture is a ViT agent")
     };
     let (z, attn) = vit.forward_with_attention(&x).unwrap();

@@ -12,6 +12,7 @@ use gnc::attitude::quat_from_icd;
 use gnc::nav::{NavConfig, NavFilter};
 use models::actor_critic::{Actor, Critic};
 use models::features::{imu_features, radiation_features, IMU_FEATURES, RADIATION_FEATURES};
+use models::obs_norm::{InputMoments, ObsNorm};
 use models::params::ParamStore;
 use models::tokenizers::PerceptionInput;
 use models::Agent;
@@ -169,13 +170,11 @@ impl AgentNet {
         &self.agent
     }
 
-    /// The perception input of a batch, through the SIL's own conversion.
-    pub fn input(&self, obs: &[&PlantObs]) -> Result<PerceptionInput> {
+    /// The LiDAR and camera buffers of a batch, through the SIL's own conversion.
+    fn bulk(&self, obs: &[&PlantObs]) -> Result<(Vec<f32>, Vec<f32>)> {
         let b = obs.len();
         let mut lidar = vec![0.0f32; b * self.lidar_len];
         let mut camera = vec![0.0f32; b * self.camera_len];
-        let mut imu = Vec::with_capacity(b * IMU_FEATURES);
-        let mut rad = Vec::with_capacity(b * RADIATION_FEATURES);
         for (i, o) in obs.iter().enumerate() {
             let l = &mut lidar[i * self.lidar_len..(i + 1) * self.lidar_len];
             let c = &mut camera[i * self.camera_len..(i + 1) * self.camera_len];
@@ -184,6 +183,19 @@ impl AgentNet {
                     "plant sensor sizes do not match the encoder (pick the matching preset)".into(),
                 ));
             }
+        }
+        Ok((lidar, camera))
+    }
+
+    /// The perception input of a batch, through the SIL's own conversion.
+    pub fn input(&self, obs: &[&PlantObs]) -> Result<PerceptionInput> {
+        let b = obs.len();
+        let (lidar, camera) = self.bulk(obs)?;
+        let mut imu = Vec::with_capacity(b * IMU_FEATURES);
+        let mut rad = Vec::with_capacity(b * RADIATION_FEATURES);
+        for (i, o) in obs.iter().enumerate() {
+            let l = &lidar[i * self.lidar_len..(i + 1) * self.lidar_len];
+            let c = &camera[i * self.camera_len..(i + 1) * self.camera_len];
             let mo = model_observation(&o.obs, &o.nav, l, c);
             imu.extend_from_slice(&imu_features(&mo.imu, &mo.nav));
             rad.extend_from_slice(&radiation_features(&mo.radiation));
@@ -198,7 +210,37 @@ impl AgentNet {
             radiation: Tensor::from_vec(rad, (b, RADIATION_FEATURES), dev)?,
         })
     }
+
+    /// The moments of the unscaled inputs over `obs`, chunk by chunk (a DAgger data set as
+    /// one buffer would take gigabytes); `None` without input normalization or observations.
+    fn input_moments(&self, obs: &[&PlantObs]) -> Result<Option<(&ObsNorm, InputMoments)>> {
+        let Some(norm) = self.agent.encoder.obs_norm() else {
+            return Ok(None);
+        };
+        let mut total: Option<InputMoments> = None;
+        for chunk in obs.chunks(STATS_CHUNK) {
+            let (lidar, camera) = self.bulk(chunk)?;
+            let m = norm.moments(&lidar, &camera, chunk.len())?;
+            total = Some(match total {
+                None => m,
+                Some(t) => t.merge(&m),
+            });
+        }
+        Ok(total.map(|t| (norm, t)))
+    }
+
+    /// Sets the input statistics to those of `obs` (behaviour cloning: the data set being
+    /// fitted); nothing without input normalization.
+    pub fn fit_input_stats(&self, obs: &[&PlantObs]) -> Result<()> {
+        if let Some((norm, m)) = self.input_moments(obs)? {
+            norm.fit(&m)?;
+        }
+        Ok(())
+    }
 }
+
+/// Observations per buffer when computing input statistics.
+const STATS_CHUNK: usize = 256;
 
 impl PolicyNet for AgentNet {
     type Obs = PlantObs;
@@ -218,5 +260,12 @@ impl PolicyNet for AgentNet {
 
     fn critic(&self) -> &Critic {
         &self.agent.critic
+    }
+
+    fn update_input_stats(&self, obs: &[&PlantObs]) -> Result<()> {
+        if let Some((norm, m)) = self.input_moments(obs)? {
+            norm.update(&m)?;
+        }
+        Ok(())
     }
 }

@@ -434,7 +434,8 @@ pub fn sample_weights(
 }
 
 /// Fits the actor's mean (and the encoder) to the teacher's labels by (optionally
-/// standardized) mean squared error;
+/// standardized) mean squared error, with the input statistics (if the network normalizes its
+/// inputs) set to those of `samples` first;
 /// `progress(epoch, loss)` after each epoch. Returns the final epoch's mean loss.
 pub fn behaviour_clone(
     net: &AgentNet,
@@ -459,6 +460,7 @@ pub fn behaviour_clone(
         n.validate("near-obstacle")?;
     }
     let per_sample = sample_weights(samples, cfg.near_goal, cfg.near_obstacle);
+    net.fit_input_stats(&samples.iter().map(|s| &s.0).collect::<Vec<_>>())?;
     for epoch in 0..cfg.epochs {
         rng.shuffle(&mut order);
         let (mut sum, mut n) = (0.0f64, 0usize);

@@ -36,6 +36,12 @@ pub trait PolicyNet: Sync {
     /// The critic.
     fn critic(&self) -> &Critic;
 
+    /// Merges a rollout's observations into the network's running input statistics, if it
+    /// keeps any (`models::obs_norm`); PPO calls it once the rollout's update is done.
+    fn update_input_stats(&self, _obs: &[&Self::Obs]) -> Result<()> {
+        Ok(())
+    }
+
     /// Log-probabilities of `actions` `[N, A]` at z `[N, d]`.
     fn log_prob(&self, z: &Tensor, actions: &Tensor) -> Result<Tensor> {
         Ok(self.actor().log_prob(z, actions)?)

@@ -724,6 +724,10 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 count += 1;
             }
         }
+        // After the update, so the ratio of its first minibatch stays exactly 1: every
+        // minibatch is evaluated with the statistics the rollout was flown with.
+        self.net
+            .update_input_stats(&ro.obs.iter().collect::<Vec<_>>())?;
         self.iterations += 1;
         stats.rollout_s = rollout_s;
         stats.update_s = t0.elapsed().as_secs_f64() - rollout_s;

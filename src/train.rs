@@ -1093,4 +1093,48 @@ mod tests {
         let near = plant(&ppo_env_for(&env, Some(0.2 + f32::EPSILON)).unwrap());
         assert_ne!(near.identity(), default.identity());
     }
+
+    /// TRN-067: `--imitation-from` carries the input statistics with the encoder, and refuses
+    /// an imitation whose input normalization differs from the run's (either way round).
+    #[test]
+    fn trn_067_imitation_from_carries_and_checks_the_input_statistics() {
+        let plain_cfg = agent_config(Method::PpoCnn, models::Preset::Small).unwrap();
+        let normed_cfg = models::AgentConfig {
+            obs_norm: Some(ObsNormConfig::standard()),
+            ..plain_cfg.clone()
+        };
+        let dir = std::env::temp_dir().join(format!("aeronav-trn067-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (plain_path, normed_path) = (
+            dir.join("plain.safetensors"),
+            dir.join("normed.safetensors"),
+        );
+        models::Agent::new(&plain_cfg, 1)
+            .unwrap()
+            .save(&plain_path)
+            .unwrap();
+        let src = models::Agent::new(&normed_cfg, 1).unwrap();
+        let norm = src.encoder.obs_norm().unwrap();
+        let (lidar, camera) = (vec![3.0f32; 32 * 32 * 8], {
+            let (w, h) = match &normed_cfg.encoder {
+                models::config::EncoderConfig::Cnn(c) => (c.camera_res[0], c.camera_res[1]),
+                _ => unreachable!("ppo-cnn is a CNN agent"),
+            };
+            (0..w * h * 4).map(|i| i as f32 % 7.0).collect::<Vec<f32>>()
+        });
+        norm.fit(&norm.moments(&lidar, &camera, 1).unwrap())
+            .unwrap();
+        src.save(&normed_path).unwrap();
+        let net =
+            |cfg: &models::AgentConfig| AgentNet::new(models::Agent::new(cfg, 2).unwrap()).unwrap();
+        let normed = net(&normed_cfg);
+        adopt_imitation(&normed, &normed_path).unwrap();
+        assert_eq!(
+            normed.agent().encoder.obs_norm().unwrap().stats().unwrap(),
+            norm.stats().unwrap()
+        );
+        assert!(adopt_imitation(&net(&normed_cfg), &plain_path).is_err());
+        assert!(adopt_imitation(&net(&plain_cfg), &normed_path).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

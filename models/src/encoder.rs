@@ -7,7 +7,7 @@ use fsw::icd::NUM_CHANNELS;
 use crate::cnn::CnnEncoder;
 use crate::config::EncoderConfig;
 use crate::error::Result;
-use crate::obs_norm::{ObsNorm, ObsNormConfig};
+use crate::obs_norm::{BulkShape, ObsNorm, ObsNormConfig};
 use crate::params::ParamStore;
 use crate::tokenizers::PerceptionInput;
 use crate::vit::PerceptionModule;
@@ -41,20 +41,24 @@ impl Encoder {
         cfg: &EncoderConfig,
         obs_norm: Option<&ObsNormConfig>,
     ) -> Result<Self> {
-        let (net, camera_channels) = match cfg {
-            EncoderConfig::Vit(c) => (
-                EncoderNet::Vit(Box::new(PerceptionModule::new(store, c)?)),
-                c.camera_channels,
-            ),
-            EncoderConfig::Cnn(c) => (
-                EncoderNet::Cnn(Box::new(CnnEncoder::new(store, c)?)),
-                c.camera_channels,
-            ),
+        let net = match cfg {
+            EncoderConfig::Vit(c) => EncoderNet::Vit(Box::new(PerceptionModule::new(store, c)?)),
+            EncoderConfig::Cnn(c) => EncoderNet::Cnn(Box::new(CnnEncoder::new(store, c)?)),
         };
-        let obs_norm = obs_norm
-            .map(|n| ObsNorm::new(store, n, camera_channels))
-            .transpose()?;
-        Ok(Encoder { net, obs_norm })
+        let mut encoder = Encoder {
+            net,
+            obs_norm: None,
+        };
+        if let Some(n) = obs_norm {
+            let (grid, cam, ch, _, _) = encoder.input_shape();
+            let shape = BulkShape {
+                lidar_values: grid.iter().product(),
+                camera_values: cam[0] * cam[1] * ch,
+                camera_channels: ch,
+            };
+            encoder.obs_norm = Some(ObsNorm::new(store, n, shape)?);
+        }
+        Ok(encoder)
     }
 
     /// The network.

@@ -129,10 +129,22 @@ impl InputMoments {
     }
 }
 
+/// The sizes of one observation's bulk payloads, as the encoder reads them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BulkShape {
+    /// LiDAR grid cells.
+    pub lidar_values: usize,
+    /// Camera pixels × channels.
+    pub camera_values: usize,
+    /// Camera channels (RGB-D: 4).
+    pub camera_channels: usize,
+}
+
 /// The normalization layer in front of an encoder.
 #[derive(Debug, Clone)]
 pub struct ObsNorm {
     cfg: ObsNormConfig,
+    shape: BulkShape,
     camera_channels: usize,
     /// The statistics parameter (shares storage with the store's entry, so loads reach it).
     stats: Var,
@@ -140,12 +152,15 @@ pub struct ObsNorm {
 
 impl ObsNorm {
     /// Registers [`STATS_PARAM`] (count 0: the identity until fitted).
-    pub fn new(
-        store: &mut ParamStore,
-        cfg: &ObsNormConfig,
-        camera_channels: usize,
-    ) -> Result<Self> {
+    pub fn new(store: &mut ParamStore, cfg: &ObsNormConfig, shape: BulkShape) -> Result<Self> {
         cfg.validate()?;
+        let camera_channels = shape.camera_channels;
+        if camera_channels == 0 || shape.camera_values % camera_channels != 0 {
+            return Err(ModelError::Config(format!(
+                "obs_norm: {} camera values over {camera_channels} channels",
+                shape.camera_values
+            )));
+        }
         let rows = 1 + camera_channels;
         store.param(STATS_PARAM, &[rows, 3], Init::Zeros)?;
         let stats = store
@@ -155,6 +170,7 @@ impl ObsNorm {
             .ok_or_else(|| ModelError::Config(format!("{STATS_PARAM}: not registered")))?;
         let n = ObsNorm {
             cfg: *cfg,
+            shape,
             camera_channels,
             stats,
         };
@@ -215,11 +231,20 @@ impl ObsNorm {
         observations: usize,
     ) -> Result<InputMoments> {
         let c = self.camera_channels;
-        if observations == 0 || c == 0 || camera.len() % c != 0 {
+        let BulkShape {
+            lidar_values,
+            camera_values,
+            ..
+        } = self.shape;
+        if observations == 0
+            || lidar.len() != observations * lidar_values
+            || camera.len() != observations * camera_values
+        {
             return Err(ModelError::Input {
                 name: "obs_norm",
                 reason: format!(
-                    "{observations} observations, {} camera values over {c} channels",
+                    "{} LiDAR and {} camera values for {observations} observations of {lidar_values} and {camera_values}",
+                    lidar.len(),
                     camera.len()
                 ),
             });

@@ -319,3 +319,103 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
         );
     }
 }
+
+/// TRN-067: with `--obs-norm` (issue 8 item 1) the input statistics follow the training data.
+/// Behaviour cloning sets them to its samples' moments; a PPO iteration merges its rollout once
+/// its update is done (so the first minibatch's ratio is still exactly 1, and the statistics
+/// count every step); a run resumed from a checkpoint continues bit for bit, statistics
+/// included.
+#[test]
+fn trn_067_input_statistics_follow_bc_data_and_ppo_rollouts() {
+    use aeronav_sim::train::ppo::checkpoint;
+    use aeronav_sim::train::teacher::{behaviour_clone, BcConfig};
+    use models::obs_norm::ObsNormConfig;
+
+    let mut ac = agent_config(Method::PpoCnn, Preset::Small).unwrap();
+    ac.obs_norm = Some(ObsNormConfig::standard());
+    let env = EnvConfig::train();
+    let data = collect(
+        &env,
+        &TeacherConfig {
+            episodes: 1,
+            stride: 3,
+            max_steps: 9,
+            perturb_sigma: 0.2,
+            seed: 5,
+            approach: Approach::ConstantDeceleration,
+        },
+        &|_| {},
+    )
+    .unwrap();
+    let samples = replay(&env, sil_nav_config(), &data).unwrap();
+    let net = AgentNet::new(Agent::new(&ac, 3).unwrap()).unwrap();
+    let stats = |net: &AgentNet| net.agent().encoder.obs_norm().unwrap().stats().unwrap();
+    assert_eq!(stats(&net)[0][0], 0.0, "unfitted at the start");
+    let bc = BcConfig {
+        epochs: 1,
+        batch: 2,
+        learning_rate: 1e-3,
+        post_bc_std: 0.3,
+        seed: 1,
+        standardize: false,
+        near_goal: None,
+        near_obstacle: None,
+    };
+    behaviour_clone(&net, &samples, &bc, &|_, _| {}).unwrap();
+    let obs: Vec<_> = samples.iter().map(|s| &s.0).collect();
+    let raw = net.input(&obs).unwrap();
+    let lidar: Vec<f32> = raw.lidar.flatten_all().unwrap().to_vec1().unwrap();
+    let n = lidar.len() as f64;
+    let mean = lidar.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+    let depth: Vec<f32> = raw
+        .camera
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+        .into_iter()
+        .skip(3)
+        .step_by(4)
+        .collect();
+    let depth_mean = depth.iter().map(|&x| f64::from(x)).sum::<f64>() / depth.len() as f64;
+    let s = stats(&net);
+    assert_eq!(s[0][0], samples.len() as f32);
+    assert!((f64::from(s[0][1]) - mean).abs() <= 1e-6 * mean.abs().max(1.0));
+    assert!(depth_mean > 1.0, "depth is metres: {depth_mean}");
+    assert!((f64::from(s[4][1]) - depth_mean).abs() <= 1e-5 * depth_mean);
+
+    let cfg = PpoConfig {
+        n_envs: 2,
+        n_steps: 4,
+        seq_len: 1,
+        n_epochs: 1,
+        minibatch_size: 4,
+        ..PpoConfig::paper(16, 3)
+    };
+    let envs = || {
+        (0..2)
+            .map(|_| PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap())
+            .collect::<Vec<_>>()
+    };
+    let bytes = net.agent().to_bytes().unwrap();
+    let fresh = || AgentNet::new(Agent::from_bytes(&bytes).unwrap()).unwrap();
+    let mut straight = Ppo::new(cfg.clone(), fresh(), envs()).unwrap();
+    straight.iterate().unwrap();
+    assert_eq!(straight.last_stats().first_minibatch_max_ratio_dev, 0.0);
+    let after_one = stats(straight.net());
+    assert_eq!(after_one[0][0], (samples.len() + 8) as f32);
+    assert_ne!(after_one[0][1], s[0][1], "the rollout moved the mean");
+    let dir = std::env::temp_dir().join(format!("aeronav-trn067-{}", std::process::id()));
+    checkpoint::save(&straight, &dir).unwrap();
+    straight.iterate().unwrap();
+    assert_eq!(stats(straight.net())[0][0], (samples.len() + 16) as f32);
+    let mut resumed = checkpoint::load(&dir, fresh(), envs()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(stats(resumed.net()), after_one);
+    resumed.iterate().unwrap();
+    assert!(straight.rows()[1].same_numbers(&resumed.rows()[1]));
+    assert_eq!(
+        straight.net().agent().store().bits_under("").unwrap(),
+        resumed.net().agent().store().bits_under("").unwrap()
+    );
+}

@@ -55,6 +55,10 @@ pub struct TrainSacArgs {
     /// such a run cannot resume once its imitation is over.
     #[arg(long, requires = "actor_bc")]
     pub actor_bc_labels: bool,
+    /// Keep the encoder the imitation trained: the critic warm-up and the online updates read
+    /// it detached (none: the critic's TD loss trains it).
+    #[arg(long)]
+    pub frozen_encoder: bool,
     /// Critic-only updates after cloning.
     #[arg(long, default_value_t = 300)]
     pub critic_warmup: u64,
@@ -115,6 +119,7 @@ fn parse_bc_loss(s: &str) -> Result<BcLoss, String> {
 pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
     let hyper = SacHyper {
         init_alpha: args.init_alpha,
+        frozen_encoder: args.frozen_encoder,
         ..SacHyper::standard(fsw::icd::ACTION_DIM)
     };
     let run = SacRunConfig {

@@ -2,8 +2,8 @@
 //! networks: twin critics with Polyak targets, a tanh-squashed reparameterized actor, and the
 //! temperature α learned toward a target entropy.
 //!
-//! The encoder is trained by the critic loss only; the actor reads its output detached (the
-//! SAC-AE / DrQ choice). An actor gradient through a shared encoder fights the critic's and is
+//! The encoder is trained by the critic loss only (or, with `frozen_encoder`, by behaviour
+//! cloning only); the actor reads its output detached (the SAC-AE / DrQ choice). An actor gradient through a shared encoder fights the critic's and is
 //! known to make pixel SAC unstable, and the critic's TD signal is the denser of the two.
 
 use models::candle_core::{DType, Tensor, Var};
@@ -48,6 +48,11 @@ pub struct SacHyper {
     pub lr_alpha: f64,
     /// Behaviour-cloning learning rate (encoder + actor).
     pub lr_bc: f64,
+    /// The SAC updates (critic warm-up and online) read the encoder detached, so it keeps the
+    /// weights the imitation gave it; only behaviour cloning trains it. Off: the critic's TD
+    /// loss trains it (what runs before this field did).
+    #[serde(default)]
+    pub frozen_encoder: bool,
 }
 
 impl SacHyper {
@@ -62,6 +67,7 @@ impl SacHyper {
             lr_critic: 3e-4,
             lr_alpha: 3e-4,
             lr_bc: 1e-3,
+            frozen_encoder: false,
         }
     }
 
@@ -247,7 +253,8 @@ impl<N: SacNets> SacLearner<N> {
             || nets.encode_target(&batch.next_obs),
             || nets.encode(&batch.obs),
         );
-        let (z_next, z) = (z_next?.detach(), z?);
+        let z_next = z_next?.detach();
+        let z = if h.frozen_encoder { z?.detach() } else { z? };
         let (a_next, logp_next) = self.nets.actor().sample(&z_next, &eps_next)?;
         let (q1t, q2t) = self.nets.q_target(&z_next, &a_next.detach())?;
         let soft = (q1t.minimum(&q2t)? - (logp_next.detach() * alpha)?)?;

@@ -811,3 +811,80 @@ fn trn_065_the_td3_bc_term_can_read_daggers_labels_and_such_a_run_does_not_resum
         ..cfg(true)
     }));
 }
+
+/// TRN-068: `train-sac --frozen-encoder` keeps the encoder the imitation trained: a SAC update
+/// moves the critics (and, with the actor, the actor) but leaves every `cnn.` parameter bit for
+/// bit, where without it the critic's TD loss moves the encoder.
+#[test]
+fn trn_068_a_frozen_encoder_takes_no_sac_step() {
+    use super::cnn_nets::{CompactCamera, PlantObs, VEC_FEATURES};
+    use super::core::TransitionBatch;
+    use models::config::{Preset, SacConfig};
+    use models::sac::SacNetworks;
+    use std::sync::Arc;
+
+    let cfg = SacConfig::new(Preset::Small);
+    let [gx, gy, gz] = cfg.encoder.lidar_grid;
+    let [w, h] = cfg.encoder.camera_res;
+    let mut rng = TrainRng::new(4);
+    let obs: Vec<PlantObs> = (0..6)
+        .map(|_| {
+            let u = rng.normals(gx * gy * gz + w * h);
+            let lidar = u[..gx * gy * gz]
+                .iter()
+                .map(|x| if *x > 1.5 { 3 } else { 0 })
+                .collect();
+            let pixels: Vec<[f32; 4]> = u[gx * gy * gz..]
+                .iter()
+                .map(|x| {
+                    let c = 0.5 + 0.2 * x;
+                    [c, c, c, 20.0 + 5.0 * x]
+                })
+                .collect();
+            PlantObs {
+                lidar: Arc::new(lidar),
+                camera: Arc::new(CompactCamera::from_pixels(&pixels)),
+                vector: [0.1; VEC_FEATURES],
+            }
+        })
+        .collect();
+    let bits_under = |nets: &SacNetworks, prefix: &str| -> Vec<(String, Vec<u32>)> {
+        param_bits(nets.store())
+            .into_iter()
+            .filter(|(k, _)| k.starts_with(prefix))
+            .collect()
+    };
+    for frozen in [true, false] {
+        let nets = SacNetworks::new(&cfg, 9).unwrap();
+        let (enc0, q0, actor0) = (
+            bits_under(&nets, "cnn."),
+            bits_under(&nets, "sac.q1."),
+            bits_under(&nets, "sac.actor."),
+        );
+        assert!(!enc0.is_empty());
+        let hyper = SacHyper {
+            frozen_encoder: frozen,
+            ..SacHyper::standard(cfg.action_dim)
+        };
+        let mut l = SacLearner::new(nets, hyper).unwrap();
+        let refs: Vec<&PlantObs> = obs.iter().collect();
+        let dev = Device::Cpu;
+        let batch = TransitionBatch {
+            obs: l.nets.batch(&refs[..3]).unwrap(),
+            action: Tensor::from_vec(vec![0.2f32; 3 * cfg.action_dim], (3, cfg.action_dim), &dev)
+                .unwrap(),
+            reward: Tensor::new(&[1.0f32, -2.0, 0.5], &dev).unwrap(),
+            not_done: Tensor::new(&[1.0f32, 1.0, 0.0], &dev).unwrap(),
+            next_obs: l.nets.batch(&refs[3..]).unwrap(),
+        };
+        let mut urng = TrainRng::new(2);
+        l.update(&batch, &mut urng, UpdateParts::All, None).unwrap();
+        assert_ne!(bits_under(&l.nets, "sac.q1."), q0, "frozen {frozen}");
+        assert_ne!(bits_under(&l.nets, "sac.actor."), actor0, "frozen {frozen}");
+        assert_eq!(
+            bits_under(&l.nets, "cnn.") == enc0,
+            frozen,
+            "frozen {frozen}: the encoder moved iff it is not frozen"
+        );
+    }
+}

@@ -3,8 +3,9 @@
 //! temperature α learned toward a target entropy.
 //!
 //! The encoder is trained by the critic loss only (or, with `frozen_encoder`, by behaviour
-//! cloning only); the actor reads its output detached (the SAC-AE / DrQ choice). An actor gradient through a shared encoder fights the critic's and is
-//! known to make pixel SAC unstable, and the critic's TD signal is the denser of the two.
+//! cloning only); the actor reads its output detached (the SAC-AE / DrQ choice). An actor
+//! gradient through a shared encoder fights the critic's and is known to make pixel SAC
+//! unstable, and the critic's TD signal is the denser of the two.
 
 use models::candle_core::{DType, Tensor, Var};
 use serde::{Deserialize, Serialize};

@@ -111,22 +111,30 @@ fn trn_033_teacher_file_records_its_approach() {
     assert_eq!(expo.episodes[0].labels, cd.episodes[0].labels);
 }
 
-#[test]
-fn trn_020_one_ppo_iteration_on_the_plant() {
-    let ac = agent_config(Method::PpoCnn, Preset::Small).unwrap();
-    let net = AgentNet::new(Agent::new(&ac, 3).unwrap()).unwrap();
-    let cfg = PpoConfig {
+/// One-iteration-sized PPO on two plants: 2 environments × 4 steps, one epoch of one
+/// minibatch, `total` timesteps.
+fn tiny_plant_ppo(total: u64) -> PpoConfig {
+    PpoConfig {
         n_envs: 2,
         n_steps: 4,
         seq_len: 1,
         n_epochs: 1,
         minibatch_size: 4,
-        ..PpoConfig::paper(8, 3)
-    };
-    let envs = (0..2)
+        ..PpoConfig::paper(total, 3)
+    }
+}
+
+fn two_plants() -> Vec<PlantEnv> {
+    (0..2)
         .map(|_| PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap())
-        .collect();
-    let mut ppo = Ppo::new(cfg, net, envs).unwrap();
+        .collect()
+}
+
+#[test]
+fn trn_020_one_ppo_iteration_on_the_plant() {
+    let ac = agent_config(Method::PpoCnn, Preset::Small).unwrap();
+    let net = AgentNet::new(Agent::new(&ac, 3).unwrap()).unwrap();
+    let mut ppo = Ppo::new(tiny_plant_ppo(8), net, two_plants()).unwrap();
     let row = ppo.iterate().unwrap();
     assert_eq!(row.timesteps, 8);
     assert_eq!(ppo.last_stats().first_minibatch_max_ratio_dev, 0.0);
@@ -232,7 +240,8 @@ fn trn_030_plant_training_is_the_same_on_any_thread_count() {
 /// folder `aeronav sil` reads by default; each loads into the SIL's pilot for the training plant's
 /// sensors, carries a detector exactly when the method has a fault module (with a calibration
 /// that gives a latch), has a manifest naming the method whose config is the config inside the
-/// weights file, and flies two seconds (boot, then Nominal) with its inference Ok on every cycle.
+/// weights file, and flies four seconds (boot, then Nominal, possibly by way of SafeHold and
+/// MpcFallback) with its inference Ok on every cycle.
 #[test]
 fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
     use aeronav_sim::config::FaultConfig;
@@ -299,12 +308,16 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
             );
         }
 
+        // Four seconds: the longest fault-free way into Nominal is Boot (1 s), then SafeHold's
+        // and MpcFallback's dwells (1 s each) when the detector scores above τ at rest
+        // (BootDegraded; docs/detector.md "Where the false alarms start"), as the shipped ViT
+        // detectors do on this seed since the nineteenth session.
         let mut cfg = evaluation.clone();
         cfg.weights_dir = dir.clone();
-        cfg.env.max_steps = 40;
+        cfg.env.max_steps = 80;
         cfg.env.faults = FaultConfig::none();
         let ep = run_episode(m, &cfg, 500_123).unwrap_or_else(|e| panic!("{}: {e}", m.name()));
-        assert_eq!(ep.rows.len(), 40);
+        assert_eq!(ep.rows.len(), 80);
         assert!(
             ep.rows.iter().all(|r| r.policy_status == 0),
             "{}: inference Ok every cycle",
@@ -384,19 +397,8 @@ fn trn_067_input_statistics_follow_bc_data_and_ppo_rollouts() {
     assert!(depth_mean > 1.0, "depth is metres: {depth_mean}");
     assert!((f64::from(s[4][1]) - depth_mean).abs() <= 1e-5 * depth_mean);
 
-    let cfg = PpoConfig {
-        n_envs: 2,
-        n_steps: 4,
-        seq_len: 1,
-        n_epochs: 1,
-        minibatch_size: 4,
-        ..PpoConfig::paper(16, 3)
-    };
-    let envs = || {
-        (0..2)
-            .map(|_| PlantEnv::new(EnvConfig::train(), sil_nav_config()).unwrap())
-            .collect::<Vec<_>>()
-    };
+    let cfg = tiny_plant_ppo(16);
+    let envs = two_plants;
     let bytes = net.agent().to_bytes().unwrap();
     let fresh = || AgentNet::new(Agent::from_bytes(&bytes).unwrap()).unwrap();
     let mut straight = Ppo::new(cfg.clone(), fresh(), envs()).unwrap();

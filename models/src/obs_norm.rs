@@ -71,16 +71,23 @@ struct Moments {
 impl Moments {
     /// Moments of `values`, weighted as `count` observations (each observation contributes the
     /// same number of values to a group, so the merge can weigh groups by observations).
+    /// Two passes, the mean and then the squared deviations from it: the textbook two-pass
+    /// form, whose sums are the bits every shipped weight file's statistics were fitted with.
     fn of(values: impl Iterator<Item = f32> + Clone, count: f64) -> Self {
-        let n = values.clone().count() as f64;
-        if n == 0.0 {
+        // -0.0 is where std's `f64: Sum` starts, kept so the sum's bits stay those of the
+        // `sum()` the shipped statistics were fitted with (it differs only on all -0.0 inputs).
+        let (n, sum) = values
+            .clone()
+            .fold((0usize, -0.0f64), |(n, sum), v| (n + 1, sum + f64::from(v)));
+        if n == 0 {
             return Moments {
                 count: 0.0,
                 mean: 0.0,
                 var: 1.0,
             };
         }
-        let mean = values.clone().map(f64::from).sum::<f64>() / n;
+        let n = n as f64;
+        let mean = sum / n;
         let var = values.map(|v| (f64::from(v) - mean).powi(2)).sum::<f64>() / n;
         Moments { count, mean, var }
     }
@@ -145,7 +152,6 @@ pub struct BulkShape {
 pub struct ObsNorm {
     cfg: ObsNormConfig,
     shape: BulkShape,
-    camera_channels: usize,
     /// The statistics parameter (shares storage with the store's entry, so loads reach it).
     stats: Var,
 }
@@ -171,7 +177,6 @@ impl ObsNorm {
         let n = ObsNorm {
             cfg: *cfg,
             shape,
-            camera_channels,
             stats,
         };
         n.write(&vec![
@@ -230,7 +235,7 @@ impl ObsNorm {
         camera: &[f32],
         observations: usize,
     ) -> Result<InputMoments> {
-        let c = self.camera_channels;
+        let c = self.shape.camera_channels;
         let BulkShape {
             lidar_values,
             camera_values,
@@ -266,7 +271,7 @@ impl ObsNorm {
     }
 
     fn check_groups(&self, m: &InputMoments) -> Result<()> {
-        if m.0.len() == 1 + self.camera_channels {
+        if m.0.len() == 1 + self.shape.camera_channels {
             Ok(())
         } else {
             Err(ModelError::Input {
@@ -274,7 +279,7 @@ impl ObsNorm {
                 reason: format!(
                     "{} groups of moments, expected {}",
                     m.0.len(),
-                    1 + self.camera_channels
+                    1 + self.shape.camera_channels
                 ),
             })
         }
@@ -305,10 +310,10 @@ impl ObsNorm {
     /// pass the input through unchanged.
     pub fn apply(&self, input: &PerceptionInput) -> Result<PerceptionInput> {
         let found = input.camera.dim(D::Minus1)?;
-        if found != self.camera_channels {
+        if found != self.shape.camera_channels {
             return Err(ModelError::Input {
                 name: "camera",
-                reason: format!("{found} channels, expected {}", self.camera_channels),
+                reason: format!("{found} channels, expected {}", self.shape.camera_channels),
             });
         }
         let stats = self.stats()?;
@@ -328,7 +333,7 @@ impl ObsNorm {
             .affine(f64::from(scale[0]), f64::from(shift[0]))?
             .clamp(-clip, clip)?;
         let dev = input.camera.device();
-        let c = self.camera_channels;
+        let c = self.shape.camera_channels;
         let camera = input
             .camera
             .broadcast_mul(&Tensor::from_slice(&scale[1..], c, dev)?)?

@@ -111,6 +111,10 @@ struct Flown {
     collided: bool,
     collision_near_fault: bool,
     recovery: Option<Recovery>,
+    /// Distance to the goal at the end of the last cycle ending by the onset.
+    onset_distance_m: Option<f32>,
+    /// A success's seconds from the first cycle within 5 m of the goal to its last.
+    final_approach_s: Option<f32>,
     fault: Option<String>,
     latency: Vec<f32>,
 }
@@ -133,8 +137,20 @@ fn from_disk(dir: &Path, seed: u64) -> Flown {
     let event = reset["faults"].get(0);
     let onset = event.map(|e| e["onset_s"].as_f64().expect("onset") as f32);
     let collided = rows.iter().any(|r| r.collided);
+    let success = rows.last().is_some_and(|r| r.success);
     Flown {
-        success: rows.last().is_some_and(|r| r.success),
+        success,
+        onset_distance_m: onset.map(|o| {
+            rows.iter()
+                .take_while(|r| r.t_s + 0.05 <= o + 1e-4)
+                .last()
+                .map_or(d0, |r| r.distance_m)
+        }),
+        final_approach_s: rows
+            .iter()
+            .find(|r| r.distance_m <= 5.0)
+            .filter(|_| success)
+            .and_then(|first| Some(rows.last()?.t_s - first.t_s)),
         collided,
         collision_near_fault: onset.is_some_and(|o| {
             rows.iter()
@@ -230,6 +246,7 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         "**Fig. 3** (convergence): not yet trained",
         "![Fig. 4](figures/fig4_multifault_heatmap.png)",
         "## Per fault type",
+        "## Recovery and the final approach (ours)",
         "## Collisions within 2 s of a fault",
         "## Latency breakdown",
         "| small | 1 | 9 | 0.4 / 4.5 / 4.9 |",
@@ -283,6 +300,32 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
             percentile(&lat, 0.99) / 1000.0
         );
         assert!(row.contains(&lat_cell), "{row} lacks {lat_cell}");
+
+        // The final-approach row: successes, their median approach, and the faults split by
+        // the distance at the onset (the tiny campaign's faults fire ~100 m out).
+        let mut approach: Vec<f32> = eps.iter().filter_map(|e| e.final_approach_s).collect();
+        approach.sort_by(f32::total_cmp);
+        let fired = |e: &&Flown| matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached);
+        let near = eps
+            .iter()
+            .filter(fired)
+            .filter(|e| e.onset_distance_m.is_some_and(|d| d <= 5.0))
+            .count();
+        let arow = row_of(
+            &md,
+            "## Recovery and the final approach",
+            &format!("| {method} |"),
+        );
+        let want = format!(
+            "| {method} | {} | {} | {reached} | {near} |",
+            approach.len(),
+            if approach.is_empty() {
+                "—".to_string()
+            } else {
+                format!("{:.1}", percentile(&approach, 0.5))
+            }
+        );
+        assert!(arow.starts_with(&want), "{arow}\nwant {want}");
 
         let coll = eps.iter().filter(|e| e.collided).count();
         let near = eps

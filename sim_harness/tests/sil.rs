@@ -5,7 +5,9 @@ use aeronav_sim::config::FaultConfig;
 use aeronav_sim::faults::FaultKind;
 use aeronav_sim::icd::{Channel, ACTION_DIM};
 use aeronav_sim::sil::executive::Outcome;
-use aeronav_sim::sil::metrics::{recovery, Recovery, MIN_CLOSING_MPS};
+use aeronav_sim::sil::metrics::{
+    distance_at, final_approach_s, recovery, Recovery, FINAL_APPROACH_M, MIN_CLOSING_MPS,
+};
 use aeronav_sim::sil::{
     report, run_campaign, run_episode, CampaignConfig, CycleRow, EpisodeMetrics, Injections,
     Method, MethodError, SilConfig,
@@ -368,6 +370,37 @@ fn sil_015_recovery_time_definition() {
         recovery(100.0, &trace(0.6, None), 30.0, DT),
         Recovery::FaultNotReached
     );
+}
+
+/// SIL-019: a success's final approach runs from the first cycle that ends within 5 m of the
+/// goal to the episode's last cycle (a trace closing from 10 m at 1 m/s: in at 4.95 s, on the
+/// goal at 9.45 s, 4.5 s), none for any other outcome; the distance at a time is that at the
+/// end of the last cycle ending by then (8 m at 2 s), the reset distance before the first.
+#[test]
+fn sil_019_final_approach_and_onset_distance() {
+    assert_eq!(FINAL_APPROACH_M, 5.0);
+    let mut rows: Vec<CycleRow> = (0..190u32)
+        .map(|c| row(c, 10.0 - (c + 1) as f32 * DT))
+        .collect();
+    if let Some(last) = rows.last_mut() {
+        last.success = true;
+    }
+    match final_approach_s(Outcome::Success, &rows) {
+        Some(t) => assert!((t - 4.5).abs() < 1e-3, "{t}"),
+        None => panic!("a success has a final approach"),
+    }
+    for o in [
+        Outcome::Collision,
+        Outcome::OutOfWorkspace,
+        Outcome::Truncated,
+    ] {
+        assert_eq!(final_approach_s(o, &rows), None, "{o:?}");
+    }
+    // A success that never came within 5 m (impossible in flight, so no figure rather than 0).
+    let far: Vec<CycleRow> = (0..10u32).map(|c| row(c, 50.0)).collect();
+    assert_eq!(final_approach_s(Outcome::Success, &far), None);
+    assert!((distance_at(10.0, &rows, 2.0, DT) - 8.0).abs() < 1e-4);
+    assert_eq!(distance_at(10.0, &rows, 0.01, DT), 10.0);
 }
 
 /// SIL-016: the report folder holds the markdown table, the CSVs and both figures as PNG.

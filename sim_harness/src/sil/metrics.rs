@@ -17,6 +17,11 @@ pub const CLOSING_HOLD_S: f32 = 1.0;
 pub const COLLISION_WINDOW_S: f32 = 2.0;
 /// A latch later than this after the fault's last effect ended is not a detection of it, s (ours).
 pub const DETECTION_GRACE_S: f32 = 1.0;
+/// Distance to the goal inside which a vehicle flies its braking final approach, m (ours). Every
+/// method of docs/results.md closes below its cruise speed there, so a fault whose onset falls
+/// inside it is "recovered" by SPEC §4 only once the vehicle is on the goal: its recovery time
+/// measures the approach as much as the fault, and the results page shows those apart.
+pub const FINAL_APPROACH_M: f32 = 5.0;
 
 /// Recovery of one faulted episode (SPEC §4).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,11 +48,7 @@ pub fn recovery(d0: f32, rows: &[CycleRow], onset_s: f32, dt: f32) -> Recovery {
     if last.t_s + dt < onset_s - eps {
         return Recovery::FaultNotReached;
     }
-    let d_onset = rows
-        .iter()
-        .take_while(|r| r.t_s + dt <= onset_s + eps)
-        .last()
-        .map_or(d0, |r| r.distance_m);
+    let d_onset = distance_at(d0, rows, onset_s, dt);
     let v_pre = if onset_s > eps {
         (d0 - d_onset) / onset_s
     } else {
@@ -84,6 +85,26 @@ pub fn recovery(d0: f32, rows: &[CycleRow], onset_s: f32, dt: f32) -> Recovery {
     Recovery::Unrecovered
 }
 
+/// The distance to the goal at time `t_s`: that of the last row ending by then, `d0` before
+/// the first (row `k` covers `[t_s, t_s + dt]` and carries the distance at its end).
+pub fn distance_at(d0: f32, rows: &[CycleRow], t_s: f32, dt: f32) -> f32 {
+    let eps = 1e-4;
+    rows.iter()
+        .take_while(|r| r.t_s + dt <= t_s + eps)
+        .last()
+        .map_or(d0, |r| r.distance_m)
+}
+
+/// Seconds from the first cycle that ends within [`FINAL_APPROACH_M`] of the goal to the end
+/// of a successful episode (`None` unless it succeeded).
+pub fn final_approach_s(outcome: Outcome, rows: &[CycleRow]) -> Option<f32> {
+    if outcome != Outcome::Success {
+        return None;
+    }
+    let first = rows.iter().find(|r| r.distance_m <= FINAL_APPROACH_M)?;
+    Some(rows.last()?.t_s - first.t_s)
+}
+
 /// The figures of one episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeMetrics {
@@ -97,6 +118,8 @@ pub struct EpisodeMetrics {
     pub fault: Option<&'static str>,
     /// Its onset, s.
     pub onset_s: Option<f32>,
+    /// The distance to the goal at the onset, m (`None` without a fault that fired).
+    pub onset_distance_m: Option<f32>,
     /// Recovery (SPEC §4).
     pub recovery: Option<Recovery>,
     /// Onset to latch, s, for methods with a fault module; `None` if not detected.
@@ -111,6 +134,8 @@ pub struct EpisodeMetrics {
     pub cycles: usize,
     /// Cycles per mode, by mode code.
     pub mode_cycles: [usize; 5],
+    /// A success's final approach: from within [`FINAL_APPROACH_M`] to the goal, s.
+    pub final_approach_s: Option<f32>,
 }
 
 impl EpisodeMetrics {
@@ -155,6 +180,9 @@ impl EpisodeMetrics {
             outcome: ep.outcome,
             fault: event.map(|e| e.kind.name()),
             onset_s: onset,
+            onset_distance_m: onset
+                .filter(|_| reached)
+                .map(|o| distance_at(d0, &ep.rows, o, dt)),
             recovery,
             detection_latency_s: detection,
             back_to_nominal_s: back,
@@ -162,6 +190,7 @@ impl EpisodeMetrics {
             reward: ep.total_reward,
             cycles: ep.rows.len(),
             mode_cycles,
+            final_approach_s: final_approach_s(ep.outcome, &ep.rows),
         }
     }
 }

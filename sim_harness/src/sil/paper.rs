@@ -13,7 +13,7 @@ use super::campaign::{CampaignResult, MethodRun};
 use super::error::SilError;
 use super::executive::{EpisodeResult, Outcome};
 use super::method::{Method, MethodError};
-use super::metrics::{EpisodeMetrics, Recovery, DETECTION_GRACE_S};
+use super::metrics::{percentile, EpisodeMetrics, Recovery, DETECTION_GRACE_S, FINAL_APPROACH_M};
 use super::stats::{bootstrap_mean, wilson, Interval};
 
 /// The paper's Table I (SPEC §3): method, success %, mean recovery s, timesteps to 800 reward
@@ -354,6 +354,58 @@ pub fn per_fault_table(result: &CampaignResult) -> String {
                 count(Recovery::CollidedFirst),
             );
         }
+    }
+    s
+}
+
+/// Recovery with the faults of the final approach apart, and how long each method takes over
+/// that approach: SPEC §4 asks a recovered vehicle for half its mean pre-fault closing speed,
+/// which a braking vehicle does not fly, so such a fault's recovery time is mostly the time
+/// left to the goal.
+pub fn final_approach_table(result: &CampaignResult) -> String {
+    let mut s = format!(
+        "| method | successes | {FINAL_APPROACH_M:.0} m to the goal, median s | faults reached | onset within {FINAL_APPROACH_M:.0} m | their mean recovery s (recovered) | the others' mean recovery s (recovered) |\n|---|---|---|---|---|---|---|\n"
+    );
+    for m in &result.methods {
+        let Ok(run) = &m.status else { continue };
+        let mut approach: Vec<f32> = run
+            .metrics
+            .iter()
+            .filter_map(|x| x.final_approach_s)
+            .collect();
+        approach.sort_by(f32::total_cmp);
+        let faulted: Vec<&EpisodeMetrics> = run.metrics.iter().filter(|x| reached(x)).collect();
+        let (near, far): (Vec<EpisodeMetrics>, Vec<EpisodeMetrics>) = faulted
+            .iter()
+            .map(|&x| x.clone())
+            .partition(|x| x.onset_distance_m.is_some_and(|d| d <= FINAL_APPROACH_M));
+        let mean_of = |ms: &[EpisodeMetrics]| {
+            let rec = recovery_times(ms);
+            if rec.is_empty() {
+                "—".to_string()
+            } else {
+                format!(
+                    "{:.2} ({})",
+                    rec.iter().sum::<f64>() / rec.len() as f64,
+                    rec.len()
+                )
+            }
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            m.method.name(),
+            approach.len(),
+            if approach.is_empty() {
+                "—".to_string()
+            } else {
+                format!("{:.1}", percentile(&approach, 0.5))
+            },
+            faulted.len(),
+            near.len(),
+            mean_of(&near),
+            mean_of(&far),
+        );
     }
     s
 }
@@ -760,6 +812,13 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     }
     s.push_str("## Per fault type\n\n");
     s.push_str(&per_fault_table(inp.result));
+    let _ = write!(
+        s,
+        "\n## Recovery and the final approach (ours)\n\n{}\nFrom the first cycle within {FINAL_APPROACH_M:.0} m of the goal to the goal, over the successes. \
+         A fault whose onset falls that close meets a vehicle that is braking, below the half of its mean pre-fault closing speed that SPEC §4 asks of a recovered one, \
+         so its recovery time is mostly the rest of the approach; the last two columns split Table I's mean recovery there.\n",
+        final_approach_table(inp.result)
+    );
     s.push_str("\n## Collisions within 2 s of a fault, with and without a fault module\n\n");
     s.push_str(&collision_table(inp.result));
     let _ = writeln!(

@@ -69,8 +69,9 @@ fn trn_019_teacher_data_replays_bit_for_bit() {
 }
 
 /// TRN-033: a teacher file records its MPC's final approach and reads it back; a file without
-/// the field (written before it existed, as the shipped one was) reads as the exponential
-/// approach its teacher flew; outside the carrot distance the two teachers label alike.
+/// the field (written before it existed, as the shipped exponential one was) reads as the
+/// exponential approach its teacher flew; the shipped constant-deceleration file says so;
+/// outside the carrot distance the two teachers label alike.
 #[test]
 fn trn_033_teacher_file_records_its_approach() {
     let env = EnvConfig::train();
@@ -99,13 +100,21 @@ fn trn_033_teacher_file_records_its_approach() {
     let legacy: TeacherData = serde_json::from_value(legacy).unwrap();
     assert_eq!(legacy.cfg.approach, Approach::Exponential);
     assert_eq!(legacy.episodes, cd.episodes);
-    // The shipped file (the teacher of every shipped policy) is one of those.
-    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../models/weights/teacher/mpc-teacher.json");
-    assert_eq!(
-        TeacherData::load(&shipped).unwrap().cfg.approach,
-        Approach::Exponential
-    );
+    // The shipped exponential file (sac-cnn's teacher) is one of those; the PPO methods'
+    // teacher since the twentieth session records the constant deceleration it flew.
+    let teachers =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/weights/teacher");
+    for (file, approach) in [
+        ("mpc-teacher.json", Approach::Exponential),
+        (
+            "mpc-teacher-constant-deceleration.json",
+            Approach::ConstantDeceleration,
+        ),
+    ] {
+        let t = TeacherData::load(&teachers.join(file)).unwrap();
+        assert_eq!(t.cfg.approach, approach, "{file}");
+        assert_eq!(t.episodes.len(), 16, "{file}");
+    }
     // Outside the 15 m carrot both teachers command the same; the episode starts 90-110 m out.
     let expo = collect(&env, &cfg(Approach::Exponential), &|_| {}).unwrap();
     assert_eq!(expo.episodes[0].labels, cd.episodes[0].labels);

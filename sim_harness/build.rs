@@ -26,9 +26,10 @@ const FLIGHT_SOURCES: [&str; 5] = [
 /// SIL does not use `train/`; the pages, plots and statistics read stored episodes and
 /// recompute nothing a record stores (`paper.rs` flies its Fig. 4 episode afresh on every run,
 /// never from the store).
-const NOT_FLIGHT: [&str; 5] = [
+const NOT_FLIGHT: [&str; 6] = [
     "src/train",
     "src/sil/paper.rs",
+    "src/sil/paper",
     "src/sil/report.rs",
     "src/sil/plots.rs",
     "src/sil/stats.rs",

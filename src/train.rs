@@ -834,7 +834,9 @@ fn run_method(args: &TrainArgs, m: Method) -> Result<()> {
         "bc_near_goal": near_goal(args),
         "bc_near_obstacle": near_obstacle(args),
         "imitation_from": args.imitation_from.as_ref().map(|p| p.display().to_string()),
-        "dagger": dagger_config(args, best.0, teacher_approach),
+        // Without a teacher file there is no DAgger (and no approach to label with): null,
+        // rather than a default approach that no round used.
+        "dagger": teacher_data.is_some().then(|| dagger_config(args, best.0, teacher_approach)),
         "dagger_rounds_log": dagger_log,
         "timesteps": args.timesteps,
         "seeds": args.seeds,

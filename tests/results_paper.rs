@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use sim_harness::sil::campaign::run_campaign_part;
 use sim_harness::sil::metrics::{percentile, recovery, Recovery};
-use sim_harness::sil::paper::{self, PaperInputs, Provenance};
+use sim_harness::sil::paper::{self, paired, PaperInputs, Provenance};
 use sim_harness::sil::spec::CampaignSpec;
 use sim_harness::sil::stats::{bootstrap_mean, bootstrap_mean_with, wilson, Interval};
 use sim_harness::sil::{record, Method};
@@ -247,6 +247,9 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         "![Fig. 4](figures/fig4_multifault_heatmap.png)",
         "## Per fault type",
         "## Recovery and the final approach (ours)",
+        "## ta-ppo's recovery against each method's, seed by seed (ours)",
+        "ta-ppo did not fly in this campaign, so there is nothing to pair.",
+        "[`eval/results-episodes.csv`](eval/results-episodes.csv)",
         "## Collisions within 2 s of a fault",
         "## Latency breakdown",
         "| small | 1 | 9 | 0.4 / 4.5 / 4.9 |",
@@ -268,9 +271,44 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
     );
     assert!(row_of(&md, "## Table I", "| mpc |").contains("| 71.4 |"));
 
+    // The per-episode CSV beside the page: one row per episode of each method that flew.
+    let csv_path = out.join("eval/results-episodes.csv");
+    assert!(files.contains(&csv_path), "the episodes CSV is listed");
+    let csv = fs::read_to_string(&csv_path).expect("episodes CSV");
+    let header: Vec<&str> = csv.lines().next().expect("header").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let csv_rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(csv_rows.len(), 4, "2 episodes of mpc and of mpc-fdir");
+    let mut recovered_by: HashMap<(String, u64), Option<f64>> = HashMap::new();
+
     for (method, paper_cells) in [("mpc", "| 71.4 |"), ("mpc-fdir", "| — (ours) |")] {
         let dir = store.join(method);
         let eps: Vec<Flown> = (21..23).map(|s| from_disk(&dir, s)).collect();
+        for (seed, e) in (21u64..).zip(&eps) {
+            let row = csv_rows
+                .iter()
+                .find(|r| r[0] == method && r[col("seed")] == seed.to_string())
+                .unwrap_or_else(|| panic!("{method} {seed} in the CSV"));
+            let want = match e.recovery {
+                Some(Recovery::Recovered(t)) => Some(f64::from(t)),
+                _ => None,
+            };
+            let got = row[col("recovery_s")].parse::<f64>().ok();
+            assert_eq!(got, want, "{method} {seed} recovery_s");
+            let d = row[col("onset_distance_m")].parse::<f32>().ok();
+            let want_d = e
+                .onset_distance_m
+                .filter(|_| matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached));
+            assert_eq!(d, want_d, "{method} {seed} onset_distance_m");
+            let reached = matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached);
+            if reached {
+                recovered_by.insert((method.to_string(), seed), want);
+            }
+        }
         let n = eps.len();
         let succ = eps.iter().filter(|e| e.success).count();
         let rec: Vec<f64> = eps
@@ -354,6 +392,36 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
             );
         }
     }
+    // The paired table, with mpc as the reference (ta-ppo has no weights here): its mpc-fdir
+    // row counts the seeds both reached and both recovered as read from the telemetry.
+    let both_reached = (21u64..23)
+        .filter(|&seed| {
+            ["mpc", "mpc-fdir"]
+                .iter()
+                .all(|m| recovered_by.contains_key(&(m.to_string(), seed)))
+        })
+        .collect::<Vec<_>>();
+    let both_recovered = both_reached
+        .iter()
+        .filter(|&&seed| {
+            ["mpc", "mpc-fdir"]
+                .iter()
+                .all(|m| recovered_by[&(m.to_string(), seed)].is_some())
+        })
+        .count();
+    let table = paired::paired_table(&result, Method::Mpc, 0.05);
+    let want = format!(
+        "| mpc-fdir | yes | {} | {both_recovered} |",
+        both_reached.len()
+    );
+    assert!(
+        table.lines().any(|l| l.starts_with(&want)),
+        "{table}\nwant {want}"
+    );
+    assert!(
+        !table.contains("| mpc | no |"),
+        "the reference is not paired with itself"
+    );
     let _ = fs::remove_dir_all(&work);
     let _ = fs::remove_dir_all(&out);
 }

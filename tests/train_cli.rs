@@ -174,5 +174,9 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
     std::fs::remove_file(&kept).expect("remove the PPO start");
     train_ppo(&adopted, &from);
     assert!(bytes(kept) == fresh, "the rebuilt PPO start differs");
+    // A run with a teacher names its DAgger; one from `--imitation-from` alone has none to
+    // name (no teacher approach that no round used).
+    assert_eq!(a["dagger"]["rounds"], 1);
+    assert_eq!(manifest(&adopted)["dagger"], serde_json::Value::Null);
     std::fs::remove_dir_all(&d).ok();
 }

@@ -16,6 +16,8 @@ use super::method::{Method, MethodError};
 use super::metrics::{percentile, EpisodeMetrics, Recovery, DETECTION_GRACE_S, FINAL_APPROACH_M};
 use super::stats::{bootstrap_mean, wilson, Interval};
 
+pub mod paired;
+
 /// The paper's Table I (SPEC §3): method, success %, mean recovery s, timesteps to 800 reward
 /// (`None`: not applicable), decision latency ms (Jetson Orin NX).
 pub const PAPER_TABLE_I: [(Method, f64, f64, Option<f64>, f64); 4] = [
@@ -819,6 +821,14 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
          so its recovery time is mostly the rest of the approach; the last two columns split Table I's mean recovery there.\n",
         final_approach_table(inp.result)
     );
+    let _ = write!(
+        s,
+        "\n## ta-ppo's recovery against each method's, seed by seed (ours)\n\n{}\nTable I's means average over each method's own recovered episodes; here both methods met the same fault at the same onset. \
+         Pairs: the seeds both recovered, the interval a percentile bootstrap of the per-seed differences (negative: ta-ppo recovered sooner); \
+         an interval that holds 0 is a difference this campaign does not separate. Issue 8 item 7 compares ta-ppo with the methods without a fault module. \
+         Per-episode figures of every method: [`{EPISODES_CSV}`]({EPISODES_CSV}).\n",
+        paired::paired_table(inp.result, Method::TaPpo, inp.result.config.sil.env.dt_s)
+    );
     s.push_str("\n## Collisions within 2 s of a fault, with and without a fault module\n\n");
     s.push_str(&collision_table(inp.result));
     let _ = writeln!(
@@ -879,8 +889,12 @@ pub fn fig1_episode(result: &CampaignResult) -> Option<&EpisodeResult> {
         .find_map(|m| run_of(result, m).and_then(|r| r.episodes.first()))
 }
 
-/// Writes `md` and the figures under `fig_dir` (`fig1_trajectory.png`, `fig4_multifault_heatmap.png`);
-/// returns the files written.
+/// The per-episode CSV the results page is computed from, relative to the page's folder: a
+/// reader can redo any of its figures without flying the campaign again.
+pub const EPISODES_CSV: &str = "eval/results-episodes.csv";
+
+/// Writes `md`, the per-episode CSV beside it ([`EPISODES_CSV`]) and the figures under `fig_dir`
+/// (`fig1_trajectory.png`, `fig4_multifault_heatmap.png`); returns the files written.
 pub fn write_results(
     inp: &PaperInputs,
     md: &Path,
@@ -906,9 +920,13 @@ pub fn write_results(
         fig4 = Some(rel(&p));
         files.push(p);
     }
-    if let Some(parent) = md.parent() {
+    let base = md.parent().unwrap_or(Path::new(""));
+    let csv = base.join(EPISODES_CSV);
+    if let Some(parent) = csv.parent() {
         fs::create_dir_all(parent).map_err(io(parent))?;
     }
+    fs::write(&csv, super::report::episodes_csv(inp.result)).map_err(io(&csv))?;
+    files.push(csv);
     fs::write(md, render(inp, fig1.as_deref(), fig4.as_deref())).map_err(io(md))?;
     files.push(md.to_path_buf());
     Ok(files)

@@ -174,7 +174,7 @@ pub fn summary_csv(result: &CampaignResult) -> String {
 
 /// Per-episode CSV.
 pub fn episodes_csv(result: &CampaignResult) -> String {
-    let mut s = String::from("method,seed,outcome,fault,onset_s,recovery,recovery_s,detection_s,back_to_nominal_s,collision_after_fault,reward,cycles,cycles_nominal,cycles_safehold,cycles_mpcfallback\n");
+    let mut s = String::from("method,seed,outcome,fault,onset_s,recovery,recovery_s,detection_s,back_to_nominal_s,collision_after_fault,reward,cycles,cycles_nominal,cycles_safehold,cycles_mpcfallback,onset_distance_m,final_approach_s\n");
     for m in &result.methods {
         let Ok(run) = &m.status else { continue };
         for e in &run.metrics {
@@ -188,7 +188,7 @@ pub fn episodes_csv(result: &CampaignResult) -> String {
             let o = |v: Option<f32>| v.map_or(String::new(), |x| x.to_string());
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 m.method.name(),
                 e.seed,
                 e.outcome.name(),
@@ -203,7 +203,9 @@ pub fn episodes_csv(result: &CampaignResult) -> String {
                 e.cycles,
                 e.mode_cycles[1],
                 e.mode_cycles[2],
-                e.mode_cycles[3]
+                e.mode_cycles[3],
+                o(e.onset_distance_m),
+                o(e.final_approach_s)
             );
         }
     }

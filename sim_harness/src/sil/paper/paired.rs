@@ -15,6 +15,8 @@ use crate::sil::method::Method;
 use crate::sil::metrics::{EpisodeMetrics, Recovery};
 use crate::sil::stats::{bootstrap_mean, Interval};
 
+use super::reached;
+
 /// The paired comparison of a reference method's recoveries with another method's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PairedRecovery {
@@ -38,10 +40,6 @@ pub struct PairedRecovery {
     pub reference_only: usize,
     /// Seeds both reached that only the other method recovered.
     pub other_only: usize,
-}
-
-fn reached(m: &EpisodeMetrics) -> bool {
-    matches!(m.recovery, Some(r) if r != Recovery::FaultNotReached)
 }
 
 fn recovered_s(m: &EpisodeMetrics) -> Option<f64> {

@@ -283,7 +283,7 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         .map(|l| l.split(',').collect())
         .collect();
     assert_eq!(csv_rows.len(), 4, "2 episodes of mpc and of mpc-fdir");
-    let mut recovered_by: HashMap<(String, u64), Option<f64>> = HashMap::new();
+    let mut recovered_by: HashMap<(String, u64), Option<f32>> = HashMap::new();
 
     for (method, paper_cells) in [("mpc", "| 71.4 |"), ("mpc-fdir", "| — (ours) |")] {
         let dir = store.join(method);
@@ -293,11 +293,12 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
                 .iter()
                 .find(|r| r[0] == method && r[col("seed")] == seed.to_string())
                 .unwrap_or_else(|| panic!("{method} {seed} in the CSV"));
+            // The CSV writes an f32's shortest decimal, which reads back as the same f32.
             let want = match e.recovery {
-                Some(Recovery::Recovered(t)) => Some(f64::from(t)),
+                Some(Recovery::Recovered(t)) => Some(t),
                 _ => None,
             };
-            let got = row[col("recovery_s")].parse::<f64>().ok();
+            let got = row[col("recovery_s")].parse::<f32>().ok();
             assert_eq!(got, want, "{method} {seed} recovery_s");
             let d = row[col("onset_distance_m")].parse::<f32>().ok();
             let want_d = e

@@ -300,12 +300,10 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
             };
             let got = row[col("recovery_s")].parse::<f32>().ok();
             assert_eq!(got, want, "{method} {seed} recovery_s");
-            let d = row[col("onset_distance_m")].parse::<f32>().ok();
-            let want_d = e
-                .onset_distance_m
-                .filter(|_| matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached));
-            assert_eq!(d, want_d, "{method} {seed} onset_distance_m");
             let reached = matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached);
+            let d = row[col("onset_distance_m")].parse::<f32>().ok();
+            let want_d = e.onset_distance_m.filter(|_| reached);
+            assert_eq!(d, want_d, "{method} {seed} onset_distance_m");
             if reached {
                 recovered_by.insert((method.to_string(), seed), want);
             }

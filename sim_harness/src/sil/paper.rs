@@ -160,15 +160,17 @@ fn quick_recoveries(quick: usize, n: usize) -> String {
     }
 }
 
+/// An episode's recovery time, s, if it recovered.
+fn recovered_s(m: &EpisodeMetrics) -> Option<f64> {
+    match m.recovery {
+        Some(Recovery::Recovered(t)) => Some(f64::from(t)),
+        _ => None,
+    }
+}
+
 /// Recovery times of the recovered episodes, s.
 pub fn recovery_times(metrics: &[EpisodeMetrics]) -> Vec<f64> {
-    metrics
-        .iter()
-        .filter_map(|m| match m.recovery {
-            Some(Recovery::Recovered(t)) => Some(f64::from(t)),
-            _ => None,
-        })
-        .collect()
+    metrics.iter().filter_map(recovered_s).collect()
 }
 
 fn reached(m: &EpisodeMetrics) -> bool {

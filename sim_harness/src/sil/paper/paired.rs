@@ -12,10 +12,10 @@ use std::fmt::Write as _;
 
 use crate::sil::campaign::CampaignResult;
 use crate::sil::method::Method;
-use crate::sil::metrics::{EpisodeMetrics, Recovery};
+use crate::sil::metrics::EpisodeMetrics;
 use crate::sil::stats::{bootstrap_mean, Interval};
 
-use super::reached;
+use super::{reached, recovered_s};
 
 /// The paired comparison of a reference method's recoveries with another method's.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,13 +40,6 @@ pub struct PairedRecovery {
     pub reference_only: usize,
     /// Seeds both reached that only the other method recovered.
     pub other_only: usize,
-}
-
-fn recovered_s(m: &EpisodeMetrics) -> Option<f64> {
-    match m.recovery {
-        Some(Recovery::Recovered(t)) => Some(f64::from(t)),
-        _ => None,
-    }
 }
 
 /// Pairs `reference` with `other` by seed. Two recoveries within `tie_s` of each other (one
@@ -144,7 +137,7 @@ pub fn paired_table(result: &CampaignResult, reference: Method, dt_s: f32) -> St
 mod tests {
     use super::*;
     use crate::sil::executive::Outcome;
-    use crate::sil::method::Method;
+    use crate::sil::metrics::Recovery;
     use crate::sil::stats::bootstrap_mean;
 
     fn ep(method: Method, seed: u64, recovery: Option<Recovery>) -> EpisodeMetrics {

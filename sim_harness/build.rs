@@ -25,9 +25,12 @@ const FLIGHT_SOURCES: [&str; 5] = [
 /// results page after a five-hour campaign must not force the campaign to be flown again. The
 /// SIL does not use `train/`; the pages, plots and statistics read stored episodes and
 /// recompute nothing a record stores (`paper.rs` flies its Fig. 4 episode afresh on every run,
-/// never from the store).
-const NOT_FLIGHT: [&str; 6] = [
+/// never from the store). `aeronav calibrate` (`sil/calibrate.rs`) reaches a campaign only
+/// through the VAE tensors and the calibration file it writes, and both are in the weights digest
+/// of the key.
+const NOT_FLIGHT: [&str; 7] = [
     "src/train",
+    "src/sil/calibrate.rs",
     "src/sil/paper.rs",
     "src/sil/paper",
     "src/sil/report.rs",

@@ -32,6 +32,10 @@ pub struct CalibrateArgs {
     /// Seed of the first rollout and of the training draws.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// More nominal rollouts flown by the MPC that MpcFallback flies, so that τ and the VAE
+    /// also know the fallback's own flight (0 or at least 2).
+    #[arg(long, default_value_t = 0)]
+    pub fallback_episodes: usize,
     /// Length of every episode, s of simulated time.
     #[arg(long, default_value_t = 60)]
     pub seconds: u32,
@@ -137,6 +141,7 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     sil.weights_dir = args.weights.clone();
     let mut cfg = CalibrateConfig::new(method, sil);
     cfg.episodes = args.episodes;
+    cfg.fallback_episodes = args.fallback_episodes;
     cfg.seed = args.seed;
     cfg.epochs = args.epochs;
     cfg.false_alarm_episodes = args.false_alarm_episodes;
@@ -145,10 +150,15 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     let s = args.seconds as f32;
     cfg.fault_onset_s = (10.0f32.min(s / 4.0), (s / 2.0).max(10.0f32.min(s / 4.0)));
     cfg.provenance = format!(
-        "aeronav calibrate --method {} --weights {} --episodes {} --seed {} --seconds {} --epochs {} --false-alarm-episodes {} --fault-episodes {} --preset {}",
+        "aeronav calibrate --method {} --weights {} --episodes {}{} --seed {} --seconds {} --epochs {} --false-alarm-episodes {} --fault-episodes {} --preset {}",
         method.name(),
         args.weights.display(),
         args.episodes,
+        if args.fallback_episodes > 0 {
+            format!(" --fallback-episodes {}", args.fallback_episodes)
+        } else {
+            String::new()
+        },
         args.seed,
         args.seconds,
         args.epochs,
@@ -183,6 +193,12 @@ fn render(r: &CalibrateReport, command: &str, cfg: &CalibrateConfig) -> String {
         c.m,
         c.k_clear,
     );
+    if cfg.fallback_episodes > 0 {
+        s += &format!(
+            "Nominal rollouts: {} flown by π_θ, {} by the MPC that MpcFallback flies.\n\n",
+            cfg.episodes, cfg.fallback_episodes
+        );
+    }
     s += &format!(
         "False alarms on {} separate nominal episodes: {} of {} cycles latched ({:.2} %), {} episode(s) with a latch.\n\n",
         r.false_alarm_episodes,

@@ -37,6 +37,8 @@ use crate::faults::FaultKind;
 pub const FALSE_ALARM_SEED_OFFSET: u64 = 1_000_000;
 /// Seed offset of the fault episodes.
 pub const FAULT_SEED_OFFSET: u64 = 2_000_000;
+/// Seed offset of the nominal rollouts the fallback's controller flies.
+pub const FALLBACK_SEED_OFFSET: u64 = 3_000_000;
 
 /// Why a calibration could not be made.
 #[derive(Debug, Error)]
@@ -90,8 +92,13 @@ pub struct CalibrateConfig {
     pub method: Method,
     /// Plant, core and weights directory (its fault settings are replaced per phase).
     pub sil: SilConfig,
-    /// Nominal rollouts for training and held-out data.
+    /// Nominal rollouts for training and held-out data, flown by the method's π_θ.
     pub episodes: usize,
+    /// More nominal rollouts, flown by the MPC that MpcFallback flies (`mpc`'s stack, seeds
+    /// `seed + FALLBACK_SEED_OFFSET + i`), split the same way; 0 or at least 2 (ours). Nominal
+    /// means healthy sensors whoever flies: fitted to π_θ's flights alone, the VAE scores the
+    /// fallback's own flight as anomalous, and a latch then holds itself.
+    pub fallback_episodes: usize,
     /// Share of those episodes held out for τ (at least one episode each side).
     pub held_out_fraction: f32,
     /// A z_perct sample every this many cycles.
@@ -125,6 +132,7 @@ impl CalibrateConfig {
             method,
             sil,
             episodes: 12,
+            fallback_episodes: 0,
             held_out_fraction: 1.0 / 3.0,
             sample_every: 2,
             epochs: 60,
@@ -150,6 +158,12 @@ impl CalibrateConfig {
             return bad(
                 "episodes",
                 "need at least 2 (a training and a held-out split)",
+            );
+        }
+        if self.fallback_episodes == 1 {
+            return bad(
+                "fallback_episodes",
+                "need 0 or at least 2 (a training and a held-out split)",
             );
         }
         if !(self.held_out_fraction > 0.0 && self.held_out_fraction < 1.0) {
@@ -327,6 +341,7 @@ pub fn calibrate(
         });
     }
     let total = cfg.episodes
+        + cfg.fallback_episodes
         + cfg.epochs
         + cfg.false_alarm_episodes
         + cfg.fault_episodes * FaultKind::ALL.len();
@@ -336,27 +351,39 @@ pub fn calibrate(
         progress(Progress { done, total, phase });
     };
 
-    // Nominal data: no scheduled fault, no per-step blackouts.
+    // Nominal data: no scheduled fault, no per-step blackouts; π_θ's flights, then the
+    // fallback controller's. Each group is split by episode, so both sides hold both regimes.
     let mut nominal = cfg.sil.clone();
     nominal.env.faults = FaultConfig::none();
-    let mut episodes: Vec<Vec<Sample>> = Vec::with_capacity(cfg.episodes);
     let mut enc = Encoding::new(&agent);
-    for i in 0..cfg.episodes {
-        episodes.push(rollout(
-            method,
-            &agent,
-            &mut enc,
-            &nominal,
-            cfg.seed + i as u64,
-            cfg.sample_every,
-        )?);
-        tick("nominal rollouts");
+    let groups = [
+        (method, cfg.episodes, 0),
+        (Method::Mpc, cfg.fallback_episodes, FALLBACK_SEED_OFFSET),
+    ];
+    let (mut train, mut held_out) = (Vec::new(), Vec::new());
+    let mut episodes: Vec<Vec<Sample>> = Vec::new();
+    for (flown_by, count, offset) in groups {
+        let first = episodes.len();
+        for i in 0..count {
+            episodes.push(rollout(
+                flown_by,
+                &agent,
+                &mut enc,
+                &nominal,
+                cfg.seed + offset + i as u64,
+                cfg.sample_every,
+            )?);
+            tick("nominal rollouts");
+        }
+        if count > 0 {
+            let held =
+                ((count as f32 * cfg.held_out_fraction).round() as usize).clamp(1, count - 1);
+            train.extend(first..first + count - held);
+            held_out.extend(first + count - held..first + count);
+        }
     }
-    let held =
-        ((cfg.episodes as f32 * cfg.held_out_fraction).round() as usize).clamp(1, cfg.episodes - 1);
-    let (train, held_out) = episodes.split_at(cfg.episodes - held);
-    let train: Vec<&Sample> = train.iter().flatten().collect();
-    let held_out: Vec<&Sample> = held_out.iter().flatten().collect();
+    let train: Vec<&Sample> = train.iter().flat_map(|&e| &episodes[e]).collect();
+    let held_out: Vec<&Sample> = held_out.iter().flat_map(|&e| &episodes[e]).collect();
     if train.len() < 2 || held_out.len() < 2 {
         return Err(CalibrateError::InvalidParameter {
             field: "episodes",
@@ -514,10 +541,11 @@ pub fn calibrate(
     })
 }
 
-/// One nominal episode flown through the stack with the detector unarmed; a sample of z_perct
-/// and the single-channel latents every `every` cycles.
+/// One nominal episode flown through `flown_by`'s stack with the detector unarmed; a sample of
+/// `agent`'s z_perct and single-channel latents every `every` cycles, from the observation and
+/// navigation estimate of that flight.
 fn rollout(
-    method: Method,
+    flown_by: Method,
     agent: &Agent,
     enc: &mut Encoding,
     cfg: &SilConfig,
@@ -533,7 +561,7 @@ fn rollout(
     let init = StackInit {
         initial_att_q_ib: truth0.att_q_ib,
     };
-    let mut stack = FlightStack::with_arming(method, cfg, &init, Arming::Unarmed)?;
+    let mut stack = FlightStack::with_arming(flown_by, cfg, &init, Arming::Unarmed)?;
     let mut out = Vec::new();
     for cycle in 0u32.. {
         let o = stack.step(&obs, u64::from(cycle) * u64::from(MAJOR_FRAME_US));

@@ -175,6 +175,57 @@ fn sil_053_calibration_is_deterministic() {
     let _ = std::fs::remove_dir_all(&b);
 }
 
+/// SIL-057: `fallback_episodes` adds nominal rollouts flown by the MPC that MpcFallback flies to
+/// both splits. π_θ's samples are unchanged and come first on each side; the MPC's flights
+/// follow and are other flights; a single fallback rollout (nothing to hold out) is refused.
+#[test]
+fn sil_057_fallback_rollouts_join_both_splits() {
+    let dir = weights_dir(
+        "fallback",
+        Method::TaPpo,
+        &AgentConfig::ta_ppo(Preset::Small),
+    );
+    let base = run(&dir);
+    let mut cfg = tiny(&dir);
+    cfg.fallback_episodes = 3;
+    // z_perct comes from the frozen encoder, so the VAE the first run wrote back changes none.
+    let with = calibrate(&cfg, &|_| {}).expect("calibration with fallback rollouts runs");
+    let n0 = base.held_out_z.len();
+    assert!(
+        with.held_out_z.len() > n0,
+        "held-out samples {} → {}",
+        n0,
+        with.held_out_z.len()
+    );
+    assert!(
+        with.train_samples > base.train_samples,
+        "training samples {} → {}",
+        base.train_samples,
+        with.train_samples
+    );
+    assert_eq!(
+        with.held_out_z[..n0],
+        base.held_out_z[..],
+        "π_θ's held-out rows first, unchanged"
+    );
+    for row in &with.held_out_z[n0..] {
+        assert!(
+            !base.held_out_z.contains(row),
+            "a fallback sample repeats one of π_θ's flights"
+        );
+    }
+    assert_eq!(with.calibration.held_out_samples, with.held_out_z.len());
+
+    cfg.fallback_episodes = 1;
+    match calibrate(&cfg, &|_| {}) {
+        Err(CalibrateError::InvalidParameter { field, .. }) => {
+            assert_eq!(field, "fallback_episodes")
+        }
+        other => panic!("one fallback rollout: expected InvalidParameter, got {other:?}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// SIL-054: an agent with a VAE and no calibration, or a corrupt one, is a typed error naming
 /// the file and the calibrate command; an agent without a VAE cannot be calibrated.
 #[test]

@@ -99,7 +99,8 @@ pub struct CalibrateConfig {
     /// means healthy sensors whoever flies: fitted to π_θ's flights alone, the VAE scores the
     /// fallback's own flight as anomalous, and a latch then holds itself.
     pub fallback_episodes: usize,
-    /// Share of those episodes held out for τ (at least one episode each side).
+    /// Share of each group's episodes (π_θ's, the fallback's) held out for τ (at least one
+    /// episode each side).
     pub held_out_fraction: f32,
     /// A z_perct sample every this many cycles.
     pub sample_every: u32,
@@ -124,9 +125,9 @@ pub struct CalibrateConfig {
 }
 
 impl CalibrateConfig {
-    /// Defaults (ours) for `method` on `sil`: 12 rollouts, a third held out, a sample every
-    /// second cycle, 60 epochs of batch 128 at lr 1e-3, k 3.2, 4 false-alarm episodes and 2
-    /// episodes per fault type with onsets in 10–30 s.
+    /// Defaults (ours) for `method` on `sil`: 12 rollouts and no fallback rollouts, a third held
+    /// out, a sample every second cycle, 60 epochs of batch 128 at lr 1e-3, k 3.2, 4 false-alarm
+    /// episodes and 2 episodes per fault type with onsets in 10–30 s.
     pub fn new(method: Method, sil: SilConfig) -> Self {
         CalibrateConfig {
             method,

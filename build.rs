@@ -39,7 +39,10 @@ fn main() {
             "fsw/src",
             "gnc/src",
             "models/src",
+            "stack/src",
             "sim_harness/src",
+            "report/src",
+            "train/src",
             "Cargo.lock",
         ]
         .map(String::from),

@@ -1,41 +1,26 @@
-//! Build identity of the flight code, for the SIL's episode keys.
+//! Build identity of what a flight is made of, for the SIL's episode keys.
 //!
 //! A stored SIL episode is reused (resume, `aeronav paper`) only when its key matches; the key
-//! hashes the configuration and the weights, and — from this script — the source of every crate
-//! that takes part in a flight (less the training and report code, [`NOT_FLIGHT`]) and the locked
-//! dependency versions, and how they are compiled (optimization level, debug assertions,
-//! target features). Without it, a campaign
-//! resumed after a code change (a kernel that rounds differently, a new filter gain) would mix
-//! episodes of two programs in one table. The digest is conservative: a change anywhere in
-//! these sources, even a comment, gives new keys, and the episodes are flown again.
+//! hashes the configuration and the weights, and — from this script — the sources of every crate
+//! a flight runs: the flight crates (`fsw`, `gnc`, `models`, `stack`) and this one (plant,
+//! sensors, SIL executive, store), the locked dependency versions, and how they are compiled
+//! (optimization level, debug assertions, target features). Training (`train/`) and presentation
+//! (`report/`) are other crates, so they are outside the digest by construction. Without it, a
+//! campaign resumed after a code change (a kernel that rounds differently, a new filter gain)
+//! would mix episodes of two programs in one table. The digest is conservative: a change anywhere
+//! in these sources, even a comment, gives new keys, and the episodes are flown again.
 
 use std::fs;
 use std::path::{Path, PathBuf};
 
 /// Sources that decide a flight, relative to this crate's manifest directory.
-const FLIGHT_SOURCES: [&str; 5] = [
+const FLIGHT_SOURCES: [&str; 6] = [
     "src",
     "../fsw/src",
     "../gnc/src",
     "../models/src",
+    "../stack/src",
     "../Cargo.lock",
-];
-
-/// Files and folders under [`FLIGHT_SOURCES`] that only train or present, never fly: changing the
-/// results page after a five-hour campaign must not force the campaign to be flown again. The
-/// SIL does not use `train/`; the pages, plots and statistics read stored episodes and
-/// recompute nothing a record stores (`paper.rs` flies its Fig. 4 episode afresh on every run,
-/// never from the store). `aeronav calibrate` (`sil/calibrate.rs`) reaches a campaign only
-/// through the VAE tensors and the calibration file it writes, and both are in the weights digest
-/// of the key.
-const NOT_FLIGHT: [&str; 7] = [
-    "src/train",
-    "src/sil/calibrate.rs",
-    "src/sil/paper.rs",
-    "src/sil/paper",
-    "src/sil/report.rs",
-    "src/sil/plots.rs",
-    "src/sil/stats.rs",
 ];
 
 /// FNV-1a 64 (the same function as `sil::spec::fnv1a64`, which a build script cannot import).
@@ -71,7 +56,6 @@ fn main() {
     // Sorted relative paths: the digest does not depend on the directory order or the checkout.
     let mut named: Vec<(String, PathBuf)> = files
         .into_iter()
-        .filter(|p| !NOT_FLIGHT.iter().any(|x| p.starts_with(root.join(x))))
         .map(|p| {
             let rel = p
                 .strip_prefix(&root)

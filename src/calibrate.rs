@@ -4,10 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
+use ::train::calibrate::{calibrate, CalibrateConfig, CalibrateError, CalibrateReport};
 use indicatif::{ProgressBar, ProgressStyle};
-use sim_harness::sil::calibrate::{calibrate, CalibrateConfig, CalibrateError, CalibrateReport};
+use report::paper::{file_digest, manifest_path, set_manifest_field};
 use sim_harness::sil::campaign::DEFAULT_WEIGHTS_DIR;
-use sim_harness::sil::paper::{file_digest, manifest_path, set_manifest_field};
 use sim_harness::sil::{Method, SilConfig};
 use sim_harness::EnvConfig;
 
@@ -82,7 +82,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     print!("{table}");
     if !args.no_doc {
         write_section(&args.doc, &table).map_err(|source| {
-            CalibrateError::Calibration(sim_harness::sil::calibration::CalibrationError::Io {
+            CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
                 path: args.doc.display().to_string(),
                 source,
             })
@@ -126,19 +126,15 @@ fn calibration_record(r: &CalibrateReport, command: &str, date: &str) -> serde_j
 
 fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     let method = Method::parse(&args.method)?;
-    let env = match args.preset.as_str() {
-        "train" => EnvConfig::train(),
-        "paper" => EnvConfig::paper(),
-        other => {
-            return Err(CalibrateError::InvalidParameter {
-                field: "preset",
-                reason: format!("`{other}` is not train or paper"),
-            })
-        }
-    };
+    let env = stack::SensorPreset::parse(&args.preset)
+        .map(EnvConfig::for_preset)
+        .map_err(|e| CalibrateError::InvalidParameter {
+            field: "preset",
+            reason: e.to_string(),
+        })?;
     let mut sil = SilConfig::evaluation(env);
     sil.env.max_steps = args.seconds.saturating_mul(fsw::icd::GNC_RATE_HZ);
-    sil.weights_dir = args.weights.clone();
+    sil.stack.weights_dir = args.weights.clone();
     let mut cfg = CalibrateConfig::new(method, sil);
     cfg.episodes = args.episodes;
     cfg.fallback_episodes = args.fallback_episodes;
@@ -181,9 +177,9 @@ fn render(r: &CalibrateReport, command: &str, cfg: &CalibrateConfig) -> String {
         r.loss_before,
         r.loss_after,
         r.epoch_loss.len(),
-        c.mu,
-        c.sigma,
-        c.k,
+        c.overall.mu,
+        c.overall.sigma,
+        c.overall.k,
         c.tau_fault(),
         c.channel_tau[0],
         c.channel_tau[1],
@@ -276,9 +272,10 @@ mod tests {
     /// training field is kept, and a method without a manifest gets none.
     #[test]
     fn sil_056_the_manifest_records_the_calibration() {
-        use sim_harness::sil::calibrate::DetectionRow;
-        use sim_harness::sil::calibration::{DetectorCalibration, CALIBRATION_VERSION};
+        use ::train::calibrate::DetectionRow;
+        use fsw::latch::TauCalibration;
         use sim_harness::sil::spec::fnv1a64;
+        use stack::calibration::DetectorCalibration;
         let dir = std::env::temp_dir().join(format!("aeronav-cal-rec-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -290,10 +287,11 @@ mod tests {
         std::fs::write(&c, b"calibration").unwrap();
         let report = CalibrateReport {
             calibration: DetectorCalibration {
-                version: CALIBRATION_VERSION,
-                mu: 2.0,
-                sigma: 0.5,
-                k: 3.2,
+                overall: TauCalibration {
+                    mu: 2.0,
+                    sigma: 0.5,
+                    k: 3.2,
+                },
                 channel_tau: [1.0; 4],
                 n: 3,
                 m: 5,

@@ -10,8 +10,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use report::paper::{self, PaperInputs, Provenance};
 use sim_harness::sil::campaign::{run_campaign_part, DEFAULT_WEIGHTS_DIR};
-use sim_harness::sil::paper::{self, PaperInputs, Provenance};
 use sim_harness::sil::spec::CampaignSpec;
 use sim_harness::sil::{Method, SilError};
 

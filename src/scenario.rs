@@ -13,7 +13,7 @@ use fsw::icd::{
     opcode, ActuatorCommand, CycleInputs, GroundCommandWire, InferenceStatus, MpcStatus,
     TelemetryFrame, GNC_RATE_HZ, MAJOR_FRAME_US, NUM_CHANNELS,
 };
-use fsw::latch::{Calibration, LatchConfig, LatchConfigError};
+use fsw::latch::{LatchConfig, LatchConfigError, TauCalibration};
 use fsw::modes::ModeConfig;
 use fsw::rate_groups::Clock;
 use fsw::{CoreConfig, FlightCore, Mode};
@@ -39,7 +39,7 @@ pub struct Script {
     /// Length, seconds.
     pub duration_s: f64,
     /// Detector calibration (μ, σ, k).
-    pub calibration: Calibration,
+    pub calibration: TauCalibration,
     /// Faults, in time order.
     pub faults: Vec<ScriptedFault>,
     /// Policy inference overruns over [start, end) seconds.
@@ -57,10 +57,10 @@ impl Script {
     pub fn standard() -> Self {
         Script {
             duration_s: 120.0,
-            calibration: Calibration {
+            calibration: TauCalibration {
                 mu: 1.0,
                 sigma: 0.5,
-                k: Calibration::PAPER_K,
+                k: TauCalibration::PAPER_K,
             },
             faults: vec![
                 ScriptedFault {
@@ -168,8 +168,8 @@ impl Clock for StepClock {
 pub fn run(script: &Script, seed: u64) -> Result<ScenarioReport, ScenarioError> {
     let cal = script.calibration;
     // Per-channel thresholds from the same calibration: the channel scores share its scale here.
-    let latch =
-        LatchConfig::new(cal, [cal.tau(); NUM_CHANNELS], 3, 5, 20).map_err(ScenarioError::Latch)?;
+    let latch = LatchConfig::new(cal, [cal.tau_fault(); NUM_CHANNELS], 3, 5, 20)
+        .map_err(ScenarioError::Latch)?;
     let cfg = CoreConfig {
         latch,
         modes: ModeConfig::DEFAULT,

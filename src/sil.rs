@@ -5,10 +5,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use report::campaign as report;
 use sim_harness::sil::campaign::DEFAULT_WEIGHTS_DIR;
 use sim_harness::sil::shard::Shard;
 use sim_harness::sil::spec::CampaignSpec;
-use sim_harness::sil::{report, run_campaign, CampaignConfig, Method, SilError};
+use sim_harness::sil::{run_campaign, CampaignConfig, Method, SilError};
 
 /// Options of `aeronav sil`.
 #[derive(clap::Args, Debug, Clone)]

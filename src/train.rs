@@ -6,22 +6,20 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ::train::dagger::{self, DaggerConfig};
+use ::train::imitation_record::ImitationRecord;
+use ::train::methods::{agent_config, plant_ppo_config};
+use ::train::plant::{sil_nav_config as gnc_nav_default, AgentNet, PlantEnv};
+use ::train::ppo::{checkpoint, Ppo};
+use ::train::report::{
+    plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
+};
+use ::train::select::{self, Candidate, Stage};
+use ::train::teacher::{self, Approach, BcConfig, ProximityWeight, TeacherConfig, TeacherData};
+use ::train::{Result, TrainError};
 use indicatif::{ProgressBar, ProgressStyle};
 use models::obs_norm::ObsNormConfig;
 use sim_harness::sil::{Method, SilConfig};
-use sim_harness::train::dagger::{self, DaggerConfig};
-use sim_harness::train::imitation_record::ImitationRecord;
-use sim_harness::train::methods::{agent_config, plant_ppo_config};
-use sim_harness::train::plant::{sil_nav_config as gnc_nav_default, AgentNet, PlantEnv};
-use sim_harness::train::ppo::{checkpoint, Ppo};
-use sim_harness::train::report::{
-    plot_convergence, read_curve, timesteps_to, write_log, Curve, REWARD_THRESHOLD,
-};
-use sim_harness::train::select::{self, Candidate, Stage};
-use sim_harness::train::teacher::{
-    self, Approach, BcConfig, ProximityWeight, TeacherConfig, TeacherData,
-};
-use sim_harness::train::{Result, TrainError};
 use sim_harness::EnvConfig;
 
 /// Options of `aeronav train`.
@@ -388,12 +386,8 @@ fn run_plot(logs: &Path, out: &Path) -> Result<()> {
 }
 
 /// The PPO settings of a training run: the plant's, with this run's budget and warm-up.
-fn run_ppo_config(
-    args: &TrainArgs,
-    seed: u64,
-    recurrent: bool,
-) -> sim_harness::train::ppo::PpoConfig {
-    sim_harness::train::ppo::PpoConfig {
+fn run_ppo_config(args: &TrainArgs, seed: u64, recurrent: bool) -> ::train::ppo::PpoConfig {
+    ::train::ppo::PpoConfig {
         critic_warmup_iters: args.critic_warmup_iters,
         kl_to_start: args.kl_to_start,
         ..plant_ppo_config(args.timesteps, seed, recurrent)
@@ -407,7 +401,7 @@ struct BenchRow {
     secs: f64,
     rollout_s: f64,
     update_s: f64,
-    cfg: sim_harness::train::ppo::PpoConfig,
+    cfg: ::train::ppo::PpoConfig,
 }
 
 fn run_bench(m: Method, iterations: u64) -> Result<BenchRow> {
@@ -1052,7 +1046,7 @@ fn write_without_fdrm(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sim_harness::train::ppo::TrainEnv;
+    use ::train::ppo::TrainEnv;
 
     /// TRN-039: `--ppo-noise-start` moves only the PPO phase's curriculum start (the end and the
     /// ramp stay the plant's) and refuses a scale outside [0, 1]; without it the plant's

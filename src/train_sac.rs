@@ -4,10 +4,10 @@
 
 use std::path::PathBuf;
 
+use ::train::sac::job::{run_job, JobConfig};
+use ::train::sac::{BcLoss, Phase, SacDagger, SacError, SacHyper, SacRunConfig};
+use ::train::teacher::Approach;
 use indicatif::{ProgressBar, ProgressStyle};
-use sim_harness::train::sac::job::{run_job, JobConfig};
-use sim_harness::train::sac::{BcLoss, Phase, SacDagger, SacError, SacHyper, SacRunConfig};
-use sim_harness::train::teacher::Approach;
 
 /// Options of `aeronav train-sac`.
 #[derive(clap::Args, Debug, Clone)]

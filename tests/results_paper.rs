@@ -7,11 +7,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use report::paper::{self, paired, PaperInputs, Provenance};
+use report::stats::{bootstrap_mean, bootstrap_mean_with, wilson, Interval};
 use sim_harness::sil::campaign::run_campaign_part;
 use sim_harness::sil::metrics::{percentile, recovery, Recovery};
-use sim_harness::sil::paper::{self, paired, PaperInputs, Provenance};
 use sim_harness::sil::spec::CampaignSpec;
-use sim_harness::sil::stats::{bootstrap_mean, bootstrap_mean_with, wilson, Interval};
 use sim_harness::sil::{record, Method};
 
 fn tmp(name: &str) -> PathBuf {

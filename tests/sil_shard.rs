@@ -4,10 +4,11 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use report::campaign as report;
 use sim_harness::sil::metrics::percentile;
 use sim_harness::sil::shard::{self, Shard};
 use sim_harness::sil::spec::CampaignSpec;
-use sim_harness::sil::{record, report, run_campaign, CampaignResult, SilError};
+use sim_harness::sil::{record, run_campaign, CampaignResult, SilError};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("aeronav-shard-{}-{name}", std::process::id()));
@@ -488,10 +489,10 @@ fn sil_037_safe_law_selected_by_name_and_keyed() {
         s.config(&w, false)
     };
     let default = law(None).expect("default law");
-    assert_eq!(default.sil.safe.mode, SafeMode::StationKeeping);
+    assert_eq!(default.sil.stack.safe.mode, SafeMode::StationKeeping);
     let keeping = law(Some("station-keeping")).expect("station-keeping");
     let nulling = law(Some("velocity-nulling")).expect("velocity-nulling");
-    assert_eq!(nulling.sil.safe.mode, SafeMode::VelocityNulling);
+    assert_eq!(nulling.sil.stack.safe.mode, SafeMode::VelocityNulling);
     for m in [Method::MpcFdir, Method::TaPpo] {
         assert_eq!(flight_key(&default, m), flight_key(&keeping, m));
         assert_ne!(flight_key(&default, m), flight_key(&nulling, m));

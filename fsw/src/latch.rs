@@ -24,9 +24,10 @@ pub enum LatchConfigError {
     BadClear,
 }
 
-/// Calibration of the detector: τ = μ + k·σ over held-out nominal scores (SPEC §3).
+/// The detector's threshold τ_fault = μ + k·σ over held-out nominal scores (SPEC §3): the one
+/// calibration type, from `aeronav calibrate` (the VAE's `detector::calibrate`) to the latch.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Calibration {
+pub struct TauCalibration {
     /// Mean nominal anomaly score.
     pub mu: f32,
     /// Standard deviation of nominal anomaly scores.
@@ -35,12 +36,12 @@ pub struct Calibration {
     pub k: f32,
 }
 
-impl Calibration {
+impl TauCalibration {
     /// The paper's k = 3.2.
     pub const PAPER_K: f32 = 3.2;
 
-    /// τ = μ + k·σ.
-    pub fn tau(&self) -> f32 {
+    /// τ_fault = μ + k·σ.
+    pub fn tau_fault(&self) -> f32 {
         self.mu + self.k * self.sigma
     }
 }
@@ -60,14 +61,14 @@ impl LatchConfig {
     /// consecutive clean samples clear. `channel_tau` are the per-channel thresholds used for
     /// attribution (calibrated like τ, on per-channel nominal scores).
     pub fn new(
-        cal: Calibration,
+        cal: TauCalibration,
         channel_tau: [f32; NUM_CHANNELS],
         n: u8,
         m: u8,
         k_clear: u32,
     ) -> Result<Self, LatchConfigError> {
         let finite = cal.mu.is_finite() && cal.sigma.is_finite() && cal.k.is_finite();
-        if !finite || cal.sigma < 0.0 || cal.k <= 0.0 || !cal.tau().is_finite() {
+        if !finite || cal.sigma < 0.0 || cal.k <= 0.0 || !cal.tau_fault().is_finite() {
             return Err(LatchConfigError::BadThreshold);
         }
         if channel_tau.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
@@ -80,7 +81,7 @@ impl LatchConfig {
             return Err(LatchConfigError::BadClear);
         }
         Ok(LatchConfig {
-            tau: cal.tau(),
+            tau: cal.tau_fault(),
             channel_tau,
             n,
             m,
@@ -108,12 +109,12 @@ impl LatchConfig {
     pub fn default_unit() -> Self {
         // Invariant: these constants satisfy every check of `new`.
         match Self::new(
-            Calibration {
+            TauCalibration {
                 mu: 0.0,
                 sigma: 1.0,
-                k: Calibration::PAPER_K,
+                k: TauCalibration::PAPER_K,
             },
-            [Calibration::PAPER_K; NUM_CHANNELS],
+            [TauCalibration::PAPER_K; NUM_CHANNELS],
             3,
             5,
             20,
@@ -363,14 +364,14 @@ mod tests {
     /// FSW-030: bad calibrations are refused.
     #[test]
     fn fsw_030_config_validation() {
-        let good = Calibration {
+        let good = TauCalibration {
             mu: 1.0,
             sigma: 0.5,
             k: 3.2,
         };
         let ch = [1.0; NUM_CHANNELS];
         assert!(LatchConfig::new(good, ch, 3, 5, 10).is_ok());
-        let nan = Calibration {
+        let nan = TauCalibration {
             sigma: f32::NAN,
             ..good
         };

@@ -17,7 +17,7 @@ use fsw::icd::{
     opcode, ActuatorCommand, CommandSource, CycleInputs, CycleOutputs, GroundCommandWire,
     InferenceStatus, MpcStatus, TelemetryFrame,
 };
-use fsw::latch::{Calibration, LatchConfig};
+use fsw::latch::{LatchConfig, TauCalibration};
 use fsw::modes::{ModeConfig, TRANSITIONS};
 use fsw::rate_groups::Clock;
 use fsw::{CoreConfig, FlightCore, Mode};
@@ -160,7 +160,7 @@ fn config() -> impl Strategy<Value = CoreConfig> {
     )
         .prop_map(|(n, extra_m, k, boot, dwell, escalate, lockout)| {
             let m = n + extra_m;
-            let cal = Calibration {
+            let cal = TauCalibration {
                 mu: 1.0,
                 sigma: 0.5,
                 k: 3.2,

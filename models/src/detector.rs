@@ -43,27 +43,8 @@ pub fn scores_from_latents(
     Ok(out)
 }
 
-/// μ, σ and k of τ_fault = μ + k·σ, field for field what the flight core's latch calibration
-/// takes (this crate uses only the ICD of `fsw`, so it does not name that type).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TauCalibration {
-    /// Mean nominal score.
-    pub mu: f32,
-    /// Sample standard deviation of the nominal scores.
-    pub sigma: f32,
-    /// Multiplier k.
-    pub k: f32,
-}
-
-impl TauCalibration {
-    /// The paper's k = 3.2.
-    pub const PAPER_K: f32 = 3.2;
-
-    /// τ_fault = μ + k·σ.
-    pub fn tau_fault(&self) -> f32 {
-        self.mu + self.k * self.sigma
-    }
-}
+/// The flight core's τ calibration: one type from calibration to the latch.
+pub use fsw::latch::TauCalibration;
 
 /// Calibrates τ_fault on held-out nominal overall scores (SPEC §3).
 pub fn calibrate(nominal: &[f32], k: f32) -> Result<TauCalibration> {

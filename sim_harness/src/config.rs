@@ -6,6 +6,7 @@ use crate::error::SimError;
 use crate::faults::FaultKind;
 use crate::randomization::{Curriculum, DomainRandomization};
 use crate::reward::RewardWeights;
+use stack::SensorPreset;
 
 /// Elevations of the 16 VLP-16 channels, −15°..+15° in 2° steps (SPEC §3).
 pub const VLP16_ELEVATIONS_DEG: [f32; 16] = [
@@ -69,8 +70,8 @@ impl SensorConfig {
                 period_steps: 2,
             },
             camera: CameraConfig {
-                width: fsw::icd::CAMERA_TOKEN_RES_PAPER[0],
-                height: fsw::icd::CAMERA_TOKEN_RES_PAPER[1],
+                width: SensorPreset::Paper.camera_size().0,
+                height: SensorPreset::Paper.camera_size().1,
                 hfov_deg: 87.0,
                 max_depth_m: 50.0,
                 period_steps: 1,
@@ -87,8 +88,8 @@ impl SensorConfig {
                 period_steps: 2,
             },
             camera: CameraConfig {
-                width: 96,
-                height: 80,
+                width: SensorPreset::Train.camera_size().0,
+                height: SensorPreset::Train.camera_size().1,
                 hfov_deg: 87.0,
                 max_depth_m: 50.0,
                 period_steps: 2,
@@ -274,6 +275,15 @@ impl EnvConfig {
             sensors: SensorConfig::paper(),
             faults: FaultConfig::evaluation(),
             ..Self::train()
+        }
+    }
+
+    /// The preset whose sensors match the flight stack's `preset` (the plant renders at the
+    /// resolution the stack and its networks expect).
+    pub fn for_preset(preset: SensorPreset) -> Self {
+        match preset {
+            SensorPreset::Train => Self::train(),
+            SensorPreset::Paper => Self::paper(),
         }
     }
 

@@ -32,20 +32,9 @@ use crate::sensors::radiation::Dosimeter;
 /// Glint event duration range, seconds (ours).
 const GLINT_DURATION_S: (f64, f64) = (0.1, 0.5);
 
-/// One step's observation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Observation {
-    /// The ICD frame header (IMU, beacon, dosimeter, payload arrival).
-    pub frame: SensorFrame,
-    /// Latest LiDAR sweep (a blank, invalid one while the LiDAR is blacked out).
-    pub lidar: Arc<LidarScan>,
-    /// `lidar` was swept this step.
-    pub lidar_fresh: bool,
-    /// Latest RGB-D frame (a blank, invalid one while the camera is blacked out).
-    pub camera: Arc<RgbdImage>,
-    /// `camera` was rendered this step.
-    pub camera_fresh: bool,
-}
+/// One step's observation: exactly the flight stack's input frame (the ICD header plus the
+/// latest LiDAR sweep and RGB-D image), so the plant talks to the stack as a vehicle would.
+pub type Observation = stack::SensorInput;
 
 /// What `reset` reports about the episode.
 #[derive(Debug, Clone, PartialEq)]

@@ -21,7 +21,6 @@ pub mod reward;
 pub mod rng;
 pub mod sensors;
 pub mod sil;
-pub mod train;
 pub mod vec_env;
 
 pub use config::{EnvConfig, SensorConfig};

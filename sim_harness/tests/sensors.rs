@@ -382,14 +382,15 @@ fn sim_016_radiation_background_spikes_ghosts_and_speckle() {
     let pose = plant.vehicle_pose();
     let mut lidar = Lidar::new(&SensorConfig::paper().lidar, SimRng::new(5, Stream::Lidar));
     let quiet = lidar.scan(0, &pose, &views, plant.debris(), &LidarNoise::default());
-    assert!(quiet.points.is_empty() && quiet.ghosts == 0);
+    assert!(quiet.points.is_empty() && lidar.ghosts_in_last_scan() == 0);
     let spike = LidarNoise {
         spike_intensity: 1.0,
         ..Default::default()
     };
     let noisy = lidar.scan(0, &pose, &views, plant.debris(), &spike);
-    assert!(noisy.ghosts > 10, "{} ghosts", noisy.ghosts);
-    assert_eq!(noisy.points.len(), noisy.ghosts as usize);
+    let ghosts = lidar.ghosts_in_last_scan();
+    assert!(ghosts > 10, "{ghosts} ghosts");
+    assert_eq!(noisy.points.len(), ghosts as usize);
 
     let cfg = SensorConfig::train().camera;
     let mut cam = Camera::new(&cfg, SimRng::new(6, Stream::Camera));

@@ -84,7 +84,7 @@ fn sil_051_stack_driven_by_recorded_frames_matches_executive() {
     let init = StackInit {
         initial_att_q_ib: env.plant().expect("reset").vehicle_state().att_q_ib,
     };
-    let mut stack = FlightStack::new(method, &cfg, &init).expect("stack builds");
+    let mut stack = FlightStack::new(method, &cfg.stack, &init).expect("stack builds");
     let mut frames = Vec::new();
     let mut commands = Vec::new();
     for (cycle, row) in ep.rows.iter().enumerate() {
@@ -106,7 +106,7 @@ fn sil_051_stack_driven_by_recorded_frames_matches_executive() {
         "the blackout exercised the latch"
     );
 
-    let mut replay = FlightStack::new(method, &cfg, &init).expect("stack builds");
+    let mut replay = FlightStack::new(method, &cfg.stack, &init).expect("stack builds");
     for ((time_us, frame), cmd) in frames.iter().zip(&commands) {
         let out = replay.step(frame, *time_us);
         let (a, b) = (out.command.to_array(), cmd.to_array());

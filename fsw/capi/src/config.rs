@@ -3,7 +3,7 @@
 //! The struct is flat and uses 32-bit fields throughout, so a C caller cannot silently truncate a
 //! value on its side: N and M are range-checked here before they narrow to the latch's `u8`.
 
-use fsw::latch::{Calibration, LatchConfig, LatchConfigError};
+use fsw::latch::{LatchConfig, LatchConfigError, TauCalibration};
 use fsw::modes::ModeConfig;
 use fsw::CoreConfig;
 
@@ -53,8 +53,8 @@ impl Default for FswConfig {
         FswConfig {
             mu: 0.0,
             sigma: 1.0,
-            k: Calibration::PAPER_K,
-            channel_tau: [Calibration::PAPER_K; AERONAV_NUM_CHANNELS],
+            k: TauCalibration::PAPER_K,
+            channel_tau: [TauCalibration::PAPER_K; AERONAV_NUM_CHANNELS],
             n: 3,
             m: 5,
             k_clear: 20,
@@ -71,7 +71,7 @@ impl FswConfig {
     pub fn to_core(&self) -> Result<CoreConfig, LatchConfigError> {
         let n = u8::try_from(self.n).map_err(|_| LatchConfigError::BadWindow)?;
         let m = u8::try_from(self.m).map_err(|_| LatchConfigError::BadWindow)?;
-        let cal = Calibration {
+        let cal = TauCalibration {
             mu: self.mu,
             sigma: self.sigma,
             k: self.k,

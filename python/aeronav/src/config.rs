@@ -67,15 +67,9 @@ impl Spec {
         step_blackout_p: Option<f32>,
         noise_scale: Option<f32>,
     ) -> PyResult<Spec> {
-        let mut cfg = match preset {
-            "train" => EnvConfig::train(),
-            "paper" => EnvConfig::paper(),
-            other => {
-                return Err(invalid(format!(
-                    "preset={other:?}: expected 'train' or 'paper'"
-                )))
-            }
-        };
+        let mut cfg = stack::SensorPreset::parse(preset)
+            .map(EnvConfig::for_preset)
+            .map_err(|e| invalid(format!("preset={preset:?}: {e}")))?;
         cfg.faults = fault_config(faults, &cfg)?;
         if let Some(p) = step_blackout_p {
             cfg.faults.step_blackout_p = p;

@@ -1,5 +1,5 @@
 //! The flight software's decision step for Python: `aeronav.FlightSoftware` wraps the same
-//! `sim_harness::sil::FlightStack` the SIL executive flies (navigation filter, fault module,
+//! `stack::FlightStack` the SIL executive flies (navigation filter, fault module,
 //! π_θ / π_safe / MPC, `fsw::FlightCore` with its latch, mode manager and actuator guard), fed
 //! the plant's own frames from a `RawEnv`, so a Python campaign evaluates the shipped policies
 //! exactly as `aeronav sil` does. `rust_fly` is the Rust executive's run of the same episode,
@@ -31,7 +31,7 @@ fn sil_config(env: &sim_harness::EnvConfig, weights_dir: &str) -> SilConfig {
     // The evaluation protocol's flight software, on exactly the caller's plant configuration.
     let mut cfg = SilConfig::evaluation(env.clone());
     cfg.env = env.clone();
-    cfg.weights_dir = PathBuf::from(weights_dir);
+    cfg.stack.weights_dir = PathBuf::from(weights_dir);
     cfg
 }
 
@@ -100,7 +100,8 @@ impl FlightSoftware {
         let init = StackInit {
             initial_att_q_ib: truth0.att_q_ib,
         };
-        let stack = FlightStack::new(self.method, &cfg, &init).map_err(sil_err)?;
+        let stack = FlightStack::new(self.method, &cfg.stack, &init)
+            .map_err(|e| sil_err(e.into()))?;
         *self.lock()? = Some((stack, None));
         Ok(())
     }

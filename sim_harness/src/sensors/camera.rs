@@ -11,41 +11,15 @@ use crate::config::CameraConfig;
 use crate::plant::{DebrisBody, DebrisView};
 use crate::rng::SimRng;
 
+/// The frame is the flight stack's input type: the plant renders what a camera driver delivers.
+pub use stack::frame::RgbdImage;
+
 /// Earthshine/ambient level, so a fragment in deep shadow is dim rather than invisible (ours).
 pub const AMBIENT: f32 = 0.03;
 /// Blinn–Phong exponent of a glint (ours).
 const GLINT_EXPONENT: i32 = 64;
 /// Speckle (hot pixels) per pixel per unit of spike intensity (ours).
 const SPECKLE_PROB_PER_PIXEL: f64 = 5e-3;
-
-/// One RGB-D frame: `pixels[v * width + u] = [r, g, b, depth_m]`, RGB in [0, 1], depth the
-/// distance along the boresight (body +x) in metres, 0 for no return.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct RgbdImage {
-    /// Flight-clock time of the frame, µs.
-    pub stamp_us: u64,
-    /// False for a blacked-out (zero) frame.
-    pub valid: bool,
-    /// Width, pixels.
-    pub width: usize,
-    /// Height, pixels.
-    pub height: usize,
-    /// Row-major RGB-D pixels.
-    pub pixels: Vec<[f32; 4]>,
-}
-
-impl RgbdImage {
-    /// A zero-valued frame (blackout).
-    pub fn blank(stamp_us: u64, width: usize, height: usize) -> Self {
-        RgbdImage {
-            stamp_us,
-            valid: false,
-            width,
-            height,
-            pixels: vec![[0.0; 4]; width * height],
-        }
-    }
-}
 
 /// Lighting of one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]

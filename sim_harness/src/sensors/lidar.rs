@@ -10,115 +10,18 @@
 use rapier3d::geometry::Ray;
 use rapier3d::math::{Pose, Vector};
 
-use fsw::icd::{LIDAR_GRID_DIMS, LIDAR_GRID_HALF_EXTENT_M};
-
 use crate::config::{LidarConfig, VLP16_ELEVATIONS_DEG};
 use crate::plant::{DebrisBody, DebrisView};
 use crate::rng::SimRng;
 
+/// The sweep and its grid are the flight stack's input types: the plant produces what a LiDAR
+/// driver would.
+pub use stack::frame::{LidarScan, VoxelGrid};
+
 /// Number of LiDAR channels.
 pub const CHANNELS: usize = VLP16_ELEVATIONS_DEG.len();
-const CELLS: usize = LIDAR_GRID_DIMS[0] * LIDAR_GRID_DIMS[1] * LIDAR_GRID_DIMS[2];
 /// Ghost returns per ray per unit of radiation spike intensity (ours).
 const GHOST_PROB_PER_RAY: f64 = 2e-3;
-
-/// The 32×32×8 hit-count grid over ±50 × ±50 × ±12.5 m in the sensor frame (= `B`).
-///
-/// Layout: `cells[(ix * 32 + iy) * 8 + iz]`, x-major, cell (0, 0, 0) at (−50, −50, −12.5) m.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct VoxelGrid {
-    cells: Vec<u16>,
-}
-
-impl Default for VoxelGrid {
-    fn default() -> Self {
-        VoxelGrid {
-            cells: vec![0; CELLS],
-        }
-    }
-}
-
-impl VoxelGrid {
-    /// Flat index of cell (ix, iy, iz).
-    pub const fn index(ix: usize, iy: usize, iz: usize) -> usize {
-        (ix * LIDAR_GRID_DIMS[1] + iy) * LIDAR_GRID_DIMS[2] + iz
-    }
-
-    /// The cell containing `p` (sensor frame, metres), if inside the grid.
-    pub fn cell_of(p: [f32; 3]) -> Option<(usize, usize, usize)> {
-        let mut idx = [0usize; 3];
-        for k in 0..3 {
-            let h = LIDAR_GRID_HALF_EXTENT_M[k];
-            let size = 2.0 * h / LIDAR_GRID_DIMS[k] as f32;
-            let f = ((p[k] + h) / size).floor();
-            if !(f >= 0.0 && f < LIDAR_GRID_DIMS[k] as f32) {
-                return None;
-            }
-            idx[k] = f as usize;
-        }
-        Some((idx[0], idx[1], idx[2]))
-    }
-
-    /// Bins `points`; returns the grid and how many points fell inside it.
-    pub fn from_points(points: &[[f32; 3]]) -> (VoxelGrid, u32) {
-        let mut g = VoxelGrid::default();
-        let mut inside = 0u32;
-        for p in points {
-            if let Some((ix, iy, iz)) = Self::cell_of(*p) {
-                let c = &mut g.cells[Self::index(ix, iy, iz)];
-                *c = c.saturating_add(1);
-                inside += 1;
-            }
-        }
-        (g, inside)
-    }
-
-    /// Hit count of cell (ix, iy, iz); 0 outside the grid.
-    pub fn get(&self, ix: usize, iy: usize, iz: usize) -> u16 {
-        if ix < LIDAR_GRID_DIMS[0] && iy < LIDAR_GRID_DIMS[1] && iz < LIDAR_GRID_DIMS[2] {
-            self.cells[Self::index(ix, iy, iz)]
-        } else {
-            0
-        }
-    }
-
-    /// All cells in layout order.
-    pub fn as_slice(&self) -> &[u16] {
-        &self.cells
-    }
-
-    /// Sum of all counts.
-    pub fn total(&self) -> u32 {
-        self.cells.iter().map(|&c| c as u32).sum()
-    }
-}
-
-/// One LiDAR sweep.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct LidarScan {
-    /// Flight-clock time of the sweep, µs.
-    pub stamp_us: u64,
-    /// False for a blacked-out (zero) frame.
-    pub valid: bool,
-    /// Returns in the sensor frame, metres: real hits in (channel, column) order, then ghosts.
-    pub points: Vec<[f32; 3]>,
-    /// Hit-count grid of `points`.
-    pub grid: VoxelGrid,
-    /// Points that fell inside the grid (the ICD's `lidar_returns`).
-    pub returns_in_grid: u32,
-    /// Ghost returns injected by a radiation spike (ground truth, not visible to a consumer).
-    pub ghosts: u32,
-}
-
-impl LidarScan {
-    /// A zero-valued frame (blackout).
-    pub fn blank(stamp_us: u64) -> Self {
-        LidarScan {
-            stamp_us,
-            ..Default::default()
-        }
-    }
-}
 
 /// Noise applied to one sweep.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -142,6 +45,7 @@ pub struct Lidar {
     ranges: Vec<f32>,
     touched: Vec<u32>,
     rays_cast: u64,
+    ghosts: u32,
     rng: SimRng,
 }
 
@@ -179,6 +83,7 @@ impl Lidar {
             ranges: vec![f32::INFINITY; columns * CHANNELS],
             touched: Vec::new(),
             rays_cast: 0,
+            ghosts: 0,
             rng,
         }
     }
@@ -315,6 +220,12 @@ impl Lidar {
         }
     }
 
+    /// Ghost returns that a radiation spike added to the last sweep, at its end (ground truth of
+    /// the plant: a consumer of the sweep cannot tell them from real returns).
+    pub fn ghosts_in_last_scan(&self) -> u32 {
+        self.ghosts
+    }
+
     /// One sweep from `sensor` (the vehicle's pose) at `stamp_us`.
     pub fn scan(
         &mut self,
@@ -360,6 +271,7 @@ impl Lidar {
                 ghosts += 1;
             }
         }
+        self.ghosts = ghosts;
         let (grid, returns_in_grid) = VoxelGrid::from_points(&points);
         LidarScan {
             stamp_us,
@@ -367,7 +279,6 @@ impl Lidar {
             points,
             grid,
             returns_in_grid,
-            ghosts,
         }
     }
 }

@@ -9,11 +9,11 @@ use rayon::prelude::*;
 
 use super::error::SilError;
 use super::executive::{run_episode, EpisodeResult, SilConfig};
-use super::method::{Method, MethodError};
 use super::metrics::{EpisodeMetrics, MethodSummary};
 use super::record;
 use super::spec::flight_key;
 use crate::faults::FaultKind;
+use stack::method::{Method, MethodError};
 
 /// Where weights live, relative to the workspace root.
 pub const DEFAULT_WEIGHTS_DIR: &str = "models/weights";
@@ -102,7 +102,7 @@ impl CampaignConfig {
     /// The SIL configuration every episode flies (the campaign's fault kinds applied).
     pub fn effective_sil(&self) -> SilConfig {
         let mut sil = self.sil.clone();
-        sil.weights_dir = self.weights_dir.clone();
+        sil.stack.weights_dir = self.weights_dir.clone();
         if let Some(k) = &self.fault_kinds {
             sil.env.faults.kinds = k.clone();
         }

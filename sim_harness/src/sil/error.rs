@@ -2,8 +2,8 @@
 
 use thiserror::Error;
 
-use super::method::MethodError;
 use crate::error::SimError;
+use stack::{MethodError, StackError};
 
 /// Everything that can stop a SIL run.
 #[derive(Debug, Error)]
@@ -58,4 +58,14 @@ pub enum SilError {
         /// The cause.
         reason: String,
     },
+}
+
+impl From<StackError> for SilError {
+    fn from(e: StackError) -> Self {
+        match e {
+            StackError::Method(m) => SilError::Method(m),
+            StackError::MpcSetup(r) => SilError::MpcSetup(r),
+            StackError::NavSetup(r) => SilError::NavSetup(r),
+        }
+    }
 }

@@ -1,6 +1,6 @@
 //! The host flight executive: one SIL episode, 50 ms of simulated time per cycle.
 //!
-//! The executive is the plant + the flight software ([`super::stack::FlightStack`]: navigation
+//! The executive is the plant + the flight software ([`stack::FlightStack`]: navigation
 //! filter → fault module score → obstacles from the LiDAR → candidate commands (π_θ, π_safe,
 //! MPC) → `fsw::FlightCore`) + telemetry: each cycle the plant's frame goes into the stack, the
 //! guarded command goes to the plant, and one row is recorded. The core's clock is simulated
@@ -9,56 +9,24 @@
 use std::time::Instant;
 
 use fsw::icd::MAJOR_FRAME_US;
-use fsw::CoreConfig;
 use gnc::attitude::quat_from_icd;
-use gnc::mpc::MpcConfig;
-use gnc::nav::NavConfig;
-use gnc::safe::SafeConfig;
 use nalgebra::{UnitQuaternion, Vector3};
+use stack::{FlightStack, Method, SensorPreset, StackConfig, StackInit};
 
+use super::campaign::DEFAULT_WEIGHTS_DIR;
 use super::error::SilError;
-use super::method::Method;
-use super::stack::{FlightStack, StackInit};
 use super::telemetry::CycleRow;
 use crate::config::EnvConfig;
 use crate::env::{Env, ResetInfo};
 
-/// Scripted failures of the flight software itself (not of the plant's sensors), for tests and
-/// what-if runs: intervals `[start, end)` in seconds of simulated time.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Injections {
-    /// The policy's decision overruns its deadline (status Overrun, action not flown).
-    pub overrun_s: Vec<(f32, f32)>,
-    /// The MPC solve runs out of time (status OutOfTime).
-    pub mpc_failure_s: Vec<(f32, f32)>,
-}
-
-impl Injections {
-    pub(crate) fn hit(iv: &[(f32, f32)], t: f32) -> bool {
-        iv.iter().any(|&(a, b)| t >= a && t < b)
-    }
-}
-
-/// MPC time limit in the SIL, s: far above any solve, so only the iteration limit binds.
-pub const SIL_MPC_TIME_LIMIT_S: f64 = 10.0;
-
-/// Everything one SIL episode needs besides the method and the seed.
+/// Everything one SIL episode needs besides the method and the seed: the plant and the flight
+/// stack it flies.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SilConfig {
     /// The plant.
     pub env: EnvConfig,
-    /// The flight core (latch calibration, mode timing).
-    pub core: CoreConfig,
-    /// Navigation filter.
-    pub nav: NavConfig,
-    /// MPC (π_θ of the MPC methods and the MpcFallback controller).
-    pub mpc: MpcConfig,
-    /// π_safe.
-    pub safe: SafeConfig,
-    /// Flight-software failures to inject.
-    pub injections: Injections,
-    /// Directory of the learned methods' weight files.
-    pub weights_dir: std::path::PathBuf,
+    /// The flight software (its camera size and cycle follow `env`; [`fly`] checks it).
+    pub stack: StackConfig,
     /// Keep what the figures need (debris, a LiDAR sweep at the fault).
     pub record_figures: bool,
 }
@@ -67,19 +35,12 @@ impl SilConfig {
     /// Evaluation protocol (SPEC §3) with the given plant preset.
     pub fn evaluation(mut env: EnvConfig) -> Self {
         env.faults = crate::config::FaultConfig::evaluation();
+        let mut stack = StackConfig::evaluation(SensorPreset::Train, DEFAULT_WEIGHTS_DIR);
+        stack.camera_size = (env.sensors.camera.width, env.sensors.camera.height);
+        stack.cycle_s = env.dt_s;
         SilConfig {
             env,
-            core: CoreConfig::default(),
-            nav: NavConfig::default(),
-            // Iteration limit only: a wall-clock limit would make the flight depend on machine
-            // load. Decision latency is measured instead.
-            mpc: MpcConfig {
-                time_limit_s: SIL_MPC_TIME_LIMIT_S,
-                ..MpcConfig::default()
-            },
-            safe: SafeConfig::default(),
-            injections: Injections::default(),
-            weights_dir: super::campaign::DEFAULT_WEIGHTS_DIR.into(),
+            stack,
             record_figures: false,
         }
     }
@@ -170,7 +131,7 @@ impl EpisodeResult {
 }
 
 /// Flies one episode of `method` from `seed`; learned methods load their weights from
-/// `cfg.weights_dir`.
+/// `cfg.stack.weights_dir`.
 pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<EpisodeResult, SilError> {
     let mut env = Env::new(cfg.env.clone())?;
     let (mut obs, reset) = env.reset(seed);
@@ -193,7 +154,17 @@ pub fn fly(
     let init = StackInit {
         initial_att_q_ib: truth0.att_q_ib,
     };
-    let mut stack = FlightStack::new(method, cfg, &init)?;
+    let camera = (cfg.env.sensors.camera.width, cfg.env.sensors.camera.height);
+    if cfg.stack.camera_size != camera || cfg.stack.cycle_s != cfg.env.dt_s {
+        return Err(SilError::InvalidParameter {
+            field: "stack",
+            reason: format!(
+                "the stack expects a {:?} camera and a {} s cycle, the plant gives {camera:?} and {} s",
+                cfg.stack.camera_size, cfg.stack.cycle_s, cfg.env.dt_s
+            ),
+        });
+    }
+    let mut stack = FlightStack::new(method, &cfg.stack, &init)?;
     let goal = Vector3::new(reset.goal_m[0], reset.goal_m[1], reset.goal_m[2]).cast::<f64>();
 
     let mut figures = cfg.record_figures.then(|| {

@@ -4,8 +4,8 @@
 use fsw::Mode;
 
 use super::executive::{EpisodeResult, Outcome};
-use super::method::Method;
 use super::telemetry::CycleRow;
+use stack::method::Method;
 
 /// Floor of the closing speed a recovered vehicle must hold, m/s (SPEC §4).
 pub const MIN_CLOSING_MPS: f32 = 0.1;

@@ -7,31 +7,19 @@
 //! per cycle. [`metrics`] turns an episode into SPEC §4's figures, [`campaign`] runs methods over
 //! the same episode seeds, [`report`] and [`plots`] write the report folder. See `docs/sil.md`.
 
-pub mod calibrate;
-pub mod calibration;
 pub mod campaign;
 pub mod error;
 pub mod executive;
-pub mod health;
-pub mod learned;
-pub mod method;
 pub mod metrics;
-pub mod obs_bridge;
-pub mod paper;
-pub mod perception;
-pub mod plots;
 pub mod record;
-pub mod report;
 pub mod shard;
 pub mod spec;
-pub mod stack;
-pub mod stats;
 pub mod telemetry;
 
 pub use campaign::{run_campaign, CampaignConfig, CampaignResult, MethodResult};
 pub use error::SilError;
-pub use executive::{run_episode, EpisodeResult, Injections, SilConfig};
-pub use method::{Method, MethodError};
+pub use executive::{run_episode, EpisodeResult, SilConfig};
 pub use metrics::{EpisodeMetrics, MethodSummary};
-pub use stack::{Arming, FlightStack, StackInit, StackOutput};
+// The flight software the SIL flies, under the names the campaigns use.
+pub use stack::{Arming, FaultHooks, FlightStack, Method, MethodError, StackInit, StackOutput};
 pub use telemetry::CycleRow;

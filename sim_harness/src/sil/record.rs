@@ -18,11 +18,11 @@ use serde::{Deserialize, Serialize};
 
 use super::error::SilError;
 use super::executive::{DebrisMark, EpisodeResult, FigureData, Outcome};
-use super::method::Method;
 use super::telemetry::{csv_header, CycleRow};
 use crate::env::ResetInfo;
 use crate::faults::{FaultComponent, FaultEffect, FaultEvent, FaultKind};
 use crate::randomization::EpisodeParams;
+use stack::method::Method;
 
 /// Format tag of the JSON half.
 pub const RECORD_FORMAT: &str = "aeronav-episode/1";

@@ -18,9 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use super::campaign::{run_campaign_part, CampaignConfig, CampaignResult, MethodResult, MethodRun};
 use super::error::SilError;
-use super::method::{Method, MethodError};
 use super::record;
 use super::spec::{campaign_hash, flight_key, CampaignSpec};
+use stack::method::{Method, MethodError};
 
 /// Format tag of `shard.json`.
 pub const SHARD_FORMAT: &str = "aeronav-shard/1";

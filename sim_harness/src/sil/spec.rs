@@ -14,10 +14,10 @@ use serde::{Deserialize, Serialize};
 use super::campaign::CampaignConfig;
 use super::error::SilError;
 use super::executive::SilConfig;
-use super::method::Method;
 use crate::config::EnvConfig;
 use crate::faults::FaultKind;
 use gnc::safe::SafeMode;
+use stack::method::Method;
 
 /// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
@@ -90,14 +90,9 @@ pub fn parse_safe_law(s: &str) -> Result<SafeMode, SilError> {
 
 /// The plant preset by name.
 pub fn preset(name: &str) -> Result<EnvConfig, SilError> {
-    match name {
-        "train" => Ok(EnvConfig::train()),
-        "paper" => Ok(EnvConfig::paper()),
-        other => Err(invalid(
-            "preset",
-            format!("`{other}` is not train or paper"),
-        )),
-    }
+    stack::SensorPreset::parse(name)
+        .map(EnvConfig::for_preset)
+        .map_err(|e| invalid("preset", e.to_string()))
 }
 
 impl CampaignSpec {
@@ -145,7 +140,7 @@ impl CampaignSpec {
         }
         sil.record_figures = self.record_figures;
         if let Some(law) = &self.safe_law {
-            sil.safe.mode = parse_safe_law(law)?;
+            sil.stack.safe.mode = parse_safe_law(law)?;
         }
         let cfg = CampaignConfig {
             methods,
@@ -196,7 +191,7 @@ pub fn flight_key(cfg: &CampaignConfig, method: Method) -> String {
 pub fn flight_key_for_code(cfg: &CampaignConfig, method: Method, code: &str) -> String {
     let mut sil = cfg.effective_sil();
     // Where the files live and whether figures are kept do not change a flight.
-    sil.weights_dir = Default::default();
+    sil.stack.weights_dir = Default::default();
     sil.record_figures = false;
     let text = format!(
         "{sil:?}|{}|{}|{code}",

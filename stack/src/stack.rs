@@ -1,0 +1,330 @@
+//! [`FlightStack`]: the flight software of one vehicle, cycle by cycle: navigation filter,
+//! fault-module scores, LiDAR obstacles, π_safe, the MPC, the learned pilot and
+//! `fsw::FlightCore`. The SIL executive is a plant + this stack + telemetry; the C ABI and the
+//! Python binding drive the same stack with recorded frames.
+//!
+//! Everything here is a pure function of the configuration, the reset facts and the sequence of
+//! observations and times, so the stack fed the frames a plant recorded gives that flight's
+//! commands bit for bit.
+
+use std::cell::Cell;
+use std::path::Path;
+
+use fsw::icd::{
+    ActuatorCommand, AnomalyScores, ControllerOutputs, CycleInputs, InferenceStatus, MpcStatus,
+    NavEstimate, MAJOR_FRAME_US,
+};
+use fsw::rate_groups::Clock;
+use fsw::{FlightCore, Mode};
+use gnc::attitude::quat_from_icd;
+use gnc::mpc::{to_icd, Mpc, Obstacle};
+use gnc::nav::NavFilter;
+use gnc::safe::{PiSafe, SafeConfig, SafeMode};
+use nalgebra::UnitQuaternion;
+
+use crate::calibration::{calibration_path, CalibrationError, DetectorCalibration};
+use crate::config::{FaultHooks, StackConfig};
+use crate::error::StackError;
+use crate::frame::SensorInput;
+use crate::health::HealthMonitor;
+use crate::method::{Method, MethodError};
+use crate::obstacles::obstacles_from_points;
+use crate::pilot::LearnedPilot;
+
+/// What the stack needs to know about the episode at release.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StackInit {
+    /// Attitude `q_ib` (w, x, y, z) handed over at release: the navigation filter's prior (a
+    /// star-tracker fix, ours). The position comes from the first beacon fix, as the filter is
+    /// designed, so the goal itself is not needed.
+    pub initial_att_q_ib: [f32; 4],
+}
+
+/// Whether a learned detector's scores reach the fault latch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arming {
+    /// The latch uses the τ calibration beside the weights (a VAE without one is an error).
+    Calibrated,
+    /// The VAE scores are computed and reported but the latch sees none and never sets: the
+    /// detector is not armed yet (nominal data collection for `aeronav calibrate`).
+    Unarmed,
+}
+
+/// One cycle's outputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StackOutput {
+    /// The guarded command for the thrusters.
+    pub command: ActuatorCommand,
+    /// The mode after this cycle.
+    pub mode: Mode,
+    /// The mode changed this cycle.
+    pub mode_changed: bool,
+    /// `CommandSource` code of `command`.
+    pub source: u8,
+    /// The fault module's scores this cycle (zero for methods without one).
+    pub scores: AnomalyScores,
+    /// τ in force in the latch.
+    pub tau: f32,
+    /// The fault latch is set.
+    pub latched: bool,
+    /// π_θ's `InferenceStatus` code as the core saw it.
+    pub policy_status: u8,
+    /// The MPC's `MpcStatus` code.
+    pub mpc_status: u8,
+    /// The navigation estimate.
+    pub nav: NavEstimate,
+    /// The filter's position relative to the goal, `I`, m.
+    pub nav_position_i: [f64; 3],
+    /// Obstacles the MPC avoided this cycle.
+    pub obstacles: usize,
+}
+
+impl StackOutput {
+    /// The core switched into SafeHold or MpcFallback this cycle (the reward's 1_fault).
+    pub fn fault_switch(&self) -> bool {
+        self.mode_changed && matches!(self.mode, Mode::SafeHold | Mode::MpcFallback)
+    }
+}
+
+/// Where the per-cycle anomaly scores come from.
+#[derive(Debug)]
+enum ScoreSource {
+    /// No fault module.
+    None,
+    /// The frame-health monitor (`mpc-fdir`).
+    Health(HealthMonitor),
+    /// The learned pilot's VAE; `armed` decides whether the latch sees its scores.
+    Vae { armed: bool },
+}
+
+/// The core's clock: the time the caller hands to [`FlightStack::step`].
+struct StepClock(Cell<u64>);
+
+impl Clock for StepClock {
+    fn now_us(&self) -> u64 {
+        self.0.get()
+    }
+}
+
+/// The flight software of one episode.
+pub struct FlightStack {
+    method: Method,
+    dt_s: f32,
+    hooks: FaultHooks,
+    pilot: Option<LearnedPilot>,
+    scores: ScoreSource,
+    nav: NavFilter,
+    mpc: Mpc,
+    safe: PiSafe,
+    brake: PiSafe,
+    core: FlightCore,
+    clock: StepClock,
+    obstacles: Vec<Obstacle>,
+    prev_mode: Mode,
+}
+
+impl std::fmt::Debug for FlightStack {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FlightStack")
+            .field("method", &self.method)
+            .field("prev_mode", &self.prev_mode)
+            .finish_non_exhaustive()
+    }
+}
+
+impl FlightStack {
+    /// The stack of `method` (weights from `cfg.weights_dir`), its learned detector armed from
+    /// its calibration file.
+    pub fn new(method: Method, cfg: &StackConfig, init: &StackInit) -> Result<Self, StackError> {
+        Self::with_arming(method, cfg, init, Arming::Calibrated)
+    }
+
+    /// [`FlightStack::new`] with the learned detector armed or not.
+    pub fn with_arming(
+        method: Method,
+        cfg: &StackConfig,
+        init: &StackInit,
+        arming: Arming,
+    ) -> Result<Self, StackError> {
+        method.check_available(&cfg.weights_dir)?;
+        let mut core_cfg = cfg.core;
+        let (pilot, scores) = if method.needs_weights() {
+            let path = method.weights_path(&cfg.weights_dir);
+            let p = LearnedPilot::load(method, &path, cfg.camera_size)?;
+            let scores = if !(p.has_detector() && method.has_fault_module()) {
+                ScoreSource::None
+            } else if arming == Arming::Unarmed {
+                ScoreSource::Vae { armed: false }
+            } else {
+                core_cfg.latch = load_calibration(method, &cfg.weights_dir)?;
+                ScoreSource::Vae { armed: true }
+            };
+            (Some(p), scores)
+        } else if method.has_fault_module() {
+            (None, ScoreSource::Health(HealthMonitor::new()))
+        } else {
+            (None, ScoreSource::None)
+        };
+        let q0 = quat_from_icd(&init.initial_att_q_ib).unwrap_or_else(UnitQuaternion::identity);
+        let nav = NavFilter::new(cfg.nav, q0).map_err(|e| StackError::NavSetup(e.to_string()))?;
+        let mpc = Mpc::new(cfg.mpc).map_err(|e| StackError::MpcSetup(e.to_string()))?;
+        Ok(FlightStack {
+            method,
+            dt_s: cfg.cycle_s,
+            hooks: cfg.hooks.clone(),
+            pilot,
+            scores,
+            nav,
+            mpc,
+            safe: PiSafe::new(cfg.safe),
+            brake: PiSafe::new(SafeConfig {
+                mode: SafeMode::VelocityNulling,
+                ..cfg.safe
+            }),
+            core: FlightCore::new(core_cfg),
+            clock: StepClock(Cell::new(0)),
+            obstacles: Vec::new(),
+            prev_mode: Mode::Boot,
+        })
+    }
+
+    /// The method flown.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// The flight core (events, telemetry ring, counters).
+    pub fn core(&self) -> &FlightCore {
+        &self.core
+    }
+
+    /// One GNC cycle at flight-clock time `time_us` (a multiple of the 50 ms major frame;
+    /// scripted [`FaultHooks`] are scheduled by the cycle it falls in).
+    pub fn step(&mut self, obs: &SensorInput, time_us: u64) -> StackOutput {
+        self.clock.0.set(time_us);
+        let cycle = time_us / u64::from(MAJOR_FRAME_US);
+        let t = cycle as f32 * self.dt_s;
+
+        let nav_out = self.nav.step(&obs.frame);
+        let est = nav_out.estimate;
+        let mut scores = match &mut self.scores {
+            ScoreSource::Health(h) => Some(h.score(obs, &nav_out)),
+            _ => None,
+        };
+        if obs.lidar_fresh {
+            self.obstacles = if obs.lidar.valid {
+                obstacles_from_points(&obs.lidar.points)
+            } else {
+                Vec::new()
+            };
+        }
+        if self.prev_mode != Mode::SafeHold {
+            // π_safe holds the attitude it finds on the first cycle it may be flown.
+            self.safe.reset();
+        }
+        let safe_cmd = self.safe.step(&est);
+        let mut mpc_result = self.mpc.step_nav(&est, &self.obstacles);
+        if FaultHooks::hit(&self.hooks.mpc_failure_s, t) {
+            mpc_result = Err(gnc::mpc::MpcError::OutOfTime { iterations: 0 });
+        }
+        let (mpc_cmd, mpc_status) = to_icd(&mpc_result);
+        // The MPC methods fly the MPC as π_θ. An infeasible horizon means an obstacle's keep-out
+        // row is already violated (seen late, or drifting in): the controller brakes (velocity
+        // nulling, attitude held) until a plan exists again. Any other failed solve means no
+        // policy action this cycle.
+        let brake_cmd = self.brake.step(&est);
+        let (mut policy, mut policy_status) = if let Some(p) = self.pilot.as_mut() {
+            match p.decide(obs, &est) {
+                Some(d) => {
+                    if matches!(self.scores, ScoreSource::Vae { .. }) {
+                        scores = d.scores;
+                    }
+                    (d.action, InferenceStatus::Ok as u8)
+                }
+                None => (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8),
+            }
+        } else if mpc_status == MpcStatus::Solved as u8 {
+            self.brake.reset();
+            (mpc_cmd, InferenceStatus::Ok as u8)
+        } else if mpc_status == MpcStatus::Infeasible as u8 {
+            (brake_cmd, InferenceStatus::Ok as u8)
+        } else {
+            (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8)
+        };
+        if FaultHooks::hit(&self.hooks.overrun_s, t) {
+            policy_status = InferenceStatus::Overrun as u8;
+            policy = ActuatorCommand::ZERO;
+        }
+        // A failed decision gives no VAE sample: the latch then skips the cycle rather than
+        // counting a made-up clean score.
+        let (to_latch, scores_fresh) = match self.scores {
+            ScoreSource::None => (AnomalyScores::default(), true),
+            ScoreSource::Health(_) => (scores.unwrap_or_default(), true),
+            ScoreSource::Vae { armed: false } => (AnomalyScores::default(), true),
+            ScoreSource::Vae { armed: true } => (scores.unwrap_or_default(), scores.is_some()),
+        };
+        let inputs = CycleInputs {
+            time_us,
+            sensors: obs.frame,
+            nav: est,
+            scores: to_latch,
+            scores_fresh,
+            controllers: ControllerOutputs {
+                policy,
+                policy_status,
+                safe: safe_cmd,
+                mpc: mpc_cmd,
+                mpc_status,
+            },
+            ground: Default::default(),
+        };
+        let out = self.core.step(&self.clock, &inputs, &mut ());
+        let mode = Mode::try_from(out.mode).unwrap_or(Mode::Passive);
+        self.prev_mode = mode;
+        let tele = self.core.latest_telemetry().copied().unwrap_or_default();
+        let p = self.nav.position_i();
+        StackOutput {
+            command: out.command,
+            mode,
+            mode_changed: out.mode_changed,
+            source: out.source,
+            scores: scores.unwrap_or_default(),
+            tau: tele.tau,
+            latched: out.fault_latched,
+            policy_status,
+            mpc_status,
+            nav: est,
+            nav_position_i: [p[0], p[1], p[2]],
+            obstacles: self.obstacles.len(),
+        }
+    }
+}
+
+/// The latch of `method`'s calibration beside its weights in `weights_dir`; missing or unusable
+/// is a typed error naming the file and the command that writes it.
+fn load_calibration(
+    method: Method,
+    weights_dir: &Path,
+) -> Result<fsw::latch::LatchConfig, StackError> {
+    let path = calibration_path(&method.weights_path(weights_dir));
+    let command = method.calibrate_command(weights_dir);
+    let invalid = |reason: String| MethodError::CalibrationInvalid {
+        method: method.name(),
+        path: path.display().to_string(),
+        reason,
+        command: command.clone(),
+    };
+    let cal = DetectorCalibration::load(&path).map_err(|e| match e {
+        CalibrationError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            MethodError::CalibrationMissing {
+                method: method.name(),
+                path: path.display().to_string(),
+                command: command.clone(),
+            }
+        }
+        other => invalid(other.to_string()),
+    })?;
+    Ok(cal
+        .latch_config(&path)
+        .map_err(|e| invalid(e.to_string()))?)
+}

@@ -1,0 +1,18 @@
+//! Trainers (issue 8): PPO with the LSTM critic for TA-PPO, its ablations and vanilla PPO-CNN,
+//! SAC with the CNN encoder, and the toy task their tests learn. See `docs/training.md`.
+
+pub mod calibrate;
+pub mod dagger;
+pub mod error;
+pub mod imitation_record;
+pub mod methods;
+pub mod plant;
+pub mod ppo;
+pub mod report;
+pub mod rng;
+pub mod sac;
+pub mod select;
+pub mod teacher;
+pub mod toy;
+
+pub use error::{Result, TrainError};

@@ -1,0 +1,923 @@
+//! The PPO loop: a rollout from the environments in parallel, GAE, then epochs of clipped
+//! updates over minibatches of critic sequences (sb3-contrib RecurrentPPO pattern: each
+//! sequence starts from the hidden state stored at its first step and is reset at episode
+//! starts inside it; sequences are full length, so no padding is needed).
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use candle_core::backprop::GradStore;
+use candle_core::{Device, Tensor, Var, D};
+use models::actor_critic::LstmState;
+use models::shards::sharded_gradients;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::config::PpoConfig;
+use super::env::{EnvStep, TrainEnv};
+use super::gae::{gae, normalize};
+use super::loss::{clipped_surrogate, gaussian_kl, ratio_diagnostics};
+use super::net::{Evaluation, PolicyNet};
+use super::optim::{Adam, AdamConfig};
+use crate::error::{Result, TrainError};
+use crate::rng::TrainRng;
+
+/// Episodes the moving averages of the log cover.
+pub const LOG_WINDOW: usize = 20;
+
+/// One row of the training log (one rollout + update).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogRow {
+    /// Environment steps so far.
+    pub timesteps: u64,
+    /// Episodes finished so far.
+    pub episodes: u64,
+    /// Mean return of the last 20 episodes (NaN before the first).
+    pub mean_reward_20: f32,
+    /// Success rate of the last 20 episodes (NaN before the first).
+    pub success_rate_20: f32,
+    /// Mean clipped-surrogate loss of the update.
+    pub policy_loss: f32,
+    /// Mean value loss.
+    pub value_loss: f32,
+    /// Policy entropy after the update.
+    pub entropy: f32,
+    /// Mean approximate KL.
+    pub approx_kl: f32,
+    /// Mean clip fraction.
+    pub clip_fraction: f32,
+    /// Environment steps per wall-clock second of this rollout + update.
+    pub steps_per_s: f32,
+}
+
+/// The CSV header of [`LogRow`].
+pub const LOG_HEADER: &str = "timesteps,episodes,mean_reward_20,success_rate_20,policy_loss,value_loss,entropy,approx_kl,clip_fraction,steps_per_s";
+
+impl LogRow {
+    /// The row as CSV.
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{}",
+            self.timesteps,
+            self.episodes,
+            self.mean_reward_20,
+            self.success_rate_20,
+            self.policy_loss,
+            self.value_loss,
+            self.entropy,
+            self.approx_kl,
+            self.clip_fraction,
+            self.steps_per_s
+        )
+    }
+
+    /// Parses a row [`LogRow::csv`] wrote (exact: floats print in their shortest round-trip
+    /// form, NaN as `NaN`).
+    pub fn parse(line: &str) -> Option<LogRow> {
+        let f: Vec<&str> = line.trim().split(',').collect();
+        if f.len() != 10 {
+            return None;
+        }
+        let x = |i: usize| f[i].parse::<f32>().ok();
+        Some(LogRow {
+            timesteps: f[0].parse().ok()?,
+            episodes: f[1].parse().ok()?,
+            mean_reward_20: x(2)?,
+            success_rate_20: x(3)?,
+            policy_loss: x(4)?,
+            value_loss: x(5)?,
+            entropy: x(6)?,
+            approx_kl: x(7)?,
+            clip_fraction: x(8)?,
+            steps_per_s: x(9)?,
+        })
+    }
+
+    /// Everything except the wall-clock rate (the determinism checks).
+    pub fn same_numbers(&self, o: &LogRow) -> bool {
+        let b = |a: f32, c: f32| a.to_bits() == c.to_bits();
+        self.timesteps == o.timesteps
+            && self.episodes == o.episodes
+            && b(self.mean_reward_20, o.mean_reward_20)
+            && b(self.success_rate_20, o.success_rate_20)
+            && b(self.policy_loss, o.policy_loss)
+            && b(self.value_loss, o.value_loss)
+            && b(self.entropy, o.entropy)
+            && b(self.approx_kl, o.approx_kl)
+            && b(self.clip_fraction, o.clip_fraction)
+    }
+}
+
+/// Extra figures of one update, for tests and diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// max |r − 1| over the first minibatch of the update (0 when nothing has changed yet).
+    pub first_minibatch_max_ratio_dev: f32,
+    /// Largest global gradient norm seen before clipping.
+    pub max_grad_norm_seen: f64,
+    /// Wall seconds of the rollout (policy, critic and environment steps).
+    pub rollout_s: f64,
+    /// Wall seconds of the update (the epochs of minibatch gradient steps).
+    pub update_s: f64,
+    /// Mean KL(π_θ ‖ π₀) toward the PPO start over the update's minibatches (0 without
+    /// `kl_to_start`).
+    pub kl_to_start: f64,
+}
+
+/// What an episode in progress needs to be replayed on resume.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeTrace {
+    /// Reset seed.
+    pub seed: u64,
+    /// Training timesteps at the reset (curriculum).
+    pub reset_timesteps: u64,
+    /// Episodes this environment started before this one.
+    pub index: u64,
+    /// Actions applied since the reset, flattened.
+    pub actions: Vec<f32>,
+    /// Return so far.
+    pub ret: f64,
+}
+
+/// The seed of episode `index` of environment `env` in run `seed`: far above the small seeds
+/// evaluation campaigns use, so training never sees an evaluation episode.
+pub fn episode_seed(seed: u64, env: usize, index: u64) -> u64 {
+    let mut r = TrainRng::from_state(seed ^ ((env as u64) << 40) ^ index.wrapping_mul(0x2545_F491));
+    r.next_u64() | (1 << 62)
+}
+
+/// Everything of a run besides the network, the optimizer moments and the environments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerState {
+    /// The settings.
+    pub cfg: PpoConfig,
+    /// Adam's step count.
+    pub adam_step: u64,
+    /// The trainer's RNG.
+    pub rng_state: u64,
+    /// Environment steps so far.
+    pub timesteps: u64,
+    /// Rollouts so far.
+    pub iterations: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// (return, success) of the latest finished episodes.
+    pub recent: VecDeque<(f32, bool)>,
+    /// Each environment's next step starts an episode.
+    pub start: Vec<bool>,
+    /// Critic state h, `[n_envs · H]`.
+    pub state_h: Vec<f32>,
+    /// Critic state c.
+    pub state_c: Vec<f32>,
+    /// The episodes in progress.
+    pub traces: Vec<EpisodeTrace>,
+    /// The log so far, as CSV rows (JSON has no NaN).
+    pub rows: Vec<String>,
+    /// The environments' [`TrainEnv::identity`]; `None` in a checkpoint written before it was
+    /// recorded, which reads as [`TrainEnv::legacy_identity`].
+    #[serde(default)]
+    pub env_identity: Option<String>,
+}
+
+/// A PPO run.
+pub struct Ppo<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> {
+    cfg: PpoConfig,
+    net: N,
+    adam: Adam,
+    rng: TrainRng,
+    envs: Vec<E>,
+    obs: Vec<N::Obs>,
+    start: Vec<bool>,
+    state: LstmState,
+    traces: Vec<EpisodeTrace>,
+    timesteps: u64,
+    iterations: u64,
+    episodes: u64,
+    recent: VecDeque<(f32, bool)>,
+    rows: Vec<LogRow>,
+    last_stats: UpdateStats,
+    /// The policy the PPO phase started from, frozen (`kl_to_start`'s π₀).
+    anchor: Option<N>,
+}
+
+struct Rollout<O> {
+    obs: Vec<O>,
+    actions: Vec<f32>,
+    log_prob: Vec<f32>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    done: Vec<bool>,
+    start: Vec<f32>,
+    h_in: Vec<f32>,
+    c_in: Vec<f32>,
+    /// π₀'s mean action at each step `[·, A]` (empty without `kl_to_start`).
+    anchor_mean: Vec<f32>,
+}
+
+fn rows_of(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_vec1()?)
+}
+
+/// One minibatch of an update: `n_seq` critic sequences of `seq_len` steps; `idx` holds
+/// their rollout indices time-major (step t of sequence j at `t · n_seq + j`), `adv` the
+/// minibatch's normalized advantages in the same order.
+struct Minibatch<'a, O> {
+    ro: &'a Rollout<O>,
+    idx: &'a [usize],
+    adv: &'a [f32],
+    ret: &'a [f32],
+    seq_len: usize,
+    n_seq: usize,
+    a_dim: usize,
+    h_dim: usize,
+}
+
+/// One shard's parts of a minibatch's figures.
+struct ShardFigures {
+    /// Its share of the clipped-surrogate loss (summed over shards: the minibatch's).
+    policy_loss: f64,
+    /// Its share of the value loss.
+    value_loss: f64,
+    ratio: Vec<f32>,
+    log_ratio: Vec<f32>,
+    /// Its share of the mean KL toward the PPO start.
+    kl_to_start: f64,
+}
+
+/// The loss over sequences `seqs` of `b`, weighted by their share of the minibatch, so that
+/// the shards' losses sum to the minibatch's (the entropy bonus is counted by the first
+/// shard only), and its figures.
+fn shard_loss<N: PolicyNet>(
+    net: &N,
+    cfg: &PpoConfig,
+    anchor_log_std: Option<&Tensor>,
+    b: &Minibatch<'_, N::Obs>,
+    seqs: std::ops::Range<usize>,
+    critic_only: bool,
+    dev: &Device,
+) -> Result<(Tensor, ShardFigures)> {
+    let (l, k) = (b.seq_len, seqs.len());
+    let pos: Vec<usize> = (0..l)
+        .flat_map(|t| seqs.clone().map(move |j| t * b.n_seq + j))
+        .collect();
+    let sample: Vec<usize> = pos.iter().map(|&p| b.idx[p]).collect();
+    let pick = |v: &[f32]| sample.iter().map(|&i| v[i]).collect::<Vec<f32>>();
+    let obs: Vec<&N::Obs> = sample.iter().map(|&i| &b.ro.obs[i]).collect();
+    let acts: Vec<f32> = sample
+        .iter()
+        .flat_map(|&i| b.ro.actions[i * b.a_dim..(i + 1) * b.a_dim].iter().copied())
+        .collect();
+    let acts = Tensor::from_vec(acts, (sample.len(), b.a_dim), dev)?;
+    let old = Tensor::from_vec(pick(&b.ro.log_prob), sample.len(), dev)?;
+    let adv = Tensor::from_vec(
+        pos.iter().map(|&p| b.adv[p]).collect::<Vec<f32>>(),
+        sample.len(),
+        dev,
+    )?;
+    let ret = Tensor::from_vec(pick(b.ret), sample.len(), dev)?;
+    let starts = Tensor::from_vec(pick(&b.ro.start), (l, k), dev)?;
+    // The critic state stored at each sequence's first step (the first k samples).
+    let first_rows = |v: &[f32]| {
+        sample[..k]
+            .iter()
+            .flat_map(|&i| v[i * b.h_dim..(i + 1) * b.h_dim].iter().copied())
+            .collect::<Vec<f32>>()
+    };
+    let init = LstmState {
+        h: Tensor::from_vec(first_rows(&b.ro.h_in), (k, b.h_dim), dev)?,
+        c: Tensor::from_vec(first_rows(&b.ro.c_in), (k, b.h_dim), dev)?,
+    };
+    let ev = if critic_only {
+        // The critic's warm-up: z detached, so the value loss reaches neither the encoder nor
+        // the actor, and the policy the rollouts fly stays the imitation result.
+        let z = net.encode(&obs)?.detach();
+        let (value, _) = net.value_sequence(&z, l, k, &starts, &init)?;
+        Evaluation {
+            log_prob: net.log_prob(&z, &acts)?,
+            entropy: net.entropy()?,
+            value,
+            z,
+        }
+    } else {
+        net.evaluate(&obs, &acts, l, k, &starts, &init)?
+    };
+    let pl = clipped_surrogate(&ev.log_prob, &old, &adv, cfg.clip)?;
+    let vl = (&ev.value - &ret)?.sqr()?.mean_all()?;
+    let share = k as f64 / b.n_seq as f64;
+    let mut loss = if critic_only {
+        (&vl * cfg.vf_coef)?
+    } else {
+        (&pl.loss + (&vl * cfg.vf_coef)?)?
+    };
+    if k != b.n_seq {
+        loss = (loss * share)?;
+    }
+    if seqs.start == 0 && !critic_only {
+        loss = (loss - (&ev.entropy * cfg.ent_coef)?)?;
+    }
+    let mut kl_share = 0.0;
+    if let (Some(beta), Some(log_std0), false) = (cfg.kl_to_start, anchor_log_std, critic_only) {
+        let mut mean0: Vec<f32> = Vec::with_capacity(sample.len() * b.a_dim);
+        for &i in &sample {
+            let row = b.ro.anchor_mean.get(i * b.a_dim..(i + 1) * b.a_dim);
+            mean0.extend_from_slice(row.ok_or_else(|| {
+                TrainError::Config("the rollout has no anchor means for the KL term".into())
+            })?);
+        }
+        let mean0 = Tensor::from_vec(mean0, (sample.len(), b.a_dim), dev)?;
+        let mean = net.actor().mean(&ev.z)?;
+        let kl = gaussian_kl(&mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
+        kl_share = f64::from(kl.to_scalar::<f32>()?) * share;
+        loss = (loss + (kl * (beta * share))?)?;
+    }
+    let figures = ShardFigures {
+        policy_loss: f64::from(pl.loss.to_scalar::<f32>()?) * share,
+        value_loss: f64::from(vl.to_scalar::<f32>()?) * share,
+        ratio: rows_of(&pl.ratio)?,
+        log_ratio: rows_of(&pl.log_ratio)?,
+        kl_to_start: kl_share,
+    };
+    Ok((loss, figures))
+}
+
+/// z of the observations `obs`, encoded in `shards` groups side by side on rayon's threads and
+/// stacked in order, so that the rollout's largest serial step runs on both cores. The rows
+/// are those of one batched call: bit for bit for the ViT, within rounding for the CNN, whose
+/// GEMM sums in another order for another batch (TRN-029). The count is the run's setting
+/// (`grad_shards`), so a run gives the same bits on any machine.
+pub fn encode_in_shards<N: PolicyNet>(net: &N, obs: &[N::Obs], shards: usize) -> Result<Tensor> {
+    let parts = models::shards::shard_ranges(obs.len(), shards)
+        .into_par_iter()
+        .map(|r| net.encode(&obs[r].iter().collect::<Vec<_>>()))
+        .collect::<Vec<Result<Tensor>>>()
+        .into_iter()
+        .collect::<Result<Vec<Tensor>>>()?;
+    Ok(Tensor::cat(&parts, 0)?)
+}
+
+/// The shards' figures as the minibatch's: losses summed, ratios in shard order.
+fn sum_figures(parts: Vec<ShardFigures>) -> ShardFigures {
+    let mut total = ShardFigures {
+        policy_loss: 0.0,
+        value_loss: 0.0,
+        ratio: Vec::new(),
+        log_ratio: Vec::new(),
+        kl_to_start: 0.0,
+    };
+    for f in parts {
+        total.policy_loss += f.policy_loss;
+        total.kl_to_start += f.kl_to_start;
+        total.value_loss += f.value_loss;
+        total.ratio.extend(f.ratio);
+        total.log_ratio.extend(f.log_ratio);
+    }
+    total
+}
+
+impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
+    /// A fresh run: every environment reset with its first episode seed.
+    pub fn new(cfg: PpoConfig, net: N, mut envs: Vec<E>) -> Result<Self> {
+        cfg.validate()?;
+        if envs.len() != cfg.n_envs {
+            return Err(TrainError::Config(format!(
+                "{} environments given, config says {}",
+                envs.len(),
+                cfg.n_envs
+            )));
+        }
+        let adam = Adam::new(net.params(), AdamConfig::default())?;
+        let state = net.critic().initial_state(cfg.n_envs)?;
+        let mut traces = Vec::with_capacity(cfg.n_envs);
+        let mut obs = Vec::with_capacity(cfg.n_envs);
+        for (e, env) in envs.iter_mut().enumerate() {
+            let seed = episode_seed(cfg.seed, e, 0);
+            obs.push(env.reset(seed, 0)?);
+            traces.push(EpisodeTrace {
+                seed,
+                reset_timesteps: 0,
+                index: 0,
+                actions: Vec::new(),
+                ret: 0.0,
+            });
+        }
+        Ok(Ppo {
+            rng: TrainRng::new(cfg.seed),
+            start: vec![true; cfg.n_envs],
+            cfg,
+            net,
+            adam,
+            envs,
+            obs,
+            state,
+            traces,
+            timesteps: 0,
+            iterations: 0,
+            episodes: 0,
+            recent: VecDeque::new(),
+            rows: Vec::new(),
+            last_stats: UpdateStats::default(),
+            anchor: None,
+        })
+    }
+
+    /// Sets π₀ of `kl_to_start`, the frozen policy the PPO phase started from (a restored run
+    /// gets it again from the same file: it is not in the checkpoint). Its action width must
+    /// be the trained network's.
+    pub fn with_anchor(mut self, anchor: N) -> Result<Self> {
+        let (a, b) = (
+            anchor.actor().log_std().dim(0)?,
+            self.net.actor().log_std().dim(0)?,
+        );
+        if a != b {
+            return Err(TrainError::Config(format!(
+                "the KL anchor acts in {a} dimensions, the network in {b}"
+            )));
+        }
+        self.anchor = Some(anchor);
+        Ok(self)
+    }
+
+    /// The network.
+    pub fn net(&self) -> &N {
+        &self.net
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    /// Environment steps so far.
+    pub fn timesteps(&self) -> u64 {
+        self.timesteps
+    }
+
+    /// The log so far.
+    pub fn rows(&self) -> &[LogRow] {
+        &self.rows
+    }
+
+    /// Whether the run has used its timesteps.
+    pub fn finished(&self) -> bool {
+        self.timesteps >= self.cfg.total_timesteps
+    }
+
+    /// Figures of the latest update.
+    pub fn last_stats(&self) -> UpdateStats {
+        self.last_stats
+    }
+
+    /// The learning rate of the next update.
+    pub fn learning_rate(&self) -> f64 {
+        if !self.cfg.anneal_lr || self.cfg.total_timesteps == 0 {
+            return self.cfg.learning_rate;
+        }
+        let frac = 1.0 - self.timesteps as f64 / self.cfg.total_timesteps as f64;
+        self.cfg.learning_rate * frac.max(0.0)
+    }
+
+    fn batch_values(&self, obs: &[&N::Obs], state: &LstmState, start: &[f32]) -> Result<Vec<f32>> {
+        let z = self.net.encode(obs)?;
+        let n = obs.len();
+        let st = Tensor::from_slice(start, (1, n), z.device())?;
+        let (v, _) = self.net.value_sequence(&z, 1, n, &st, state)?;
+        rows_of(&v)
+    }
+
+    fn collect(&mut self) -> Result<(Rollout<N::Obs>, Vec<f32>)> {
+        let (n, t_len) = (self.cfg.n_envs, self.cfg.n_steps);
+        let a_dim = self.net.actor().log_std().dim(0)?;
+        let h_dim = self.state.h.dim(D::Minus1)?;
+        let cap = n * t_len;
+        let mut ro = Rollout {
+            obs: Vec::with_capacity(cap),
+            actions: Vec::with_capacity(cap * a_dim),
+            log_prob: Vec::with_capacity(cap),
+            values: Vec::with_capacity(cap),
+            rewards: Vec::with_capacity(cap),
+            done: Vec::with_capacity(cap),
+            start: Vec::with_capacity(cap),
+            h_in: Vec::with_capacity(cap * h_dim),
+            c_in: Vec::with_capacity(cap * h_dim),
+            anchor_mean: Vec::new(),
+        };
+        let anchor = match (self.cfg.kl_to_start, &self.anchor) {
+            (None, _) => None,
+            (Some(_), Some(a)) => Some(a),
+            (Some(_), None) => {
+                return Err(TrainError::Config(
+                    "kl_to_start is set but the run has no anchor (Ppo::with_anchor)".into(),
+                ))
+            }
+        };
+        let std: Vec<f32> = rows_of(&self.net.actor().log_std().exp()?)?;
+        for _ in 0..t_len {
+            let z = encode_in_shards(&self.net, &self.obs, self.cfg.grad_shards)?.detach();
+            let mean = rows_of(&self.net.actor().mean(&z)?)?;
+            if let Some(a) = anchor {
+                let z0 = encode_in_shards(a, &self.obs, self.cfg.grad_shards)?.detach();
+                ro.anchor_mean.extend(rows_of(&a.actor().mean(&z0)?)?);
+            }
+            let mut act = vec![0.0f32; n * a_dim];
+            for (i, a) in act.iter_mut().enumerate() {
+                *a = mean[i] + std[i % a_dim] * self.rng.normal();
+            }
+            let act_t = Tensor::from_slice(&act, (n, a_dim), z.device())?;
+            let logp = rows_of(&self.net.log_prob(&z, &act_t)?)?;
+            let start: Vec<f32> = self.start.iter().map(|&s| f32::from(u8::from(s))).collect();
+            let st = Tensor::from_slice(&start, (1, n), z.device())?;
+            let (v, next) = self.net.value_sequence(&z, 1, n, &st, &self.state)?;
+            ro.obs.extend(self.obs.iter().cloned());
+            ro.actions.extend_from_slice(&act);
+            ro.log_prob.extend_from_slice(&logp);
+            ro.values.extend(rows_of(&v)?);
+            ro.start.extend_from_slice(&start);
+            ro.h_in.extend(rows_of(&self.state.h)?);
+            ro.c_in.extend(rows_of(&self.state.c)?);
+            let next = LstmState {
+                h: next.h.detach(),
+                c: next.c.detach(),
+            };
+
+            let steps: Vec<Result<EnvStep<N::Obs>>> = self
+                .envs
+                .par_iter_mut()
+                .zip(act.par_chunks(a_dim))
+                .map(|(env, a)| env.step(a))
+                .collect();
+            let mut rewards = Vec::with_capacity(n);
+            let mut done = Vec::with_capacity(n);
+            let mut finals: Vec<usize> = Vec::new();
+            let mut final_obs: Vec<N::Obs> = Vec::new();
+            for (e, s) in steps.into_iter().enumerate() {
+                let s = s?;
+                let tr = &mut self.traces[e];
+                tr.actions
+                    .extend_from_slice(&act[e * a_dim..(e + 1) * a_dim]);
+                tr.ret += f64::from(s.reward);
+                rewards.push(s.reward);
+                let ended = s.terminated || s.truncated;
+                done.push(ended);
+                if s.truncated && !s.terminated {
+                    finals.push(e);
+                    final_obs.push(s.obs.clone());
+                }
+                if ended {
+                    self.episodes += 1;
+                    self.recent.push_back((tr.ret as f32, s.success));
+                    while self.recent.len() > LOG_WINDOW {
+                        self.recent.pop_front();
+                    }
+                }
+                self.obs[e] = s.obs;
+            }
+            // A time limit is not a terminal state: bootstrap with γ·V(final observation).
+            if !finals.is_empty() {
+                let idx = Tensor::from_vec(
+                    finals.iter().map(|&e| e as u32).collect::<Vec<_>>(),
+                    finals.len(),
+                    z.device(),
+                )?;
+                let st = LstmState {
+                    h: next.h.index_select(&idx, 0)?,
+                    c: next.c.index_select(&idx, 0)?,
+                };
+                let refs: Vec<&N::Obs> = final_obs.iter().collect();
+                let v = self.batch_values(&refs, &st, &vec![0.0; finals.len()])?;
+                for (k, &e) in finals.iter().enumerate() {
+                    rewards[e] += self.cfg.gamma * v[k];
+                }
+            }
+            self.timesteps += n as u64;
+            let ts = self.timesteps;
+            let seed = self.cfg.seed;
+            // New episodes start in parallel too (a reset builds a whole debris field).
+            let resets: Vec<Option<(u64, u64)>> = done
+                .iter()
+                .enumerate()
+                .map(|(e, &d)| d.then(|| (episode_seed(seed, e, self.traces[e].index + 1), ts)))
+                .collect();
+            let fresh: Vec<Option<Result<N::Obs>>> = self
+                .envs
+                .par_iter_mut()
+                .zip(resets.par_iter())
+                .map(|(env, r)| r.map(|(s, t)| env.reset(s, t)))
+                .collect();
+            for (e, f) in fresh.into_iter().enumerate() {
+                if let Some(o) = f {
+                    self.obs[e] = o?;
+                    let (s, t) = resets[e].unwrap_or_default();
+                    let tr = &mut self.traces[e];
+                    *tr = EpisodeTrace {
+                        seed: s,
+                        reset_timesteps: t,
+                        index: tr.index + 1,
+                        actions: Vec::new(),
+                        ret: 0.0,
+                    };
+                }
+            }
+            ro.rewards.extend_from_slice(&rewards);
+            ro.done.extend_from_slice(&done);
+            self.start = done;
+            self.state = next;
+        }
+        let refs: Vec<&N::Obs> = self.obs.iter().collect();
+        let start: Vec<f32> = self.start.iter().map(|&s| f32::from(u8::from(s))).collect();
+        let last = self.batch_values(&refs, &self.state, &start)?;
+        Ok((ro, last))
+    }
+
+    /// The gradient of the loss over the critic sequences `mb` ((environment, chunk) pairs) of
+    /// rollout `ro`, computed in `shards` groups of sequences side by side, and its figures.
+    fn minibatch_gradient(
+        &self,
+        ro: &Rollout<N::Obs>,
+        adv: &[f32],
+        ret: &[f32],
+        mb: &[(usize, usize)],
+        shards: usize,
+        critic_only: bool,
+    ) -> Result<(GradStore, ShardFigures)> {
+        let (n, l, m) = (self.cfg.n_envs, self.cfg.seq_len, mb.len());
+        let idx: Vec<usize> = (0..l)
+            .flat_map(|t| mb.iter().map(move |&(e, k)| (k * l + t) * n + e))
+            .collect();
+        // Advantages are normalized over the whole minibatch, before any split.
+        let adv_mb = normalize(&idx.iter().map(|&i| adv[i]).collect::<Vec<f32>>());
+        let batch = Minibatch {
+            ro,
+            idx: &idx,
+            adv: &adv_mb,
+            ret,
+            seq_len: l,
+            n_seq: m,
+            a_dim: self.net.actor().log_std().dim(0)?,
+            h_dim: self.state.h.dim(D::Minus1)?,
+        };
+        let dev = self.net.params().device();
+        let vars: Vec<&Var> = self.adam.vars().iter().map(|(_, v)| v).collect();
+        let (net, cfg) = (&self.net, &self.cfg);
+        let log_std0 = self.anchor.as_ref().map(|a| a.actor().log_std().detach());
+        let (grads, parts) = sharded_gradients(m, shards, &vars, |seqs| {
+            shard_loss(net, cfg, log_std0.as_ref(), &batch, seqs, critic_only, dev)
+        })?;
+        Ok((grads, sum_figures(parts)))
+    }
+
+    /// One rollout and one update; returns the log row.
+    pub fn iterate(&mut self) -> Result<LogRow> {
+        let t0 = Instant::now();
+        let lr = self.learning_rate();
+        let (ro, last) = self.collect()?;
+        let rollout_s = t0.elapsed().as_secs_f64();
+        let (adv, ret) = gae(
+            &ro.rewards,
+            &ro.values,
+            &ro.done,
+            &last,
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+        );
+        let (n, l) = (self.cfg.n_envs, self.cfg.seq_len);
+        let chunks = self.cfg.n_steps / l;
+        let mut seqs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|e| (0..chunks).map(move |k| (e, k)))
+            .collect();
+        let per_mb = self.cfg.minibatch_size / l;
+        let critic_only = self.iterations < self.cfg.critic_warmup_iters;
+        let (mut pl_sum, mut vl_sum, mut kl_sum, mut cf_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0);
+        let mut kl0_sum = 0.0;
+        let mut stats = UpdateStats::default();
+        let mut first = true;
+        for _ in 0..self.cfg.n_epochs {
+            self.rng.shuffle(&mut seqs);
+            for mb in seqs.chunks(per_mb) {
+                if mb.len() < per_mb {
+                    continue;
+                }
+                let (grads, part) = self.minibatch_gradient(
+                    &ro,
+                    &adv,
+                    &ret,
+                    mb,
+                    self.cfg.grad_shards,
+                    critic_only,
+                )?;
+                let (clip_fraction, approx_kl) =
+                    ratio_diagnostics(&part.ratio, &part.log_ratio, self.cfg.clip);
+                if first {
+                    stats.first_minibatch_max_ratio_dev = part
+                        .ratio
+                        .iter()
+                        .map(|x| (x - 1.0).abs())
+                        .fold(0.0, f32::max);
+                    first = false;
+                }
+                let norm = self.adam.step(&grads, lr, self.cfg.max_grad_norm)?;
+                stats.max_grad_norm_seen = stats.max_grad_norm_seen.max(norm);
+                pl_sum += part.policy_loss;
+                kl0_sum += part.kl_to_start;
+                vl_sum += part.value_loss;
+                kl_sum += f64::from(approx_kl);
+                cf_sum += f64::from(clip_fraction);
+                count += 1;
+            }
+        }
+        // After the update, so the ratio of its first minibatch stays exactly 1: every
+        // minibatch is evaluated with the statistics the rollout was flown with.
+        self.net
+            .update_input_stats(&ro.obs.iter().collect::<Vec<_>>())?;
+        self.iterations += 1;
+        stats.rollout_s = rollout_s;
+        stats.update_s = t0.elapsed().as_secs_f64() - rollout_s;
+        let c = f64::from(count.max(1));
+        stats.kl_to_start = kl0_sum / c;
+        self.last_stats = stats;
+        let (mr, sr) = if self.recent.is_empty() {
+            (f32::NAN, f32::NAN)
+        } else {
+            let k = self.recent.len() as f32;
+            (
+                self.recent.iter().map(|r| r.0).sum::<f32>() / k,
+                self.recent.iter().filter(|r| r.1).count() as f32 / k,
+            )
+        };
+        let row = LogRow {
+            timesteps: self.timesteps,
+            episodes: self.episodes,
+            mean_reward_20: mr,
+            success_rate_20: sr,
+            policy_loss: (pl_sum / c) as f32,
+            value_loss: (vl_sum / c) as f32,
+            entropy: self.net.entropy()?.to_scalar::<f32>()?,
+            approx_kl: (kl_sum / c) as f32,
+            clip_fraction: (cf_sum / c) as f32,
+            steps_per_s: (self.cfg.rollout_len() as f64 / t0.elapsed().as_secs_f64().max(1e-9))
+                as f32,
+        };
+        self.rows.push(row.clone());
+        Ok(row)
+    }
+
+    /// The run's state besides network, moments and environments.
+    pub fn state(&self) -> Result<TrainerState> {
+        Ok(TrainerState {
+            cfg: self.cfg.clone(),
+            adam_step: self.adam.step_count(),
+            rng_state: self.rng.state(),
+            timesteps: self.timesteps,
+            iterations: self.iterations,
+            episodes: self.episodes,
+            recent: self.recent.clone(),
+            start: self.start.clone(),
+            state_h: rows_of(&self.state.h)?,
+            state_c: rows_of(&self.state.c)?,
+            traces: self.traces.clone(),
+            rows: self.rows.iter().map(LogRow::csv).collect(),
+            env_identity: Some(self.envs.first().map(E::identity).unwrap_or_default()),
+        })
+    }
+
+    /// The optimizer (its moments are part of a checkpoint).
+    pub fn optimizer(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// Rebuilds a run from `state`, with `net` and the optimizer's moments already loaded by the
+    /// caller; every episode in progress is replayed from its seed and actions.
+    pub fn restore(state: TrainerState, net: N, envs: Vec<E>, adam: Adam) -> Result<Self> {
+        let mut ppo = Ppo::new(state.cfg.clone(), net, envs)?;
+        let (n, h) = (ppo.cfg.n_envs, ppo.state.h.dim(D::Minus1)?);
+        if state.traces.len() != n || state.start.len() != n || state.state_h.len() != n * h {
+            return Err(TrainError::Checkpoint(
+                "state does not match the environments or the critic".into(),
+            ));
+        }
+        let recorded = match &state.env_identity {
+            Some(id) => id.clone(),
+            None => ppo.envs.first().map(E::legacy_identity).unwrap_or_default(),
+        };
+        if let Some(other) = ppo.envs.iter().map(E::identity).find(|id| *id != recorded) {
+            return Err(TrainError::Checkpoint(format!(
+                "the checkpoint's environment was `{recorded}`, this run's is `{other}`"
+            )));
+        }
+        let a_dim = ppo.net.actor().log_std().dim(0)?;
+        let replayed: Vec<Result<N::Obs>> = ppo
+            .envs
+            .par_iter_mut()
+            .zip(state.traces.par_iter())
+            .map(|(env, tr)| {
+                let mut obs = env.reset(tr.seed, tr.reset_timesteps)?;
+                for a in tr.actions.chunks(a_dim) {
+                    let s = env.step(a)?;
+                    if s.terminated || s.truncated {
+                        return Err(TrainError::Checkpoint(
+                            "replayed episode ended early".into(),
+                        ));
+                    }
+                    obs = s.obs;
+                }
+                Ok(obs)
+            })
+            .collect();
+        for (e, o) in replayed.into_iter().enumerate() {
+            ppo.obs[e] = o?;
+        }
+        let mut adam = adam;
+        adam.set_step_count(state.adam_step);
+        ppo.adam = adam;
+        ppo.rng = TrainRng::from_state(state.rng_state);
+        ppo.timesteps = state.timesteps;
+        ppo.iterations = state.iterations;
+        ppo.episodes = state.episodes;
+        ppo.recent = state.recent;
+        ppo.start = state.start;
+        let dev = ppo.net.params().device().clone();
+        ppo.state = LstmState {
+            h: Tensor::from_vec(state.state_h, (n, h), &dev)?,
+            c: Tensor::from_vec(state.state_c, (n, h), &dev)?,
+        };
+        ppo.traces = state.traces;
+        ppo.rows = state
+            .rows
+            .iter()
+            .map(|l| LogRow::parse(l).ok_or(TrainError::Checkpoint(format!("bad log row `{l}`"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(ppo)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ppo::{ToyEnv, ToyNet};
+    use crate::toy::{TOY_ACTION_DIM, TOY_OBS_DIM};
+
+    /// Every parameter's gradient as a flat vector, in the optimizer's order.
+    fn flat(grads: &GradStore, vars: &[(String, Var)]) -> Vec<(String, Vec<f32>)> {
+        vars.iter()
+            .filter_map(|(k, v)| {
+                let g = grads.get(v.as_tensor())?;
+                Some((k.clone(), g.flatten_all().ok()?.to_vec1().ok()?))
+            })
+            .collect()
+    }
+
+    /// TRN-027: a minibatch's gradient computed in shards (two even, two uneven, one per
+    /// sequence) is its one-pass gradient: every parameter within 1e-5 of the largest
+    /// component (f32 sums in another order), the entropy bonus counted once, and the loss
+    /// figures and ratios the same.
+    #[test]
+    fn trn_027_sharded_minibatch_gradient_is_the_one_pass_gradient() {
+        let cfg = PpoConfig {
+            n_envs: 5,
+            n_steps: 10,
+            seq_len: 10,
+            n_epochs: 1,
+            minibatch_size: 50,
+            ..PpoConfig::paper(1000, 27)
+        };
+        let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 27).unwrap();
+        let mut ppo = Ppo::new(cfg, net, vec![ToyEnv::default(); 5]).unwrap();
+        let (ro, last) = ppo.collect().unwrap();
+        let (adv, ret) = gae(&ro.rewards, &ro.values, &ro.done, &last, 0.99, 0.95);
+        let mb: Vec<(usize, usize)> = (0..5).map(|e| (e, 0)).collect();
+        let (g1, f1) = ppo
+            .minibatch_gradient(&ro, &adv, &ret, &mb, 1, false)
+            .unwrap();
+        let one = flat(&g1, ppo.adam.vars());
+        assert_eq!(
+            one.len(),
+            ppo.adam.vars().len(),
+            "every parameter has a gradient"
+        );
+        for shards in [2, 3, 5] {
+            let (g, f) = ppo
+                .minibatch_gradient(&ro, &adv, &ret, &mb, shards, false)
+                .unwrap();
+            for ((k, a), (_, b)) in one.iter().zip(flat(&g, ppo.adam.vars())) {
+                let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs())).max(1e-6);
+                let err = a
+                    .iter()
+                    .zip(&b)
+                    .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{shards} shards: {k} off by {err} of {scale}"
+                );
+            }
+            assert!(
+                (f.policy_loss - f1.policy_loss).abs() < 1e-6,
+                "{shards} shards"
+            );
+            assert!((f.value_loss - f1.value_loss).abs() < 1e-5 * f1.value_loss.max(1.0));
+            let mut r1 = f1.ratio.clone();
+            let mut r = f.ratio.clone();
+            r1.sort_by(f32::total_cmp);
+            r.sort_by(f32::total_cmp);
+            assert_eq!(r1, r, "{shards} shards: the same samples");
+        }
+    }
+}

@@ -1,0 +1,277 @@
+//! Detector calibration (`aeronav calibrate`, issue 7 item 2): SIL-052 onwards. An untrained
+//! small TA-PPO agent in a temporary weights folder, 2 s episodes, so the suite stays fast; the
+//! wiring and the statistics are under test, not the detector's skill.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use models::config::{AgentConfig, Preset};
+use models::{weights, Agent};
+use sim_harness::sil::{run_episode, Method, MethodError, SilConfig, SilError};
+use sim_harness::EnvConfig;
+use stack::calibration::{calibration_path, DetectorCalibration};
+use train::calibrate::{calibrate, CalibrateConfig, CalibrateError, CalibrateReport};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("aeronav-cal-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+/// A weights folder holding an untrained small agent of `cfg` for `method`.
+fn weights_dir(name: &str, method: Method, cfg: &AgentConfig) -> PathBuf {
+    let dir = tmp(name);
+    let agent = Agent::new(cfg, 31).expect("agent builds");
+    agent
+        .save(&method.weights_path(&dir))
+        .expect("weights saved");
+    dir
+}
+
+fn sil(dir: &Path, seconds: u32) -> SilConfig {
+    let mut sil = SilConfig::evaluation(EnvConfig::train());
+    sil.env.max_steps = seconds * 20;
+    sil.stack.weights_dir = dir.to_path_buf();
+    sil
+}
+
+fn tiny(dir: &Path) -> CalibrateConfig {
+    let mut cfg = CalibrateConfig::new(Method::TaPpo, sil(dir, 2));
+    cfg.episodes = 3;
+    cfg.sample_every = 1;
+    cfg.epochs = 12;
+    cfg.batch_size = 16;
+    cfg.false_alarm_episodes = 1;
+    cfg.fault_episodes = 1;
+    cfg.fault_onset_s = (0.5, 0.5);
+    cfg.seed = 5;
+    cfg.provenance = "test".into();
+    cfg
+}
+
+fn mean_std(v: &[f32]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mu = v.iter().map(|&x| f64::from(x)).sum::<f64>() / n;
+    let var = v.iter().map(|&x| (f64::from(x) - mu).powi(2)).sum::<f64>() / (n - 1.0);
+    (mu, var.sqrt())
+}
+
+fn run(dir: &Path) -> CalibrateReport {
+    calibrate(&tiny(dir), &|_| {}).expect("calibration runs")
+}
+
+/// SIL-052: a calibration on a tiny budget trains the VAE (its loss falls), sets τ = μ + 3.2σ of
+/// the held-out overall scores and each channel's τ the same way (recomputed here from the VAE
+/// written back into the weights file), leaves every other tensor of that file unchanged, and
+/// the SIL then loads the calibration and flies the method with its VAE scores on the latch.
+#[test]
+fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
+    let dir = weights_dir("main", Method::TaPpo, &AgentConfig::ta_ppo(Preset::Small));
+    let path = Method::TaPpo.weights_path(&dir);
+    let before = weights::parse(&std::fs::read(&path).expect("read")).expect("parse");
+    let r = run(&dir);
+
+    assert!(
+        r.loss_after < r.loss_before,
+        "VAE loss {} → {}",
+        r.loss_before,
+        r.loss_after
+    );
+    let (first, last) = (r.epoch_loss[0], r.epoch_loss[r.epoch_loss.len() - 1]);
+    assert!(last < first, "epoch loss {first} → {last}");
+
+    // The trained VAE is the one in the file: its scores of the held-out z are the report's.
+    let after = weights::parse(&std::fs::read(&path).expect("read")).expect("parse");
+    let mut vae_changed = false;
+    for (name, t) in &before.tensors {
+        if name.starts_with("vae.") {
+            vae_changed |= after.tensors[name] != *t;
+        } else {
+            assert_eq!(after.tensors[name], *t, "{name} unchanged");
+        }
+    }
+    assert!(vae_changed, "the VAE's weights were written back");
+    let agent = Agent::load(&path).expect("reloads");
+    let vae = agent.vae.as_ref().expect("has a VAE");
+    let n = r.held_out_z.len();
+    let z: Vec<f32> = r.held_out_z.iter().flatten().copied().collect();
+    let z = Tensor::from_vec(z, (n, r.held_out_z[0].len()), &Device::Cpu).expect("tensor");
+    let scores = vae
+        .score(&z)
+        .expect("scores")
+        .to_vec1::<f32>()
+        .expect("vec");
+    assert_eq!(scores, r.held_out_scores);
+
+    let cal = DetectorCalibration::load(&calibration_path(&path)).expect("calibration written");
+    assert_eq!(cal, r.calibration);
+    assert_eq!(cal.held_out_samples, n);
+    assert_eq!(cal.overall.k, 3.2);
+    let (mu, sigma) = mean_std(&scores);
+    let tau = mu + 3.2 * sigma;
+    assert!(
+        (f64::from(cal.tau_fault()) - tau).abs() <= 1e-5 * tau.abs().max(1.0),
+        "τ {} vs μ + 3.2σ = {tau}",
+        cal.tau_fault()
+    );
+    for c in 0..4 {
+        let ch: Vec<f32> = r.held_out_channel_scores.iter().map(|s| s[c]).collect();
+        let (m, s) = mean_std(&ch);
+        let t = m + 3.2 * s;
+        assert!(
+            (f64::from(cal.channel_tau[c]) - t).abs() <= 1e-5 * t.abs().max(1.0),
+            "channel {c}: τ {} vs {t}",
+            cal.channel_tau[c]
+        );
+    }
+
+    // The evaluation flew every fault type, and the SIL flies with the calibration armed.
+    assert_eq!(r.detection.len(), 4);
+    assert_eq!(r.false_alarm_cycles, 40);
+    let ep = run_episode(Method::TaPpo, &sil(&dir, 1), 9).expect("ta-ppo flies");
+    assert_eq!(ep.rows.len(), 20);
+    for row in &ep.rows {
+        assert_eq!(
+            row.tau.to_bits(),
+            cal.tau_fault().to_bits(),
+            "τ from the file"
+        );
+        assert_eq!(row.policy_status, 0, "inference Ok");
+        assert!(
+            row.score.is_finite() && row.score > 0.0,
+            "VAE score {}",
+            row.score
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIL-053: two calibrations from the same agent and seed write byte-identical weights and
+/// calibration files.
+#[test]
+fn sil_053_calibration_is_deterministic() {
+    let cfg = AgentConfig::ta_ppo(Preset::Small);
+    let (a, b) = (
+        weights_dir("det-a", Method::TaPpo, &cfg),
+        weights_dir("det-b", Method::TaPpo, &cfg),
+    );
+    let (ra, rb) = (run(&a), run(&b));
+    assert_eq!(ra.epoch_loss, rb.epoch_loss);
+    let files = |d: &Path| {
+        let w = Method::TaPpo.weights_path(d);
+        (
+            std::fs::read(&w).expect("weights"),
+            std::fs::read(calibration_path(&w)).expect("calibration"),
+        )
+    };
+    let (fa, fb) = (files(&a), files(&b));
+    assert!(fa.0 == fb.0, "weights files identical");
+    assert_eq!(
+        String::from_utf8_lossy(&fa.1),
+        String::from_utf8_lossy(&fb.1)
+    );
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+/// SIL-057: `fallback_episodes` adds nominal rollouts flown by the MPC that MpcFallback flies to
+/// both splits. π_θ's samples are unchanged and come first on each side; the MPC's flights
+/// follow and are other flights; a single fallback rollout (nothing to hold out) is refused.
+#[test]
+fn sil_057_fallback_rollouts_join_both_splits() {
+    let dir = weights_dir(
+        "fallback",
+        Method::TaPpo,
+        &AgentConfig::ta_ppo(Preset::Small),
+    );
+    let base = run(&dir);
+    let mut cfg = tiny(&dir);
+    cfg.fallback_episodes = 3;
+    // z_perct comes from the frozen encoder, so the VAE the first run wrote back changes none.
+    let with = calibrate(&cfg, &|_| {}).expect("calibration with fallback rollouts runs");
+    let n0 = base.held_out_z.len();
+    assert!(
+        with.held_out_z.len() > n0,
+        "held-out samples {} → {}",
+        n0,
+        with.held_out_z.len()
+    );
+    assert!(
+        with.train_samples > base.train_samples,
+        "training samples {} → {}",
+        base.train_samples,
+        with.train_samples
+    );
+    assert_eq!(
+        with.held_out_z[..n0],
+        base.held_out_z[..],
+        "π_θ's held-out rows first, unchanged"
+    );
+    for row in &with.held_out_z[n0..] {
+        assert!(
+            !base.held_out_z.contains(row),
+            "a fallback sample repeats one of π_θ's flights"
+        );
+    }
+    assert_eq!(with.calibration.held_out_samples, with.held_out_z.len());
+
+    cfg.fallback_episodes = 1;
+    match calibrate(&cfg, &|_| {}) {
+        Err(CalibrateError::InvalidParameter { field, .. }) => {
+            assert_eq!(field, "fallback_episodes")
+        }
+        other => panic!("one fallback rollout: expected InvalidParameter, got {other:?}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// SIL-054: an agent with a VAE and no calibration, or a corrupt one, is a typed error naming
+/// the file and the calibrate command; an agent without a VAE cannot be calibrated.
+#[test]
+fn sil_054_missing_or_corrupt_calibration_is_typed_error() {
+    let dir = weights_dir("typed", Method::TaPpo, &AgentConfig::ta_ppo(Preset::Small));
+    let cal = calibration_path(&Method::TaPpo.weights_path(&dir));
+    let cfg = sil(&dir, 1);
+    match run_episode(Method::TaPpo, &cfg, 1) {
+        Err(SilError::Method(MethodError::CalibrationMissing {
+            method,
+            path,
+            command,
+        })) => {
+            assert_eq!(method, "ta-ppo");
+            assert_eq!(Path::new(&path), cal);
+            assert_eq!(
+                command,
+                format!(
+                    "aeronav calibrate --method ta-ppo --weights {}",
+                    dir.display()
+                )
+            );
+        }
+        other => panic!("expected CalibrationMissing, got {:?}", other.err()),
+    }
+    for corrupt in ["{not json", "{\"version\": 1}"] {
+        std::fs::write(&cal, corrupt).expect("write");
+        match run_episode(Method::TaPpo, &cfg, 1) {
+            Err(SilError::Method(MethodError::CalibrationInvalid { path, command, .. })) => {
+                assert_eq!(Path::new(&path), cal);
+                assert!(command.starts_with("aeronav calibrate --method ta-ppo"));
+            }
+            other => panic!("expected CalibrationInvalid, got {:?}", other.err()),
+        }
+    }
+    let ppo = weights_dir(
+        "ppo",
+        Method::PpoCnn,
+        &AgentConfig::vanilla_ppo(Preset::Small),
+    );
+    let mut c = tiny(&ppo);
+    c.method = Method::PpoCnn;
+    assert!(matches!(
+        calibrate(&c, &|_| {}),
+        Err(CalibrateError::NoDetector { .. })
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&ppo);
+}

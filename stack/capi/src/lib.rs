@@ -20,7 +20,7 @@
 //! | [`status`] | status codes and the thread's last error message |
 //!
 //! Unlike `fsw/capi` this library allocates (candle, clarabel) and contains std; every entry point
-//! catches panics, so none unwinds into C. Header: `stack_capi/include/aeronav_stack.h`
+//! catches panics, so none unwinds into C. Header: `stack/capi/include/aeronav_stack.h`
 //! (cbindgen, checked by the `header` test). Requirements SIL-080 onwards.
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]

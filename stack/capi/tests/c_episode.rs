@@ -68,8 +68,7 @@ fn compile(work: &Path) -> PathBuf {
         .arg(root.join("..").join("fsw").join("include"))
         .arg(root.join("tests").join("c").join("replay_episode.c"))
         .arg(staticlib())
-        // std needs the first group; the plant crate brings plotters, whose fonts need
-        // fontconfig and freetype (the flight code never calls them).
+        // What std needs, and nothing else: the flight stack links no plant and no plotting.
         .args([
             "-lgcc_s",
             "-lutil",
@@ -78,8 +77,8 @@ fn compile(work: &Path) -> PathBuf {
             "-lm",
             "-ldl",
             "-lc",
+            "-o",
         ])
-        .args(["-lfontconfig", "-lfreetype", "-o"])
         .arg(&exe)
         .output()
         .expect("cc runs");
@@ -257,7 +256,7 @@ fn check(method: Method, weights: &Path, seed: u64, work: &Path, exe: &Path) -> 
 
 #[test]
 fn sil_080_c_executive_flies_the_recorded_episode_like_the_rust_executive() {
-    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("stack_capi");
+    let work = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("stack-capi");
     std::fs::create_dir_all(&work).expect("work dir");
     let exe = compile(&work);
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""PyTorch side of models/examples/kernels_bench.rs (issue 6): the same three figures on the
+"""PyTorch side of models/examples/kernels_bench.rs : the same three figures on the
 same shapes, so the Rust column can be read against it.
 
     python3 python/kernels_bench.py [--threads 2] [--json]

@@ -95,7 +95,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
 /// The field of `<method>.manifest.json` that `aeronav calibrate` owns.
 const MANIFEST_CALIBRATION: &str = "calibration";
 
-/// The manifest's record of a calibration (issue 8 item 6): the command, the build and the
+/// The manifest's record of a calibration: the command, the build and the
 /// date, what it measured, and FNV-1a 64 of the weights as calibrated (the VAE is written into
 /// them) and of the calibration file, so that a reader can tell whether the files beside the
 /// manifest are the ones this calibration wrote (the campaign's `evaluation` field carries the

@@ -1,5 +1,5 @@
 //! `aeronav paper`: the evaluation of every method and ablation that has weights, on one set of
-//! seeds, written up as `docs/results.md` with the paper's figures beside ours (issue 9).
+//! seeds, written up as `docs/results.md` with the paper's figures beside ours.
 //!
 //! Resumable: every finished episode is kept under `--work` (`<work>/episodes/<method>/<seed>`),
 //! and a restart reads those back instead of flying them again.

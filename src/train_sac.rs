@@ -41,9 +41,9 @@ pub struct TrainSacArgs {
     /// σ of the exploration added to the actor's deterministic action in DAgger flights.
     #[arg(long, default_value_t = 0.1)]
     pub dagger_sigma: f32,
-    /// Behaviour-cloning loss: `likelihood` (log π of the teacher's action; fits μ and σ, the
-    /// shipped sac-cnn's) or `standardized-mse` (squared error of tanh(μ), each component
-    /// weighted by 1 / its label variance, as `aeronav train --bc-standardize`).
+    /// Behaviour-cloning loss: `likelihood` (log π of the teacher's action; fits μ and σ) or
+    /// `standardized-mse` (squared error of tanh(μ), each component weighted by 1 / its label
+    /// variance, as `aeronav train --bc-standardize`; the shipped sac-cnn's).
     #[arg(long, default_value = "likelihood", value_parser = parse_bc_loss)]
     pub bc_loss: BcLoss,
     /// κ of a TD3+BC term in SAC's actor loss (none: plain SAC): the actor also fits the
@@ -94,7 +94,7 @@ pub struct TrainSacArgs {
     #[arg(long)]
     pub resume: bool,
     /// The teacher MPC's final approach: exponential (the shipped sac-cnn's teacher) or
-    /// constant-deceleration (the SIL MPC's default since 2026-12-20).
+    /// constant-deceleration (the SIL MPC's default).
     #[arg(long, default_value = "exponential", value_parser = crate::train::parse_approach)]
     pub teacher_approach: Approach,
     /// Selection episodes per candidate (0: ship the seed with the best final training

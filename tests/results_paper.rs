@@ -1,4 +1,4 @@
-//! `aeronav paper` and docs/results.md (issue 9): RES-001 onwards. Tiny campaigns (2–4 episodes
+//! `aeronav paper` and docs/results.md: RES-001 onwards. Tiny campaigns (2–4 episodes
 //! of 3–10 s, faults early) so the suite stays fast.
 
 use std::collections::HashMap;

@@ -1,4 +1,4 @@
-//! SIL executive, metrics and campaigns (issue 7): SIL-010 onwards. Episodes are short (a few
+//! SIL executive, metrics and campaigns: SIL-010 onwards. Episodes are short (a few
 //! seconds of simulated time, `train` sensors) so the suite stays fast in the test profile.
 
 use fsw::Mode;

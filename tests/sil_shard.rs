@@ -1,4 +1,4 @@
-//! Sharded campaigns and `aeronav merge` (issue 7 item 7): SIL-030 onwards. Episodes are 3 s of
+//! Sharded campaigns and `aeronav merge`: SIL-030 onwards. Episodes are 3 s of
 //! simulated time with the fault early, so every metric has something to count.
 
 use std::fs;

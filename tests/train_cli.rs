@@ -1,4 +1,4 @@
-//! `aeronav train` end to end on the plant (issue 8 item 5): a run stopped after one PPO
+//! `aeronav train` end to end on the plant: a run stopped after one PPO
 //! iteration and resumed equals the straight run, and its manifest still says what its
 //! imitation phase did. Tiny budget: a 200-decision teacher episode, one BC epoch, one DAgger
 //! episode, two PPO iterations.

@@ -1,5 +1,4 @@
-//! `aeronav train-sac` end to end on the plant with DAgger and `--select-episodes` (issue 8
-//! items 2, 4 and 6). Tiny budget: 200 teacher steps, 5 BC steps, one 100-decision DAgger
+//! `aeronav train-sac` end to end on the plant with DAgger and `--select-episodes`. Tiny budget: 200 teacher steps, 5 BC steps, one 100-decision DAgger
 //! flight, 64 online steps, one selection episode per candidate.
 
 use std::path::{Path, PathBuf};

@@ -1,4 +1,4 @@
-//! Fused kernels vs plain candle (issue 6, SPEC §6): per-op and per-network timings on the
+//! Fused kernels vs plain candle (SPEC §6): per-op and per-network timings on the
 //! shapes of the PyTorch reference figures; rewrites the table in docs/kernels.md.
 //!
 //! cargo run --release -p aeronav-models --example kernels_bench [-- --quick | --train]

@@ -327,7 +327,7 @@ pub struct AgentConfig {
     pub actor_critic: ActorCriticConfig,
     /// The fault detector (`None` for "w/o fault module" and vanilla PPO).
     pub vae: Option<VaeConfig>,
-    /// Running normalization of the unscaled inputs (LiDAR counts, RGB-D), issue 8 item 1.
+    /// Running normalization of the unscaled inputs (LiDAR counts, RGB-D).
     /// `None` (every weight file before it) leaves the inputs as `features` scales them, and
     /// is left out of the config JSON, so those files still load.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -1,4 +1,4 @@
-//! Running observation normalization of the inputs that arrive unscaled (issue 8 item 1).
+//! Running observation normalization of the inputs that arrive unscaled.
 //!
 //! The IMU and radiation vectors are scaled by hand in `features` (goal over 100 m, speed
 //! over 2 m/s, log dose rate). The bulk payloads are not: LiDAR hit counts are small integers

@@ -1,5 +1,4 @@
-//! MOD-018: the running normalization of the unscaled inputs (`models::obs_norm`, issue 8
-//! item 1). Unfitted it is the identity and old configs are unchanged; fitted it z-scores the
+//! MOD-018: the running normalization of the unscaled inputs (`models::obs_norm`). Unfitted it is the identity and old configs are unchanged; fitted it z-scores the
 //! LiDAR grid and each camera channel with the data's moments and clips at ±clip; the running
 //! merge is the moments of all the data; the statistics travel in the weight file and no
 //! gradient reaches them; bad inputs are typed errors.

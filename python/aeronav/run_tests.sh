@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Builds the `aeronav` Python extension (release) into a private virtualenv and runs its pytest
+# Builds the `aeronav` Python extension into a private virtualenv and runs its pytest
 # suite. Needs only python3 (>= 3.11) with venv/pip, and the Rust toolchain. Idempotent: a rerun
 # reuses the virtualenv (reinstalling the pins only when requirements-test.txt changed) and
 # cargo's incremental build, so it takes seconds.
 #
 #   AERONAV_PYENV       virtualenv path          (default: <repo>/target/pyenv)
-#   AERONAV_PY_TARGET   cargo target directory   (default: <repo>/target/py)
+#   AERONAV_PY_PROFILE  cargo profile            (default: dev, the test build's)
 #   PYTHON              interpreter for the venv (default: python3)
 # Extra arguments go to pytest.
 set -euo pipefail
@@ -14,9 +14,10 @@ HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 VENV="${AERONAV_PYENV:-$ROOT/target/pyenv}"
 PYTHON="${PYTHON:-python3}"
-# Its own target directory: the extension has its own Cargo.lock and profile, and sharing the
-# workspace's would only make the two builds invalidate each other's artifacts.
-export CARGO_TARGET_DIR="${AERONAV_PY_TARGET:-$ROOT/target/py}"
+# The workspace's target directory and, by default, the test build's profile: the extension is a
+# workspace member, so this build reuses the dependencies `cargo test` already compiled.
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
+PROFILE="${AERONAV_PY_PROFILE:-dev}"
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 
 "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
@@ -38,10 +39,10 @@ if [ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]; then
   echo "$WANT" > "$STAMP"
 fi
 
-echo "== building the extension (release)"
+echo "== building the extension (profile $PROFILE)"
 WHEELS="$CARGO_TARGET_DIR/wheels"
 rm -rf "$WHEELS"
-"$VENV/bin/maturin" build --release --quiet --interpreter "$VENV/bin/python" \
+"$VENV/bin/maturin" build --profile "$PROFILE" --strip --quiet --interpreter "$VENV/bin/python" \
   -m "$HERE/Cargo.toml" -o "$WHEELS"
 "$VENV/bin/python" -m pip install -q --no-deps --force-reinstall "$WHEELS"/aeronav-*.whl
 

@@ -1,4 +1,4 @@
-//! `docs/results.md` (issue 9): the paper's Tables I and II, Figs. 1, 3 and 4, per-fault-type
+//! `docs/results.md`: the paper's Tables I and II, Figs. 1, 3 and 4, per-fault-type
 //! figures, collisions near faults and the latency breakdown, regenerated from one evaluation
 //! campaign and printed beside the paper's numbers. Every figure in the text is computed here
 //! from the campaign's metrics; the discussion only compares those numbers.
@@ -747,7 +747,7 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     let _ = writeln!(
         s,
         "# Results: the paper's tables and figures from our runs\n\n\
-         Written by `aeronav paper` (issue 9); do not edit by hand. {} episodes per method on seeds {}..{} \
+         Written by `aeronav paper`; do not edit by hand. {} episodes per method on seeds {}..{} \
          (episode i flies seed {} + i, the same for every method), one fault per episode at t ~ U({}, {}) s, \
          faults from {}. Intervals are 95%: Wilson score for rates, percentile bootstrap ({} resamples, fixed \
          seed) for means. The paper's figures are SPEC §3's copy of its Tables I and II.\n",
@@ -769,7 +769,7 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
         s,
         "\nSuccess: within 0.5 m of the goal with no collision. Recovery: SPEC §4 (ours), over the recovered \
          episodes; \"faults\" counts the episodes whose fault fired before the episode ended. Timesteps to 800 reward: \
-         `models/weights/<method>.manifest.json`, written by the training command. Decision latency: wall clock of one \
+         the training log's figure in `models/weights/<method>.manifest.json`. Decision latency: wall clock of one \
          decision (sensor frame in → guarded command out), each decision on one thread, {} episodes at once on this \
          CPU. `mpc-fdir` is ours (the MPC with the flight core's FDIR fed by the frame-health monitor), not in the paper.\n",
         inp.threads
@@ -787,9 +787,9 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
         None => s.push_str("**Fig. 1**: no method flew.\n\n"),
     }
     if inp.fig3_present {
-        s.push_str("**Fig. 3** (convergence, ±1σ over seeds, written by the training command):\n\n![Fig. 3](figures/fig3_convergence.png)\n\n");
+        s.push_str("**Fig. 3** (convergence, ±1σ over seeds: the plot `aeronav train plot` draws from training logs; docs/training.md says which runs it shows):\n\n![Fig. 3](figures/fig3_convergence.png)\n\n");
     } else {
-        s.push_str("**Fig. 3** (convergence): not yet trained (`docs/figures/fig3_convergence.png` is written by the training command).\n\n");
+        s.push_str("**Fig. 3** (convergence): no plot (`aeronav train plot --logs <folder> --out docs/figures/fig3_convergence.png` draws one).\n\n");
     }
     match (fig4, inp.fig4) {
         (Some(p), Some(ep)) => {
@@ -829,7 +829,7 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
         s,
         "\n## ta-ppo's recovery against each method's, seed by seed (ours)\n\n{}\nTable I's means average over each method's own recovered episodes; here both methods met the same fault at the same onset. \
          Pairs: the seeds both recovered, the interval a percentile bootstrap of the per-seed differences (negative: ta-ppo recovered sooner); \
-         an interval that holds 0 is a difference this campaign does not separate. Issue 8 item 7 compares ta-ppo with the methods without a fault module. \
+         an interval that holds 0 is a difference this campaign does not separate.\
          Per-episode figures of every method: [`{EPISODES_CSV}`]({EPISODES_CSV}).\n",
         paired::paired_table(inp.result, Method::TaPpo, inp.result.config.sil.env.dt_s)
     );
@@ -951,7 +951,7 @@ pub fn file_digest(path: &Path) -> String {
 }
 
 /// What the campaign measured of one learned method's weights, in the form its manifest carries
-/// (issue 8 item 6): outcome counts, success with its interval, recovery, detection per fault
+/// outcome counts, success with its interval, recovery, detection per fault
 /// type, latency, and which flights and files these are: the flight key, and FNV-1a 64 of the
 /// weights and of the calibration, so that a reader can tell whether the figures belong to the
 /// files beside the manifest. `command` is the command that flew them.

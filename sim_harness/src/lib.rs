@@ -1,6 +1,6 @@
-//! Host harness: rapier3d plant, sensors, faults, environment, SIL runner, trainers, metrics and reports (issues 3, 7, 8, 9).
+//! The ground side of a flight: the plant and the software-in-the-loop executive.
 //!
-//! Issue 3, the plant (AeroNav-Sim on rapier3d): [`plant`] (free-flyer and debris in zero
+//! The plant (AeroNav-Sim on rapier3d): [`plant`] (free-flyer and debris in zero
 //! gravity), [`debris`] (procedural field), [`sensors`] (LiDAR, RGB-D, IMU, dosimeter, beacon),
 //! [`faults`] (the fault space F), [`randomization`] (domain randomization and curriculum),
 //! [`reward`] (equation (4)), [`env`] and [`vec_env`] (Gymnasium-style API). See `docs/sim.md`.

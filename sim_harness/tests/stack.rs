@@ -8,17 +8,11 @@ use aeronav_sim::sil::telemetry::csv_header;
 use aeronav_sim::sil::{run_episode, Method, SilConfig};
 use aeronav_sim::EnvConfig;
 
-/// Golden telemetry of the executive as it was before the flight stack was extracted
-/// (commit 30c8fcf), re-blessed once since: the MPC without KKT refinement (GNC-032; commands
-/// moved by ≤ 0.011, positions by ≤ 1.3e-5 m, every mode the same), and once for SIM-018:
-/// until then a dev build (what `cargo test` runs) and a release build parted in the last
-/// digits after ~200 cycles (the LiDAR's elevation table, folded at compile time in one and
-/// computed by glibc in the other); since, both give this file. Re-blessed for the soft MPC
-/// keep-out rows and the 1 s escalation (2026-12-20): of the 400 rows, 6 cycles of each
-/// method's multi-fault episode (seed 22) were MPC Infeasible and now solve, and mpc-fdir's
-/// blackout episode (seed 21) flies 34 SafeHold cycles as MpcFallback; no outcome changed.
-/// Regenerate only on a deliberate change of the plant or of gnc, with `AERONAV_BLESS=1 cargo
-/// test -p aeronav-sim --test stack`, and say why in the commit.
+/// Golden telemetry of the executive: mpc and mpc-fdir over a blackout and a multi-fault
+/// episode, 400 rows. A dev build (what `cargo test` runs) and a release build give this same
+/// file (SIM-018). Regenerate only on a deliberate change of the plant, of gnc or of the stack,
+/// with `AERONAV_BLESS=1 cargo test -p aeronav-sim --test stack`, and say why in the commit
+/// (the commit log holds every earlier re-blessing and its reason).
 const GOLDEN: &str = "tests/data/stack_golden.csv";
 
 fn golden_config(kind: FaultKind) -> SilConfig {

@@ -1,4 +1,4 @@
-//! Detector calibration (`aeronav calibrate`, issue 7 item 2): nominal rollouts through the
+//! Detector calibration (`aeronav calibrate`): nominal rollouts through the
 //! flight stack with the detector not yet armed → z_perct and the single-channel latents →
 //! VAE training on a training split (‖z − ẑ‖² + β_KL·KL, AdamW) → τ_fault = μ + k·σ of the
 //! held-out overall score, each channel's τ the same statistic of its single-channel score →

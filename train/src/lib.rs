@@ -1,4 +1,4 @@
-//! Trainers (issue 8): PPO with the LSTM critic for TA-PPO, its ablations and vanilla PPO-CNN,
+//! Trainers: PPO with the LSTM critic for TA-PPO, its ablations and vanilla PPO-CNN,
 //! SAC with the CNN encoder, and the toy task their tests learn. See `docs/training.md`.
 
 pub mod calibrate;
@@ -8,6 +8,7 @@ pub mod imitation_record;
 pub mod methods;
 pub mod plant;
 pub mod ppo;
+pub mod progress;
 pub mod report;
 pub mod rng;
 pub mod sac;

@@ -1,8 +1,8 @@
 //! Choosing the weights to ship by flying them.
 //!
 //! `aeronav train` ships one of its seeds. By default it ships the seed with the best final
-//! training reward, which ranks seeds poorly: in the fourteenth session's runs
-//! (docs/training.md) it put a seed that flies 39 % above one that flies 70 %, and the PPO
+//! training reward, which ranks seeds poorly: in one measured set of runs (docs/training.md) it
+//! put a seed that flies 39 % above one that flies 70 %, and the PPO
 //! phase often lowers what its imitation start flies. With `--select-episodes N` every
 //! candidate flies N episodes of the SIL instead, and the most successful one ships.
 //!

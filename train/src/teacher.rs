@@ -1,4 +1,4 @@
-//! Behaviour cloning from the MPC teacher (issue 8 item 4): the Clarabel MPC flies the plant on
+//! Behaviour cloning from the MPC teacher: the Clarabel MPC flies the plant on
 //! the privileged truth state (navigation estimate built from ground truth, obstacles from the
 //! LiDAR sweep as in the SIL), a DART-style Gaussian perturbation widens the states visited, and
 //! every `stride`-th decision is kept with the teacher's clean command as its label.
@@ -49,8 +49,8 @@ pub struct TeacherConfig {
     pub approach: Approach,
 }
 
-/// The approach of teacher files written before [`TeacherConfig::approach`] existed (and of
-/// every shipped policy trained before 2026-12-20): the MPC had only the exponential one.
+/// The approach of teacher files that do not record one (`mpc-teacher.json`, sac-cnn's
+/// teacher): the MPC then had only the exponential one.
 pub fn legacy_approach() -> Approach {
     Approach::Exponential
 }

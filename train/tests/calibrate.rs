@@ -1,4 +1,4 @@
-//! Detector calibration (`aeronav calibrate`, issue 7 item 2): SIL-052 onwards. An untrained
+//! Detector calibration (`aeronav calibrate`): SIL-052 onwards. An untrained
 //! small TA-PPO agent in a temporary weights folder, 2 s episodes, so the suite stays fast; the
 //! wiring and the statistics are under test, not the detector's skill.
 

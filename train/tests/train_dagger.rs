@@ -1,4 +1,4 @@
-//! DAgger and the re-anchored MPC teacher (issue 8): a round is deterministic and replayable,
+//! DAgger and the re-anchored MPC teacher: a round is deterministic and replayable,
 //! its labels sit on the stride, the teacher's torque label is rate damping only, and the
 //! standardized BC loss weighs each action component by its inverse label variance, and the
 //! near-goal weighting weighs the final approach's samples.

@@ -1,4 +1,4 @@
-//! PPO on the real plant (issue 8): the trainer's observation is the SIL pilot's, teacher data
+//! PPO on the real plant: the trainer's observation is the SIL pilot's, teacher data
 //! replays exactly, and one PPO iteration runs on the plant with a small agent.
 
 use gnc::attitude::quat_from_icd;
@@ -101,7 +101,7 @@ fn trn_033_teacher_file_records_its_approach() {
     assert_eq!(legacy.cfg.approach, Approach::Exponential);
     assert_eq!(legacy.episodes, cd.episodes);
     // The shipped exponential file (sac-cnn's teacher) is one of those; the PPO methods'
-    // teacher since the twentieth session records the constant deceleration it flew.
+    // teacher records the constant deceleration it flew.
     let teachers =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/weights/teacher");
     for (file, approach) in [
@@ -152,9 +152,11 @@ fn trn_020_one_ppo_iteration_on_the_plant() {
 }
 
 /// TRN-029: the rollout's encoder in shards (one group of environments per rayon thread)
-/// gives the batched call's z: bit for bit for the ViT (row by row throughout), and within
-/// 1e-6 of the largest component for the CNN, whose GEMM sums in another order when the batch
-/// has other rows.
+/// gives the batched call's z: bit for bit in one shard, and within 1e-6 of the largest
+/// component in several. The GEMM may sum in another order when the batch has other rows: for
+/// the CNN on every host, and for the ViT on hosts whose GEMM kernels depend on the row count
+/// (AVX-512 here). The shard count is a run setting, so a run's bits do not depend on the
+/// thread count either way.
 #[test]
 fn trn_029_sharded_rollout_encoding_is_the_batched_encoding() {
     use train::ppo::trainer::encode_in_shards;
@@ -177,7 +179,7 @@ fn trn_029_sharded_rollout_encoding_is_the_batched_encoding() {
         for shards in [1, 2, 3] {
             let z = flat(encode_in_shards(&net, &obs, shards).unwrap());
             assert_eq!(z.len(), batched.len());
-            if method == Method::TaPpo || shards == 1 {
+            if shards == 1 {
                 let same = z
                     .iter()
                     .zip(&batched)
@@ -245,7 +247,7 @@ fn trn_030_plant_training_is_the_same_on_any_thread_count() {
     }
 }
 
-/// TRN-034 (issue 8 item 6): every learned method has shipped weights in `models/weights/`, the
+/// TRN-034: every learned method has shipped weights in `models/weights/`, the
 /// folder `aeronav sil` reads by default; each loads into the SIL's pilot for the training plant's
 /// sensors, carries a detector exactly when the method has a fault module (with a calibration
 /// that gives a latch), has a manifest naming the method whose config is the config inside the
@@ -320,7 +322,7 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
         // Four seconds: the longest fault-free way into Nominal is Boot (1 s), then SafeHold's
         // and MpcFallback's dwells (1 s each) when the detector scores above τ at rest
         // (BootDegraded; docs/detector.md "Where the false alarms start"), as the shipped ViT
-        // detectors do on this seed since the nineteenth session.
+        // detectors do on this seed.
         let mut cfg = evaluation.clone();
         cfg.stack.weights_dir = dir.clone();
         cfg.env.max_steps = 80;
@@ -342,7 +344,7 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
     }
 }
 
-/// TRN-067: with `--obs-norm` (issue 8 item 1) the input statistics follow the training data.
+/// TRN-067: with `--obs-norm` the input statistics follow the training data.
 /// Behaviour cloning sets them to its samples' moments; a PPO iteration merges its rollout once
 /// its update is done (so the first minibatch's ratio is still exactly 1, and the statistics
 /// count every step); a run resumed from a checkpoint continues bit for bit, statistics

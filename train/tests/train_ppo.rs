@@ -1,4 +1,4 @@
-//! PPO core (issue 8): GAE and the clipped objective against hand-computed values, ratio 1 on
+//! PPO core: GAE and the clipped objective against hand-computed values, ratio 1 on
 //! the first minibatch, gradient-norm clipping, learning on the toy double integrator, resume,
 //! LSTM sequence masking and determinism.
 

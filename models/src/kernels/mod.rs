@@ -1,4 +1,4 @@
-//! Fused CPU kernels with their own backward pass (issue 6, SPEC §6–7).
+//! Fused CPU kernels with their own backward pass (SPEC §6–7).
 //!
 //! Plain candle spends most of a small network's time in the elementwise, reduction and copy
 //! kernels around GEMM and in the sheer number of recorded ops (a layer norm is eight ops forward

@@ -35,6 +35,9 @@ fn sil_config(env: &sim_harness::EnvConfig, weights_dir: &str) -> SilConfig {
     cfg
 }
 
+/// A stack in flight and the env step it last decided on.
+type Flying = (FlightStack, Option<u32>);
+
 /// One decision as a dict.
 fn decision_dict<'py>(py: Python<'py>, out: &StackOutput) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -61,7 +64,7 @@ pub struct FlightSoftware {
     weights_dir: String,
     /// The stack and the env step it decided on last (one decision per step). Behind a mutex
     /// because Python objects must be `Sync` and the core's clock is a `Cell`.
-    state: Mutex<Option<(FlightStack, Option<u32>)>>,
+    state: Mutex<Option<Flying>>,
 }
 
 #[pymethods]
@@ -100,8 +103,8 @@ impl FlightSoftware {
         let init = StackInit {
             initial_att_q_ib: truth0.att_q_ib,
         };
-        let stack = FlightStack::new(self.method, &cfg.stack, &init)
-            .map_err(|e| sil_err(e.into()))?;
+        let stack =
+            FlightStack::new(self.method, &cfg.stack, &init).map_err(|e| sil_err(e.into()))?;
         *self.lock()? = Some((stack, None));
         Ok(())
     }
@@ -129,7 +132,7 @@ impl FlightSoftware {
 }
 
 impl FlightSoftware {
-    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Option<(FlightStack, Option<u32>)>>> {
+    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Option<Flying>>> {
         self.state
             .lock()
             .map_err(|_| AeroNavError::new_err("FlightSoftware: an earlier step panicked"))

@@ -1,4 +1,4 @@
-"""The flight software's decision step from Python (issue 10 item 3): the same flight stack as
+"""The flight software's decision step from Python: the same flight stack as
 the Rust SIL executive, command for command."""
 
 import numpy as np

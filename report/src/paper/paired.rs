@@ -2,8 +2,7 @@
 //!
 //! Table I's mean recovery of two methods averages over two different sets of episodes: a
 //! method that collides before recovering drops that episode, one that recovers late keeps it.
-//! Issue 8 item 7 asks for ta-ppo's mean recovery below that of every method without a fault
-//! module; this module reads that comparison seed by seed, where both methods met the same
+//! This module reads ta-ppo's recovery against every other method's seed by seed, where both methods met the same
 //! fault at the same onset, so that a reader can tell a difference in flying from a
 //! difference in which episodes were counted, and how sure the campaign is of it.
 

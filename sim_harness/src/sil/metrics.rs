@@ -13,7 +13,7 @@ pub const MIN_CLOSING_MPS: f32 = 0.1;
 pub const CLOSING_FRACTION: f32 = 0.5;
 /// How long the closing speed must be held, s (SPEC §4).
 pub const CLOSING_HOLD_S: f32 = 1.0;
-/// Window after the onset in which a collision counts as caused by the fault, s (issue 7).
+/// Window after the onset in which a collision counts as caused by the fault, s (ours).
 pub const COLLISION_WINDOW_S: f32 = 2.0;
 /// A latch later than this after the fault's last effect ended is not a detection of it, s (ours).
 pub const DETECTION_GRACE_S: f32 = 1.0;

@@ -1,4 +1,4 @@
-//! Software in the loop (issue 7): the flight core flying the plant.
+//! Software in the loop: the flight stack flying the plant.
 //!
 //! Every 50 ms of simulated time the [`executive`] hands the plant's sensor frame to the
 //! navigation filter, scores it with the method's fault module ([`health`]), builds the obstacle

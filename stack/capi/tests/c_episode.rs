@@ -65,7 +65,7 @@ fn compile(work: &Path) -> PathBuf {
         .args(["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I"])
         .arg(root.join("include"))
         .arg("-I")
-        .arg(root.join("..").join("fsw").join("include"))
+        .arg(root.join("../../fsw/include"))
         .arg(root.join("tests").join("c").join("replay_episode.c"))
         .arg(staticlib())
         // What std needs, and nothing else: the flight stack links no plant and no plotting.

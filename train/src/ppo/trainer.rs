@@ -342,9 +342,9 @@ fn shard_loss<N: PolicyNet>(
 
 /// z of the observations `obs`, encoded in `shards` groups side by side on rayon's threads and
 /// stacked in order, so that the rollout's largest serial step runs on both cores. The rows
-/// are those of one batched call: bit for bit for the ViT, within rounding for the CNN, whose
-/// GEMM sums in another order for another batch (TRN-029). The count is the run's setting
-/// (`grad_shards`), so a run gives the same bits on any machine.
+/// are those of one batched call within rounding: the GEMM may sum in another order for another
+/// batch (the CNN's everywhere, the ViT's on AVX-512 hosts; TRN-029). The count is the run's
+/// setting (`grad_shards`), so a run's bits do not depend on the thread count.
 pub fn encode_in_shards<N: PolicyNet>(net: &N, obs: &[N::Obs], shards: usize) -> Result<Tensor> {
     let parts = models::shards::shard_ranges(obs.len(), shards)
         .into_par_iter()

@@ -1,4 +1,4 @@
-//! SAC with the CNN encoder (issue 8, the SAC-CNN baseline of Table I), and the same core on the
+//! SAC with the CNN encoder (the SAC-CNN baseline of Table I), and the same core on the
 //! toy task. See `docs/training_sac.md`.
 //!
 //! [`core`] is the update rule, generic over [`nets::SacNets`]; [`trainer`] the run (teacher

@@ -1,0 +1,68 @@
+//! PPO's end-to-end throughput on the plant (`aeronav train bench`): environment steps per
+//! second of whole iterations (rollout + update) at the shipped runs' settings, small preset.
+
+use std::time::Instant;
+
+use models::Preset;
+use sim_harness::EnvConfig;
+use stack::Method;
+
+use super::job::make_envs;
+use super::{Ppo, PpoConfig};
+use crate::methods::{agent_config, plant_ppo_config};
+use crate::plant::AgentNet;
+use crate::Result;
+
+/// One method's throughput figures.
+#[derive(Debug, Clone)]
+pub struct Throughput {
+    /// The method.
+    pub method: Method,
+    /// Environment steps timed.
+    pub steps: u64,
+    /// Wall time of the timed iterations, s.
+    pub secs: f64,
+    /// Of which rollouts, s.
+    pub rollout_s: f64,
+    /// Of which updates, s.
+    pub update_s: f64,
+    /// The PPO settings timed.
+    pub cfg: PpoConfig,
+}
+
+impl Throughput {
+    /// Environment steps per second, end to end.
+    pub fn steps_per_s(&self) -> f64 {
+        self.steps as f64 / self.secs
+    }
+}
+
+/// Times `iterations` PPO iterations of `m` after one warm-up iteration.
+pub fn measure(m: Method, iterations: u64) -> Result<Throughput> {
+    let cfg = agent_config(m, Preset::Small)?;
+    let agent = models::Agent::new(&cfg, 1)?;
+    let ppo_cfg = plant_ppo_config(1 << 40, 1, cfg.actor_critic.use_lstm);
+    let env = EnvConfig::train();
+    let mut ppo = Ppo::new(
+        ppo_cfg.clone(),
+        AgentNet::new(agent)?,
+        make_envs(&env, ppo_cfg.n_envs)?,
+    )?;
+    ppo.iterate()?;
+    let t0 = Instant::now();
+    let start = ppo.timesteps();
+    let (mut rollout_s, mut update_s) = (0.0, 0.0);
+    for _ in 0..iterations {
+        ppo.iterate()?;
+        rollout_s += ppo.last_stats().rollout_s;
+        update_s += ppo.last_stats().update_s;
+    }
+    Ok(Throughput {
+        method: m,
+        steps: ppo.timesteps() - start,
+        secs: t0.elapsed().as_secs_f64(),
+        rollout_s,
+        update_s,
+        cfg: ppo_cfg,
+    })
+}

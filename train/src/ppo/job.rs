@@ -1,0 +1,666 @@
+//! A whole PPO training job (what `aeronav train --method <m>` does): per seed, an imitation
+//! phase (behaviour cloning from the MPC teacher, DAgger rounds) or an imitation adopted from
+//! another run, then the PPO phase with CSV logs and a checkpoint after every iteration; then the
+//! weights that ship ([`super::ship`]) and their manifest.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use models::obs_norm::ObsNormConfig;
+use models::{AgentConfig, Preset};
+use sim_harness::EnvConfig;
+use stack::Method;
+
+use super::checkpoint;
+use super::ship::{choose_shipped, write_manifest, write_without_fdrm, SeedRun};
+use super::{Ppo, PpoConfig};
+use crate::dagger::{self, DaggerConfig};
+use crate::imitation_record::ImitationRecord;
+use crate::methods::{agent_config, plant_ppo_config};
+use crate::plant::{sil_nav_config, AgentNet, PlantEnv};
+use crate::progress::Reporter;
+use crate::report::{read_curve, timesteps_to, write_log, REWARD_THRESHOLD};
+use crate::teacher::{self, Approach, BcConfig, ProximityWeight, TeacherData};
+use crate::{Result, TrainError};
+
+/// The policy a seed's PPO phase started from, in its run folder.
+pub const PPO_START_FILE: &str = "imitation.safetensors";
+
+/// Everything a PPO job needs (every flag of `aeronav train`).
+#[derive(Debug, Clone)]
+pub struct PpoJob {
+    /// The method trained (one of the PPO methods).
+    pub method: Method,
+    /// Network preset.
+    pub preset: Preset,
+    /// Teacher data for the behaviour-cloning warm start; none: no BC.
+    pub teacher: Option<PathBuf>,
+    /// Behaviour-cloning epochs.
+    pub bc_epochs: usize,
+    /// Start PPO from the encoder and actor of this imitation result instead of BC and DAgger.
+    pub imitation_from: Option<PathBuf>,
+    /// Standardize the BC loss per action component.
+    pub bc_standardize: bool,
+    /// Normalize the unscaled inputs with running statistics saved in the weights.
+    pub obs_norm: bool,
+    /// Weight of the BC samples near the goal.
+    pub near_goal: Option<ProximityWeight>,
+    /// Weight of the BC samples near an obstacle.
+    pub near_obstacle: Option<ProximityWeight>,
+    /// DAgger rounds after BC.
+    pub dagger_rounds: usize,
+    /// Episodes per DAgger round.
+    pub dagger_episodes: usize,
+    /// Label every n-th decision of a DAgger flight.
+    pub dagger_stride: usize,
+    /// BC epochs over the aggregate after each DAgger round.
+    pub dagger_epochs: usize,
+    /// Exploration σ of the DAgger flights.
+    pub dagger_sigma: f32,
+    /// PPO environment timesteps per seed.
+    pub timesteps: u64,
+    /// PPO rollouts at the start that train the critic alone.
+    pub critic_warmup_iters: u64,
+    /// β of the KL penalty toward the PPO start.
+    pub kl_to_start: Option<f64>,
+    /// The sensor-noise scale the PPO phase's curriculum starts from.
+    pub ppo_noise_start: Option<f32>,
+    /// Selection episodes per candidate (0: ship the best final training reward).
+    pub select_episodes: usize,
+    /// Seeds, one run each.
+    pub seeds: Vec<u64>,
+    /// Where the shipped weights, manifest and logs go.
+    pub out: PathBuf,
+    /// Checkpoints and per-seed weights.
+    pub runs: PathBuf,
+    /// Start over even if a checkpoint exists.
+    pub fresh: bool,
+    /// Stop (after checkpointing) once this many PPO iterations of a seed are done.
+    pub stop_after: Option<u64>,
+    /// The command line, for the manifest.
+    pub command: String,
+    /// The build commit of the binary that trains, for the manifest.
+    pub commit: String,
+}
+
+/// How a job ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum JobEnd {
+    /// Every seed trained; the weights and the manifest were written.
+    Shipped {
+        /// The weights file.
+        weights: PathBuf,
+        /// The manifest.
+        manifest: PathBuf,
+    },
+    /// Stopped after `--stop-after` iterations; the same job resumes.
+    Stopped {
+        /// PPO iterations done in this call.
+        iterations: u64,
+    },
+}
+
+/// The plant a network preset trains on: the `train` sensors, or the paper's for the paper
+/// network (training faults and randomization either way).
+pub fn train_env(p: Preset) -> EnvConfig {
+    match p {
+        Preset::Paper => EnvConfig {
+            sensors: sim_harness::SensorConfig::paper(),
+            ..EnvConfig::train()
+        },
+        _ => EnvConfig::train(),
+    }
+}
+
+/// The PPO phase's plant: `env` with its curriculum starting at `noise_start` if given.
+fn ppo_env(env: &EnvConfig, noise_start: Option<f32>) -> Result<EnvConfig> {
+    let mut e = env.clone();
+    if let Some(s) = noise_start {
+        if !(0.0..=1.0).contains(&s) {
+            return Err(TrainError::Config(format!(
+                "--ppo-noise-start {s}: a noise scale lies in [0, 1]"
+            )));
+        }
+        e.curriculum.start_scale = s;
+    }
+    Ok(e)
+}
+
+/// `n` plants of `cfg` with the SIL's navigation filter.
+pub fn make_envs(cfg: &EnvConfig, n: usize) -> Result<Vec<PlantEnv>> {
+    (0..n)
+        .map(|_| PlantEnv::new(cfg.clone(), sil_nav_config()))
+        .collect()
+}
+
+impl PpoJob {
+    /// The PPO configuration of `seed`'s run.
+    pub fn ppo_config(&self, seed: u64, recurrent: bool) -> PpoConfig {
+        PpoConfig {
+            critic_warmup_iters: self.critic_warmup_iters,
+            kl_to_start: self.kl_to_start,
+            ..plant_ppo_config(self.timesteps, seed, recurrent)
+        }
+    }
+
+    /// The DAgger configuration of `seed`'s run.
+    pub fn dagger_config(&self, seed: u64, teacher_approach: Approach) -> DaggerConfig {
+        DaggerConfig {
+            rounds: self.dagger_rounds,
+            episodes: self.dagger_episodes,
+            stride: self.dagger_stride,
+            max_steps: 2400,
+            explore_sigma: self.dagger_sigma,
+            bc_epochs: self.dagger_epochs,
+            seed: seed ^ 0xDA66E5,
+            teacher_approach,
+        }
+    }
+
+    fn bc_config(&self, seed: u64) -> BcConfig {
+        BcConfig {
+            epochs: self.bc_epochs,
+            batch: 64,
+            learning_rate: 1e-3,
+            post_bc_std: 0.3,
+            seed,
+            standardize: self.bc_standardize,
+            near_goal: self.near_goal,
+            near_obstacle: self.near_obstacle,
+        }
+    }
+
+    fn agent_config(&self) -> Result<AgentConfig> {
+        let mut cfg = agent_config(self.method, self.preset)?;
+        if self.obs_norm {
+            cfg.obs_norm = Some(ObsNormConfig::standard());
+        }
+        Ok(cfg)
+    }
+}
+
+/// What the imitation phases of all seeds did, for the manifest.
+#[derive(Debug, Default)]
+struct Imitation {
+    /// The teacher's replay, read once for every seed.
+    samples: Option<Vec<teacher::Sample>>,
+    bc_samples: usize,
+    dagger_log: Vec<serde_json::Value>,
+    wall_s: f64,
+}
+
+/// Runs `job`; `report` sees its progress.
+pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
+    let t_start = Instant::now();
+    let m = job.method;
+    let cfg = job.agent_config()?;
+    let env = train_env(job.preset);
+    let ppo_env = ppo_env(&env, job.ppo_noise_start)?;
+    // The teacher file, read once: its replay for BC, its approach for DAgger's labels (without
+    // a teacher there is no DAgger and the approach is moot).
+    let teacher_data = job.teacher.as_deref().map(TeacherData::load).transpose()?;
+    let teacher_approach = teacher_data
+        .as_ref()
+        .map_or(teacher::legacy_approach(), |d| d.cfg.approach);
+    let mut imitation = Imitation::default();
+    let mut resumed_seeds: Vec<u64> = Vec::new();
+    let logs_dir = job.out.join("logs");
+    let mut finals: Vec<SeedRun> = Vec::new();
+    for &seed in &job.seeds {
+        let run_dir = job.runs.join(format!("{}-seed{seed}", m.name()));
+        let ckpt = run_dir.join("checkpoint");
+        let log_path = logs_dir.join(format!("{}-seed{seed}.csv", m.name()));
+        let ppo_cfg = job.ppo_config(seed, cfg.actor_critic.use_lstm);
+        let mut ppo = if checkpoint::exists(&ckpt) && !job.fresh {
+            report.line(&format!(
+                "{} seed {seed}: resuming from {}",
+                m.name(),
+                ckpt.display()
+            ));
+            resumed_seeds.push(seed);
+            // The imitation phase is not flown again: its record keeps what it did.
+            if let Some(rec) = ImitationRecord::load(&run_dir, seed)? {
+                imitation.wall_s += rec.wall_s;
+                imitation.bc_samples = imitation.bc_samples.max(rec.bc_samples);
+                imitation.dagger_log.extend(rec.dagger_rounds_log);
+            }
+            // A run folder older than the PPO start's file: with an adopted imitation the start
+            // is rebuilt exactly as a fresh run builds it (the seed's agent, the adopted tensors).
+            let kept = run_dir.join(PPO_START_FILE).is_file();
+            if let (Some(src), false) = (&job.imitation_from, kept) {
+                let start = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
+                adopt_imitation(&start, src)?;
+                keep_ppo_start(&start, &run_dir)?;
+            }
+            let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
+            checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
+        } else {
+            let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
+            if let Some(src) = &job.imitation_from {
+                let n = adopt_imitation(&net, src)?;
+                report.line(&format!(
+                    "{} seed {seed}: encoder and actor ({n} tensors) from {}",
+                    m.name(),
+                    src.display()
+                ));
+                keep_ppo_start(&net, &run_dir)?;
+            } else if let Some(data) = &teacher_data {
+                let ctx = SeedContext {
+                    job,
+                    env: &env,
+                    seed,
+                    run_dir: &run_dir,
+                    teacher_approach,
+                };
+                imitate(&ctx, &net, data, &mut imitation, report)?;
+            }
+            Ppo::new(ppo_cfg.clone(), net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
+        };
+        // π₀ of the KL penalty: the PPO start kept in the run folder, fresh or resumed alike.
+        if ppo_cfg.kl_to_start.is_some() {
+            let start = run_dir.join(PPO_START_FILE);
+            if !start.is_file() {
+                return Err(TrainError::Config(format!(
+                    "--kl-to-start needs the PPO start {} (an imitation phase: --teacher or \
+                     --imitation-from)",
+                    start.display()
+                )));
+            }
+            ppo = ppo.with_anchor(AgentNet::new(models::Agent::load(&start)?)?)?;
+        }
+        if let Some(data) = &teacher_data {
+            if imitation.bc_samples == 0 {
+                imitation.bc_samples = data.samples();
+            }
+        }
+        if let Some(iterations) = ppo_phase(job, &mut ppo, &log_path, &ckpt, report)? {
+            return Ok(JobEnd::Stopped { iterations });
+        }
+        let final_path = run_dir.join("final.safetensors");
+        mkdir(&run_dir)?;
+        ppo.net().agent().save(&final_path)?;
+        let last = ppo
+            .rows()
+            .last()
+            .map(|r| r.mean_reward_20)
+            .unwrap_or(f32::NAN);
+        report.line(&format!(
+            "{} seed {seed}: done, final mean reward (20) {last:.1}",
+            m.name()
+        ));
+        finals.push((seed, last, final_path, log_path));
+    }
+    let shipped = choose_shipped(job, &env, &finals, report)?;
+    let best = &shipped.run;
+    let weights = m.weights_path(&job.out);
+    std::fs::copy(&shipped.weights, &weights).map_err(|e| TrainError::Io {
+        path: weights.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let curve = read_curve(&best.3)?;
+    let manifest = serde_json::json!({
+        "method": m.name(),
+        "preset": job.preset,
+        "config": serde_json::from_str::<serde_json::Value>(&cfg.to_json()).unwrap_or_default(),
+        "bc_samples": imitation.bc_samples,
+        "bc_epochs": job.bc_epochs,
+        "bc_standardize": job.bc_standardize,
+        "bc_near_goal": job.near_goal,
+        "bc_near_obstacle": job.near_obstacle,
+        "imitation_from": job.imitation_from.as_ref().map(|p| p.display().to_string()),
+        // Without a teacher file there is no DAgger (and no approach to label with): null,
+        // rather than a default approach that no round used.
+        "dagger": teacher_data.is_some().then(|| job.dagger_config(best.0, teacher_approach)),
+        "dagger_rounds_log": imitation.dagger_log,
+        "timesteps": job.timesteps,
+        "seeds": job.seeds,
+        "shipped_seed": best.0,
+        "shipped_stage": shipped.stage.name(),
+        "selection": shipped.selection,
+        "final_mean_reward_20": if best.1.is_finite() { serde_json::json!(best.1) } else { serde_json::Value::Null },
+        "ppo": job.ppo_config(best.0, cfg.actor_critic.use_lstm),
+        "ppo_curriculum": {
+            "start_scale": ppo_env.curriculum.start_scale,
+            "end_scale": ppo_env.curriculum.end_scale,
+            "ramp_timesteps": ppo_env.curriculum.ramp_timesteps,
+        },
+        // The code that trained: the binary's build commit, not the tree's HEAD at the end of
+        // a run that may outlive several commits.
+        "commit": job.commit,
+        "command": job.command,
+        "timesteps_to_800": timesteps_to(&curve, REWARD_THRESHOLD),
+        // This invocation's wall time; a resumed seed's earlier part is not in it.
+        "train_wall_s": t_start.elapsed().as_secs_f64(),
+        "imitation_wall_s": imitation.wall_s,
+        "resumed_seeds": resumed_seeds,
+        "log": best.3.display().to_string(),
+        "logs": finals.iter().map(|f| f.3.display().to_string()).collect::<Vec<_>>(),
+    });
+    let mp = job.out.join(format!("{}.manifest.json", m.name()));
+    write_manifest(&mp, &manifest)?;
+    report.line(&format!("wrote {} and {}", weights.display(), mp.display()));
+    if m == Method::TaPpo {
+        write_without_fdrm(&shipped.weights, job.preset, &job.out, manifest, report)?;
+    }
+    Ok(JobEnd::Shipped {
+        weights,
+        manifest: mp,
+    })
+}
+
+/// One seed's facts for its imitation phase.
+struct SeedContext<'a> {
+    job: &'a PpoJob,
+    env: &'a EnvConfig,
+    seed: u64,
+    run_dir: &'a Path,
+    teacher_approach: Approach,
+}
+
+/// Behaviour cloning on the teacher's replay, then the DAgger rounds; keeps the result as the
+/// PPO start and records what it did in the run folder.
+fn imitate(
+    ctx: &SeedContext<'_>,
+    net: &AgentNet,
+    data: &TeacherData,
+    imitation: &mut Imitation,
+    report: &dyn Reporter,
+) -> Result<()> {
+    let (job, seed, m) = (ctx.job, ctx.seed, ctx.job.method);
+    if imitation.samples.is_none() {
+        report.line(&format!(
+            "replaying {} teacher episodes ({} samples) ...",
+            data.episodes.len(),
+            data.samples()
+        ));
+        imitation.samples = Some(teacher::replay(ctx.env, sil_nav_config(), data)?);
+    }
+    let s = imitation.samples.as_deref().unwrap_or(&[]);
+    imitation.bc_samples = imitation.bc_samples.max(s.len());
+    let started = Instant::now();
+    let seed_log_start = imitation.dagger_log.len();
+    let loss = clone_with_progress(net, s, &job.bc_config(seed), report)?;
+    report.line(&format!(
+        "{} seed {seed}: behaviour cloning on {} samples, final mse {loss:.4}",
+        m.name(),
+        s.len()
+    ));
+    if let Some(n) = job.near_goal {
+        let k = s
+            .iter()
+            .filter(|x| teacher::is_near_goal(x, n.radius_m))
+            .count();
+        report.line(&format!(
+            "{} seed {seed}: {k} of {} samples within {} m of the goal weigh {}",
+            m.name(),
+            s.len(),
+            n.radius_m,
+            n.weight
+        ));
+    }
+    if let Some(n) = job.near_obstacle {
+        let k = s
+            .iter()
+            .filter(|x| teacher::is_near_obstacle(x, n.radius_m))
+            .count();
+        report.line(&format!(
+            "{} seed {seed}: {k} of {} samples with a LiDAR return within {} m weigh {}",
+            m.name(),
+            s.len(),
+            n.radius_m,
+            n.weight
+        ));
+    }
+    let dcfg = job.dagger_config(seed, ctx.teacher_approach);
+    let mut data = s.to_vec();
+    for r in 0..dcfg.rounds {
+        let t0 = Instant::now();
+        let (_, new, st) = dagger::fly_round(ctx.env, sil_nav_config(), net, &dcfg, r)?;
+        data.extend(new);
+        let bc = BcConfig {
+            epochs: dcfg.bc_epochs,
+            ..job.bc_config(seed.wrapping_mul(1000).wrapping_add(r as u64 + 1))
+        };
+        let loss = clone_with_progress(net, &data, &bc, report)?;
+        report.line(&format!(
+            "{} seed {seed}: DAgger round {r}: policy success {}/{} (collided {}, left {}), final distance {:.1} m, mean return {:.1}, {} decisions, +{} labels -> {} samples, mse {loss:.4}, {:.0} s",
+            m.name(),
+            st.successes,
+            st.episodes,
+            st.collisions,
+            st.out_of_workspace,
+            st.mean_final_distance_m,
+            st.mean_return,
+            st.decisions,
+            st.labels,
+            data.len(),
+            t0.elapsed().as_secs_f64()
+        ));
+        imitation.dagger_log.push(serde_json::json!({
+            "seed": seed, "round": r, "successes": st.successes, "episodes": st.episodes,
+            "mean_return": st.mean_return, "decisions": st.decisions,
+            "collisions": st.collisions, "out_of_workspace": st.out_of_workspace,
+            "mean_final_distance_m": st.mean_final_distance_m,
+            "labels": st.labels, "samples": data.len(), "bc_mse": loss,
+            "near_goal_samples": job.near_goal.map(|n| data.iter().filter(|x| teacher::is_near_goal(x, n.radius_m)).count()),
+            "near_obstacle_samples": job.near_obstacle.map(|n| data.iter().filter(|x| teacher::is_near_obstacle(x, n.radius_m)).count()),
+        }));
+    }
+    imitation.bc_samples = imitation.bc_samples.max(data.len());
+    keep_ppo_start(net, ctx.run_dir)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    imitation.wall_s += wall_s;
+    ImitationRecord {
+        seed,
+        bc_samples: data.len(),
+        dagger_rounds_log: imitation.dagger_log[seed_log_start..].to_vec(),
+        wall_s,
+    }
+    .save(ctx.run_dir)
+}
+
+/// [`teacher::behaviour_clone`] with its epochs as a progress phase.
+fn clone_with_progress(
+    net: &AgentNet,
+    samples: &[teacher::Sample],
+    cfg: &BcConfig,
+    report: &dyn Reporter,
+) -> Result<f32> {
+    report.phase("BC epochs", cfg.epochs as u64, 0);
+    let loss = teacher::behaviour_clone(net, samples, cfg, &|_, l| {
+        report.advance(1, &format!("mse {l:.4}"));
+    });
+    report.end_phase();
+    loss
+}
+
+/// The PPO iterations of one seed, with the log and a checkpoint after each; `Some(n)` when
+/// `--stop-after` stopped it after `n` iterations.
+fn ppo_phase(
+    job: &PpoJob,
+    ppo: &mut Ppo<AgentNet, PlantEnv>,
+    log_path: &Path,
+    ckpt: &Path,
+    report: &dyn Reporter,
+) -> Result<Option<u64>> {
+    report.phase("timesteps", job.timesteps, ppo.timesteps());
+    let mut done_here = 0u64;
+    // A run of 0 PPO timesteps (BC/DAgger only) still leaves its (empty) log.
+    write_log(log_path, ppo.rows())?;
+    // Bounded: every iteration adds n_envs × n_steps > 0 timesteps toward the finite budget.
+    while !ppo.finished() {
+        let row = ppo.iterate()?;
+        let kl0 = ppo
+            .config()
+            .kl_to_start
+            .map(|_| format!(" kl0 {:.4}", ppo.last_stats().kl_to_start))
+            .unwrap_or_default();
+        report.position(
+            row.timesteps,
+            &format!(
+                "R20 {:.1} succ {:.2} kl {:.4}{kl0} {:.0} steps/s",
+                row.mean_reward_20, row.success_rate_20, row.approx_kl, row.steps_per_s
+            ),
+        );
+        write_log(log_path, ppo.rows())?;
+        checkpoint::save(ppo, ckpt)?;
+        done_here += 1;
+        if job.stop_after.is_some_and(|s| done_here >= s) && !ppo.finished() {
+            report.end_phase();
+            report.line(&format!(
+                "stopped after {done_here} iterations; resume with the same command"
+            ));
+            return Ok(Some(done_here));
+        }
+    }
+    report.end_phase();
+    Ok(None)
+}
+
+/// Copies the encoder and actor parameters of the imitation result at `path` into `net`; every
+/// one must exist there with the same shape (the same encoder family).
+pub fn adopt_imitation(net: &AgentNet, path: &Path) -> Result<usize> {
+    let src = models::Agent::load(path)?;
+    // The statistics are part of what the encoder reads: a clone fitted on normalized inputs
+    // flown on raw ones (or the reverse) would see inputs it was never trained on.
+    let (want, found) = (net.agent().config().obs_norm, src.config().obs_norm);
+    if want != found {
+        return Err(TrainError::Config(format!(
+            "{}: input normalization {found:?}, this run's is {want:?} (--obs-norm must match the imitation's)",
+            path.display()
+        )));
+    }
+    let mut n = 0;
+    for (name, var) in net.agent().store().vars() {
+        if !["vit.", "cnn.", "actor.", "obs_norm."]
+            .iter()
+            .any(|p| name.starts_with(p))
+        {
+            continue;
+        }
+        let from = src.store().vars().get(name).ok_or_else(|| {
+            TrainError::Config(format!(
+                "{}: no `{name}` (another encoder family?)",
+                path.display()
+            ))
+        })?;
+        if from.as_tensor().dims() != var.as_tensor().dims() {
+            return Err(TrainError::Config(format!(
+                "{}: `{name}` has shape {:?}, expected {:?}",
+                path.display(),
+                from.as_tensor().dims(),
+                var.as_tensor().dims()
+            )));
+        }
+        var.set(from.as_tensor())?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+fn mkdir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| TrainError::Io {
+        path: dir.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+/// Keeps `net`, the policy before PPO, in `run_dir`: it shows what fine-tuning changed, and it
+/// is a candidate of the selection by flights.
+fn keep_ppo_start(net: &AgentNet, run_dir: &Path) -> Result<()> {
+    mkdir(run_dir)?;
+    net.agent().save(&run_dir.join(PPO_START_FILE))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ppo::TrainEnv;
+
+    /// TRN-039: `--ppo-noise-start` moves only the PPO phase's curriculum start (the end and the
+    /// ramp stay the plant's) and refuses a scale outside [0, 1]; without it the plant's
+    /// curriculum is kept.
+    #[test]
+    fn trn_039_ppo_noise_start_sets_the_ppo_curriculum_start_only() {
+        let env = train_env(Preset::Small);
+        assert_eq!(ppo_env(&env, None).unwrap(), env);
+        let full = ppo_env(&env, Some(1.0)).unwrap();
+        assert_eq!(full.curriculum.start_scale, 1.0);
+        assert_eq!(full.curriculum.end_scale, env.curriculum.end_scale);
+        assert_eq!(
+            full.curriculum.ramp_timesteps,
+            env.curriculum.ramp_timesteps
+        );
+        assert_eq!(full.curriculum.noise_scale(10_240), 1.0);
+        assert!(env.curriculum.noise_scale(10_240) < 0.22);
+        for bad in [1.5, -0.1, f32::NAN] {
+            assert!(ppo_env(&env, Some(bad)).is_err(), "{bad}");
+        }
+    }
+
+    /// TRN-040: the plant's identity, which a PPO checkpoint records, is its curriculum, so a
+    /// resume with another `--ppo-noise-start` is refused; a checkpoint from before the record
+    /// reads as the default start.
+    #[test]
+    fn trn_040_the_plant_identity_is_its_curriculum() {
+        let env = train_env(Preset::Small);
+        let plant = |cfg: &EnvConfig| PlantEnv::new(cfg.clone(), sil_nav_config()).unwrap();
+        let default = plant(&env);
+        let full = plant(&ppo_env(&env, Some(1.0)).unwrap());
+        assert_ne!(default.identity(), full.identity());
+        assert!(
+            full.identity().contains("start_scale=1 "),
+            "{}",
+            full.identity()
+        );
+        assert_eq!(full.legacy_identity(), default.identity());
+        assert_eq!(default.legacy_identity(), default.identity());
+        let near = plant(&ppo_env(&env, Some(0.2 + f32::EPSILON)).unwrap());
+        assert_ne!(near.identity(), default.identity());
+    }
+
+    /// TRN-067: `--imitation-from` carries the input statistics with the encoder, and refuses
+    /// an imitation whose input normalization differs from the run's (either way round).
+    #[test]
+    fn trn_067_imitation_from_carries_and_checks_the_input_statistics() {
+        let plain_cfg = agent_config(Method::PpoCnn, Preset::Small).unwrap();
+        let normed_cfg = models::AgentConfig {
+            obs_norm: Some(ObsNormConfig::standard()),
+            ..plain_cfg.clone()
+        };
+        let dir = std::env::temp_dir().join(format!("aeronav-trn067-job-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (plain_path, normed_path) = (
+            dir.join("plain.safetensors"),
+            dir.join("normed.safetensors"),
+        );
+        models::Agent::new(&plain_cfg, 1)
+            .unwrap()
+            .save(&plain_path)
+            .unwrap();
+        let src = models::Agent::new(&normed_cfg, 1).unwrap();
+        let norm = src.encoder.obs_norm().unwrap();
+        let (lidar, camera) = (vec![3.0f32; 32 * 32 * 8], {
+            let (w, h) = match &normed_cfg.encoder {
+                models::config::EncoderConfig::Cnn(c) => (c.camera_res[0], c.camera_res[1]),
+                _ => unreachable!("ppo-cnn is a CNN agent"),
+            };
+            (0..w * h * 4).map(|i| i as f32 % 7.0).collect::<Vec<f32>>()
+        });
+        norm.fit(&norm.moments(&lidar, &camera, 1).unwrap())
+            .unwrap();
+        src.save(&normed_path).unwrap();
+        let net =
+            |cfg: &models::AgentConfig| AgentNet::new(models::Agent::new(cfg, 2).unwrap()).unwrap();
+        let normed = net(&normed_cfg);
+        adopt_imitation(&normed, &normed_path).unwrap();
+        assert_eq!(
+            normed.agent().encoder.obs_norm().unwrap().stats().unwrap(),
+            norm.stats().unwrap()
+        );
+        assert!(adopt_imitation(&net(&normed_cfg), &plain_path).is_err());
+        assert!(adopt_imitation(&net(&plain_cfg), &normed_path).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

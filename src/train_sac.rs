@@ -5,8 +5,9 @@
 use std::path::PathBuf;
 
 use ::train::sac::job::{run_job, JobConfig};
-use ::train::sac::{BcLoss, Phase, SacDagger, SacError, SacHyper, SacRunConfig};
+use ::train::sac::{BcLoss, Phase, SacDagger, SacHyper, SacRunConfig};
 use ::train::teacher::Approach;
+use ::train::TrainError;
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Options of `aeronav train-sac`.
@@ -116,7 +117,7 @@ fn parse_bc_loss(s: &str) -> Result<BcLoss, String> {
 }
 
 /// Runs the job.
-pub fn run(args: &TrainSacArgs) -> Result<(), SacError> {
+pub fn run(args: &TrainSacArgs) -> Result<(), TrainError> {
     let hyper = SacHyper {
         init_alpha: args.init_alpha,
         frozen_encoder: args.frozen_encoder,

@@ -243,7 +243,7 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         "## Table I",
         "## Table II",
         "![Fig. 1](figures/fig1_trajectory.png)",
-        "**Fig. 3** (convergence): not yet trained",
+        "**Fig. 3** (convergence): no plot",
         "![Fig. 4](figures/fig4_multifault_heatmap.png)",
         "## Per fault type",
         "## Recovery and the final approach (ours)",

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::features::Observation;
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::{Agent, InferenceRuntime};
 use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
 

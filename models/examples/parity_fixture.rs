@@ -12,7 +12,7 @@ use aeronav_models::config::{
     ActorCriticConfig, AgentConfig, EncoderConfig, PerceptionConfig, Preset, VaeConfig,
 };
 use aeronav_models::features::{IMU_FEATURES, RADIATION_FEATURES};
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::Agent;
 use candle_core::{Device, Tensor};
 

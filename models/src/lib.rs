@@ -21,6 +21,7 @@ pub mod kernels;
 pub mod layers;
 pub mod obs_norm;
 pub mod params;
+pub mod rng;
 pub mod runtime;
 pub mod sac;
 pub mod sac_runtime;

@@ -4,7 +4,8 @@
 mod common;
 
 use aeronav_models::config::{AgentConfig, Preset, SacConfig};
-use aeronav_models::params::{ParamStore, SplitMix64};
+use aeronav_models::params::ParamStore;
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::sac::SacNetworks;
 use aeronav_models::Agent;
 use candle_core::backprop::GradStore;

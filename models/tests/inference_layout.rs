@@ -7,7 +7,8 @@ mod common;
 
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::kernels;
-use aeronav_models::params::{Init, ParamMode, ParamStore, SplitMix64};
+use aeronav_models::params::{Init, ParamMode, ParamStore};
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::Agent;
 use candle_core::Tensor;
 

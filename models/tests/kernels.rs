@@ -4,7 +4,7 @@
 //! (max-norm: max |a − b| / max |b|), over random shapes and values.
 
 use aeronav_models::kernels;
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use candle_core::{Device, Tensor, Var, D};
 use proptest::prelude::*;
 

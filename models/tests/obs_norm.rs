@@ -79,7 +79,7 @@ fn mod_018_fit_and_update_are_the_data_moments_and_apply_z_scores_and_clips() {
     let cam_len = w * h * 4;
     // Two batches with different moments: sparse hit counts, depth in metres beside RGB.
     let batch = |obs: usize, seed: u64| {
-        let mut rng = aeronav_models::params::SplitMix64::new(seed);
+        let mut rng = aeronav_models::rng::SplitMix64::new(seed);
         let lidar: Vec<f32> = (0..obs * lidar_len)
             .map(|_| {
                 let u = rng.next_f32();

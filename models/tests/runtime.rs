@@ -2,7 +2,7 @@
 
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::features::Observation;
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::{Agent, InferenceRuntime, ModelError};
 use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
 

@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicIsize, AtomicUsize, Ordering};
 
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::features::Observation;
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::{Agent, InferenceRuntime};
 use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
 

@@ -4,7 +4,8 @@
 
 use aeronav_models::config::PerceptionConfig;
 use aeronav_models::kernels::{self, simd, vmath};
-use aeronav_models::params::{ParamMode, ParamStore, SplitMix64};
+use aeronav_models::params::{ParamMode, ParamStore};
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::vit::PerceptionModule;
 use candle_core::{Device, Tensor, Var};
 

@@ -1,6 +1,8 @@
 //! 95% confidence intervals of the results tables: Wilson score intervals for rates, percentile
 //! bootstrap intervals for means (a fixed seed, so the report is reproducible).
 
+use models::rng::SplitMix64;
+
 /// z of a two-sided 95% interval.
 pub const Z95: f64 = 1.959_963_984_540_054;
 /// Bootstrap resamples.
@@ -37,24 +39,6 @@ pub fn wilson(successes: usize, n: usize) -> Option<Interval> {
     })
 }
 
-/// SplitMix64: a small, well-mixed generator; enough for resampling indices.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `0..n` (Lemire's multiply-shift; the bias is below 2⁻⁵⁰ for our sizes).
-    fn below(&mut self, n: usize) -> usize {
-        ((u128::from(self.next()) * n as u128) >> 64) as usize
-    }
-}
-
 /// Nearest-rank quantile of sorted values.
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     let rank = (q * sorted.len() as f64).ceil().max(1.0) as usize;
@@ -69,9 +53,9 @@ pub fn bootstrap_mean_with(xs: &[f64], resamples: usize, seed: u64) -> Option<In
     }
     let n = xs.len();
     let mean = xs.iter().sum::<f64>() / n as f64;
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     let mut means: Vec<f64> = (0..resamples)
-        .map(|_| (0..n).map(|_| xs[rng.below(n)]).sum::<f64>() / n as f64)
+        .map(|_| (0..n).map(|_| xs[rng.index(n)]).sum::<f64>() / n as f64)
         .collect();
     means.sort_by(f64::total_cmp);
     Some(Interval {

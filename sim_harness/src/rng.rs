@@ -1,20 +1,15 @@
-//! A small seeded generator (xoshiro256++ seeded through SplitMix64).
+//! The plant's generator: xoshiro256++ per named stream, seeded through the project's
+//! SplitMix64 (`models::rng`).
 //!
 //! Written here rather than pulled from a crate so that the bit stream, and with it every
 //! episode, can never change under a dependency upgrade (determinism, SIM-020).
+
+use models::rng::SplitMix64;
 
 /// Deterministic pseudo-random generator; one independent stream per consumer.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SimRng {
     s: [u64; 4],
-}
-
-fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// Named streams, so that adding a draw to one consumer never shifts another's sequence.
@@ -52,13 +47,8 @@ pub enum Stream {
 impl SimRng {
     /// A generator for `stream` of the episode with `seed`.
     pub fn new(seed: u64, stream: Stream) -> Self {
-        let mut sm = seed ^ (stream as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
-        let s = [
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-            splitmix64(&mut sm),
-        ];
+        let mut sm = SplitMix64::new(seed ^ (stream as u64).wrapping_mul(0xD1B5_4A32_D192_ED03));
+        let s = [sm.next_u64(), sm.next_u64(), sm.next_u64(), sm.next_u64()];
         SimRng { s }
     }
 

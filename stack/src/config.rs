@@ -136,8 +136,10 @@ impl StackConfig {
 mod tests {
     use super::*;
 
+    /// STK-002: the one preset parser: names round-trip, a camera size names its preset, the
+    /// evaluation cycle is exactly the plant's 0.05 s.
     #[test]
-    fn presets_parse_by_name_and_camera_size() {
+    fn stk_002_one_preset_parser_by_name_and_by_camera_size() {
         for p in SensorPreset::ALL {
             assert_eq!(SensorPreset::parse(p.name()), Ok(p));
             let (w, h) = p.camera_size();

@@ -15,7 +15,7 @@ use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use fsw::icd::{NavEstimate, MAJOR_FRAME_US, NUM_CHANNELS};
 use models::features::single_input;
-use models::params::SplitMix64;
+use models::rng::SplitMix64;
 use models::vae::Vae;
 use models::{Agent, ModelError};
 use thiserror::Error;

@@ -6,6 +6,7 @@ pub mod dagger;
 pub mod error;
 pub mod imitation_record;
 pub mod methods;
+pub mod optim;
 pub mod plant;
 pub mod ppo;
 pub mod progress;
@@ -13,7 +14,9 @@ pub mod report;
 pub mod rng;
 pub mod sac;
 pub mod select;
+pub mod step;
 pub mod teacher;
 pub mod toy;
 
 pub use error::{Result, TrainError};
+pub use step::EnvStep;

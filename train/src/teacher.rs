@@ -24,9 +24,9 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{io_err, Result, TrainError};
 use super::plant::{AgentNet, PlantEnv, PlantObs};
-use super::ppo::optim::{Adam, AdamConfig};
 use super::ppo::{PolicyNet, TrainEnv};
 use super::rng::TrainRng;
+use crate::optim::{Adam, AdamConfig};
 use sim_harness::config::EnvConfig;
 use stack::config::SIMULATED_MPC_TIME_LIMIT_S;
 use stack::obstacles::obstacles_from_points;

@@ -4,9 +4,9 @@
 
 use candle_core::{Device, Tensor, Var};
 use models::actor_critic::LstmState;
+use train::optim::{clip_scale, global_grad_norm};
 use train::ppo::gae::{gae, normalize};
 use train::ppo::loss::clipped_surrogate;
-use train::ppo::optim::{clip_scale, global_grad_norm};
 use train::ppo::{checkpoint, EnvStep, PolicyNet, Ppo, PpoConfig, ToyEnv, ToyNet, TrainEnv};
 use train::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
 

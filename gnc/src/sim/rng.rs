@@ -1,4 +1,6 @@
-//! SplitMix64 with Box–Muller normals: small, seedable, identical on every platform.
+//! SplitMix64 with Box–Muller normals (f64, with a spare) for gnc's own test plant: small,
+//! seedable, identical on every platform. The project's generator is `models::rng`; gnc may not
+//! depend on that crate, so its test plant keeps this one.
 
 /// A deterministic pseudo-random generator (SplitMix64). Same seed, same stream, bit for bit.
 #[derive(Debug, Clone)]

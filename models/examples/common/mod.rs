@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use candle_core::{Device, Tensor};
 
 pub type Res<T> = Result<T, Box<dyn std::error::Error>>;

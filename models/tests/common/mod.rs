@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use aeronav_models::features::{IMU_FEATURES, RADIATION_FEATURES};
-use aeronav_models::params::SplitMix64;
+use aeronav_models::rng::SplitMix64;
 use aeronav_models::tokenizers::PerceptionInput;
 use candle_core::{Device, Tensor};
 

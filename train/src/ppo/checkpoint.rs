@@ -9,9 +9,9 @@ use models::weights;
 
 use super::env::TrainEnv;
 use super::net::PolicyNet;
-use super::optim::{Adam, AdamConfig};
 use super::trainer::{Ppo, TrainerState};
 use crate::error::{io_err, Result, TrainError};
+use crate::optim::{Adam, AdamConfig};
 
 const POLICY_KIND: &str = "ppo-policy";
 const MOMENTS_KIND: &str = "ppo-adam";

@@ -3,20 +3,7 @@
 use crate::error::Result;
 use crate::toy::DoubleIntegrator;
 
-/// One step's outcome.
-#[derive(Debug, Clone)]
-pub struct EnvStep<O> {
-    /// Observation after the step.
-    pub obs: O,
-    /// Reward.
-    pub reward: f32,
-    /// The episode ended on its own (goal, collision, workspace).
-    pub terminated: bool,
-    /// The episode hit its time limit.
-    pub truncated: bool,
-    /// The episode ended in success.
-    pub success: bool,
-}
+pub use crate::step::EnvStep;
 
 /// An episodic environment a PPO rollout steps. Everything in an episode must follow from
 /// the reset seed, `timesteps` and the actions (resume replays episodes from them).

@@ -9,7 +9,6 @@ pub mod gae;
 pub mod job;
 pub mod loss;
 pub mod net;
-pub mod optim;
 pub mod ship;
 pub mod trainer;
 

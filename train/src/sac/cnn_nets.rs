@@ -13,8 +13,8 @@ use models::params::ParamStore;
 use models::sac::{SacNetworks, SquashedGaussianActor};
 use models::tokenizers::PerceptionInput;
 
-use super::error::{Result, SacError};
 use super::nets::SacNets;
+use crate::error::{Result, TrainError};
 
 /// Width of the vector part of an observation: IMU + navigation, then radiation.
 pub const VEC_FEATURES: usize = IMU_FEATURES + RADIATION_FEATURES;
@@ -88,7 +88,7 @@ impl SacNets for SacNetworks {
         let mut rad = Vec::with_capacity(b * RADIATION_FEATURES);
         for o in obs {
             if o.lidar.len() != lidar_len || o.camera.depth_mm.len() != cam_len {
-                return Err(SacError::Config(format!(
+                return Err(TrainError::Config(format!(
                     "observation holds {} LiDAR cells and {} pixels, the encoder reads {lidar_len} and {cam_len}",
                     o.lidar.len(),
                     o.camera.depth_mm.len()

@@ -10,10 +10,10 @@
 use models::candle_core::{DType, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
-use super::adam::Adam;
-use super::error::{Result, SacError};
 use super::nets::{vars_under, SacNets};
-use super::rng::TrainRng;
+use crate::error::{Result, TrainError};
+use crate::optim::{Adam, AdamConfig};
+use crate::rng::TrainRng;
 
 /// How behaviour cloning fits the actor to the teacher.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -78,13 +78,24 @@ impl SacHyper {
             && self.target_entropy.is_finite()
             && self.init_alpha.is_finite()
             && self.init_alpha > 0.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(SacError::Config(
+        if !ok {
+            return Err(TrainError::Config(
                 "gamma, tau, target_entropy or init_alpha".into(),
-            ))
+            ));
         }
+        for (name, lr) in [
+            ("lr_critic", self.lr_critic),
+            ("lr_actor", self.lr_actor),
+            ("lr_alpha", self.lr_alpha),
+            ("lr_bc", self.lr_bc),
+        ] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(TrainError::Config(format!(
+                    "{name} {lr}: a learning rate is > 0"
+                )));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -176,15 +187,15 @@ impl<N: SacNets> SacLearner<N> {
         let s = nets.store();
         let dev = s.device().clone();
         let log_alpha = Var::from_tensor(&Tensor::new(&[hyper.init_alpha.ln() as f32], &dev)?)?;
-        let critic_opt = Adam::new(vars_under(s, nets.critic_prefixes()), hyper.lr_critic)?;
-        let actor_opt = Adam::new(vars_under(s, nets.actor_prefixes()), hyper.lr_actor)?;
-        let alpha_opt = Adam::new(
+        let critic_opt = Adam::over(vars_under(s, nets.critic_prefixes()), AdamConfig::SAC)?;
+        let actor_opt = Adam::over(vars_under(s, nets.actor_prefixes()), AdamConfig::SAC)?;
+        let alpha_opt = Adam::over(
             vec![("log_alpha".into(), log_alpha.clone())],
-            hyper.lr_alpha,
+            AdamConfig::SAC,
         )?;
         let mut bc = nets.encoder_prefixes().to_vec();
         bc.extend_from_slice(nets.actor_prefixes());
-        let bc_opt = Adam::new(vars_under(s, &bc), hyper.lr_bc)?;
+        let bc_opt = Adam::over(vars_under(s, &bc), AdamConfig::SAC)?;
         Ok(SacLearner {
             nets,
             log_alpha,
@@ -264,7 +275,8 @@ impl<N: SacNets> SacLearner<N> {
         let l1 = (q1 - &y)?.sqr()?.mean_all()?;
         let l2 = (q2 - &y)?.sqr()?.mean_all()?;
         let q_loss = (scalar(&l1)? + scalar(&l2)?) * 0.5;
-        self.critic_opt.step(&(l1 + l2)?.backward()?)?;
+        self.critic_opt
+            .step_unclipped(&(l1 + l2)?.backward()?, self.hyper.lr_critic)?;
 
         let mut stats = UpdateStats {
             q_loss,
@@ -293,13 +305,15 @@ impl<N: SacNets> SacLearner<N> {
                 }
             };
             stats.actor_loss = scalar(&actor_loss)?;
-            self.actor_opt.step(&actor_loss.backward()?)?;
+            self.actor_opt
+                .step_unclipped(&actor_loss.backward()?, self.hyper.lr_actor)?;
             // α: minimize −log α · (log π + H̄), i.e. raise α while the entropy is below H̄.
             let logp = logp.detach();
             stats.entropy = -scalar(&logp.mean_all()?)?;
             let gap = (logp + h.target_entropy)?.mean_all()?;
             let alpha_loss = (self.log_alpha.as_tensor().squeeze(0)? * gap)?.neg()?;
-            self.alpha_opt.step(&alpha_loss.backward()?)?;
+            self.alpha_opt
+                .step_unclipped(&alpha_loss.backward()?, self.hyper.lr_alpha)?;
             stats.alpha = self.alpha()?;
         } else {
             let (_, logp) = self.nets.actor().sample(&z.detach(), &eps_pi)?;
@@ -333,7 +347,8 @@ impl<N: SacNets> SacLearner<N> {
                 .mean_all()?,
         };
         let v = scalar(&l)?;
-        self.bc_opt.step(&l.backward()?)?;
+        self.bc_opt
+            .step_unclipped(&l.backward()?, self.hyper.lr_bc)?;
         Ok(v)
     }
 }

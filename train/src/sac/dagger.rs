@@ -13,12 +13,12 @@ use models::candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
 use super::core::SacLearner;
-use super::error::{Result, SacError};
 use super::nets::SacNets;
 use super::replay::Replay;
-use super::rng::{episode_seed, TrainRng};
 use super::trainer::SacEnv;
 use crate::dagger::DAGGER_SEED_BIT;
+use crate::error::{Result, TrainError};
+use crate::rng::{hashed_episode_seed as episode_seed, TrainRng};
 use crate::teacher::FULL_NOISE_TIMESTEPS;
 
 /// Mixed into the run seed so the DAgger episode seeds are not the teacher's or SAC's.
@@ -49,12 +49,12 @@ impl SacDagger {
             return Ok(());
         }
         if self.episodes == 0 || self.stride == 0 || self.max_steps == 0 || self.bc_epochs == 0 {
-            return Err(SacError::Config(
+            return Err(TrainError::Config(
                 "DAgger rounds need episodes, a stride, steps and BC epochs, all positive".into(),
             ));
         }
         if !self.explore_sigma.is_finite() || self.explore_sigma < 0.0 {
-            return Err(SacError::Config(format!(
+            return Err(TrainError::Config(format!(
                 "DAgger exploration σ {} is not a finite non-negative number",
                 self.explore_sigma
             )));
@@ -178,7 +178,7 @@ pub fn aggregate_batch<O: Clone, N: SacNets<Obs = O>>(
         } else {
             labelled.get(i - n_teacher).map(|(o, a)| (o, a.as_slice()))
         }
-        .ok_or_else(|| SacError::Config(format!("BC sample {i} out of range")))?;
+        .ok_or_else(|| TrainError::Config(format!("BC sample {i} out of range")))?;
         obs.push(o);
         actions.extend_from_slice(a);
     }

@@ -10,9 +10,9 @@ use models::sac::SacNetworks;
 use serde::Serialize;
 
 use super::dagger::SacDaggerRound;
-use super::error::{io_err, Result, SacError};
 use super::plant_env::PlantSacEnv;
 use super::trainer::{LogRow, Phase, Progress, SacRunConfig, SacTrainer, CSV_HEADER};
+use crate::error::{io_err, Result, TrainError};
 use crate::select::{self, Candidate, Stage};
 use crate::teacher::Approach;
 use sim_harness::config::EnvConfig;
@@ -133,7 +133,7 @@ pub fn run_job(
     report: &(dyn Fn(String) + Sync),
 ) -> Result<Vec<SeedSummary>> {
     if job.seeds.is_empty() || job.checkpoint_every == 0 {
-        return Err(SacError::Config(
+        return Err(TrainError::Config(
             "need a seed and a positive checkpoint interval".into(),
         ));
     }
@@ -205,7 +205,7 @@ pub fn run_job(
         summaries.push(s);
     }
     let Some((_, by_reward, bytes)) = best else {
-        return Err(SacError::Config("no run finished".into()));
+        return Err(TrainError::Config("no run finished".into()));
     };
     let (shipped_seed, stage, bytes, selection) = if job.select_episodes == 0 {
         (by_reward, Stage::Final, bytes, serde_json::Value::Null)
@@ -248,7 +248,7 @@ pub fn run_job(
     };
     let path = job.weights_dir.join(format!("{METHOD}.manifest.json"));
     let text =
-        serde_json::to_string_pretty(&manifest).map_err(|e| SacError::Config(e.to_string()))?;
+        serde_json::to_string_pretty(&manifest).map_err(|e| TrainError::Config(e.to_string()))?;
     std::fs::write(&path, text + "\n").map_err(|e| io_err(&path, e))?;
     Ok(summaries)
 }
@@ -290,7 +290,7 @@ fn select_by_flights(
             c.stage.name()
         ));
         let s = select::fly_candidate(Method::SacCnn, &c.weights, &sil, &scratch, n, &|| {})
-            .map_err(|e| SacError::Setup(e.to_string()))?;
+            .map_err(|e| TrainError::Setup(e.to_string()))?;
         report(format!(
             "{METHOD} seed {} {}: {}/{} selection successes, {} collisions",
             c.seed,
@@ -302,7 +302,7 @@ fn select_by_flights(
         scores.push(s);
     }
     let i = select::choose(&candidates, &scores)
-        .ok_or_else(|| SacError::Config("no candidate to select".into()))?;
+        .ok_or_else(|| TrainError::Config("no candidate to select".into()))?;
     let chosen = &candidates[i];
     let bytes = std::fs::read(&chosen.weights).map_err(|e| io_err(&chosen.weights, e))?;
     let selection = select::selection_record(n, "SIL, evaluation faults", &candidates, &scores);

@@ -6,16 +6,13 @@
 //! [`plant_env`] the real plant with the SIL's navigation filter and MPC teacher; [`toy_env`]
 //! the double integrator.
 
-pub mod adam;
 pub mod cnn_nets;
 pub mod core;
 pub mod dagger;
-pub mod error;
 pub mod job;
 pub mod nets;
 pub mod plant_env;
 pub mod replay;
-pub mod rng;
 pub mod toy_env;
 pub mod trainer;
 
@@ -24,5 +21,4 @@ mod tests;
 
 pub use self::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
 pub use dagger::{SacDagger, SacDaggerRound};
-pub use error::{Result, SacError};
 pub use trainer::{LogRow, Phase, Progress, SacEnv, SacRunConfig, SacTrainer, CSV_HEADER};

@@ -5,7 +5,7 @@ use models::candle_core::{Tensor, Var};
 use models::params::ParamStore;
 use models::sac::{QNetwork, SquashedGaussianActor};
 
-use super::error::Result;
+use crate::error::Result;
 
 /// Networks the SAC core can train (`Sync`: the update runs the online and the target encoder
 /// side by side).

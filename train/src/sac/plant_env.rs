@@ -12,8 +12,8 @@ use models::features::{imu_features, radiation_features, IMU_FEATURES};
 use nalgebra::UnitQuaternion;
 
 use super::cnn_nets::{CompactCamera, PlantObs, VEC_FEATURES};
-use super::error::{Result, SacError};
 use super::trainer::{EnvStep, SacEnv};
+use crate::error::{Result, TrainError};
 use crate::teacher::{Approach, Labeller};
 use sim_harness::config::EnvConfig;
 use sim_harness::env::{Env, Observation};
@@ -101,7 +101,7 @@ impl PlantSacEnv {
         let nav = self
             .nav
             .as_mut()
-            .ok_or(SacError::Sim(sim_harness::error::SimError::NotReset))?;
+            .ok_or(TrainError::Sim(sim_harness::error::SimError::NotReset))?;
         self.est = nav.step(&obs.frame).estimate;
         let o = compact_obs(&obs, &self.est, &mut self.cache);
         self.obs = Some(obs);
@@ -119,12 +119,12 @@ impl SacEnv for PlantSacEnv {
             .env
             .plant()
             .map(|p| p.vehicle_state())
-            .ok_or(SacError::Sim(sim_harness::error::SimError::NotReset))?;
+            .ok_or(TrainError::Sim(sim_harness::error::SimError::NotReset))?;
         // As `sil::executive::fly`: attitude prior from the hand-over attitude, position from
         // the first beacon fix.
         let q0 = quat_from_icd(&truth.att_q_ib).unwrap_or_else(UnitQuaternion::identity);
         self.nav =
-            Some(NavFilter::new(self.nav_cfg, q0).map_err(|e| SacError::Setup(e.to_string()))?);
+            Some(NavFilter::new(self.nav_cfg, q0).map_err(|e| TrainError::Setup(e.to_string()))?);
         self.teacher = None;
         self.cache = FrameCache::default();
         self.observe(obs)
@@ -132,7 +132,7 @@ impl SacEnv for PlantSacEnv {
 
     fn step(&mut self, action: &[f32]) -> Result<EnvStep<PlantObs>> {
         let a = <[f32; ACTION_DIM]>::try_from(action)
-            .map_err(|_| SacError::Config(format!("action of width {}", action.len())))?;
+            .map_err(|_| TrainError::Config(format!("action of width {}", action.len())))?;
         let s = self.env.step(&ActuatorCommand::from_array(a), false)?;
         let (reward, terminated, truncated, success) =
             (s.reward, s.terminated, s.truncated, s.info.success);
@@ -150,20 +150,21 @@ impl SacEnv for PlantSacEnv {
         let t = self
             .teacher
             .as_mut()
-            .ok_or(SacError::Sim(sim_harness::error::SimError::NotReset))?;
+            .ok_or(TrainError::Sim(sim_harness::error::SimError::NotReset))?;
         Ok(t.label(&self.env)
-            .map_err(|e| SacError::Setup(e.to_string()))?
+            .map_err(|e| TrainError::Setup(e.to_string()))?
             .to_vec())
     }
 
     fn teacher_observe(&mut self) -> Result<()> {
         if self.teacher.is_none() {
             self.teacher = Some(
-                Labeller::new(self.teacher_approach).map_err(|e| SacError::Setup(e.to_string()))?,
+                Labeller::new(self.teacher_approach)
+                    .map_err(|e| TrainError::Setup(e.to_string()))?,
             );
         }
         let (Some(t), Some(obs)) = (self.teacher.as_mut(), self.obs.as_ref()) else {
-            return Err(SacError::Sim(sim_harness::error::SimError::NotReset));
+            return Err(TrainError::Sim(sim_harness::error::SimError::NotReset));
         };
         t.observe(obs);
         Ok(())

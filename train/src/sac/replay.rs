@@ -7,9 +7,9 @@ use std::collections::VecDeque;
 use models::candle_core::{Device, Tensor};
 
 use super::core::TransitionBatch;
-use super::error::Result;
 use super::nets::SacNets;
-use super::rng::TrainRng;
+use crate::error::Result;
+use crate::rng::TrainRng;
 
 /// One transition.
 #[derive(Debug, Clone)]

@@ -6,9 +6,9 @@ use super::core::{BcLoss, SacHyper, SacLearner, UpdateParts};
 use super::dagger::SacDagger;
 use super::nets::{SacNets, ToyNets};
 use super::replay::{Replay, Transition};
-use super::rng::TrainRng;
 use super::toy_env::ToySacEnv;
 use super::trainer::{EnvStep, SacEnv, SacRunConfig, SacTrainer};
+use crate::rng::TrainRng;
 use crate::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
 
 fn vals(t: &Tensor) -> Vec<f32> {
@@ -167,7 +167,7 @@ fn trn_051_target_soft_update_is_exact() {
 }
 
 fn toy_replay(n: usize) -> Replay<Vec<f32>> {
-    let mut rng = TrainRng::new(5);
+    let mut rng = TrainRng::keyed(5);
     let mut r = Replay::new(n);
     for _ in 0..n {
         let o = vec![rng.normal(), rng.normal()];
@@ -195,7 +195,7 @@ fn trn_052_entropy_temperature_moves_toward_the_target() {
         };
         let mut l = SacLearner::new(nets, hyper).unwrap();
         let a0 = l.alpha().unwrap();
-        let mut rng = TrainRng::new(1);
+        let mut rng = TrainRng::keyed(1);
         let mut last = a0;
         for _ in 0..20 {
             let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
@@ -311,13 +311,13 @@ fn named(id: &'static str, legacy: &'static str) -> NamedToy {
 
 impl SacEnv for NamedToy {
     type Obs = Vec<f32>;
-    fn reset(&mut self, seed: u64, timesteps: u64) -> super::error::Result<Vec<f32>> {
+    fn reset(&mut self, seed: u64, timesteps: u64) -> crate::error::Result<Vec<f32>> {
         self.inner.reset(seed, timesteps)
     }
-    fn step(&mut self, action: &[f32]) -> super::error::Result<EnvStep<Vec<f32>>> {
+    fn step(&mut self, action: &[f32]) -> crate::error::Result<EnvStep<Vec<f32>>> {
         self.inner.step(action)
     }
-    fn teacher_action(&mut self) -> super::error::Result<Vec<f32>> {
+    fn teacher_action(&mut self) -> crate::error::Result<Vec<f32>> {
         self.inner.teacher_action()
     }
     fn identity(&self) -> String {
@@ -452,7 +452,7 @@ fn trn_058_dagger_labels_the_states_the_actor_flies() {
     let nets = ToyNets::new(TOY_OBS_DIM, TOY_ACTION_DIM, 32, 5).unwrap();
     let learner = SacLearner::new(nets, toy_cfg(5).hyper).unwrap();
     let mut env = ToySacEnv::default();
-    let mut rng = TrainRng::new(9);
+    let mut rng = TrainRng::keyed(9);
     let mut labelled = Vec::new();
     let stats = fly_round(&mut env, &learner, &cfg, 5, 0, &mut rng, &mut labelled).unwrap();
 
@@ -639,7 +639,7 @@ fn trn_065_the_td3_bc_term_weighs_sac_by_kappa_and_fits_the_teacher() {
     use super::core::ActorBc;
     let replay = toy_replay(256);
     // The "teacher" batch: the toy's PD law at 64 of the replay's states.
-    let mut rng = TrainRng::new(3);
+    let mut rng = TrainRng::keyed(3);
     let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 64);
     let pd = |o: &[f32]| (-2.0 * o[0] - 2.5 * o[1]).clamp(-1.0, 1.0);
     let t_obs: Vec<f32> = idx
@@ -669,7 +669,7 @@ fn trn_065_the_td3_bc_term_weighs_sac_by_kappa_and_fits_the_teacher() {
                     ..SacHyper::standard(1)
                 };
                 let mut l = SacLearner::new(nets, hyper).unwrap();
-                let mut rng = TrainRng::new(1);
+                let mut rng = TrainRng::keyed(1);
                 let mut bc_losses = Vec::new();
                 for _ in 0..steps {
                     let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
@@ -826,7 +826,7 @@ fn trn_068_a_frozen_encoder_takes_no_sac_step() {
     let cfg = SacConfig::new(Preset::Small);
     let [gx, gy, gz] = cfg.encoder.lidar_grid;
     let [w, h] = cfg.encoder.camera_res;
-    let mut rng = TrainRng::new(4);
+    let mut rng = TrainRng::keyed(4);
     let obs: Vec<PlantObs> = (0..6)
         .map(|_| {
             let u = rng.normals(gx * gy * gz + w * h);
@@ -877,7 +877,7 @@ fn trn_068_a_frozen_encoder_takes_no_sac_step() {
             not_done: Tensor::new(&[1.0f32, 1.0, 0.0], &dev).unwrap(),
             next_obs: l.nets.batch(&refs[3..]).unwrap(),
         };
-        let mut urng = TrainRng::new(2);
+        let mut urng = TrainRng::keyed(2);
         l.update(&batch, &mut urng, UpdateParts::All, None).unwrap();
         assert_ne!(bits_under(&l.nets, "sac.q1."), q0, "frozen {frozen}");
         assert_ne!(bits_under(&l.nets, "sac.actor."), actor0, "frozen {frozen}");

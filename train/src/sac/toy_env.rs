@@ -1,7 +1,7 @@
 //! The toy double integrator as a [`SacEnv`] (the PD law of `trn_001` is its teacher).
 
-use super::error::Result;
 use super::trainer::{EnvStep, SacEnv};
+use crate::error::Result;
 use crate::toy::DoubleIntegrator;
 
 /// The toy task.

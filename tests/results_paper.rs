@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use report::paper::{self, paired, PaperInputs, Provenance};
 use report::stats::{bootstrap_mean, bootstrap_mean_with, wilson, Interval};
 use sim_harness::sil::campaign::run_campaign_part;
-use sim_harness::sil::metrics::{percentile, recovery, Recovery};
+use sim_harness::sil::metrics::{percentile, recovery, restricted_recovery_s, Recovery};
 use sim_harness::sil::spec::CampaignSpec;
 use sim_harness::sil::{record, Method};
 
@@ -111,6 +111,8 @@ struct Flown {
     collided: bool,
     collision_near_fault: bool,
     recovery: Option<Recovery>,
+    /// The restricted recovery time: to the episode's end when unrecovered.
+    recovery_s: Option<f32>,
     /// Distance to the goal at the end of the last cycle ending by the onset.
     onset_distance_m: Option<f32>,
     /// A success's seconds from the first cycle within 5 m of the goal to its last.
@@ -156,7 +158,9 @@ fn from_disk(dir: &Path, seed: u64) -> Flown {
             rows.iter()
                 .any(|r| r.collided && r.t_s + 0.05 >= o && r.t_s + 0.05 <= o + 2.0)
         }),
-        recovery: onset.map(|o| recovery(d0, &rows, o, 0.05)),
+        recovery: onset.map(|o| recovery(&rows, o, 0.05)),
+        recovery_s: onset
+            .and_then(|o| restricted_recovery_s(recovery(&rows, o, 0.05), &rows, o, 0.05)),
         fault: event.map(|e| e["kind"].as_str().expect("kind").to_string()),
         latency: json["latency_us"]
             .as_array()
@@ -299,7 +303,7 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
                 _ => None,
             };
             let got = row[col("recovery_s")].parse::<f32>().ok();
-            assert_eq!(got, want, "{method} {seed} recovery_s");
+            assert_eq!(got, e.recovery_s, "{method} {seed} recovery_s (restricted)");
             let reached = matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached);
             let d = row[col("onset_distance_m")].parse::<f32>().ok();
             let want_d = e.onset_distance_m.filter(|_| reached);
@@ -312,11 +316,19 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         let succ = eps.iter().filter(|e| e.success).count();
         let rec: Vec<f64> = eps
             .iter()
-            .filter_map(|e| match e.recovery {
-                Some(Recovery::Recovered(t)) => Some(f64::from(t)),
-                _ => None,
-            })
+            .filter_map(|e| e.recovery_s.map(f64::from))
             .collect();
+        let recovered = eps
+            .iter()
+            .filter(|e| matches!(e.recovery, Some(Recovery::Recovered(_))))
+            .count();
+        let mut sorted: Vec<f32> = eps.iter().filter_map(|e| e.recovery_s).collect();
+        sorted.sort_by(f32::total_cmp);
+        let median = if sorted.is_empty() {
+            "—".to_string()
+        } else {
+            format!("{:.2}", percentile(&sorted, 0.5))
+        };
         let reached = eps
             .iter()
             .filter(|e| matches!(e.recovery, Some(r) if r != Recovery::FaultNotReached))
@@ -325,10 +337,9 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         lat.sort_by(f32::total_cmp);
         let row = row_of(&md, "## Table I", &format!("| {method} |"));
         let want = format!(
-            "| {method} | {} {paper_cells} {} ({}/{reached}) |",
+            "| {method} | {} {paper_cells} {} ({recovered}/{reached}; {median}) |",
             pct(wilson(succ, n).expect("episodes")),
             bootstrap_mean(&rec).map_or("—".into(), secs),
-            rec.len()
         );
         assert!(row.starts_with(&want), "{row}\nwant {want}");
         let lat_cell = format!(

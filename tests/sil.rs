@@ -8,7 +8,8 @@ use sim_harness::faults::FaultKind;
 use sim_harness::icd::{Channel, ACTION_DIM};
 use sim_harness::sil::executive::Outcome;
 use sim_harness::sil::metrics::{
-    distance_at, final_approach_s, recovery, Recovery, FINAL_APPROACH_M, MIN_CLOSING_MPS,
+    distance_at, final_approach_s, recovery, restricted_recovery_s, Recovery, FINAL_APPROACH_M,
+    NAV_ERROR_FLOOR_M, RECOVERY_COMMAND_EPS,
 };
 use sim_harness::sil::{
     run_campaign, run_episode, CampaignConfig, CycleRow, EpisodeMetrics, FaultHooks, Method,
@@ -49,8 +50,9 @@ fn entry(rows: &[CycleRow], to: Mode, t: f32) -> Option<(f32, Mode)> {
 
 /// SIL-010: a scripted LiDAR blackout (4 s onset, 3 s long) is detected by the frame-health
 /// monitor, the core holds station in SafeHold, returns to Nominal after the blackout, and the
-/// recovery time is SPEC §4's: the earliest start, at or after the onset, of a 1 s run closing
-/// on the goal at ≥ max(50% of the mean pre-fault closing speed, 0.1 m/s).
+/// recovery time is SPEC §4's: the earliest start, at or after the onset, of a 1 s run in
+/// Nominal with the command within ε of the shadow's and the navigation error within its
+/// pre-fault 95th percentile. The shadow flies from the onset only.
 #[test]
 fn sil_010_lidar_blackout_detected_safehold_recovers_to_nominal() {
     let cfg = config(12, blackout_at(4.0, 3.0));
@@ -100,28 +102,91 @@ fn sil_010_lidar_blackout_detected_safehold_recovers_to_nominal() {
         .filter(|r| r.t_s > 4.3 && r.t_s < 7.0)
         .all(|r| r.mode != Mode::Nominal));
 
+    // The shadow flies from the onset's cycle on, and not before.
+    assert!(rows
+        .iter()
+        .all(|r| (r.t_s >= 4.0) == r.shadow_command.is_some()));
     // Recovery time against the definition, checked independently of `metrics::recovery`.
     let Some(Recovery::Recovered(rec)) = m.recovery else {
         panic!("not recovered: {:?}", m.recovery)
     };
-    let d0 = {
-        let (s, g) = (ep.reset.start_m, ep.reset.goal_m);
-        (0..3).map(|k| (s[k] - g[k]).powi(2)).sum::<f32>().sqrt()
-    };
-    let mut d = vec![d0];
-    d.extend(rows.iter().map(|r| r.distance_m));
     let onset_idx = 80; // cycle of t = 4 s
-    let v_pre = (d0 - d[onset_idx]) / 4.0;
-    let thr = (0.5 * v_pre).max(MIN_CLOSING_MPS);
-    let closing = |k: usize| (d[k] - d[k + 1]) / DT; // over row k, [t_k, t_k + dt]
-    let holds = |k: usize| (k..k + 20).all(|j| closing(j) >= thr);
+    let mut pre: Vec<f32> = rows[..onset_idx].iter().map(|r| r.nav_error_m).collect();
+    pre.sort_by(f32::total_cmp);
+    let p95 = pre[(0.95 * pre.len() as f64).ceil() as usize - 1].max(NAV_ERROR_FLOOR_M);
+    let good = |r: &CycleRow| {
+        let (a, b) = (
+            r.command.to_array(),
+            r.shadow_command.expect("shadow").to_array(),
+        );
+        r.mode == Mode::Nominal
+            && r.nav_error_m <= p95
+            && (0..6).all(|k| (a[k] - b[k]).abs() <= RECOVERY_COMMAND_EPS)
+    };
     let first = (onset_idx..rows.len() - 20)
-        .find(|&k| holds(k))
-        .expect("a 1 s closing run");
+        .find(|&k| rows[k..k + 20].iter().all(good))
+        .expect("a 1 s undisturbed run");
     assert!(
         (rec - (first as f32 * DT - 4.0)).abs() < 1e-4,
         "recovery {rec} s vs first run at cycle {first}"
     );
+    // SafeHold lasted until ~8 s: the fault disturbed the flight at least that long.
+    assert!(
+        rec >= t_back - 4.0 - 1e-4,
+        "recovery {rec} s before Nominal at {t_back} s"
+    );
+}
+
+/// SIL-058: the shadow is an exact copy of the stack: with a fault that changes no frame (LiDAR
+/// noise of σ 0), its command equals the flown one bit for bit on every cycle from the onset,
+/// for the MPC and for a learned policy with its recurrent state; the fault then recovers at
+/// once.
+#[test]
+fn sil_058_shadow_of_an_empty_fault_flies_bit_for_bit_like_the_stack() {
+    use models::config::{AgentConfig, Preset};
+    use models::Agent;
+    let dir = tmp("weights-058");
+    std::fs::create_dir_all(&dir).expect("weights dir");
+    Agent::new_inference(&AgentConfig::vanilla_ppo(Preset::Small), 11)
+        .expect("agent")
+        .save(&Method::PpoCnn.weights_path(&dir))
+        .expect("saved");
+    let mut cfg = config(
+        6,
+        FaultConfig {
+            onset_s: (2.0, 2.0),
+            duration_s: (3.0, 3.0),
+            noise_sigma: (0.0, 0.0),
+            kinds: vec![FaultKind::Noise],
+            ..FaultConfig::evaluation()
+        },
+    );
+    cfg.stack.weights_dir = dir.clone();
+    for method in [Method::Mpc, Method::PpoCnn] {
+        let ep = run_episode(method, &cfg, 3).expect("flies");
+        let shadowed: Vec<_> = ep.rows.iter().filter(|r| r.t_s >= 2.0).collect();
+        assert_eq!(shadowed.len(), 80, "{}", method.name());
+        for r in &shadowed {
+            let (a, b) = (
+                r.command.to_array(),
+                r.shadow_command.expect("shadow").to_array(),
+            );
+            assert!(
+                a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{} cycle {}: {a:?} vs shadow {b:?}",
+                method.name(),
+                r.cycle
+            );
+        }
+        let m = EpisodeMetrics::of(&ep, DT);
+        assert_eq!(
+            m.recovery,
+            Some(Recovery::Recovered(0.0)),
+            "{}",
+            method.name()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// SIL-011: an injected decision overrun drives Nominal → SafeHold → (after 1 s) MpcFallback;
@@ -328,48 +393,106 @@ fn row(cycle: u32, distance_m: f32) -> CycleRow {
         position_m: [0.0; 3],
         collided: false,
         success: false,
+        shadow_command: None,
     }
 }
 
-/// SIL-015: recovery time on a synthetic trace: closing at 1 m/s for 10 s, stalled 2 s after a
-/// fault at 10 s, then closing at 0.6 m/s (≥ 0.5 m/s) recovers at 2 s; at 0.4 m/s never; a
-/// collision before recovering is reported apart; a fault after the end is not reached.
+/// SIL-015: recovery time on synthetic telemetry whose ordering is known. A fault at 10 s:
+/// a stack whose command leaves its shadow's for 2 s recovers at 2 s, one that stays off for
+/// 4 s at 4 s; a fault the controller shrugs off recovers at 0; a false latch (SafeHold) after
+/// the onset costs its duration even with the shadow's command; a navigation error above the
+/// pre-fault 95th percentile delays it; a stack that never comes back is unrecovered and its
+/// restricted time runs to the episode's end; a collision first is reported apart; a fault
+/// after the end is not reached; a success while undisturbed recovers at the stretch's start.
 #[test]
 fn sil_015_recovery_time_definition() {
-    let trace = |after: f32, collide_at: Option<u32>| -> Vec<CycleRow> {
-        let mut d = 100.0f32;
+    use fsw::icd::ActuatorCommand;
+    let cmd = ActuatorCommand::from_array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let off =
+        ActuatorCommand::from_array([0.3 + 2.0 * RECOVERY_COMMAND_EPS, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    // 20 s of flight; `disturb(t)` says whether the flown command is off its shadow's at t.
+    let trace = |disturb: &dyn Fn(f32) -> bool| -> Vec<CycleRow> {
         (0..400u32)
             .map(|c| {
-                let t = c as f32 * DT;
-                let v = if t < 10.0 {
-                    1.0
-                } else if t < 12.0 {
-                    0.0
-                } else {
-                    after
-                };
-                d -= v * DT;
-                let mut r = row(c, d);
-                r.collided = collide_at == Some(c);
+                let mut r = row(c, 100.0 - c as f32 * 0.05);
+                r.nav_error_m = 0.2 + 0.01 * (c % 5) as f32;
+                r.command = cmd;
+                if r.t_s >= 10.0 {
+                    r.shadow_command = Some(cmd);
+                    if disturb(r.t_s) {
+                        r.command = off;
+                    }
+                }
                 r
             })
             .collect()
     };
-    match recovery(100.0, &trace(0.6, None), 10.0, DT) {
-        Recovery::Recovered(t) => assert!((t - 2.0).abs() < 1e-3, "{t}"),
-        r => panic!("{r:?}"),
+    let rec = |rows: &[CycleRow]| recovery(rows, 10.0, DT);
+    let secs = |r: Recovery| match r {
+        Recovery::Recovered(t) => t,
+        other => panic!("{other:?}"),
+    };
+    let short = secs(rec(&trace(&|t| t < 12.0)));
+    let long = secs(rec(&trace(&|t| t < 14.0)));
+    assert!(
+        (short - 2.0).abs() < 1e-3 && (long - 4.0).abs() < 1e-3,
+        "{short} {long}"
+    );
+    assert!(short < long, "staying corrupted longer takes longer");
+    assert_eq!(
+        rec(&trace(&|_| false)),
+        Recovery::Recovered(0.0),
+        "shrugged off"
+    );
+
+    let mut latch = trace(&|_| false);
+    for r in latch.iter_mut().filter(|r| (10.5..12.5).contains(&r.t_s)) {
+        r.mode = Mode::SafeHold;
     }
-    assert_eq!(
-        recovery(100.0, &trace(0.4, None), 10.0, DT),
-        Recovery::Unrecovered
+    assert!(
+        (secs(rec(&latch)) - 2.5).abs() < 1e-3,
+        "a false latch costs its SafeHold"
     );
-    assert_eq!(
-        recovery(100.0, &trace(0.6, Some(220)), 10.0, DT),
-        Recovery::CollidedFirst
+
+    let mut lost = trace(&|_| false);
+    for r in lost.iter_mut().filter(|r| (10.0..13.0).contains(&r.t_s)) {
+        r.nav_error_m = 5.0;
+    }
+    assert!(
+        (secs(rec(&lost)) - 3.0).abs() < 1e-3,
+        "navigation error above its p95"
     );
+
+    let never = trace(&|_| true);
+    assert_eq!(rec(&never), Recovery::Unrecovered);
+    let end = never.last().map(|r| r.t_s + DT).unwrap_or_default();
     assert_eq!(
-        recovery(100.0, &trace(0.6, None), 30.0, DT),
+        restricted_recovery_s(Recovery::Unrecovered, &never, 10.0, DT),
+        Some(end - 10.0),
+        "an unrecovered fault counts to the episode's end"
+    );
+    let mut crash = trace(&|t| t < 12.0);
+    crash[220].collided = true;
+    assert_eq!(rec(&crash), Recovery::CollidedFirst);
+    assert_eq!(
+        recovery(&trace(&|_| false), 30.0, DT),
         Recovery::FaultNotReached
+    );
+
+    let mut home = trace(&|t| t < 12.0);
+    home.truncate(250); // on the goal at 12.45 s, 0.5 s into the undisturbed stretch
+    home.last_mut().expect("rows").success = true;
+    assert!(
+        (secs(rec(&home)) - 2.0).abs() < 1e-3,
+        "success while undisturbed"
+    );
+    let mut rushed = trace(&|_| true);
+    rushed.truncate(250);
+    rushed.last_mut().expect("rows").success = true;
+    assert_eq!(
+        rec(&rushed),
+        Recovery::Unrecovered,
+        "success while disturbed"
     );
 }
 

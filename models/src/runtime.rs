@@ -4,6 +4,7 @@
 //! stays flat (MOD tests check it under a counting allocator).
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use fsw::icd::{ActuatorCommand, AnomalyScores, ACTION_DIM};
@@ -38,10 +39,11 @@ pub struct ModuleTimes {
     pub detector: Duration,
 }
 
-/// A loaded agent ready to fly.
+/// A loaded agent ready to fly. The weights are shared ([`InferenceRuntime::fork`] gives a
+/// second runtime over the same weights with its own copy of the recurrent state).
 #[derive(Debug)]
 pub struct InferenceRuntime {
-    agent: Agent,
+    agent: Arc<Agent>,
     state: LstmState,
     lidar_dims: [usize; 4],
     camera_dims: [usize; 4],
@@ -58,7 +60,7 @@ impl InferenceRuntime {
         }
         let state = agent.critic.initial_state(1)?;
         Ok(InferenceRuntime {
-            agent,
+            agent: Arc::new(agent),
             state,
             lidar_dims: [1, grid[0], grid[1], grid[2]],
             camera_dims: [1, cam[1], cam[0], ch],
@@ -73,6 +75,17 @@ impl InferenceRuntime {
     /// The agent.
     pub fn agent(&self) -> &Agent {
         &self.agent
+    }
+
+    /// A runtime over the same weights whose recurrent state starts as this one's now: from
+    /// here on the two decide independently, and each decides exactly as this one would.
+    pub fn fork(&self) -> Self {
+        InferenceRuntime {
+            agent: Arc::clone(&self.agent),
+            state: self.state.clone(),
+            lidar_dims: self.lidar_dims,
+            camera_dims: self.camera_dims,
+        }
     }
 
     /// Values the LiDAR grid must hold.

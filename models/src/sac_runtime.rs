@@ -4,6 +4,7 @@
 //! and nothing is cached across calls, so the live heap stays flat.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use fsw::icd::{ActuatorCommand, ACTION_DIM};
 
@@ -15,10 +16,11 @@ use crate::params::ParamMode;
 use crate::sac::SacNetworks;
 use crate::weights;
 
-/// A loaded SAC-CNN actor ready to fly.
+/// A loaded SAC-CNN actor ready to fly (stateless between decisions; [`SacRuntime::fork`]
+/// shares the weights).
 #[derive(Debug)]
 pub struct SacRuntime {
-    nets: SacNetworks,
+    nets: Arc<SacNetworks>,
     lidar_dims: [usize; 4],
     camera_dims: [usize; 4],
 }
@@ -43,8 +45,17 @@ impl SacRuntime {
         Ok(SacRuntime {
             lidar_dims: [1, g[0], g[1], g[2]],
             camera_dims: [1, h, w, c.camera_channels],
-            nets,
+            nets: Arc::new(nets),
         })
+    }
+
+    /// A runtime over the same weights (SAC's actor keeps no state between decisions).
+    pub fn fork(&self) -> Self {
+        SacRuntime {
+            nets: Arc::clone(&self.nets),
+            lidar_dims: self.lidar_dims,
+            camera_dims: self.camera_dims,
+        }
     }
 
     /// Loads a `sac` weights file (config from its metadata) once, at init. Any other kind of

@@ -30,7 +30,7 @@ pub fn markdown(result: &CampaignResult, threads: usize) -> String {
             |k| k.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
         )
     );
-    s.push_str("| method | success % | recovery s | unrecovered | collided before recovery | detection s (detected/faults) | back to Nominal s | collisions ≤ 2 s after fault | mean reward | latency p50 / p99 ms |\n");
+    s.push_str("| method | success % | recovery s (restricted mean / median) | unrecovered | collided before recovery | detection s (detected/faults) | back to Nominal s | collisions ≤ 2 s after fault | mean reward | latency p50 / p99 ms |\n");
     s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     let mut skipped = Vec::new();
     for m in &result.methods {
@@ -49,10 +49,11 @@ pub fn markdown(result: &CampaignResult, threads: usize) -> String {
                 };
                 let _ = writeln!(
                     s,
-                    "| {} | {:.1} | {} | {} | {} | {} | {} | {} | {:.1} | {:.2} / {:.2} |",
+                    "| {} | {:.1} | {} / {} | {} | {} | {} | {} | {} | {:.1} | {:.2} / {:.2} |",
                     m.method.name(),
                     r.success_pct(),
                     opt(r.mean_recovery_s, 2),
+                    opt(r.median_recovery_s, 2),
                     r.unrecovered,
                     r.collided_before_recovery,
                     det,
@@ -70,7 +71,9 @@ pub fn markdown(result: &CampaignResult, threads: usize) -> String {
         s,
         "\nDecision latency: wall clock of one decision (sensor frame in → command out: navigation \
          filter, fault module, perception, π_safe, MPC, flight core), each decision on one thread, \
-         {threads} episode(s) running at once on this CPU. Recovery and detection as SPEC §4 defines them."
+         {threads} episode(s) running at once on this CPU. Recovery and detection as SPEC §4 defines them \
+         (docs/sil.md \"Recovery time\": the mean recovery is restricted, an unrecovered fault counted to its \
+         episode's end)."
     );
     if !skipped.is_empty() {
         s.push('\n');
@@ -178,13 +181,15 @@ pub fn episodes_csv(result: &CampaignResult) -> String {
     for m in &result.methods {
         let Ok(run) = &m.status else { continue };
         for e in &run.metrics {
-            let (rec, rec_s) = match e.recovery {
-                Some(Recovery::Recovered(t)) => ("recovered", t.to_string()),
-                Some(Recovery::Unrecovered) => ("unrecovered", String::new()),
-                Some(Recovery::CollidedFirst) => ("collided_first", String::new()),
-                Some(Recovery::FaultNotReached) => ("fault_not_reached", String::new()),
-                None => ("no_fault", String::new()),
+            // recovery_s is the restricted time: an unrecovered fault counts to the episode's end.
+            let rec = match e.recovery {
+                Some(Recovery::Recovered(_)) => "recovered",
+                Some(Recovery::Unrecovered) => "unrecovered",
+                Some(Recovery::CollidedFirst) => "collided_first",
+                Some(Recovery::FaultNotReached) => "fault_not_reached",
+                None => "no_fault",
             };
+            let rec_s = e.recovery_s.map_or(String::new(), |t| t.to_string());
             let o = |v: Option<f32>| v.map_or(String::new(), |x| x.to_string());
             let _ = writeln!(
                 s,

@@ -70,6 +70,9 @@ pub enum Convergence {
     NotApplicable,
     /// No `<method>.manifest.json` beside the weights.
     NoManifest,
+    /// The run started from an imitation (behaviour cloning, DAgger, or an adopted clone): it
+    /// has not converged at step 0, and its timesteps to 800 would measure the clone (SPEC §4).
+    ImitationStart,
     /// The manifest says the moving mean never reached 800.
     NotReached,
     /// Timesteps until the moving mean reached 800.
@@ -78,7 +81,19 @@ pub enum Convergence {
     Unreadable(String),
 }
 
-/// Reads `timesteps_to_800` from `<weights_dir>/<method>.manifest.json`.
+/// Whether a training manifest describes a run that started from an imitation: an adopted
+/// clone (`imitation_from`) or behaviour-cloning samples of its own (`bc_samples` > 0).
+fn started_from_imitation(manifest: &serde_json::Value) -> bool {
+    let adopted = manifest.get("imitation_from").is_some_and(|v| !v.is_null());
+    let cloned = manifest
+        .get("bc_samples")
+        .and_then(serde_json::Value::as_u64)
+        .is_some_and(|n| n > 0);
+    adopted || cloned
+}
+
+/// Reads `timesteps_to_800` from `<weights_dir>/<method>.manifest.json` (SPEC §4: the 20-episode
+/// moving mean over full windows); a run that started from an imitation reports that instead.
 pub fn convergence(method: Method, weights_dir: &Path) -> Convergence {
     if !method.needs_weights() {
         return Convergence::NotApplicable;
@@ -88,6 +103,7 @@ pub fn convergence(method: Method, weights_dir: &Path) -> Convergence {
         return Convergence::NoManifest;
     };
     match serde_json::from_str::<serde_json::Value>(&text) {
+        Ok(v) if started_from_imitation(&v) => Convergence::ImitationStart,
         Ok(v) => match v.get("timesteps_to_800") {
             Some(serde_json::Value::Null) => Convergence::NotReached,
             Some(x) => x.as_f64().map_or_else(
@@ -159,27 +175,26 @@ pub fn success_interval(metrics: &[EpisodeMetrics]) -> Option<Interval> {
     wilson(k, metrics.len())
 }
 
-/// The share of recoveries SPEC §4 counts at once, and what it means when there are any.
+/// The share of faults that left the flight undisturbed, and what it means when there are any.
 fn quick_recoveries(quick: usize, n: usize) -> String {
     if quick == 0 {
-        format!("None of the {n} recoveries came within 0.5 s of the onset.")
+        format!("None of the {n} faulted episodes recovered within 0.5 s of the onset.")
     } else {
         format!(
-            "{quick} of {n} recoveries came within 0.5 s of the onset: in those the vehicle kept \
-             closing on the goal through the fault, which SPEC §4's definition counts as recovered at once."
+            "{quick} of {n} faulted episodes recovered within 0.5 s of the onset: in those the fault \
+             did not change what the stack flew (Nominal, its command within ε of its shadow's)."
         )
     }
 }
 
-/// An episode's recovery time, s, if it recovered.
+/// An episode's restricted recovery time, s ([`sim_harness::sil::metrics::restricted_recovery_s`]):
+/// its recovery time, or the rest of the episode if it never recovered; `None` when its fault did
+/// not fire.
 fn recovered_s(m: &EpisodeMetrics) -> Option<f64> {
-    match m.recovery {
-        Some(Recovery::Recovered(t)) => Some(f64::from(t)),
-        _ => None,
-    }
+    m.recovery_s.map(f64::from)
 }
 
-/// Recovery times of the recovered episodes, s.
+/// Restricted recovery times of the faulted episodes, s.
 pub fn recovery_times(metrics: &[EpisodeMetrics]) -> Vec<f64> {
     metrics.iter().filter_map(recovered_s).collect()
 }
@@ -240,9 +255,9 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     s.push_str(&table_i(inp));
     let _ = writeln!(
         s,
-        "\nSuccess: within 0.5 m of the goal with no collision. Recovery: SPEC §4 (ours), over the recovered \
+        "\nSuccess: within 0.5 m of the goal with no collision. Recovery: SPEC §4 (ours; docs/sil.md \"Recovery time\"): from the onset until, held 1 s, the stack flies Nominal, its command is within 0.05 of its shadow's (the stack forked at the onset, fed the frames without the fault) and its navigation error is within its pre-fault 95th percentile; the mean is restricted: over every faulted episode, an unrecovered one counted to its end (recovered/faults: the episodes that recovered before their end). \
          episodes; \"faults\" counts the episodes whose fault fired before the episode ended. Timesteps to 800 reward: \
-         the training log's figure in `models/weights/<method>.manifest.json`. Decision latency: wall clock of one \
+         SPEC §4's, the 20-episode moving mean over full windows, from `models/weights/<method>.manifest.json`; a run that started from an imitation (every shipped learned file) reads \"imitation start\": it has not converged at step 0, and the count would time the clone, not the learning. Decision latency: wall clock of one \
          decision (sensor frame in → guarded command out), each decision on one thread, {} episodes at once on this \
          CPU. `mpc-fdir` is ours (the MPC with the flight core's FDIR fed by the frame-health monitor), not in the paper.\n",
         inp.threads
@@ -294,14 +309,14 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     let _ = write!(
         s,
         "\n## Recovery and the final approach (ours)\n\n{}\nFrom the first cycle within {FINAL_APPROACH_M:.0} m of the goal to the goal, over the successes. \
-         A fault whose onset falls that close meets a vehicle that is braking, below the half of its mean pre-fault closing speed that SPEC §4 asks of a recovered one, \
-         so its recovery time is mostly the rest of the approach; the last two columns split Table I's mean recovery there.\n",
+         A fault whose onset falls that close leaves little flight to recover in, and its restricted time is capped by the episode's end; \
+         the last two columns split Table I's mean recovery there.\n",
         final_approach_table(inp.result)
     );
     let _ = write!(
         s,
-        "\n## ta-ppo's recovery against each method's, seed by seed (ours)\n\n{}\nTable I's means average over each method's own recovered episodes; here both methods met the same fault at the same onset. \
-         Pairs: the seeds both recovered, the interval a percentile bootstrap of the per-seed differences (negative: ta-ppo recovered sooner); \
+        "\n## ta-ppo's recovery against each method's, seed by seed (ours)\n\n{}\nTable I's means average over each method's own faults; here both methods met the same fault at the same onset. \
+         Pairs: the seeds whose fault both reached, restricted times (an unrecovered fault counts to its episode's end), the interval a percentile bootstrap of the per-seed differences (negative: ta-ppo recovered sooner); \
          an interval that holds 0 is a difference this campaign does not separate.\
          Per-episode figures of every method: [`{EPISODES_CSV}`]({EPISODES_CSV}).\n",
         paired::paired_table(inp.result, Method::TaPpo, inp.result.config.sil.env.dt_s)
@@ -412,18 +427,61 @@ pub fn write_results(
 #[cfg(test)]
 mod tests {
     use super::quick_recoveries;
+    use super::{convergence, convergence_cell, Convergence};
+    use stack::method::Method;
 
-    /// RES-005: the "kept closing through the fault" reading is only given for the recoveries
-    /// that came at once; with none, the page says so instead.
+    /// RES-008: Table I's convergence cell follows SPEC §4: a run that started from an
+    /// imitation (an adopted clone, or behaviour-cloning samples of its own) reads "imitation
+    /// start", never a timestep count; a from-scratch run reads its timesteps to 800 or "not
+    /// reached"; the MPC methods have none.
+    #[test]
+    fn res_008_convergence_cell_reports_an_imitation_start_not_a_count() {
+        let dir = std::env::temp_dir().join(format!("aeronav-res008-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |m: Method, body: &str| {
+            std::fs::write(dir.join(format!("{}.manifest.json", m.name())), body).unwrap()
+        };
+        write(
+            Method::TaPpo,
+            r#"{"imitation_from": "runs/x/imitation.safetensors", "bc_samples": 0, "timesteps_to_800": 3072}"#,
+        );
+        write(
+            Method::SacCnn,
+            r#"{"bc_samples": 30458, "timesteps_to_800": null}"#,
+        );
+        write(
+            Method::PpoCnn,
+            r#"{"imitation_from": null, "bc_samples": 0, "timesteps_to_800": 1240000}"#,
+        );
+        write(
+            Method::TaPpoNoLstm,
+            r#"{"bc_samples": 0, "timesteps_to_800": null}"#,
+        );
+        let cell = |m: Method| convergence_cell(&convergence(m, &dir));
+        assert_eq!(
+            convergence(Method::TaPpo, &dir),
+            Convergence::ImitationStart
+        );
+        assert_eq!(cell(Method::TaPpo), "imitation start");
+        assert_eq!(cell(Method::SacCnn), "imitation start");
+        assert_eq!(cell(Method::PpoCnn), "1.24M");
+        assert_eq!(cell(Method::TaPpoNoLstm), "not reached");
+        assert_eq!(cell(Method::Mpc), "—");
+        assert_eq!(cell(Method::TaPpoNoVit), "no manifest");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// RES-005: the "fault did not change the flight" reading is only given when some faulted
+    /// episodes recovered at once; with none, the page says so instead.
     #[test]
     fn res_005_quick_recovery_reading_only_when_there_are_quick_ones() {
         let none = quick_recoveries(0, 2);
         assert_eq!(
             none,
-            "None of the 2 recoveries came within 0.5 s of the onset."
+            "None of the 2 faulted episodes recovered within 0.5 s of the onset."
         );
         let some = quick_recoveries(71, 82);
-        assert!(some.starts_with("71 of 82 recoveries came within 0.5 s"));
-        assert!(some.contains("kept closing on the goal"));
+        assert!(some.starts_with("71 of 82 faulted episodes recovered within 0.5 s"));
+        assert!(some.contains("did not change what the stack flew"));
     }
 }

@@ -91,6 +91,10 @@ pub struct StepInfo {
 pub struct Step {
     /// Observation after the step.
     pub obs: Observation,
+    /// With [`Env::set_clean_twin`], from the first scheduled fault's onset on: the observation
+    /// the plant would have produced without the scheduled fault (same truth, same noise
+    /// streams, same per-step blackouts and lighting); `None` otherwise.
+    pub clean_obs: Option<Observation>,
     /// Reward R of equation (4).
     pub reward: f32,
     /// The episode ended (success, collision, out of workspace).
@@ -101,12 +105,46 @@ pub struct Step {
     pub info: StepInfo,
 }
 
-struct Episode {
-    plant: Plant,
+/// The sensors a scheduled fault can corrupt, with the payloads they keep between updates.
+#[derive(Clone)]
+struct Sensors {
     lidar: Lidar,
     camera: Camera,
     imu: Imu,
     dosimeter: Dosimeter,
+    last_lidar: Arc<LidarScan>,
+    last_camera: Arc<RgbdImage>,
+}
+
+/// What every rendering of one step shares: the truth, the beacon fix, the lighting and the
+/// per-step training blackout (drawn once, so a clean twin sees the same).
+struct StepContext {
+    step: u32,
+    t: f64,
+    stamp_us: u64,
+    pose: Pose,
+    q_ib: Rotation,
+    omega_body_radps: [f32; 3],
+    accel: [f32; 3],
+    beacon: BeaconFix,
+    glint: bool,
+    step_blackout: Option<Channel>,
+}
+
+/// A scheduled fault's effects on one step's rendering.
+#[derive(Default)]
+struct StepFaults {
+    active: ActiveFaults,
+    bias_active: bool,
+}
+
+struct Episode {
+    plant: Plant,
+    sensors: Sensors,
+    /// From the first scheduled fault's onset, when asked for: the same sensors rendering the
+    /// same steps without the scheduled fault (what the plant would have produced without it).
+    twin: Option<Sensors>,
+    want_twin: bool,
     beacon: Beacon,
     blackout_rng: SimRng,
     light_rng: SimRng,
@@ -117,8 +155,6 @@ struct Episode {
     step: u32,
     done: bool,
     d_prev: f32,
-    last_lidar: Arc<LidarScan>,
-    last_camera: Arc<RgbdImage>,
     glint_until_s: f64,
     views: Vec<DebrisView>,
 }
@@ -147,6 +183,7 @@ pub struct Scenario {
 pub struct Env {
     cfg: EnvConfig,
     noise_scale: f32,
+    clean_twin: bool,
     ep: Option<Episode>,
 }
 
@@ -213,8 +250,17 @@ impl Env {
         Ok(Env {
             cfg,
             noise_scale: 1.0,
+            clean_twin: false,
             ep: None,
         })
+    }
+
+    /// From the next reset on, also render every step from the first scheduled fault's onset
+    /// without the scheduled fault ([`Step::clean_obs`]): the frames a shadow of the flight
+    /// software is fed to measure how long the fault disturbs the flight. Off by default (it
+    /// renders the faultable sensors twice after the onset).
+    pub fn set_clean_twin(&mut self, on: bool) {
+        self.clean_twin = on;
     }
 
     /// The configuration.
@@ -263,7 +309,7 @@ impl Env {
 
     /// The current gyro bias state, rad/s (ground truth), once reset.
     pub fn gyro_bias(&self) -> Option<[f32; 3]> {
-        self.ep.as_ref().map(|e| e.imu.bias_radps())
+        self.ep.as_ref().map(|e| e.sensors.imu.bias_radps())
     }
 
     /// Starts an episode from `seed`: everything random in it follows from the seed.
@@ -395,7 +441,7 @@ impl Env {
             faults: faults.clone(),
         };
         let s = &cfg.sensors;
-        let mut ep = Episode {
+        let sensors = Sensors {
             lidar: Lidar::new(&s.lidar, SimRng::new(seed, Stream::Lidar)),
             camera: Camera::new(&s.camera, SimRng::new(seed, Stream::Camera)),
             imu: Imu::new(
@@ -408,6 +454,13 @@ impl Env {
                 params.radiation_spike_rate_hz,
                 SimRng::new(seed, Stream::Radiation),
             ),
+            last_lidar: Arc::new(LidarScan::blank(0)),
+            last_camera: Arc::new(RgbdImage::blank(0, s.camera.width, s.camera.height)),
+        };
+        let mut ep = Episode {
+            sensors,
+            twin: None,
+            want_twin: self.clean_twin,
             beacon: Beacon::new(SimRng::new(seed, Stream::Beacon)),
             blackout_rng: SimRng::new(seed, Stream::StepBlackout),
             light_rng: SimRng::new(seed, Stream::Lighting),
@@ -418,13 +471,11 @@ impl Env {
             step: 0,
             done: false,
             d_prev: dist(start, goal),
-            last_lidar: Arc::new(LidarScan::blank(0)),
-            last_camera: Arc::new(RgbdImage::blank(0, s.camera.width, s.camera.height)),
             glint_until_s: f64::NEG_INFINITY,
             views: Vec::new(),
             plant,
         };
-        let (obs, _) = ep.observe(cfg, [0.0; 3]);
+        let (obs, _, _) = ep.observe(cfg, [0.0; 3]);
         self.ep = Some(ep);
         (obs, info)
     }
@@ -453,7 +504,7 @@ impl Env {
             }
         };
         ep.step += 1;
-        let (obs, extras) = ep.observe(cfg, phys.accel_inertial);
+        let (obs, extras, clean_obs) = ep.observe(cfg, phys.accel_inertial);
         let truth = ep.plant.vehicle_state();
         let d = dist(truth.position_m, ep.goal);
         let clearance = ep
@@ -470,6 +521,7 @@ impl Env {
         ep.done = terminated || truncated;
         Ok(Step {
             obs,
+            clean_obs,
             reward: terms.total,
             terminated,
             truncated,
@@ -494,11 +546,21 @@ impl Env {
 
 impl Episode {
     /// Assembles the observation after step `self.step`; `accel` is the step's mean inertial
-    /// acceleration.
-    fn observe(&mut self, cfg: &EnvConfig, accel: [f32; 3]) -> (Observation, ObsExtras) {
+    /// acceleration. Also the clean twin's observation, once the twin runs.
+    fn observe(
+        &mut self,
+        cfg: &EnvConfig,
+        accel: [f32; 3],
+    ) -> (Observation, ObsExtras, Option<Observation>) {
         let step = self.step;
         let t = step as f64 * cfg.dt_s as f64;
         let stamp_us = (t * 1e6).round() as u64;
+        // The twin starts as a copy of the sensors before the first scheduled effect touches
+        // them (the gyro bias below is applied to the real IMU only).
+        let first_onset = self.faults.iter().map(|e| e.onset_s).reduce(f32::min);
+        if self.want_twin && self.twin.is_none() && first_onset.is_some_and(|o| t as f32 >= o) {
+            self.twin = Some(self.sensors.clone());
+        }
         let active = ActiveFaults::at(&self.faults, t as f32);
         for (e, applied) in self.faults.iter().zip(self.bias_applied.iter_mut()) {
             if *applied || (t as f32) < e.onset_s {
@@ -506,59 +568,21 @@ impl Episode {
             }
             for c in &e.components {
                 if let FaultEffect::GyroBias(j) = c.effect {
-                    self.imu.add_bias(j);
+                    self.sensors.imu.add_bias(j);
                 }
             }
             *applied = true;
         }
         let step_blackout =
             faults::step_blackout(cfg.faults.step_blackout_p, &mut self.blackout_rng);
-        let mut blackout = active.blackout;
-        if let Some(ch) = step_blackout {
-            blackout[ch.index()] = true;
-        }
-        let dose = self
-            .dosimeter
-            .read(t, cfg.dt_s as f64, active.radiation_gain);
-        let spike = dose.spike_intensity;
-
         let pose = self.plant.vehicle_pose();
-        let q_ib = pose.rotation.conjugate();
         let truth = self.plant.vehicle_state();
         self.plant.debris_views(&mut self.views);
-        let debris = self.plant.debris();
-
-        let mut imu = self.imu.sample(truth.omega_body_radps, accel, q_ib);
-        if blackout[Channel::Imu.index()] {
-            imu = ImuSample::default();
-        }
+        let q_ib = pose.rotation.conjugate();
         let steps_per_s = (1.0 / cfg.dt_s).round().max(1.0) as u32;
         let beacon: BeaconFix =
             self.beacon
                 .read(truth.position_m, q_ib, self.goal, step % steps_per_s == 0);
-
-        let s = &cfg.sensors;
-        let lidar_due = step % s.lidar.period_steps == 0;
-        let lidar_dark = blackout[Channel::Lidar.index()];
-        if lidar_due {
-            self.last_lidar = Arc::new(if lidar_dark {
-                LidarScan::blank(stamp_us)
-            } else {
-                let noise = LidarNoise {
-                    range_noise_max_m: self.params.lidar_range_noise_max_m,
-                    fault_sigma_m: active.lidar_sigma_m,
-                    spike_intensity: spike,
-                };
-                self.lidar
-                    .scan(stamp_us, &pose, &self.views, debris, &noise)
-            });
-        }
-        let lidar = if lidar_dark && !lidar_due {
-            Arc::new(LidarScan::blank(stamp_us))
-        } else {
-            Arc::clone(&self.last_lidar)
-        };
-
         if t >= self.glint_until_s
             && self
                 .light_rng
@@ -568,23 +592,141 @@ impl Episode {
                 .light_rng
                 .uniform(GLINT_DURATION_S.0, GLINT_DURATION_S.1);
         }
-        let camera_due = step % s.camera.period_steps == 0;
+        let ctx = StepContext {
+            step,
+            t,
+            stamp_us,
+            pose,
+            q_ib,
+            omega_body_radps: truth.omega_body_radps,
+            accel,
+            beacon,
+            glint: t < self.glint_until_s,
+            step_blackout,
+        };
+        let bias_active = self.faults.iter().zip(&self.bias_applied).any(|(e, &a)| {
+            a && e
+                .components
+                .iter()
+                .any(|c| matches!(c.effect, FaultEffect::GyroBias(_)))
+        });
+        let debris = self.plant.debris();
+        let real = StepFaults {
+            active,
+            bias_active,
+        };
+        let (obs, extras) = self
+            .sensors
+            .sense(cfg, &self.params, &ctx, &self.views, debris, &real);
+        let clean = self.twin.as_mut().map(|twin| {
+            let (twin_obs, _) = twin.sense(
+                cfg,
+                &self.params,
+                &ctx,
+                &self.views,
+                debris,
+                &StepFaults::default(),
+            );
+            counterfactual(&obs, &twin_obs, &real)
+        });
+        (obs, extras, clean)
+    }
+}
+
+/// The frame the plant would have produced without the scheduled fault: the twin's payload on
+/// every channel the fault touches this step, the real one elsewhere. Taking the real payloads
+/// where the fault does not reach keeps the two noise realizations the same there (a sensor's
+/// noise stream advances differently while blacked out or noised), so that once the fault has
+/// cleared the shadow sees exactly the frames the stack sees, and what differs is the state the
+/// fault left in the software. A radiation spike also brings LiDAR ghosts and camera speckle; a
+/// gyro bias persists, so the IMU stays the twin's.
+fn counterfactual(real: &Observation, twin: &Observation, faults: &StepFaults) -> Observation {
+    let a = &faults.active;
+    let spike = a.radiation_gain.is_some();
+    let lidar = a.blackout[Channel::Lidar.index()] || a.lidar_sigma_m > 0.0 || spike;
+    let camera = a.blackout[Channel::Rgbd.index()] || a.camera_sigma > 0.0 || spike;
+    let imu = a.blackout[Channel::Imu.index()] || faults.bias_active;
+    let pick = |twin_side: bool| if twin_side { twin } else { real };
+    let (l, c) = (pick(lidar), pick(camera));
+    let mut frame = real.frame;
+    frame.imu = pick(imu).frame.imu;
+    frame.radiation = pick(spike).frame.radiation;
+    frame.lidar_returns = l.frame.lidar_returns;
+    frame.camera_valid = c.frame.camera_valid;
+    Observation {
+        frame,
+        lidar: Arc::clone(&l.lidar),
+        lidar_fresh: l.lidar_fresh,
+        camera: Arc::clone(&c.camera),
+        camera_fresh: c.camera_fresh,
+    }
+}
+
+impl Sensors {
+    /// One step's frame from these sensors under `faults`.
+    fn sense(
+        &mut self,
+        cfg: &EnvConfig,
+        params: &EpisodeParams,
+        ctx: &StepContext,
+        views: &[DebrisView],
+        debris: &[crate::plant::DebrisBody],
+        faults: &StepFaults,
+    ) -> (Observation, ObsExtras) {
+        let active = &faults.active;
+        let mut blackout = active.blackout;
+        if let Some(ch) = ctx.step_blackout {
+            blackout[ch.index()] = true;
+        }
+        let dose = self
+            .dosimeter
+            .read(ctx.t, cfg.dt_s as f64, active.radiation_gain);
+        let spike = dose.spike_intensity;
+
+        let mut imu = self.imu.sample(ctx.omega_body_radps, ctx.accel, ctx.q_ib);
+        if blackout[Channel::Imu.index()] {
+            imu = ImuSample::default();
+        }
+
+        let s = &cfg.sensors;
+        let stamp_us = ctx.stamp_us;
+        let lidar_due = ctx.step % s.lidar.period_steps == 0;
+        let lidar_dark = blackout[Channel::Lidar.index()];
+        if lidar_due {
+            self.last_lidar = Arc::new(if lidar_dark {
+                LidarScan::blank(stamp_us)
+            } else {
+                let noise = LidarNoise {
+                    range_noise_max_m: params.lidar_range_noise_max_m,
+                    fault_sigma_m: active.lidar_sigma_m,
+                    spike_intensity: spike,
+                };
+                self.lidar.scan(stamp_us, &ctx.pose, views, debris, &noise)
+            });
+        }
+        let lidar = if lidar_dark && !lidar_due {
+            Arc::new(LidarScan::blank(stamp_us))
+        } else {
+            Arc::clone(&self.last_lidar)
+        };
+
+        let camera_due = ctx.step % s.camera.period_steps == 0;
         let camera_dark = blackout[Channel::Rgbd.index()];
         if camera_due {
             self.last_camera = Arc::new(if camera_dark {
                 RgbdImage::blank(stamp_us, s.camera.width, s.camera.height)
             } else {
                 let light = Lighting {
-                    sun_dir_inertial: self.params.sun_dir_inertial,
-                    sun_intensity: self.params.sun_intensity,
-                    glint: t < self.glint_until_s,
+                    sun_dir_inertial: params.sun_dir_inertial,
+                    sun_intensity: params.sun_intensity,
+                    glint: ctx.glint,
                 };
                 let noise = CameraNoise {
                     spike_intensity: spike,
                     fault_sigma: active.camera_sigma,
                 };
                 self.camera
-                    .render(stamp_us, &pose, &self.views, debris, &light, &noise)
+                    .render(stamp_us, &ctx.pose, views, debris, &light, &noise)
             });
         }
         let camera = if camera_dark && !camera_due {
@@ -593,23 +735,17 @@ impl Episode {
             Arc::clone(&self.last_camera)
         };
 
-        let bias_active = self.faults.iter().zip(&self.bias_applied).any(|(e, &a)| {
-            a && e
-                .components
-                .iter()
-                .any(|c| matches!(c.effect, FaultEffect::GyroBias(_)))
-        });
         let mut faulted = blackout;
         faulted[Channel::Lidar.index()] |= active.lidar_sigma_m > 0.0;
         faulted[Channel::Rgbd.index()] |= active.camera_sigma > 0.0;
-        faulted[Channel::Imu.index()] |= bias_active;
+        faulted[Channel::Imu.index()] |= faults.bias_active;
         faulted[Channel::Radiation.index()] |= active.radiation_gain.is_some();
 
         let frame = SensorFrame {
             stamp_us,
-            seq: step,
+            seq: ctx.step,
             imu,
-            beacon,
+            beacon: ctx.beacon,
             radiation: dose.sample,
             lidar_returns: if lidar.valid {
                 lidar.returns_in_grid
@@ -628,7 +764,7 @@ impl Episode {
             },
             ObsExtras {
                 faulted,
-                step_blackout,
+                step_blackout: ctx.step_blackout,
                 radiation_spike: spike > 0.0,
             },
         )

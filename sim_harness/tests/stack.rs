@@ -44,7 +44,7 @@ fn golden_telemetry() -> String {
 }
 
 /// SIL-050: an mpc and an mpc-fdir episode (a blackout, a multi-channel fault) give telemetry
-/// bit-identical to the executive's before the flight stack was extracted.
+/// bit-identical to the golden file in every column it holds (columns added since come last).
 #[test]
 fn sil_050_flight_stack_extraction_keeps_telemetry_bit_identical() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(GOLDEN);
@@ -55,8 +55,12 @@ fn sil_050_flight_stack_extraction_keeps_telemetry_bit_identical() {
     }
     let golden = std::fs::read_to_string(&path).expect("golden telemetry present");
     assert_eq!(golden.lines().count(), now.lines().count(), "row count");
+    // Columns added after the golden was recorded (the shadow's command) come last: every
+    // column the golden holds must still be bit for bit what it was.
+    let columns = golden.lines().next().map_or(0, |h| h.split(',').count());
     for (i, (g, n)) in golden.lines().zip(now.lines()).enumerate() {
-        assert_eq!(g, n, "telemetry line {i} differs");
+        let n: Vec<&str> = n.split(',').take(columns).collect();
+        assert_eq!(g, n.join(","), "telemetry line {i} differs");
     }
 }
 

@@ -74,6 +74,19 @@ impl LearnedPilot {
         })
     }
 
+    /// A pilot over the same weights with this one's recurrent state and buffers (the shadow
+    /// of a flight: it decides exactly as this one would from here on).
+    pub fn fork(&self) -> Self {
+        LearnedPilot {
+            runtime: match &self.runtime {
+                Runtime::Agent(r) => Runtime::Agent(Box::new(r.fork())),
+                Runtime::Sac(r) => Runtime::Sac(Box::new(r.fork())),
+            },
+            lidar: self.lidar.clone(),
+            camera: self.camera.clone(),
+        }
+    }
+
     /// Whether the agent carries a VAE fault detector.
     pub fn has_detector(&self) -> bool {
         match &self.runtime {

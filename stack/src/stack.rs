@@ -87,7 +87,7 @@ impl StackOutput {
 }
 
 /// Where the per-cycle anomaly scores come from.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 enum ScoreSource {
     /// No fault module.
     None,
@@ -185,6 +185,32 @@ impl FlightStack {
             clock: StepClock(Cell::new(0)),
             obstacles: Vec::new(),
             prev_mode: Mode::Boot,
+        })
+    }
+
+    /// An exact copy of this stack's state (filter, fault latch, modes, the pilot's recurrent
+    /// state, the MPC's references), sharing the weights: fed the same frames from here on it
+    /// gives the same outputs bit for bit (SIL-058). The SIL flies one beside the real stack
+    /// from a fault's onset, fed the frames the plant would have produced without the fault,
+    /// to measure how long the fault disturbs the flight.
+    pub fn fork(&self) -> Result<Self, StackError> {
+        Ok(FlightStack {
+            method: self.method,
+            dt_s: self.dt_s,
+            hooks: self.hooks.clone(),
+            pilot: self.pilot.as_ref().map(LearnedPilot::fork),
+            scores: self.scores.clone(),
+            nav: self.nav.clone(),
+            mpc: self
+                .mpc
+                .fork()
+                .map_err(|e| StackError::MpcSetup(e.to_string()))?,
+            safe: self.safe.clone(),
+            brake: self.brake.clone(),
+            core: self.core.clone(),
+            clock: StepClock(Cell::new(self.clock.0.get())),
+            obstacles: self.obstacles.clone(),
+            prev_mode: self.prev_mode,
         })
     }
 

@@ -10,6 +10,8 @@ use super::ppo::trainer::{LogRow, LOG_HEADER};
 
 /// The mean reward the paper's convergence figure counts to.
 pub const REWARD_THRESHOLD: f32 = 800.0;
+/// Episodes a moving-mean row must cover to count (SPEC §4: the last 20 episodes, a full window).
+pub const FULL_WINDOW_EPISODES: u64 = 20;
 
 /// Writes `rows` as CSV (header [`LOG_HEADER`]).
 pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
@@ -41,12 +43,17 @@ pub fn read_curve(path: &Path) -> Result<Curve> {
         let mut f = line.split(',');
         let bad = || TrainError::Checkpoint(format!("{}: bad row {}", path.display(), i + 2));
         let ts: u64 = f.next().and_then(|x| x.parse().ok()).ok_or_else(bad)?;
-        let _episodes = f.next();
-        // No episode has ended yet: the row has no mean reward (SAC's first rows), no point.
-        match f.next().map(str::trim) {
-            Some("") => continue,
-            Some(x) => out.push((ts, x.parse().map_err(|_| bad())?)),
+        let episodes: u64 = f.next().and_then(|x| x.parse().ok()).ok_or_else(bad)?;
+        let reward = match f.next().map(str::trim) {
+            // No episode has ended yet: the row has no mean reward (SAC's first rows).
+            Some("") => None,
+            Some(x) => Some(x.parse::<f32>().map_err(|_| bad())?),
             None => return Err(bad()),
+        };
+        // SPEC §4: the moving mean of the last 20 episodes, over full windows only; a row
+        // averaging fewer is not that mean.
+        if let (Some(r), true) = (reward, episodes >= FULL_WINDOW_EPISODES) {
+            out.push((ts, r));
         }
     }
     Ok(out)
@@ -193,6 +200,28 @@ mod tests {
         );
         assert!(mean_band(&[]).is_empty());
     }
+    /// TRN-069: the log reader keeps only full 20-episode windows (SPEC §4): a row whose mean
+    /// covers fewer episodes, however high, is no point of the curve, so a run that starts
+    /// from a clone and finishes one good episode early has not converged at that step.
+    #[test]
+    fn trn_069_only_full_windows_count_toward_convergence() {
+        let dir = std::env::temp_dir().join(format!("aeronav-trn068-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m-seed1.csv");
+        let row = |ts: u64, eps: u64, r: &str| format!("{ts},{eps},{r},0.5,0,0,0,0,0,100\n");
+        let text = format!(
+            "{LOG_HEADER}\n{}{}{}{}",
+            row(256, 0, "NaN"),
+            row(3072, 1, "824.7"),
+            row(20480, 19, "850"),
+            row(40960, 20, "790"),
+        ) + &row(61440, 25, "805");
+        std::fs::write(&path, text).unwrap();
+        let curve = read_curve(&path).unwrap();
+        assert_eq!(curve, vec![(40960, 790.0), (61440, 805.0)]);
+        assert_eq!(timesteps_to(&curve, REWARD_THRESHOLD), Some(61440));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     /// TRN-026: a log row logged before any episode ended (empty mean reward, SAC's first rows)
     /// is no point of the curve, not an error; a malformed row still is.
@@ -204,7 +233,7 @@ mod tests {
         std::fs::write(
             &p,
             format!(
-                "{LOG_HEADER}\n500,0,,,0.7,6.0,-10.6,,,0.4\n1000,1,-12.5,0,0.6,1.6,-9.3,,,4.4\n"
+                "{LOG_HEADER}\n500,0,,,0.7,6.0,-10.6,,,0.4\n1000,20,-12.5,0,0.6,1.6,-9.3,,,4.4\n"
             ),
         )
         .unwrap();

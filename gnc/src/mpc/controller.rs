@@ -180,6 +180,18 @@ impl Mpc {
         &self.cfg
     }
 
+    /// A controller that from here on solves exactly as this one would: a fresh solver set up
+    /// from the same initial data (Clarabel's setup, equilibration included, sees only that; it
+    /// keeps no iterate between solves, having no warm start), this one's problem data, attitude
+    /// reference and previous prediction.
+    pub fn fork(&self) -> Result<Self, MpcError> {
+        let mut twin = Mpc::new(self.cfg)?;
+        twin.qp = self.qp.clone();
+        twin.prev_disp = self.prev_disp.clone();
+        twin.att_ref = self.att_ref;
+        Ok(twin)
+    }
+
     /// Forgets the attitude reference and the previous prediction (call on entering the mode).
     pub fn reset(&mut self) {
         self.prev_disp = None;

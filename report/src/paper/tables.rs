@@ -9,6 +9,7 @@ pub(crate) fn convergence_cell(c: &Convergence) -> String {
     match c {
         Convergence::NotApplicable => "—".into(),
         Convergence::NoManifest => "no manifest".into(),
+        Convergence::ImitationStart => "imitation start".into(),
         Convergence::NotReached => "not reached".into(),
         Convergence::Reached(t) => format!("{:.2}M", t / 1e6),
         Convergence::Unreadable(e) => format!("unreadable manifest ({e})"),
@@ -18,7 +19,7 @@ pub(crate) fn convergence_cell(c: &Convergence) -> String {
 /// Table I: one row per method (ours first, then the paper's).
 pub fn table_i(inp: &PaperInputs) -> String {
     let mut s = String::from(
-        "| method | success % [95% CI] | paper | mean recovery s [95% CI] (recovered/faults) | paper | timesteps to 800 reward | paper | decision latency p50 / p99 ms | paper |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| method | success % [95% CI] | paper | restricted mean recovery s [95% CI] (recovered/faults; median) | paper | timesteps to 800 reward | paper | decision latency p50 / p99 ms | paper |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut rows: Vec<(Method, Option<PaperRowI>)> = PAPER_TABLE_I
         .iter()
@@ -40,13 +41,16 @@ pub fn table_i(inp: &PaperInputs) -> String {
                 let reached = run.metrics.iter().filter(|x| reached(x)).count();
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | {} ({}/{}) | {} | {} | {} | {:.2} / {:.2} | {} |",
+                    "| {} | {} | {} | {} ({}/{}; {}) | {} | {} | {} | {:.2} / {:.2} | {} |",
                     m.name(),
                     success_interval(&run.metrics).map_or_else(|| "—".into(), pct),
                     paper_cells.0,
                     bootstrap_mean(&rec).map_or_else(|| "—".into(), secs),
-                    rec.len(),
+                    recovered_count(&run.metrics),
                     reached,
+                    run.summary
+                        .median_recovery_s
+                        .map_or_else(|| "—".into(), |m| format!("{m:.2}")),
                     paper_cells.1,
                     conv,
                     paper_cells.2,
@@ -136,10 +140,18 @@ pub(crate) fn detected(ms: &[EpisodeMetrics]) -> usize {
         .count()
 }
 
+/// Faulted episodes that recovered before their end.
+pub(crate) fn recovered_count(metrics: &[EpisodeMetrics]) -> usize {
+    metrics
+        .iter()
+        .filter(|x| matches!(x.recovery, Some(Recovery::Recovered(_))))
+        .count()
+}
+
 /// Per fault type: success and recovery of every method that flew.
 pub fn per_fault_table(result: &CampaignResult) -> String {
     let mut s = String::from(
-        "| method | fault | episodes | faults reached | success % [95% CI] | mean recovery s [95% CI] (recovered) | unrecovered | collided before recovery | detected |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| method | fault | episodes | faults reached | success % [95% CI] | restricted mean recovery s [95% CI] (recovered) | unrecovered | collided before recovery | detected |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for m in &result.methods {
         let Ok(run) = &m.status else { continue };
@@ -159,7 +171,7 @@ pub fn per_fault_table(result: &CampaignResult) -> String {
                 ms.len(),
                 success_interval(&ms).map_or_else(|| "—".into(), pct),
                 bootstrap_mean(&rec).map_or_else(|| "—".into(), secs),
-                rec.len(),
+                recovered_count(&ms),
                 count(Recovery::Unrecovered),
                 count(Recovery::CollidedFirst),
             );
@@ -174,7 +186,7 @@ pub fn per_fault_table(result: &CampaignResult) -> String {
 /// left to the goal.
 pub fn final_approach_table(result: &CampaignResult) -> String {
     let mut s = format!(
-        "| method | successes | {FINAL_APPROACH_M:.0} m to the goal, median s | faults reached | onset within {FINAL_APPROACH_M:.0} m | their mean recovery s (recovered) | the others' mean recovery s (recovered) |\n|---|---|---|---|---|---|---|\n"
+        "| method | successes | {FINAL_APPROACH_M:.0} m to the goal, median s | faults reached | onset within {FINAL_APPROACH_M:.0} m | their restricted mean recovery s (faults) | the others' restricted mean recovery s (faults) |\n|---|---|---|---|---|---|---|\n"
     );
     for m in &result.methods {
         let Ok(run) = &m.status else { continue };

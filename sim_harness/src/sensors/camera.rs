@@ -42,6 +42,7 @@ pub struct CameraNoise {
 }
 
 /// The camera and its scratch buffers.
+#[derive(Clone)]
 pub struct Camera {
     cfg: CameraConfig,
     focal_px: f32,

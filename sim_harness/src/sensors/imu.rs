@@ -20,6 +20,7 @@ pub const GYRO_TURN_ON_BIAS_RADPS: f32 = 1.745e-4;
 pub const GYRO_BIAS_WALK_RADPS: f32 = 2e-6;
 
 /// The IMU's state: its bias, which persists across steps, and its noise stream.
+#[derive(Clone)]
 pub struct Imu {
     bias_radps: [f32; 3],
     gyro_sigma_radps: f32,

@@ -35,6 +35,7 @@ pub struct LidarNoise {
 }
 
 /// The sensor and its scratch buffers.
+#[derive(Clone)]
 pub struct Lidar {
     cfg: LidarConfig,
     columns: usize,

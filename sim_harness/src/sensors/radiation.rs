@@ -13,6 +13,7 @@ const SPIKE_GAIN: (f64, f64) = (20.0, 100.0);
 const SPIKE_DURATION_S: (f64, f64) = (0.5, 3.0);
 
 /// The dosimeter's state.
+#[derive(Clone)]
 pub struct Dosimeter {
     background: f32,
     spike_rate_hz: f32,

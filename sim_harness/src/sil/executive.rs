@@ -134,6 +134,8 @@ impl EpisodeResult {
 /// `cfg.stack.weights_dir`.
 pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<EpisodeResult, SilError> {
     let mut env = Env::new(cfg.env.clone())?;
+    // The clean frames a shadow of the stack flies on from the onset (recovery time).
+    env.set_clean_twin(true);
     let (mut obs, reset) = env.reset(seed);
     fly(method, cfg, &mut env, &mut obs, reset, seed)
 }
@@ -165,6 +167,9 @@ pub fn fly(
         });
     }
     let mut stack = FlightStack::new(method, &cfg.stack, &init)?;
+    // From the onset: the same stack forked, fed the frames the plant would have produced
+    // without the fault, and its next frame (the env's clean twin; none without one).
+    let mut shadow: Option<(FlightStack, crate::env::Observation)> = None;
     let goal = Vector3::new(reset.goal_m[0], reset.goal_m[1], reset.goal_m[2]).cast::<f64>();
 
     let mut figures = cfg.record_figures.then(|| {
@@ -201,8 +206,20 @@ pub fn fly(
         let started = Instant::now();
         let out = stack.step(obs, time_us);
         latency_us.push(started.elapsed().as_secs_f32() * 1e6);
+        // After the real decision, so the shadow never shows in the measured latency.
+        let shadow_command = shadow
+            .as_mut()
+            .map(|(s, clean)| s.step(clean, time_us).command);
 
         let step = env.step(&out.command, out.fault_switch())?;
+        if let Some(clean) = step.clean_obs.clone() {
+            match shadow.as_mut() {
+                Some((_, next)) => *next = clean,
+                // The fork holds the state before the first faulted frame: both stacks now
+                // consume the step's frames, the real one the faulted, the shadow the clean.
+                None => shadow = Some((stack.fork()?, clean)),
+            }
+        }
         total_reward += f64::from(step.reward);
 
         if let (Some(fig), true) = (figures.as_mut(), step.obs.lidar_fresh) {
@@ -267,6 +284,7 @@ pub fn fly(
             position_m: truth.position_m,
             collided: step.info.collided,
             success: step.info.success,
+            shadow_command,
         });
         *obs = step.obs;
         if step.terminated || step.truncated {

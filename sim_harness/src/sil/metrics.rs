@@ -7,12 +7,16 @@ use super::executive::{EpisodeResult, Outcome};
 use super::telemetry::CycleRow;
 use stack::method::Method;
 
-/// Floor of the closing speed a recovered vehicle must hold, m/s (SPEC §4).
-pub const MIN_CLOSING_MPS: f32 = 0.1;
-/// Fraction of the mean pre-fault closing speed a recovered vehicle must hold (SPEC §4).
-pub const CLOSING_FRACTION: f32 = 0.5;
-/// How long the closing speed must be held, s (SPEC §4).
-pub const CLOSING_HOLD_S: f32 = 1.0;
+/// A command within this of the shadow's on every axis (normalized units: full thrust or
+/// torque is 1) flies as the undisturbed flight would (ours; docs/sil.md "Recovery time").
+pub const RECOVERY_COMMAND_EPS: f32 = 0.05;
+/// How long the recovered conditions must hold, s (SPEC §4).
+pub const RECOVERY_HOLD_S: f32 = 1.0;
+/// Floor of the navigation-error bound, m: a filter that converged to centimetres before the
+/// fault would otherwise make ordinary noise count as disturbance (ours).
+pub const NAV_ERROR_FLOOR_M: f32 = 0.1;
+/// The share of pre-fault navigation errors the bound covers (SPEC §4: the 95th percentile).
+pub const NAV_ERROR_QUANTILE: f64 = 0.95;
 /// Window after the onset in which a collision counts as caused by the fault, s (ours).
 pub const COLLISION_WINDOW_S: f32 = 2.0;
 /// A latch later than this after the fault's last effect ended is not a detection of it, s (ours).
@@ -23,24 +27,28 @@ pub const DETECTION_GRACE_S: f32 = 1.0;
 /// measures the approach as much as the fault, and the results page shows those apart.
 pub const FINAL_APPROACH_M: f32 = 5.0;
 
-/// Recovery of one faulted episode (SPEC §4).
+/// Recovery of one faulted episode (SPEC §4, ours).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Recovery {
     /// Recovered this many seconds after the onset.
     Recovered(f32),
-    /// Never closed on the goal again within the episode.
+    /// Still disturbed when the episode ended (its restricted time is the rest of the episode).
     Unrecovered,
-    /// Collided before recovering (reported apart).
+    /// Collided before recovering (its restricted time is the rest of the episode).
     CollidedFirst,
     /// The episode ended before the fault's onset.
     FaultNotReached,
 }
 
-/// Recovery time as SPEC §4 defines it: from the onset to the first time after which the vehicle
-/// closes on the goal at ≥ 50% of its mean pre-fault closing speed (floor 0.1 m/s) for 1 s, or
-/// reaches the goal. `d0` is the distance at reset; row `k` covers `[t_s, t_s + dt]` and carries
-/// the distance at its end.
-pub fn recovery(d0: f32, rows: &[CycleRow], onset_s: f32, dt: f32) -> Recovery {
+/// Recovery time (SPEC §4, ours): from the onset to the first cycle after which, for
+/// [`RECOVERY_HOLD_S`], (a) the flying stack is in Nominal, (b) its command is within
+/// [`RECOVERY_COMMAND_EPS`] on every axis of its shadow's (the same stack forked at the onset
+/// and fed the frames the plant would have produced without the fault), and (c) its navigation
+/// error is within the 95th percentile of its pre-fault errors (floor [`NAV_ERROR_FLOOR_M`]).
+/// A fault the controller shrugs off recovers at once; a false latch or a long SafeHold after
+/// the onset costs its duration. An episode that reaches the goal while the conditions hold has
+/// recovered at the start of that stretch. Row `k` covers `[t_s, t_s + dt]`.
+pub fn recovery(rows: &[CycleRow], onset_s: f32, dt: f32) -> Recovery {
     let eps = 1e-4;
     let Some(last) = rows.last() else {
         return Recovery::FaultNotReached;
@@ -48,41 +56,65 @@ pub fn recovery(d0: f32, rows: &[CycleRow], onset_s: f32, dt: f32) -> Recovery {
     if last.t_s + dt < onset_s - eps {
         return Recovery::FaultNotReached;
     }
-    let d_onset = distance_at(d0, rows, onset_s, dt);
-    let v_pre = if onset_s > eps {
-        (d0 - d_onset) / onset_s
+    let mut pre: Vec<f32> = rows
+        .iter()
+        .filter(|r| r.t_s + dt <= onset_s + eps && r.nav_valid && r.nav_error_m.is_finite())
+        .map(|r| r.nav_error_m)
+        .collect();
+    pre.sort_by(f32::total_cmp);
+    let bound = if pre.is_empty() {
+        NAV_ERROR_FLOOR_M
     } else {
-        0.0
+        (percentile(&pre, NAV_ERROR_QUANTILE) as f32).max(NAV_ERROR_FLOOR_M)
     };
-    let threshold = (CLOSING_FRACTION * v_pre).max(MIN_CLOSING_MPS);
-    let hold = (CLOSING_HOLD_S / dt).round().max(1.0) as usize;
-    let mut prev = d0;
+    let hold = (RECOVERY_HOLD_S / dt).round().max(1.0) as usize;
     let mut run_start: Option<f32> = None;
     let mut run = 0usize;
-    for r in rows {
-        let closing = (prev - r.distance_m) / dt;
-        prev = r.distance_m;
-        if r.t_s < onset_s - eps {
-            continue;
-        }
+    for r in rows.iter().filter(|r| r.t_s >= onset_s - eps) {
         if r.collided {
             return Recovery::CollidedFirst;
         }
-        if r.success {
-            return Recovery::Recovered(run_start.unwrap_or(r.t_s + dt) - onset_s);
-        }
-        if closing >= threshold {
+        let as_shadow = r.shadow_command.is_some_and(|s| {
+            let (a, b) = (r.command.to_array(), s.to_array());
+            a.iter()
+                .zip(&b)
+                .all(|(x, y)| (x - y).abs() <= RECOVERY_COMMAND_EPS)
+        });
+        let ok = r.mode == Mode::Nominal && as_shadow && r.nav_valid && r.nav_error_m <= bound;
+        if ok {
             let start = *run_start.get_or_insert(r.t_s);
             run += 1;
-            if run >= hold {
-                return Recovery::Recovered(start - onset_s);
+            if run >= hold || r.success {
+                return Recovery::Recovered((start - onset_s).max(0.0));
             }
         } else {
             run_start = None;
             run = 0;
+            if r.success {
+                return Recovery::Unrecovered;
+            }
         }
     }
     Recovery::Unrecovered
+}
+
+/// The restricted recovery time of an episode, s: its recovery time, or the rest of the
+/// episode after the onset for one that never recovered or collided first; `None` when the
+/// fault was not reached. Averaging it over every faulted episode, no method gains by
+/// dropping its hard cases.
+pub fn restricted_recovery_s(
+    recovery: Recovery,
+    rows: &[CycleRow],
+    onset_s: f32,
+    dt: f32,
+) -> Option<f32> {
+    match recovery {
+        Recovery::Recovered(t) => Some(t),
+        Recovery::Unrecovered | Recovery::CollidedFirst => {
+            rows.last().map(|r| (r.t_s + dt - onset_s).max(0.0))
+        }
+        Recovery::FaultNotReached => None,
+    }
 }
 
 /// The distance to the goal at time `t_s`: that of the last row ending by then, `d0` before
@@ -122,6 +154,9 @@ pub struct EpisodeMetrics {
     pub onset_distance_m: Option<f32>,
     /// Recovery (SPEC §4).
     pub recovery: Option<Recovery>,
+    /// [`restricted_recovery_s`]: the recovery time, or the rest of the episode when
+    /// unrecovered; `None` without a fault that fired.
+    pub recovery_s: Option<f32>,
     /// Onset to latch, s, for methods with a fault module; `None` if not detected.
     pub detection_latency_s: Option<f32>,
     /// Onset to the first Nominal cycle after the latch, s.
@@ -147,7 +182,10 @@ impl EpisodeMetrics {
         };
         let event = ep.reset.faults.first();
         let onset = event.map(|e| e.onset_s);
-        let recovery = onset.map(|o| recovery(d0, &ep.rows, o, dt));
+        let recovery = onset.map(|o| recovery(&ep.rows, o, dt));
+        let recovery_s = onset
+            .zip(recovery)
+            .and_then(|(o, r)| restricted_recovery_s(r, &ep.rows, o, dt));
         let reached = matches!(recovery, Some(r) if r != Recovery::FaultNotReached);
         let mut detection = None;
         let mut back = None;
@@ -184,6 +222,7 @@ impl EpisodeMetrics {
                 .filter(|_| reached)
                 .map(|o| distance_at(d0, &ep.rows, o, dt)),
             recovery,
+            recovery_s,
             detection_latency_s: detection,
             back_to_nominal_s: back,
             collision_after_fault,
@@ -208,8 +247,11 @@ pub struct MethodSummary {
     pub faults_reached: usize,
     /// Recovered episodes.
     pub recovered: usize,
-    /// Mean recovery time of the recovered, s.
+    /// Restricted mean recovery time over every faulted episode (unrecovered ones counted to
+    /// the episode's end), s.
     pub mean_recovery_s: Option<f64>,
+    /// Median of the same, s.
+    pub median_recovery_s: Option<f64>,
     /// Faulted episodes that never recovered (collisions excluded).
     pub unrecovered: usize,
     /// Faulted episodes that collided before recovering.
@@ -253,13 +295,13 @@ impl MethodSummary {
             .flat_map(|e| e.latency_us.iter().copied())
             .collect();
         lat.sort_by(f32::total_cmp);
-        let rec: Vec<f64> = metrics
+        let recovered = metrics
             .iter()
-            .filter_map(|m| match m.recovery {
-                Some(Recovery::Recovered(t)) => Some(f64::from(t)),
-                _ => None,
-            })
-            .collect();
+            .filter(|m| matches!(m.recovery, Some(Recovery::Recovered(_))))
+            .count();
+        let mut rec: Vec<f32> = metrics.iter().filter_map(|m| m.recovery_s).collect();
+        rec.sort_by(f32::total_cmp);
+        let rec_mean: Vec<f64> = rec.iter().map(|&t| f64::from(t)).collect();
         let count = |f: &dyn Fn(&EpisodeMetrics) -> bool| metrics.iter().filter(|m| f(m)).count();
         let det: Vec<f64> = metrics
             .iter()
@@ -277,8 +319,9 @@ impl MethodSummary {
             faults_reached: count(
                 &|m| matches!(m.recovery, Some(r) if r != Recovery::FaultNotReached),
             ),
-            recovered: rec.len(),
-            mean_recovery_s: mean(&rec),
+            recovered,
+            mean_recovery_s: mean(&rec_mean),
+            median_recovery_s: (!rec.is_empty()).then(|| percentile(&rec, 0.5)),
             unrecovered: count(&|m| m.recovery == Some(Recovery::Unrecovered)),
             collided_before_recovery: count(&|m| m.recovery == Some(Recovery::CollidedFirst)),
             detected: det.len(),

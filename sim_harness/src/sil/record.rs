@@ -234,7 +234,7 @@ fn reset(r: &ResetRec) -> Option<ResetInfo> {
 /// Parses one telemetry CSV line written by [`CycleRow::csv`]; returns (method, seed, row).
 pub fn parse_row(line: &str) -> Result<(String, u64, CycleRow), String> {
     let f: Vec<&str> = line.split(',').collect();
-    let want = 2 + 5 + NUM_CHANNELS + 2 + ACTION_DIM + 7 + NUM_CHANNELS + 7;
+    let want = 2 + 5 + NUM_CHANNELS + 2 + ACTION_DIM + 7 + NUM_CHANNELS + 7 + ACTION_DIM;
     if f.len() != want {
         return Err(format!("{} columns, expected {want}", f.len()));
     }
@@ -293,6 +293,16 @@ pub fn parse_row(line: &str) -> Result<(String, u64, CycleRow), String> {
     }
     let collided = flag(next(), "collided")?;
     let success = flag(next(), "success")?;
+    let shadow: Vec<&str> = (0..ACTION_DIM).map(|_| next()).collect();
+    let shadow_command = if shadow.iter().all(|s| s.is_empty()) {
+        None
+    } else {
+        let mut a = [0f32; ACTION_DIM];
+        for (v, s) in a.iter_mut().zip(&shadow) {
+            *v = num(s, "shadow command")?;
+        }
+        Some(ActuatorCommand::from_array(a))
+    };
     Ok((
         method,
         seed,
@@ -319,6 +329,7 @@ pub fn parse_row(line: &str) -> Result<(String, u64, CycleRow), String> {
             position_m,
             collided,
             success,
+            shadow_command,
         },
     ))
 }

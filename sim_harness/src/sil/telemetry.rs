@@ -53,6 +53,10 @@ pub struct CycleRow {
     pub collided: bool,
     /// The vehicle reached the goal this step.
     pub success: bool,
+    /// The shadow stack's command this cycle: from the scheduled fault's onset, the flight
+    /// software forked at the onset and fed the frames the plant would have produced without
+    /// the fault (`None` before the onset, without a fault, or without a shadow).
+    pub shadow_command: Option<ActuatorCommand>,
 }
 
 /// CSV header of [`CycleRow::csv`], with the leading `method,seed` columns.
@@ -72,6 +76,9 @@ pub fn csv_header() -> String {
         let _ = write!(h, ",faulted_{}", c.name());
     }
     h.push_str(",obstacles,reward,x_m,y_m,z_m,collided,success");
+    for a in ["fx", "fy", "fz", "tx", "ty", "tz"] {
+        let _ = write!(h, ",shadow_cmd_{a}");
+    }
     h
 }
 
@@ -123,6 +130,15 @@ impl CycleRow {
             b(self.collided),
             b(self.success)
         );
+        // Empty cells without a shadow command: pandas and polars read them as missing.
+        match self.shadow_command {
+            Some(c) => {
+                for v in c.to_array() {
+                    let _ = write!(s, ",{v}");
+                }
+            }
+            None => s.push_str(",,,,,,"),
+        }
         s
     }
 }

@@ -24,8 +24,9 @@ pub struct PaperArgs {
     /// Comma-separated methods (default: all; those without weights are listed as such).
     #[arg(long, value_delimiter = ',')]
     pub methods: Option<Vec<String>>,
-    /// Seed of the first episode.
-    #[arg(long, default_value_t = 1)]
+    /// Seed of the first episode (the results page's fixed base; what ships is chosen on
+    /// separate selection seeds).
+    #[arg(long, default_value_t = sim_harness::sil::spec::RESULTS_SEED_BASE)]
     pub seed: u64,
     /// Plant sensor preset: train or paper.
     #[arg(long, default_value = "train")]

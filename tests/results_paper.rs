@@ -258,12 +258,22 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         "## Latency breakdown",
         "| small | 1 | 9 | 0.4 / 4.5 / 4.9 |",
         "| paper, Jetson Orin NX, ms | 16.1 | 4.8 | 2.5 | 23.4 |",
+        "## What each learned row is",
+        "## Detection (methods with a fault module)",
+        "Seeds: the page's base is fixed",
         "## Discussion",
         "## Provenance",
         "- commit: abc",
     ] {
         assert!(md.contains(section), "missing {section}");
     }
+    // The detection table has mpc-fdir's rows (a fault module), none of mpc's.
+    assert!(row_of(&md, "## Detection", "| mpc-fdir |").contains(" / "));
+    assert!(!md
+        .split("## Detection")
+        .nth(1)
+        .and_then(|t| t.split("\n## ").next())
+        .is_some_and(|t| t.contains("| mpc |")));
     assert!(row_of(&md, "## Table I", "| ta-ppo |")
         .contains("no weights (make with `aeronav train --method ta-ppo"));
     assert!(row_of(&md, "## Table II", "| ta-ppo-no-vit |").contains("| 83.6 |"));

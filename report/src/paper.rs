@@ -18,12 +18,14 @@ use sim_harness::sil::metrics::{
 };
 use stack::method::{Method, MethodError};
 
+mod compared;
 mod discussion;
 mod fig4;
 mod manifests;
 pub mod paired;
 mod tables;
 
+pub use compared::*;
 pub use discussion::*;
 pub use fig4::*;
 pub use manifests::*;
@@ -238,7 +240,9 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
          Written by `aeronav paper`; do not edit by hand. {} episodes per method on seeds {}..{} \
          (episode i flies seed {} + i, the same for every method), one fault per episode at t ~ U({}, {}) s, \
          faults from {}. Intervals are 95%: Wilson score for rates, percentile bootstrap ({} resamples, fixed \
-         seed) for means. The paper's figures are SPEC §3's copy of its Tables I and II.\n",
+         seed) for means. The paper's figures are SPEC §3's copy of its Tables I and II. \
+         Seeds: the page's base is fixed ({}, `RESULTS_SEED_BASE`); every shipped file was chosen on selection flights from seed {} \
+         (`SELECTION_SEED_BASE`, training seeds), never on these.\n",
         c.episodes,
         c.seed,
         c.seed.wrapping_add(c.episodes as u64).wrapping_sub(1),
@@ -249,7 +253,9 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
             || "all of F (blackout, bias, noise, multi)".to_string(),
             |k| k.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
         ),
-        crate::stats::BOOTSTRAP_RESAMPLES
+        crate::stats::BOOTSTRAP_RESAMPLES,
+        sim_harness::sil::spec::RESULTS_SEED_BASE,
+        sim_harness::sil::spec::SELECTION_SEED_BASE
     );
     s.push_str("## Table I: methods\n\n");
     s.push_str(&table_i(inp));
@@ -261,6 +267,12 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
          decision (sensor frame in → guarded command out), each decision on one thread, {} episodes at once on this \
          CPU. `mpc-fdir` is ours (the MPC with the flight core's FDIR fed by the frame-health monitor), not in the paper.\n",
         inp.threads
+    );
+    s.push_str("## What each learned row is\n\n");
+    s.push_str(&compared_table(inp));
+    s.push_str(
+        "\nRead from each method's manifest. The paper's column is its 186-token, 6-layer network trained for 2·10⁶ PPO steps; \
+         every learned row here is the `small` preset, cloned from our MPC and fine-tuned briefly, so Table I compares recipes of very different budgets.\n\n",
     );
     s.push_str("## Table II: ablations\n\n");
     s.push_str(&table_ii(inp));
@@ -306,6 +318,12 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     }
     s.push_str("## Per fault type\n\n");
     s.push_str(&per_fault_table(inp.result));
+    s.push_str("\n## Detection (methods with a fault module)\n\n");
+    s.push_str(&detection_table(inp.result, inp.result.config.sil.env.dt_s));
+    s.push_str(
+        "\nDetected: the latch set at or after the onset and before the fault's end + 1 s; latency from the onset. \
+         False latches: latch events before the onset, per hour of flight before it (the nominal part of every episode). The paper detects 0.6–1.4 s after injection.\n",
+    );
     let _ = write!(
         s,
         "\n## Recovery and the final approach (ours)\n\n{}\nFrom the first cycle within {FINAL_APPROACH_M:.0} m of the goal to the goal, over the successes. \

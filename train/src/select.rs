@@ -22,11 +22,9 @@ use super::error::{Result, TrainError};
 use sim_harness::env::Env;
 use sim_harness::sil::{Arming, FlightStack, Method, SilConfig, StackInit};
 
-/// Selection episode `i` flies seed `SELECTION_SEED_BASE + i`.
-pub const SELECTION_SEED_BASE: u64 = (1 << 62) | (0x005E_1EC7 << 20);
-
-// A training seed (bit 62, as `ppo::trainer::episode_seed` sets), never an evaluation one.
-const _: () = assert!(SELECTION_SEED_BASE & (1 << 62) != 0 && SELECTION_SEED_BASE > 1 << 62);
+/// Selection episode `i` flies seed `SELECTION_SEED_BASE + i` (a training seed, never an
+/// evaluation one; the constant lives with the campaigns' seed policy).
+pub use sim_harness::sil::spec::SELECTION_SEED_BASE;
 
 /// How a candidate flew its selection episodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -179,6 +179,19 @@ fn weights_digest(method: Method, dir: &Path) -> String {
 
 /// Digest of the flight code this binary was built from: the sources of `fsw`, `gnc`, `models`
 /// and this crate and the locked dependency versions (`build.rs`). Part of every
+/// First seed of the results page's campaign (`aeronav paper`'s default): episode i of every
+/// method flies seed `RESULTS_SEED_BASE + i`. Fixed, so pages of different builds pair by seed;
+/// nothing that ships is chosen on these seeds.
+pub const RESULTS_SEED_BASE: u64 = 500_000;
+
+/// First seed of the selection flights that choose what ships (`train::select`): episode i flies
+/// `SELECTION_SEED_BASE + i`, a training seed (bit 62 set, as the trainers' episode seeds are),
+/// so selection never sees an evaluation seed.
+pub const SELECTION_SEED_BASE: u64 = (1 << 62) | (0x005E_1EC7 << 20);
+
+const _: () = assert!(SELECTION_SEED_BASE & (1 << 62) != 0 && SELECTION_SEED_BASE > 1 << 62);
+const _: () = assert!(RESULTS_SEED_BASE < 1 << 62);
+
 /// [`flight_key`], so episodes flown by another build are flown again, never reused.
 pub const FLIGHT_CODE_DIGEST: &str = env!("AERONAV_FLIGHT_CODE_DIGEST");
 

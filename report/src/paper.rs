@@ -262,7 +262,7 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     let _ = writeln!(
         s,
         "\nSuccess: within 0.5 m of the goal with no collision. Recovery: SPEC §4 (ours; docs/sil.md \"Recovery time\"): from the onset until, held 1 s, the stack flies Nominal, its command is within 0.05 of its shadow's (the stack forked at the onset, fed the frames without the fault) and its navigation error is within its pre-fault 95th percentile; the mean is restricted: over every faulted episode, an unrecovered one counted to its end (recovered/faults: the episodes that recovered before their end). \
-         episodes; \"faults\" counts the episodes whose fault fired before the episode ended. Timesteps to 800 reward: \
+         \"faults\" counts the episodes whose fault fired before the episode ended. Timesteps to 800 reward: \
          SPEC §4's, the 20-episode moving mean over full windows, from `models/weights/<method>.manifest.json`; a run that started from an imitation (every shipped learned file) reads \"imitation start\": it has not converged at step 0, and the count would time the clone, not the learning. Decision latency: wall clock of one \
          decision (sensor frame in → guarded command out), each decision on one thread, {} episodes at once on this \
          CPU. `mpc-fdir` is ours (the MPC with the flight core's FDIR fed by the frame-health monitor), not in the paper.\n",
@@ -335,7 +335,7 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
         s,
         "\n## ta-ppo's recovery against each method's, seed by seed (ours)\n\n{}\nTable I's means average over each method's own faults; here both methods met the same fault at the same onset. \
          Pairs: the seeds whose fault both reached, restricted times (an unrecovered fault counts to its episode's end), the interval a percentile bootstrap of the per-seed differences (negative: ta-ppo recovered sooner); \
-         an interval that holds 0 is a difference this campaign does not separate.\
+         an interval that holds 0 is a difference this campaign does not separate. \
          Per-episode figures of every method: [`{EPISODES_CSV}`]({EPISODES_CSV}).\n",
         paired::paired_table(inp.result, Method::TaPpo, inp.result.config.sil.env.dt_s)
     );

@@ -1,0 +1,90 @@
+//! The job's plant settings and the adopted imitation (TRN-039, TRN-040, TRN-067).
+
+use super::*;
+use crate::ppo::TrainEnv;
+
+/// TRN-039: `--ppo-noise-start` moves only the PPO phase's curriculum start (the end and the
+/// ramp stay the plant's) and refuses a scale outside [0, 1]; without it the plant's
+/// curriculum is kept.
+#[test]
+fn trn_039_ppo_noise_start_sets_the_ppo_curriculum_start_only() {
+    let env = train_env(Preset::Small);
+    assert_eq!(ppo_env(&env, None).unwrap(), env);
+    let full = ppo_env(&env, Some(1.0)).unwrap();
+    assert_eq!(full.curriculum.start_scale, 1.0);
+    assert_eq!(full.curriculum.end_scale, env.curriculum.end_scale);
+    assert_eq!(
+        full.curriculum.ramp_timesteps,
+        env.curriculum.ramp_timesteps
+    );
+    assert_eq!(full.curriculum.noise_scale(10_240), 1.0);
+    assert!(env.curriculum.noise_scale(10_240) < 0.22);
+    for bad in [1.5, -0.1, f32::NAN] {
+        assert!(ppo_env(&env, Some(bad)).is_err(), "{bad}");
+    }
+}
+
+/// TRN-040: the plant's identity, which a PPO checkpoint records, is its curriculum, so a
+/// resume with another `--ppo-noise-start` is refused; a checkpoint from before the record
+/// reads as the default start.
+#[test]
+fn trn_040_the_plant_identity_is_its_curriculum() {
+    let env = train_env(Preset::Small);
+    let plant = |cfg: &EnvConfig| PlantEnv::new(cfg.clone(), sil_nav_config()).unwrap();
+    let default = plant(&env);
+    let full = plant(&ppo_env(&env, Some(1.0)).unwrap());
+    assert_ne!(default.identity(), full.identity());
+    assert!(
+        full.identity().contains("start_scale=1 "),
+        "{}",
+        full.identity()
+    );
+    assert_eq!(full.legacy_identity(), default.identity());
+    assert_eq!(default.legacy_identity(), default.identity());
+    let near = plant(&ppo_env(&env, Some(0.2 + f32::EPSILON)).unwrap());
+    assert_ne!(near.identity(), default.identity());
+}
+
+/// TRN-067: `--imitation-from` carries the input statistics with the encoder, and refuses
+/// an imitation whose input normalization differs from the run's (either way round).
+#[test]
+fn trn_067_imitation_from_carries_and_checks_the_input_statistics() {
+    let plain_cfg = agent_config(Method::PpoCnn, Preset::Small).unwrap();
+    let normed_cfg = models::AgentConfig {
+        obs_norm: Some(ObsNormConfig::standard()),
+        ..plain_cfg.clone()
+    };
+    let dir = std::env::temp_dir().join(format!("aeronav-trn067-job-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (plain_path, normed_path) = (
+        dir.join("plain.safetensors"),
+        dir.join("normed.safetensors"),
+    );
+    models::Agent::new(&plain_cfg, 1)
+        .unwrap()
+        .save(&plain_path)
+        .unwrap();
+    let src = models::Agent::new(&normed_cfg, 1).unwrap();
+    let norm = src.encoder.obs_norm().unwrap();
+    let (lidar, camera) = (vec![3.0f32; 32 * 32 * 8], {
+        let (w, h) = match &normed_cfg.encoder {
+            models::config::EncoderConfig::Cnn(c) => (c.camera_res[0], c.camera_res[1]),
+            _ => unreachable!("ppo-cnn is a CNN agent"),
+        };
+        (0..w * h * 4).map(|i| i as f32 % 7.0).collect::<Vec<f32>>()
+    });
+    norm.fit(&norm.moments(&lidar, &camera, 1).unwrap())
+        .unwrap();
+    src.save(&normed_path).unwrap();
+    let net =
+        |cfg: &models::AgentConfig| AgentNet::new(models::Agent::new(cfg, 2).unwrap()).unwrap();
+    let normed = net(&normed_cfg);
+    adopt_imitation(&normed, &normed_path).unwrap();
+    assert_eq!(
+        normed.agent().encoder.obs_norm().unwrap().stats().unwrap(),
+        norm.stats().unwrap()
+    );
+    assert!(adopt_imitation(&net(&normed_cfg), &plain_path).is_err());
+    assert!(adopt_imitation(&net(&plain_cfg), &normed_path).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -81,8 +81,7 @@ fn recipe(manifest: &serde_json::Value) -> (String, String) {
     let (rl, note) = match (is_sac, stage) {
         (true, "sac-start") => (
             format!("a {rl_steps}-step SAC phase was flown, not shipped"),
-            "no SAC update ships: the row flies the SAC start (the imitation)"
-                .to_string(),
+            "no SAC update ships: the row flies the SAC start (the imitation)".to_string(),
         ),
         (true, _) => (format!("{rl_steps} SAC steps"), String::new()),
         (false, "ppo-start") => (

@@ -146,9 +146,12 @@ int32_t aeronav_stack_init(const struct AeronavStackConfig *cfg, struct AeronavS
 
 // Runs one 50 ms cycle at flight-clock `time_us` on `frame` and writes the result to `*out`.
 // `time_us` must be a multiple of 50,000 and exactly one major frame after the previous step's
-// (the first step may start at any multiple). A rejected frame changes nothing.
+// (the first step may start at any multiple). A rejected frame changes nothing but the flight
+// clock.
 //
 // Returns `AERONAV_STACK_STATUS_OK`, `_NULL_POINTER`, `_BAD_FRAME`, `_BAD_TIME` or `_PANICKED`.
+// A `_BAD_FRAME` tick (a payload refused) still advances the flight clock: the next call is
+// `time_us` + 50 ms, and the stack flies on from its last good payloads.
 //
 // # Safety
 // `h` must be null or a live handle from `aeronav_stack_init`, not used by another thread at the

@@ -173,9 +173,12 @@ pub unsafe extern "C" fn aeronav_stack_init(cfg: *const StackConfig, out: *mut *
 
 /// Runs one 50 ms cycle at flight-clock `time_us` on `frame` and writes the result to `*out`.
 /// `time_us` must be a multiple of 50,000 and exactly one major frame after the previous step's
-/// (the first step may start at any multiple). A rejected frame changes nothing.
+/// (the first step may start at any multiple). A rejected frame changes nothing but the flight
+/// clock.
 ///
 /// Returns `AERONAV_STACK_STATUS_OK`, `_NULL_POINTER`, `_BAD_FRAME`, `_BAD_TIME` or `_PANICKED`.
+/// A `_BAD_FRAME` tick (a payload refused) still advances the flight clock: the next call is
+/// `time_us` + 50 ms, and the stack flies on from its last good payloads.
 ///
 /// # Safety
 /// `h` must be null or a live handle from `aeronav_stack_init`, not used by another thread at the
@@ -218,7 +221,14 @@ pub unsafe extern "C" fn aeronav_stack_step(
     }));
     let o = match result {
         Ok(Ok(o)) => o,
-        Ok(Err(msg)) => return fail(StackStatus::BadFrame, msg),
+        Ok(Err(msg)) => {
+            // A well-formed tick: the flight clock advances even though the frame was
+            // refused, so one bad packet does not lock the executive out of every later cycle
+            // (the next tick is this one + 50 ms, as for an accepted frame). The stack keeps
+            // its last good payloads and state; this cycle produces no command.
+            s.last_time_us = Some(time_us);
+            return fail(StackStatus::BadFrame, msg);
+        }
         Err(_) => {
             s.poisoned = true;
             return fail(

@@ -1,0 +1,86 @@
+//! SIL-082: one refused frame does not lock the C ABI out. After a frame whose LiDAR payload
+//! holds a NaN (BAD_FRAME), the next 50 ms tick is accepted and flies; a tick out of sequence
+//! is still BAD_TIME.
+
+use std::ffi::CString;
+use std::ptr;
+
+use aeronav_stack::abi::{aeronav_stack_free, aeronav_stack_init, aeronav_stack_step};
+use aeronav_stack::{
+    StackConfig, StackFrame, StackOutput, StackStatus, AERONAV_STACK_CONFIG_VERSION,
+};
+use fsw::icd::{SensorFrame, MAJOR_FRAME_US};
+
+fn frame(points: &[f32]) -> StackFrame {
+    StackFrame {
+        sensors: SensorFrame::default(),
+        lidar_points: if points.is_empty() {
+            ptr::null()
+        } else {
+            points.as_ptr()
+        },
+        lidar_point_count: (points.len() / 3) as u32,
+        lidar_fresh: u8::from(!points.is_empty()),
+        lidar_valid: u8::from(!points.is_empty()),
+        camera_fresh: 0,
+        camera_valid: 0,
+        camera_pixels: ptr::null(),
+        camera_width: 96,
+        camera_height: 80,
+        lidar_stamp_us: 0,
+        camera_stamp_us: 0,
+    }
+}
+
+#[test]
+fn sil_082_a_refused_frame_does_not_lock_out_the_next_tick() {
+    let (method, weights, preset) = (
+        CString::new("mpc").unwrap(),
+        CString::new("models/weights").unwrap(),
+        CString::new("train").unwrap(),
+    );
+    let cfg = StackConfig {
+        version: AERONAV_STACK_CONFIG_VERSION,
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+        method: method.as_ptr(),
+        weights_dir: weights.as_ptr(),
+        preset: preset.as_ptr(),
+    };
+    let mut h = ptr::null_mut();
+    // SAFETY: the config and its strings outlive the call; `h` is writable.
+    assert_eq!(
+        unsafe { aeronav_stack_init(&cfg, &mut h) },
+        StackStatus::Ok as i32
+    );
+    let mut out = StackOutput::default();
+    let major = u64::from(MAJOR_FRAME_US);
+    let good = [10.0f32, 0.0, 0.0];
+    let bad = [f32::NAN, 0.0, 0.0];
+    // SAFETY (every step below): `h` is live, the frames' payload pointers point to arrays of
+    // the stated lengths, and `out` is writable.
+    let step = |h, f: &StackFrame, t: u64, out: &mut StackOutput| unsafe {
+        aeronav_stack_step(h, f, t, out)
+    };
+    assert_eq!(step(h, &frame(&good), 0, &mut out), StackStatus::Ok as i32);
+    assert_eq!(
+        step(h, &frame(&bad), major, &mut out),
+        StackStatus::BadFrame as i32
+    );
+    assert_eq!(
+        step(h, &frame(&good), 2 * major, &mut out),
+        StackStatus::Ok as i32,
+        "the tick after a refused frame flies"
+    );
+    assert!(out.command.to_array().iter().all(|v| v.is_finite()));
+    assert_eq!(
+        step(h, &frame(&good), 2 * major, &mut out),
+        StackStatus::BadTime as i32,
+        "a repeated tick is still refused"
+    );
+    assert_eq!(
+        step(h, &frame(&[]), 3 * major, &mut out),
+        StackStatus::Ok as i32
+    );
+    // SAFETY: `h` came from init and is not used after this.
+    unsafe { aeronav_stack_free(h) };
+}

@@ -588,7 +588,17 @@ impl Episode {
         let (obs, extras) = self
             .sensors
             .sense(cfg, &self.params, &ctx, &self.views, debris, &real);
+        // Once every scheduled effect is over (and no bias persists) the counterfactual frame is
+        // the real one on every channel: the twin renders nothing more.
+        let over = !bias_active
+            && self
+                .faults
+                .iter()
+                .all(|e| e.clear_s().is_some_and(|c| t as f32 >= c));
         let clean = self.twin.as_mut().map(|twin| {
+            if over {
+                return obs.clone();
+            }
             let (twin_obs, _) = twin.sense(
                 cfg,
                 &self.params,

@@ -152,15 +152,19 @@ fn trn_020_one_ppo_iteration_on_the_plant() {
 }
 
 /// TRN-029: the rollout's encoder in shards (one group of environments per rayon thread)
-/// gives the batched call's z: bit for bit in one shard, and within 1e-6 of the largest
-/// component in several. The GEMM may sum in another order when the batch has other rows: for
-/// the CNN on every host, and for the ViT on hosts whose GEMM kernels depend on the row count
-/// (AVX-512 here). The shard count is a run setting, so a run's bits do not depend on the
-/// thread count either way.
+/// gives the batched call's z: bit for bit in one shard; in several, bit for bit for the ViT
+/// (row by row throughout) on an AVX2 host, and within 1e-6 of the largest component for the
+/// CNN, and for the ViT on an AVX-512 host, whose GEMM kernels sum in another order when the
+/// batch has other rows. The shard count is a run setting, so a run's bits do not depend on
+/// the thread count either way.
 #[test]
 fn trn_029_sharded_rollout_encoding_is_the_batched_encoding() {
     use train::ppo::trainer::encode_in_shards;
     use train::ppo::PolicyNet;
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx512 = false;
     for method in [Method::TaPpo, Method::PpoCnn] {
         let net =
             AgentNet::new(Agent::new(&agent_config(method, Preset::Small).unwrap(), 5).unwrap())
@@ -179,7 +183,7 @@ fn trn_029_sharded_rollout_encoding_is_the_batched_encoding() {
         for shards in [1, 2, 3] {
             let z = flat(encode_in_shards(&net, &obs, shards).unwrap());
             assert_eq!(z.len(), batched.len());
-            if shards == 1 {
+            if shards == 1 || (method == Method::TaPpo && !avx512) {
                 let same = z
                     .iter()
                     .zip(&batched)

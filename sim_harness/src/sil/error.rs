@@ -14,12 +14,10 @@ pub enum SilError {
     /// The method cannot fly (weights missing, runtime not available).
     #[error(transparent)]
     Method(#[from] MethodError),
-    /// The MPC could not be built (a configuration bug, never data).
-    #[error("MPC setup: {0}")]
-    MpcSetup(String),
-    /// The navigation filter refused its configuration or prior.
-    #[error("navigation filter setup: {0}")]
-    NavSetup(String),
+    /// The flight stack could not be built (its MPC or navigation filter refused the
+    /// configuration); a method that cannot fly is [`SilError::Method`].
+    #[error(transparent)]
+    Stack(StackError),
     /// The fault latch configuration is invalid.
     #[error("fault latch configuration: {0:?}")]
     Latch(fsw::latch::LatchConfigError),
@@ -64,8 +62,7 @@ impl From<StackError> for SilError {
     fn from(e: StackError) -> Self {
         match e {
             StackError::Method(m) => SilError::Method(m),
-            StackError::MpcSetup(r) => SilError::MpcSetup(r),
-            StackError::NavSetup(r) => SilError::NavSetup(r),
+            other => SilError::Stack(other),
         }
     }
 }

@@ -211,8 +211,8 @@ pub fn fly(
             .as_mut()
             .map(|(s, clean)| s.step(clean, time_us).command);
 
-        let step = env.step(&out.command, out.fault_switch())?;
-        if let Some(clean) = step.clean_obs.clone() {
+        let mut step = env.step(&out.command, out.fault_switch())?;
+        if let Some(clean) = step.clean_obs.take() {
             match shadow.as_mut() {
                 Some((_, next)) => *next = clean,
                 // The fork holds the state before the first faulted frame: both stacks now

@@ -57,11 +57,49 @@ pub struct CalibrateArgs {
     /// Print the results only, write no page.
     #[arg(long)]
     pub no_doc: bool,
+    /// How the fused detector's per-channel τ is set: `paper` (μ + 3.2σ), `held-out-max`, or
+    /// `margin` (between the nominal and faulted scores where they separate). Only for
+    /// `ta-ppo-fused`.
+    #[arg(long, default_value = "margin")]
+    pub tau_rule: String,
 }
 
 /// Runs the command.
 pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     let cfg = config(args)?;
+    if cfg.method.has_frame_monitors() {
+        let rule = ::train::monitor_cal::TauRule::ALL
+            .into_iter()
+            .find(|r| r.name() == args.tau_rule)
+            .ok_or_else(|| CalibrateError::InvalidParameter {
+                field: "tau-rule",
+                reason: format!(
+                    "`{}` is not one of paper, held-out-max, margin",
+                    args.tau_rule
+                ),
+            })?;
+        let (table, files) = crate::calibrate_monitors::run(&cfg, rule)?;
+        print!("{table}");
+        for f in files {
+            println!("wrote {}", f.display());
+        }
+        if !args.no_doc {
+            write_section_between(
+                &args.doc,
+                &table,
+                crate::calibrate_monitors::BEGIN,
+                crate::calibrate_monitors::END,
+            )
+            .map_err(|source| {
+                CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
+                    path: args.doc.display().to_string(),
+                    source,
+                })
+            })?;
+            println!("results written to {}", args.doc.display());
+        }
+        return Ok(());
+    }
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len}  {elapsed} (eta {eta}) {msg}")
@@ -162,6 +200,9 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
         args.fault_episodes,
         args.preset
     );
+    if method.has_frame_monitors() {
+        cfg.provenance += &format!(" --tau-rule {}", args.tau_rule);
+    }
     Ok(cfg)
 }
 
@@ -222,15 +263,25 @@ fn render(r: &CalibrateReport, command: &str, cfg: &CalibrateConfig) -> String {
 
 /// Replaces the generated section of `path` (or appends one), keeping the rest of the page.
 fn write_section(path: &Path, body: &str) -> std::io::Result<()> {
+    write_section_between(path, body, BEGIN, END)
+}
+
+/// [`write_section`] between the markers `begin` and `end`.
+pub fn write_section_between(
+    path: &Path,
+    body: &str,
+    begin: &str,
+    end: &str,
+) -> std::io::Result<()> {
     let old = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
         Err(e) => return Err(e),
     };
-    let section = format!("{BEGIN}\n{body}{END}\n");
-    let new = match (old.find(BEGIN), old.find(END)) {
+    let section = format!("{begin}\n{body}{end}\n");
+    let new = match (old.find(begin), old.find(end)) {
         (Some(a), Some(b)) if a < b => {
-            let rest = old[b + END.len()..].trim_start_matches('\n');
+            let rest = old[b + end.len()..].trim_start_matches('\n');
             let gap = if rest.is_empty() { "" } else { "\n" };
             format!("{}{section}{gap}{rest}", &old[..a])
         }
@@ -296,6 +347,8 @@ mod tests {
                 n: 3,
                 m: 5,
                 k_clear: 20,
+                decide_on: fsw::latch::DecideOn::Overall,
+                deciding_channels: [true; 4],
                 held_out_samples: 40,
                 provenance: "aeronav calibrate ...".into(),
             },

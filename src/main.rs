@@ -8,6 +8,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod calibrate;
+mod calibrate_monitors;
+mod detect_eval;
 mod paper;
 mod scenario;
 mod sil;
@@ -53,6 +55,9 @@ enum Command {
     /// Calibrate a learned method's VAE fault detector: nominal rollouts, VAE training,
     /// τ = μ + 3.2σ on held-out data, then false-alarm rate and detection latency per fault type.
     Calibrate(calibrate::CalibrateArgs),
+    /// The detection benchmark: fault and fault-free flights of the methods with a fault module
+    /// on seeds nothing else uses; detection rate, latency, attribution and false latches.
+    DetectEval(detect_eval::DetectEvalArgs),
     /// Train SAC-CNN on the training plant (MPC warm start, then SAC) and write its weights.
     TrainSac(train_sac::TrainSacArgs),
     /// Train a PPO method (BC warm start from the MPC teacher, then PPO), or a side job:
@@ -95,6 +100,7 @@ fn main() -> ExitCode {
             }
         })),
         Command::TrainSac(args) => done(train_sac::run(&args)),
+        Command::DetectEval(args) => done(detect_eval::run(&args)),
     }
 }
 

@@ -46,6 +46,33 @@ impl TauCalibration {
     }
 }
 
+/// Which scores a sample is judged on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum DecideOn {
+    /// The overall score against τ (the paper's detector: the VAE on z_perct).
+    #[default]
+    Overall,
+    /// Any channel against its own τ; the overall score is reported but decides nothing.
+    Channels,
+    /// The overall score against τ or any channel against its own τ.
+    Either,
+}
+
+impl DecideOn {
+    /// Every rule, in file order.
+    pub const ALL: [DecideOn; 3] = [DecideOn::Overall, DecideOn::Channels, DecideOn::Either];
+
+    /// The rule's name in calibration files.
+    pub const fn name(self) -> &'static str {
+        match self {
+            DecideOn::Overall => "overall",
+            DecideOn::Channels => "channels",
+            DecideOn::Either => "either",
+        }
+    }
+}
+
 /// A validated latch configuration. Build with [`LatchConfig::new`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LatchConfig {
@@ -54,6 +81,9 @@ pub struct LatchConfig {
     n: u8,
     m: u8,
     k_clear: u32,
+    decide_on: DecideOn,
+    /// Channels whose score may decide and be named (all by default).
+    deciding: [bool; NUM_CHANNELS],
 }
 
 impl LatchConfig {
@@ -86,7 +116,70 @@ impl LatchConfig {
             n,
             m,
             k_clear,
+            decide_on: DecideOn::Overall,
+            deciding: [true; NUM_CHANNELS],
         })
+    }
+
+    /// This configuration with only the channels marked `true` deciding and named in
+    /// attribution; the others are reported but never set the latch. A channel whose events are
+    /// the environment rather than a failed sensor (a natural radiation spike) is left out so.
+    pub const fn with_deciding_channels(mut self, deciding: [bool; NUM_CHANNELS]) -> Self {
+        self.deciding = deciding;
+        self
+    }
+
+    /// Channels whose score may decide and be named.
+    pub fn deciding_channels(&self) -> &[bool; NUM_CHANNELS] {
+        &self.deciding
+    }
+
+    /// This configuration judging samples by `rule` (the default is [`DecideOn::Overall`]).
+    pub const fn deciding_on(mut self, rule: DecideOn) -> Self {
+        self.decide_on = rule;
+        self
+    }
+
+    /// The rule samples are judged by.
+    pub fn decide_on(&self) -> DecideOn {
+        self.decide_on
+    }
+
+    /// Each channel's own threshold.
+    pub fn channel_tau(&self) -> &[f32; NUM_CHANNELS] {
+        &self.channel_tau
+    }
+
+    /// Whether a sample counts against the latch. A non-finite score that decides counts as
+    /// above: a detector that cannot say is not evidence of health (FSW-033).
+    pub fn is_above(&self, scores: &AnomalyScores) -> bool {
+        // Written so that NaN (incomparable) counts as above.
+        let overall = scores.overall.is_nan() || scores.overall > self.tau;
+        let channels = Channel::ALL.iter().any(|c| {
+            let (s, t) = (scores.channel[c.index()], self.channel_tau[c.index()]);
+            self.deciding[c.index()] && (s.is_nan() || s > t)
+        });
+        match self.decide_on {
+            DecideOn::Overall => overall,
+            DecideOn::Channels => channels,
+            DecideOn::Either => overall || channels,
+        }
+    }
+
+    /// The channel whose score exceeds its own threshold by the largest ratio, if any does.
+    pub fn attribute(&self, scores: &AnomalyScores) -> Option<Channel> {
+        let mut best: Option<(Channel, f32)> = None;
+        for c in Channel::ALL
+            .into_iter()
+            .filter(|c| self.deciding[c.index()])
+        {
+            let ratio = scores.channel[c.index()] / self.channel_tau[c.index()];
+            // Non-finite channel scores are not attributable evidence; skip them.
+            if ratio.is_finite() && ratio > 1.0 && best.is_none_or(|(_, r)| ratio > r) {
+                best = Some((c, ratio));
+            }
+        }
+        best.map(|(c, _)| c)
     }
 
     /// The threshold τ in force.
@@ -217,8 +310,7 @@ impl FaultLatch {
     ) -> (Self, Option<LatchEvent>) {
         let mut next = *self;
         next.last_scores = *scores;
-        // Written so that NaN (incomparable) counts as above.
-        let above = scores.overall.is_nan() || scores.overall > cfg.tau;
+        let above = cfg.is_above(scores);
         let mask = if cfg.m == 32 {
             u32::MAX
         } else {
@@ -242,7 +334,7 @@ impl FaultLatch {
             next.latched = true;
             next.onset_cycle = Some(onset);
             next.latch_cycle = Some(cycle);
-            next.attribution = attribute(cfg, scores);
+            next.attribution = cfg.attribute(scores);
             event = Some(LatchEvent::Latched {
                 onset_cycle: onset,
                 channel: next.attribution,
@@ -258,25 +350,12 @@ impl FaultLatch {
             });
         } else if self.latched {
             // Keep attributing while latched: the channel at fault can change (multi faults).
-            if let Some(c) = attribute(cfg, scores) {
+            if let Some(c) = cfg.attribute(scores) {
                 next.attribution = Some(c);
             }
         }
         (next, event)
     }
-}
-
-/// The channel whose score exceeds its own threshold by the largest ratio, if any does.
-fn attribute(cfg: &LatchConfig, scores: &AnomalyScores) -> Option<Channel> {
-    let mut best: Option<(Channel, f32)> = None;
-    for c in Channel::ALL {
-        let ratio = scores.channel[c.index()] / cfg.channel_tau[c.index()];
-        // Non-finite channel scores are not attributable evidence; skip them.
-        if ratio.is_finite() && ratio > 1.0 && best.is_none_or(|(_, r)| ratio > r) {
-            best = Some((c, ratio));
-        }
-    }
-    best.map(|(c, _)| c)
 }
 
 #[cfg(test)]
@@ -359,6 +438,39 @@ mod tests {
             l = l.step(&cfg, c, &sc).0;
         }
         assert_eq!(l.attribution, Some(Channel::Imu));
+    }
+
+    /// FSW-036: deciding on the channels, one channel over its own τ counts and the overall score
+    /// does not; `Either` takes both; a NaN channel score counts as above when channels decide.
+    #[test]
+    fn fsw_036_channel_decision() {
+        let base = LatchConfig::default_unit(); // τ 3.2, channel τ 3.2
+        let mut ch = s(0.0);
+        ch.channel = [0.0, 4.0, 0.0, 0.0];
+        let ov = s(9.0);
+        let rules = |rule| {
+            let cfg = base.deciding_on(rule);
+            (cfg.is_above(&ch), cfg.is_above(&ov))
+        };
+        assert_eq!(rules(DecideOn::Overall), (false, true));
+        assert_eq!(rules(DecideOn::Channels), (true, false));
+        assert_eq!(rules(DecideOn::Either), (true, true));
+        let mut nan = s(0.0);
+        nan.channel[2] = f32::NAN;
+        assert!(base.deciding_on(DecideOn::Channels).is_above(&nan));
+        assert!(!base.is_above(&nan));
+        // Channel decisions latch through the same N-of-M window and attribute the channel.
+        let cfg = base.deciding_on(DecideOn::Channels);
+        let mut l = FaultLatch::new();
+        for c in 0..3 {
+            l = l.step(&cfg, c, &ch).0;
+        }
+        assert!(l.is_latched());
+        assert_eq!(l.attribution, Some(Channel::Rgbd));
+        // A channel left out of the decision neither sets the latch nor is named.
+        let no_rgbd = cfg.with_deciding_channels([true, false, true, true]);
+        assert!(!no_rgbd.is_above(&ch));
+        assert_eq!(no_rgbd.attribute(&ch), None);
     }
 
     /// FSW-030: bad calibrations are refused.

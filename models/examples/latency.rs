@@ -57,13 +57,14 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-fn child(preset: &str, n: usize) -> Result<String, Box<dyn std::error::Error>> {
+fn child(preset: &str, n: usize, channels: bool) -> Result<String, Box<dyn std::error::Error>> {
     let p = if preset == "paper" {
         Preset::Paper
     } else {
         Preset::Small
     };
     let mut rt = InferenceRuntime::new(Agent::new_inference(&AgentConfig::ta_ppo(p), 1)?)?;
+    rt.set_channel_scores(channels);
     let mut rng = SplitMix64::new(2);
     let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
     let camera: Vec<f32> = (0..rt.camera_len()).map(|_| rng.next_f32()).collect();
@@ -120,7 +121,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--child") {
         let n: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
-        println!("{}", child(&args[2], n)?);
+        let channels = args.get(4).map(String::as_str) != Some("z-only");
+        println!("{}", child(&args[2], n, channels)?);
         return Ok(());
     }
     let quick = args.iter().any(|a| a == "--quick");
@@ -130,9 +132,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("small", if quick { 200 } else { 2000 }),
         ("paper", if quick { 20 } else { 200 }),
     ] {
-        for threads in [1, 2] {
+        for (threads, scores) in [(1, "masked"), (2, "masked"), (1, "z-only"), (2, "z-only")] {
             let out = std::process::Command::new(&exe)
-                .args(["--child", preset, &n.to_string()])
+                .args(["--child", preset, &n.to_string(), scores])
                 .env("RAYON_NUM_THREADS", threads.to_string())
                 .output()?;
             if !out.status.success() {
@@ -141,13 +143,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
             let line = String::from_utf8(out.stdout)?.trim().to_string();
-            let row = format!("| {preset} | {threads} | {n} | {line} |");
+            let scoring = if scores == "masked" {
+                "z_perct + 4 masked channels (ta-ppo)"
+            } else {
+                "z_perct only (ta-ppo-fused)"
+            };
+            let row = format!("| {preset} | {threads} | {scoring} | {n} | {line} |");
             println!("{row}");
             rows.push(row);
         }
     }
     let table = format!(
-        "| preset | threads | decisions | perception p50 / p99 / max ms | policy head | detector | total | total CPU time p50 / p99 ms (all threads) | allocations / decision |\n|---|---|---|---|---|---|---|---|---|\n{}\n",
+        "| preset | threads | VAE scores | decisions | perception p50 / p99 / max ms | policy head | detector | total | total CPU time p50 / p99 ms (all threads) | allocations / decision |\n|---|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     );
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/latency.md");

@@ -47,6 +47,8 @@ pub struct InferenceRuntime {
     state: LstmState,
     lidar_dims: [usize; 4],
     camera_dims: [usize; 4],
+    /// Score each channel too (one extra encoder pass per modality, its others masked).
+    channel_scores: bool,
 }
 
 impl InferenceRuntime {
@@ -64,6 +66,7 @@ impl InferenceRuntime {
             state,
             lidar_dims: [1, grid[0], grid[1], grid[2]],
             camera_dims: [1, cam[1], cam[0], ch],
+            channel_scores: true,
         })
     }
 
@@ -85,7 +88,15 @@ impl InferenceRuntime {
             state: self.state.clone(),
             lidar_dims: self.lidar_dims,
             camera_dims: self.camera_dims,
+            channel_scores: self.channel_scores,
         }
+    }
+
+    /// Whether decisions score each channel with the others masked (on by default). Off, the
+    /// detector scores z_perct alone and the channel scores are zero: for a stack whose channel
+    /// evidence comes from elsewhere, it saves one encoder pass per modality.
+    pub fn set_channel_scores(&mut self, on: bool) {
+        self.channel_scores = on;
     }
 
     /// Values the LiDAR grid must hold.
@@ -131,10 +142,18 @@ impl InferenceRuntime {
         let value = value.flatten_all()?.to_vec1::<f32>()?;
         let t2 = Instant::now();
         let scores = match &self.agent.vae {
-            Some(vae) => {
+            Some(vae) if self.channel_scores => {
                 let per = self.agent.encoder.channels_from(&features)?;
                 scores_from_latents(vae, &z, &per)?.first().copied()
             }
+            Some(vae) => vae
+                .score(&z)?
+                .to_vec1::<f32>()?
+                .first()
+                .map(|&overall| AnomalyScores {
+                    overall,
+                    channel: [0.0; fsw::icd::NUM_CHANNELS],
+                }),
             None => None,
         };
         let t3 = Instant::now();

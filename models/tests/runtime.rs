@@ -163,3 +163,43 @@ fn mod_001_paper_preset_runtime_decides_with_every_score() {
     assert!(s.channel.iter().all(|c| c.is_finite() && *c > 0.0));
     assert!(d.action.to_array().iter().all(|a| a.abs() <= 1.0) && d.value.is_finite());
 }
+
+/// MOD-020: with the single-channel scores off (the fused detector's runtime), a decision scores
+/// z_perct of its own encoder pass: the action and the overall score equal the full runtime's
+/// bit for bit, the channel scores are zero, and the detector's time is a small share of the
+/// perception's (no masked encoder passes).
+#[test]
+fn mod_020_overall_score_only_comes_from_the_decisions_own_pass() {
+    let mut full =
+        InferenceRuntime::new(Agent::new(&AgentConfig::ta_ppo(Preset::Small), 46).unwrap())
+            .unwrap();
+    let mut lean = full.fork();
+    lean.set_channel_scores(false);
+    let mut rng = SplitMix64::new(47);
+    let (mut detector, mut perception) = (0.0f64, 0.0f64);
+    for _ in 0..20 {
+        let lidar: Vec<f32> = (0..full.lidar_len()).map(|_| rng.next_f32()).collect();
+        let camera: Vec<f32> = (0..full.camera_len()).map(|_| rng.next_f32()).collect();
+        let (imu, nav, radiation) = frame(&mut rng);
+        let obs = Observation {
+            lidar: &lidar,
+            camera: &camera,
+            imu,
+            nav,
+            radiation,
+        };
+        let a = full.decide(&obs).unwrap();
+        let (b, t) = lean.decide_timed(&obs).unwrap();
+        let (sa, sb) = (a.scores.unwrap(), b.scores.unwrap());
+        assert_eq!(sa.overall.to_bits(), sb.overall.to_bits());
+        assert_eq!(a.action, b.action);
+        assert!(sa.channel.iter().all(|c| *c > 0.0));
+        assert_eq!(sb.channel, [0.0; 4]);
+        detector += t.detector.as_secs_f64();
+        perception += t.perception.as_secs_f64();
+    }
+    assert!(
+        detector < 0.5 * perception,
+        "detector {detector:.4} s against perception {perception:.4} s"
+    );
+}

@@ -8,6 +8,7 @@
 //! campaign to be flown again.
 
 pub mod campaign;
+pub mod detection;
 pub mod paper;
 pub mod plots;
 pub mod stats;

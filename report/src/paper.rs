@@ -426,7 +426,8 @@ pub fn write_results(
     let mut fig4 = None;
     if let Some(ep) = inp.fig4 {
         let p = fig_dir.join("fig4_multifault_heatmap.png");
-        crate::plots::heatmap(ep, inp.result.config.sil.env.dt_s, &p)?;
+        let tau = crate::plots::channel_tau(inp.result, ep.method);
+        crate::plots::heatmap(ep, inp.result.config.sil.env.dt_s, &tau, &p)?;
         fig4 = Some(rel(&p));
         files.push(p);
     }

@@ -11,6 +11,7 @@ use plotters::prelude::*;
 use sim_harness::sil::campaign::CampaignResult;
 use sim_harness::sil::error::SilError;
 use sim_harness::sil::executive::EpisodeResult;
+use stack::Method;
 
 /// Figure size, pixels.
 const SIZE: (u32, u32) = (1000, 900);
@@ -47,7 +48,12 @@ pub fn write_figures(result: &CampaignResult, out: &Path) -> Result<Vec<PathBuf>
         trajectory(ep, &p)?;
         files.push(p);
         let p = out.join(format!("anomaly_heatmap_{}.png", m.method.name()));
-        heatmap(ep, result.config.sil.env.dt_s, &p)?;
+        heatmap(
+            ep,
+            result.config.sil.env.dt_s,
+            &channel_tau(result, m.method),
+            &p,
+        )?;
         files.push(p);
     }
     Ok(files)
@@ -206,17 +212,35 @@ fn heat(score: f32, tau: f32) -> RGBColor {
     RGBColor(c(255.0, 200.0), c(255.0, 0.0), c(255.0, 0.0))
 }
 
-/// Fig. 4: per-channel scores over time (rows), the overall score, the mode timeline, and lines
-/// at the fault's onset and clear.
-pub fn heatmap(ep: &EpisodeResult, dt: f32, path: &Path) -> Result<(), SilError> {
+/// Each channel's own τ for `method` in `result`'s campaign: its calibration file's, else the
+/// core's configured latch's (the frame-health monitor's unit thresholds).
+pub fn channel_tau(result: &CampaignResult, method: Method) -> [f32; NUM_CHANNELS] {
+    let cfg = &result.config;
+    let path = method.calibration_path(&cfg.weights_dir);
+    match stack::calibration::DetectorCalibration::load(&path) {
+        Ok(c) if method.needs_weights() => c.channel_tau,
+        _ => *cfg.sil.stack.core.latch.channel_tau(),
+    }
+}
+
+/// Fig. 4: per-channel scores over time (rows), each against its own τ, the overall score
+/// against τ_fault, the mode timeline, and lines at the fault's onset and clear; a colour bar and
+/// a legend on the right.
+pub fn heatmap(
+    ep: &EpisodeResult,
+    dt: f32,
+    channel_tau: &[f32; NUM_CHANNELS],
+    path: &Path,
+) -> Result<(), SilError> {
     let err = plot_err(path);
     let t_end = ep.rows.last().map_or(1.0, |r| r.t_s + dt).max(dt);
-    let root = BitMapBackend::new(path, (SIZE.0, 420)).into_drawing_area();
+    let root = BitMapBackend::new(path, (SIZE.0 + 200, 440)).into_drawing_area();
     root.fill(&WHITE).map_err(&err)?;
-    let mut chart = ChartBuilder::on(&root)
+    let (main, side) = root.split_horizontally(SIZE.0);
+    let mut chart = ChartBuilder::on(&main)
         .caption(
             format!(
-                "{} seed {}: anomaly score / tau per channel (white 0, red >= 2 tau) and mode",
+                "{} seed {}: anomaly score / own tau per channel, and mode",
                 ep.method.name(),
                 ep.seed
             ),
@@ -253,11 +277,11 @@ pub fn heatmap(ep: &EpisodeResult, dt: f32, path: &Path) -> Result<(), SilError>
             [(t, 0.0), (t + dt, 1.0)],
             mode_colour(r.mode).filled(),
         )];
-        for c in 0..NUM_CHANNELS {
+        for (c, (&score, &tau)) in r.channel_scores.iter().zip(channel_tau).enumerate() {
             let y = 1.0 + c as f32;
             v.push(Rectangle::new(
                 [(t, y), (t + dt, y + 1.0)],
-                heat(r.channel_scores[c], r.tau).filled(),
+                heat(score, tau).filled(),
             ));
         }
         let y = 1.0 + NUM_CHANNELS as f32;
@@ -273,7 +297,7 @@ pub fn heatmap(ep: &EpisodeResult, dt: f32, path: &Path) -> Result<(), SilError>
     for f in &ep.reset.faults {
         let mut lines = vec![(f.onset_s, BLACK)];
         if let Some(c) = f.clear_s() {
-            lines.push((c, RGBColor(90, 90, 90)));
+            lines.push((c, CLEAR_LINE));
         }
         for (t, c) in lines {
             chart
@@ -289,8 +313,135 @@ pub fn heatmap(ep: &EpisodeResult, dt: f32, path: &Path) -> Result<(), SilError>
     let activations = ep.rows.windows(2).filter_map(|w| {
         let switched =
             w[1].mode != w[0].mode && matches!(w[1].mode, Mode::SafeHold | Mode::MpcFallback);
-        switched.then(|| TriangleMarker::new((w[1].t_s, 0.5), 7, RGBColor(0, 150, 0).filled()))
+        switched.then(|| TriangleMarker::new((w[1].t_s, 0.5), 7, ACTIVATION.filled()))
     });
     chart.draw_series(activations).map_err(&err)?;
+    heatmap_key(&side).map_err(&err)?;
+    root.present().map_err(&err)
+}
+
+/// Colour of a fault's clear line.
+const CLEAR_LINE: RGBColor = RGBColor(90, 90, 90);
+/// Colour of a sub-policy activation marker.
+const ACTIVATION: RGBColor = RGBColor(0, 150, 0);
+
+/// The heatmap's colour bar (score / τ from 0 to 2) and its legend of modes and markers.
+fn heatmap_key<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let font = ("sans-serif", 14).into_font();
+    area.draw(&Text::new("score / tau", (10, 30), font.clone()))?;
+    let (x0, y0, h) = (14, 50, 120);
+    for k in 0..h {
+        // Top = 2τ (red), bottom = 0 (white).
+        let x = 2.0 * (h - k) as f32 / h as f32;
+        area.draw(&Rectangle::new(
+            [(x0, y0 + k), (x0 + 22, y0 + k + 1)],
+            heat(x, 1.0).filled(),
+        ))?;
+    }
+    area.draw(&Rectangle::new([(x0, y0), (x0 + 22, y0 + h)], BLACK))?;
+    for (label, frac) in [(">= 2", 0.0), ("1 (tau)", 0.5), ("0", 1.0)] {
+        let y = y0 + (frac * h as f64) as i32;
+        area.draw(&Text::new(label, (x0 + 30, y - 6), font.clone()))?;
+    }
+    let mut y = y0 + h + 24;
+    for m in [
+        Mode::Boot,
+        Mode::Nominal,
+        Mode::SafeHold,
+        Mode::MpcFallback,
+        Mode::Passive,
+    ] {
+        area.draw(&Rectangle::new(
+            [(x0, y), (x0 + 16, y + 12)],
+            mode_colour(m).filled(),
+        ))?;
+        area.draw(&Text::new(format!("{m:?}"), (x0 + 24, y - 1), font.clone()))?;
+        y += 18;
+    }
+    area.draw(&PathElement::new(
+        vec![(x0, y + 6), (x0 + 16, y + 6)],
+        BLACK.stroke_width(2),
+    ))?;
+    area.draw(&Text::new("fault onset", (x0 + 24, y - 1), font.clone()))?;
+    y += 18;
+    area.draw(&PathElement::new(
+        vec![(x0, y + 6), (x0 + 16, y + 6)],
+        CLEAR_LINE.stroke_width(2),
+    ))?;
+    area.draw(&Text::new("fault clear", (x0 + 24, y - 1), font.clone()))?;
+    y += 18;
+    area.draw(&TriangleMarker::new(
+        (x0 + 8, y + 6),
+        6,
+        ACTIVATION.filled(),
+    ))?;
+    area.draw(&Text::new("sub-policy on", (x0 + 24, y - 1), font))?;
+    Ok(())
+}
+
+/// One channel's ROC for [`roc`]: its name, the sweep as (false-alarm, detection) shares, and the
+/// calibrated operating point.
+pub struct RocCurve<'a> {
+    /// Channel name.
+    pub name: &'a str,
+    /// (false-alarm rate, detection rate) per threshold.
+    pub points: Vec<(f64, f64)>,
+    /// The point at the calibrated τ.
+    pub chosen: (f64, f64),
+}
+
+/// The detector calibration's ROC: per-cycle detection against false-alarm rate per channel
+/// (false-alarm axis logarithmic from 10⁻⁵), the calibrated τ marked on each curve.
+pub fn roc(curves: &[RocCurve<'_>], title: &str, path: &Path) -> Result<(), SilError> {
+    let err = plot_err(path);
+    let floor = 1e-5f64;
+    let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(&err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d((floor..1.0f64).log_scale(), 0f64..1.0f64)
+        .map_err(&err)?;
+    chart
+        .configure_mesh()
+        .x_desc("false-alarm rate (share of nominal cycles above tau; 0 drawn at 1e-5)")
+        .y_desc("detection rate (share of faulted cycles above tau)")
+        .draw()
+        .map_err(&err)?;
+    let palette = [
+        RGBColor(200, 30, 30),
+        RGBColor(30, 110, 200),
+        RGBColor(20, 150, 60),
+        RGBColor(140, 60, 170),
+    ];
+    for (i, c) in curves.iter().enumerate() {
+        let colour = palette[i % palette.len()];
+        let pts: Vec<(f64, f64)> = c.points.iter().map(|&(f, d)| (f.max(floor), d)).collect();
+        chart
+            .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+            .map_err(&err)?
+            .label(c.name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (c.chosen.0.max(floor), c.chosen.1),
+                6,
+                colour.filled(),
+            )))
+            .map_err(&err)?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(&err)?;
     root.present().map_err(&err)
 }

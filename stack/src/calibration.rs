@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use fsw::icd::NUM_CHANNELS;
-use fsw::latch::{LatchConfig, TauCalibration};
+use fsw::icd::{Channel, NUM_CHANNELS};
+use fsw::latch::{DecideOn, LatchConfig, TauCalibration};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -58,6 +58,10 @@ pub struct DetectorCalibration {
     pub m: u8,
     /// Clean cycles to clear.
     pub k_clear: u32,
+    /// What a sample is judged on: the overall score (the paper's), the channels, or either.
+    pub decide_on: DecideOn,
+    /// Channels that may decide and be named, in `Channel` order.
+    pub deciding_channels: [bool; NUM_CHANNELS],
     /// Held-out nominal samples behind μ and σ.
     pub held_out_samples: usize,
     /// Free-form provenance: the command, seeds, commit.
@@ -78,8 +82,22 @@ struct CalibrationFile {
     n: u8,
     m: u8,
     k_clear: u32,
+    /// Absent in files written before the rule existed: those decide on the overall score.
+    #[serde(default = "overall_rule")]
+    decide_on: String,
+    /// Names of the deciding channels; absent: all of them.
+    #[serde(default = "all_channels")]
+    deciding_channels: Vec<String>,
     held_out_samples: usize,
     provenance: String,
+}
+
+fn overall_rule() -> String {
+    DecideOn::Overall.name().into()
+}
+
+fn all_channels() -> Vec<String> {
+    Channel::ALL.iter().map(|c| c.name().to_string()).collect()
 }
 
 impl From<&DetectorCalibration> for CalibrationFile {
@@ -93,6 +111,12 @@ impl From<&DetectorCalibration> for CalibrationFile {
             n: c.n,
             m: c.m,
             k_clear: c.k_clear,
+            decide_on: c.decide_on.name().into(),
+            deciding_channels: Channel::ALL
+                .iter()
+                .filter(|ch| c.deciding_channels[ch.index()])
+                .map(|ch| ch.name().to_string())
+                .collect(),
             held_out_samples: c.held_out_samples,
             provenance: c.provenance.clone(),
         }
@@ -107,12 +131,15 @@ impl DetectorCalibration {
 
     /// The flight core's latch configuration, validated by the latch itself.
     pub fn latch_config(&self, path: &Path) -> Result<LatchConfig, CalibrationError> {
-        LatchConfig::new(self.overall, self.channel_tau, self.n, self.m, self.k_clear).map_err(
-            |e| CalibrationError::Invalid {
+        LatchConfig::new(self.overall, self.channel_tau, self.n, self.m, self.k_clear)
+            .map(|c| {
+                c.deciding_on(self.decide_on)
+                    .with_deciding_channels(self.deciding_channels)
+            })
+            .map_err(|e| CalibrationError::Invalid {
                 path: path.display().to_string(),
                 reason: format!("{e:?}"),
-            },
-        )
+            })
     }
 
     /// Reads and validates `path`.
@@ -132,6 +159,31 @@ impl DetectorCalibration {
                 reason: format!("version {}", file.version),
             });
         }
+        let format = |reason: String| CalibrationError::Format {
+            path: path.display().to_string(),
+            reason,
+        };
+        let decide_on = DecideOn::ALL
+            .into_iter()
+            .find(|r| r.name() == file.decide_on)
+            .ok_or_else(|| {
+                format(format!(
+                    "decide_on `{}` is not one of overall, channels, either",
+                    file.decide_on
+                ))
+            })?;
+        let mut deciding_channels = [false; NUM_CHANNELS];
+        for name in &file.deciding_channels {
+            let c = Channel::ALL
+                .into_iter()
+                .find(|c| c.name() == name)
+                .ok_or_else(|| {
+                    format(format!(
+                        "deciding channel `{name}` is not one of lidar, rgbd, imu, radiation"
+                    ))
+                })?;
+            deciding_channels[c.index()] = true;
+        }
         let cal = DetectorCalibration {
             overall: TauCalibration {
                 mu: file.mu,
@@ -142,6 +194,8 @@ impl DetectorCalibration {
             n: file.n,
             m: file.m,
             k_clear: file.k_clear,
+            decide_on,
+            deciding_channels,
             held_out_samples: file.held_out_samples,
             provenance: file.provenance,
         };
@@ -202,6 +256,8 @@ mod tests {
             n: 3,
             m: 5,
             k_clear: 20,
+            decide_on: DecideOn::Channels,
+            deciding_channels: [true, true, true, false],
             held_out_samples: 100,
             provenance: "test".into(),
         }
@@ -231,6 +287,30 @@ mod tests {
             DetectorCalibration::load(&path),
             Err(CalibrationError::Format { .. })
         ));
+        cal.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("\"decide_on\": \"channels\""));
+        std::fs::write(&path, text.replace("\"channels\"", "\"chanels\"")).unwrap();
+        assert!(matches!(
+            DetectorCalibration::load(&path),
+            Err(CalibrationError::Format { .. })
+        ));
+        // A file written before the rule existed decides on the overall score, every channel.
+        cal.save(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let old: String = text
+            .lines()
+            .filter(|l| !l.contains("decide_on"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let old = old.replace(
+            "\"deciding_channels\": [\n    \"lidar\",\n    \"rgbd\",\n    \"imu\"\n  ],\n",
+            "",
+        );
+        std::fs::write(&path, &old).unwrap();
+        let loaded = DetectorCalibration::load(&path).unwrap();
+        assert_eq!(loaded.decide_on, DecideOn::Overall, "{old}");
+        assert_eq!(loaded.deciding_channels, [true; NUM_CHANNELS]);
         std::fs::write(&path, "{\"version\": 2}").unwrap();
         assert!(matches!(
             DetectorCalibration::load(&path),

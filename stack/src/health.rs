@@ -19,22 +19,19 @@ use fsw::icd::{AnomalyScores, Channel, SensorFrame, NUM_CHANNELS};
 use gnc::nav::NavOutput;
 
 use crate::frame::SensorInput;
+use crate::monitors::dose::DoseMonitor;
 
 /// Score of a channel whose frame is missing, σ.
 pub const MISSING_SCORE: f32 = 10.0;
 /// Gate of the navigation filter's innovation tests, σ (gnc's default 5σ).
 pub const NAV_GATE_SIGMA: f32 = 5.0;
-/// Relative noise of the dosimeter (docs/sim.md: 5%).
-pub const DOSE_NOISE: f32 = 0.05;
 /// Upper bound of any score, so the latch and the plots see finite numbers.
 pub const SCORE_CAP: f32 = 50.0;
-/// Weight of a new clean sample in the radiation baseline.
-const BASELINE_ALPHA: f32 = 0.05;
 
 /// Running state of the monitor (the radiation baseline).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct HealthMonitor {
-    log_dose_baseline: Option<f32>,
+    dose: DoseMonitor,
 }
 
 impl HealthMonitor {
@@ -71,18 +68,13 @@ impl HealthMonitor {
     }
 
     fn radiation(&mut self, frame: &SensorFrame) -> f32 {
-        let dose = frame.radiation.dose_rate_ugy_s;
-        if !(frame.radiation.valid && dose.is_finite() && dose > 0.0) {
-            return MISSING_SCORE;
+        // The same excursion as the fused detector's dosimeter monitor, on this monitor's scale.
+        let s = self.dose.score(&frame.radiation);
+        if s >= crate::monitors::MISSING_SCORE {
+            MISSING_SCORE
+        } else {
+            s
         }
-        let l = dose.ln();
-        let base = *self.log_dose_baseline.get_or_insert(l);
-        let score = ((l - base) / DOSE_NOISE).clamp(0.0, SCORE_CAP);
-        // Only clean samples move the baseline, so a long spike does not become the norm.
-        if score < fsw::latch::TauCalibration::PAPER_K {
-            self.log_dose_baseline = Some(base + BASELINE_ALPHA * (l - base));
-        }
-        score
     }
 }
 

@@ -29,6 +29,7 @@ pub mod error;
 pub mod frame;
 pub mod health;
 pub mod method;
+pub mod monitors;
 pub mod obstacles;
 pub mod pilot;
 pub mod stack;

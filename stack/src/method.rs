@@ -26,6 +26,9 @@ pub enum Method {
     TaPpoNoFdrm,
     /// Table II: without the ViT and the LSTM.
     TaPpoNoVitNoLstm,
+    /// Ours: TA-PPO's weights with the fused detector: the classical frame monitors
+    /// ([`crate::monitors`]) decide per channel, each against its own τ, beside the VAE.
+    TaPpoFused,
 }
 
 /// Why a method cannot fly.
@@ -82,7 +85,7 @@ pub enum MethodError {
 
 impl Method {
     /// Every method, in table order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::Mpc,
         Method::MpcFdir,
         Method::PpoCnn,
@@ -92,6 +95,7 @@ impl Method {
         Method::TaPpoNoLstm,
         Method::TaPpoNoFdrm,
         Method::TaPpoNoVitNoLstm,
+        Method::TaPpoFused,
     ];
 
     /// The name on the command line and in tables.
@@ -106,6 +110,7 @@ impl Method {
             Method::TaPpoNoLstm => "ta-ppo-no-lstm",
             Method::TaPpoNoFdrm => "ta-ppo-no-fdrm",
             Method::TaPpoNoVitNoLstm => "ta-ppo-no-vit-no-lstm",
+            Method::TaPpoFused => "ta-ppo-fused",
         }
     }
 
@@ -132,7 +137,22 @@ impl Method {
                 | Method::TaPpoNoVit
                 | Method::TaPpoNoLstm
                 | Method::TaPpoNoVitNoLstm
+                | Method::TaPpoFused
         )
+    }
+
+    /// Whether the fault latch decides on the classical frame monitors (the fused detector).
+    pub const fn has_frame_monitors(self) -> bool {
+        matches!(self, Method::TaPpoFused)
+    }
+
+    /// The method whose trained weights this one flies (itself, except the fused detector,
+    /// which flies TA-PPO's).
+    pub const fn weights_method(self) -> Method {
+        match self {
+            Method::TaPpoFused => Method::TaPpo,
+            m => m,
+        }
     }
 
     /// Whether the method needs trained weights.
@@ -142,7 +162,12 @@ impl Method {
 
     /// The weights file the method loads, under `weights_dir`.
     pub fn weights_path(self, weights_dir: &Path) -> PathBuf {
-        weights_dir.join(format!("{}.safetensors", self.name()))
+        weights_dir.join(format!("{}.safetensors", self.weights_method().name()))
+    }
+
+    /// The detector calibration file the method reads, under `weights_dir`.
+    pub fn calibration_path(self, weights_dir: &Path) -> PathBuf {
+        weights_dir.join(format!("{}.calibration.json", self.name()))
     }
 
     /// The command that writes the detector calibration for the weights in `weights_dir`.
@@ -169,7 +194,7 @@ impl Method {
                 } else {
                     format!(
                         "aeronav train --method {} --out {}",
-                        self.name(),
+                        self.weights_method().name(),
                         weights_dir.display()
                     )
                 },

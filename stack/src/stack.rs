@@ -22,12 +22,13 @@ use gnc::nav::NavFilter;
 use gnc::safe::{PiSafe, SafeConfig, SafeMode};
 use nalgebra::UnitQuaternion;
 
-use crate::calibration::{calibration_path, CalibrationError, DetectorCalibration};
+use crate::calibration::{CalibrationError, DetectorCalibration};
 use crate::config::{FaultHooks, StackConfig};
 use crate::error::StackError;
 use crate::frame::SensorInput;
 use crate::health::HealthMonitor;
 use crate::method::{Method, MethodError};
+use crate::monitors::FrameMonitors;
 use crate::obstacles::obstacles_from_points;
 use crate::pilot::LearnedPilot;
 
@@ -95,6 +96,22 @@ enum ScoreSource {
     Health(HealthMonitor),
     /// The learned pilot's VAE; `armed` decides whether the latch sees its scores.
     Vae { armed: bool },
+    /// The fused detector: the VAE's score of z_perct as `overall` and the frame monitors'
+    /// scores as the channels; `armed` as for `Vae`.
+    Fused {
+        monitors: Box<FrameMonitors>,
+        armed: bool,
+    },
+}
+
+impl ScoreSource {
+    fn armed(&self) -> bool {
+        match self {
+            ScoreSource::None => false,
+            ScoreSource::Health(_) => true,
+            ScoreSource::Vae { armed } | ScoreSource::Fused { armed, .. } => *armed,
+        }
+    }
 }
 
 /// The core's clock: the time the caller hands to [`FlightStack::step`].
@@ -150,15 +167,23 @@ impl FlightStack {
         let mut core_cfg = cfg.core;
         let (pilot, scores) = if method.needs_weights() {
             let path = method.weights_path(&cfg.weights_dir);
-            let p = LearnedPilot::load(method, &path, cfg.camera_size)?;
+            let mut p = LearnedPilot::load(method, &path, cfg.camera_size)?;
+            let armed = arming == Arming::Calibrated;
             let scores = if !(p.has_detector() && method.has_fault_module()) {
                 ScoreSource::None
-            } else if arming == Arming::Unarmed {
-                ScoreSource::Vae { armed: false }
+            } else if method.has_frame_monitors() {
+                // The monitors give the channel evidence: no masked encoder passes.
+                p.set_channel_scores(false);
+                ScoreSource::Fused {
+                    monitors: Box::new(FrameMonitors::new(cfg.cycle_s)),
+                    armed,
+                }
             } else {
-                core_cfg.latch = load_calibration(method, &cfg.weights_dir)?;
-                ScoreSource::Vae { armed: true }
+                ScoreSource::Vae { armed }
             };
+            if armed && !matches!(scores, ScoreSource::None) {
+                core_cfg.latch = load_calibration(method, &cfg.weights_dir)?;
+            }
             (Some(p), scores)
         } else if method.has_fault_module() {
             (None, ScoreSource::Health(HealthMonitor::new()))
@@ -235,6 +260,10 @@ impl FlightStack {
         let est = nav_out.estimate;
         let mut scores = match &mut self.scores {
             ScoreSource::Health(h) => Some(h.score(obs, &nav_out)),
+            ScoreSource::Fused { monitors, .. } => Some(AnomalyScores {
+                overall: 0.0,
+                channel: monitors.score(obs, &est),
+            }),
             _ => None,
         };
         if obs.lidar_fresh {
@@ -262,8 +291,10 @@ impl FlightStack {
         let (mut policy, mut policy_status) = if let Some(p) = self.pilot.as_mut() {
             match p.decide(obs, &est) {
                 Some(d) => {
-                    if matches!(self.scores, ScoreSource::Vae { .. }) {
-                        scores = d.scores;
+                    match (&self.scores, scores.as_mut(), d.scores) {
+                        (ScoreSource::Vae { .. }, _, _) => scores = d.scores,
+                        (ScoreSource::Fused { .. }, Some(s), Some(v)) => s.overall = v.overall,
+                        _ => {}
                     }
                     (d.action, InferenceStatus::Ok as u8)
                 }
@@ -283,11 +314,12 @@ impl FlightStack {
         }
         // A failed decision gives no VAE sample: the latch then skips the cycle rather than
         // counting a made-up clean score.
-        let (to_latch, scores_fresh) = match self.scores {
-            ScoreSource::None => (AnomalyScores::default(), true),
-            ScoreSource::Health(_) => (scores.unwrap_or_default(), true),
-            ScoreSource::Vae { armed: false } => (AnomalyScores::default(), true),
-            ScoreSource::Vae { armed: true } => (scores.unwrap_or_default(), scores.is_some()),
+        // The fused detector's monitors score every cycle; without a decision its overall score
+        // stays 0, which decides nothing when the calibration decides on the channels.
+        let (to_latch, scores_fresh) = match &self.scores {
+            s if !s.armed() => (AnomalyScores::default(), true),
+            ScoreSource::Vae { .. } => (scores.unwrap_or_default(), scores.is_some()),
+            _ => (scores.unwrap_or_default(), true),
         };
         let inputs = CycleInputs {
             time_us,
@@ -332,7 +364,7 @@ fn load_calibration(
     method: Method,
     weights_dir: &Path,
 ) -> Result<fsw::latch::LatchConfig, StackError> {
-    let path = calibration_path(&method.weights_path(weights_dir));
+    let path = method.calibration_path(weights_dir);
     let command = method.calibrate_command(weights_dir);
     let invalid = |reason: String| MethodError::CalibrationInvalid {
         method: method.name(),

@@ -27,7 +27,7 @@ use sim_harness::faults::FaultKind;
 use sim_harness::sil::executive::{run_episode, SilConfig};
 use sim_harness::sil::metrics::EpisodeMetrics;
 use sim_harness::sil::SilError;
-use stack::calibration::{calibration_path, write_atomic, CalibrationError, DetectorCalibration};
+use stack::calibration::{write_atomic, CalibrationError, DetectorCalibration};
 use stack::{Arming, FlightStack, Method, MethodError, StackInit};
 
 /// Seed offset of the false-alarm episodes (never among the calibration rollouts' seeds).
@@ -323,6 +323,12 @@ pub fn calibrate(
 ) -> Result<CalibrateReport, CalibrateError> {
     cfg.validate()?;
     let method = cfg.method;
+    if method.has_frame_monitors() {
+        return Err(CalibrateError::NoDetector {
+            method: method.name(),
+            reason: "its VAE is TA-PPO's; its monitors are calibrated by `monitor_cal::calibrate_monitors`".into(),
+        });
+    }
     if !method.has_fault_module() || !method.needs_weights() {
         return Err(CalibrateError::NoDetector {
             method: method.name(),
@@ -457,12 +463,14 @@ pub fn calibrate(
         n,
         m,
         k_clear: cfg.sil.stack.core.latch.k_clear(),
+        decide_on: fsw::latch::DecideOn::Overall,
+        deciding_channels: [true; NUM_CHANNELS],
         held_out_samples: held_out.len(),
         provenance: cfg.provenance.clone(),
     };
 
     // Validate before writing either file, so a bad calibration leaves both untouched.
-    let cal_path = calibration_path(&weights_path);
+    let cal_path = method.calibration_path(&cfg.sil.stack.weights_dir);
     calibration.latch_config(&cal_path)?;
     let bytes = agent.to_bytes()?;
     write_atomic(&weights_path, &bytes).map_err(|source| CalibrationError::Io {

@@ -6,6 +6,7 @@ pub mod dagger;
 pub mod error;
 pub mod imitation_record;
 pub mod methods;
+pub mod monitor_cal;
 pub mod optim;
 pub mod plant;
 pub mod ppo;

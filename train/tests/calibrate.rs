@@ -275,3 +275,76 @@ fn sil_054_missing_or_corrupt_calibration_is_typed_error() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&ppo);
 }
+
+/// SIL-059: the fused detector's calibration (`ta-ppo-fused`) needs TA-PPO's VAE calibration
+/// (missing: a typed error naming the command), takes its τ_fault, sets each channel's τ by the
+/// chosen rule (the paper's μ + kσ, or at least the largest held-out nominal score), decides on
+/// LiDAR, RGB-D and IMU, is reproducible bit for bit from its seed, and the SIL flies the method
+/// with the monitors' scores on the latch.
+#[test]
+fn sil_059_fused_calibration_sets_channel_tau_and_is_reproducible() {
+    use fsw::latch::DecideOn;
+    use train::monitor_cal::{calibrate_monitors, TauRule};
+    let dir = weights_dir("fused", Method::TaPpo, &AgentConfig::ta_ppo(Preset::Small));
+    let fused = |dir: &Path| {
+        let mut cfg = tiny(dir);
+        cfg.method = Method::TaPpoFused;
+        // Past the gyro monitor's 20 s warm-up, so every channel has nominal scores.
+        cfg.sil = sil(dir, 22);
+        cfg.fallback_episodes = 2;
+        cfg.fault_episodes = 1;
+        cfg.fault_onset_s = (1.0, 1.0);
+        cfg
+    };
+    let short = {
+        let mut c = fused(&dir);
+        c.sil = sil(&dir, 3);
+        c
+    };
+    let missing = calibrate_monitors(&short, TauRule::Paper, &|_| {});
+    assert!(
+        matches!(&missing, Err(CalibrateError::Sil(SilError::Method(MethodError::CalibrationInvalid { command, .. })))
+            if command.contains("aeronav calibrate --method ta-ppo")),
+        "{missing:?}"
+    );
+    let vae = run(&dir);
+    assert!(matches!(
+        calibrate_monitors(&short, TauRule::Paper, &|_| {}),
+        Err(CalibrateError::InvalidParameter {
+            field: "seconds",
+            ..
+        })
+    ));
+    let paper = calibrate_monitors(&fused(&dir), TauRule::Paper, &|_| {}).expect("fused runs");
+    let bytes = std::fs::read(Method::TaPpoFused.calibration_path(&dir)).expect("written");
+    let again = calibrate_monitors(&fused(&dir), TauRule::Paper, &|_| {}).expect("fused runs");
+    assert_eq!(paper, again);
+    assert_eq!(
+        std::fs::read(Method::TaPpoFused.calibration_path(&dir)).expect("written"),
+        bytes,
+        "the same seed writes the same file"
+    );
+    let c = &paper.calibration;
+    assert_eq!(c.overall, vae.calibration.overall);
+    assert_eq!(c.decide_on, DecideOn::Channels);
+    assert_eq!(c.deciding_channels, [true, true, true, false]);
+    for r in &paper.roc {
+        assert_eq!(r.chosen.tau, r.paper.tau);
+        assert_eq!(c.channel_tau[r.channel.index()], r.paper.tau);
+        assert!(r.points.windows(2).all(|w| w[0].tau < w[1].tau
+            && w[0].false_alarm >= w[1].false_alarm
+            && w[0].detection >= w[1].detection));
+    }
+    let held = calibrate_monitors(&fused(&dir), TauRule::HeldOutMax, &|_| {}).expect("runs");
+    for r in &held.roc {
+        assert!(r.chosen.tau >= r.paper.tau && r.chosen.tau >= r.zero_false_alarm.tau);
+        assert_eq!(r.chosen.false_alarm, 0.0, "{:?}", r.channel);
+    }
+    let ep = run_episode(Method::TaPpoFused, &sil(&dir, 3), 9).expect("the SIL flies it");
+    let tau = held.calibration.tau_fault();
+    assert!(ep.rows.iter().all(|r| (r.tau - tau).abs() < 1e-6));
+    assert!(
+        ep.rows.iter().any(|r| r.channel_scores[3] > 0.0),
+        "monitors score"
+    );
+}

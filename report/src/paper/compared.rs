@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use super::*;
-use sim_harness::sil::telemetry::CycleRow;
+use crate::detection::latches_before;
 
 /// A learned method's network in one phrase, from its manifest's `config` (the agents'
 /// `AgentConfig`, or SAC's `networks`).
@@ -129,18 +129,6 @@ pub fn compared_table(inp: &PaperInputs) -> String {
         );
     }
     s
-}
-
-/// Latch events (a cycle latched after one that was not) before `t_s` in `rows`, and the time
-/// flown before it, s.
-fn latches_before(rows: &[CycleRow], t_s: f32, dt: f32) -> (usize, f32) {
-    let before: Vec<&CycleRow> = rows.iter().filter(|r| r.t_s < t_s).collect();
-    let events = before
-        .iter()
-        .zip(std::iter::once(&false).chain(before.iter().map(|r| &r.latched)))
-        .filter(|(r, &prev)| r.latched && !prev)
-        .count();
-    (events, before.len() as f32 * dt)
 }
 
 /// Detection by the fault modules: per fault type the detection rate with its interval and the

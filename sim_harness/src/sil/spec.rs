@@ -166,8 +166,7 @@ fn weights_digest(method: Method, dir: &Path) -> String {
     if !method.needs_weights() {
         return String::new();
     }
-    let w = method.weights_path(dir);
-    [w.clone(), w.with_extension("calibration.json")]
+    [method.weights_path(dir), method.calibration_path(dir)]
         .iter()
         .map(|p| match std::fs::read(p) {
             Ok(b) => format!("{:016x}", fnv1a64(&b)),
@@ -183,6 +182,11 @@ fn weights_digest(method: Method, dir: &Path) -> String {
 /// method flies seed `RESULTS_SEED_BASE + i`. Fixed, so pages of different builds pair by seed;
 /// nothing that ships is chosen on these seeds.
 pub const RESULTS_SEED_BASE: u64 = 500_000;
+
+/// First seed of the detection benchmark (`aeronav detect-eval`'s default): fault flight i flies
+/// `DETECTION_SEED_BASE + i`, fault-free flight i `DETECTION_SEED_BASE + 100 000 + i`. No
+/// calibration, selection or results-page flight uses these seeds.
+pub const DETECTION_SEED_BASE: u64 = 700_000;
 
 /// First seed of the selection flights that choose what ships (`train::select`): episode i flies
 /// `SELECTION_SEED_BASE + i`, a training seed (bit 62 set, as the trainers' episode seeds are),

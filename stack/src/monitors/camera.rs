@@ -1,0 +1,55 @@
+//! RGB-D frame monitor: a missing frame, and image noise from the roughness of each frame.
+//!
+//! Rendered debris is smooth shading on a black sky, so the horizontal second difference of the
+//! luminance is near zero on most pixels. Its mean, each term clipped at [`CLIP`], is the
+//! monitor's score: object edges and glints are a small share of the pixels, and the sparse white
+//! speckle of a radiation spike adds at most its share times the clip. Additive pixel noise of
+//! σ ≥ 0.2 lifts every pixel's term to the clip.
+
+use super::MISSING_SCORE;
+use crate::frame::RgbdImage;
+
+/// Largest contribution of one pixel, RGB units.
+pub const CLIP: f32 = 0.05;
+
+/// The RGB-D channel's score: the clipped mean |luminance second difference| of the frame, RGB
+/// units; a missing frame scores [`MISSING_SCORE`].
+#[derive(Debug, Clone, Default)]
+pub struct CameraMonitor {
+    last: f32,
+}
+
+impl CameraMonitor {
+    /// Scores the latest frame; a frame is scored once, on the cycle it arrives.
+    pub fn score(&mut self, image: &RgbdImage, fresh: bool) -> f32 {
+        if !image.valid {
+            self.last = MISSING_SCORE;
+        } else if fresh {
+            self.last = roughness(image).unwrap_or(0.0);
+        }
+        self.last
+    }
+}
+
+fn luminance(px: &[f32; 4]) -> f32 {
+    (px[0] + px[1] + px[2]) / 3.0
+}
+
+/// Mean of min(|L[u+1] − 2 L[u] + L[u−1]|, [`CLIP`]) along every row; `None` for a frame under
+/// 3 pixels wide or whose pixel count does not match its size. A non-finite pixel counts as the
+/// clip.
+pub fn roughness(image: &RgbdImage) -> Option<f32> {
+    let (w, h) = (image.width, image.height);
+    if w < 3 || image.pixels.len() != w * h {
+        return None;
+    }
+    let (mut sum, mut n) = (0.0f64, 0u64);
+    for row in image.pixels.chunks_exact(w) {
+        for t in row.windows(3) {
+            let d = (luminance(&t[2]) - 2.0 * luminance(&t[1]) + luminance(&t[0])).abs();
+            sum += f64::from(if d.is_finite() { d.min(CLIP) } else { CLIP });
+            n += 1;
+        }
+    }
+    Some((sum / n as f64) as f32)
+}

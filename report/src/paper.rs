@@ -100,7 +100,7 @@ pub fn convergence(method: Method, weights_dir: &Path) -> Convergence {
     if !method.needs_weights() {
         return Convergence::NotApplicable;
     }
-    let p = weights_dir.join(format!("{}.manifest.json", method.name()));
+    let p = weights_dir.join(format!("{}.manifest.json", method.weights_method().name()));
     let Ok(text) = fs::read_to_string(&p) else {
         return Convergence::NoManifest;
     };

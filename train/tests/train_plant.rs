@@ -262,7 +262,7 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
     use sim_harness::config::FaultConfig;
     use sim_harness::sil::campaign::DEFAULT_WEIGHTS_DIR;
     use sim_harness::sil::{run_episode, SilConfig};
-    use stack::calibration::{calibration_path, DetectorCalibration};
+    use stack::calibration::DetectorCalibration;
     use stack::pilot::LearnedPilot;
 
     let evaluation = SilConfig::evaluation(EnvConfig::train());
@@ -279,8 +279,8 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
         .collect();
     assert_eq!(
         learned.len(),
-        7,
-        "ta-ppo, ppo-cnn, sac-cnn and four ablations"
+        8,
+        "ta-ppo, ppo-cnn, sac-cnn, four ablations and ta-ppo-fused (ta-ppo's weights)"
     );
     for m in learned {
         let path = m.weights_path(&dir);
@@ -289,17 +289,19 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
             .unwrap_or_else(|e| panic!("{}: {e}", m.name()));
         assert_eq!(pilot.has_detector(), m.has_fault_module(), "{}", m.name());
         if m.has_fault_module() {
-            let cal = calibration_path(&path);
+            let cal = m.calibration_path(&dir);
             let c = DetectorCalibration::load(&cal).unwrap_or_else(|e| panic!("{e}"));
             c.latch_config(&cal).unwrap_or_else(|e| panic!("{e}"));
         }
 
         let manifest: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.join(format!("{}.manifest.json", m.name())))
-                .unwrap_or_else(|e| panic!("{}: no manifest: {e}", m.name())),
+            &std::fs::read_to_string(
+                dir.join(format!("{}.manifest.json", m.weights_method().name())),
+            )
+            .unwrap_or_else(|e| panic!("{}: no manifest: {e}", m.name())),
         )
         .expect("manifest is JSON");
-        assert_eq!(manifest["method"], m.name());
+        assert_eq!(manifest["method"], m.weights_method().name());
         let file = models::weights::parse(&std::fs::read(&path).expect("weights")).expect("parse");
         let inside: serde_json::Value =
             serde_json::from_str(file.meta(models::weights::META_CONFIG).expect("config"))

@@ -112,7 +112,7 @@ pub fn compared_table(inp: &PaperInputs) -> String {
         if !m.needs_weights() {
             continue;
         }
-        let path = manifest_path(inp.weights_dir, m);
+        let path = manifest_path(inp.weights_dir, m.weights_method());
         let manifest = fs::read_to_string(&path)
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
@@ -120,7 +120,13 @@ pub fn compared_table(inp: &PaperInputs) -> String {
             let _ = writeln!(s, "| {} | — | no readable manifest | — |", m.name());
             continue;
         };
-        let (training, note) = recipe(&mf);
+        let (training, mut note) = recipe(&mf);
+        if m.has_frame_monitors() {
+            note = format!(
+                "`{}`'s weights; the latch decides on the frame monitors, each channel against its own τ (docs/detector.md). {note}",
+                m.weights_method().name()
+            );
+        }
         let _ = writeln!(
             s,
             "| {} | {} | {training} | {note} |",

@@ -26,6 +26,9 @@ pub fn table_i(inp: &PaperInputs) -> String {
         .map(|&(m, a, b, c, d)| (m, Some((a, b, c, d))))
         .collect();
     rows.insert(1, (Method::MpcFdir, None));
+    if let Some(i) = rows.iter().position(|(m, _)| *m == Method::TaPpo) {
+        rows.insert(i + 1, (Method::TaPpoFused, None));
+    }
     for (m, paper) in rows {
         let p = |f: &dyn Fn(PaperRowI) -> String| paper.map_or_else(|| "— (ours)".to_string(), f);
         let conv = convergence_cell(&convergence(m, inp.weights_dir));

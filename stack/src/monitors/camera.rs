@@ -31,8 +31,9 @@ impl CameraMonitor {
     }
 }
 
-fn luminance(px: &[f32; 4]) -> f32 {
-    (px[0] + px[1] + px[2]) / 3.0
+/// Three times the luminance (the division is done once per frame, not per pixel).
+fn luminance3(px: &[f32; 4]) -> f32 {
+    px[0] + px[1] + px[2]
 }
 
 /// Mean of min(|L[u+1] − 2 L[u] + L[u−1]|, [`CLIP`]) along every row; `None` for a frame under
@@ -45,11 +46,20 @@ pub fn roughness(image: &RgbdImage) -> Option<f32> {
     }
     let (mut sum, mut n) = (0.0f64, 0u64);
     for row in image.pixels.chunks_exact(w) {
-        for t in row.windows(3) {
-            let d = (luminance(&t[2]) - 2.0 * luminance(&t[1]) + luminance(&t[0])).abs();
-            sum += f64::from(if d.is_finite() { d.min(CLIP) } else { CLIP });
-            n += 1;
+        // Each pixel's luminance once, rolled through the three-pixel window; a row's sum in
+        // eight f32 lanes (≤ 192 terms of ≤ 0.05; eight, so the adds do not wait on each
+        // other), the frame's in f64.
+        let clip3 = 3.0 * CLIP;
+        let (mut a, mut b) = (luminance3(&row[0]), luminance3(&row[1]));
+        let mut lanes = [0.0f32; 8];
+        for (i, px) in row[2..].iter().enumerate() {
+            let c = luminance3(px);
+            let d = (c - 2.0 * b + a).abs();
+            lanes[i & 7] += if d.is_finite() { d.min(clip3) } else { clip3 };
+            (a, b) = (b, c);
         }
+        sum += f64::from(lanes.iter().sum::<f32>()) / 3.0;
+        n += (w - 2) as u64;
     }
     Some((sum / n as f64) as f32)
 }

@@ -23,11 +23,20 @@ pub const REF_NOISE: f32 = 5e-3;
 /// navigation filter is still learning the turn-on bias, and the test would flag that.
 pub const WARM_UP_CYCLES: u32 = 400;
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 struct Sample {
-    omega: [f32; 3],
     m: [f32; 3],
+    /// The rotation from this sample's body frame back to the previous sample's (trapezoidal
+    /// rate over the step; back in time m turns at +ω), made once when the sample arrives.
+    back: Mat3,
+    omega: [f32; 3],
 }
+
+const EMPTY: Sample = Sample {
+    m: [0.0; 3],
+    back: IDENTITY,
+    omega: [0.0; 3],
+};
 
 /// The IMU channel's score: the largest residual slope over the windows, σ, from
 /// [`WARM_UP_CYCLES`] after the first sample (0 before); a missing sample scores
@@ -48,7 +57,7 @@ impl GyroMonitor {
     /// A monitor for samples `dt_s` apart.
     pub fn new(dt_s: f32) -> Self {
         GyroMonitor {
-            ring: [Sample::default(); CAPACITY],
+            ring: [EMPTY; CAPACITY],
             head: 0,
             len: 0,
             dt_s,
@@ -67,10 +76,21 @@ impl GyroMonitor {
             self.len = 0;
             return MISSING_SCORE;
         }
+        let omega = nav.omega_body_radps;
+        let back = if self.len == 0 {
+            IDENTITY
+        } else {
+            let prev = self.ring[self.head].omega;
+            rotation(
+                &core::array::from_fn(|i| 0.5 * (prev[i] + omega[i])),
+                self.dt_s,
+            )
+        };
         self.head = (self.head + 1) % CAPACITY;
         self.ring[self.head] = Sample {
-            omega: nav.omega_body_radps,
             m: imu.mag_ref_body,
+            back,
+            omega,
         };
         self.len = (self.len + 1).min(CAPACITY);
         self.seen = self.seen.saturating_add(1);
@@ -101,13 +121,10 @@ impl GyroMonitor {
         let (mut st, mut stt) = (0.0f32, 0.0f32);
         let mut su = [0.0f32; 3];
         let mut stu = [0.0f32; 3];
-        let mut prev = self.at(w - 1);
         for age in (0..w).rev() {
             let s = self.at(age);
             if age != w - 1 {
-                // Trapezoidal rate over the step; back in time m turns at +ω.
-                let om = core::array::from_fn(|i| 0.5 * (prev.omega[i] + s.omega[i]));
-                c = mat_mul(&c, &rotation(&om, self.dt_s));
+                c = mat_mul(&c, &s.back);
             }
             let u = mat_vec(&c, &s.m);
             let t = (w - 1 - age) as f32 * self.dt_s;
@@ -117,7 +134,6 @@ impl GyroMonitor {
                 su[i] += u[i];
                 stu[i] += t * u[i];
             }
-            prev = s;
         }
         let n = w as f32;
         let sxx = stt - st * st / n;

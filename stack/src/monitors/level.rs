@@ -26,8 +26,9 @@ impl MedianAbs {
 
     /// Adds |d|; a non-finite value counts in the last bin (it is no evidence of a quiet signal).
     pub fn add(&mut self, d: f32) {
-        let b = (d.abs() / self.bin).floor();
-        // `as` saturates, and NaN maps to 0, so it is sent to the last bin explicitly.
+        let b = d.abs() / self.bin;
+        // Truncation is the floor of a non-negative value; `as` saturates and maps NaN to 0, so
+        // NaN is sent to the last bin explicitly.
         let i = if b.is_finite() {
             (b as usize).min(BINS - 1)
         } else {

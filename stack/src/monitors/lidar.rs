@@ -48,19 +48,59 @@ impl Default for LidarMonitor {
 }
 
 /// The ray of a return: its channel (2° apart from −15°) and its azimuth to 0.1° (the presets'
-/// columns are 0.2° and 2° apart), from the direction, which the ray fixes exactly.
+/// columns are 0.2° and 2° apart), from the direction, which the ray fixes exactly. The angles
+/// come from polynomials accurate to 10⁻⁵ rad, far inside the 0.05° that rounding to the key
+/// tolerates, at a fraction of `asin` and `atan2`'s cost (every ray of a sweep is keyed).
 fn key(p: &[f32; 3]) -> Option<Return> {
     let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
     if !(r.is_finite() && r > 0.0) {
         return None;
     }
-    let el = (p[2] / r).asin().to_degrees();
-    let az = p[1].atan2(p[0]).to_degrees().rem_euclid(360.0);
-    let ch = ((el + 15.0) / 2.0).round();
+    let el = asin_small(p[2] / r).to_degrees();
+    let mut az = atan2_fast(p[1], p[0]).to_degrees();
+    if az < 0.0 {
+        az += 360.0;
+    }
+    // Rounding by truncation of x + 0.5 (every x here is ≥ 0): `round` is a library call on a
+    // baseline x86-64 target, and this runs once per ray.
+    let ch = (el + 15.0) / 2.0 + 0.5;
     if !(0.0..16.0).contains(&ch) {
         return None;
     }
-    Some((ch as u32 * 4000 + (az * 10.0).round() as u32, r))
+    Some((ch as u32 * 4000 + (az * 10.0 + 0.5) as u32, r))
+}
+
+/// asin(x) for |x| ≤ sin 20° (the LiDAR's ±15° channels), by its series to x⁷: error < 10⁻⁶
+/// rad there; larger |x| fall outside every channel anyway.
+fn asin_small(x: f32) -> f32 {
+    let x2 = x * x;
+    x * (1.0 + x2 * (1.0 / 6.0 + x2 * (3.0 / 40.0 + x2 * (5.0 / 112.0))))
+}
+
+/// atan2(y, x) from a minimax polynomial of atan on [0, 1] (error < 10⁻⁵ rad) and the octant.
+fn atan2_fast(y: f32, x: f32) -> f32 {
+    use core::f32::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den) = if ax >= ay { (ay, ax) } else { (ax, ay) };
+    if den == 0.0 {
+        return 0.0;
+    }
+    let t = num / den;
+    let t2 = t * t;
+    let mut a = t
+        * (0.999_866
+            + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133_0 + t2 * 0.020_835_1))));
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
 }
 
 impl LidarMonitor {
@@ -79,7 +119,11 @@ impl LidarMonitor {
         let room = self.cur.capacity();
         self.cur
             .extend(scan.points.iter().filter_map(key).take(room));
-        self.cur.sort_unstable_by_key(|r| r.0);
+        // A driver's canonical (channel, column) order is already sorted but for the ghosts at
+        // the end and the azimuth wrap; sorting only when needed keeps the common case linear.
+        if !self.cur.windows(2).all(|w| w[0].0 <= w[1].0) {
+            self.cur.sort_unstable_by_key(|r| r.0);
+        }
         self.last = median_change(&self.older, &self.prev, &self.cur).unwrap_or(0.0);
         // Rotate the buffers: cur → prev → older → (reused as the next cur).
         core::mem::swap(&mut self.older, &mut self.prev);
@@ -109,4 +153,28 @@ pub fn median_change(older: &[Return], prev: &[Return], cur: &[Return]) -> Optio
         }
     }
     (h.len() >= MIN_MATCHED).then(|| h.median()).flatten()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_angles_match_libm_well_inside_the_key_rounding() {
+        let mut worst = 0.0f32;
+        for i in 0..3600 {
+            let a = (i as f32 * 0.1 - 180.0).to_radians();
+            let (y, x) = (3.0 * a.sin(), 3.0 * a.cos());
+            let mut d = (atan2_fast(y, x) - y.atan2(x)).abs();
+            if d > core::f32::consts::PI {
+                d = 2.0 * core::f32::consts::PI - d;
+            }
+            worst = worst.max(d);
+        }
+        assert!(worst < 2e-5, "atan2 error {worst}");
+        for i in 0..=400 {
+            let x = (i as f32 / 400.0 - 0.5) * 0.7;
+            assert!((asin_small(x) - x.asin()).abs() < 2e-5, "asin({x})");
+        }
+    }
 }

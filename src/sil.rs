@@ -98,9 +98,69 @@ pub fn spec(args: &SilArgs) -> CampaignSpec {
     spec
 }
 
-/// Builds the campaign configuration from the options.
+/// Builds the campaign configuration from the options: a method named twice, or seeds that
+/// would wrap past 2⁶⁴ − 1, are refused before anything flies (SIL-084).
 pub fn config(args: &SilArgs) -> Result<CampaignConfig, SilError> {
-    spec(args).config(&args.weights, !args.sequential)
+    let cfg = spec(args).config(&args.weights, !args.sequential)?;
+    check_campaign(&cfg)?;
+    Ok(cfg)
+}
+
+/// A campaign the CLI flies: no method twice, no seed past 2⁶⁴ − 1.
+pub fn check_campaign(cfg: &CampaignConfig) -> Result<(), SilError> {
+    for (i, m) in cfg.methods.iter().enumerate() {
+        if cfg.methods[..i].contains(m) {
+            return Err(SilError::InvalidParameter {
+                field: "methods",
+                reason: format!("`{}` is named twice", m.name()),
+            });
+        }
+    }
+    if cfg.seed.checked_add(cfg.episodes as u64 - 1).is_none() {
+        return Err(SilError::InvalidParameter {
+            field: "seed",
+            reason: format!(
+                "seeds {}.. for {} episodes would pass 2^64 - 1 and wrap",
+                cfg.seed, cfg.episodes
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Creates `dir` and proves it writable before a campaign flies, so results are never lost to an
+/// unwritable report folder at the end (SIL-085).
+pub fn check_writable(dir: &std::path::Path) -> Result<(), SilError> {
+    let fail = |e: std::io::Error| SilError::InvalidParameter {
+        field: "out",
+        reason: format!("cannot write the report folder {}: {e}", dir.display()),
+    };
+    std::fs::create_dir_all(dir).map_err(fail)?;
+    let probe = dir.join(".aeronav-write-probe");
+    std::fs::write(&probe, b"").map_err(fail)?;
+    std::fs::remove_file(&probe).map_err(fail)
+}
+
+/// An error when no requested method flew, naming why each was skipped (SIL-083): a campaign
+/// that flew nothing must not look like a result.
+pub fn check_something_flew(result: &sim_harness::sil::CampaignResult) -> Result<(), SilError> {
+    if result.methods.iter().any(|m| m.status.is_ok()) {
+        return Ok(());
+    }
+    let why: Vec<String> = result
+        .methods
+        .iter()
+        .filter_map(|m| {
+            m.status
+                .as_ref()
+                .err()
+                .map(|e| format!("{}: {e}", m.method.name()))
+        })
+        .collect();
+    Err(SilError::InvalidParameter {
+        field: "methods",
+        reason: format!("no requested method flew ({})", why.join("; ")),
+    })
 }
 
 fn bar(len: u64) -> ProgressBar {
@@ -122,6 +182,7 @@ fn threads(cfg: &CampaignConfig, episodes: usize) -> usize {
 
 fn run_shard(args: &SilArgs, shard: Shard) -> Result<(), SilError> {
     let cfg = config(args)?;
+    check_writable(&args.out)?;
     let flyable = cfg
         .methods
         .iter()
@@ -163,6 +224,7 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
         return run_shard(args, Shard::parse(s)?);
     }
     let cfg = config(args)?;
+    check_writable(&args.out)?;
     let flyable = cfg
         .methods
         .iter()
@@ -175,6 +237,7 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
+    check_something_flew(&result)?;
     let threads = threads(&cfg, cfg.episodes);
     print!("{}", report::terminal_table(&result));
     let files = report::write_report(&result, &args.out, threads)?;
@@ -188,4 +251,109 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
         println!("  {}", f.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sil: SilArgs,
+    }
+
+    fn args(extra: &[&str]) -> SilArgs {
+        let mut v = vec!["aeronav"];
+        v.extend_from_slice(extra);
+        Cli::parse_from(v).sil
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("aeronav-cli-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// SIL-083: a campaign in which no requested method flies (here: no weights in the folder)
+    /// is an error that names why each was skipped, not an empty report and exit 0.
+    #[test]
+    fn sil_083_a_campaign_that_flew_nothing_is_an_error() {
+        let empty = tmp("noweights");
+        std::fs::create_dir_all(&empty).unwrap();
+        let out = tmp("out83");
+        let a = args(&[
+            "--methods",
+            "ta-ppo,ppo-cnn",
+            "--episodes",
+            "1",
+            "--max-steps",
+            "4",
+            "--weights",
+            empty.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let e = run(&a).expect_err("nothing flew");
+        let text = e.to_string();
+        assert!(text.contains("no requested method flew"), "{text}");
+        assert!(
+            text.contains("ta-ppo") && text.contains("ppo-cnn"),
+            "{text}"
+        );
+        // A campaign in which one method flies is a result.
+        let ok = args(&[
+            "--methods",
+            "mpc,ta-ppo",
+            "--episodes",
+            "1",
+            "--max-steps",
+            "4",
+            "--weights",
+            empty.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        run(&ok).expect("mpc flies, ta-ppo is skipped");
+        let _ = std::fs::remove_dir_all(&empty);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    /// SIL-084: a method named twice and seeds that would wrap past 2⁶⁴ − 1 are refused before
+    /// anything flies.
+    #[test]
+    fn sil_084_duplicate_methods_and_wrapping_seeds_are_refused() {
+        let e = config(&args(&["--methods", "mpc,mpc-fdir,mpc"])).expect_err("duplicate");
+        assert!(e.to_string().contains("`mpc` is named twice"), "{e}");
+        let max = u64::MAX.to_string();
+        let e = config(&args(&["--seed", &max, "--episodes", "2"])).expect_err("wraps");
+        assert!(e.to_string().contains("wrap"), "{e}");
+        assert!(config(&args(&["--seed", &max, "--episodes", "1"])).is_ok());
+    }
+
+    /// SIL-085: an unwritable report folder is found before the campaign flies.
+    #[test]
+    fn sil_085_an_unwritable_report_folder_is_refused_before_flight() {
+        let file = tmp("plainfile");
+        std::fs::write(&file, b"not a folder").unwrap();
+        let out = file.join("report");
+        let started = Instant::now();
+        let e = run(&args(&[
+            "--methods",
+            "mpc",
+            "--episodes",
+            "50",
+            "--out",
+            out.to_str().unwrap(),
+        ]))
+        .expect_err("cannot write under a file");
+        assert!(
+            e.to_string().contains("cannot write the report folder"),
+            "{e}"
+        );
+        // Refused at once: 50 full episodes would take minutes.
+        assert!(started.elapsed().as_secs() < 10);
+        let _ = std::fs::remove_file(&file);
+    }
 }

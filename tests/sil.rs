@@ -139,8 +139,8 @@ fn sil_010_lidar_blackout_detected_safehold_recovers_to_nominal() {
 
 /// SIL-058: the shadow is an exact copy of the stack: with a fault that changes no frame (LiDAR
 /// noise of σ 0), its command equals the flown one bit for bit on every cycle from the onset,
-/// for the MPC and for a learned policy with its recurrent state; the fault then recovers at
-/// once.
+/// for the MPC, for a learned policy with its recurrent state and for the fused detector with its
+/// frame monitors' history; the fault then recovers at once.
 #[test]
 fn sil_058_shadow_of_an_empty_fault_flies_bit_for_bit_like_the_stack() {
     use models::config::{AgentConfig, Preset};
@@ -151,6 +151,28 @@ fn sil_058_shadow_of_an_empty_fault_flies_bit_for_bit_like_the_stack() {
         .expect("agent")
         .save(&Method::PpoCnn.weights_path(&dir))
         .expect("saved");
+    // The fused detector: TA-PPO's weights and a calibration deciding on the frame monitors.
+    Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 12)
+        .expect("agent")
+        .save(&Method::TaPpo.weights_path(&dir))
+        .expect("saved");
+    stack::calibration::DetectorCalibration {
+        overall: fsw::latch::TauCalibration {
+            mu: 1.0,
+            sigma: 1.0,
+            k: 3.2,
+        },
+        channel_tau: [0.25, 0.005, 6.0, 50.0],
+        n: 3,
+        m: 5,
+        k_clear: 20,
+        decide_on: fsw::latch::DecideOn::Channels,
+        deciding_channels: [true, true, true, false],
+        held_out_samples: 2,
+        provenance: "SIL-058".into(),
+    }
+    .save(&Method::TaPpoFused.calibration_path(&dir))
+    .expect("calibration saved");
     let mut cfg = config(
         6,
         FaultConfig {
@@ -162,7 +184,7 @@ fn sil_058_shadow_of_an_empty_fault_flies_bit_for_bit_like_the_stack() {
         },
     );
     cfg.stack.weights_dir = dir.clone();
-    for method in [Method::Mpc, Method::PpoCnn] {
+    for method in [Method::Mpc, Method::PpoCnn, Method::TaPpoFused] {
         let ep = run_episode(method, &cfg, 3).expect("flies");
         let shadowed: Vec<_> = ep.rows.iter().filter(|r| r.t_s >= 2.0).collect();
         assert_eq!(shadowed.len(), 80, "{}", method.name());

@@ -184,6 +184,12 @@ impl DetectorCalibration {
                 })?;
             deciding_channels[c.index()] = true;
         }
+        if decide_on != DecideOn::Overall && !deciding_channels.contains(&true) {
+            return Err(format(format!(
+                "decide_on `{}` with no deciding channel: the latch could never set",
+                file.decide_on
+            )));
+        }
         let cal = DetectorCalibration {
             overall: TauCalibration {
                 mu: file.mu,
@@ -311,6 +317,14 @@ mod tests {
         let loaded = DetectorCalibration::load(&path).unwrap();
         assert_eq!(loaded.decide_on, DecideOn::Overall, "{old}");
         assert_eq!(loaded.deciding_channels, [true; NUM_CHANNELS]);
+        // Deciding on the channels with none deciding could never latch.
+        let mut none = sample();
+        none.deciding_channels = [false; NUM_CHANNELS];
+        none.save(&path).unwrap();
+        assert!(matches!(
+            DetectorCalibration::load(&path),
+            Err(CalibrationError::Format { .. })
+        ));
         std::fs::write(&path, "{\"version\": 2}").unwrap();
         assert!(matches!(
             DetectorCalibration::load(&path),

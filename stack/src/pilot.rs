@@ -95,8 +95,6 @@ impl LearnedPilot {
         }
     }
 
-    /// One decision (action and, for an agent with a VAE, the anomaly scores); `None` if the
-    /// runtime refused the input or failed (the core then sees `InferenceStatus::Unavailable`).
     /// Whether decisions score each channel with the others masked (see
     /// [`InferenceRuntime::set_channel_scores`]; SAC has no detector).
     pub fn set_channel_scores(&mut self, on: bool) {
@@ -105,6 +103,8 @@ impl LearnedPilot {
         }
     }
 
+    /// One decision (action and, for an agent with a VAE, the anomaly scores); `None` if the
+    /// runtime refused the input or failed (the core then sees `InferenceStatus::Unavailable`).
     pub fn decide(&mut self, obs: &SensorInput, nav: &NavEstimate) -> Option<Decision> {
         if !fill_bulk(obs, &mut self.lidar, &mut self.camera) {
             return None;

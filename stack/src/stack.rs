@@ -315,7 +315,8 @@ impl FlightStack {
         // A failed decision gives no VAE sample: the latch then skips the cycle rather than
         // counting a made-up clean score.
         // The fused detector's monitors score every cycle; without a decision its overall score
-        // stays 0, which decides nothing when the calibration decides on the channels.
+        // stays 0, which decides nothing: its calibration must decide on the channels
+        // (`load_calibration` refuses any other rule for it).
         let (to_latch, scores_fresh) = match &self.scores {
             s if !s.armed() => (AnomalyScores::default(), true),
             ScoreSource::Vae { .. } => (scores.unwrap_or_default(), scores.is_some()),
@@ -382,6 +383,15 @@ fn load_calibration(
         }
         other => invalid(other.to_string()),
     })?;
+    // The fused detector has no overall score on a failed decision, so it may only decide on its
+    // channels, which the monitors score every cycle.
+    if method.has_frame_monitors() && cal.decide_on != fsw::latch::DecideOn::Channels {
+        return Err(invalid(format!(
+            "decide_on is `{}`; the fused detector decides on `channels`",
+            cal.decide_on.name()
+        ))
+        .into());
+    }
     Ok(cal
         .latch_config(&path)
         .map_err(|e| invalid(e.to_string()))?)

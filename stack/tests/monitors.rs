@@ -62,6 +62,30 @@ fn stk_003_lidar_monitor_flags_noise_and_blackout_not_clean_sweeps() {
     assert_eq!(m.score(&LidarScan::blank(5_200_000), false), MISSING_SCORE);
     // After the blackout the history starts again: no evidence until three sweeps match.
     assert_eq!(m.score(&wall_sweep(&mut rng, 0.0, 5.3), true), 0.0);
+    assert_eq!(m.score(&wall_sweep(&mut rng, 0.0, 5.4), true), 0.0);
+    let third = m.score(&wall_sweep(&mut rng, 0.0, 5.5), true);
+    assert!(
+        third > 0.0 && third < 0.6 * LIDAR_TAU,
+        "third clean sweep scores {third}"
+    );
+
+    // A copy (the SIL's shadow stack) scores every later sweep exactly as the original, even
+    // one made while its history was empty.
+    let mut fresh = LidarMonitor::default();
+    let mut copy = fresh.clone();
+    for k in 0..6 {
+        let sweep = wall_sweep(&mut rng, 0.2 * (k % 2) as f32, 6.0 + 0.1 * k as f32);
+        assert_eq!(
+            fresh.score(&sweep, true).to_bits(),
+            copy.score(&sweep, true).to_bits()
+        );
+    }
+    let mut later = fresh.clone();
+    let sweep = wall_sweep(&mut rng, 0.2, 7.0);
+    assert_eq!(
+        fresh.score(&sweep, true).to_bits(),
+        later.score(&sweep, true).to_bits()
+    );
 }
 
 /// A lit sphere of radius 30 px on a black sky, with additive pixel noise of σ `sigma` clamped to
@@ -111,6 +135,12 @@ fn stk_004_camera_monitor_flags_noise_and_blackout_not_clean_frames() {
     let noisy = m.score(&sphere_frame(&mut rng, 0.2, 0), true);
     assert!(noisy > 5.0 * CAMERA_TAU, "noisy frame scores {noisy}");
     assert_eq!(m.score(&RgbdImage::blank(0, 96, 80), false), MISSING_SCORE);
+    // A frame that cannot be scored (no rows, or pixels not matching its size) is not healthy.
+    let mut wrong = sphere_frame(&mut rng, 0.0, 0);
+    wrong.height = 0;
+    assert_eq!(m.score(&wrong, true), MISSING_SCORE);
+    wrong.height = 81;
+    assert_eq!(m.score(&wrong, true), MISSING_SCORE);
 }
 
 fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
@@ -231,4 +261,32 @@ fn stk_006_dose_monitor_flags_a_spike() {
         }),
         MISSING_SCORE
     );
+}
+
+/// STK-007: a LiDAR sweep or camera frame still held more than 0.5 s after it was taken (the
+/// sensor stopped delivering) scores as missing; a recent one does not.
+#[test]
+fn stk_007_stale_payloads_score_as_missing() {
+    use fsw::icd::SensorFrame;
+    use stack::monitors::{FrameMonitors, STALE_AFTER_US};
+    use stack::SensorInput;
+    let mut rng = SplitMix64::new(7);
+    let mut input = SensorInput {
+        frame: SensorFrame {
+            stamp_us: 0,
+            ..Default::default()
+        },
+        lidar: std::sync::Arc::new(wall_sweep(&mut rng, 0.0, 0.0)),
+        lidar_fresh: true,
+        camera: std::sync::Arc::new(sphere_frame(&mut rng, 0.0, 0)),
+        camera_fresh: true,
+    };
+    let mut m = FrameMonitors::new(0.05);
+    let recent = m.score(&input, &NavEstimate::default());
+    assert!(recent[0] < MISSING_SCORE && recent[1] < MISSING_SCORE);
+    input.frame.stamp_us = STALE_AFTER_US + 1;
+    input.lidar_fresh = false;
+    input.camera_fresh = false;
+    let stale = m.score(&input, &NavEstimate::default());
+    assert_eq!((stale[0], stale[1]), (MISSING_SCORE, MISSING_SCORE));
 }

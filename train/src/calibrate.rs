@@ -145,7 +145,8 @@ impl CalibrateConfig {
         }
     }
 
-    fn validate(&self) -> Result<(), CalibrateError> {
+    /// Checks every parameter and the plant configuration.
+    pub fn validate(&self) -> Result<(), CalibrateError> {
         let bad = |field, reason: &str| {
             Err(CalibrateError::InvalidParameter {
                 field,

@@ -163,12 +163,14 @@ fn fly(flown_by: Method, sil: &SilConfig, seed: u64) -> Result<Flight, Calibrate
         .map_err(SilError::from)?;
     let mut monitors = FrameMonitors::new(sil.env.dt_s);
     let mut out = Vec::new();
+    // The channels faulted in `obs`: a step reports those of the frame it returns, so the reset
+    // frame's are none.
+    let mut faulted = [false; NUM_CHANNELS];
     for cycle in 0u32.. {
         let o = stack.step(&obs, u64::from(cycle) * u64::from(MAJOR_FRAME_US));
-        let scores = monitors.score(&obs, &o.nav);
+        out.push((monitors.score(&obs, &o.nav), faulted));
         let step = env.step(&o.command, o.fault_switch())?;
-        // The frame just scored is the one the step's faults were applied to before it.
-        out.push((scores, step.info.faulted));
+        faulted = step.info.faulted;
         obs = step.obs;
         if step.terminated || step.truncated {
             break;
@@ -232,6 +234,7 @@ pub fn calibrate_monitors(
     rule: TauRule,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<MonitorReport, CalibrateError> {
+    cfg.validate()?;
     let method = cfg.method;
     let dir = &cfg.sil.stack.weights_dir;
     method.check_available(dir)?;

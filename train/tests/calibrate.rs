@@ -347,4 +347,37 @@ fn sil_059_fused_calibration_sets_channel_tau_and_is_reproducible() {
         ep.rows.iter().any(|r| r.channel_scores[3] > 0.0),
         "monitors score"
     );
+    // A blackout reaches the latch through its channel's monitor, and only after its onset.
+    let mut dark = sil(&dir, 3);
+    dark.env.faults = sim_harness::config::FaultConfig {
+        onset_s: (1.0, 1.0),
+        duration_s: (1.5, 1.5),
+        kinds: vec![sim_harness::faults::FaultKind::Blackout],
+        ..sim_harness::config::FaultConfig::evaluation()
+    };
+    let ep = run_episode(Method::TaPpoFused, &dark, 9).expect("flies");
+    let hit = ep.reset.faults[0].channels()[0];
+    assert!(ep.rows.iter().filter(|r| r.t_s < 1.0).all(|r| !r.latched));
+    let latched = ep
+        .rows
+        .iter()
+        .find(|r| r.latched)
+        .expect("the blackout latches");
+    assert!(latched.t_s < 1.5, "latched at {} s", latched.t_s);
+    assert_eq!(
+        latched.channel_scores[hit.index()],
+        stack::monitors::MISSING_SCORE,
+        "{hit:?}"
+    );
+    // The fused detector has no overall score on a failed decision: a file that decides on it
+    // is refused.
+    let mut overall = held.calibration.clone();
+    overall.decide_on = DecideOn::Overall;
+    overall
+        .save(&Method::TaPpoFused.calibration_path(&dir))
+        .expect("saved");
+    assert!(matches!(
+        run_episode(Method::TaPpoFused, &dark, 9),
+        Err(SilError::Method(MethodError::CalibrationInvalid { .. }))
+    ));
 }

@@ -58,7 +58,7 @@ pub fn manifest_evaluation(inp: &PaperInputs, run: &MethodRun, command: &str) ->
         "date": inp.provenance.date,
         "flight_key": sim_harness::sil::spec::flight_key(c, m),
         "weights_fnv1a64": file_digest(&w),
-        "calibration_fnv1a64": m.has_fault_module().then(|| file_digest(&w.with_extension("calibration.json"))),
+        "calibration_fnv1a64": m.has_fault_module().then(|| file_digest(&m.calibration_path(inp.weights_dir))),
         "episodes": run.metrics.len(),
         "first_seed": c.seed,
         "success_pct": success.map(|i| 100.0 * i.value),

@@ -3,7 +3,8 @@
 //! Rendered debris is smooth shading on a black sky, so the horizontal second difference of the
 //! luminance is near zero on most pixels. Its mean, each term clipped at [`CLIP`], is the
 //! monitor's score: object edges and glints are a small share of the pixels, and the sparse white
-//! speckle of a radiation spike adds at most its share times the clip. Additive pixel noise of
+//! speckle of a radiation spike adds at most three times its share times the clip (a pixel
+//! enters three second differences). Additive pixel noise of
 //! σ ≥ 0.2 lifts every pixel's term to the clip.
 
 use super::MISSING_SCORE;
@@ -13,7 +14,7 @@ use crate::frame::RgbdImage;
 pub const CLIP: f32 = 0.05;
 
 /// The RGB-D channel's score: the clipped mean |luminance second difference| of the frame, RGB
-/// units; a missing frame scores [`MISSING_SCORE`].
+/// units; a missing frame, or one that cannot be scored, scores [`MISSING_SCORE`].
 #[derive(Debug, Clone, Default)]
 pub struct CameraMonitor {
     last: f32,
@@ -25,7 +26,8 @@ impl CameraMonitor {
         if !image.valid {
             self.last = MISSING_SCORE;
         } else if fresh {
-            self.last = roughness(image).unwrap_or(0.0);
+            // A frame that cannot be scored (wrong size) is no evidence of a healthy camera.
+            self.last = roughness(image).unwrap_or(MISSING_SCORE);
         }
         self.last
     }
@@ -37,11 +39,11 @@ fn luminance3(px: &[f32; 4]) -> f32 {
 }
 
 /// Mean of min(|L[u+1] − 2 L[u] + L[u−1]|, [`CLIP`]) along every row; `None` for a frame under
-/// 3 pixels wide or whose pixel count does not match its size. A non-finite pixel counts as the
+/// 3 pixels wide, without rows, or whose pixel count does not match its size. A non-finite pixel counts as the
 /// clip.
 pub fn roughness(image: &RgbdImage) -> Option<f32> {
     let (w, h) = (image.width, image.height);
-    if w < 3 || image.pixels.len() != w * h {
+    if w < 3 || h == 0 || w.checked_mul(h) != Some(image.pixels.len()) {
         return None;
     }
     let (mut sum, mut n) = (0.0f64, 0u64);

@@ -6,8 +6,9 @@
 //! track the measured `m` to within the sensor's noise. A bias error δb the filter has not yet
 //! absorbed makes the residual grow linearly at |δb × m|; the monitor fits that slope by least
 //! squares over windows of 1, 2, 4 and 8 s and scores the largest in σ of its own estimate.
-//! Longer windows see smaller biases (the slope's σ falls as T^−3/2): a 0.5 °/s jump shows within
-//! about 1 s, a 0.1 °/s one within about 4 s. A bias along `m` itself is invisible to this test.
+//! Longer windows see smaller biases (the slope's σ falls as T^−3/2): at the shipped τ a 0.5 °/s
+//! jump perpendicular to `m` shows within about 1.5 s, a 0.1 °/s one within about 8 s
+//! (STK-005). A bias along `m` itself is invisible to this test.
 
 use fsw::icd::{ImuSample, NavEstimate};
 
@@ -39,8 +40,8 @@ const EMPTY: Sample = Sample {
 };
 
 /// The IMU channel's score: the largest residual slope over the windows, σ, from
-/// [`WARM_UP_CYCLES`] after the first sample (0 before); a missing sample scores
-/// [`MISSING_SCORE`] and restarts the history.
+/// [`WARM_UP_CYCLES`] after the first sample (0 before); a missing or non-finite sample, or a fit
+/// that overflows, scores [`MISSING_SCORE`]; a missing sample restarts the history.
 #[derive(Debug, Clone)]
 pub struct GyroMonitor {
     ring: [Sample; CAPACITY],
@@ -97,11 +98,16 @@ impl GyroMonitor {
         if self.seen < WARM_UP_CYCLES {
             return 0.0;
         }
-        WINDOWS
-            .iter()
-            .filter(|&&w| w <= self.len)
-            .map(|&w| self.window_score(w))
-            .fold(0.0, f32::max)
+        let mut score = 0.0f32;
+        for &w in WINDOWS.iter().filter(|&&w| w <= self.len) {
+            let s = self.window_score(w);
+            // Rates finite but absurd enough to overflow the fit are no evidence of health.
+            if s.is_nan() {
+                return MISSING_SCORE;
+            }
+            score = score.max(s);
+        }
+        score
     }
 
     /// The sample `age` cycles before the newest.

@@ -12,7 +12,7 @@ use super::level::MedianAbs;
 use super::MISSING_SCORE;
 use crate::frame::LidarScan;
 
-/// Fewest rays that must hit on both sweeps before the change is evidence.
+/// Fewest rays that must hit on all three sweeps before the change is evidence.
 pub const MIN_MATCHED: u32 = 8;
 /// Returns kept per sweep: every ray of the paper preset (16 × 1,800) and room for ghosts;
 /// a sweep with more is scored on its first this many.
@@ -26,7 +26,7 @@ type Return = (u32, f32);
 /// The LiDAR channel's score: median |r₃ − 2r₂ + r₁| of the rays that hit on this sweep and
 /// the two before, m; a missing sweep scores [`MISSING_SCORE`]; a sweep with fewer than
 /// [`MIN_MATCHED`] such rays scores 0 (no evidence: the noise then has little to corrupt).
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct LidarMonitor {
     last: f32,
     /// The sweeps before the last and the last, each sorted by key.
@@ -34,6 +34,24 @@ pub struct LidarMonitor {
     prev: Vec<Return>,
     /// This sweep's, built in place (all three allocated once, at construction).
     cur: Vec<Return>,
+}
+
+impl Clone for LidarMonitor {
+    /// A copy whose buffers have the full capacity again (a derived clone would size them to
+    /// their contents and cut every later sweep to that length).
+    fn clone(&self) -> Self {
+        let copy = |v: &Vec<Return>| {
+            let mut c = Vec::with_capacity(MAX_RETURNS);
+            c.extend_from_slice(v);
+            c
+        };
+        LidarMonitor {
+            last: self.last,
+            older: copy(&self.older),
+            prev: copy(&self.prev),
+            cur: copy(&self.cur),
+        }
+    }
 }
 
 impl Default for LidarMonitor {
@@ -116,9 +134,8 @@ impl LidarMonitor {
             return self.last;
         }
         self.cur.clear();
-        let room = self.cur.capacity();
         self.cur
-            .extend(scan.points.iter().filter_map(key).take(room));
+            .extend(scan.points.iter().filter_map(key).take(MAX_RETURNS));
         // A driver's canonical (channel, column) order is already sorted but for the ghosts at
         // the end and the azimuth wrap; sorting only when needed keeps the common case linear.
         if !self.cur.windows(2).all(|w| w[0].0 <= w[1].0) {

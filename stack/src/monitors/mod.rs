@@ -3,8 +3,8 @@
 //!
 //! | channel | monitor | what it flags |
 //! |---|---|---|
-//! | LiDAR | [`lidar::LidarMonitor`]: missing sweep; robust σ of the range second difference, m | blackout, range noise |
-//! | RGB-D | [`camera::CameraMonitor`]: missing frame; robust σ of the luminance second difference | blackout, pixel noise |
+//! | LiDAR | [`lidar::LidarMonitor`]: missing or stale sweep; median of a ray's range second difference over three sweeps, m | blackout, range noise |
+//! | RGB-D | [`camera::CameraMonitor`]: missing or stale frame; clipped mean of the luminance second difference | blackout, pixel noise |
 //! | IMU | [`gyro::GyroMonitor`]: missing sample; gyro–reference-vector residual slope, σ | blackout, gyro bias jump |
 //! | radiation | [`dose::DoseMonitor`]: log dose rate over its baseline, noise units | a dose spike |
 //!
@@ -24,6 +24,9 @@ use crate::frame::SensorInput;
 
 /// Score of a channel whose data did not arrive: above any calibrated τ of any monitor.
 pub const MISSING_SCORE: f32 = 1.0e3;
+/// A LiDAR sweep or camera frame older than this at the cycle's frame time is missing: the
+/// sensor stopped delivering while its last payload is still held (both run at ≥ 10 Hz).
+pub const STALE_AFTER_US: u64 = 500_000;
 
 /// The four monitors of one vehicle.
 #[derive(Debug, Clone)]
@@ -47,9 +50,17 @@ impl FrameMonitors {
 
     /// Each channel's score this cycle, by [`Channel::index`].
     pub fn score(&mut self, obs: &SensorInput, nav: &NavEstimate) -> [f32; NUM_CHANNELS] {
+        let now = obs.frame.stamp_us;
+        let stale = |stamp_us: u64| now.saturating_sub(stamp_us) > STALE_AFTER_US;
         let mut s = [0.0f32; NUM_CHANNELS];
         s[Channel::Lidar.index()] = self.lidar.score(&obs.lidar, obs.lidar_fresh);
         s[Channel::Rgbd.index()] = self.camera.score(&obs.camera, obs.camera_fresh);
+        if stale(obs.lidar.stamp_us) {
+            s[Channel::Lidar.index()] = MISSING_SCORE;
+        }
+        if stale(obs.camera.stamp_us) {
+            s[Channel::Rgbd.index()] = MISSING_SCORE;
+        }
         s[Channel::Imu.index()] = self.gyro.score(&obs.frame.imu, nav);
         s[Channel::Radiation.index()] = self.dose.score(&obs.frame.radiation);
         s

@@ -92,11 +92,12 @@ fn render(r: &MonitorReport, cfg: &CalibrateConfig) -> String {
     let mut s = format!("Command: `{}`\n\n", cfg.provenance);
     let _ = writeln!(
         s,
-        "Calibration of `{}`: {} held-out nominal cycles from {} π_θ and {} MPC flights (a third of each held out), {} fault flights for the ROC; τ per channel by the `{}` rule (the paper's μ + {}σ beside it); the latch decides on LiDAR, RGB-D and IMU ({} of {} cycles, {} clean to clear); the VAE's τ_fault {:.4} is TA-PPO's and decides nothing.\n",
+        "Calibration of `{}`: {} held-out nominal cycles from {} π_θ and {} MPC flights ({:.0} % of each held out), {} fault flights for the ROC; τ per channel by the `{}` rule (the paper's μ + {}σ beside it); the latch decides on LiDAR, RGB-D and IMU ({} of {} cycles, {} clean to clear); the VAE's τ_fault {:.4} is TA-PPO's and decides nothing.\n",
         cfg.method.name(),
         c.held_out_samples,
         r.nominal_flights.0,
         r.nominal_flights.1,
+        100.0 * cfg.held_out_fraction,
         r.fault_flights,
         r.rule.name(),
         cfg.k,

@@ -545,6 +545,27 @@ pub fn calibrate(
     })
 }
 
+/// The plant reset to `seed`, its first observation, and `flown_by`'s stack released with the
+/// plant's attitude, its detector unarmed (the calibrations' data flights).
+pub(crate) fn unarmed_flight(
+    flown_by: Method,
+    cfg: &SilConfig,
+    seed: u64,
+) -> Result<(Env, Observation, FlightStack), CalibrateError> {
+    let mut env = Env::new(cfg.env.clone())?;
+    let (obs, _) = env.reset(seed);
+    let truth0 = env
+        .plant()
+        .map(|p| p.vehicle_state())
+        .ok_or(SimError::NotReset)?;
+    let init = StackInit {
+        initial_att_q_ib: truth0.att_q_ib,
+    };
+    let stack = FlightStack::with_arming(flown_by, &cfg.stack, &init, Arming::Unarmed)
+        .map_err(SilError::from)?;
+    Ok((env, obs, stack))
+}
+
 /// One nominal episode flown through `flown_by`'s stack with the detector unarmed; a sample of
 /// `agent`'s z_perct and single-channel latents every `every` cycles, from the observation and
 /// navigation estimate of that flight.
@@ -556,17 +577,7 @@ fn rollout(
     seed: u64,
     every: u32,
 ) -> Result<Vec<Sample>, CalibrateError> {
-    let mut env = Env::new(cfg.env.clone())?;
-    let (mut obs, _) = env.reset(seed);
-    let truth0 = env
-        .plant()
-        .map(|p| p.vehicle_state())
-        .ok_or(SimError::NotReset)?;
-    let init = StackInit {
-        initial_att_q_ib: truth0.att_q_ib,
-    };
-    let mut stack = FlightStack::with_arming(flown_by, &cfg.stack, &init, Arming::Unarmed)
-        .map_err(SilError::from)?;
+    let (mut env, mut obs, mut stack) = unarmed_flight(flown_by, cfg, seed)?;
     let mut out = Vec::new();
     for cycle in 0u32.. {
         let o = stack.step(&obs, u64::from(cycle) * u64::from(MAJOR_FRAME_US));

@@ -16,16 +16,16 @@ use fsw::latch::DecideOn;
 use rayon::prelude::*;
 
 use sim_harness::config::FaultConfig;
-use sim_harness::env::Env;
-use sim_harness::error::SimError;
 use sim_harness::faults::FaultKind;
 use sim_harness::sil::executive::SilConfig;
 use sim_harness::sil::SilError;
 use stack::calibration::DetectorCalibration;
 use stack::monitors::FrameMonitors;
-use stack::{Arming, FlightStack, Method, MethodError, StackInit};
+use stack::{Method, MethodError};
 
-use crate::calibrate::{CalibrateConfig, CalibrateError, Progress, FALLBACK_SEED_OFFSET};
+use crate::calibrate::{
+    unarmed_flight, CalibrateConfig, CalibrateError, Progress, FALLBACK_SEED_OFFSET,
+};
 
 /// Seed offset of the ROC's fault flights (apart from every other calibration seed).
 pub const ROC_SEED_OFFSET: u64 = 4_000_000;
@@ -150,17 +150,7 @@ type Flight = Vec<([f32; NUM_CHANNELS], [bool; NUM_CHANNELS])>;
 /// Flies one episode with `flown_by`'s stack, its detector unarmed, and a set of monitors beside
 /// it fed the same frames and the stack's navigation estimate.
 fn fly(flown_by: Method, sil: &SilConfig, seed: u64) -> Result<Flight, CalibrateError> {
-    let mut env = Env::new(sil.env.clone())?;
-    let (mut obs, _) = env.reset(seed);
-    let truth0 = env
-        .plant()
-        .map(|p| p.vehicle_state())
-        .ok_or(SimError::NotReset)?;
-    let init = StackInit {
-        initial_att_q_ib: truth0.att_q_ib,
-    };
-    let mut stack = FlightStack::with_arming(flown_by, &sil.stack, &init, Arming::Unarmed)
-        .map_err(SilError::from)?;
+    let (mut env, mut obs, mut stack) = unarmed_flight(flown_by, sil, seed)?;
     let mut monitors = FrameMonitors::new(sil.env.dt_s);
     let mut out = Vec::new();
     // The channels faulted in `obs`: a step reports those of the frame it returns, so the reset

@@ -88,7 +88,7 @@ fn key(p: &[f32; 3]) -> Option<Return> {
     Some((ch as u32 * 4000 + (az * 10.0 + 0.5) as u32, r))
 }
 
-/// asin(x) for |x| ≤ sin 20° (the LiDAR's ±15° channels), by its series to x⁷: error < 10⁻⁶
+/// asin(x) for |x| ≤ sin 20° (the LiDAR's ±15° channels), by its series to x⁷: error < 3·10⁻⁶
 /// rad there; larger |x| fall outside every channel anyway.
 fn asin_small(x: f32) -> f32 {
     let x2 = x * x;

@@ -14,7 +14,7 @@ pub const MAX_WINDOW: u8 = 32;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum LatchConfigError {
-    /// μ, σ or k is not finite, σ is negative, or k is not positive.
+    /// μ, σ or k is not finite, σ is negative, k is not positive, or τ = μ + kσ is not positive.
     BadThreshold,
     /// A per-channel threshold is not finite and positive.
     BadChannelThreshold,
@@ -98,7 +98,9 @@ impl LatchConfig {
         k_clear: u32,
     ) -> Result<Self, LatchConfigError> {
         let finite = cal.mu.is_finite() && cal.sigma.is_finite() && cal.k.is_finite();
-        if !finite || cal.sigma < 0.0 || cal.k <= 0.0 || !cal.tau_fault().is_finite() {
+        // τ ≤ 0 would count every sample (scores are non-negative) and latch for good.
+        let tau = cal.tau_fault();
+        if !finite || cal.sigma < 0.0 || cal.k <= 0.0 || !(tau.is_finite() && tau > 0.0) {
             return Err(LatchConfigError::BadThreshold);
         }
         if channel_tau.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
@@ -494,6 +496,11 @@ mod tests {
         assert_eq!(
             LatchConfig::new(good, ch, 6, 5, 10),
             Err(LatchConfigError::BadWindow)
+        );
+        let below_zero = TauCalibration { mu: -100.0, ..good };
+        assert_eq!(
+            LatchConfig::new(below_zero, ch, 3, 5, 10),
+            Err(LatchConfigError::BadThreshold)
         );
         assert_eq!(
             LatchConfig::new(good, ch, 1, 33, 10),

@@ -17,4 +17,7 @@ pub enum StackError {
     /// The navigation filter refused its configuration or prior.
     #[error("navigation filter setup: {0}")]
     NavSetup(String),
+    /// The attitude handed over at release is not a unit quaternion (norm within 10⁻³ of 1).
+    #[error("initial attitude {0:?} is not a unit quaternion (w, x, y, z)")]
+    BadInitialAttitude([f32; 4]),
 }

@@ -20,7 +20,6 @@ use gnc::attitude::quat_from_icd;
 use gnc::mpc::{to_icd, Mpc, Obstacle};
 use gnc::nav::NavFilter;
 use gnc::safe::{PiSafe, SafeConfig, SafeMode};
-use nalgebra::UnitQuaternion;
 
 use crate::calibration::{CalibrationError, DetectorCalibration};
 use crate::config::{FaultHooks, StackConfig};
@@ -190,7 +189,10 @@ impl FlightStack {
         } else {
             (None, ScoreSource::None)
         };
-        let q0 = quat_from_icd(&init.initial_att_q_ib).unwrap_or_else(UnitQuaternion::identity);
+        // A prior the filter cannot use is refused, not replaced: a wrong attitude would be
+        // trusted as a star-tracker fix.
+        let q0 = quat_from_icd(&init.initial_att_q_ib)
+            .ok_or(StackError::BadInitialAttitude(init.initial_att_q_ib))?;
         let nav = NavFilter::new(cfg.nav, q0).map_err(|e| StackError::NavSetup(e.to_string()))?;
         let mpc = Mpc::new(cfg.mpc).map_err(|e| StackError::MpcSetup(e.to_string()))?;
         Ok(FlightStack {

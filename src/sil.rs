@@ -283,19 +283,21 @@ mod tests {
         let empty = tmp("noweights");
         std::fs::create_dir_all(&empty).unwrap();
         let out = tmp("out83");
-        let a = args(&[
-            "--methods",
-            "ta-ppo,ppo-cnn",
-            "--episodes",
-            "1",
-            "--max-steps",
-            "4",
-            "--weights",
-            empty.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let e = run(&a).expect_err("nothing flew");
+        let quick = |methods: &str| {
+            args(&[
+                "--methods",
+                methods,
+                "--episodes",
+                "1",
+                "--max-steps",
+                "4",
+                "--weights",
+                empty.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+        };
+        let e = run(&quick("ta-ppo,ppo-cnn")).expect_err("nothing flew");
         let text = e.to_string();
         assert!(text.contains("no requested method flew"), "{text}");
         assert!(
@@ -303,19 +305,7 @@ mod tests {
             "{text}"
         );
         // A campaign in which one method flies is a result.
-        let ok = args(&[
-            "--methods",
-            "mpc,ta-ppo",
-            "--episodes",
-            "1",
-            "--max-steps",
-            "4",
-            "--weights",
-            empty.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        run(&ok).expect("mpc flies, ta-ppo is skipped");
+        run(&quick("mpc,ta-ppo")).expect("mpc flies, ta-ppo is skipped");
         let _ = std::fs::remove_dir_all(&empty);
         let _ = std::fs::remove_dir_all(&out);
     }

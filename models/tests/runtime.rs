@@ -27,6 +27,13 @@ fn frame(rng: &mut SplitMix64) -> (ImuSample, NavEstimate, RadiationSample) {
     (imu, nav, rad)
 }
 
+/// A LiDAR grid and a camera frame of uniform noise in the runtime's sizes.
+fn random_bulk(rt: &InferenceRuntime, rng: &mut SplitMix64) -> (Vec<f32>, Vec<f32>) {
+    let lidar = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
+    let camera = (0..rt.camera_len()).map(|_| rng.next_f32()).collect();
+    (lidar, camera)
+}
+
 #[test]
 fn mod_012_runtime_rejects_bad_observations_without_advancing_state() {
     let mut rt =
@@ -147,8 +154,7 @@ fn mod_001_paper_preset_runtime_decides_with_every_score() {
         (32 * 32 * 8, 192 * 160 * 4)
     );
     let mut rng = SplitMix64::new(45);
-    let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
-    let camera: Vec<f32> = (0..rt.camera_len()).map(|_| rng.next_f32()).collect();
+    let (lidar, camera) = random_bulk(&rt, &mut rng);
     let (imu, nav, radiation) = frame(&mut rng);
     let obs = Observation {
         lidar: &lidar,
@@ -178,8 +184,7 @@ fn mod_020_overall_score_only_comes_from_the_decisions_own_pass() {
     let mut rng = SplitMix64::new(47);
     let (mut detector, mut perception) = (0.0f64, 0.0f64);
     for _ in 0..20 {
-        let lidar: Vec<f32> = (0..full.lidar_len()).map(|_| rng.next_f32()).collect();
-        let camera: Vec<f32> = (0..full.camera_len()).map(|_| rng.next_f32()).collect();
+        let (lidar, camera) = random_bulk(&full, &mut rng);
         let (imu, nav, radiation) = frame(&mut rng);
         let obs = Observation {
             lidar: &lidar,

@@ -11,6 +11,7 @@
 use std::fmt::Write as _;
 
 use fsw::latch::LatchConfig;
+use sim_harness::faults::FaultKind;
 use sim_harness::sil::executive::EpisodeResult;
 use sim_harness::sil::metrics::{percentile, EpisodeMetrics};
 use sim_harness::sil::telemetry::CycleRow;
@@ -75,10 +76,10 @@ impl MethodDetection {
         nominal_flights: &[EpisodeResult],
         dt: f32,
     ) -> Self {
-        let mut faults: Vec<FaultRow> = ["blackout", "bias", "noise", "multi"]
+        let mut faults: Vec<FaultRow> = FaultKind::ALL
             .into_iter()
             .map(|kind| FaultRow {
-                kind,
+                kind: kind.name(),
                 reached: 0,
                 latencies_s: Vec::new(),
                 attributed_correctly: 0,
@@ -200,7 +201,6 @@ pub fn markdown(results: &[MethodDetection]) -> String {
 mod tests {
     use super::*;
     use sim_harness::config::FaultConfig;
-    use sim_harness::faults::FaultKind;
     use sim_harness::sil::executive::{run_episode, SilConfig};
     use sim_harness::EnvConfig;
 

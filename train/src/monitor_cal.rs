@@ -62,12 +62,7 @@ impl TauRule {
 
     /// τ of one channel's scores under this rule, `paper_tau` being μ + kσ.
     pub fn tau(self, paper_tau: f32, s: &ChannelScores) -> f32 {
-        let nominal_max = s
-            .nominal
-            .iter()
-            .copied()
-            .filter(|x| x.is_finite())
-            .fold(0.0f32, f32::max);
+        let nominal_max = finite_max(&s.nominal);
         let held = paper_tau.max(nominal_max);
         if self == TauRule::Paper {
             return paper_tau;
@@ -184,6 +179,14 @@ fn fly_all(
         .collect()
 }
 
+/// The largest finite value of `v` (0 for none).
+fn finite_max(v: &[f32]) -> f32 {
+    v.iter()
+        .copied()
+        .filter(|x| x.is_finite())
+        .fold(0.0f32, f32::max)
+}
+
 /// The ROC of one channel over a log-spaced sweep spanning its scores, with its points at the
 /// paper's τ and at the τ chosen.
 pub fn roc(channel: Channel, s: &ChannelScores, paper_tau: f32, tau: f32) -> ChannelRoc {
@@ -194,12 +197,6 @@ pub fn roc(channel: Channel, s: &ChannelScores, paper_tau: f32, tau: f32) -> Cha
         tau: t,
         false_alarm: rate(&s.nominal, t),
         detection: rate(&s.faulted, t),
-    };
-    let finite_max = |v: &[f32]| {
-        v.iter()
-            .copied()
-            .filter(|x| x.is_finite())
-            .fold(0.0f32, f32::max)
     };
     let top = finite_max(&s.nominal).max(finite_max(&s.faulted)).max(tau);
     let bottom = (tau / 100.0).max(1e-6);

@@ -149,7 +149,8 @@ pub fn discussion(inp: &PaperInputs) -> String {
                 ", which has no weights here"
             }
         );
-        let det: Vec<String> = ["blackout", "bias", "noise", "multi"]
+        let det: Vec<String> = sim_harness::faults::FaultKind::ALL
+            .map(|k| k.name())
             .iter()
             .map(|k| {
                 let ms: Vec<&EpisodeMetrics> = b

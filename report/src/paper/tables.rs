@@ -122,7 +122,8 @@ pub fn table_ii(inp: &PaperInputs) -> String {
 pub(crate) fn by_fault_type(
     metrics: &[EpisodeMetrics],
 ) -> Vec<(&'static str, Vec<EpisodeMetrics>)> {
-    ["blackout", "bias", "noise", "multi"]
+    sim_harness::faults::FaultKind::ALL
+        .map(|k| k.name())
         .into_iter()
         .map(|kind| {
             let ms: Vec<EpisodeMetrics> = metrics

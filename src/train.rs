@@ -5,10 +5,15 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ::train::diag_plot::plot_diagnostics;
 use ::train::ppo::bench::{self, Throughput};
-use ::train::ppo::job::{run_job, train_env, JobEnd, PpoJob};
+use ::train::ppo::job::{run_job, train_env, JobEnd, PpoJob, PpoSizes};
+use ::train::ppo::probe::{fly_probe, probe_seeds, read_probe_log};
+use ::train::ppo::EncoderTraining;
 use ::train::progress::Reporter;
-use ::train::report::{plot_convergence, read_curve, timesteps_to, Curve, REWARD_THRESHOLD};
+use ::train::report::{
+    plot_convergence, read_curve, read_log, timesteps_to, Curve, REWARD_THRESHOLD,
+};
 use ::train::teacher::{self, Approach, ProximityWeight, TeacherConfig};
 use ::train::{Result, TrainError};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -97,6 +102,42 @@ pub struct TrainArgs {
     /// PPO phase flies at the evaluation's noise throughout. The imitation phase is not changed.
     #[arg(long)]
     pub ppo_noise_start: Option<f32>,
+    /// What trains the encoder in the PPO phase: `both` (policy and value losses, the paper's
+    /// shared encoder), `policy-only` (the critic reads z detached) or `frozen` (neither; the
+    /// update reuses the rollout's z).
+    #[arg(long, default_value = "both")]
+    pub encoder_training: String,
+    /// Divide each reward by the running standard deviation of the discounted return (SB3
+    /// VecNormalize's reward normalization), so the value target stays O(1).
+    #[arg(long)]
+    pub normalize_returns: bool,
+    /// Every this many PPO iterations, split the encoder's gradient into its value and policy
+    /// parts in the log (one extra backward pass; 0: never).
+    #[arg(long, default_value_t = 10)]
+    pub grad_split_every: u64,
+    /// Every this many PPO iterations (and at the start and the end), fly the deterministic
+    /// policy on --probe-episodes fixed plant episodes at full noise; written beside the log as
+    /// `<method>-seed<k>.probe.csv`. 0: never.
+    #[arg(long, default_value_t = 0)]
+    pub probe_every: u64,
+    /// Episodes of each probe.
+    #[arg(long, default_value_t = 16)]
+    pub probe_episodes: usize,
+    /// PPO environments in parallel (the shipped runs': 2).
+    #[arg(long)]
+    pub ppo_envs: Option<usize>,
+    /// PPO steps per environment per rollout (128).
+    #[arg(long)]
+    pub ppo_steps: Option<usize>,
+    /// PPO epochs per rollout (2).
+    #[arg(long)]
+    pub ppo_epochs: Option<usize>,
+    /// PPO minibatch size, samples (128).
+    #[arg(long)]
+    pub ppo_minibatch: Option<usize>,
+    /// PPO learning rate at the start, annealed to 0 (1e-4).
+    #[arg(long)]
+    pub ppo_lr: Option<f64>,
     /// Choose the weights to ship by flying them: each seed's final weights and the policy
     /// its PPO phase started from fly this many SIL episodes (detector unarmed, the
     /// evaluation's faults, on training seeds) and the most successful ships. 0: ship the seed
@@ -164,6 +205,29 @@ pub enum Action {
         #[arg(long, default_value = "docs/figures/fig3_convergence.png")]
         out: PathBuf,
     },
+    /// Write the diagnostics figure of one PPO log: success (rollouts and probe), losses,
+    /// explained variance, gradient norms per parameter group, KL and clip fraction, action σ.
+    Diagnose {
+        /// The log (`<method>-seed<k>.csv`); its probe log beside it is read if present.
+        log: PathBuf,
+        /// Output PNG (default: the log's path with `.diagnostics.png`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Is the policy's collision rate perception-limited? The teacher MPC flies the same plant
+    /// episodes avoiding the LiDAR returns, and again seeing only the policy's LiDAR grid
+    /// (occupied 3.125 m cells), beside the policy's deterministic flights.
+    Perception {
+        /// The policy's weights.
+        #[arg(long, default_value = "models/weights/ta-ppo.safetensors")]
+        weights: PathBuf,
+        /// Episodes per arm (the same reset seeds for each).
+        #[arg(long, default_value_t = 48)]
+        episodes: usize,
+        /// Seed of the episodes' reset seeds.
+        #[arg(long, default_value_t = 76)]
+        seed: u64,
+    },
     /// PPO end-to-end environment steps per second (rollout + update) with the small preset.
     Bench {
         /// Method, or comma-separated methods (one row each).
@@ -172,6 +236,10 @@ pub enum Action {
         /// PPO iterations to time (after one warm-up).
         #[arg(long, default_value_t = 2)]
         iterations: u64,
+        /// Ways of training the encoder to time, comma-separated (both, policy-only, frozen):
+        /// one row per method and way.
+        #[arg(long, default_value = "both")]
+        encoder_training: String,
         /// Also write the table into this Markdown file, between its
         /// `<!-- throughput-table:begin -->` and `<!-- throughput-table:end -->` markers
         /// (docs/training.md has them).
@@ -298,6 +366,23 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         critic_warmup_iters: args.critic_warmup_iters,
         kl_to_start: args.kl_to_start,
         ppo_noise_start: args.ppo_noise_start,
+        encoder_training: EncoderTraining::parse(&args.encoder_training).ok_or_else(|| {
+            TrainError::Config(format!(
+                "--encoder-training {}: one of both, policy-only, frozen",
+                args.encoder_training
+            ))
+        })?,
+        normalize_returns: args.normalize_returns,
+        grad_split_every: args.grad_split_every,
+        sizes: PpoSizes {
+            n_envs: args.ppo_envs,
+            n_steps: args.ppo_steps,
+            n_epochs: args.ppo_epochs,
+            minibatch_size: args.ppo_minibatch,
+            learning_rate: args.ppo_lr,
+        },
+        probe_every: args.probe_every,
+        probe_episodes: args.probe_episodes,
         select_episodes: args.select_episodes,
         seeds: args.seeds.clone(),
         out: args.out.clone(),
@@ -352,19 +437,60 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             Ok(())
         }
         Some(Action::Plot { logs, out }) => run_plot(logs, out),
+        Some(Action::Perception {
+            weights,
+            episodes,
+            seed,
+        }) => run_perception(weights, *episodes, *seed),
+        Some(Action::Diagnose { log, out }) => {
+            let rows = read_log(log)?;
+            let probe = log.with_extension("probe.csv");
+            let probes = read_probe_log(&probe)?;
+            let out = out
+                .clone()
+                .unwrap_or_else(|| log.with_extension("diagnostics.png"));
+            let title = log
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("PPO run")
+                .to_string();
+            plot_diagnostics(&rows, &probes, &title, &out)?;
+            println!(
+                "wrote {} ({} log rows, {} probes)",
+                out.display(),
+                rows.len(),
+                probes.len()
+            );
+            Ok(())
+        }
         Some(Action::Bench {
             method: m,
             iterations,
+            encoder_training,
             write,
         }) => {
             let methods = m.split(',').map(method).collect::<Result<Vec<_>>>()?;
-            let mut rows = Vec::with_capacity(methods.len());
-            for m in methods {
-                let r = bench::measure(m, *iterations)?;
+            let ways = encoder_training
+                .split(',')
+                .map(|w| {
+                    EncoderTraining::parse(w).ok_or_else(|| {
+                        TrainError::Config(format!(
+                            "--encoder-training {w}: one of both, policy-only, frozen"
+                        ))
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let mut rows = Vec::with_capacity(methods.len() * ways.len());
+            for (m, w) in methods
+                .iter()
+                .flat_map(|&m| ways.iter().map(move |&w| (m, w)))
+            {
+                let r = bench::measure(m, w, *iterations)?;
                 let c = &r.cfg;
                 println!(
-                    "{}: {} env steps in {:.2} s = {:.1} env steps/s end to end (rollout + update; {} envs x {} steps, {} epochs, minibatch {} in {} gradient shard(s), {} rayon threads)",
+                    "{} (encoder {}): {} env steps in {:.2} s = {:.1} env steps/s end to end (rollout + update; {} envs x {} steps, {} epochs, minibatch {} in {} gradient shard(s), {} rayon threads)",
                     m.name(),
+                    w.name(),
                     r.steps,
                     r.secs,
                     r.steps_per_s(),
@@ -385,7 +511,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                 rows.push(r);
             }
             match write {
-                Some(path) => write_bench(path, &rows, *iterations),
+                Some(path) => write_bench(path, &rows, *iterations, encoder_training),
                 None => Ok(()),
             }
         }
@@ -435,6 +561,43 @@ fn run_teacher(p: &models::Preset, cfg: &TeacherConfig, out: &Path) -> Result<()
     Ok(())
 }
 
+fn run_perception(weights: &Path, episodes: usize, seed: u64) -> Result<()> {
+    use ::train::perception::{fly_mpc, ObstacleView};
+    let env = train_env(models::Preset::Small);
+    let seeds = probe_seeds(seed, episodes);
+    let net = ::train::plant::AgentNet::new(models::Agent::load(weights)?)?;
+    let t0 = Instant::now();
+    let policy = fly_probe(&net, &env, &seeds, 0)?;
+    println!("policy flown ({:.0} s)", t0.elapsed().as_secs_f64());
+    let returns = fly_mpc(&env, &seeds, ObstacleView::Returns)?;
+    println!(
+        "MPC on the returns flown ({:.0} s)",
+        t0.elapsed().as_secs_f64()
+    );
+    let grid = fly_mpc(&env, &seeds, ObstacleView::GridCells)?;
+    println!(
+        "\n{episodes} plant episodes (training faults, full noise, reset seeds from {seed}), {:.0} s:\n",
+        t0.elapsed().as_secs_f64()
+    );
+    println!("| flown by | obstacles from | successes | collisions |\n|---|---|---:|---:|");
+    println!(
+        "| {} (deterministic) | its LiDAR grid, camera, IMU | {} | {} |",
+        weights.display(),
+        policy.successes,
+        policy.collisions
+    );
+    for (view, t) in [
+        ("the LiDAR returns", returns),
+        ("the LiDAR grid's occupied cells", grid),
+    ] {
+        println!(
+            "| teacher MPC (true navigation state) | {view} | {} | {} |",
+            t.successes, t.collisions
+        );
+    }
+    Ok(())
+}
+
 fn run_plot(logs: &Path, out: &Path) -> Result<()> {
     let mut by_method: std::collections::BTreeMap<String, Vec<Curve>> = Default::default();
     let rd = std::fs::read_dir(logs).map_err(|e| TrainError::Io {
@@ -447,9 +610,13 @@ fn run_plot(logs: &Path, out: &Path) -> Result<()> {
         let Some(stem) = f.file_stem().and_then(|s| s.to_str()) else {
             continue;
         };
-        let Some((m, _)) = stem.rsplit_once("-seed") else {
+        // `<method>-seed<k>` only: a probe log (`<method>-seed<k>.probe.csv`) is not a curve.
+        let Some((m, k)) = stem.rsplit_once("-seed") else {
             continue;
         };
+        if k.parse::<u64>().is_err() {
+            continue;
+        }
         by_method
             .entry(m.to_string())
             .or_default()
@@ -465,28 +632,29 @@ fn run_plot(logs: &Path, out: &Path) -> Result<()> {
 }
 
 /// The throughput table, with the machine, commit, time and command, into `path`'s markers.
-fn write_bench(path: &Path, rows: &[Throughput], iterations: u64) -> Result<()> {
+fn write_bench(path: &Path, rows: &[Throughput], iterations: u64, ways: &str) -> Result<()> {
     let io = |e: std::io::Error| TrainError::Io {
         path: path.display().to_string(),
         reason: e.to_string(),
     };
-    let methods: Vec<&str> = rows.iter().map(|r| r.method.name()).collect();
+    let mut methods: Vec<&str> = rows.iter().map(|r| r.method.name()).collect();
+    methods.dedup();
     let mut table = format!(
-        "Run: `cargo run --release -- train bench --method {} --iterations {iterations} --write {}` \
-         at {}, commit {}; {}.\n\n\
-         | method | env steps | s | env steps/s | rollout s | update s | rollout | update |\n\
-         |---|---:|---:|---:|---:|---:|---|---|\n",
+        "Run: `cargo run --release -- train bench --method {} --encoder-training {ways} --iterations {iterations} --write {}`, \
+         commit {}; {}. Input normalization on and the KL anchor (β = 1) as in the shipped runs.\n\n\
+         | method | encoder | env steps | s | env steps/s | rollout s | update s | rollout | update |\n\
+         |---|---|---:|---:|---:|---:|---:|---|---|\n",
         methods.join(","),
         path.display(),
-        crate::paper::utc_now(),
         env!("AERONAV_BUILD_COMMIT"),
         crate::paper::machine(),
     );
     for r in rows {
         let c = &r.cfg;
         table.push_str(&format!(
-            "| {} | {} | {:.2} | **{:.1}** | {:.2} | {:.2} | {} envs × {} steps | {} epochs, minibatch {} (sequences of {}) in {} shard(s) |\n",
+            "| {} | {} | {} | {:.2} | **{:.1}** | {:.2} | {:.2} | {} envs × {} steps | {} epochs, minibatch {} (sequences of {}) in {} shard(s) |\n",
             r.method.name(),
+            r.encoder_training.name(),
             r.steps,
             r.secs,
             r.steps_per_s(),

@@ -3,11 +3,13 @@
 
 pub mod calibrate;
 pub mod dagger;
+pub mod diag_plot;
 pub mod error;
 pub mod imitation_record;
 pub mod methods;
 pub mod monitor_cal;
 pub mod optim;
+pub mod perception;
 pub mod plant;
 pub mod ppo;
 pub mod progress;

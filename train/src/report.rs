@@ -22,17 +22,51 @@ pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
         s.push_str(&r.csv());
         s.push('\n');
     }
+    write_text(path, &s)
+}
+
+/// Writes `text` to `path`, creating its folder.
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     }
-    std::fs::write(path, s).map_err(|e| io_err(path, e))
+    std::fs::write(path, text).map_err(|e| io_err(path, e))
+}
+
+/// Whether `header` heads a training log: [`LOG_HEADER`], or its first ten columns (SAC's
+/// log, and PPO logs written before the diagnostics).
+fn is_log_header(header: &str) -> bool {
+    let cols: Vec<&str> = header.split(',').collect();
+    let want: Vec<&str> = LOG_HEADER.split(',').collect();
+    cols.len() >= 10 && want.starts_with(&cols)
+}
+
+/// Every row of a PPO log file (a log older than the diagnostics reads NaN for them).
+pub fn read_log(path: &Path) -> Result<Vec<LogRow>> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let mut lines = text.lines();
+    if !lines.next().map(str::trim).is_some_and(is_log_header) {
+        return Err(TrainError::Checkpoint(format!(
+            "{}: not a training log (header differs)",
+            path.display()
+        )));
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            LogRow::parse(l).ok_or_else(|| {
+                TrainError::Checkpoint(format!("{}: bad row {}", path.display(), i + 2))
+            })
+        })
+        .collect()
 }
 
 /// (timesteps, mean_reward_20) of every row of a log file.
 pub fn read_curve(path: &Path) -> Result<Curve> {
     let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
     let mut lines = text.lines();
-    if lines.next().map(str::trim) != Some(LOG_HEADER) {
+    if !lines.next().map(str::trim).is_some_and(is_log_header) {
         return Err(TrainError::Checkpoint(format!(
             "{}: not a training log (header differs)",
             path.display()

@@ -156,9 +156,18 @@ impl Labeller {
 
     /// Takes the frame's LiDAR sweep when it is fresh (call every decision).
     pub fn observe(&mut self, obs: &sim_harness::env::Observation) {
+        self.observe_with(obs, obstacles_from_points);
+    }
+
+    /// [`Labeller::observe`] with the obstacles built from the sweep's returns by `view`.
+    pub fn observe_with(
+        &mut self,
+        obs: &sim_harness::env::Observation,
+        view: impl Fn(&[[f32; 3]]) -> Vec<Obstacle>,
+    ) {
         if obs.lidar_fresh {
             self.obstacles = if obs.lidar.valid {
-                obstacles_from_points(&obs.lidar.points)
+                view(&obs.lidar.points)
             } else {
                 Vec::new()
             };

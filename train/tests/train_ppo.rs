@@ -7,7 +7,9 @@ use models::actor_critic::LstmState;
 use train::optim::{clip_scale, global_grad_norm};
 use train::ppo::gae::{gae, normalize};
 use train::ppo::loss::clipped_surrogate;
-use train::ppo::{checkpoint, EnvStep, PolicyNet, Ppo, PpoConfig, ToyEnv, ToyNet, TrainEnv};
+use train::ppo::{
+    checkpoint, EncoderTraining, EnvStep, PolicyNet, Ppo, PpoConfig, ToyEnv, ToyNet, TrainEnv,
+};
 use train::toy::{evaluate, TOY_ACTION_DIM, TOY_OBS_DIM};
 
 fn close(a: f32, b: f32) -> bool {
@@ -235,6 +237,25 @@ fn trn_015_resume_equals_uninterrupted_run() {
         ..resume_cfg(9)
     };
     assert_resume_is_bit_for_bit(cfg, 9, "trn015", |p| p);
+}
+
+/// TRN-074: a run with the reward scale and the value path cut from the encoder (or a frozen
+/// encoder) resumes bit for bit too: the scale and each environment's running return are in
+/// the checkpoint.
+#[test]
+fn trn_074_a_normalized_return_run_resumes_bit_for_bit() {
+    for (training, tag) in [
+        (EncoderTraining::PolicyOnly, "trn074p"),
+        (EncoderTraining::Frozen, "trn074f"),
+    ] {
+        let cfg = PpoConfig {
+            normalize_returns: true,
+            encoder_training: training,
+            grad_split_every: 1,
+            ..resume_cfg(4)
+        };
+        assert_resume_is_bit_for_bit(cfg, 4, tag, |p| p);
+    }
 }
 
 /// The toy task under a name, standing for an environment whose settings a run depends on.

@@ -1,5 +1,7 @@
 //! PPO's end-to-end throughput on the plant (`aeronav train bench`): environment steps per
-//! second of whole iterations (rollout + update) at the shipped runs' settings, small preset.
+//! second of whole iterations (rollout + update) at the shipped runs' settings (input
+//! normalization, the KL anchor to the PPO start), small preset, for each way of training the
+//! encoder.
 
 use std::time::Instant;
 
@@ -8,7 +10,7 @@ use sim_harness::EnvConfig;
 use stack::Method;
 
 use super::job::make_envs;
-use super::{Ppo, PpoConfig};
+use super::{EncoderTraining, Ppo, PpoConfig};
 use crate::methods::{agent_config, plant_ppo_config};
 use crate::plant::AgentNet;
 use crate::Result;
@@ -18,6 +20,8 @@ use crate::Result;
 pub struct Throughput {
     /// The method.
     pub method: Method,
+    /// What trained the encoder.
+    pub encoder_training: EncoderTraining,
     /// Environment steps timed.
     pub steps: u64,
     /// Wall time of the timed iterations, s.
@@ -37,17 +41,24 @@ impl Throughput {
     }
 }
 
-/// Times `iterations` PPO iterations of `m` after one warm-up iteration.
-pub fn measure(m: Method, iterations: u64) -> Result<Throughput> {
-    let cfg = agent_config(m, Preset::Small)?;
-    let agent = models::Agent::new(&cfg, 1)?;
-    let ppo_cfg = plant_ppo_config(1 << 40, 1, cfg.actor_critic.use_lstm);
+/// Times `iterations` PPO iterations of `m` after one warm-up iteration, the encoder trained
+/// as `training`, with the shipped runs' input normalization and KL anchor (β = 1, the anchor
+/// the start's own copy).
+pub fn measure(m: Method, training: EncoderTraining, iterations: u64) -> Result<Throughput> {
+    let mut cfg = agent_config(m, Preset::Small)?;
+    cfg.obs_norm = Some(models::obs_norm::ObsNormConfig::standard());
+    let ppo_cfg = PpoConfig {
+        kl_to_start: Some(1.0),
+        encoder_training: training,
+        ..plant_ppo_config(1 << 40, 1, cfg.actor_critic.use_lstm)
+    };
     let env = EnvConfig::train();
     let mut ppo = Ppo::new(
         ppo_cfg.clone(),
-        AgentNet::new(agent)?,
+        AgentNet::new(models::Agent::new(&cfg, 1)?)?,
         make_envs(&env, ppo_cfg.n_envs)?,
-    )?;
+    )?
+    .with_anchor(AgentNet::new(models::Agent::new(&cfg, 1)?)?)?;
     ppo.iterate()?;
     let t0 = Instant::now();
     let start = ppo.timesteps();
@@ -59,6 +70,7 @@ pub fn measure(m: Method, iterations: u64) -> Result<Throughput> {
     }
     Ok(Throughput {
         method: m,
+        encoder_training: training,
         steps: ppo.timesteps() - start,
         secs: t0.elapsed().as_secs_f64(),
         rollout_s,

@@ -55,6 +55,53 @@ pub struct PpoConfig {
     /// (plain PPO) for files written before it.
     #[serde(default)]
     pub kl_to_start: Option<f64>,
+    /// What trains the encoder both heads read. `both` (the paper's shared encoder) for files
+    /// written before it.
+    #[serde(default)]
+    pub encoder_training: EncoderTraining,
+    /// Divide each reward by the running standard deviation of the discounted return
+    /// ([`super::diagnostics::ReturnScale`], SB3 `VecNormalize(norm_reward=True)`). Off for
+    /// files written before it.
+    #[serde(default)]
+    pub normalize_returns: bool,
+    /// Every this many iterations the first minibatch's value loss is differentiated alone as
+    /// well, so the log can split the encoder's gradient into its value and policy parts. The
+    /// extra pass changes nothing the run computes. 0: never.
+    #[serde(default)]
+    pub grad_split_every: u64,
+}
+
+/// Which losses reach the encoder's parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncoderTraining {
+    /// The policy and the value losses (one shared encoder, the paper's).
+    #[default]
+    Both,
+    /// The policy loss only: the critic reads z detached, so its regression of returns
+    /// cannot rewrite the features the actor relies on.
+    PolicyOnly,
+    /// Neither: the encoder and its input statistics stay as the PPO phase found them, and
+    /// the update reuses the z its rollout computed.
+    Frozen,
+}
+
+impl EncoderTraining {
+    /// The name on the command line and in manifests.
+    pub const fn name(self) -> &'static str {
+        match self {
+            EncoderTraining::Both => "both",
+            EncoderTraining::PolicyOnly => "policy-only",
+            EncoderTraining::Frozen => "frozen",
+        }
+    }
+
+    /// Parses [`EncoderTraining::name`].
+    pub fn parse(s: &str) -> Option<Self> {
+        [Self::Both, Self::PolicyOnly, Self::Frozen]
+            .into_iter()
+            .find(|e| e.name() == s)
+    }
 }
 
 fn one_shard() -> usize {
@@ -84,6 +131,9 @@ impl PpoConfig {
             grad_shards: 1,
             critic_warmup_iters: 0,
             kl_to_start: None,
+            encoder_training: EncoderTraining::Both,
+            normalize_returns: false,
+            grad_split_every: 0,
         }
     }
 

@@ -12,8 +12,9 @@ use sim_harness::EnvConfig;
 use stack::Method;
 
 use super::checkpoint;
+use super::probe::{fly_probe, probe_seeds, read_probe_log, write_probe_log, ProbeRow};
 use super::ship::{choose_shipped, write_manifest, write_without_fdrm, SeedRun};
-use super::{Ppo, PpoConfig};
+use super::{EncoderTraining, Ppo, PpoConfig};
 use crate::dagger::{self, DaggerConfig};
 use crate::imitation_record::ImitationRecord;
 use crate::methods::{agent_config, plant_ppo_config};
@@ -65,6 +66,19 @@ pub struct PpoJob {
     pub kl_to_start: Option<f64>,
     /// The sensor-noise scale the PPO phase's curriculum starts from.
     pub ppo_noise_start: Option<f32>,
+    /// What trains the encoder during the PPO phase.
+    pub encoder_training: EncoderTraining,
+    /// Scale rewards by the running standard deviation of the discounted return.
+    pub normalize_returns: bool,
+    /// Split the encoder's gradient into its value and policy parts every this many
+    /// iterations (0: never).
+    pub grad_split_every: u64,
+    /// Overrides of the shipped runs' rollout and update sizes and learning rate.
+    pub sizes: PpoSizes,
+    /// Fly the deterministic policy's probe every this many PPO iterations (0: never).
+    pub probe_every: u64,
+    /// Episodes of each probe.
+    pub probe_episodes: usize,
     /// Selection episodes per candidate (0: ship the best final training reward).
     pub select_episodes: usize,
     /// Seeds, one run each.
@@ -81,6 +95,35 @@ pub struct PpoJob {
     pub command: String,
     /// The build commit of the binary that trains, for the manifest.
     pub commit: String,
+}
+
+/// Overrides of [`plant_ppo_config`]'s sizes (`None`: the shipped runs' value).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PpoSizes {
+    /// Environments stepped in parallel.
+    pub n_envs: Option<usize>,
+    /// Steps per environment per rollout.
+    pub n_steps: Option<usize>,
+    /// Passes over each rollout.
+    pub n_epochs: Option<usize>,
+    /// Samples per minibatch.
+    pub minibatch_size: Option<usize>,
+    /// Adam's learning rate at the start.
+    pub learning_rate: Option<f64>,
+}
+
+impl PpoSizes {
+    /// `cfg` with the overrides applied (`PpoConfig::validate` then judges the result).
+    pub fn apply(&self, cfg: PpoConfig) -> PpoConfig {
+        PpoConfig {
+            n_envs: self.n_envs.unwrap_or(cfg.n_envs),
+            n_steps: self.n_steps.unwrap_or(cfg.n_steps),
+            n_epochs: self.n_epochs.unwrap_or(cfg.n_epochs),
+            minibatch_size: self.minibatch_size.unwrap_or(cfg.minibatch_size),
+            learning_rate: self.learning_rate.unwrap_or(cfg.learning_rate),
+            ..cfg
+        }
+    }
 }
 
 /// How a job ended.
@@ -139,7 +182,12 @@ impl PpoJob {
         PpoConfig {
             critic_warmup_iters: self.critic_warmup_iters,
             kl_to_start: self.kl_to_start,
-            ..plant_ppo_config(self.timesteps, seed, recurrent)
+            encoder_training: self.encoder_training,
+            normalize_returns: self.normalize_returns,
+            grad_split_every: self.grad_split_every,
+            ..self
+                .sizes
+                .apply(plant_ppo_config(self.timesteps, seed, recurrent))
         }
     }
 
@@ -273,7 +321,12 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
                 imitation.bc_samples = data.samples();
             }
         }
-        if let Some(iterations) = ppo_phase(job, &mut ppo, &log_path, &ckpt, report)? {
+        let probe = Probe {
+            path: logs_dir.join(format!("{}-seed{seed}.probe.csv", m.name())),
+            env: &ppo_env,
+            seed,
+        };
+        if let Some(iterations) = ppo_phase(job, &mut ppo, &log_path, &ckpt, &probe, report)? {
             return Ok(JobEnd::Stopped { iterations });
         }
         let final_path = run_dir.join("final.safetensors");
@@ -474,15 +527,54 @@ fn clone_with_progress(
     loss
 }
 
-/// The PPO iterations of one seed, with the log and a checkpoint after each; `Some(n)` when
-/// `--stop-after` stopped it after `n` iterations.
+/// Where a seed's probe flights go and what they fly on.
+struct Probe<'a> {
+    path: PathBuf,
+    env: &'a EnvConfig,
+    seed: u64,
+}
+
+impl Probe<'_> {
+    /// Flies a probe now and appends it to the log, unless one at these timesteps is there.
+    fn fly(
+        &self,
+        job: &PpoJob,
+        ppo: &Ppo<AgentNet, PlantEnv>,
+        rows: &mut Vec<ProbeRow>,
+        report: &dyn Reporter,
+    ) -> Result<()> {
+        let ts = ppo.timesteps();
+        if job.probe_every == 0 || rows.last().is_some_and(|r| r.timesteps >= ts) {
+            return Ok(());
+        }
+        let seeds = probe_seeds(self.seed, job.probe_episodes);
+        let row = fly_probe(ppo.net(), self.env, &seeds, ts)?;
+        report.line(&format!(
+            "probe at {ts} timesteps: deterministic policy {}/{} successes, {} collisions, mean return {:.1}",
+            row.successes, row.episodes, row.collisions, row.mean_return
+        ));
+        rows.push(row);
+        write_probe_log(&self.path, rows)
+    }
+}
+
+/// The PPO iterations of one seed, with the log and a checkpoint after each, and the probe
+/// flights; `Some(n)` when `--stop-after` stopped it after `n` iterations.
 fn ppo_phase(
     job: &PpoJob,
     ppo: &mut Ppo<AgentNet, PlantEnv>,
     log_path: &Path,
     ckpt: &Path,
+    probe: &Probe<'_>,
     report: &dyn Reporter,
 ) -> Result<Option<u64>> {
+    let mut probes = read_probe_log(&probe.path)?;
+    // A probe log beyond the run's timesteps belongs to an earlier run of this folder.
+    probes.retain(|r| r.timesteps <= ppo.timesteps());
+    // The start's probe: what the PPO phase has to improve on.
+    if ppo.timesteps() == 0 && job.timesteps > 0 {
+        probe.fly(job, ppo, &mut probes, report)?;
+    }
     report.phase("timesteps", job.timesteps, ppo.timesteps());
     let mut done_here = 0u64;
     // A run of 0 PPO timesteps (BC/DAgger only) still leaves its (empty) log.
@@ -493,18 +585,26 @@ fn ppo_phase(
         let kl0 = ppo
             .config()
             .kl_to_start
-            .map(|_| format!(" kl0 {:.4}", ppo.last_stats().kl_to_start))
+            .map(|_| format!(" kl0 {:.4}", row.kl_to_start))
             .unwrap_or_default();
         report.position(
             row.timesteps,
             &format!(
-                "R20 {:.1} succ {:.2} kl {:.4}{kl0} {:.0} steps/s",
-                row.mean_reward_20, row.success_rate_20, row.approx_kl, row.steps_per_s
+                "R20 {:.1} succ {:.2} kl {:.4}{kl0} ev {:.2} {:.0} steps/s",
+                row.mean_reward_20,
+                row.success_rate_20,
+                row.approx_kl,
+                row.explained_variance,
+                row.steps_per_s
             ),
         );
         write_log(log_path, ppo.rows())?;
         checkpoint::save(ppo, ckpt)?;
         done_here += 1;
+        let iterations = ppo.rows().len() as u64;
+        if job.probe_every > 0 && (iterations % job.probe_every == 0 || ppo.finished()) {
+            probe.fly(job, ppo, &mut probes, report)?;
+        }
         if job.stop_after.is_some_and(|s| done_here >= s) && !ppo.finished() {
             report.end_phase();
             report.line(&format!(

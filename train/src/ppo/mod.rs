@@ -4,15 +4,17 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
+pub mod diagnostics;
 pub mod env;
 pub mod gae;
 pub mod job;
 pub mod loss;
 pub mod net;
+pub mod probe;
 pub mod ship;
 pub mod trainer;
 
-pub use config::PpoConfig;
+pub use config::{EncoderTraining, PpoConfig};
 pub use env::{EnvStep, ToyEnv, TrainEnv};
 pub use net::{PolicyNet, ToyNet};
 pub use trainer::{LogRow, Ppo, LOG_HEADER};

@@ -8,19 +8,6 @@ use models::params::ParamStore;
 
 use crate::error::Result;
 
-/// Log-probabilities, entropy and values of a batch of `seq_len` × `n_seq` samples, time-major.
-#[derive(Debug, Clone)]
-pub struct Evaluation {
-    /// log π(a | s) `[T·B]`.
-    pub log_prob: Tensor,
-    /// Entropy of the (state-independent) Gaussian, a scalar.
-    pub entropy: Tensor,
-    /// V(s) `[T·B]`.
-    pub value: Tensor,
-    /// z `[T·B, d]` the rest was computed from (the KL toward the PPO start reads μ(z)).
-    pub z: Tensor,
-}
-
 /// A policy-value network PPO trains (`Sync`: the shards of a minibatch evaluate it side by
 /// side).
 pub trait PolicyNet: Sync {
@@ -67,27 +54,6 @@ pub trait PolicyNet: Sync {
             self.critic()
                 .forward_sequence(&z.reshape((t_len, n_seq, d))?, episode_start, init)?;
         Ok((v.flatten_all()?, next))
-    }
-
-    /// Everything the loss needs for one minibatch of sequences.
-    fn evaluate(
-        &self,
-        obs: &[&Self::Obs],
-        actions: &Tensor,
-        t_len: usize,
-        n_seq: usize,
-        episode_start: &Tensor,
-        init: &LstmState,
-    ) -> Result<Evaluation> {
-        let z = self.encode(obs)?;
-        let log_prob = self.log_prob(&z, actions)?;
-        let (value, _) = self.value_sequence(&z, t_len, n_seq, episode_start, init)?;
-        Ok(Evaluation {
-            log_prob,
-            entropy: self.entropy()?,
-            value,
-            z,
-        })
     }
 }
 

@@ -13,11 +13,12 @@ use models::shards::sharded_gradients;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::config::PpoConfig;
+use super::config::{EncoderTraining, PpoConfig};
+use super::diagnostics::{explained_variance, GroupNorms, ReturnScale};
 use super::env::{EnvStep, TrainEnv};
 use super::gae::{gae, normalize};
 use super::loss::{clipped_surrogate, gaussian_kl, ratio_diagnostics};
-use super::net::{Evaluation, PolicyNet};
+use super::net::PolicyNet;
 use crate::error::{Result, TrainError};
 use crate::optim::{Adam, AdamConfig};
 use crate::rng::TrainRng;
@@ -28,7 +29,7 @@ mod shards;
 mod tests;
 
 pub use shards::encode_in_shards;
-use shards::{shard_loss, sum_figures, ShardFigures};
+use shards::{shard_loss, sum_figures, ShardFigures, Terms};
 
 /// Episodes the moving averages of the log cover.
 pub const LOG_WINDOW: usize = 20;
@@ -42,11 +43,12 @@ pub struct LogRow {
     pub episodes: u64,
     /// Mean return of the last 20 episodes (NaN before the first).
     pub mean_reward_20: f32,
-    /// Success rate of the last 20 episodes (NaN before the first).
+    /// Success rate of the last 20 episodes, flown by the stochastic policy (NaN before the
+    /// first).
     pub success_rate_20: f32,
     /// Mean clipped-surrogate loss of the update.
     pub policy_loss: f32,
-    /// Mean value loss.
+    /// Mean value loss (in the scaled reward's units under `normalize_returns`).
     pub value_loss: f32,
     /// Policy entropy after the update.
     pub entropy: f32,
@@ -56,18 +58,43 @@ pub struct LogRow {
     pub clip_fraction: f32,
     /// Environment steps per wall-clock second of this rollout + update.
     pub steps_per_s: f32,
+    /// Mean KL(π_θ ‖ π₀) toward the PPO start over the update (0 without `kl_to_start`).
+    pub kl_to_start: f32,
+    /// The critic's explained variance over the rollout, before the update.
+    pub explained_variance: f32,
+    /// Mean σ of the Gaussian after the update (in units of full thrust/torque).
+    pub action_std: f32,
+    /// Mean global gradient norm before clipping, over the update's minibatches.
+    pub grad_norm: f32,
+    /// Mean gradient norm of the encoder's parameters before clipping.
+    pub grad_encoder: f32,
+    /// The same for the actor.
+    pub grad_actor: f32,
+    /// The same for the critic.
+    pub grad_critic: f32,
+    /// The encoder's gradient norm from the value loss alone, on the first minibatch (NaN on
+    /// iterations without the split, `grad_split_every`).
+    pub encoder_grad_value: f32,
+    /// The encoder's gradient norm from the rest of the loss (policy, entropy, KL anchor).
+    pub encoder_grad_policy: f32,
+    /// The divisor of the rewards under `normalize_returns` (1 without).
+    pub reward_scale: f32,
+    /// Wall seconds of the rollout.
+    pub rollout_s: f32,
+    /// Wall seconds of the update.
+    pub update_s: f32,
 }
 
 /// The CSV header of [`LogRow`].
-pub const LOG_HEADER: &str = "timesteps,episodes,mean_reward_20,success_rate_20,policy_loss,value_loss,entropy,approx_kl,clip_fraction,steps_per_s";
+pub const LOG_HEADER: &str = "timesteps,episodes,mean_reward_20,success_rate_20,policy_loss,value_loss,entropy,approx_kl,clip_fraction,steps_per_s,kl_to_start,explained_variance,action_std,grad_norm,grad_encoder,grad_actor,grad_critic,encoder_grad_value,encoder_grad_policy,reward_scale,rollout_s,update_s";
+
+/// Columns of a log written before the diagnostics (the first ten of [`LOG_HEADER`]).
+const LEGACY_COLUMNS: usize = 10;
 
 impl LogRow {
-    /// The row as CSV.
-    pub fn csv(&self) -> String {
-        format!(
-            "{},{},{},{},{},{},{},{},{},{}",
-            self.timesteps,
-            self.episodes,
+    /// The floating-point columns after `episodes`, in [`LOG_HEADER`]'s order.
+    fn floats(&self) -> [f32; 20] {
+        [
             self.mean_reward_20,
             self.success_rate_20,
             self.policy_loss,
@@ -75,44 +102,82 @@ impl LogRow {
             self.entropy,
             self.approx_kl,
             self.clip_fraction,
-            self.steps_per_s
-        )
+            self.steps_per_s,
+            self.kl_to_start,
+            self.explained_variance,
+            self.action_std,
+            self.grad_norm,
+            self.grad_encoder,
+            self.grad_actor,
+            self.grad_critic,
+            self.encoder_grad_value,
+            self.encoder_grad_policy,
+            self.reward_scale,
+            self.rollout_s,
+            self.update_s,
+        ]
+    }
+
+    /// The row as CSV.
+    pub fn csv(&self) -> String {
+        let mut out = format!("{},{}", self.timesteps, self.episodes);
+        for x in self.floats() {
+            out.push_str(&format!(",{x}"));
+        }
+        out
     }
 
     /// Parses a row [`LogRow::csv`] wrote (exact: floats print in their shortest round-trip
-    /// form, NaN as `NaN`).
+    /// form, NaN as `NaN`). A row of a log older than the diagnostics has ten columns; its
+    /// missing figures read NaN.
     pub fn parse(line: &str) -> Option<LogRow> {
         let f: Vec<&str> = line.trim().split(',').collect();
-        if f.len() != 10 {
+        let full = LOG_HEADER.split(',').count();
+        if f.len() != full && f.len() != LEGACY_COLUMNS {
             return None;
         }
-        let x = |i: usize| f[i].parse::<f32>().ok();
+        let mut x = [f32::NAN; 20];
+        for (slot, s) in x.iter_mut().zip(&f[2..]) {
+            *slot = s.parse::<f32>().ok()?;
+        }
         Some(LogRow {
             timesteps: f[0].parse().ok()?,
             episodes: f[1].parse().ok()?,
-            mean_reward_20: x(2)?,
-            success_rate_20: x(3)?,
-            policy_loss: x(4)?,
-            value_loss: x(5)?,
-            entropy: x(6)?,
-            approx_kl: x(7)?,
-            clip_fraction: x(8)?,
-            steps_per_s: x(9)?,
+            mean_reward_20: x[0],
+            success_rate_20: x[1],
+            policy_loss: x[2],
+            value_loss: x[3],
+            entropy: x[4],
+            approx_kl: x[5],
+            clip_fraction: x[6],
+            steps_per_s: x[7],
+            kl_to_start: x[8],
+            explained_variance: x[9],
+            action_std: x[10],
+            grad_norm: x[11],
+            grad_encoder: x[12],
+            grad_actor: x[13],
+            grad_critic: x[14],
+            encoder_grad_value: x[15],
+            encoder_grad_policy: x[16],
+            reward_scale: x[17],
+            rollout_s: x[18],
+            update_s: x[19],
         })
     }
 
-    /// Everything except the wall-clock rate (the determinism checks).
+    /// Everything except the wall-clock figures (the determinism checks).
     pub fn same_numbers(&self, o: &LogRow) -> bool {
-        let b = |a: f32, c: f32| a.to_bits() == c.to_bits();
+        // steps_per_s, rollout_s and update_s (indices 7, 18, 19) are wall-clock figures.
+        let wall = [7, 18, 19];
         self.timesteps == o.timesteps
             && self.episodes == o.episodes
-            && b(self.mean_reward_20, o.mean_reward_20)
-            && b(self.success_rate_20, o.success_rate_20)
-            && b(self.policy_loss, o.policy_loss)
-            && b(self.value_loss, o.value_loss)
-            && b(self.entropy, o.entropy)
-            && b(self.approx_kl, o.approx_kl)
-            && b(self.clip_fraction, o.clip_fraction)
+            && self
+                .floats()
+                .iter()
+                .zip(o.floats())
+                .enumerate()
+                .all(|(i, (a, b))| wall.contains(&i) || a.to_bits() == b.to_bits())
     }
 }
 
@@ -130,6 +195,34 @@ pub struct UpdateStats {
     /// Mean KL(π_θ ‖ π₀) toward the PPO start over the update's minibatches (0 without
     /// `kl_to_start`).
     pub kl_to_start: f64,
+}
+
+/// The update's running sums for the log row.
+#[derive(Debug, Default)]
+struct UpdateSums {
+    policy: f64,
+    value: f64,
+    approx_kl: f64,
+    clip_fraction: f64,
+    kl0: f64,
+    grad_norm: f64,
+    groups: GroupNorms,
+    count: u32,
+}
+
+impl UpdateSums {
+    fn add(&mut self, f: &ShardFigures, approx_kl: f32, clip: f32, norm: f64, g: GroupNorms) {
+        self.policy += f.policy_loss;
+        self.value += f.value_loss;
+        self.kl0 += f.kl_to_start;
+        self.approx_kl += f64::from(approx_kl);
+        self.clip_fraction += f64::from(clip);
+        self.grad_norm += norm;
+        self.groups.encoder += g.encoder;
+        self.groups.actor += g.actor;
+        self.groups.critic += g.critic;
+        self.count += 1;
+    }
 }
 
 /// What an episode in progress needs to be replayed on resume.
@@ -185,6 +278,10 @@ pub struct TrainerState {
     /// recorded, which reads as [`TrainEnv::legacy_identity`].
     #[serde(default)]
     pub env_identity: Option<String>,
+    /// The running reward scale under `normalize_returns` (`None` without, and in a
+    /// checkpoint written before it).
+    #[serde(default)]
+    pub return_scale: Option<ReturnScale>,
 }
 
 /// A PPO run.
@@ -206,6 +303,8 @@ pub struct Ppo<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> {
     last_stats: UpdateStats,
     /// The policy the PPO phase started from, frozen (`kl_to_start`'s π₀).
     anchor: Option<N>,
+    /// The reward scale of `normalize_returns`.
+    return_scale: Option<ReturnScale>,
 }
 
 struct Rollout<O> {
@@ -220,6 +319,21 @@ struct Rollout<O> {
     c_in: Vec<f32>,
     /// π₀'s mean action at each step `[·, A]` (empty without `kl_to_start`).
     anchor_mean: Vec<f32>,
+    /// z of each step `[·, d]`, kept for the update when the encoder is frozen (empty
+    /// otherwise).
+    z: Vec<f32>,
+}
+
+/// The bits of every encoder parameter of `net`, in name order.
+fn encoder_bits<N: PolicyNet>(net: &N) -> Result<Vec<u32>> {
+    let mut out = Vec::new();
+    for (name, v) in net.params().vars() {
+        if super::diagnostics::Group::of(name) == Some(super::diagnostics::Group::Encoder) {
+            let x: Vec<f32> = v.as_tensor().flatten_all()?.to_vec1()?;
+            out.extend(x.iter().map(|f| f.to_bits()));
+        }
+    }
+    Ok(out)
 }
 
 fn rows_of(t: &Tensor) -> Result<Vec<f32>> {
@@ -238,6 +352,7 @@ struct Minibatch<'a, O> {
     n_seq: usize,
     a_dim: usize,
     h_dim: usize,
+    z_dim: usize,
 }
 
 impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
@@ -266,6 +381,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 ret: 0.0,
             });
         }
+        let cfg_scale = cfg.normalize_returns.then(|| ReturnScale::new(cfg.n_envs));
         Ok(Ppo {
             rng: TrainRng::new(cfg.seed),
             start: vec![true; cfg.n_envs],
@@ -283,6 +399,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             rows: Vec::new(),
             last_stats: UpdateStats::default(),
             anchor: None,
+            return_scale: cfg_scale,
         })
     }
 
@@ -298,6 +415,15 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             return Err(TrainError::Config(format!(
                 "the KL anchor acts in {a} dimensions, the network in {b}"
             )));
+        }
+        // A frozen encoder's z is the anchor's too (the PPO start is where it froze), so the
+        // rollout reads π₀'s mean from the same z instead of encoding every step twice.
+        if self.cfg.encoder_training == EncoderTraining::Frozen
+            && encoder_bits(&anchor)? != encoder_bits(&self.net)?
+        {
+            return Err(TrainError::Config(
+                "a frozen encoder must be the KL anchor's: the anchor's encoder differs".into(),
+            ));
         }
         self.anchor = Some(anchor);
         Ok(self)
@@ -350,8 +476,10 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         rows_of(&v)
     }
 
-    /// The gradient of the loss over the critic sequences `mb` ((environment, chunk) pairs) of
-    /// rollout `ro`, computed in `shards` groups of sequences side by side, and its figures.
+    /// The gradient of the `terms` of the loss over the critic sequences `mb` ((environment,
+    /// chunk) pairs) of rollout `ro`, computed in `shards` groups of sequences side by side,
+    /// and its figures.
+    #[allow(clippy::too_many_arguments)]
     fn minibatch_gradient(
         &self,
         ro: &Rollout<N::Obs>,
@@ -359,7 +487,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         ret: &[f32],
         mb: &[(usize, usize)],
         shards: usize,
-        critic_only: bool,
+        terms: Terms,
     ) -> Result<(GradStore, ShardFigures)> {
         let (n, l, m) = (self.cfg.n_envs, self.cfg.seq_len, mb.len());
         let idx: Vec<usize> = (0..l)
@@ -376,13 +504,14 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             n_seq: m,
             a_dim: self.net.actor().log_std().dim(0)?,
             h_dim: self.state.h.dim(D::Minus1)?,
+            z_dim: ro.z.len() / ro.obs.len().max(1),
         };
         let dev = self.net.params().device();
         let vars: Vec<&Var> = self.adam.vars().iter().map(|(_, v)| v).collect();
         let (net, cfg) = (&self.net, &self.cfg);
         let log_std0 = self.anchor.as_ref().map(|a| a.actor().log_std().detach());
         let (grads, parts) = sharded_gradients(m, shards, &vars, |seqs| {
-            shard_loss(net, cfg, log_std0.as_ref(), &batch, seqs, critic_only, dev)
+            shard_loss(net, cfg, log_std0.as_ref(), &batch, seqs, terms, dev)
         })?;
         Ok((grads, sum_figures(parts)))
     }
@@ -401,15 +530,24 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             self.cfg.gamma,
             self.cfg.gae_lambda,
         );
+        let ev = explained_variance(&ro.values, &ret);
         let (n, l) = (self.cfg.n_envs, self.cfg.seq_len);
         let chunks = self.cfg.n_steps / l;
         let mut seqs: Vec<(usize, usize)> = (0..n)
             .flat_map(|e| (0..chunks).map(move |k| (e, k)))
             .collect();
         let per_mb = self.cfg.minibatch_size / l;
-        let critic_only = self.iterations < self.cfg.critic_warmup_iters;
-        let (mut pl_sum, mut vl_sum, mut kl_sum, mut cf_sum, mut count) = (0.0, 0.0, 0.0, 0.0, 0);
-        let mut kl0_sum = 0.0;
+        let shards = self.cfg.grad_shards;
+        let terms = if self.iterations < self.cfg.critic_warmup_iters {
+            Terms::CriticWarmup
+        } else {
+            Terms::Full
+        };
+        let split = self.cfg.grad_split_every > 0
+            && self.iterations % self.cfg.grad_split_every == 0
+            && terms == Terms::Full;
+        let mut sums = UpdateSums::default();
+        let (mut split_value, mut split_policy) = (f64::NAN, f64::NAN);
         let mut stats = UpdateStats::default();
         let mut first = true;
         for _ in 0..self.cfg.n_epochs {
@@ -418,43 +556,51 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 if mb.len() < per_mb {
                     continue;
                 }
-                let (grads, part) = self.minibatch_gradient(
-                    &ro,
-                    &adv,
-                    &ret,
-                    mb,
-                    self.cfg.grad_shards,
-                    critic_only,
-                )?;
+                let (grads, part) = self.minibatch_gradient(&ro, &adv, &ret, mb, shards, terms)?;
                 let (clip_fraction, approx_kl) =
                     ratio_diagnostics(&part.ratio, &part.log_ratio, self.cfg.clip);
+                let groups = GroupNorms::of(self.adam.vars(), &grads)?;
                 if first {
                     stats.first_minibatch_max_ratio_dev = part
                         .ratio
                         .iter()
                         .map(|x| (x - 1.0).abs())
                         .fold(0.0, f32::max);
+                    if split {
+                        // The value loss's share of the encoder's gradient, and the rest's: the
+                        // gradient is linear in the loss, so the rest is the difference.
+                        let (value, _) = self.minibatch_gradient(
+                            &ro,
+                            &adv,
+                            &ret,
+                            mb,
+                            shards,
+                            Terms::ValueAlone,
+                        )?;
+                        let vars = self.adam.vars();
+                        split_value = GroupNorms::of(vars, &value)?.encoder;
+                        split_policy =
+                            GroupNorms::of_difference(vars, &grads, Some(&value))?.encoder;
+                    }
                     first = false;
                 }
                 let norm = self.adam.step(&grads, lr, self.cfg.max_grad_norm)?;
                 stats.max_grad_norm_seen = stats.max_grad_norm_seen.max(norm);
-                pl_sum += part.policy_loss;
-                kl0_sum += part.kl_to_start;
-                vl_sum += part.value_loss;
-                kl_sum += f64::from(approx_kl);
-                cf_sum += f64::from(clip_fraction);
-                count += 1;
+                sums.add(&part, approx_kl, clip_fraction, norm, groups);
             }
         }
         // After the update, so the ratio of its first minibatch stays exactly 1: every
-        // minibatch is evaluated with the statistics the rollout was flown with.
-        self.net
-            .update_input_stats(&ro.obs.iter().collect::<Vec<_>>())?;
+        // minibatch is evaluated with the statistics the rollout was flown with. A frozen
+        // encoder keeps its statistics too: they are part of the features it froze.
+        if self.cfg.encoder_training != EncoderTraining::Frozen {
+            self.net
+                .update_input_stats(&ro.obs.iter().collect::<Vec<_>>())?;
+        }
         self.iterations += 1;
         stats.rollout_s = rollout_s;
         stats.update_s = t0.elapsed().as_secs_f64() - rollout_s;
-        let c = f64::from(count.max(1));
-        stats.kl_to_start = kl0_sum / c;
+        let c = f64::from(sums.count.max(1));
+        stats.kl_to_start = sums.kl0 / c;
         self.last_stats = stats;
         let (mr, sr) = if self.recent.is_empty() {
             (f32::NAN, f32::NAN)
@@ -465,18 +611,35 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 self.recent.iter().filter(|r| r.1).count() as f32 / k,
             )
         };
+        let std = rows_of(&self.net.actor().log_std().exp()?)?;
+        let mean = |x: f64| (x / c) as f32;
         let row = LogRow {
             timesteps: self.timesteps,
             episodes: self.episodes,
             mean_reward_20: mr,
             success_rate_20: sr,
-            policy_loss: (pl_sum / c) as f32,
-            value_loss: (vl_sum / c) as f32,
+            policy_loss: mean(sums.policy),
+            value_loss: mean(sums.value),
             entropy: self.net.entropy()?.to_scalar::<f32>()?,
-            approx_kl: (kl_sum / c) as f32,
-            clip_fraction: (cf_sum / c) as f32,
+            approx_kl: mean(sums.approx_kl),
+            clip_fraction: mean(sums.clip_fraction),
             steps_per_s: (self.cfg.rollout_len() as f64 / t0.elapsed().as_secs_f64().max(1e-9))
                 as f32,
+            kl_to_start: mean(sums.kl0),
+            explained_variance: ev,
+            action_std: std.iter().sum::<f32>() / std.len().max(1) as f32,
+            grad_norm: mean(sums.grad_norm),
+            grad_encoder: mean(sums.groups.encoder),
+            grad_actor: mean(sums.groups.actor),
+            grad_critic: mean(sums.groups.critic),
+            encoder_grad_value: split_value as f32,
+            encoder_grad_policy: split_policy as f32,
+            reward_scale: self
+                .return_scale
+                .as_ref()
+                .map_or(1.0, |r| r.divisor() as f32),
+            rollout_s: stats.rollout_s as f32,
+            update_s: stats.update_s as f32,
         };
         self.rows.push(row.clone());
         Ok(row)
@@ -498,6 +661,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             traces: self.traces.clone(),
             rows: self.rows.iter().map(LogRow::csv).collect(),
             env_identity: Some(self.envs.first().map(E::identity).unwrap_or_default()),
+            return_scale: self.return_scale.clone(),
         })
     }
 
@@ -556,6 +720,13 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         ppo.episodes = state.episodes;
         ppo.recent = state.recent;
         ppo.start = state.start;
+        if ppo.cfg.normalize_returns {
+            ppo.return_scale = Some(state.return_scale.ok_or_else(|| {
+                TrainError::Checkpoint(
+                    "normalize_returns is set but no reward scale was saved".into(),
+                )
+            })?);
+        }
         let dev = ppo.net.params().device().clone();
         ppo.state = LstmState {
             h: Tensor::from_vec(state.state_h, (n, h), &dev)?,

@@ -21,7 +21,9 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             h_in: Vec::with_capacity(cap * h_dim),
             c_in: Vec::with_capacity(cap * h_dim),
             anchor_mean: Vec::new(),
+            z: Vec::new(),
         };
+        let frozen = self.cfg.encoder_training == EncoderTraining::Frozen;
         let anchor = match (self.cfg.kl_to_start, &self.anchor) {
             (None, _) => None,
             (Some(_), Some(a)) => Some(a),
@@ -36,8 +38,16 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             let z = encode_in_shards(&self.net, &self.obs, self.cfg.grad_shards)?.detach();
             let mean = rows_of(&self.net.actor().mean(&z)?)?;
             if let Some(a) = anchor {
-                let z0 = encode_in_shards(a, &self.obs, self.cfg.grad_shards)?.detach();
+                // A frozen encoder is the anchor's (`with_anchor` checks it): the same z.
+                let z0 = if frozen {
+                    z.clone()
+                } else {
+                    encode_in_shards(a, &self.obs, self.cfg.grad_shards)?.detach()
+                };
                 ro.anchor_mean.extend(rows_of(&a.actor().mean(&z0)?)?);
+            }
+            if frozen {
+                ro.z.extend(rows_of(&z)?);
             }
             let mut act = vec![0.0f32; n * a_dim];
             for (i, a) in act.iter_mut().enumerate() {
@@ -92,7 +102,11 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 }
                 self.obs[e] = s.obs;
             }
-            // A time limit is not a terminal state: bootstrap with γ·V(final observation).
+            if let Some(scale) = self.return_scale.as_mut() {
+                rewards = scale.scale(&rewards, &done, self.cfg.gamma);
+            }
+            // A time limit is not a terminal state: bootstrap with γ·V(final observation)
+            // (V in the scaled units already under `normalize_returns`).
             if !finals.is_empty() {
                 let idx = Tensor::from_vec(
                     finals.iter().map(|&e| e as u32).collect::<Vec<_>>(),

@@ -15,6 +15,19 @@ pub(super) struct ShardFigures {
     pub(super) kl_to_start: f64,
 }
 
+/// Which terms of the loss a gradient is taken of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Terms {
+    /// The whole PPO loss (surrogate, value, entropy, KL anchor).
+    Full,
+    /// The critic's warm-up: the value loss on z detached, so it reaches neither the encoder
+    /// nor the actor, and the policy the rollouts fly stays the imitation result.
+    CriticWarmup,
+    /// The value loss alone, through the same z path as [`Terms::Full`] (the log's split of
+    /// the encoder's gradient).
+    ValueAlone,
+}
+
 /// The loss over sequences `seqs` of `b`, weighted by their share of the minibatch, so that
 /// the shards' losses sum to the minibatch's (the entropy bonus is counted by the first
 /// shard only), and its figures.
@@ -24,7 +37,7 @@ pub(super) fn shard_loss<N: PolicyNet>(
     anchor_log_std: Option<&Tensor>,
     b: &Minibatch<'_, N::Obs>,
     seqs: std::ops::Range<usize>,
-    critic_only: bool,
+    terms: Terms,
     dev: &Device,
 ) -> Result<(Tensor, ShardFigures)> {
     let (l, k) = (b.seq_len, seqs.len());
@@ -58,36 +71,48 @@ pub(super) fn shard_loss<N: PolicyNet>(
         h: Tensor::from_vec(first_rows(&b.ro.h_in), (k, b.h_dim), dev)?,
         c: Tensor::from_vec(first_rows(&b.ro.c_in), (k, b.h_dim), dev)?,
     };
-    let ev = if critic_only {
-        // The critic's warm-up: z detached, so the value loss reaches neither the encoder nor
-        // the actor, and the policy the rollouts fly stays the imitation result.
-        let z = net.encode(&obs)?.detach();
-        let (value, _) = net.value_sequence(&z, l, k, &starts, &init)?;
-        Evaluation {
-            log_prob: net.log_prob(&z, &acts)?,
-            entropy: net.entropy()?,
-            value,
-            z,
-        }
+    let training = cfg.encoder_training;
+    // z for the actor, and the z the critic reads (detached where the value loss must not
+    // reach the encoder).
+    let z = if training == EncoderTraining::Frozen {
+        let rows: Vec<f32> = sample
+            .iter()
+            .flat_map(|&i| b.ro.z[i * b.z_dim..(i + 1) * b.z_dim].iter().copied())
+            .collect();
+        Tensor::from_vec(rows, (sample.len(), b.z_dim), dev)?
     } else {
-        net.evaluate(&obs, &acts, l, k, &starts, &init)?
+        net.encode(&obs)?
     };
-    let pl = clipped_surrogate(&ev.log_prob, &old, &adv, cfg.clip)?;
-    let vl = (&ev.value - &ret)?.sqr()?.mean_all()?;
-    let share = k as f64 / b.n_seq as f64;
-    let mut loss = if critic_only {
-        (&vl * cfg.vf_coef)?
+    let z_critic = if terms == Terms::CriticWarmup || training == EncoderTraining::PolicyOnly {
+        z.detach()
     } else {
+        z.clone()
+    };
+    let (value, _) = net.value_sequence(&z_critic, l, k, &starts, &init)?;
+    let z = if terms == Terms::CriticWarmup {
+        z.detach()
+    } else {
+        z
+    };
+    let log_prob = net.log_prob(&z, &acts)?;
+    let entropy = net.entropy()?;
+    let pl = clipped_surrogate(&log_prob, &old, &adv, cfg.clip)?;
+    let vl = (&value - &ret)?.sqr()?.mean_all()?;
+    let share = k as f64 / b.n_seq as f64;
+    let full = terms == Terms::Full;
+    let mut loss = if full {
         (&pl.loss + (&vl * cfg.vf_coef)?)?
+    } else {
+        (&vl * cfg.vf_coef)?
     };
     if k != b.n_seq {
         loss = (loss * share)?;
     }
-    if seqs.start == 0 && !critic_only {
-        loss = (loss - (&ev.entropy * cfg.ent_coef)?)?;
+    if seqs.start == 0 && full {
+        loss = (loss - (&entropy * cfg.ent_coef)?)?;
     }
     let mut kl_share = 0.0;
-    if let (Some(beta), Some(log_std0), false) = (cfg.kl_to_start, anchor_log_std, critic_only) {
+    if let (Some(beta), Some(log_std0), true) = (cfg.kl_to_start, anchor_log_std, full) {
         let mut mean0: Vec<f32> = Vec::with_capacity(sample.len() * b.a_dim);
         for &i in &sample {
             let row = b.ro.anchor_mean.get(i * b.a_dim..(i + 1) * b.a_dim);
@@ -96,7 +121,7 @@ pub(super) fn shard_loss<N: PolicyNet>(
             })?);
         }
         let mean0 = Tensor::from_vec(mean0, (sample.len(), b.a_dim), dev)?;
-        let mean = net.actor().mean(&ev.z)?;
+        let mean = net.actor().mean(&z)?;
         let kl = gaussian_kl(&mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
         kl_share = f64::from(kl.to_scalar::<f32>()?) * share;
         loss = (loss + (kl * (beta * share))?)?;

@@ -374,6 +374,45 @@ fn sil_034_episode_record_round_trips_exactly() {
     let _ = fs::remove_dir_all(&dir);
 }
 
+/// SIL-086: counts read from files cannot size an allocation: an episode record claiming 10¹²
+/// telemetry rows is a typed record error (not an abort in the allocator), and a shard
+/// manifest whose shard is `k ≥ n` or has more than `MAX_SHARDS` shards is refused when read.
+#[test]
+fn sil_086_counts_in_files_are_checked_before_they_size_anything() {
+    let weights = tmp("weights86");
+    let mut s = spec(1, 86);
+    s.methods = vec!["mpc".into()];
+    let cfg = s.config(&weights, false).expect("spec");
+    let r = run_campaign(&cfg, &|_| {}).expect("flies");
+    let ep = &r.methods[0].status.as_ref().expect("flew").episodes[0];
+    let dir = tmp("records86");
+    record::write(&dir, ep, "k").expect("write");
+    let (_, json) = record::paths(&dir, ep.seed);
+    let text = fs::read_to_string(&json).expect("json");
+    let mut v: serde_json::Value = serde_json::from_str(&text).expect("record json");
+    v["rows"] = serde_json::json!(1_000_000_000_000u64);
+    fs::write(&json, v.to_string()).expect("edit");
+    assert!(matches!(
+        record::read(&dir, ep.seed),
+        Err(SilError::Record { .. })
+    ));
+    let _ = fs::remove_dir_all(&dir);
+    for bad in [
+        r#"{"k": 3, "n": 2}"#,
+        r#"{"k": 0, "n": 4611686018427387904}"#,
+    ] {
+        assert!(
+            serde_json::from_str::<shard::Shard>(bad).is_err(),
+            "{bad} accepted"
+        );
+    }
+    assert_eq!(
+        serde_json::from_str::<shard::Shard>(r#"{"k": 1, "n": 2}"#).expect("a good shard"),
+        shard::Shard::new(1, 2).expect("valid")
+    );
+    assert!(shard::Shard::new(0, shard::MAX_SHARDS + 1).is_err());
+}
+
 /// SIL-035: a method whose weights exist but fail when an episode loads them (here small-preset
 /// weights against the paper sensors) is skipped with its typed reason, in the campaign and in
 /// the shard manifest, and the other methods still fly; the merge reproduces the skip.

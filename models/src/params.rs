@@ -34,7 +34,14 @@ pub struct ParamStore {
     rng: SplitMix64,
     device: Device,
     mode: ParamMode,
+    /// Values of every parameter registered so far (bounded by [`MAX_PARAMS`]).
+    total: usize,
 }
+
+/// Most values one store may hold (2²⁸ f32 = 1 GiB, ~25× the paper network): a configuration
+/// read from a file is refused with a typed error before it can ask the allocator for more,
+/// which would abort the process instead of failing.
+pub const MAX_PARAMS: usize = 1 << 28;
 
 /// Whether layers see their parameters as variables (autograd records every op on them) or as
 /// plain tensors sharing the same storage (inference: no graph is built, loads still reach them).
@@ -60,6 +67,7 @@ impl ParamStore {
             rng: SplitMix64::new(seed),
             device: Device::Cpu,
             mode,
+            total: 0,
         }
     }
 
@@ -79,7 +87,16 @@ impl ParamStore {
         if self.vars.contains_key(name) {
             return Err(ModelError::DuplicateParam(name.to_string()));
         }
-        let n: usize = shape.iter().product();
+        let n = shape
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .filter(|&n| n <= MAX_PARAMS - self.total)
+            .ok_or_else(|| {
+                ModelError::Config(format!(
+                    "parameter `{name}` of shape {shape:?} takes the network past {MAX_PARAMS} values"
+                ))
+            })?;
+        self.total += n;
         let data: Vec<f32> = match init {
             Init::Zeros => vec![0.0; n],
             Init::Const(c) => vec![c; n],

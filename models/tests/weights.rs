@@ -294,3 +294,45 @@ proptest! {
         prop_assert!(Agent::from_bytes(&bytes[..c]).is_err());
     }
 }
+
+/// MOD-021: a weights file whose config asks for more values than a network may hold
+/// (`d_ff` = 2⁴⁰, the VAE's hidden width 2⁴⁰, or sizes whose product overflows) is refused
+/// with a typed config error before anything is allocated, instead of aborting the process.
+#[test]
+fn mod_021_oversized_configs_in_files_are_typed_errors_not_aborts() {
+    let a = small();
+    let bytes = a.to_bytes().unwrap();
+    let cfg = a.config().to_json();
+    let d_ff = cfg
+        .split("\"d_ff\":")
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+        .expect("the config names d_ff")
+        .to_string();
+    for (from, to) in [
+        (
+            format!("\"d_ff\":{d_ff}"),
+            "\"d_ff\":1099511627776".to_string(),
+        ),
+        (format!("\"d_ff\":{d_ff}"), format!("\"d_ff\":{}", u64::MAX)),
+    ] {
+        let bad = edit_header(&bytes, |h| {
+            let meta = h.get_mut("__metadata__").unwrap();
+            let c = meta[weights::META_CONFIG]
+                .as_str()
+                .unwrap()
+                .replace(&from, &to);
+            meta[weights::META_CONFIG] = c.into();
+        });
+        match Agent::from_bytes(&bad) {
+            Err(ModelError::Config(m)) => assert!(m.contains("values"), "{m}"),
+            other => panic!("{to}: expected a config error, got {:?}", other.map(|_| ())),
+        }
+    }
+    // Built directly, too: the limit is in the parameter store every network is built through.
+    let mut huge = AgentConfig::ta_ppo(Preset::Small);
+    if let Some(v) = huge.vae.as_mut() {
+        v.hidden = 1 << 40;
+    }
+    assert!(matches!(Agent::new(&huge, 1), Err(ModelError::Config(_))));
+}

@@ -421,7 +421,9 @@ pub fn read(dir: &Path, seed: u64) -> Result<Option<Stored>, SilError> {
     if lines.next() != Some(csv_header().as_str()) {
         return Err(bad(&csv, "telemetry header differs"));
     }
-    let mut rows = Vec::with_capacity(rec.rows);
+    // Sized by the file's own lines, never by the count the record claims (a record edited to
+    // 10¹² rows must fail the count check below, not abort in the allocator).
+    let mut rows = Vec::with_capacity(rec.rows.min(body.lines().count()));
     for (n, line) in lines.enumerate() {
         let (m, s, row) = parse_row(line).map_err(|e| bad(&csv, format!("line {}: {e}", n + 2)))?;
         if m != rec.method || s != seed {

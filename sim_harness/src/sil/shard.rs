@@ -31,6 +31,7 @@ pub const EPISODES: &str = "episodes";
 
 /// One of `n` equal parts of a campaign's episode indices.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "RawShard")]
 pub struct Shard {
     /// Index, `0..n`.
     pub k: usize,
@@ -45,14 +46,36 @@ fn invalid(reason: String) -> SilError {
     }
 }
 
+/// A shard as a file spells it, checked by [`Shard::new`] before it becomes one (a manifest
+/// edited to `n = 2⁶²` must not size an allocation).
+#[derive(Deserialize)]
+struct RawShard {
+    k: usize,
+    n: usize,
+}
+
+impl TryFrom<RawShard> for Shard {
+    type Error = SilError;
+    fn try_from(r: RawShard) -> Result<Shard, SilError> {
+        Shard::new(r.k, r.n)
+    }
+}
+
+/// Most shards a campaign splits into (far above any cluster's array size; keeps `k · N`
+/// within `usize` for any campaign of up to 2⁴⁰ episodes).
+pub const MAX_SHARDS: usize = 1 << 20;
+
 impl Shard {
     /// The whole campaign as one shard.
     pub const WHOLE: Shard = Shard { k: 0, n: 1 };
 
-    /// Checks `k < n` and `n ≥ 1`.
+    /// Checks `k < n` and `1 ≤ n ≤` [`MAX_SHARDS`].
     pub fn new(k: usize, n: usize) -> Result<Shard, SilError> {
         if n == 0 {
             return Err(invalid("n must be at least 1 (k/n with 0 <= k < n)".into()));
+        }
+        if n > MAX_SHARDS {
+            return Err(invalid(format!("n = {n}: at most {MAX_SHARDS} shards")));
         }
         if k >= n {
             return Err(invalid(format!(
@@ -287,6 +310,7 @@ pub fn merge(dirs: &[PathBuf], weights_dir: Option<&Path>) -> Result<Merged, Sil
         }
     }
     let n = base.shard.n;
+    // n ≤ MAX_SHARDS: every manifest's shard passed Shard::new when it was read.
     let mut by_k: Vec<Option<usize>> = vec![None; n];
     for (i, (m, d)) in shards.iter().enumerate() {
         if let Some(j) = by_k[m.shard.k] {

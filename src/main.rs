@@ -62,7 +62,7 @@ enum Command {
     TrainSac(train_sac::TrainSacArgs),
     /// Train a PPO method (BC warm start from the MPC teacher, then PPO), or a side job:
     /// teacher data, timesteps-to-800 statistics, the convergence figure, the throughput bench.
-    Train(train::TrainArgs),
+    Train(Box<train::TrainArgs>),
 }
 
 fn main() -> ExitCode {

@@ -30,6 +30,11 @@
 // Sentinel for "never" in the cycle fields of `TelemetryFrame`.
 #define AERONAV_NO_CYCLE 4294967295
 
+// Version of this C ABI: the header's layouts and signatures. Raised whenever a struct's
+// layout, a function's signature or a code's meaning changes, so an executive can refuse a
+// library it was not built against (`aeronav_fsw_abi_version() == AERONAV_FSW_ABI_VERSION`).
+#define AERONAV_FSW_ABI_VERSION 1
+
 // Number of sensor channels: the length of `channel_tau` and `AnomalyScores::channel`.
 #define AERONAV_NUM_CHANNELS 4
 
@@ -606,6 +611,10 @@ AeronavStatus aeronav_fsw_init(const struct AeronavFswConfig *cfg,
 AeronavStatus aeronav_fsw_step(const struct AeronavCycleInputs *inputs,
                                struct AeronavCycleOutputs *out);
 
+// The version of the C ABI this library implements (`AERONAV_FSW_ABI_VERSION` of the header it
+// was built with); callable at any time, before init included.
+uint32_t aeronav_fsw_abi_version(void);
+
 // The current mode code (`AERONAV_MODE_BOOT` .. `AERONAV_MODE_PASSIVE`, 0..4), or a negative
 // status: `AERONAV_STATUS_NOT_INITIALIZED` or `AERONAV_STATUS_BUSY`.
 int32_t aeronav_fsw_mode(void);
@@ -627,15 +636,6 @@ AeronavStatus aeronav_fsw_telemetry(struct AeronavTelemetryFrame *out);
 // # Safety
 // `out` is null or points to writable memory for one `AeronavEventRecord`.
 AeronavStatus aeronav_fsw_pop_event(struct AeronavEventRecord *out);
-
-extern void abort(void);
-
-// The Itanium personality routine's signature; never returns.
-int rust_eh_personality(int _version,
-                        int _actions,
-                        uint64_t _exception_class,
-                        void *_exception,
-                        void *_context);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -88,6 +88,9 @@ int main(void) {
            sizeof(AeronavCycleInputs), sizeof(AeronavCycleOutputs), sizeof(AeronavTelemetryFrame),
            offsetof(AeronavCycleInputs, scores_fresh), offsetof(AeronavCycleInputs, ground));
 
+    /* The library is the ABI this program was compiled against (callable before init). */
+    CHECK(aeronav_fsw_abi_version() == AERONAV_FSW_ABI_VERSION, "abi version");
+
     /* Error paths: before init, null pointers, a bad config. */
     memset(&in, 0, sizeof in);
     CHECK(aeronav_fsw_mode() == AERONAV_STATUS_NOT_INITIALIZED, "mode before init");

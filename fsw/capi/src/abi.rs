@@ -239,6 +239,13 @@ pub unsafe extern "C" fn aeronav_fsw_step(
     unsafe { step_in(&CORE, inputs, out) }
 }
 
+/// The version of the C ABI this library implements (`AERONAV_FSW_ABI_VERSION` of the header it
+/// was built with); callable at any time, before init included.
+#[no_mangle]
+pub extern "C" fn aeronav_fsw_abi_version() -> u32 {
+    crate::AERONAV_FSW_ABI_VERSION
+}
+
 /// The current mode code (`AERONAV_MODE_BOOT` .. `AERONAV_MODE_PASSIVE`, 0..4), or a negative
 /// status: `AERONAV_STATUS_NOT_INITIALIZED` or `AERONAV_STATUS_BUSY`.
 #[no_mangle]

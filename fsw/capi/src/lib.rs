@@ -50,6 +50,10 @@ pub const AERONAV_OPCODE_FORCE_MODE: u8 = 3;
 pub const AERONAV_OPCODE_CLEAR_THROTTLES: u8 = 4;
 /// Sentinel for "never" in the cycle fields of `TelemetryFrame`.
 pub const AERONAV_NO_CYCLE: u32 = 0xFFFF_FFFF;
+/// Version of this C ABI: the header's layouts and signatures. Raised whenever a struct's
+/// layout, a function's signature or a code's meaning changes, so an executive can refuse a
+/// library it was not built against (`aeronav_fsw_abi_version() == AERONAV_FSW_ABI_VERSION`).
+pub const AERONAV_FSW_ABI_VERSION: u32 = 1;
 
 // The header carries literals (cbindgen cannot follow paths into another crate's constants);
 // these keep them equal to the core's.

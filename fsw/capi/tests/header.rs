@@ -75,7 +75,13 @@ fn fsw_089_header_declares_the_abi() {
         "AeronavEventRecord",
         "AERONAV_STATUS_BUSY",
         "AERONAV_MODE_PASSIVE",
+        "aeronav_fsw_abi_version",
+        "AERONAV_FSW_ABI_VERSION",
     ] {
         assert!(h.contains(name), "header lacks {name}");
+    }
+    // The bare-metal link's panic plumbing is for the linker; C must not see it as an API.
+    for name in ["abort", "rust_eh_personality"] {
+        assert!(!h.contains(name), "header declares {name}");
     }
 }

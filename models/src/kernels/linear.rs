@@ -46,12 +46,17 @@ pub(super) fn matmul(
     } else {
         Parallelism::None
     };
-    // SAFETY: the callers pass slices of exactly m×n, m×k and k×n elements laid out by the given
-    // strides (checked by `debug_assert`s below and by the shape checks in `cpu_fwd`), so every
-    // pointer gemm forms stays in bounds; `dst` does not alias `lhs` or `rhs` (a `&mut` borrow).
-    debug_assert!(m * n == 0 || dst.len() > (m - 1) * dst_rs + (n - 1) * dst_cs);
-    debug_assert!(m * k == 0 || lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs);
-    debug_assert!(k * n == 0 || rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs);
+    // The bounds gemm's pointers rely on, checked in every build: the callers size each buffer
+    // from the same dims they pass here, so a failure is a bug in this module, and it must be a
+    // panic (caught at the C ABI) rather than a read or write out of bounds.
+    assert!(
+        fits(dst.len(), (m, n), (dst_rs, dst_cs))
+            && fits(lhs.len(), (m, k), (lhs_rs, lhs_cs))
+            && fits(rhs.len(), (k, n), (rhs_rs, rhs_cs)),
+        "matmul operands do not hold ({m}, {n}, {k}) at their strides"
+    );
+    // SAFETY: every element gemm forms lies within its slice (the assert above); `dst` does not
+    // alias `lhs` or `rhs` (a `&mut` borrow).
     unsafe {
         gemm::gemm(
             m,
@@ -75,6 +80,20 @@ pub(super) fn matmul(
             par,
         );
     }
+}
+
+/// Whether a buffer of `len` elements holds a `rows × cols` operand at strides `(rs, cs)`:
+/// its last element, `(rows − 1)·rs + (cols − 1)·cs`, lies inside (an empty operand always fits;
+/// an offset that overflows never does).
+fn fits(len: usize, (rows, cols): (usize, usize), (rs, cs): (usize, usize)) -> bool {
+    if rows == 0 || cols == 0 {
+        return true;
+    }
+    (rows - 1)
+        .checked_mul(rs)
+        .zip((cols - 1).checked_mul(cs))
+        .and_then(|(a, b)| a.checked_add(b))
+        .is_some_and(|last| last < len)
 }
 
 /// `y [n, o] = x Wᵀ + b` with W given as its `(rs, cs)` strides over `[o, k]` (`(k, 1)` stored
@@ -281,4 +300,55 @@ fn apply(
     let mut out = lead.to_vec();
     out.push(o);
     y.reshape(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// KER-016: the GEMM's operand check admits exactly the buffers that hold the operand at its
+    /// strides: the last element inside, empty operands always, overflowing offsets never; and a
+    /// product whose buffer is one element short panics instead of reading past it.
+    #[test]
+    fn ker_016_matmul_checks_its_operands_in_every_build() {
+        assert!(fits(6, (2, 3), (3, 1)));
+        assert!(!fits(5, (2, 3), (3, 1)));
+        assert!(fits(6, (2, 3), (1, 2)), "a transposed view of the same 6");
+        assert!(fits(0, (0, 3), (3, 1)) && fits(0, (4, 0), (1, 1)));
+        assert!(!fits(usize::MAX, (usize::MAX, 2), (usize::MAX, 1)));
+        let (lhs, rhs) = ([1.0f32; 6], [1.0f32; 5]);
+        let short = std::panic::catch_unwind(|| {
+            let mut dst = [0.0f32; 4];
+            matmul(
+                (2, 2, 3),
+                &mut dst,
+                (2, 1),
+                false,
+                &lhs,
+                (3, 1),
+                &rhs,
+                (2, 1),
+                1.0,
+                false,
+            );
+        });
+        assert!(
+            short.is_err(),
+            "a 3×2 right operand needs 6 elements, not 5"
+        );
+        let mut dst = [0.0f32; 4];
+        matmul(
+            (2, 2, 3),
+            &mut dst,
+            (2, 1),
+            false,
+            &lhs,
+            (3, 1),
+            &[1.0f32; 6],
+            (2, 1),
+            1.0,
+            false,
+        );
+        assert_eq!(dst, [3.0; 4]);
+    }
 }

@@ -82,8 +82,9 @@ pub struct TrainSacArgs {
     /// Initial entropy temperature α.
     #[arg(long, default_value_t = 0.02)]
     pub init_alpha: f64,
-    /// Weights folder (the shipped file, manifest and logs/).
-    #[arg(long, default_value = "models/weights")]
+    /// Where the weights, manifest and logs/ go. The shipped file is rewritten only when this
+    /// names its folder: `--out models/weights`.
+    #[arg(long, default_value = "target/sac-out")]
     pub out: PathBuf,
     /// Checkpoint folder.
     #[arg(long, default_value = "target/sac-checkpoints")]

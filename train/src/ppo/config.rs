@@ -71,6 +71,35 @@ pub struct PpoConfig {
     pub grad_split_every: u64,
 }
 
+/// Overrides of [`crate::methods::plant_ppo_config`]'s sizes (`None`: the shipped runs' value).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PpoSizes {
+    /// Environments stepped in parallel.
+    pub n_envs: Option<usize>,
+    /// Steps per environment per rollout.
+    pub n_steps: Option<usize>,
+    /// Passes over each rollout.
+    pub n_epochs: Option<usize>,
+    /// Samples per minibatch.
+    pub minibatch_size: Option<usize>,
+    /// Adam's learning rate at the start.
+    pub learning_rate: Option<f64>,
+}
+
+impl PpoSizes {
+    /// `cfg` with the overrides applied (`PpoConfig::validate` then judges the result).
+    pub fn apply(&self, cfg: PpoConfig) -> PpoConfig {
+        PpoConfig {
+            n_envs: self.n_envs.unwrap_or(cfg.n_envs),
+            n_steps: self.n_steps.unwrap_or(cfg.n_steps),
+            n_epochs: self.n_epochs.unwrap_or(cfg.n_epochs),
+            minibatch_size: self.minibatch_size.unwrap_or(cfg.minibatch_size),
+            learning_rate: self.learning_rate.unwrap_or(cfg.learning_rate),
+            ..cfg
+        }
+    }
+}
+
 /// Which losses reach the encoder's parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -12,7 +12,8 @@ use sim_harness::EnvConfig;
 use stack::Method;
 
 use super::checkpoint;
-use super::probe::{fly_probe, probe_seeds, read_probe_log, write_probe_log, ProbeRow};
+use super::config::PpoSizes;
+use super::probe::{read_probe_log, Probe};
 use super::ship::{choose_shipped, write_manifest, write_without_fdrm, SeedRun};
 use super::{EncoderTraining, Ppo, PpoConfig};
 use crate::dagger::{self, DaggerConfig};
@@ -95,35 +96,6 @@ pub struct PpoJob {
     pub command: String,
     /// The build commit of the binary that trains, for the manifest.
     pub commit: String,
-}
-
-/// Overrides of [`plant_ppo_config`]'s sizes (`None`: the shipped runs' value).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PpoSizes {
-    /// Environments stepped in parallel.
-    pub n_envs: Option<usize>,
-    /// Steps per environment per rollout.
-    pub n_steps: Option<usize>,
-    /// Passes over each rollout.
-    pub n_epochs: Option<usize>,
-    /// Samples per minibatch.
-    pub minibatch_size: Option<usize>,
-    /// Adam's learning rate at the start.
-    pub learning_rate: Option<f64>,
-}
-
-impl PpoSizes {
-    /// `cfg` with the overrides applied (`PpoConfig::validate` then judges the result).
-    pub fn apply(&self, cfg: PpoConfig) -> PpoConfig {
-        PpoConfig {
-            n_envs: self.n_envs.unwrap_or(cfg.n_envs),
-            n_steps: self.n_steps.unwrap_or(cfg.n_steps),
-            n_epochs: self.n_epochs.unwrap_or(cfg.n_epochs),
-            minibatch_size: self.minibatch_size.unwrap_or(cfg.minibatch_size),
-            learning_rate: self.learning_rate.unwrap_or(cfg.learning_rate),
-            ..cfg
-        }
-    }
 }
 
 /// How a job ended.
@@ -323,6 +295,8 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
         }
         let probe = Probe {
             path: logs_dir.join(format!("{}-seed{seed}.probe.csv", m.name())),
+            every: job.probe_every,
+            episodes: job.probe_episodes,
             env: &ppo_env,
             seed,
         };
@@ -527,37 +501,6 @@ fn clone_with_progress(
     loss
 }
 
-/// Where a seed's probe flights go and what they fly on.
-struct Probe<'a> {
-    path: PathBuf,
-    env: &'a EnvConfig,
-    seed: u64,
-}
-
-impl Probe<'_> {
-    /// Flies a probe now and appends it to the log, unless one at these timesteps is there.
-    fn fly(
-        &self,
-        job: &PpoJob,
-        ppo: &Ppo<AgentNet, PlantEnv>,
-        rows: &mut Vec<ProbeRow>,
-        report: &dyn Reporter,
-    ) -> Result<()> {
-        let ts = ppo.timesteps();
-        if job.probe_every == 0 || rows.last().is_some_and(|r| r.timesteps >= ts) {
-            return Ok(());
-        }
-        let seeds = probe_seeds(self.seed, job.probe_episodes);
-        let row = fly_probe(ppo.net(), self.env, &seeds, ts)?;
-        report.line(&format!(
-            "probe at {ts} timesteps: deterministic policy {}/{} successes, {} collisions, mean return {:.1}",
-            row.successes, row.episodes, row.collisions, row.mean_return
-        ));
-        rows.push(row);
-        write_probe_log(&self.path, rows)
-    }
-}
-
 /// The PPO iterations of one seed, with the log and a checkpoint after each, and the probe
 /// flights; `Some(n)` when `--stop-after` stopped it after `n` iterations.
 fn ppo_phase(
@@ -573,7 +516,7 @@ fn ppo_phase(
     probes.retain(|r| r.timesteps <= ppo.timesteps());
     // The start's probe: what the PPO phase has to improve on.
     if ppo.timesteps() == 0 && job.timesteps > 0 {
-        probe.fly(job, ppo, &mut probes, report)?;
+        probe.fly(ppo.net(), ppo.timesteps(), &mut probes, report)?;
     }
     report.phase("timesteps", job.timesteps, ppo.timesteps());
     let mut done_here = 0u64;
@@ -602,8 +545,8 @@ fn ppo_phase(
         checkpoint::save(ppo, ckpt)?;
         done_here += 1;
         let iterations = ppo.rows().len() as u64;
-        if job.probe_every > 0 && (iterations % job.probe_every == 0 || ppo.finished()) {
-            probe.fly(job, ppo, &mut probes, report)?;
+        if probe.due(iterations, ppo.finished()) {
+            probe.fly(ppo.net(), ppo.timesteps(), &mut probes, report)?;
         }
         if job.stop_after.is_some_and(|s| done_here >= s) && !ppo.finished() {
             report.end_phase();

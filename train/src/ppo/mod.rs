@@ -14,7 +14,7 @@ pub mod probe;
 pub mod ship;
 pub mod trainer;
 
-pub use config::{EncoderTraining, PpoConfig};
+pub use config::{EncoderTraining, PpoConfig, PpoSizes};
 pub use env::{EnvStep, ToyEnv, TrainEnv};
 pub use net::{PolicyNet, ToyNet};
 pub use trainer::{LogRow, Ppo, LOG_HEADER};

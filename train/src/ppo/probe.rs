@@ -12,6 +12,7 @@ use super::trainer::episode_seed;
 use super::{PolicyNet, TrainEnv};
 use crate::error::{Result, TrainError};
 use crate::plant::{sil_nav_config, AgentNet, PlantEnv, PlantObs};
+use crate::progress::Reporter;
 use crate::teacher::FULL_NOISE_TIMESTEPS;
 
 /// Mixed into the run seed for the probe's episode seeds (training seeds, bit 62 set, apart
@@ -124,6 +125,53 @@ pub fn fly_probe(
         collisions: flights.iter().filter(|f| f.collided).count(),
         mean_return: flights.iter().map(|f| f.ret).sum::<f64>() / episodes as f64,
     })
+}
+
+/// Where a seed's probe flights go, what they fly on, how often and how many.
+pub struct Probe<'a> {
+    /// The probe log.
+    pub path: std::path::PathBuf,
+    /// The plant they fly (the PPO phase's).
+    pub env: &'a EnvConfig,
+    /// The run seed (the probe episodes' seeds derive from it).
+    pub seed: u64,
+    /// Every this many PPO iterations (0: never).
+    pub every: u64,
+    /// Episodes per probe.
+    pub episodes: usize,
+}
+
+impl Probe<'_> {
+    /// Whether a probe is due after `iterations` PPO iterations (every `every`, and at the end).
+    pub fn due(&self, iterations: u64, finished: bool) -> bool {
+        self.every > 0 && (iterations % self.every == 0 || finished)
+    }
+
+    /// Flies a probe of `net` at `timesteps` and appends it to `rows` and the log, unless one
+    /// at these timesteps is there.
+    pub fn fly(
+        &self,
+        net: &AgentNet,
+        timesteps: u64,
+        rows: &mut Vec<ProbeRow>,
+        report: &dyn Reporter,
+    ) -> Result<()> {
+        if self.every == 0 || rows.last().is_some_and(|r| r.timesteps >= timesteps) {
+            return Ok(());
+        }
+        let row = fly_probe(
+            net,
+            self.env,
+            &probe_seeds(self.seed, self.episodes),
+            timesteps,
+        )?;
+        report.line(&format!(
+            "probe at {timesteps} timesteps: deterministic policy {}/{} successes, {} collisions, mean return {:.1}",
+            row.successes, row.episodes, row.collisions, row.mean_return
+        ));
+        rows.push(row);
+        write_probe_log(&self.path, rows)
+    }
 }
 
 /// Writes the probe log `rows` to `path` (the whole file each time, as the training log).

@@ -374,6 +374,54 @@ fn sil_034_episode_record_round_trips_exactly() {
     let _ = fs::remove_dir_all(&dir);
 }
 
+/// SIL-087: a stored episode is tied to its rows by a digest: changing its outcome in the JSON,
+/// or one value of one telemetry row, makes the record a typed error on read (the campaign then
+/// flies it again) instead of a changed figure on a report.
+#[test]
+fn sil_087_an_edited_stored_episode_is_refused() {
+    let weights = tmp("weights87");
+    let mut s = spec(1, 87);
+    s.methods = vec!["mpc".into()];
+    let cfg = s.config(&weights, false).expect("spec");
+    let r = run_campaign(&cfg, &|_| {}).expect("flies");
+    let ep = &r.methods[0].status.as_ref().expect("flew").episodes[0];
+    let dir = tmp("records87");
+    record::write(&dir, ep, "k").expect("write");
+    assert!(record::read(&dir, ep.seed).expect("intact").is_some());
+    let (csv, json) = record::paths(&dir, ep.seed);
+    let (csv0, json0) = (
+        fs::read_to_string(&csv).expect("csv"),
+        fs::read_to_string(&json).expect("json"),
+    );
+    let mut v: serde_json::Value = serde_json::from_str(&json0).expect("record json");
+    let other = if v["outcome"] == "success" {
+        "collision"
+    } else {
+        "success"
+    };
+    v["outcome"] = serde_json::json!(other);
+    fs::write(&json, v.to_string()).expect("edit outcome");
+    let e = record::read(&dir, ep.seed)
+        .err()
+        .expect("an edited outcome is refused");
+    assert!(e.to_string().contains("digest"), "{e}");
+    fs::write(&json, &json0).expect("restore");
+    // One digit of one row's reward.
+    let mut lines: Vec<String> = csv0.lines().map(String::from).collect();
+    let row = &mut lines[1];
+    let pos = row.rfind(|c: char| c.is_ascii_digit()).expect("a digit");
+    let d = row.as_bytes()[pos];
+    row.replace_range(pos..=pos, if d == b'1' { "2" } else { "1" });
+    fs::write(&csv, lines.join("\n") + "\n").expect("edit row");
+    assert!(matches!(
+        record::read(&dir, ep.seed),
+        Err(SilError::Record { .. })
+    ));
+    fs::write(&csv, &csv0).expect("restore");
+    assert!(record::read(&dir, ep.seed).expect("restored").is_some());
+    let _ = fs::remove_dir_all(&dir);
+}
+
 /// SIL-086: counts read from files cannot size an allocation: an episode record claiming 10¹²
 /// telemetry rows is a typed record error (not an abort in the allocator), and a shard
 /// manifest whose shard is `k ≥ n` or has more than `MAX_SHARDS` shards is refused when read.

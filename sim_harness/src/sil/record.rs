@@ -25,7 +25,7 @@ use crate::randomization::EpisodeParams;
 use stack::method::Method;
 
 /// Format tag of the JSON half.
-pub const RECORD_FORMAT: &str = "aeronav-episode/1";
+pub const RECORD_FORMAT: &str = "aeronav-episode/2";
 
 type V3 = [f64; 3];
 
@@ -105,6 +105,18 @@ struct EpisodeRec {
     reset: ResetRec,
     latency_us: Vec<f64>,
     figures: Option<FiguresRec>,
+    /// FNV-1a 64 of the telemetry file and of this record with `digest` empty, in hex: an edit
+    /// of either half (an outcome, a row) is found on read instead of reaching a report.
+    digest: String,
+}
+
+/// The digest of a record: its telemetry file's bytes, then its JSON with the digest empty.
+fn digest_of(rec: &EpisodeRec, csv_body: &[u8], json: &Path) -> Result<String, SilError> {
+    let mut blank = serde_json::to_value(rec).map_err(|e| bad(json, e.to_string()))?;
+    blank["digest"] = serde_json::Value::String(String::new());
+    let mut bytes = csv_body.to_vec();
+    bytes.extend_from_slice(blank.to_string().as_bytes());
+    Ok(format!("{:016x}", super::spec::fnv1a64(&bytes)))
 }
 
 fn bad(path: &Path, reason: impl Into<String>) -> SilError {
@@ -385,7 +397,10 @@ pub fn write(dir: &Path, ep: &EpisodeResult, key: &str) -> Result<(), SilError> 
                 .as_ref()
                 .map(|(v, pts)| (w3(*v), pts.iter().map(|p| w3(*p)).collect())),
         }),
+        digest: String::new(),
     };
+    let mut rec = rec;
+    rec.digest = digest_of(&rec, body.as_bytes(), &json)?;
     let text = serde_json::to_string(&rec).map_err(|e| bad(&json, e.to_string()))?;
     write_atomic(&json, text.as_bytes())
 }
@@ -417,6 +432,12 @@ pub fn read(dir: &Path, seed: u64) -> Result<Option<Stored>, SilError> {
     let outcome =
         outcome(&rec.outcome).ok_or_else(|| bad(&json, format!("outcome `{}`", rec.outcome)))?;
     let body = fs::read_to_string(&csv).map_err(io(&csv))?;
+    if digest_of(&rec, body.as_bytes(), &json)? != rec.digest {
+        return Err(bad(
+            &json,
+            "digest differs: the record or its telemetry was changed after it was written",
+        ));
+    }
     let mut lines = body.lines();
     if lines.next() != Some(csv_header().as_str()) {
         return Err(bad(&csv, "telemetry header differs"));

@@ -6,10 +6,11 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use report::campaign as report;
+use sim_harness::sil::campaign::run_campaign_part;
 use sim_harness::sil::campaign::DEFAULT_WEIGHTS_DIR;
 use sim_harness::sil::shard::Shard;
 use sim_harness::sil::spec::CampaignSpec;
-use sim_harness::sil::{run_campaign, CampaignConfig, Method, SilError};
+use sim_harness::sil::{CampaignConfig, Method, SilError};
 
 /// Options of `aeronav sil`.
 #[derive(clap::Args, Debug, Clone)]
@@ -219,6 +220,9 @@ fn run_shard(args: &SilArgs, shard: Shard) -> Result<(), SilError> {
 }
 
 /// Runs the main job; returns the text to print.
+/// The folder under `--out` where a plain `aeronav sil` keeps its finished episodes.
+pub const EPISODE_STORE: &str = "episodes";
+
 pub fn run(args: &SilArgs) -> Result<(), SilError> {
     if let Some(s) = &args.shard {
         return run_shard(args, Shard::parse(s)?);
@@ -232,12 +236,28 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
         .count();
     let bar = bar((flyable * cfg.episodes) as u64);
     let started = Instant::now();
-    let result = run_campaign(&cfg, &|m: Method| {
+    // Every finished episode lands in the report folder's store as it finishes, so a run that
+    // is killed (Ctrl-C) and started again with the same command flies only what is missing
+    // (the flight key keeps episodes of another configuration or build from being reused).
+    let store = args.out.join(EPISODE_STORE);
+    let result = run_campaign_part(&cfg, 0..cfg.episodes, Some(&store), &|m: Method| {
         bar.set_message(m.name());
         bar.inc(1);
     })?;
     bar.finish_and_clear();
     check_something_flew(&result)?;
+    let reused: usize = result
+        .methods
+        .iter()
+        .filter_map(|m| m.status.as_ref().ok())
+        .map(|r| r.reused)
+        .sum();
+    if reused > 0 {
+        println!(
+            "{reused} episode(s) read back from {} (an earlier run of this campaign)",
+            store.display()
+        );
+    }
     let threads = threads(&cfg, cfg.episodes);
     print!("{}", report::terminal_table(&result));
     let files = report::write_report(&result, &args.out, threads)?;
@@ -307,6 +327,42 @@ mod tests {
         // A campaign in which one method flies is a result.
         run(&quick("mpc,ta-ppo")).expect("mpc flies, ta-ppo is skipped");
         let _ = std::fs::remove_dir_all(&empty);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    /// SIL-088: a plain campaign keeps each finished episode in `<out>/episodes` as it lands, so
+    /// the same command after an interruption flies only the missing episodes: here the first
+    /// episode's record is read back (not rewritten) and the deleted second one is flown again.
+    #[test]
+    fn sil_088_an_interrupted_plain_campaign_resumes() {
+        let out = tmp("out88");
+        let a = args(&[
+            "--methods",
+            "mpc",
+            "--episodes",
+            "2",
+            "--seed",
+            "88",
+            "--max-steps",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        run(&a).expect("flies");
+        let store = out.join(EPISODE_STORE).join("mpc");
+        let (_, first) = sim_harness::sil::record::paths(&store, 88);
+        let (second_csv, second) = sim_harness::sil::record::paths(&store, 89);
+        let stamp = std::fs::metadata(&first).unwrap().modified().unwrap();
+        // As if the run had been killed before the second episode landed.
+        std::fs::remove_file(&second).unwrap();
+        std::fs::remove_file(&second_csv).unwrap();
+        run(&a).expect("resumes");
+        assert_eq!(
+            std::fs::metadata(&first).unwrap().modified().unwrap(),
+            stamp,
+            "the stored episode was read back, not flown again"
+        );
+        assert!(second.is_file(), "the missing episode was flown");
         let _ = std::fs::remove_dir_all(&out);
     }
 

@@ -544,7 +544,7 @@ mod tests {
     /// for SAC alike.
     #[test]
     fn trn_077_training_never_writes_the_shipped_folder_by_default() {
-        let shipped = Path::new("models/weights");
+        let shipped = std::path::Path::new("models/weights");
         let ppo = Cli::parse_from(["aeronav", "--method", "ta-ppo"]).train;
         assert_ne!(ppo.out, shipped);
         assert!(ppo.out.starts_with("target"), "{}", ppo.out.display());

@@ -31,9 +31,14 @@ pub fn plot_diagnostics(
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     }
+    // A long run has thousands of rows: each line is their moving median over a window of
+    // 1/200 of the run, so a trend is visible through the per-update noise.
+    let window = (rows.len() / 200).max(1);
     let col = |f: fn(&LogRow) -> f32| -> Vec<(f64, f64)> {
+        let raw: Vec<f64> = rows.iter().map(|r| f64::from(f(r))).collect();
         rows.iter()
-            .map(|r| (r.timesteps as f64, f64::from(f(r))))
+            .enumerate()
+            .map(|(i, r)| (r.timesteps as f64, moving_median(&raw, i, window)))
             .collect()
     };
     let probe_share: Vec<(f64, f64)> = probes
@@ -125,6 +130,20 @@ pub fn plot_diagnostics(
     Ok(())
 }
 
+/// The median of the finite values of `x[i + 1 − w ..= i]` (NaN when there are none).
+fn moving_median(x: &[f64], i: usize, w: usize) -> f64 {
+    let mut v: Vec<f64> = x[(i + 1).saturating_sub(w)..=i]
+        .iter()
+        .copied()
+        .filter(|y| y.is_finite())
+        .collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 /// The y range of `series` (finite, positive on a log axis), padded.
 fn y_range(series: &[Series], log: bool) -> (f64, f64) {
     let ok = |y: f64| y.is_finite() && (!log || y > 0.0);
@@ -171,6 +190,7 @@ fn draw_panel<DB: DrawingBackend>(
         for (i, (name, pts)) in series.iter().enumerate() {
             let c = Palette99::pick(i).to_rgba();
             for run in finite_runs(pts, true) {
+                let run: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (x, y.clamp(y0, y1))).collect();
                 if run.len() <= MARKED_POINTS {
                     chart.draw_series(run.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
                 }
@@ -199,6 +219,7 @@ fn draw_panel<DB: DrawingBackend>(
         for (i, (name, pts)) in series.iter().enumerate() {
             let c = Palette99::pick(i).to_rgba();
             for run in finite_runs(pts, false) {
+                let run: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (x, y.clamp(y0, y1))).collect();
                 if run.len() <= MARKED_POINTS {
                     chart.draw_series(run.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
                 }
@@ -241,6 +262,15 @@ fn finite_runs(pts: &[(f64, f64)], log: bool) -> Vec<Vec<(f64, f64)>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn moving_median_skips_gaps() {
+        let x = [1.0, f64::NAN, 5.0, 3.0, 100.0];
+        assert_eq!(moving_median(&x, 0, 3), 1.0);
+        assert_eq!(moving_median(&x, 2, 3), 5.0);
+        assert_eq!(moving_median(&x, 4, 3), 5.0);
+        assert!(moving_median(&[f64::NAN], 0, 1).is_nan());
+    }
 
     #[test]
     fn gaps_split_runs_and_log_axes_drop_non_positive_values() {

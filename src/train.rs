@@ -270,6 +270,15 @@ pub(crate) fn parse_approach(s: &str) -> std::result::Result<Approach, String> {
         })
 }
 
+/// Parses `--encoder-training`'s value.
+fn parse_encoder_training(name: &str) -> Result<EncoderTraining> {
+    EncoderTraining::parse(name).ok_or_else(|| {
+        TrainError::Config(format!(
+            "--encoder-training {name}: one of both, policy-only, frozen"
+        ))
+    })
+}
+
 fn method(name: &str) -> Result<Method> {
     Method::parse(name).map_err(|e| TrainError::Config(e.to_string()))
 }
@@ -367,12 +376,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         critic_warmup_iters: args.critic_warmup_iters,
         kl_to_start: args.kl_to_start,
         ppo_noise_start: args.ppo_noise_start,
-        encoder_training: EncoderTraining::parse(&args.encoder_training).ok_or_else(|| {
-            TrainError::Config(format!(
-                "--encoder-training {}: one of both, policy-only, frozen",
-                args.encoder_training
-            ))
-        })?,
+        encoder_training: parse_encoder_training(&args.encoder_training)?,
         normalize_returns: args.normalize_returns,
         grad_split_every: args.grad_split_every,
         sizes: PpoSizes {
@@ -473,13 +477,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             let methods = m.split(',').map(method).collect::<Result<Vec<_>>>()?;
             let ways = encoder_training
                 .split(',')
-                .map(|w| {
-                    EncoderTraining::parse(w).ok_or_else(|| {
-                        TrainError::Config(format!(
-                            "--encoder-training {w}: one of both, policy-only, frozen"
-                        ))
-                    })
-                })
+                .map(parse_encoder_training)
                 .collect::<Result<Vec<_>>>()?;
             let mut rows = Vec::with_capacity(methods.len() * ways.len());
             for (m, w) in methods

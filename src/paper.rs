@@ -136,12 +136,7 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
         None => None,
     };
     let wall_s = started.elapsed().as_secs_f64();
-    let reused: usize = result
-        .methods
-        .iter()
-        .filter_map(|m| m.status.as_ref().ok())
-        .map(|r| r.reused)
-        .sum();
+    let reused = result.reused();
     let cmdline: Vec<String> = std::env::args().collect();
     let latency_md = std::fs::read_to_string(&args.latency).ok();
     let inputs = PaperInputs {

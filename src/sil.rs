@@ -246,12 +246,7 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
     })?;
     bar.finish_and_clear();
     check_something_flew(&result)?;
-    let reused: usize = result
-        .methods
-        .iter()
-        .filter_map(|m| m.status.as_ref().ok())
-        .map(|r| r.reused)
-        .sum();
+    let reused = result.reused();
     if reused > 0 {
         println!(
             "{reused} episode(s) read back from {} (an earlier run of this campaign)",

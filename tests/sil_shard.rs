@@ -374,19 +374,27 @@ fn sil_034_episode_record_round_trips_exactly() {
     let _ = fs::remove_dir_all(&dir);
 }
 
+/// One short `mpc` episode of seed `seed`, flown and written to its own record folder.
+fn stored_mpc_episode(seed: u64) -> (sim_harness::sil::EpisodeResult, PathBuf) {
+    let mut s = spec(1, seed);
+    s.methods = vec!["mpc".into()];
+    let cfg = s
+        .config(&tmp(&format!("weights{seed}")), false)
+        .expect("spec");
+    let mut r = run_campaign(&cfg, &|_| {}).expect("flies");
+    let ep = r.methods.remove(0).status.expect("flew").episodes.remove(0);
+    let dir = tmp(&format!("records{seed}"));
+    record::write(&dir, &ep, "k").expect("write");
+    (ep, dir)
+}
+
 /// SIL-087: a stored episode is tied to its rows by a digest: changing its outcome in the JSON,
 /// or one value of one telemetry row, makes the record a typed error on read (the campaign then
 /// flies it again) instead of a changed figure on a report.
 #[test]
 fn sil_087_an_edited_stored_episode_is_refused() {
-    let weights = tmp("weights87");
-    let mut s = spec(1, 87);
-    s.methods = vec!["mpc".into()];
-    let cfg = s.config(&weights, false).expect("spec");
-    let r = run_campaign(&cfg, &|_| {}).expect("flies");
-    let ep = &r.methods[0].status.as_ref().expect("flew").episodes[0];
-    let dir = tmp("records87");
-    record::write(&dir, ep, "k").expect("write");
+    let (ep, dir) = stored_mpc_episode(87);
+    let ep = &ep;
     assert!(record::read(&dir, ep.seed).expect("intact").is_some());
     let (csv, json) = record::paths(&dir, ep.seed);
     let (csv0, json0) = (
@@ -427,14 +435,8 @@ fn sil_087_an_edited_stored_episode_is_refused() {
 /// manifest whose shard is `k ≥ n` or has more than `MAX_SHARDS` shards is refused when read.
 #[test]
 fn sil_086_counts_in_files_are_checked_before_they_size_anything() {
-    let weights = tmp("weights86");
-    let mut s = spec(1, 86);
-    s.methods = vec!["mpc".into()];
-    let cfg = s.config(&weights, false).expect("spec");
-    let r = run_campaign(&cfg, &|_| {}).expect("flies");
-    let ep = &r.methods[0].status.as_ref().expect("flew").episodes[0];
-    let dir = tmp("records86");
-    record::write(&dir, ep, "k").expect("write");
+    let (ep, dir) = stored_mpc_episode(86);
+    let ep = &ep;
     let (_, json) = record::paths(&dir, ep.seed);
     let text = fs::read_to_string(&json).expect("json");
     let mut v: serde_json::Value = serde_json::from_str(&text).expect("record json");

@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
@@ -179,65 +180,52 @@ fn draw_panel<DB: DrawingBackend>(
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(55);
-    // The two axis kinds are different types, so each draws its own lines.
+    // The two axis kinds are different types; one generic body draws on either.
     if log {
-        let mut chart = builder.build_cartesian_2d(0f64..t1, (y0..y1).log_scale())?;
-        chart
-            .configure_mesh()
-            .x_desc("timesteps")
-            .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
-            .draw()?;
-        for (i, (name, pts)) in series.iter().enumerate() {
-            let c = Palette99::pick(i).to_rgba();
-            for run in finite_runs(pts, true) {
-                let run: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (x, y.clamp(y0, y1))).collect();
-                if run.len() <= MARKED_POINTS {
-                    chart.draw_series(run.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
-                }
-                chart.draw_series(LineSeries::new(run, c.stroke_width(2)))?;
-            }
-            chart
-                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
-                .label(*name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        let chart = builder.build_cartesian_2d(0f64..t1, (y0..y1).log_scale())?;
+        draw_series_on(chart, series, log, (y0, y1))
     } else {
-        let mut chart: ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>> =
-            builder.build_cartesian_2d(0f64..t1, y0..y1)?;
-        chart
-            .configure_mesh()
-            .x_desc("timesteps")
-            .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
-            .draw()?;
-        for (i, (name, pts)) in series.iter().enumerate() {
-            let c = Palette99::pick(i).to_rgba();
-            for run in finite_runs(pts, false) {
-                let run: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (x, y.clamp(y0, y1))).collect();
-                if run.len() <= MARKED_POINTS {
-                    chart.draw_series(run.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
-                }
-                chart.draw_series(LineSeries::new(run, c.stroke_width(2)))?;
+        let chart = builder.build_cartesian_2d(0f64..t1, y0..y1)?;
+        draw_series_on(chart, series, log, (y0, y1))
+    }
+}
+
+/// Draws the mesh, `series` (clamped into `y0..=y1`, gaps left open, few points marked) and
+/// the legend on `chart`, whichever kind of y axis it has.
+fn draw_series_on<'a, DB, Y>(
+    mut chart: ChartContext<'a, DB, Cartesian2d<RangedCoordf64, Y>>,
+    series: &[Series],
+    log: bool,
+    (y0, y1): (f64, f64),
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend + 'a,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc("timesteps")
+        .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
+        .draw()?;
+    for (i, (name, pts)) in series.iter().enumerate() {
+        let c = Palette99::pick(i).to_rgba();
+        for run in finite_runs(pts, log) {
+            let run: Vec<(f64, f64)> = run.iter().map(|&(x, y)| (x, y.clamp(y0, y1))).collect();
+            if run.len() <= MARKED_POINTS {
+                chart.draw_series(run.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
             }
-            chart
-                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
-                .label(*name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
+            chart.draw_series(LineSeries::new(run, c.stroke_width(2)))?;
         }
         chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
     }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }
 

@@ -41,16 +41,27 @@ fn is_log_header(header: &str) -> bool {
     cols.len() >= 10 && want.starts_with(&cols)
 }
 
-/// Every row of a PPO log file (a log older than the diagnostics reads NaN for them).
-pub fn read_log(path: &Path) -> Result<Vec<LogRow>> {
+/// A training log's text, its header checked ([`is_log_header`]).
+fn read_log_text(path: &Path) -> Result<String> {
     let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-    let mut lines = text.lines();
-    if !lines.next().map(str::trim).is_some_and(is_log_header) {
+    if !text
+        .lines()
+        .next()
+        .map(str::trim)
+        .is_some_and(is_log_header)
+    {
         return Err(TrainError::Checkpoint(format!(
             "{}: not a training log (header differs)",
             path.display()
         )));
     }
+    Ok(text)
+}
+
+/// Every row of a PPO log file (a log older than the diagnostics reads NaN for them).
+pub fn read_log(path: &Path) -> Result<Vec<LogRow>> {
+    let text = read_log_text(path)?;
+    let lines = text.lines().skip(1);
     lines
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -64,14 +75,8 @@ pub fn read_log(path: &Path) -> Result<Vec<LogRow>> {
 
 /// (timesteps, mean_reward_20) of every row of a log file.
 pub fn read_curve(path: &Path) -> Result<Curve> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-    let mut lines = text.lines();
-    if !lines.next().map(str::trim).is_some_and(is_log_header) {
-        return Err(TrainError::Checkpoint(format!(
-            "{}: not a training log (header differs)",
-            path.display()
-        )));
-    }
+    let text = read_log_text(path)?;
+    let lines = text.lines().skip(1);
     let mut out = Vec::new();
     for (i, line) in lines.enumerate() {
         let mut f = line.split(',');

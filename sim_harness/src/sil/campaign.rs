@@ -68,6 +68,17 @@ pub struct CampaignResult {
     pub methods: Vec<MethodResult>,
 }
 
+impl CampaignResult {
+    /// Episodes read back from the store instead of flown, over every method that flew.
+    pub fn reused(&self) -> usize {
+        self.methods
+            .iter()
+            .filter_map(|m| m.status.as_ref().ok())
+            .map(|r| r.reused)
+            .sum()
+    }
+}
+
 impl CampaignConfig {
     /// Checks the parameters that come from users.
     pub fn validate(&self) -> Result<(), SilError> {

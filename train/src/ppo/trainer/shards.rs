@@ -46,7 +46,6 @@ pub(super) fn shard_loss<N: PolicyNet>(
         .collect();
     let sample: Vec<usize> = pos.iter().map(|&p| b.idx[p]).collect();
     let pick = |v: &[f32]| sample.iter().map(|&i| v[i]).collect::<Vec<f32>>();
-    let obs: Vec<&N::Obs> = sample.iter().map(|&i| &b.ro.obs[i]).collect();
     let acts: Vec<f32> = sample
         .iter()
         .flat_map(|&i| b.ro.actions[i * b.a_dim..(i + 1) * b.a_dim].iter().copied())
@@ -81,6 +80,7 @@ pub(super) fn shard_loss<N: PolicyNet>(
             .collect();
         Tensor::from_vec(rows, (sample.len(), b.z_dim), dev)?
     } else {
+        let obs: Vec<&N::Obs> = sample.iter().map(|&i| &b.ro.obs[i]).collect();
         net.encode(&obs)?
     };
     let z_critic = if terms == Terms::CriticWarmup || training == EncoderTraining::PolicyOnly {

@@ -1,6 +1,7 @@
-//! `aeronav calibrate`: trains a learned method's VAE fault detector on nominal rollouts, sets
-//! τ = μ + 3.2σ on held-out data, writes the VAE into the weights file and the calibration
-//! beside it, then measures the false-alarm rate and the detection latency per fault type.
+//! `aeronav calibrate`: trains a learned method's VAE fault detector and its per-channel VAEs on
+//! nominal rollouts, sets τ = μ + 3.2σ on held-out data, writes the VAEs into the weights file and
+//! the calibration beside it, then measures the false-alarm rate and the detection latency per
+//! fault type.
 
 use std::path::{Path, PathBuf};
 
@@ -42,6 +43,10 @@ pub struct CalibrateArgs {
     /// Passes over the training split.
     #[arg(long, default_value_t = 60)]
     pub epochs: usize,
+    /// Fit only the per-channel VAEs: the VAE on z_perct keeps the file's weights (τ_fault is
+    /// measured again on the held-out split).
+    #[arg(long)]
+    pub keep_overall_vae: bool,
     /// Separate nominal episodes for the false-alarm rate.
     #[arg(long, default_value_t = 4)]
     pub false_alarm_episodes: usize,
@@ -178,6 +183,7 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     cfg.fallback_episodes = args.fallback_episodes;
     cfg.seed = args.seed;
     cfg.epochs = args.epochs;
+    cfg.keep_overall_vae = args.keep_overall_vae;
     cfg.false_alarm_episodes = args.false_alarm_episodes;
     cfg.fault_episodes = args.fault_episodes;
     // Onsets in the first half, at least 10 s in (SPEC's U(10, 90) s needs 120 s episodes).
@@ -203,6 +209,9 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     if method.has_frame_monitors() {
         cfg.provenance += &format!(" --tau-rule {}", args.tau_rule);
     }
+    if args.keep_overall_vae {
+        cfg.provenance += " --keep-overall-vae";
+    }
     Ok(cfg)
 }
 
@@ -211,13 +220,15 @@ fn render(r: &CalibrateReport, command: &str, cfg: &CalibrateConfig) -> String {
     let mut s = String::new();
     s += &format!("Command: `{command}`\n\n");
     s += &format!(
-        "Calibration of `{}`: {} training and {} held-out z_perct samples; VAE loss (fixed noise) {:.4} → {:.4} over {} epochs; μ {:.4}, σ {:.4}, τ_fault = μ + {}σ = {:.4}; channel τ (LiDAR, RGB-D, IMU, radiation) {:.4}, {:.4}, {:.4}, {:.4}; latch {} of {}, {} clean to clear.\n\n",
+        "Calibration of `{}`: {} training and {} held-out z_perct samples; VAE loss (fixed noise) {:.4} → {:.4} over {} epochs, the channel VAEs' (summed) {:.4} → {:.4}; μ {:.4}, σ {:.4}, τ_fault = μ + {}σ = {:.4}; channel τ (LiDAR, RGB-D, IMU, radiation) {:.4}, {:.4}, {:.4}, {:.4}; latch {} of {}, {} clean to clear.\n\n",
         cfg.method.name(),
         r.train_samples,
         c.held_out_samples,
-        r.loss_before,
-        r.loss_after,
-        r.epoch_loss.len(),
+        r.overall_fit.loss_before,
+        r.overall_fit.loss_after,
+        r.overall_fit.epoch_loss.len(),
+        r.channel_fit.loss_before,
+        r.channel_fit.loss_after,
         c.overall.mu,
         c.overall.sigma,
         c.overall.k,
@@ -296,6 +307,7 @@ pub fn write_section_between(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ::train::vae_fit::VaeFit;
 
     /// SIL-055: the command rewrites only its section of the detector page, and appends one to
     /// a page without it.
@@ -358,9 +370,16 @@ mod tests {
             held_out_z: Vec::new(),
             held_out_scores: Vec::new(),
             held_out_channel_scores: Vec::new(),
-            epoch_loss: Vec::new(),
-            loss_before: 1.0,
-            loss_after: 0.5,
+            overall_fit: VaeFit {
+                loss_before: 1.0,
+                epoch_loss: Vec::new(),
+                loss_after: 0.5,
+            },
+            channel_fit: VaeFit {
+                loss_before: 2.0,
+                epoch_loss: Vec::new(),
+                loss_after: 1.0,
+            },
             false_alarm_episodes: 2,
             false_alarm_latched_episodes: 1,
             false_alarm_cycles: 200,

@@ -23,7 +23,7 @@ use fsw::{CoreConfig, FlightCore, Mode};
 pub struct ScriptedFault {
     /// Name for the report.
     pub name: &'static str,
-    /// Channel index whose masked score rises.
+    /// Channel index whose score rises.
     pub channel: usize,
     /// Onset, seconds.
     pub onset_s: f64,

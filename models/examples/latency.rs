@@ -63,7 +63,9 @@ fn child(preset: &str, n: usize, channels: bool) -> Result<String, Box<dyn std::
     } else {
         Preset::Small
     };
-    let mut rt = InferenceRuntime::new(Agent::new_inference(&AgentConfig::ta_ppo(p), 1)?)?;
+    let mut cfg = AgentConfig::ta_ppo(p);
+    cfg.channel_vae = cfg.vae.clone();
+    let mut rt = InferenceRuntime::new(Agent::new_inference(&cfg, 1)?)?;
     rt.set_channel_scores(channels);
     let mut rng = SplitMix64::new(2);
     let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
@@ -132,7 +134,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("small", if quick { 200 } else { 2000 }),
         ("paper", if quick { 20 } else { 200 }),
     ] {
-        for (threads, scores) in [(1, "masked"), (2, "masked"), (1, "z-only"), (2, "z-only")] {
+        for (threads, scores) in [
+            (1, "channels"),
+            (2, "channels"),
+            (1, "z-only"),
+            (2, "z-only"),
+        ] {
             let out = std::process::Command::new(&exe)
                 .args(["--child", preset, &n.to_string(), scores])
                 .env("RAYON_NUM_THREADS", threads.to_string())
@@ -143,8 +150,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
             let line = String::from_utf8(out.stdout)?.trim().to_string();
-            let scoring = if scores == "masked" {
-                "z_perct + 4 masked channels (ta-ppo)"
+            let scoring = if scores == "channels" {
+                "z_perct + 4 channel VAEs (ta-ppo)"
             } else {
                 "z_perct only (ta-ppo-fused)"
             };

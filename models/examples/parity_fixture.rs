@@ -42,6 +42,12 @@ pub fn tiny() -> AgentConfig {
             latent: 4,
             beta_kl: 0.5,
         }),
+        channel_vae: Some(VaeConfig {
+            z_dim: 32,
+            hidden: 16,
+            latent: 4,
+            beta_kl: 0.5,
+        }),
         obs_norm: None,
     }
 }

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use crate::actor_critic::{Actor, Critic};
+use crate::channel_vae::ChannelVaes;
 use crate::config::AgentConfig;
 use crate::encoder::Encoder;
 use crate::error::{ModelError, Result};
@@ -25,8 +26,11 @@ pub struct Agent {
     pub actor: Actor,
     /// The critic.
     pub critic: Critic,
-    /// The fault detector's VAE, if configured.
+    /// The fault detector's VAE on z_perct, if configured.
     pub vae: Option<Vae>,
+    /// The per-channel VAEs, if configured (registered last, so adding them leaves every other
+    /// parameter's initial value as it was).
+    pub channel_vaes: Option<ChannelVaes>,
 }
 
 impl Agent {
@@ -52,6 +56,11 @@ impl Agent {
             .as_ref()
             .map(|v| Vae::new(&mut store, v))
             .transpose()?;
+        let channel_vaes = cfg
+            .channel_vae
+            .as_ref()
+            .map(|v| ChannelVaes::new(&mut store, v))
+            .transpose()?;
         Ok(Agent {
             cfg: cfg.clone(),
             store,
@@ -59,7 +68,34 @@ impl Agent {
             actor,
             critic,
             vae,
+            channel_vaes,
         })
+    }
+
+    /// This agent with per-channel VAEs of its VAE's shape added (initialized from `seed`) and
+    /// every existing parameter copied over bit for bit; an agent that has them already is
+    /// returned as a copy. Refused for an agent without a VAE.
+    pub fn with_channel_vaes(&self, seed: u64) -> Result<Agent> {
+        let Some(vae) = &self.cfg.vae else {
+            return Err(ModelError::Config(
+                "channel VAEs need the VAE on z_perct beside them".into(),
+            ));
+        };
+        let cfg = AgentConfig {
+            channel_vae: Some(self.cfg.channel_vae.clone().unwrap_or_else(|| vae.clone())),
+            ..self.cfg.clone()
+        };
+        let out = Agent::with_mode(&cfg, seed, self.store.mode())?;
+        for (name, var) in self.store.vars() {
+            let Some(target) = out.store.vars().get(name) else {
+                return Err(ModelError::Config(format!(
+                    "parameter `{name}` has no place in the agent with channel VAEs"
+                )));
+            };
+            target.set(var.as_tensor())?;
+        }
+        out.store.refresh_transposed()?;
+        Ok(out)
     }
 
     /// The configuration.

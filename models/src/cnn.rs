@@ -156,7 +156,7 @@ impl CnnEncoder {
     }
 
     /// The branch features (LiDAR, camera) and the raw vectors (IMU, radiation), in `Channel`
-    /// order: what z and the single-channel latents share.
+    /// order: what z and the channel latents share.
     pub fn features(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
         let c = &self.cfg;
         input.check(
@@ -187,8 +187,8 @@ impl CnnEncoder {
         self.head(&self.features(input)?)
     }
 
-    /// The four single-channel latents from [`Self::features`]' output: every other modality's
-    /// features zeroed (a CNN has no tokens to drop, so masking is at the fusion layer).
+    /// Each modality's latent from [`Self::features`]' output (its branch ran once): the fusion
+    /// layer applied to that modality's features with every other modality's zeroed.
     pub fn channels_from_features(
         &self,
         feats: &[Tensor; NUM_CHANNELS],

@@ -327,6 +327,11 @@ pub struct AgentConfig {
     pub actor_critic: ActorCriticConfig,
     /// The fault detector (`None` for "w/o fault module" and vanilla PPO).
     pub vae: Option<VaeConfig>,
+    /// The per-channel VAEs beside it, one per modality on its latent from the same pass
+    /// (`vae::ChannelVaes`); the calibration adds them. `None` (every weight file before them)
+    /// scores z_perct alone, and is left out of the config JSON, so those files still load.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel_vae: Option<VaeConfig>,
     /// Running normalization of the unscaled inputs (LiDAR counts, RGB-D).
     /// `None` (every weight file before it) leaves the inputs as `features` scales them, and
     /// is left out of the config JSON, so those files still load.
@@ -354,6 +359,7 @@ impl AgentConfig {
             encoder: EncoderConfig::Vit(p),
             actor_critic: ac,
             vae: Some(vae),
+            channel_vae: None,
             obs_norm: None,
         }
     }
@@ -378,6 +384,7 @@ impl AgentConfig {
         let mut c = Self::without_vit(preset);
         c.actor_critic.use_lstm = false;
         c.vae = None;
+        c.channel_vae = None;
         c
     }
 
@@ -393,7 +400,10 @@ impl AgentConfig {
                 self.actor_critic.z_dim
             ));
         }
-        if let Some(v) = &self.vae {
+        if self.channel_vae.is_some() && self.vae.is_none() {
+            return config_err("channel VAEs need the VAE on z_perct beside them");
+        }
+        for v in self.vae.iter().chain(&self.channel_vae) {
             if v.z_dim != z {
                 return config_err(format!("vae z_dim {} != encoder z {z}", v.z_dim));
             }

@@ -1,33 +1,33 @@
-//! Anomaly scoring for the flight core: the VAE's score of z_perct and of each single-channel
-//! latent, mapped onto `fsw::icd::AnomalyScores`, and τ calibration on nominal scores.
+//! Anomaly scoring for the flight core: the paper's VAE on z_perct (`overall`) and each channel's
+//! VAE on its latent from the same encoder pass, mapped onto `fsw::icd::AnomalyScores`, and τ
+//! calibration on nominal scores.
 
-use candle_core::Tensor;
 use fsw::icd::{AnomalyScores, NUM_CHANNELS};
 
-use crate::encoder::Encoder;
+use crate::agent::Agent;
+use crate::channel_vae::ChannelVaes;
+use crate::encoder::Latents;
 use crate::error::{ModelError, Result};
 use crate::tokenizers::PerceptionInput;
 use crate::vae::Vae;
 
-/// Scores of a batch: one [`AnomalyScores`] per sample (the Fig. 4 heatmap's columns).
-pub fn score_batch(
-    encoder: &Encoder,
-    vae: &Vae,
-    input: &PerceptionInput,
-) -> Result<Vec<AnomalyScores>> {
-    let features = encoder.features(input)?;
-    let z = encoder.z_from(&features)?;
-    let per = encoder.channels_from(&features)?;
-    scores_from_latents(vae, &z, &per)
+/// Scores of a batch under `agent`'s detector: one [`AnomalyScores`] per sample (the Fig. 4
+/// heatmap's columns); `None` for an agent without a VAE.
+pub fn score_batch(agent: &Agent, input: &PerceptionInput) -> Result<Option<Vec<AnomalyScores>>> {
+    let Some(vae) = &agent.vae else {
+        return Ok(None);
+    };
+    let latents = agent.encoder.latents(input)?;
+    scores_from_latents(vae, agent.channel_vaes.as_ref(), &latents).map(Some)
 }
 
-/// Scores from precomputed latents (the runtime already holds z_perct).
+/// Scores from one pass's latents; the channel scores are zero without channel VAEs.
 pub fn scores_from_latents(
     vae: &Vae,
-    z: &Tensor,
-    per: &[Tensor; NUM_CHANNELS],
+    channel_vaes: Option<&ChannelVaes>,
+    latents: &Latents,
 ) -> Result<Vec<AnomalyScores>> {
-    let overall = vae.score(z)?.to_vec1::<f32>()?;
+    let overall = vae.score(&latents.z_perct)?.to_vec1::<f32>()?;
     let mut out: Vec<AnomalyScores> = overall
         .into_iter()
         .map(|o| AnomalyScores {
@@ -35,9 +35,12 @@ pub fn scores_from_latents(
             channel: [0.0; NUM_CHANNELS],
         })
         .collect();
-    for (c, zc) in per.iter().enumerate() {
-        for (s, v) in out.iter_mut().zip(vae.score(zc)?.to_vec1::<f32>()?) {
-            s.channel[c] = v;
+    if let Some(vaes) = channel_vaes {
+        let per = vaes.score(&ChannelVaes::stack(&latents.z_channel)?)?;
+        for (c, scores) in per.to_vec2::<f32>()?.into_iter().enumerate() {
+            for (s, v) in out.iter_mut().zip(scores) {
+                s.channel[c] = v;
+            }
         }
     }
     Ok(out)

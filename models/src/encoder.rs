@@ -18,6 +18,16 @@ use crate::vit::PerceptionModule;
 #[derive(Debug, Clone)]
 pub struct Features([Tensor; NUM_CHANNELS]);
 
+/// z_perct and each modality's latent, from one encoder pass ([`Encoder::latents_from`]): what
+/// the paper's VAE and the per-channel VAEs score.
+#[derive(Debug, Clone)]
+pub struct Latents {
+    /// z_perct `[B, d]`.
+    pub z_perct: Tensor,
+    /// Each modality's latent `[B, d]`, in `Channel` order.
+    pub z_channel: [Tensor; NUM_CHANNELS],
+}
+
 /// The network of an [`Encoder`].
 #[derive(Debug)]
 pub enum EncoderNet {
@@ -76,15 +86,13 @@ impl Encoder {
         self.z_from(&self.features(input)?)
     }
 
-    /// The single-channel latents (every other modality masked), in `Channel` order.
-    pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
-        self.channels_from(&self.features(input)?)
+    /// z_perct and each modality's latent, in one pass.
+    pub fn latents(&self, input: &PerceptionInput) -> Result<Latents> {
+        self.latents_from(&self.features(input)?)
     }
 
-    /// The per-modality work before fusion (ViT: the tokens; CNN: the branch features), which
-    /// z_perct and the detector's single-channel latents share: a flight decision computes it
-    /// once ([`Self::z_from`], [`Self::channels_from`]), the same values as `forward` and
-    /// `forward_channels` each computing it again.
+    /// The per-modality work before fusion (ViT: the tokens; CNN: the branch features), from
+    /// which [`Self::z_from`] and [`Self::latents_from`] continue.
     pub fn features(&self, input: &PerceptionInput) -> Result<Features> {
         let normalized;
         let input = match &self.obs_norm {
@@ -108,12 +116,16 @@ impl Encoder {
         }
     }
 
-    /// The single-channel latents from [`Self::features`], in `Channel` order.
-    pub fn channels_from(&self, f: &Features) -> Result<[Tensor; NUM_CHANNELS]> {
-        match &self.net {
-            EncoderNet::Vit(m) => m.channels_from_tokens(&f.0),
-            EncoderNet::Cnn(m) => m.channels_from_features(&f.0),
-        }
+    /// z_perct and each modality's latent from [`Self::features`], with no second pass: the ViT
+    /// pools its last layer over each modality's tokens; the CNN, whose branches ran once, applies
+    /// its fusion layer to each modality's features with the others zeroed (one dense layer per
+    /// channel). z_perct is bit for bit [`Self::z_from`]'s.
+    pub fn latents_from(&self, f: &Features) -> Result<Latents> {
+        let (z_perct, z_channel) = match &self.net {
+            EncoderNet::Vit(m) => m.pooled_from_tokens(&f.0)?,
+            EncoderNet::Cnn(m) => (m.head(&f.0)?, m.channels_from_features(&f.0)?),
+        };
+        Ok(Latents { z_perct, z_channel })
     }
 
     /// (LiDAR grid, camera W × H, camera channels, IMU width, radiation width) this encoder reads.

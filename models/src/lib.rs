@@ -9,6 +9,7 @@
 
 pub mod actor_critic;
 pub mod agent;
+pub mod channel_vae;
 pub mod cnn;
 pub mod config;
 pub mod detector;

@@ -35,7 +35,7 @@ pub struct ModuleTimes {
     pub perception: Duration,
     /// Actor and critic (the paper's "policy").
     pub policy: Duration,
-    /// Single-channel latents + VAE scores (the paper's "FDRM").
+    /// The VAE scores of z_perct and of each channel's latent (the paper's "FDRM").
     pub detector: Duration,
 }
 
@@ -47,7 +47,7 @@ pub struct InferenceRuntime {
     state: LstmState,
     lidar_dims: [usize; 4],
     camera_dims: [usize; 4],
-    /// Score each channel too (one extra encoder pass per modality, its others masked).
+    /// Score each channel too (its VAE on its latent from the decision's one encoder pass).
     channel_scores: bool,
 }
 
@@ -92,9 +92,9 @@ impl InferenceRuntime {
         }
     }
 
-    /// Whether decisions score each channel with the others masked (on by default). Off, the
+    /// Whether decisions score each channel (on by default; zero without channel VAEs). Off, the
     /// detector scores z_perct alone and the channel scores are zero: for a stack whose channel
-    /// evidence comes from elsewhere, it saves one encoder pass per modality.
+    /// evidence comes from elsewhere.
     pub fn set_channel_scores(&mut self, on: bool) {
         self.channel_scores = on;
     }
@@ -126,34 +126,28 @@ impl InferenceRuntime {
         let dev = self.agent.store().device().clone();
         let t0 = Instant::now();
         let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
-        // Tokenized (or CNN branch features) once: z_perct and the detector's single-channel
-        // latents both start from them.
-        let features = self.agent.encoder.features(&input)?;
-        let z = self.agent.encoder.z_from(&features)?;
+        // One encoder pass: z_perct and each channel's latent come out of it together.
+        let latents = self.agent.encoder.latents(&input)?;
+        let z = &latents.z_perct;
         let t1 = Instant::now();
         let mean = self
             .agent
             .actor
-            .mean(&z)?
+            .mean(z)?
             .clamp(-1.0f32, 1.0f32)?
             .flatten_all()?
             .to_vec1::<f32>()?;
-        let (value, next) = self.agent.critic.step(&z, &self.state)?;
+        let (value, next) = self.agent.critic.step(z, &self.state)?;
         let value = value.flatten_all()?.to_vec1::<f32>()?;
         let t2 = Instant::now();
+        let channel_vaes = match self.channel_scores {
+            true => self.agent.channel_vaes.as_ref(),
+            false => None,
+        };
         let scores = match &self.agent.vae {
-            Some(vae) if self.channel_scores => {
-                let per = self.agent.encoder.channels_from(&features)?;
-                scores_from_latents(vae, &z, &per)?.first().copied()
-            }
-            Some(vae) => vae
-                .score(&z)?
-                .to_vec1::<f32>()?
+            Some(vae) => scores_from_latents(vae, channel_vaes, &latents)?
                 .first()
-                .map(|&overall| AnomalyScores {
-                    overall,
-                    channel: [0.0; fsw::icd::NUM_CHANNELS],
-                }),
+                .copied(),
             None => None,
         };
         let t3 = Instant::now();

@@ -28,6 +28,7 @@ pub struct Vae {
     dec1: Dense,
     dec2: Dense,
     beta_kl: f64,
+    latent: usize,
 }
 
 impl Vae {
@@ -40,7 +41,13 @@ impl Vae {
             dec1: Dense::new(store, "vae.dec1", cfg.latent, cfg.hidden)?,
             dec2: Dense::new(store, "vae.dec2", cfg.hidden, cfg.z_dim)?,
             beta_kl: cfg.beta_kl,
+            latent: cfg.latent,
         })
+    }
+
+    /// Width of the latent w.
+    pub fn latent(&self) -> usize {
+        self.latent
     }
 
     /// β_KL.

@@ -2,7 +2,7 @@
 //! ViT encoder and mean pooling to z_perct (SPEC §3).
 
 use candle_core::Tensor;
-use fsw::icd::{Channel, NUM_CHANNELS};
+use fsw::icd::NUM_CHANNELS;
 
 use crate::config::PerceptionConfig;
 use crate::error::Result;
@@ -208,6 +208,16 @@ impl PerceptionModule {
     }
 
     fn encode_with(&self, tokens: &Tensor, want_attn: bool) -> Result<(Tensor, Vec<Tensor>)> {
+        let (h, attn) = self.hidden_with(tokens, want_attn)?;
+        Ok((h.mean(1)?, attn))
+    }
+
+    /// The last layer's normalized tokens `[B, T, d]`, which z_perct pools.
+    pub fn hidden(&self, tokens: &Tensor) -> Result<Tensor> {
+        Ok(self.hidden_with(tokens, false)?.0)
+    }
+
+    fn hidden_with(&self, tokens: &Tensor, want_attn: bool) -> Result<(Tensor, Vec<Tensor>)> {
         let mut x = tokens.clone();
         let mut attn = Vec::with_capacity(self.layers.len());
         for layer in &self.layers {
@@ -215,7 +225,7 @@ impl PerceptionModule {
             x = y;
             attn.extend(a);
         }
-        Ok((self.ln_f.forward(&x)?.mean(1)?, attn))
+        Ok((self.ln_f.forward(&x)?, attn))
     }
 
     /// z_perct `[B, d]` from all 186 (paper) tokens.
@@ -236,28 +246,17 @@ impl PerceptionModule {
         self.encode(&all)
     }
 
-    /// z_perct with every modality but `keep` masked: the masked tokens are neither attended to
-    /// nor pooled, which for an unmasked encoder is the same as dropping them from the sequence.
-    pub fn forward_channel(&self, input: &PerceptionInput, keep: Channel) -> Result<Tensor> {
-        let toks = self.tokens(input)?;
-        self.encode_z(&toks[keep.index()])
-    }
-
-    /// The four single-channel latents of [`Self::forward_channel`], tokenizing once.
-    pub fn forward_channels(&self, input: &PerceptionInput) -> Result<[Tensor; NUM_CHANNELS]> {
-        self.channels_from_tokens(&self.tokens(input)?)
-    }
-
-    /// The four single-channel latents from [`Self::tokens`]' output.
-    pub fn channels_from_tokens(
+    /// z_perct and each modality's latent `z_c` from one pass over [`Self::tokens`]' output:
+    /// the last layer's tokens pooled over the whole sequence and over each modality's own tokens
+    /// ([`token_ranges`]). An IMU or radiation latent is its one token, which has attended to
+    /// every other modality on the way up; z_perct is the token-count-weighted mean of the four.
+    pub fn pooled_from_tokens(
         &self,
-        [a, b, c, d]: &[Tensor; NUM_CHANNELS],
-    ) -> Result<[Tensor; NUM_CHANNELS]> {
-        Ok([
-            self.encode_z(a)?,
-            self.encode_z(b)?,
-            self.encode_z(c)?,
-            self.encode_z(d)?,
-        ])
+        toks: &[Tensor; NUM_CHANNELS],
+    ) -> Result<(Tensor, [Tensor; NUM_CHANNELS])> {
+        let h = self.hidden(&Tensor::cat(toks, 1)?)?;
+        let [a, b, c, d] = token_ranges(&self.cfg);
+        let pool = |r: std::ops::Range<usize>| h.narrow(1, r.start, r.len())?.mean(1);
+        Ok((h.mean(1)?, [pool(a)?, pool(b)?, pool(c)?, pool(d)?]))
     }
 }

@@ -139,12 +139,12 @@ fn mod_010_vae_loss_and_score_match_their_definitions() {
 
 #[test]
 fn mod_010_detector_scores_single_equal_batched_and_fill_every_channel() {
-    let cfg = AgentConfig::ta_ppo(Preset::Small);
+    let mut cfg = AgentConfig::ta_ppo(Preset::Small);
+    cfg.channel_vae = cfg.vae.clone();
     let agent = Agent::new(&cfg, 10).unwrap();
-    let vae = agent.vae.as_ref().unwrap();
     let (grid, cam, ..) = agent.encoder.input_shape();
     let batch = input(grid, cam, 3, 11);
-    let all = score_batch(&agent.encoder, vae, &batch).unwrap();
+    let all = score_batch(&agent, &batch).unwrap().unwrap();
     assert_eq!(all.len(), 3);
     for (i, s) in all.iter().enumerate() {
         let one = aeronav_models::tokenizers::PerceptionInput {
@@ -153,7 +153,7 @@ fn mod_010_detector_scores_single_equal_batched_and_fill_every_channel() {
             imu: batch.imu.narrow(0, i, 1).unwrap(),
             radiation: batch.radiation.narrow(0, i, 1).unwrap(),
         };
-        let single = score_batch(&agent.encoder, vae, &one).unwrap()[0];
+        let single = score_batch(&agent, &one).unwrap().unwrap()[0];
         assert!((single.overall - s.overall).abs() <= 1e-4 * s.overall.abs().max(1.0));
         for c in 0..4 {
             assert!((single.channel[c] - s.channel[c]).abs() <= 1e-4 * s.channel[c].abs().max(1.0));
@@ -185,8 +185,8 @@ fn mod_011_cnn_encoder_feeds_the_ta_ppo_heads_and_masks_channels() {
     let mut b = a.clone();
     b.lidar = (b.lidar * 2.0).unwrap();
     let (ca, cb) = (
-        agent.encoder.forward_channels(&a).unwrap(),
-        agent.encoder.forward_channels(&b).unwrap(),
+        agent.encoder.latents(&a).unwrap().z_channel,
+        agent.encoder.latents(&b).unwrap().z_channel,
     );
     assert!(max_abs_diff(&ca[0], &cb[0]) > 0.0);
     for c in 1..4 {
@@ -248,9 +248,9 @@ fn mod_011_sac_actions_are_squashed_and_log_prob_has_the_tanh_correction() {
     );
 }
 
-/// MOD-014: a decision tokenizes (or runs the CNN branches) once: z_perct and the single-channel
-/// latents from one `Encoder::features` equal `forward` and `forward_channels` bit for bit, for
-/// both encoders, and one encoder's features fed to the other are an error, not a latent.
+/// MOD-014: a decision tokenizes (or runs the CNN branches) once: z_perct and the channel latents
+/// from one `Encoder::features` equal `forward` and `latents` bit for bit, for both encoders, and
+/// one encoder's features fed to the other are an error, not a latent.
 #[test]
 fn mod_014_shared_features_give_the_same_latents_bit_for_bit() {
     let vit = Agent::new(&AgentConfig::ta_ppo(Preset::Small), 15).unwrap();
@@ -259,20 +259,19 @@ fn mod_014_shared_features_give_the_same_latents_bit_for_bit() {
         let (grid, cam, ..) = agent.encoder.input_shape();
         let x = input(grid, cam, 2, 17);
         let f = agent.encoder.features(&x).unwrap();
-        assert_eq!(
-            vec_f32(&agent.encoder.z_from(&f).unwrap()),
-            vec_f32(&agent.encoder.forward(&x).unwrap())
-        );
+        let z = vec_f32(&agent.encoder.forward(&x).unwrap());
+        assert_eq!(vec_f32(&agent.encoder.z_from(&f).unwrap()), z);
         let (shared, separate) = (
-            agent.encoder.channels_from(&f).unwrap(),
-            agent.encoder.forward_channels(&x).unwrap(),
+            agent.encoder.latents_from(&f).unwrap(),
+            agent.encoder.latents(&x).unwrap(),
         );
-        for (a, b) in shared.iter().zip(&separate) {
+        assert_eq!(vec_f32(&shared.z_perct), z);
+        for (a, b) in shared.z_channel.iter().zip(&separate.z_channel) {
             assert_eq!(vec_f32(a), vec_f32(b));
         }
     }
     let (grid, cam, ..) = vit.encoder.input_shape();
     let vit_features = vit.encoder.features(&input(grid, cam, 1, 18)).unwrap();
     assert!(cnn.encoder.z_from(&vit_features).is_err());
-    assert!(cnn.encoder.channels_from(&vit_features).is_err());
+    assert!(cnn.encoder.latents_from(&vit_features).is_err());
 }

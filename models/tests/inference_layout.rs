@@ -80,13 +80,13 @@ fn ker_015_transposed_weight_linear_gives_the_same_bits() {
     assert!(kernels::linear_transposed(&x, &w, &b).is_err());
 }
 
-/// The encoder's z, the single-channel latents and the actor's mean of `agent` on one input.
+/// The encoder's z, the channel latents and the actor's mean of `agent` on one input.
 fn outputs(agent: &Agent) -> Vec<Vec<u32>> {
     let (grid, cam, _, _, _) = agent.encoder.input_shape();
     let inp = input(grid, cam, 2, 9);
     let z = agent.encoder.forward(&inp).unwrap();
     let mut out = vec![bits(&z), bits(&agent.actor.mean(&z).unwrap())];
-    for c in agent.encoder.forward_channels(&inp).unwrap() {
+    for c in agent.encoder.latents(&inp).unwrap().z_channel {
         out.push(bits(&c));
     }
     out

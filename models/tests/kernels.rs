@@ -1,4 +1,4 @@
-//! KER-001..004, KER-009, KER-012: every fused kernel's forward matches the plain candle composition within 1e-5,
+//! KER-001..004, KER-009, KER-012, KER-017: every fused kernel's forward matches the plain candle composition within 1e-5,
 //! and its backward matches both central finite differences of the exact (f64) function and
 //! candle's autograd through the unfused composition, to a relative error ≤ 1e-4
 //! (max-norm: max |a − b| / max |b|), over random shapes and values.
@@ -257,6 +257,50 @@ proptest! {
             },
         )?;
     }
+
+    /// KER-017: the grouped linear layer (the channel VAEs) against the batched matmul + bias.
+    #[test]
+    fn ker_017_grouped_linear_forward_and_backward(
+        g in 1usize..5, n in 1usize..6, k in 1usize..20, o in 1usize..20, seed in any::<u64>()
+    ) {
+        let x = values(seed, g * n * k, 1.0);
+        let w = values(seed + 1, g * k * o, 0.5);
+        let b = values(seed + 2, g * o, 0.5);
+        check_op(
+            &[(x, vec![g, n, k]), (w, vec![g, k, o]), (b, vec![g, 1, o])],
+            g * n * o,
+            seed,
+            |t| kernels::grouped_linear(&t[0], &t[1], &t[2]).unwrap(),
+            |t| t[0].matmul(&t[1]).unwrap().broadcast_add(&t[2]).unwrap(),
+            &|inp| {
+                let (x, w, b) = (&inp[0], &inp[1], &inp[2]);
+                let mut y = Vec::with_capacity(g * n * o);
+                for gi in 0..g {
+                    for r in 0..n {
+                        for j in 0..o {
+                            let dot: f64 = (0..k)
+                                .map(|i| x[(gi * n + r) * k + i] * w[(gi * k + i) * o + j])
+                                .sum();
+                            y.push(b[gi * o + j] + dot);
+                        }
+                    }
+                }
+                y
+            },
+        )?;
+    }
+}
+
+/// KER-017: operands that do not fit together are errors.
+#[test]
+fn ker_017_grouped_linear_rejects_bad_shapes() {
+    let t = |shape: &[usize]| tensor(&values(1, shape.iter().product(), 1.0), shape);
+    let x = t(&[4, 2, 6]);
+    assert!(kernels::grouped_linear(&x, &t(&[4, 6, 3]), &t(&[4, 1, 3])).is_ok());
+    assert!(kernels::grouped_linear(&x, &t(&[3, 6, 3]), &t(&[3, 1, 3])).is_err());
+    assert!(kernels::grouped_linear(&x, &t(&[4, 5, 3]), &t(&[4, 1, 3])).is_err());
+    assert!(kernels::grouped_linear(&x, &t(&[4, 6, 3]), &t(&[4, 3])).is_err());
+    assert!(kernels::grouped_linear(&t(&[2, 6]), &t(&[4, 6, 3]), &t(&[4, 1, 3])).is_err());
 }
 
 #[test]

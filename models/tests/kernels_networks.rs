@@ -17,7 +17,7 @@ fn outputs(agent: &Agent, seed: u64) -> Vec<candle_core::Tensor> {
     let mean = agent.actor.mean(&z).unwrap();
     let score = agent.vae.as_ref().unwrap().score(&z).unwrap();
     let mut out = vec![z, mean, score];
-    out.extend(agent.encoder.forward_channels(&x).unwrap());
+    out.extend(agent.encoder.latents(&x).unwrap().z_channel);
     out
 }
 
@@ -84,7 +84,7 @@ fn ker_008_im2col_convolution_matches_candle_conv2d() {
         let (grid, cam, ..) = agent.encoder.input_shape();
         let x = input(grid, cam, 3, 42);
         let z = agent.encoder.forward(&x).unwrap();
-        let chans = agent.encoder.forward_channels(&x).unwrap();
+        let chans = agent.encoder.latents(&x).unwrap().z_channel;
         let mut l = z.sqr().unwrap().mean_all().unwrap();
         for c in &chans {
             l = (l + c.sqr().unwrap().mean_all().unwrap()).unwrap();

@@ -81,7 +81,7 @@ fn mod_013_matches_independent_numpy_implementation() {
         &v(&values),
         &flat(&reference["critic_values"]),
     );
-    let scores = score_batch(&agent.encoder, agent.vae.as_ref().unwrap(), &x).unwrap();
+    let scores = score_batch(&agent, &x).unwrap().unwrap();
     let overall: Vec<f32> = scores.iter().map(|s| s.overall).collect();
     close(
         "score_overall",

@@ -6,6 +6,7 @@ use aeronav_models::config::PerceptionConfig;
 use aeronav_models::params::ParamStore;
 use aeronav_models::vit::{token_ranges, PerceptionModule};
 use aeronav_models::ModelError;
+use candle_core::Tensor;
 use common::{input, max_abs_diff, vec_f32};
 use fsw::icd::Channel;
 
@@ -86,38 +87,47 @@ fn mod_003_same_seed_same_bits_other_seed_differs() {
     assert_ne!(bits(&z1), bits(&z3));
 }
 
+/// MOD-004: each modality's latent comes out of the pass that makes z_perct: it is bit for bit
+/// the last layer's tokens of that modality pooled (the reference computation below), z_perct is
+/// `forward`'s, and z_perct is the token-count-weighted mean of the four.
 #[test]
-fn mod_004_single_channel_latent_depends_only_on_its_modality() {
+fn mod_004_channel_latents_come_from_the_one_pass() {
     let cfg = PerceptionConfig::small();
     let (_, m) = build(&cfg, 6);
-    let a = input(cfg.lidar_grid, cfg.camera_res, 1, 7);
-    let mut b = a.clone();
-    b.camera = (b.camera * 3.0).unwrap(); // perturb only the RGB-D frame
-    let full_a = m.forward(&a).unwrap();
-    let full_b = m.forward(&b).unwrap();
-    assert!(
-        max_abs_diff(&full_a, &full_b) > 1e-4,
-        "camera must reach the full latent"
-    );
-    let ca = m.forward_channels(&a).unwrap();
-    let cb = m.forward_channels(&b).unwrap();
-    for c in Channel::ALL {
-        let d = max_abs_diff(&ca[c.index()], &cb[c.index()]);
-        if c == Channel::Rgbd {
-            assert!(d > 1e-4, "rgbd latent must see the camera");
-        } else {
-            assert_eq!(d, 0.0, "{} latent must not see the camera", c.name());
-        }
-        assert_eq!(
-            vec_f32(&ca[c.index()]),
-            vec_f32(&m.forward_channel(&a, c).unwrap())
-        );
-    }
+    let a = input(cfg.lidar_grid, cfg.camera_res, 2, 7);
+    let toks = m.tokens(&a).unwrap();
+    let (z, per) = m.pooled_from_tokens(&toks).unwrap();
+    assert_eq!(vec_f32(&z), vec_f32(&m.forward(&a).unwrap()));
+    let h = m.hidden(&Tensor::cat(&toks, 1).unwrap()).unwrap();
     let r = token_ranges(&cfg);
     assert_eq!(
         (r[0].len(), r[1].len(), r[2].len(), r[3].len()),
         (16, 30, 1, 1)
     );
+    let mut weighted = z.zeros_like().unwrap();
+    for c in Channel::ALL {
+        let range = r[c.index()].clone();
+        let reference = h
+            .narrow(1, range.start, range.len())
+            .unwrap()
+            .mean(1)
+            .unwrap();
+        assert_eq!(
+            vec_f32(&per[c.index()]),
+            vec_f32(&reference),
+            "{}",
+            c.name()
+        );
+        let w = range.len() as f64 / cfg.num_tokens() as f64;
+        weighted = (weighted + (&per[c.index()] * w).unwrap()).unwrap();
+    }
+    assert!(max_abs_diff(&weighted, &z) < 1e-5);
+
+    // The camera reaches its own latent (and, through attention, the others).
+    let mut b = a.clone();
+    b.camera = (b.camera * 3.0).unwrap();
+    let (_, per_b) = m.pooled_from_tokens(&m.tokens(&b).unwrap()).unwrap();
+    assert!(max_abs_diff(&per[Channel::Rgbd.index()], &per_b[Channel::Rgbd.index()]) > 1e-4);
 }
 
 #[test]

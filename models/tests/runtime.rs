@@ -1,7 +1,8 @@
 //! The inference runtime's input validation and episode state handling.
 
 use aeronav_models::config::{AgentConfig, Preset};
-use aeronav_models::features::Observation;
+use aeronav_models::detector::score_batch;
+use aeronav_models::features::{single_input, Observation};
 use aeronav_models::rng::SplitMix64;
 use aeronav_models::{Agent, InferenceRuntime, ModelError};
 use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
@@ -146,7 +147,7 @@ fn mod_012_token_inputs_zero_a_blacked_out_sensor_and_scale_the_rest() {
 #[test]
 fn mod_001_paper_preset_runtime_decides_with_every_score() {
     let mut rt = InferenceRuntime::new(
-        Agent::new_inference(&AgentConfig::ta_ppo(Preset::Paper), 44).unwrap(),
+        Agent::new_inference(&with_channel_vaes(AgentConfig::ta_ppo(Preset::Paper)), 44).unwrap(),
     )
     .unwrap();
     assert_eq!(
@@ -170,17 +171,25 @@ fn mod_001_paper_preset_runtime_decides_with_every_score() {
     assert!(d.action.to_array().iter().all(|a| a.abs() <= 1.0) && d.value.is_finite());
 }
 
-/// MOD-020: with the single-channel scores off (the fused detector's runtime), a decision scores
-/// z_perct of its own encoder pass: the action and the overall score equal the full runtime's
-/// bit for bit, the channel scores are zero, and the detector's time is a small share of the
-/// perception's (no masked encoder passes).
+/// `cfg` with channel VAEs of its VAE's shape.
+fn with_channel_vaes(mut cfg: AgentConfig) -> AgentConfig {
+    cfg.channel_vae = cfg.vae.clone();
+    cfg
+}
+
+/// MOD-020: a decision's scores come from its own one encoder pass: the overall score and each
+/// channel's score equal the VAEs' scores of that input's `Encoder::latents` bit for bit; with
+/// the channel scores off (the fused detector's runtime) the action and the overall score are
+/// unchanged and the channel scores zero; and the detector (five VAEs, no encoder pass) costs a
+/// small share of the perception.
 #[test]
-fn mod_020_overall_score_only_comes_from_the_decisions_own_pass() {
-    let mut full =
-        InferenceRuntime::new(Agent::new(&AgentConfig::ta_ppo(Preset::Small), 46).unwrap())
-            .unwrap();
+fn mod_020_every_score_comes_from_the_decisions_own_pass() {
+    let agent =
+        Agent::new_inference(&with_channel_vaes(AgentConfig::ta_ppo(Preset::Small)), 46).unwrap();
+    let mut full = InferenceRuntime::new(agent).unwrap();
     let mut lean = full.fork();
     lean.set_channel_scores(false);
+    let (grid, cam, ch, ..) = full.agent().encoder.input_shape();
     let mut rng = SplitMix64::new(47);
     let (mut detector, mut perception) = (0.0f64, 0.0f64);
     for _ in 0..20 {
@@ -193,18 +202,32 @@ fn mod_020_overall_score_only_comes_from_the_decisions_own_pass() {
             nav,
             radiation,
         };
-        let a = full.decide(&obs).unwrap();
-        let (b, t) = lean.decide_timed(&obs).unwrap();
+        let (a, t) = full.decide_timed(&obs).unwrap();
+        let b = lean.decide(&obs).unwrap();
         let (sa, sb) = (a.scores.unwrap(), b.scores.unwrap());
+        let input = single_input(
+            &obs,
+            &[1, grid[0], grid[1], grid[2]],
+            &[1, cam[1], cam[0], ch],
+            &candle_core::Device::Cpu,
+        )
+        .unwrap();
+        let reference = score_batch(full.agent(), &input).unwrap().unwrap()[0];
+        assert_eq!(sa.overall.to_bits(), reference.overall.to_bits());
+        assert_eq!(
+            sa.channel.map(f32::to_bits),
+            reference.channel.map(f32::to_bits)
+        );
+        assert!(sa.channel.iter().all(|c| *c > 0.0));
         assert_eq!(sa.overall.to_bits(), sb.overall.to_bits());
         assert_eq!(a.action, b.action);
-        assert!(sa.channel.iter().all(|c| *c > 0.0));
         assert_eq!(sb.channel, [0.0; 4]);
         detector += t.detector.as_secs_f64();
         perception += t.perception.as_secs_f64();
     }
+    // A masked encoder pass per channel made the detector cost about the perception's time.
     assert!(
-        detector < 0.5 * perception,
+        detector < 0.25 * perception,
         "detector {detector:.4} s against perception {perception:.4} s"
     );
 }

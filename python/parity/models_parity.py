@@ -3,7 +3,7 @@
 
 Reads the fixture written by `cargo run -p aeronav-models --example parity_fixture`
 (weights and inputs as safetensors, parsed here from the format itself, not with our Rust
-reader), runs the TPM, actor, critic and VAE detector from the config stored in the weights
+reader), runs the TPM, actor, critic, the VAE detector and the per-channel VAEs from the config stored in the weights
 file's metadata, and writes `parity_reference.json`, which `models/tests/parity.rs` compares
 against on every `cargo test`.
 
@@ -97,12 +97,21 @@ class Net:
             x = x + self.lin(p + ".attn.out", ctx)
             h = gelu(self.lin(p + ".mlp.fc1", self.ln(p + ".ln2", x, eps)))
             x = x + self.lin(p + ".mlp.fc2", h)
-        return self.ln("vit.ln_f", x, eps).mean(1), attn_maps
+        return self.ln("vit.ln_f", x, eps), attn_maps
 
-    def vae_score(self, z):
-        h = np.maximum(self.lin("vae.enc", z), 0.0)
-        mu, lv = self.lin("vae.mu", h), self.lin("vae.logvar", h)
-        zhat = self.lin("vae.dec2", np.maximum(self.lin("vae.dec1", mu), 0.0))
+    def vae_score(self, z, group=None):
+        """The VAE on z_perct, or (`group` = g) channel g's VAE of the grouped channel VAEs,
+        whose weights are `[G, in, out]` and biases `[G, 1, out]`."""
+        if group is None:
+            lin = self.lin
+            p = "vae"
+        else:
+            def lin(name, x):
+                return x @ self.w[name + ".weight"][group] + self.w[name + ".bias"][group, 0]
+            p = "channel_vae"
+        h = np.maximum(lin(p + ".enc", z), 0.0)
+        mu, lv = lin(p + ".mu", h), lin(p + ".logvar", h)
+        zhat = lin(p + ".dec2", np.maximum(lin(p + ".dec1", mu), 0.0))
         recon = ((z - zhat) ** 2).sum(-1)
         kl = 0.5 * (mu ** 2 + np.exp(lv) - 1.0 - lv).sum(-1)
         return recon + kl
@@ -139,8 +148,13 @@ def main(d):
     _, inp = read_safetensors(d / "parity_inputs.safetensors")
     net = Net(w, cfg)
     toks = net.tokens(inp)
-    z, attn = net.encode(np.concatenate(toks, axis=1))
-    per = [net.encode(t)[0] for t in toks]
+    h, attn = net.encode(np.concatenate(toks, axis=1))
+    z = h.mean(1)
+    # Each modality's latent: the last layer's tokens of that modality, pooled.
+    per, start = [], 0
+    for t in toks:
+        per.append(h[:, start:start + t.shape[1]].mean(1))
+        start += t.shape[1]
     mean, lp = net.actor(z, inp["action"])
     zs = np.stack([z, 0.5 * z, z])
     ref = {
@@ -150,7 +164,7 @@ def main(d):
         "actor_log_prob": lp.tolist(),
         "critic_values": net.critic_sequence(zs).tolist(),
         "score_overall": net.vae_score(z).tolist(),
-        "score_channel": np.stack([net.vae_score(p) for p in per], axis=1).tolist(),
+        "score_channel": np.stack([net.vae_score(p, g) for g, p in enumerate(per)], axis=1).tolist(),
     }
     (d / "parity_reference.json").write_text(json.dumps(ref))
     print(f"wrote {d / 'parity_reference.json'}")

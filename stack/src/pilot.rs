@@ -95,7 +95,7 @@ impl LearnedPilot {
         }
     }
 
-    /// Whether decisions score each channel with the others masked (see
+    /// Whether decisions score each channel with its VAE (see
     /// [`InferenceRuntime::set_channel_scores`]; SAC has no detector).
     pub fn set_channel_scores(&mut self, on: bool) {
         if let Runtime::Agent(r) = &mut self.runtime {

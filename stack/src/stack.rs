@@ -171,7 +171,7 @@ impl FlightStack {
             let scores = if !(p.has_detector() && method.has_fault_module()) {
                 ScoreSource::None
             } else if method.has_frame_monitors() {
-                // The monitors give the channel evidence: no masked encoder passes.
+                // The monitors give the channel evidence; the channel VAEs are not scored.
                 p.set_channel_scores(false);
                 ScoreSource::Fused {
                     monitors: Box::new(FrameMonitors::new(cfg.cycle_s)),

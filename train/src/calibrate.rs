@@ -1,10 +1,11 @@
 //! Detector calibration (`aeronav calibrate`): nominal rollouts through the
-//! flight stack with the detector not yet armed → z_perct and the single-channel latents →
-//! VAE training on a training split (‖z − ẑ‖² + β_KL·KL, AdamW) → τ_fault = μ + k·σ of the
-//! held-out overall score, each channel's τ the same statistic of its single-channel score →
-//! the VAE written back into the weights file and the calibration beside it → false-alarm rate
-//! on separate nominal episodes and detection latency per fault type, flown by the SIL with the
-//! new calibration armed.
+//! flight stack with the detector not yet armed → z_perct and each channel's latent from the
+//! same encoder pass → the paper's VAE trained on z_perct and each channel's VAE on its latent,
+//! on a training split (‖z − ẑ‖² + β_KL·KL, AdamW; `vae_fit`) → τ_fault = μ + k·σ of the
+//! held-out overall score, each channel's τ the same statistic of its own VAE's score → the VAEs
+//! written back into the weights file (channel VAEs added to a file without them) and the
+//! calibration beside it → false-alarm rate on separate nominal episodes and detection latency
+//! per fault type, flown by the SIL with the new calibration armed.
 //!
 //! Deterministic: rollouts are seeded episodes, the split is by episode, minibatch order and the
 //! reparameterization noise come from seeded generators, so the same seed writes the same files.
@@ -12,11 +13,10 @@
 use std::path::PathBuf;
 
 use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use fsw::icd::{NavEstimate, MAJOR_FRAME_US, NUM_CHANNELS};
+use models::channel_vae::ChannelVaes;
 use models::features::single_input;
 use models::rng::SplitMix64;
-use models::vae::Vae;
 use models::{Agent, ModelError};
 use thiserror::Error;
 
@@ -30,12 +30,18 @@ use sim_harness::sil::SilError;
 use stack::calibration::{write_atomic, CalibrationError, DetectorCalibration};
 use stack::{Arming, FlightStack, Method, MethodError, StackInit};
 
+use crate::vae_fit::{fit_vae, FitConfig, VaeFit};
+
 /// Seed offset of the false-alarm episodes (never among the calibration rollouts' seeds).
 pub const FALSE_ALARM_SEED_OFFSET: u64 = 1_000_000;
 /// Seed offset of the fault episodes.
 pub const FAULT_SEED_OFFSET: u64 = 2_000_000;
 /// Seed offset of the nominal rollouts the fallback's controller flies.
 pub const FALLBACK_SEED_OFFSET: u64 = 3_000_000;
+/// Mixed into the seed for the overall VAE fit's generator ("VAE1").
+const OVERALL_VAE_STREAM: u64 = 0x5641_4531;
+/// Mixed into the seed for the channel VAEs' generator ("CVAE").
+const CHANNEL_VAE_STREAM: u64 = 0x4356_4145;
 
 /// Why a calibration could not be made.
 #[derive(Debug, Error)]
@@ -103,6 +109,10 @@ pub struct CalibrateConfig {
     pub sample_every: u32,
     /// Passes over the training split.
     pub epochs: usize,
+    /// Keep the paper's VAE on z_perct as the file has it and fit only the channel VAEs
+    /// (τ_fault is measured again on the held-out split): adds channel scores to a calibrated
+    /// file without moving its overall detector.
+    pub keep_overall_vae: bool,
     /// Minibatch size.
     pub batch_size: usize,
     /// AdamW learning rate.
@@ -134,6 +144,7 @@ impl CalibrateConfig {
             held_out_fraction: 1.0 / 3.0,
             sample_every: 2,
             epochs: 60,
+            keep_overall_vae: false,
             batch_size: 128,
             learning_rate: 1e-3,
             k: models::detector::TauCalibration::PAPER_K,
@@ -230,14 +241,12 @@ pub struct CalibrateReport {
     pub held_out_z: Vec<Vec<f32>>,
     /// Held-out overall scores under the trained VAE, the data behind μ and σ.
     pub held_out_scores: Vec<f32>,
-    /// Held-out single-channel scores, in `Channel` order.
+    /// Held-out channel scores (each channel's VAE on its latent), in `Channel` order.
     pub held_out_channel_scores: Vec<[f32; NUM_CHANNELS]>,
-    /// Mean training loss of each epoch.
-    pub epoch_loss: Vec<f32>,
-    /// Training-split loss with fixed noise before training.
-    pub loss_before: f32,
-    /// The same after training.
-    pub loss_after: f32,
+    /// The fit of the VAE on z_perct (no epochs with `keep_overall_vae`).
+    pub overall_fit: VaeFit,
+    /// The fit of the channel VAEs (the loss summed over the channels).
+    pub channel_fit: VaeFit,
     /// False-alarm episodes flown.
     pub false_alarm_episodes: usize,
     /// Of which latched at least once.
@@ -257,7 +266,7 @@ impl CalibrateReport {
     }
 }
 
-/// z_perct and the single-channel latents of one sample.
+/// z_perct and each channel's latent of one sample.
 #[derive(Debug, Clone)]
 struct Sample {
     z: Vec<f32>,
@@ -300,9 +309,9 @@ impl Encoding {
         let flat = |t: &Tensor| -> Result<Vec<f32>, CalibrateError> {
             Ok(t.detach().flatten_all()?.to_vec1::<f32>()?)
         };
-        let features = agent.encoder.features(&input)?;
-        let z = flat(&agent.encoder.z_from(&features)?)?;
-        let per = agent.encoder.channels_from(&features)?;
+        let latents = agent.encoder.latents(&input)?;
+        let z = flat(&latents.z_perct)?;
+        let per = &latents.z_channel;
         let channels = [
             flat(&per[0])?,
             flat(&per[1])?,
@@ -345,8 +354,17 @@ pub fn calibrate(
             reason: format!("the agent in {} has no VAE", weights_path.display()),
         });
     }
+    // A file from before the channel VAEs gets them here; its other parameters are unchanged.
+    let agent = match agent.channel_vaes {
+        Some(_) => agent,
+        None => agent.with_channel_vaes(cfg.seed)?,
+    };
+    // Invariant: checked above that the agent has a VAE.
+    let vae = agent.vae.clone().expect("agent has a VAE");
+    let overall_epochs = if cfg.keep_overall_vae { 0 } else { cfg.epochs };
     let total = cfg.episodes
         + cfg.fallback_episodes
+        + overall_epochs
         + cfg.epochs
         + cfg.false_alarm_episodes
         + cfg.fault_episodes * FaultKind::ALL.len();
@@ -404,55 +422,53 @@ pub fn calibrate(
         let data: Vec<f32> = rows.iter().flat_map(|s| pick(s).iter().copied()).collect();
         Tensor::from_vec(data, (rows.len(), z_dim), &Device::Cpu)
     };
-    let z_train = stack(&train, &|s| &s.z)?;
-
-    // Invariant: checked above that the agent has a VAE.
-    let vae = agent.vae.clone().expect("agent has a VAE");
-    let vars: Vec<_> = agent
-        .store()
-        .vars()
-        .iter()
-        .filter(|(name, _)| name.starts_with("vae."))
-        .map(|(_, v)| v.clone())
-        .collect();
-    let latent = vae.encode(&z_train.narrow(0, 0, 1)?)?.0.dim(1)?;
-    let mut rng = SplitMix64::new(cfg.seed ^ 0x5641_4531_u64);
-    let fixed_eps = normal(&mut rng, train.len(), latent)?;
-    let loss_before = vae.loss(&z_train, &fixed_eps)?.total.to_scalar::<f32>()?;
-    let mut opt = AdamW::new(
-        vars,
-        ParamsAdamW {
-            lr: cfg.learning_rate,
-            ..ParamsAdamW::default()
-        },
+    let fit = FitConfig {
+        epochs: overall_epochs,
+        batch_size: cfg.batch_size,
+        learning_rate: cfg.learning_rate,
+    };
+    let mut rng = SplitMix64::new(cfg.seed ^ OVERALL_VAE_STREAM);
+    let overall_fit = fit_vae(
+        &vae,
+        agent.store(),
+        "vae",
+        &stack(&train, &|s| &s.z)?,
+        fit,
+        &mut rng,
+        &mut || tick("VAE training"),
     )?;
-    let mut epoch_loss = Vec::with_capacity(cfg.epochs);
-    let mut order: Vec<u32> = (0..train.len() as u32).collect();
-    for _ in 0..cfg.epochs {
-        shuffle(&mut order, &mut rng);
-        let (mut sum, mut n) = (0.0f64, 0usize);
-        for batch in order.chunks(cfg.batch_size) {
-            let idx = Tensor::from_slice(batch, batch.len(), &Device::Cpu)?;
-            let z = z_train.index_select(&idx, 0)?;
-            let eps = normal(&mut rng, batch.len(), latent)?;
-            let loss = vae.loss(&z, &eps)?.total;
-            opt.backward_step(&loss)?;
-            sum += f64::from(loss.to_scalar::<f32>()?) * batch.len() as f64;
-            n += batch.len();
-        }
-        epoch_loss.push((sum / n as f64) as f32);
-        tick("VAE training");
-    }
-    let loss_after = vae.loss(&z_train, &fixed_eps)?.total.to_scalar::<f32>()?;
+    // Invariant: `with_channel_vaes` above gave the agent its channel VAEs.
+    let channel_vaes = agent.channel_vaes.as_ref().expect("channel VAEs added");
+    let channels = |rows: &[&Sample]| -> Result<Tensor, CalibrateError> {
+        let per: Vec<Tensor> = (0..NUM_CHANNELS)
+            .map(|c| stack(rows, &|s| &s.channels[c]))
+            .collect::<Result<_, _>>()?;
+        Ok(Tensor::stack(&per, 0)?)
+    };
+    // Their own stream, so the overall VAE's draws are the ones it always had.
+    let mut rng = SplitMix64::new(cfg.seed ^ CHANNEL_VAE_STREAM);
+    let channel_fit = fit_vae(
+        channel_vaes,
+        agent.store(),
+        ChannelVaes::PREFIX,
+        &channels(&train)?,
+        FitConfig {
+            epochs: cfg.epochs,
+            ..fit
+        },
+        &mut rng,
+        &mut || tick("channel VAE training"),
+    )?;
 
     // τ on the held-out split.
-    let held_out_scores = scores(&vae, &stack(&held_out, &|s| &s.z)?)?;
+    let held_out_scores = vae.score(&stack(&held_out, &|s| &s.z)?)?.to_vec1::<f32>()?;
     let tau = models::detector::calibrate(&held_out_scores, cfg.k)?;
-    let mut per_channel: [Vec<f32>; NUM_CHANNELS] = Default::default();
+    let per_channel = channel_vaes
+        .score(&channels(&held_out)?)?
+        .to_vec2::<f32>()?;
     let mut channel_tau = [0.0f32; NUM_CHANNELS];
-    for c in 0..NUM_CHANNELS {
-        per_channel[c] = scores(&vae, &stack(&held_out, &|s| &s.channels[c])?)?;
-        channel_tau[c] = models::detector::calibrate(&per_channel[c], cfg.k)?.tau_fault();
+    for (tau_c, scores) in channel_tau.iter_mut().zip(&per_channel) {
+        *tau_c = models::detector::calibrate(scores, cfg.k)?.tau_fault();
     }
     let held_out_channel_scores = (0..held_out.len())
         .map(|i| std::array::from_fn(|c| per_channel[c][i]))
@@ -534,9 +550,8 @@ pub fn calibrate(
         held_out_z: held_out.iter().map(|s| s.z.clone()).collect(),
         held_out_scores,
         held_out_channel_scores,
-        epoch_loss,
-        loss_before,
-        loss_after,
+        overall_fit,
+        channel_fit,
         false_alarm_episodes: cfg.false_alarm_episodes,
         false_alarm_latched_episodes: fa.0,
         false_alarm_cycles: fa.1,
@@ -593,23 +608,4 @@ fn rollout(
         }
     }
     Ok(out)
-}
-
-/// Anomaly scores of a batch of latents under `vae`.
-fn scores(vae: &Vae, z: &Tensor) -> Result<Vec<f32>, CalibrateError> {
-    Ok(vae.score(&z.detach())?.to_vec1::<f32>()?)
-}
-
-/// `[rows, cols]` standard normal noise from `rng`.
-fn normal(rng: &mut SplitMix64, rows: usize, cols: usize) -> Result<Tensor, CalibrateError> {
-    let v: Vec<f32> = (0..rows * cols).map(|_| rng.next_normal()).collect();
-    Ok(Tensor::from_vec(v, (rows, cols), &Device::Cpu)?)
-}
-
-/// Fisher–Yates with `rng`.
-fn shuffle(v: &mut [u32], rng: &mut SplitMix64) {
-    for i in (1..v.len()).rev() {
-        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
-        v.swap(i, j);
-    }
 }

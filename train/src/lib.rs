@@ -20,6 +20,7 @@ pub mod select;
 pub mod step;
 pub mod teacher;
 pub mod toy;
+pub mod vae_fit;
 
 pub use error::{Result, TrainError};
 pub use step::EnvStep;

@@ -61,10 +61,11 @@ fn run(dir: &Path) -> CalibrateReport {
     calibrate(&tiny(dir), &|_| {}).expect("calibration runs")
 }
 
-/// SIL-052: a calibration on a tiny budget trains the VAE (its loss falls), sets τ = μ + 3.2σ of
-/// the held-out overall scores and each channel's τ the same way (recomputed here from the VAE
-/// written back into the weights file), leaves every other tensor of that file unchanged, and
-/// the SIL then loads the calibration and flies the method with its VAE scores on the latch.
+/// SIL-052: a calibration on a tiny budget trains the VAE and each channel's VAE (their losses
+/// fall), sets τ = μ + 3.2σ of the held-out overall scores and each channel's τ the same way from
+/// its own VAE's scores (recomputed here from the VAE written back into the weights file), adds
+/// the channel VAEs to a file without them and leaves every other tensor of that file unchanged,
+/// and the SIL then loads the calibration and flies the method with its VAE scores on the latch.
 #[test]
 fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
     let dir = weights_dir("main", Method::TaPpo, &AgentConfig::ta_ppo(Preset::Small));
@@ -72,14 +73,17 @@ fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
     let before = weights::parse(&std::fs::read(&path).expect("read")).expect("parse");
     let r = run(&dir);
 
-    assert!(
-        r.loss_after < r.loss_before,
-        "VAE loss {} → {}",
-        r.loss_before,
-        r.loss_after
-    );
-    let (first, last) = (r.epoch_loss[0], r.epoch_loss[r.epoch_loss.len() - 1]);
-    assert!(last < first, "epoch loss {first} → {last}");
+    for fit in [&r.overall_fit, &r.channel_fit] {
+        assert!(
+            fit.loss_after < fit.loss_before,
+            "VAE loss {} → {}",
+            fit.loss_before,
+            fit.loss_after
+        );
+        let e = &fit.epoch_loss;
+        assert_eq!(e.len(), 12);
+        assert!(e[11] < e[0], "epoch loss {} → {}", e[0], e[11]);
+    }
 
     // The trained VAE is the one in the file: its scores of the held-out z are the report's.
     let after = weights::parse(&std::fs::read(&path).expect("read")).expect("parse");
@@ -92,6 +96,20 @@ fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
         }
     }
     assert!(vae_changed, "the VAE's weights were written back");
+    let added: Vec<_> = after
+        .tensors
+        .keys()
+        .filter(|k| !before.tensors.contains_key(*k))
+        .collect();
+    assert_eq!(
+        added.len(),
+        10,
+        "five grouped layers, a weight and a bias each"
+    );
+    assert!(
+        added.iter().all(|k| k.starts_with("channel_vae.")),
+        "{added:?}"
+    );
     let agent = Agent::load(&path).expect("reloads");
     let vae = agent.vae.as_ref().expect("has a VAE");
     let n = r.held_out_z.len();
@@ -157,7 +175,8 @@ fn sil_053_calibration_is_deterministic() {
         weights_dir("det-b", Method::TaPpo, &cfg),
     );
     let (ra, rb) = (run(&a), run(&b));
-    assert_eq!(ra.epoch_loss, rb.epoch_loss);
+    assert_eq!(ra.overall_fit, rb.overall_fit);
+    assert_eq!(ra.channel_fit, rb.channel_fit);
     let files = |d: &Path| {
         let w = Method::TaPpo.weights_path(d);
         (
@@ -380,4 +399,40 @@ fn sil_059_fused_calibration_sets_channel_tau_and_is_reproducible() {
         run_episode(Method::TaPpoFused, &dark, 9),
         Err(SilError::Method(MethodError::CalibrationInvalid { .. }))
     ));
+}
+
+/// SIL-089: with `keep_overall_vae` a calibration fits only the channel VAEs: every tensor of
+/// the paper's VAE on z_perct stays bit for bit, and τ_fault is that VAE's μ + 3.2σ on the same
+/// held-out split, so a calibrated file gains channel scores without its overall detector moving.
+#[test]
+fn sil_089_keeping_the_overall_vae_fits_only_the_channel_vaes() {
+    let dir = weights_dir("keep", Method::TaPpo, &AgentConfig::ta_ppo(Preset::Small));
+    let path = Method::TaPpo.weights_path(&dir);
+    let full = run(&dir);
+    let before = weights::parse(&std::fs::read(&path).expect("read")).expect("parse");
+    let mut cfg = tiny(&dir);
+    cfg.keep_overall_vae = true;
+    let kept = calibrate(&cfg, &|_| {}).expect("calibration runs");
+    let after = weights::parse(&std::fs::read(&path).expect("read")).expect("parse");
+    let mut channel_changed = false;
+    for (name, t) in &before.tensors {
+        if name.starts_with("channel_vae.") {
+            channel_changed |= after.tensors[name] != *t;
+        } else {
+            assert_eq!(after.tensors[name], *t, "{name} unchanged");
+        }
+    }
+    assert!(channel_changed, "the channel VAEs were fitted again");
+    assert!(
+        kept.overall_fit.epoch_loss.is_empty(),
+        "no epochs on z_perct"
+    );
+    assert_eq!(kept.overall_fit.loss_before, kept.overall_fit.loss_after);
+    // The same rollouts and split as the first calibration, scored by the VAE it wrote.
+    assert_eq!(kept.held_out_scores, full.held_out_scores);
+    assert_eq!(
+        kept.calibration.tau_fault().to_bits(),
+        full.calibration.tau_fault().to_bits()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -15,6 +15,7 @@
 mod attention;
 mod conv;
 mod gelu;
+mod grouped;
 mod layer_norm;
 mod linear;
 pub mod simd;
@@ -29,6 +30,7 @@ use candle_core::{bail, CpuStorage, Layout, Shape, Storage, Tensor};
 pub use attention::{attention, attention_weights, Attention, AttentionWeights, GEMM_MIN_TOKENS};
 pub use conv::Im2col;
 pub use gelu::{gelu_erf, GeluErf};
+pub use grouped::{grouped_linear, GroupedLinearOp};
 pub use layer_norm::{layer_norm, LayerNormOp};
 pub use linear::{
     linear, linear_inference, linear_transposed, transposed_keeps_bits, LinearOp,

@@ -121,6 +121,15 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     if set_manifest_field(&manifest, MANIFEST_CALIBRATION, record)? {
         println!("calibration recorded in {}", manifest.display());
     }
+    // The manifest describes the file: a calibration that added the channel VAEs changed its
+    // config.
+    let agent_config = serde_json::from_str(&report.agent_config).map_err(|e| {
+        CalibrateError::InvalidParameter {
+            field: "agent config",
+            reason: e.to_string(),
+        }
+    })?;
+    set_manifest_field(&manifest, MANIFEST_CONFIG, agent_config)?;
     let table = render(&report, &cfg.provenance, &cfg);
     print!("{table}");
     if !args.no_doc {
@@ -137,6 +146,8 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
 
 /// The field of `<method>.manifest.json` that `aeronav calibrate` owns.
 const MANIFEST_CALIBRATION: &str = "calibration";
+/// The manifest's copy of the weights file's agent config, which calibration keeps current.
+const MANIFEST_CONFIG: &str = "config";
 
 /// The manifest's record of a calibration: the command, the build and the
 /// date, what it measured, and FNV-1a 64 of the weights as calibrated (the VAE is written into
@@ -365,6 +376,7 @@ mod tests {
                 provenance: "aeronav calibrate ...".into(),
             },
             weights_path: w.clone(),
+            agent_config: "{}".into(),
             calibration_path: c.clone(),
             train_samples: 80,
             held_out_z: Vec::new(),

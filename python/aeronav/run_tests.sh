@@ -31,11 +31,13 @@ if ! "$VENV/bin/python" -c 'import sys' 2>/dev/null; then
 fi
 
 REQ="$HERE/requirements-test.txt"
+REQ_TB="$HERE/requirements-tensorboard.txt"
 STAMP="$VENV/.aeronav-requirements.sha256"
-WANT="$(sha256sum "$REQ" | cut -d' ' -f1)"
+WANT="$(cat "$REQ" "$REQ_TB" | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]; then
   echo "== installing pinned requirements"
   "$VENV/bin/python" -m pip install -q -r "$REQ"
+  "$VENV/bin/python" -m pip install -q --no-deps -r "$REQ_TB"
   echo "$WANT" > "$STAMP"
 fi
 

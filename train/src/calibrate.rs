@@ -233,6 +233,8 @@ pub struct CalibrateReport {
     pub calibration: DetectorCalibration,
     /// The weights file updated.
     pub weights_path: PathBuf,
+    /// The agent config that file now carries (JSON; the channel VAEs added to one without them).
+    pub agent_config: String,
     /// The calibration file written.
     pub calibration_path: PathBuf,
     /// Training samples (z_perct).
@@ -545,6 +547,7 @@ pub fn calibrate(
     Ok(CalibrateReport {
         calibration,
         weights_path,
+        agent_config: agent.config().to_json(),
         calibration_path: cal_path,
         train_samples: train.len(),
         held_out_z: held_out.iter().map(|s| s.z.clone()).collect(),

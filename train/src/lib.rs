@@ -19,6 +19,7 @@ pub mod sac;
 pub mod select;
 pub mod step;
 pub mod teacher;
+pub mod tensorboard;
 pub mod toy;
 pub mod vae_fit;
 

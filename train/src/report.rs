@@ -13,7 +13,8 @@ pub const REWARD_THRESHOLD: f32 = 800.0;
 /// Episodes a moving-mean row must cover to count (SPEC §4: the last 20 episodes, a full window).
 pub const FULL_WINDOW_EPISODES: u64 = 20;
 
-/// Writes `rows` as CSV (header [`LOG_HEADER`]).
+/// Writes `rows` as CSV (header [`LOG_HEADER`]) and as a TensorBoard event file beside it
+/// (`tensorboard::events_path`).
 pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
     let mut s = String::with_capacity(64 * (rows.len() + 1));
     s.push_str(LOG_HEADER);
@@ -22,7 +23,10 @@ pub fn write_log(path: &Path, rows: &[LogRow]) -> Result<()> {
         s.push_str(&r.csv());
         s.push('\n');
     }
-    write_text(path, &s)
+    write_text(path, &s)?;
+    let events = super::tensorboard::event_file(&super::tensorboard::ppo_events(rows));
+    super::tensorboard::write_beside(path, &events)?;
+    Ok(())
 }
 
 /// Writes `text` to `path`, creating its folder.

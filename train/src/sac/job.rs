@@ -105,7 +105,7 @@ pub fn final_path(checkpoint_dir: &Path, seed: u64) -> PathBuf {
     checkpoint_dir.join(format!("{METHOD}-seed{seed}.safetensors"))
 }
 
-/// Writes the CSV of `rows`.
+/// Writes the CSV of `rows` and the TensorBoard event file beside it.
 pub fn write_csv(path: &Path, rows: &[LogRow]) -> Result<()> {
     let mut s = String::with_capacity(64 * (rows.len() + 1));
     s.push_str(CSV_HEADER);
@@ -114,7 +114,10 @@ pub fn write_csv(path: &Path, rows: &[LogRow]) -> Result<()> {
         s.push_str(&r.csv());
         s.push('\n');
     }
-    std::fs::write(path, s).map_err(|e| io_err(path, e))
+    std::fs::write(path, s).map_err(|e| io_err(path, e))?;
+    let events = crate::tensorboard::event_file(&crate::tensorboard::sac_events(rows));
+    crate::tensorboard::write_beside(path, &events)?;
+    Ok(())
 }
 
 fn mkdir(p: &Path) -> Result<()> {

@@ -65,7 +65,7 @@ const LEGACY_COLUMNS: usize = 10;
 
 impl LogRow {
     /// The floating-point columns after `episodes`, in [`LOG_HEADER`]'s order.
-    fn floats(&self) -> [f32; 20] {
+    pub fn floats(&self) -> [f32; 20] {
         [
             self.mean_reward_20,
             self.success_rate_20,

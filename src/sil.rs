@@ -18,7 +18,11 @@ pub struct SilArgs {
     /// Episodes per method.
     #[arg(long, default_value_t = 4)]
     pub episodes: usize,
-    /// Comma-separated methods (default: all; those without weights are skipped and say why).
+    /// Comma-separated methods (default: all; those without weights are skipped and say why):
+    /// mpc, mpc-fdir (the MPC with the frame-health fault detection, isolation and recovery),
+    /// ppo-cnn, sac-cnn, ta-ppo, ta-ppo-fused (ta-ppo's policy with the frame-monitor detector),
+    /// and the ablations ta-ppo-no-vit, ta-ppo-no-lstm, ta-ppo-no-vit-no-lstm and ta-ppo-no-fdrm
+    /// (no Fault Detection & Recovery Module: no detector, no failsafe switch).
     #[arg(long, value_delimiter = ',')]
     pub methods: Option<Vec<String>>,
     /// Seed of the first episode (episode i uses seed + i, the same for every method).
@@ -46,8 +50,8 @@ pub struct SilArgs {
     /// Episode length in decisions instead of the preset's 2400 (120 s), for quick runs.
     #[arg(long)]
     pub max_steps: Option<u32>,
-    /// π_safe's law in SafeHold: station-keeping (the paper's: zero thrust, hold attitude) or
-    /// velocity-nulling (also brakes the translation). Default: the SIL's.
+    /// π_safe's law in SafeHold: station-keeping (the paper's: zero thrust, hold attitude; the
+    /// default) or velocity-nulling (also brakes the translation).
     #[arg(long)]
     pub safe_law: Option<String>,
 }

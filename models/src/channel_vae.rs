@@ -8,13 +8,14 @@
 //! share nothing: each channel's gradient reaches only its own slice, so training the group on
 //! the sum of the four losses trains each VAE on its own.
 
-use candle_core::{Tensor, D};
+use candle_core::Tensor;
 use fsw::icd::NUM_CHANNELS;
 
 use crate::config::VaeConfig;
 use crate::error::{ModelError, Result};
 use crate::kernels;
 use crate::params::{Init, ParamStore};
+use crate::vae::recon_and_kl;
 
 /// A dense layer per group: `[G, B, in]` → `[G, B, out]`.
 #[derive(Debug, Clone)]
@@ -104,18 +105,9 @@ impl ChannelVaes {
         }
         let h = self.enc.forward(z)?.relu()?;
         let (mu, logvar) = (self.mu.forward(&h)?, self.logvar.forward(&h)?);
-        let w = match eps {
-            Some(e) => (&mu + e.mul(&(&logvar * 0.5)?.exp()?)?)?,
-            None => mu.clone(),
-        };
-        let zhat = self.dec2.forward(&self.dec1.forward(&w)?.relu()?)?;
-        let recon = (z - zhat)?.sqr()?.sum(D::Minus1)?;
-        // KL of N(μ, σ²) from N(0, 1): ½ Σ (μ² + σ² − 1 − log σ²).
-        let kl = ((mu.sqr()? + logvar.exp()?)? - 1.0)?
-            .sub(&logvar)?
-            .sum(D::Minus1)?
-            .affine(0.5, 0.0)?;
-        Ok((recon, kl))
+        recon_and_kl(z, &mu, &logvar, eps, |w| {
+            self.dec2.forward(&self.dec1.forward(w)?.relu()?)
+        })
     }
 
     /// The training loss: the sum over the channels of each VAE's batch-mean

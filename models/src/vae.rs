@@ -19,6 +19,29 @@ pub struct VaeLoss {
     pub kl: Tensor,
 }
 
+/// Per-sample (‖z − ẑ‖², KL(N(μ, σ²) ‖ N(0, I))) over the last axis, from the posterior
+/// (μ, log σ²), ẑ decoded by `decode` from w = μ + σ ⊙ ε (`eps`; `None`: w = μ). Shared by the
+/// paper's VAE and the grouped channel VAEs, which differ only in their layers.
+pub(crate) fn recon_and_kl(
+    z: &Tensor,
+    mu: &Tensor,
+    logvar: &Tensor,
+    eps: Option<&Tensor>,
+    decode: impl FnOnce(&Tensor) -> Result<Tensor>,
+) -> Result<(Tensor, Tensor)> {
+    let w = match eps {
+        Some(e) => (mu + e.mul(&(logvar * 0.5)?.exp()?)?)?,
+        None => mu.clone(),
+    };
+    let recon = (z - decode(&w)?)?.sqr()?.sum(D::Minus1)?;
+    // KL of N(μ, σ²) from N(0, 1): ½ Σ (μ² + σ² − 1 − log σ²).
+    let kl = ((mu.sqr()? + logvar.exp()?)? - 1.0)?
+        .sub(logvar)?
+        .sum(D::Minus1)?
+        .affine(0.5, 0.0)?;
+    Ok((recon, kl))
+}
+
 /// The VAE. Parameters under `vae.`.
 #[derive(Debug, Clone)]
 pub struct Vae {
@@ -69,17 +92,7 @@ impl Vae {
     /// Per-sample (‖z − ẑ‖², KL), each `[B]`, decoding from w = μ + σ ⊙ ε (`eps = None`: w = μ).
     pub fn terms(&self, z: &Tensor, eps: Option<&Tensor>) -> Result<(Tensor, Tensor)> {
         let (mu, logvar) = self.encode(z)?;
-        let w = match eps {
-            Some(e) => (&mu + e.mul(&(&logvar * 0.5)?.exp()?)?)?,
-            None => mu.clone(),
-        };
-        let recon = (z - self.decode(&w)?)?.sqr()?.sum(D::Minus1)?;
-        // KL of N(μ, σ²) from N(0, 1): ½ Σ (μ² + σ² − 1 − log σ²).
-        let kl = ((mu.sqr()? + logvar.exp()?)? - 1.0)?
-            .sub(&logvar)?
-            .sum(D::Minus1)?
-            .affine(0.5, 0.0)?;
-        Ok((recon, kl))
+        recon_and_kl(z, &mu, &logvar, eps, |w| self.decode(w))
     }
 
     /// The training loss with reparameterization noise `eps` `[B, L]` (drawn by the caller's

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod calibrate_monitors;
+mod config_file;
 mod detect_eval;
 mod paper;
 mod scenario;
@@ -21,7 +22,7 @@ mod train_sac;
 #[global_allocator]
 static HEAP: models::heap::Heap = models::heap::Heap;
 
-#[derive(Parser)]
+#[derive(Parser, Debug)]
 #[command(
     name = "aeronav",
     version,
@@ -30,9 +31,14 @@ static HEAP: models::heap::Heap = models::heap::Heap;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Read this command's flags from a TOML file: each key a flag (`episodes = 100`,
+    /// `seeds = [1, 2]`, `obs-norm = true`); a flag also given on the command line keeps the
+    /// command line's value.
+    #[arg(long, global = true, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
 }
 
-#[derive(Subcommand)]
+#[derive(Subcommand, Debug)]
 enum Command {
     /// Run the scripted fault scenario through the flight core and print the mode timeline.
     Scenario {
@@ -70,7 +76,15 @@ fn main() -> ExitCode {
     models::threads::pin_thread_count();
     models::threads::elementwise_on_caller();
     models::heap::keep_freed_pages();
-    let cli = Cli::parse();
+    // The file's flags are spliced in before clap sees the command line (config_file).
+    let args = match config_file::expand(std::env::args_os().collect()) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let cli = Cli::parse_from(args);
     match cli.command {
         Command::Scenario { seed, telemetry } => {
             let report = match scenario::run(&scenario::Script::standard(), seed) {

@@ -1,0 +1,239 @@
+//! `--config <file.toml>`: a run described by a file. Each top-level key is a long flag of the
+//! subcommand it follows, with the flag's own spelling (`obs-norm`; `obs_norm` is read the same):
+//!
+//! ```toml
+//! method = "ta-ppo"      # --method ta-ppo
+//! seeds = [1, 2]         # --seeds 1,2
+//! timesteps = 1000448    # --timesteps 1000448
+//! obs-norm = true        # --obs-norm (false: left off)
+//! ```
+//!
+//! The file's flags take the place of `--config FILE` on the command line. A flag also given on
+//! the command line keeps the command line's value, wherever it stands, so a file is a set of
+//! defaults that a run can override. The flags are then parsed as if typed, so an unknown key is
+//! clap's own error and every check of the flags applies to the file.
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+/// The flag that names a config file.
+pub const FLAG: &str = "--config";
+
+/// Why a config file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// `--config` was the last argument.
+    #[error("{FLAG} needs a file")]
+    MissingPath,
+    /// The file could not be read.
+    #[error("cannot read the config file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not TOML, or a value has no flag form.
+    #[error("config file {path}: {reason}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the key.
+        reason: String,
+    },
+}
+
+/// `args` with every `--config FILE` (or `--config=FILE`) replaced by the file's flags, less
+/// those the command line itself gives.
+pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
+    let given: Vec<String> = args
+        .iter()
+        .filter_map(|a| a.to_str())
+        .filter(|a| a.starts_with("--") && !a.starts_with(FLAG))
+        .map(|a| a.split('=').next().unwrap_or(a).to_string())
+        .collect();
+    let mut out = Vec::with_capacity(args.len());
+    let mut it = args.into_iter();
+    while let Some(arg) = it.next() {
+        let path = match arg.to_str() {
+            Some(FLAG) => PathBuf::from(it.next().ok_or(ConfigError::MissingPath)?),
+            Some(a) if a.starts_with("--config=") => PathBuf::from(&a[FLAG.len() + 1..]),
+            _ => {
+                out.push(arg);
+                continue;
+            }
+        };
+        for (flag, value) in flags(&path)? {
+            if !given.contains(&flag) {
+                out.push(flag.into());
+                out.extend(value.map(OsString::from));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The file's (flag, value) pairs, by key (the order of flags does not matter to clap); `None`
+/// for a switch.
+fn flags(path: &Path) -> Result<Vec<(String, Option<String>)>, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let invalid = |reason: String| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| invalid(e.to_string()))?;
+    let mut out = Vec::with_capacity(table.len());
+    for (key, value) in &table {
+        let flag = format!("--{}", key.replace('_', "-"));
+        let scalar = |v: &toml::Value| -> Result<String, ConfigError> {
+            match v {
+                toml::Value::String(s) => Ok(s.clone()),
+                toml::Value::Integer(i) => Ok(i.to_string()),
+                toml::Value::Float(f) => Ok(f.to_string()),
+                other => Err(invalid(format!(
+                    "`{key}`: a {} has no flag form (strings, numbers, booleans and lists of them)",
+                    other.type_str()
+                ))),
+            }
+        };
+        match value {
+            toml::Value::Boolean(true) => out.push((flag, None)),
+            toml::Value::Boolean(false) => {}
+            toml::Value::Array(items) => {
+                let parts = items.iter().map(scalar).collect::<Result<Vec<_>, _>>()?;
+                out.push((flag, Some(parts.join(","))));
+            }
+            v => out.push((flag, Some(scalar(v)?))),
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    fn os(args: &[&str]) -> Vec<OsString> {
+        args.iter().map(OsString::from).collect()
+    }
+
+    fn file(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("aeronav-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("tmp dir");
+        let p = dir.join(name);
+        std::fs::write(&p, text).expect("config written");
+        p
+    }
+
+    /// CLI-001: a config file's keys become the subcommand's flags in place of `--config`
+    /// (lists comma-joined, true switches on, false left off, `_` read as `-`), a flag given on
+    /// the command line keeps its value, and the parsed arguments equal those of the same flags
+    /// typed.
+    #[test]
+    fn cli_001_config_file_keys_are_the_flags_and_the_command_line_overrides() {
+        let p = file(
+            "sil.toml",
+            "episodes = 100\nmethods = [\"mpc\", \"ta-ppo\"]\nsequential = true\nfault_type = \"bias\"\nseed = 500000\nmax-steps = 40\n",
+        );
+        let path = p.to_str().expect("utf-8 path");
+        let expanded =
+            expand(os(&["aeronav", "sil", "--config", path, "--seed", "7"])).expect("expands");
+        assert_eq!(
+            expanded,
+            os(&[
+                "aeronav",
+                "sil",
+                "--episodes",
+                "100",
+                "--fault-type",
+                "bias",
+                "--max-steps",
+                "40",
+                "--methods",
+                "mpc,ta-ppo",
+                "--sequential",
+                "--seed",
+                "7"
+            ])
+        );
+        let typed = crate::Cli::try_parse_from(os(&[
+            "aeronav",
+            "sil",
+            "--episodes",
+            "100",
+            "--methods",
+            "mpc,ta-ppo",
+            "--sequential",
+            "--fault-type",
+            "bias",
+            "--seed",
+            "7",
+            "--max-steps",
+            "40",
+        ]))
+        .expect("typed flags parse");
+        let from_file = crate::Cli::try_parse_from(expanded).expect("file flags parse");
+        assert_eq!(
+            format!("{:?}", from_file.command),
+            format!("{:?}", typed.command)
+        );
+        // `--config=FILE` is read the same; a false switch is left off.
+        let q = file("off.toml", "sequential = false\nepisodes = 3\n");
+        let eq = format!("--config={}", q.to_str().expect("utf-8 path"));
+        assert_eq!(
+            expand(os(&["aeronav", "sil", &eq])).expect("expands"),
+            os(&["aeronav", "sil", "--episodes", "3"])
+        );
+    }
+
+    /// CLI-001: a missing file, a file that is not TOML, a table value and a dangling `--config`
+    /// are errors naming the file or the key; an unknown key is clap's error for that flag.
+    #[test]
+    fn cli_001_bad_config_files_are_errors_that_name_what_is_wrong() {
+        let missing = std::env::temp_dir().join("aeronav-no-such-config.toml");
+        let e = expand(os(&[
+            "aeronav",
+            "sil",
+            "--config",
+            missing.to_str().unwrap_or(""),
+        ]));
+        assert!(matches!(e, Err(ConfigError::Io { .. })), "{e:?}");
+        let bad = file("bad.toml", "episodes = \n");
+        let e = expand(os(&[
+            "aeronav",
+            "sil",
+            "--config",
+            bad.to_str().unwrap_or(""),
+        ]));
+        assert!(matches!(e, Err(ConfigError::Invalid { .. })), "{e:?}");
+        let nested = file("nested.toml", "[stack]\nseed = 1\n");
+        let e = expand(os(&[
+            "aeronav",
+            "sil",
+            "--config",
+            nested.to_str().unwrap_or(""),
+        ]))
+        .expect_err("a table has no flag form");
+        assert!(e.to_string().contains("`stack`"), "{e}");
+        assert!(matches!(
+            expand(os(&["aeronav", "sil", "--config"])),
+            Err(ConfigError::MissingPath)
+        ));
+        let unknown = file("unknown.toml", "episods = 3\n");
+        let args = expand(os(&[
+            "aeronav",
+            "sil",
+            "--config",
+            unknown.to_str().unwrap_or(""),
+        ]))
+        .expect("expands");
+        let err = crate::Cli::try_parse_from(args).expect_err("an unknown flag is refused");
+        assert!(err.to_string().contains("--episods"), "{err}");
+    }
+}

@@ -18,8 +18,9 @@ use sim_harness::sil::{Method, SilError};
 /// Options of `aeronav paper`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct PaperArgs {
-    /// Evaluation episodes per method (the paper: 500).
-    #[arg(long, default_value_t = 500)]
+    /// Evaluation episodes per method (the results page's 100, so a plain `aeronav paper`
+    /// remakes the page as it stands; the paper's evaluation is 500).
+    #[arg(long, default_value_t = 100)]
     pub episodes: usize,
     /// Comma-separated methods (default: all; those without weights are listed as such).
     #[arg(long, value_delimiter = ',')]

@@ -25,6 +25,9 @@ pub enum ConfigError {
     /// `--config` was the last argument.
     #[error("{FLAG} needs a file")]
     MissingPath,
+    /// `--config` was given more than once (which file's value would win is not obvious).
+    #[error("{FLAG} given more than once: put the run's flags in one file")]
+    Repeated,
     /// The file could not be read.
     #[error("cannot read the config file {path}: {source}")]
     Io {
@@ -43,8 +46,8 @@ pub enum ConfigError {
     },
 }
 
-/// `args` with every `--config FILE` (or `--config=FILE`) replaced by the file's flags, less
-/// those the command line itself gives.
+/// `args` with `--config FILE` (or `--config=FILE`) replaced by the file's flags, less those the
+/// command line itself gives; at most one `--config`.
 pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
     let given: Vec<String> = args
         .iter()
@@ -52,6 +55,16 @@ pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
         .filter(|a| a.starts_with("--") && !a.starts_with(FLAG))
         .map(|a| a.split('=').next().unwrap_or(a).to_string())
         .collect();
+    let configs = args
+        .iter()
+        .filter(|a| {
+            a.to_str()
+                .is_some_and(|a| a == FLAG || a.starts_with("--config="))
+        })
+        .count();
+    if configs > 1 {
+        return Err(ConfigError::Repeated);
+    }
     let mut out = Vec::with_capacity(args.len());
     let mut it = args.into_iter();
     while let Some(arg) = it.next() {
@@ -192,8 +205,9 @@ mod tests {
         );
     }
 
-    /// CLI-001: a missing file, a file that is not TOML, a table value and a dangling `--config`
-    /// are errors naming the file or the key; an unknown key is clap's error for that flag.
+    /// CLI-001: a missing file, a file that is not TOML, a table value, a dangling or repeated
+    /// `--config` are errors naming the file or the key; an unknown key is clap's error for
+    /// that flag.
     #[test]
     fn cli_001_bad_config_files_are_errors_that_name_what_is_wrong() {
         let missing = std::env::temp_dir().join("aeronav-no-such-config.toml");
@@ -225,6 +239,8 @@ mod tests {
             expand(os(&["aeronav", "sil", "--config"])),
             Err(ConfigError::MissingPath)
         ));
+        let twice = os(&["aeronav", "sil", "--config", "a.toml", "--config=b.toml"]);
+        assert!(matches!(expand(twice), Err(ConfigError::Repeated)));
         let unknown = file("unknown.toml", "episods = 3\n");
         let args = expand(os(&[
             "aeronav",

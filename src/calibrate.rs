@@ -123,11 +123,10 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     }
     // The manifest describes the file: a calibration that added the channel VAEs changed its
     // config.
-    let agent_config = serde_json::from_str(&report.agent_config).map_err(|e| {
-        CalibrateError::InvalidParameter {
-            field: "agent config",
-            reason: e.to_string(),
-        }
+    let agent_config = serde_json::to_value(&report.agent_config).map_err(|e| {
+        CalibrateError::Model(models::ModelError::Config(format!(
+            "the agent config does not serialize: {e}"
+        )))
     })?;
     set_manifest_field(&manifest, MANIFEST_CONFIG, agent_config)?;
     let table = render(&report, &cfg.provenance, &cfg);
@@ -376,11 +375,12 @@ mod tests {
                 provenance: "aeronav calibrate ...".into(),
             },
             weights_path: w.clone(),
-            agent_config: "{}".into(),
+            agent_config: models::AgentConfig::ta_ppo(models::Preset::Small),
             calibration_path: c.clone(),
             train_samples: 80,
             held_out_z: Vec::new(),
             held_out_scores: Vec::new(),
+            held_out_channel_z: Vec::new(),
             held_out_channel_scores: Vec::new(),
             overall_fit: VaeFit {
                 loss_before: 1.0,

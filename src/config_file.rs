@@ -8,8 +8,8 @@
 //! obs-norm = true        # --obs-norm (false: left off)
 //! ```
 //!
-//! The file's flags take the place of `--config FILE` on the command line. A flag also given on
-//! the command line keeps the command line's value, wherever it stands, so a file is a set of
+//! The file's flags take the place of `--config FILE` (after the subcommand) on the command line,
+//! each as one `--flag=value` argument. A flag also given on the command line keeps the command line's value, wherever it stands, so a file is a set of
 //! defaults that a run can override. The flags are then parsed as if typed, so an unknown key is
 //! clap's own error and every check of the flags applies to the file.
 
@@ -28,6 +28,9 @@ pub enum ConfigError {
     /// `--config` was given more than once (which file's value would win is not obvious).
     #[error("{FLAG} given more than once: put the run's flags in one file")]
     Repeated,
+    /// `--config` before the subcommand, where its flags would not belong to any.
+    #[error("{FLAG} goes after the subcommand: `aeronav <command> {FLAG} FILE`")]
+    BeforeSubcommand,
     /// The file could not be read.
     #[error("cannot read the config file {path}: {source}")]
     Io {
@@ -49,22 +52,26 @@ pub enum ConfigError {
 /// `args` with `--config FILE` (or `--config=FILE`) replaced by the file's flags, less those the
 /// command line itself gives; at most one `--config`.
 pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
-    let given: Vec<String> = args
-        .iter()
-        .filter_map(|a| a.to_str())
-        .filter(|a| a.starts_with("--") && !a.starts_with(FLAG))
-        .map(|a| a.split('=').next().unwrap_or(a).to_string())
-        .collect();
-    let configs = args
-        .iter()
-        .filter(|a| {
-            a.to_str()
-                .is_some_and(|a| a == FLAG || a.starts_with("--config="))
-        })
-        .count();
-    if configs > 1 {
+    let is_config = |a: &OsString| {
+        a.to_str()
+            .is_some_and(|a| a == FLAG || a.starts_with("--config="))
+    };
+    match args.iter().position(is_config) {
+        None => return Ok(args),
+        // args[0] is the program; the subcommand comes next.
+        Some(i) if i < 2 => return Err(ConfigError::BeforeSubcommand),
+        Some(_) => {}
+    }
+    if args.iter().filter(|a| is_config(a)).count() > 1 {
         return Err(ConfigError::Repeated);
     }
+    let given: Vec<String> = args
+        .iter()
+        .filter(|a| !is_config(a))
+        .filter_map(|a| a.to_str())
+        .filter(|a| a.starts_with("--"))
+        .map(|a| a.split('=').next().unwrap_or(a).to_string())
+        .collect();
     let mut out = Vec::with_capacity(args.len());
     let mut it = args.into_iter();
     while let Some(arg) = it.next() {
@@ -78,8 +85,11 @@ pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
         };
         for (flag, value) in flags(&path)? {
             if !given.contains(&flag) {
-                out.push(flag.into());
-                out.extend(value.map(OsString::from));
+                // One argument, `--flag=value`, so a value that starts with `-` stays a value.
+                out.push(match value {
+                    Some(v) => format!("{flag}={v}").into(),
+                    None => flag.into(),
+                });
             }
         }
     }
@@ -100,16 +110,34 @@ fn flags(path: &Path) -> Result<Vec<(String, Option<String>)>, ConfigError> {
     let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| invalid(e.to_string()))?;
-    let mut out = Vec::with_capacity(table.len());
+    let mut out: Vec<(String, Option<String>)> = Vec::with_capacity(table.len());
     for (key, value) in &table {
+        let well_formed = key
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_ascii_alphanumeric())
+            && key
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !well_formed {
+            return Err(invalid(format!("`{key}` is not a flag name")));
+        }
         let flag = format!("--{}", key.replace('_', "-"));
+        if flag == FLAG {
+            return Err(invalid("a config file cannot name another one".into()));
+        }
+        if out.iter().any(|(f, _)| *f == flag) {
+            return Err(invalid(format!(
+                "`{key}` given twice (`-` and `_` spell the same flag)"
+            )));
+        }
         let scalar = |v: &toml::Value| -> Result<String, ConfigError> {
             match v {
                 toml::Value::String(s) => Ok(s.clone()),
                 toml::Value::Integer(i) => Ok(i.to_string()),
                 toml::Value::Float(f) => Ok(f.to_string()),
                 other => Err(invalid(format!(
-                    "`{key}`: a {} has no flag form (strings, numbers, booleans and lists of them)",
+                    "`{key}`: a {} has no flag form (strings, numbers, booleans, lists of strings or numbers)",
                     other.type_str()
                 ))),
             }
@@ -117,6 +145,11 @@ fn flags(path: &Path) -> Result<Vec<(String, Option<String>)>, ConfigError> {
         match value {
             toml::Value::Boolean(true) => out.push((flag, None)),
             toml::Value::Boolean(false) => {}
+            toml::Value::Array(items) if items.is_empty() => {
+                return Err(invalid(format!(
+                    "`{key}`: an empty list (leave the key out)"
+                )));
+            }
             toml::Value::Array(items) => {
                 let parts = items.iter().map(scalar).collect::<Result<Vec<_>, _>>()?;
                 out.push((flag, Some(parts.join(","))));
@@ -162,14 +195,10 @@ mod tests {
             os(&[
                 "aeronav",
                 "sil",
-                "--episodes",
-                "100",
-                "--fault-type",
-                "bias",
-                "--max-steps",
-                "40",
-                "--methods",
-                "mpc,ta-ppo",
+                "--episodes=100",
+                "--fault-type=bias",
+                "--max-steps=40",
+                "--methods=mpc,ta-ppo",
                 "--sequential",
                 "--seed",
                 "7"
@@ -201,13 +230,25 @@ mod tests {
         let eq = format!("--config={}", q.to_str().expect("utf-8 path"));
         assert_eq!(
             expand(os(&["aeronav", "sil", &eq])).expect("expands"),
-            os(&["aeronav", "sil", "--episodes", "3"])
+            os(&["aeronav", "sil", "--episodes=3"])
         );
+        // A value that starts with `-` stays the flag's value.
+        let neg = file("neg.toml", "out = \"-report\"\n");
+        let args = expand(os(&[
+            "aeronav",
+            "sil",
+            "--config",
+            neg.to_str().unwrap_or(""),
+        ]))
+        .expect("expands");
+        assert_eq!(args, os(&["aeronav", "sil", "--out=-report"]));
+        assert!(crate::Cli::try_parse_from(args).is_ok());
     }
 
-    /// CLI-001: a missing file, a file that is not TOML, a table value, a dangling or repeated
-    /// `--config` are errors naming the file or the key; an unknown key is clap's error for
-    /// that flag.
+    /// CLI-001: a missing file, a file that is not TOML, a table value, an empty list, a key that
+    /// is no flag name or spells one twice, a `config` key, and a dangling, repeated or
+    /// misplaced `--config` are errors naming the file or the key; an unknown key is clap's
+    /// error for that flag.
     #[test]
     fn cli_001_bad_config_files_are_errors_that_name_what_is_wrong() {
         let missing = std::env::temp_dir().join("aeronav-no-such-config.toml");
@@ -241,6 +282,24 @@ mod tests {
         ));
         let twice = os(&["aeronav", "sil", "--config", "a.toml", "--config=b.toml"]);
         assert!(matches!(expand(twice), Err(ConfigError::Repeated)));
+        let early = os(&["aeronav", "--config", "a.toml", "sil"]);
+        assert!(matches!(expand(early), Err(ConfigError::BeforeSubcommand)));
+        for (name, text, what) in [
+            ("key.toml", "\"a=b\" = 1\n", "`a=b`"),
+            ("self.toml", "config = \"x.toml\"\n", "another one"),
+            ("dup.toml", "obs_norm = true\nobs-norm = true\n", "twice"),
+            ("empty.toml", "methods = []\n", "empty list"),
+        ] {
+            let f = file(name, text);
+            let e = expand(os(&[
+                "aeronav",
+                "sil",
+                "--config",
+                f.to_str().unwrap_or(""),
+            ]))
+            .expect_err(name);
+            assert!(e.to_string().contains(what), "{name}: {e}");
+        }
         let unknown = file("unknown.toml", "episods = 3\n");
         let args = expand(os(&[
             "aeronav",

@@ -85,6 +85,14 @@ fn main() -> ExitCode {
         }
     };
     let cli = Cli::parse_from(args);
+    if let Some(path) = &cli.config {
+        // Only a `--config` that `expand` could not read as one reaches clap (not UTF-8).
+        eprintln!(
+            "error: cannot read {} as a config file name",
+            path.display()
+        );
+        return ExitCode::from(2);
+    }
     match cli.command {
         Command::Scenario { seed, telemetry } => {
             let report = match scenario::run(&scenario::Script::standard(), seed) {

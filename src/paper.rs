@@ -51,7 +51,7 @@ pub struct PaperArgs {
     #[arg(long)]
     pub max_steps: Option<u32>,
     /// π_safe's law in SafeHold: station-keeping (the paper's: zero thrust, hold attitude) or
-    /// velocity-nulling (also brakes the translation). Default: the SIL's.
+    /// velocity-nulling (also brakes the translation); station-keeping unless given.
     #[arg(long)]
     pub safe_law: Option<String>,
     /// Also write each learned method's figures into the `evaluation` field of its

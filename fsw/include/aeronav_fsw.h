@@ -441,7 +441,8 @@ typedef struct AeronavNavEstimate {
 // Anomaly scores of the VAE detector for one perception update.
 //
 // `overall` is reconstruction error + KL on the full `z_perct` (SPEC §3). `channel[c]` is the same
-// score with every modality except `c` masked (index by [`Channel::index`]).
+// score from channel `c`'s own VAE on that modality's latent from the same encoder pass (index by
+// [`Channel::index`]; zero where the detector has no channel VAEs).
 typedef struct AeronavAnomalyScores {
   // Score of the full latent, dimensionless.
   float overall;

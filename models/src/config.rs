@@ -328,7 +328,7 @@ pub struct AgentConfig {
     /// The fault detector (`None` for "w/o fault module" and vanilla PPO).
     pub vae: Option<VaeConfig>,
     /// The per-channel VAEs beside it, one per modality on its latent from the same pass
-    /// (`vae::ChannelVaes`); the calibration adds them. `None` (every weight file before them)
+    /// (`channel_vae::ChannelVaes`); the calibration adds them. `None` (every weight file before them)
     /// scores z_perct alone, and is left out of the config JSON, so those files still load.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub channel_vae: Option<VaeConfig>,

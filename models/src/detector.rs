@@ -2,6 +2,7 @@
 //! VAE on its latent from the same encoder pass, mapped onto `fsw::icd::AnomalyScores`, and τ
 //! calibration on nominal scores.
 
+use candle_core::Tensor;
 use fsw::icd::{AnomalyScores, NUM_CHANNELS};
 
 use crate::agent::Agent;
@@ -17,17 +18,22 @@ pub fn score_batch(agent: &Agent, input: &PerceptionInput) -> Result<Option<Vec<
     let Some(vae) = &agent.vae else {
         return Ok(None);
     };
-    let latents = agent.encoder.latents(input)?;
-    scores_from_latents(vae, agent.channel_vaes.as_ref(), &latents).map(Some)
+    let Some(channel_vaes) = &agent.channel_vaes else {
+        let z = agent.encoder.forward(input)?;
+        return scores_from_latents(vae, &z, None).map(Some);
+    };
+    let Latents { z_perct, z_channel } = agent.encoder.latents(input)?;
+    scores_from_latents(vae, &z_perct, Some((channel_vaes, &z_channel))).map(Some)
 }
 
-/// Scores from one pass's latents; the channel scores are zero without channel VAEs.
+/// Scores of one pass's z_perct and, given the channel VAEs and the channel latents of the same
+/// pass, of each channel (zero without).
 pub fn scores_from_latents(
     vae: &Vae,
-    channel_vaes: Option<&ChannelVaes>,
-    latents: &Latents,
+    z_perct: &Tensor,
+    channels: Option<(&ChannelVaes, &[Tensor; NUM_CHANNELS])>,
 ) -> Result<Vec<AnomalyScores>> {
-    let overall = vae.score(&latents.z_perct)?.to_vec1::<f32>()?;
+    let overall = vae.score(z_perct)?.to_vec1::<f32>()?;
     let mut out: Vec<AnomalyScores> = overall
         .into_iter()
         .map(|o| AnomalyScores {
@@ -35,8 +41,8 @@ pub fn scores_from_latents(
             channel: [0.0; NUM_CHANNELS],
         })
         .collect();
-    if let Some(vaes) = channel_vaes {
-        let per = vaes.score(&ChannelVaes::stack(&latents.z_channel)?)?;
+    if let Some((vaes, z_channel)) = channels {
+        let per = vaes.score(&ChannelVaes::stack(z_channel)?)?;
         for (c, scores) in per.to_vec2::<f32>()?.into_iter().enumerate() {
             for (s, v) in out.iter_mut().zip(scores) {
                 s.channel[c] = v;

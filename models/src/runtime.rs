@@ -126,9 +126,21 @@ impl InferenceRuntime {
         let dev = self.agent.store().device().clone();
         let t0 = Instant::now();
         let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
-        // One encoder pass: z_perct and each channel's latent come out of it together.
-        let latents = self.agent.encoder.latents(&input)?;
-        let z = &latents.z_perct;
+        // One encoder pass; each channel's latent is pooled from it only where a channel VAE
+        // will score it (the same z_perct bits either way).
+        let channel_vaes = match (self.channel_scores, &self.agent.vae) {
+            (true, Some(_)) => self.agent.channel_vaes.as_ref(),
+            _ => None,
+        };
+        let features = self.agent.encoder.features(&input)?;
+        let (z, z_channel) = match channel_vaes {
+            Some(_) => {
+                let l = self.agent.encoder.latents_from(&features)?;
+                (l.z_perct, Some(l.z_channel))
+            }
+            None => (self.agent.encoder.z_from(&features)?, None),
+        };
+        let z = &z;
         let t1 = Instant::now();
         let mean = self
             .agent
@@ -140,14 +152,9 @@ impl InferenceRuntime {
         let (value, next) = self.agent.critic.step(z, &self.state)?;
         let value = value.flatten_all()?.to_vec1::<f32>()?;
         let t2 = Instant::now();
-        let channel_vaes = match self.channel_scores {
-            true => self.agent.channel_vaes.as_ref(),
-            false => None,
-        };
+        let channels = channel_vaes.zip(z_channel.as_ref());
         let scores = match &self.agent.vae {
-            Some(vae) => scores_from_latents(vae, channel_vaes, &latents)?
-                .first()
-                .copied(),
+            Some(vae) => scores_from_latents(vae, z, channels)?.first().copied(),
             None => None,
         };
         let t3 = Instant::now();

@@ -1,4 +1,5 @@
-//! The Transformer Perception Module: tokens, shapes, attention maps, masking, determinism.
+//! The Transformer Perception Module: tokens, shapes, attention maps, channel latents,
+//! determinism.
 
 mod common;
 

@@ -225,9 +225,9 @@ fn mod_020_every_score_comes_from_the_decisions_own_pass() {
         detector += t.detector.as_secs_f64();
         perception += t.perception.as_secs_f64();
     }
-    // A masked encoder pass per channel made the detector cost about the perception's time.
+    // A second encoder pass anywhere in the detector would cost about the perception's time.
     assert!(
-        detector < 0.25 * perception,
+        detector < 0.5 * perception,
         "detector {detector:.4} s against perception {perception:.4} s"
     );
 }

@@ -233,8 +233,8 @@ pub struct CalibrateReport {
     pub calibration: DetectorCalibration,
     /// The weights file updated.
     pub weights_path: PathBuf,
-    /// The agent config that file now carries (JSON; the channel VAEs added to one without them).
-    pub agent_config: String,
+    /// The agent config that file now carries (the channel VAEs added to one without them).
+    pub agent_config: models::AgentConfig,
     /// The calibration file written.
     pub calibration_path: PathBuf,
     /// Training samples (z_perct).
@@ -243,6 +243,8 @@ pub struct CalibrateReport {
     pub held_out_z: Vec<Vec<f32>>,
     /// Held-out overall scores under the trained VAE, the data behind μ and σ.
     pub held_out_scores: Vec<f32>,
+    /// Held-out channel latents, in `Channel` order (rows of the encoder's width).
+    pub held_out_channel_z: Vec<[Vec<f32>; NUM_CHANNELS]>,
     /// Held-out channel scores (each channel's VAE on its latent), in `Channel` order.
     pub held_out_channel_scores: Vec<[f32; NUM_CHANNELS]>,
     /// The fit of the VAE on z_perct (no epochs with `keep_overall_vae`).
@@ -547,10 +549,11 @@ pub fn calibrate(
     Ok(CalibrateReport {
         calibration,
         weights_path,
-        agent_config: agent.config().to_json(),
+        agent_config: agent.config().clone(),
         calibration_path: cal_path,
         train_samples: train.len(),
         held_out_z: held_out.iter().map(|s| s.z.clone()).collect(),
+        held_out_channel_z: held_out.iter().map(|s| s.channels.clone()).collect(),
         held_out_scores,
         held_out_channel_scores,
         overall_fit,
@@ -585,7 +588,7 @@ pub(crate) fn unarmed_flight(
 }
 
 /// One nominal episode flown through `flown_by`'s stack with the detector unarmed; a sample of
-/// `agent`'s z_perct and single-channel latents every `every` cycles, from the observation and
+/// `agent`'s z_perct and channel latents every `every` cycles, from the observation and
 /// navigation estimate of that flight.
 fn rollout(
     flown_by: Method,

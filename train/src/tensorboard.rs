@@ -62,7 +62,11 @@ pub fn ppo_events(rows: &[LogRow]) -> Vec<Scalars> {
     let mut clock = 0.0f64;
     rows.iter()
         .map(|r| {
-            clock += f64::from(r.rollout_s) + f64::from(r.update_s);
+            // Rows of a log from before the timing columns have none (NaN): the clock stands.
+            let dt = f64::from(r.rollout_s) + f64::from(r.update_s);
+            if dt.is_finite() {
+                clock += dt;
+            }
             let values = std::iter::once(r.episodes as f32)
                 .chain(r.floats())
                 .zip(&names)

@@ -83,6 +83,12 @@ pub fn fit_vae<V: Fittable>(
         .map(|(_, v)| v.clone())
         .collect();
     let rows = data.dim(V::SAMPLE_AXIS)?;
+    if rows == 0 || cfg.batch_size == 0 {
+        return Err(models::ModelError::Input {
+            name: "VAE fit",
+            reason: format!("{rows} samples in batches of {}", cfg.batch_size),
+        });
+    }
     let fixed_eps = normal(rng, &vae.noise_shape(rows)?)?;
     let loss_before = vae.total_loss(data, &fixed_eps)?.to_scalar::<f32>()?;
     let mut opt = AdamW::new(

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
+use models::channel_vae::ChannelVaes;
 use models::config::{AgentConfig, Preset};
 use models::{weights, Agent};
 use sim_harness::sil::{run_episode, Method, MethodError, SilConfig, SilError};
@@ -133,6 +134,25 @@ fn sil_052_calibration_trains_vae_sets_tau_and_sil_flies_with_it() {
         "τ {} vs μ + 3.2σ = {tau}",
         cal.tau_fault()
     );
+    // The channel VAEs in the file score the held-out channel latents as the report says.
+    let channel_vaes = agent.channel_vaes.as_ref().expect("channel VAEs written");
+    let per: [Tensor; 4] = std::array::from_fn(|c| {
+        let v: Vec<f32> = r
+            .held_out_channel_z
+            .iter()
+            .flat_map(|s| s[c].clone())
+            .collect();
+        Tensor::from_vec(v, (n, r.held_out_z[0].len()), &Device::Cpu).expect("tensor")
+    });
+    let saved = channel_vaes
+        .score(&ChannelVaes::stack(&per).expect("stack"))
+        .expect("scores")
+        .to_vec2::<f32>()
+        .expect("vec");
+    for (c, scores) in saved.iter().enumerate() {
+        let reported: Vec<f32> = r.held_out_channel_scores.iter().map(|s| s[c]).collect();
+        assert_eq!(*scores, reported, "channel {c}");
+    }
     for c in 0..4 {
         let ch: Vec<f32> = r.held_out_channel_scores.iter().map(|s| s[c]).collect();
         let (m, s) = mean_std(&ch);

@@ -67,16 +67,8 @@ pub fn ppo_events(rows: &[LogRow]) -> Vec<Scalars> {
             if dt.is_finite() {
                 clock += dt;
             }
-            let values = std::iter::once(r.episodes as f32)
-                .chain(r.floats())
-                .zip(&names)
-                .map(|(v, name)| (format!("ppo/{name}"), v))
-                .collect();
-            Scalars {
-                step: r.timesteps,
-                wall_s: clock,
-                values,
-            }
+            let values = std::iter::once(r.episodes as f32).chain(r.floats());
+            scalars("ppo", r.timesteps, clock, names.iter().copied().zip(values))
         })
         .collect()
 }
@@ -102,17 +94,27 @@ pub fn sac_events(rows: &[SacRow]) -> Vec<Scalars> {
                 ("value_loss", nan(r.value_loss)),
                 ("entropy", nan(r.entropy)),
                 ("steps_per_s", r.steps_per_s),
-            ]
-            .into_iter()
-            .map(|(name, v)| (format!("sac/{name}"), v))
-            .collect();
-            Scalars {
-                step: r.timesteps,
-                wall_s: clock,
-                values,
-            }
+            ];
+            scalars("sac", r.timesteps, clock, values)
         })
         .collect()
+}
+
+/// One event of (column, value) pairs, each tagged `<trainer>/<column>`.
+fn scalars<'a>(
+    trainer: &str,
+    step: u64,
+    wall_s: f64,
+    columns: impl IntoIterator<Item = (&'a str, f32)>,
+) -> Scalars {
+    Scalars {
+        step,
+        wall_s,
+        values: columns
+            .into_iter()
+            .map(|(name, v)| (format!("{trainer}/{name}"), v))
+            .collect(),
+    }
 }
 
 /// Where the events of the log at `csv` go: `<csv's folder>/tensorboard/<csv's stem>/`, so

@@ -316,8 +316,9 @@ mod tests {
         assert!(fits(6, (2, 3), (1, 2)), "a transposed view of the same 6");
         assert!(fits(0, (0, 3), (3, 1)) && fits(0, (4, 0), (1, 1)));
         assert!(!fits(usize::MAX, (usize::MAX, 2), (usize::MAX, 1)));
-        let (lhs, rhs) = ([1.0f32; 6], [1.0f32; 5]);
-        let short = std::panic::catch_unwind(|| {
+        let lhs = [1.0f32; 6];
+        // [2, 3] · [3, 2] into [2, 2], the right operand given by `rhs`.
+        let product = |rhs: &[f32]| {
             let mut dst = [0.0f32; 4];
             matmul(
                 (2, 2, 3),
@@ -326,29 +327,19 @@ mod tests {
                 false,
                 &lhs,
                 (3, 1),
-                &rhs,
+                rhs,
                 (2, 1),
                 1.0,
                 false,
             );
-        });
+            dst
+        };
+        let short = std::panic::catch_unwind(|| product(&[1.0f32; 5]));
         assert!(
             short.is_err(),
             "a 3×2 right operand needs 6 elements, not 5"
         );
-        let mut dst = [0.0f32; 4];
-        matmul(
-            (2, 2, 3),
-            &mut dst,
-            (2, 1),
-            false,
-            &lhs,
-            (3, 1),
-            &[1.0f32; 6],
-            (2, 1),
-            1.0,
-            false,
-        );
+        let dst = product(&[1.0f32; 6]);
         assert_eq!(dst, [3.0; 4]);
     }
 }

@@ -1,5 +1,7 @@
 //! `aeronav`: the command-line front end of the AeroNav flight core.
 
+use aeronav::config_file;
+
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -9,7 +11,8 @@ use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod calibrate_monitors;
-mod config_file;
+#[cfg(test)]
+mod config_file_tests;
 mod detect_eval;
 mod paper;
 mod scenario;

@@ -46,8 +46,12 @@ impl Agent {
 
     /// Builds the agent with parameters in `mode`.
     pub fn with_mode(cfg: &AgentConfig, seed: u64, mode: ParamMode) -> Result<Self> {
+        Self::build(cfg, ParamStore::with_mode(seed, mode))
+    }
+
+    /// The agent of `cfg` with its parameters registered in `store`.
+    fn build(cfg: &AgentConfig, mut store: ParamStore) -> Result<Self> {
         cfg.validate()?;
-        let mut store = ParamStore::with_mode(seed, mode);
         let encoder = Encoder::new(&mut store, &cfg.encoder, cfg.obs_norm.as_ref())?;
         let actor = Actor::new(&mut store, &cfg.actor_critic)?;
         let critic = Critic::new(&mut store, &cfg.actor_critic)?;
@@ -145,7 +149,8 @@ impl Agent {
                 reason: format!("not an agent config ({e})"),
             })
         })?;
-        let agent = Agent::with_mode(&cfg, 0, mode)?;
+        // The file's own values bound the network its config may build (MOD-021).
+        let agent = Agent::build(&cfg, ParamStore::with_limit(0, mode, file.value_count()))?;
         weights::check_against(&file, &agent.store, AGENT_KIND, &cfg.to_json())?;
         weights::assign(&file, &agent.store)?;
         Ok(agent)

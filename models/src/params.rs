@@ -34,8 +34,10 @@ pub struct ParamStore {
     rng: SplitMix64,
     device: Device,
     mode: ParamMode,
-    /// Values of every parameter registered so far (bounded by [`MAX_PARAMS`]).
+    /// Values of every parameter registered so far (bounded by `limit`).
     total: usize,
+    /// Most values this store may hold: [`MAX_PARAMS`], or less for a network a file describes.
+    limit: usize,
 }
 
 /// Most values one store may hold (2²⁸ f32 = 1 GiB, ~25× the paper network): a configuration
@@ -61,6 +63,14 @@ impl ParamStore {
 
     /// An empty store in the given mode.
     pub fn with_mode(seed: u64, mode: ParamMode) -> Self {
+        Self::with_limit(seed, mode, MAX_PARAMS)
+    }
+
+    /// An empty store in `mode` that refuses to hold more than `limit` values (at most
+    /// [`MAX_PARAMS`]). A network built from a file's own config is limited to the values the
+    /// file holds, so a config that asks for more fails before anything larger than the file
+    /// is allocated.
+    pub fn with_limit(seed: u64, mode: ParamMode, limit: usize) -> Self {
         ParamStore {
             vars: BTreeMap::new(),
             transposed: BTreeMap::new(),
@@ -68,6 +78,7 @@ impl ParamStore {
             device: Device::Cpu,
             mode,
             total: 0,
+            limit: limit.min(MAX_PARAMS),
         }
     }
 
@@ -90,10 +101,11 @@ impl ParamStore {
         let n = shape
             .iter()
             .try_fold(1usize, |a, &d| a.checked_mul(d))
-            .filter(|&n| n <= MAX_PARAMS - self.total)
+            .filter(|&n| n <= self.limit - self.total)
             .ok_or_else(|| {
                 ModelError::Config(format!(
-                    "parameter `{name}` of shape {shape:?} takes the network past {MAX_PARAMS} values"
+                    "parameter `{name}` of shape {shape:?} takes the network past {} values",
+                    self.limit
                 ))
             })?;
         self.total += n;

@@ -166,6 +166,11 @@ pub struct WeightsFile {
 }
 
 impl WeightsFile {
+    /// Values in all of the file's tensors together.
+    pub fn value_count(&self) -> usize {
+        self.tensors.values().map(|(_, v)| v.len()).sum()
+    }
+
     /// The value of a required metadata key.
     pub fn meta(&self, key: &'static str) -> Result<&str, WeightsError> {
         self.metadata

@@ -329,6 +329,30 @@ fn mod_021_oversized_configs_in_files_are_typed_errors_not_aborts() {
             other => panic!("{to}: expected a config error, got {:?}", other.map(|_| ())),
         }
     }
+    // Within MAX_PARAMS but beyond the file's own values (d_ff × 64, ~10⁷ values more): refused
+    // as the network grows past what the file holds, not after building it to compare shapes.
+    let wide: usize = d_ff.parse::<usize>().expect("d_ff is a number") * 64;
+    let bad = edit_header(&bytes, |h| {
+        let meta = h.get_mut("__metadata__").unwrap();
+        let c = meta[weights::META_CONFIG]
+            .as_str()
+            .unwrap()
+            .replace(&format!("\"d_ff\":{d_ff}"), &format!("\"d_ff\":{wide}"));
+        meta[weights::META_CONFIG] = c.into();
+    });
+    match Agent::from_bytes(&bad) {
+        Err(ModelError::Config(m)) => assert!(
+            m.contains(&format!(
+                "past {} values",
+                weights::parse(&bytes).unwrap().value_count()
+            )),
+            "{m}"
+        ),
+        other => panic!(
+            "d_ff {wide}: expected a config error, got {:?}",
+            other.map(|_| ())
+        ),
+    }
     // Built directly, too: the limit is in the parameter store every network is built through.
     let mut huge = AgentConfig::ta_ppo(Preset::Small);
     if let Some(v) = huge.vae.as_mut() {

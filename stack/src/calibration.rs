@@ -148,8 +148,13 @@ impl DetectorCalibration {
             path: path.display().to_string(),
             source,
         })?;
+        Self::parse(&text, path)
+    }
+
+    /// Validates a calibration file's text; `path` only names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, CalibrationError> {
         let file: CalibrationFile =
-            serde_json::from_str(&text).map_err(|e| CalibrationError::Format {
+            serde_json::from_str(text).map_err(|e| CalibrationError::Format {
                 path: path.display().to_string(),
                 reason: e.to_string(),
             })?;

@@ -405,6 +405,15 @@ pub fn write(dir: &Path, ep: &EpisodeResult, key: &str) -> Result<(), SilError> 
     write_atomic(&json, text.as_bytes())
 }
 
+/// A record's text with its digest recomputed over its own fields and `body`: what [`write`]
+/// would have sealed. For tools that build records by hand (the fuzz targets reach the checks
+/// behind the digest with it); a campaign never reseals what it reads.
+pub fn with_digest(text: &str, body: &str, json: &Path) -> Result<String, SilError> {
+    let mut rec: EpisodeRec = serde_json::from_str(text).map_err(|e| bad(json, e.to_string()))?;
+    rec.digest = digest_of(&rec, body.as_bytes(), json)?;
+    serde_json::to_string(&rec).map_err(|e| bad(json, e.to_string()))
+}
+
 /// What [`read`] found.
 pub struct Stored {
     /// The flight configuration key it was written under.
@@ -420,19 +429,30 @@ pub fn read(dir: &Path, seed: u64) -> Result<Option<Stored>, SilError> {
         return Ok(None);
     }
     let text = fs::read_to_string(&json).map_err(io(&json))?;
-    let rec: EpisodeRec = serde_json::from_str(&text).map_err(|e| bad(&json, e.to_string()))?;
+    let body = fs::read_to_string(&csv).map_err(io(&csv))?;
+    parse(&text, &body, seed, (&csv, &json)).map(Some)
+}
+
+/// Validates a stored episode: its record's text, its telemetry's text, the seed it must hold
+/// and the digest that ties them; `files` (telemetry, record) only name them in errors.
+pub fn parse(
+    text: &str,
+    body: &str,
+    seed: u64,
+    (csv, json): (&Path, &Path),
+) -> Result<Stored, SilError> {
+    let rec: EpisodeRec = serde_json::from_str(text).map_err(|e| bad(json, e.to_string()))?;
     if rec.format != RECORD_FORMAT {
-        return Err(bad(&json, format!("format `{}` unknown", rec.format)));
+        return Err(bad(json, format!("format `{}` unknown", rec.format)));
     }
     if rec.seed != seed {
-        return Err(bad(&json, format!("holds seed {}", rec.seed)));
+        return Err(bad(json, format!("holds seed {}", rec.seed)));
     }
-    let method = Method::parse(&rec.method).map_err(|e| bad(&json, e.to_string()))?;
-    let reset = reset(&rec.reset).ok_or_else(|| bad(&json, "unknown fault kind or channel"))?;
+    let method = Method::parse(&rec.method).map_err(|e| bad(json, e.to_string()))?;
+    let reset = reset(&rec.reset).ok_or_else(|| bad(json, "unknown fault kind or channel"))?;
     let outcome =
-        outcome(&rec.outcome).ok_or_else(|| bad(&json, format!("outcome `{}`", rec.outcome)))?;
-    let body = fs::read_to_string(&csv).map_err(io(&csv))?;
-    if digest_of(&rec, body.as_bytes(), &json)? != rec.digest {
+        outcome(&rec.outcome).ok_or_else(|| bad(json, format!("outcome `{}`", rec.outcome)))?;
+    if digest_of(&rec, body.as_bytes(), json)? != rec.digest {
         return Err(bad(
             &json,
             "digest differs: the record or its telemetry was changed after it was written",
@@ -440,15 +460,15 @@ pub fn read(dir: &Path, seed: u64) -> Result<Option<Stored>, SilError> {
     }
     let mut lines = body.lines();
     if lines.next() != Some(csv_header().as_str()) {
-        return Err(bad(&csv, "telemetry header differs"));
+        return Err(bad(csv, "telemetry header differs"));
     }
     // Sized by the file's own lines, never by the count the record claims (a record edited to
     // 10¹² rows must fail the count check below, not abort in the allocator).
     let mut rows = Vec::with_capacity(rec.rows.min(body.lines().count()));
     for (n, line) in lines.enumerate() {
-        let (m, s, row) = parse_row(line).map_err(|e| bad(&csv, format!("line {}: {e}", n + 2)))?;
+        let (m, s, row) = parse_row(line).map_err(|e| bad(csv, format!("line {}: {e}", n + 2)))?;
         if m != rec.method || s != seed {
-            return Err(bad(&csv, format!("line {}: row of {m} seed {s}", n + 2)));
+            return Err(bad(csv, format!("line {}: row of {m} seed {s}", n + 2)));
         }
         rows.push(row);
     }
@@ -476,7 +496,7 @@ pub fn read(dir: &Path, seed: u64) -> Result<Option<Stored>, SilError> {
             .sweep
             .map(|(v, pts)| (n3(v), pts.into_iter().map(n3).collect())),
     });
-    Ok(Some(Stored {
+    Ok(Stored {
         key: rec.key,
         episode: EpisodeResult {
             method,
@@ -488,5 +508,5 @@ pub fn read(dir: &Path, seed: u64) -> Result<Option<Stored>, SilError> {
             latency_us: rec.latency_us.iter().map(|&x| x as f32).collect(),
             figures,
         },
-    }))
+    })
 }

@@ -154,11 +154,16 @@ fn bad(path: &Path, reason: impl Into<String>) -> SilError {
 pub fn read_manifest(dir: &Path) -> Result<ShardManifest, SilError> {
     let p = dir.join(MANIFEST);
     let text = fs::read_to_string(&p).map_err(io(&p))?;
-    let m: ShardManifest = serde_json::from_str(&text).map_err(|e| bad(&p, e.to_string()))?;
+    parse_manifest(&text, &p)
+}
+
+/// Validates a shard manifest's text; `path` only names it in errors.
+pub fn parse_manifest(text: &str, path: &Path) -> Result<ShardManifest, SilError> {
+    let m: ShardManifest = serde_json::from_str(text).map_err(|e| bad(path, e.to_string()))?;
     if m.format != SHARD_FORMAT {
-        return Err(bad(&p, format!("format `{}` unknown", m.format)));
+        return Err(bad(path, format!("format `{}` unknown", m.format)));
     }
-    Shard::new(m.shard.k, m.shard.n).map_err(|e| bad(&p, e.to_string()))?;
+    Shard::new(m.shard.k, m.shard.n).map_err(|e| bad(path, e.to_string()))?;
     Ok(m)
 }
 

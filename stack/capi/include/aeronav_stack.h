@@ -38,7 +38,7 @@ enum AeronavStackStatus
   AERONAV_STACK_STATUS_UNAVAILABLE = 4,
   // The sensor frame is malformed (null payload, sizes, non-finite points or pixels).
   AERONAV_STACK_STATUS_BAD_FRAME = 5,
-  // `time_us` is not a whole 50 ms major frame after the previous step's.
+  // `time_us` is not a whole 50 ms major frame later than the previous step's.
   AERONAV_STACK_STATUS_BAD_TIME = 6,
   // No telemetry yet (no cycle has run).
   AERONAV_STACK_STATUS_NO_TELEMETRY = 7,
@@ -126,6 +126,9 @@ typedef struct AeronavStackOutput {
   bool fault_switch;
   // The fault latch is set.
   bool latched;
+  // Major frames skipped between the previous accepted tick and this one (0 on time): the
+  // navigation filter propagated one frame over the gap, so its estimate is that much late.
+  uint32_t missed_frames;
 } AeronavStackOutput;
 
 #ifdef __cplusplus
@@ -145,9 +148,10 @@ extern "C" {
 int32_t aeronav_stack_init(const struct AeronavStackConfig *cfg, struct AeronavStack **out);
 
 // Runs one 50 ms cycle at flight-clock `time_us` on `frame` and writes the result to `*out`.
-// `time_us` must be a multiple of 50,000 and exactly one major frame after the previous step's
-// (the first step may start at any multiple). A rejected frame changes nothing but the flight
-// clock.
+// `time_us` must be a multiple of 50,000 and later than the previous step's (the first step may
+// start at any multiple): normally exactly one major frame later; a later frame flies too, and
+// `out.missed_frames` counts the frames skipped, so a dropped tick never locks the executive
+// out. A repeated or earlier tick is `_BAD_TIME` and changes nothing.
 //
 // Returns `AERONAV_STACK_STATUS_OK`, `_NULL_POINTER`, `_BAD_FRAME`, `_BAD_TIME` or `_PANICKED`.
 // A `_BAD_FRAME` tick (a payload refused) still advances the flight clock: the next call is

@@ -61,6 +61,9 @@ pub struct StackOutput {
     pub fault_switch: bool,
     /// The fault latch is set.
     pub latched: bool,
+    /// Major frames skipped between the previous accepted tick and this one (0 on time): the
+    /// navigation filter propagated one frame over the gap, so its estimate is that much late.
+    pub missed_frames: u32,
 }
 
 /// The flight software of one vehicle (opaque to C).
@@ -172,9 +175,10 @@ pub unsafe extern "C" fn aeronav_stack_init(cfg: *const StackConfig, out: *mut *
 }
 
 /// Runs one 50 ms cycle at flight-clock `time_us` on `frame` and writes the result to `*out`.
-/// `time_us` must be a multiple of 50,000 and exactly one major frame after the previous step's
-/// (the first step may start at any multiple). A rejected frame changes nothing but the flight
-/// clock.
+/// `time_us` must be a multiple of 50,000 and later than the previous step's (the first step may
+/// start at any multiple): normally exactly one major frame later; a later frame flies too, and
+/// `out.missed_frames` counts the frames skipped, so a dropped tick never locks the executive
+/// out. A repeated or earlier tick is `_BAD_TIME` and changes nothing.
 ///
 /// Returns `AERONAV_STACK_STATUS_OK`, `_NULL_POINTER`, `_BAD_FRAME`, `_BAD_TIME` or `_PANICKED`.
 /// A `_BAD_FRAME` tick (a payload refused) still advances the flight clock: the next call is
@@ -200,18 +204,24 @@ pub unsafe extern "C" fn aeronav_stack_step(
         return fail(StackStatus::Panicked, "handle poisoned by an earlier panic");
     }
     let major = u64::from(MAJOR_FRAME_US);
-    let on_time = time_us % major == 0
-        && s.last_time_us
-            .is_none_or(|last| Some(time_us) == last.checked_add(major));
-    if !on_time {
+    // Frames skipped since the last accepted tick; None: not a later major frame.
+    let missed = match s.last_time_us {
+        _ if time_us % major != 0 => None,
+        None => Some(0),
+        Some(last) => time_us
+            .checked_sub(last)
+            .filter(|&d| d >= major)
+            .map(|d| d / major - 1),
+    };
+    let Some(missed) = missed else {
         return fail(
             StackStatus::BadTime,
             format!(
-                "time_us {time_us} is not the next 50 ms major frame (previous {:?})",
+                "time_us {time_us} is not a 50 ms major frame after the previous one ({:?})",
                 s.last_time_us
             ),
         );
-    }
+    };
     // SAFETY: `frame` is non-null and readable (caller's contract).
     let f = unsafe { read_frame(frame) };
     let result = catch_unwind(AssertUnwindSafe(|| {
@@ -251,6 +261,7 @@ pub unsafe extern "C" fn aeronav_stack_step(
         mode_changed: o.mode_changed,
         fault_switch: o.fault_switch(),
         latched: o.latched,
+        missed_frames: u32::try_from(missed).unwrap_or(u32::MAX),
     };
     // SAFETY: `out` is non-null and writable (caller's contract).
     unsafe { out.write_unaligned(r) };

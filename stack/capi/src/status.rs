@@ -20,7 +20,7 @@ pub enum StackStatus {
     Unavailable = 4,
     /// The sensor frame is malformed (null payload, sizes, non-finite points or pixels).
     BadFrame = 5,
-    /// `time_us` is not a whole 50 ms major frame after the previous step's.
+    /// `time_us` is not a whole 50 ms major frame later than the previous step's.
     BadTime = 6,
     /// No telemetry yet (no cycle has run).
     NoTelemetry = 7,

@@ -1,6 +1,7 @@
-//! SIL-082: one refused frame does not lock the C ABI out. After a frame whose LiDAR payload
-//! holds a NaN (BAD_FRAME), the next 50 ms tick is accepted and flies; a tick out of sequence
-//! is still BAD_TIME.
+//! SIL-082: neither a refused frame nor a dropped tick locks the C ABI out. After a frame whose
+//! LiDAR payload holds a NaN (BAD_FRAME), the next 50 ms tick is accepted and flies; after a
+//! skipped tick the later frame flies and reports what it missed; a repeated, earlier or
+//! misaligned tick is still BAD_TIME.
 
 use std::ffi::CString;
 use std::ptr;
@@ -81,6 +82,31 @@ fn sil_082_a_refused_frame_does_not_lock_out_the_next_tick() {
         step(h, &frame(&[]), 3 * major, &mut out),
         StackStatus::Ok as i32
     );
+    assert_eq!(out.missed_frames, 0, "on time");
+    // A dropped tick: 4 × 50 ms is never called; 5 × 50 ms flies and reports the one it missed,
+    // and the frame after it is on time again.
+    assert_eq!(
+        step(h, &frame(&good), 5 * major, &mut out),
+        StackStatus::Ok as i32,
+        "a later major frame flies after a dropped tick"
+    );
+    assert_eq!(out.missed_frames, 1);
+    assert!(out.command.to_array().iter().all(|v| v.is_finite()));
+    assert_eq!(
+        step(h, &frame(&good), 4 * major, &mut out),
+        StackStatus::BadTime as i32,
+        "an earlier tick is refused"
+    );
+    assert_eq!(
+        step(h, &frame(&good), 5 * major + 1, &mut out),
+        StackStatus::BadTime as i32,
+        "a time that is not a major frame is refused"
+    );
+    assert_eq!(
+        step(h, &frame(&good), 6 * major, &mut out),
+        StackStatus::Ok as i32
+    );
+    assert_eq!(out.missed_frames, 0);
     // SAFETY: `h` came from init and is not used after this.
     unsafe { aeronav_stack_free(h) };
 }

@@ -349,6 +349,109 @@ pub struct CycleInputs {
     pub ground: GroundCommandWire,
 }
 
+/// Byte offsets of every `bool` in [`SensorFrame`]. C may put any byte into a `bool` field, and
+/// a Rust `bool` other than 0 or 1 is undefined behaviour once read, so the C ABIs normalize
+/// these bytes before they read a frame as a value. `bool_fields_are_listed` names every field
+/// of the structs C fills: a field added to any of them fails to compile until these lists are
+/// checked again.
+pub const SENSOR_FRAME_BOOL_OFFSETS: [usize; 4] = [
+    core::mem::offset_of!(SensorFrame, imu.valid),
+    core::mem::offset_of!(SensorFrame, beacon.fresh),
+    core::mem::offset_of!(SensorFrame, radiation.valid),
+    core::mem::offset_of!(SensorFrame, camera_valid),
+];
+
+/// Byte offsets of every `bool` in [`CycleInputs`] (its sensor frame's among them); see
+/// [`SENSOR_FRAME_BOOL_OFFSETS`].
+pub const CYCLE_INPUTS_BOOL_OFFSETS: [usize; 6] = [
+    core::mem::offset_of!(CycleInputs, sensors) + SENSOR_FRAME_BOOL_OFFSETS[0],
+    core::mem::offset_of!(CycleInputs, sensors) + SENSOR_FRAME_BOOL_OFFSETS[1],
+    core::mem::offset_of!(CycleInputs, sensors) + SENSOR_FRAME_BOOL_OFFSETS[2],
+    core::mem::offset_of!(CycleInputs, sensors) + SENSOR_FRAME_BOOL_OFFSETS[3],
+    core::mem::offset_of!(CycleInputs, nav.valid),
+    core::mem::offset_of!(CycleInputs, scores_fresh),
+];
+
+/// The compile-time guard of the two lists above: every field of every struct inside
+/// [`CycleInputs`] is named (no `..`) and bound to its type, so a new field, or a field that
+/// becomes a `bool`, stops the build here. Never called.
+#[allow(dead_code)]
+fn bool_fields_are_listed(c: CycleInputs) -> [bool; 6] {
+    let CycleInputs {
+        time_us,
+        sensors,
+        nav,
+        scores: AnomalyScores { overall, channel },
+        scores_fresh,
+        controllers:
+            ControllerOutputs {
+                policy,
+                policy_status,
+                safe,
+                mpc,
+                mpc_status,
+            },
+        ground: GroundCommandWire { opcode, arg },
+    } = c;
+    let SensorFrame {
+        stamp_us,
+        seq,
+        imu:
+            ImuSample {
+                gyro_radps,
+                accel_mps2,
+                mag_ref_body,
+                valid: imu_valid,
+            },
+        beacon:
+            BeaconFix {
+                range_m,
+                azimuth_rad,
+                elevation_rad,
+                fresh: beacon_fresh,
+            },
+        radiation:
+            RadiationSample {
+                dose_rate_ugy_s,
+                valid: radiation_valid,
+            },
+        lidar_returns,
+        camera_valid,
+    } = sensors;
+    let NavEstimate {
+        stamp_us: nav_stamp_us,
+        goal_pos_body_m,
+        vel_body_mps,
+        att_q_ib,
+        omega_body_radps,
+        pos_sigma_m,
+        valid: nav_valid,
+    } = nav;
+    let _: (u64, u64, u64, u32, u32) = (time_us, stamp_us, nav_stamp_us, seq, lidar_returns);
+    let _: (f32, [f32; NUM_CHANNELS]) = (overall, channel);
+    let _: [ActuatorCommand; 3] = [policy, safe, mpc];
+    let _: [u8; 4] = [policy_status, mpc_status, opcode, arg];
+    let _: [[f32; 3]; 6] = [
+        gyro_radps,
+        accel_mps2,
+        mag_ref_body,
+        goal_pos_body_m,
+        vel_body_mps,
+        omega_body_radps,
+    ];
+    let _: ([f32; 4], [f32; 3]) = (att_q_ib, pos_sigma_m);
+    let _: [f32; 4] = [range_m, azimuth_rad, elevation_rad, dose_rate_ugy_s];
+    // In the order of CYCLE_INPUTS_BOOL_OFFSETS.
+    [
+        imu_valid,
+        beacon_fresh,
+        radiation_valid,
+        camera_valid,
+        nav_valid,
+        scores_fresh,
+    ]
+}
+
 /// Which controller's command left the core.
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -7,21 +7,10 @@
 //! for which any bit pattern is valid (floats are validated by the core's ports). Pointers need not
 //! be aligned: C may hand us a packed buffer.
 
-use core::mem::{offset_of, size_of, MaybeUninit};
+use core::mem::{size_of, MaybeUninit};
 use core::ptr;
 
-use fsw::icd::CycleInputs;
-
-/// Byte offsets of every `bool` in [`CycleInputs`]. The `fsw_085_cycle_inputs_layout_is_pinned` test pins the
-/// struct's size, so a change to the ICD fails a test until this list is checked again.
-const BOOL_OFFSETS: [usize; 6] = [
-    offset_of!(CycleInputs, sensors.imu.valid),
-    offset_of!(CycleInputs, sensors.beacon.fresh),
-    offset_of!(CycleInputs, sensors.radiation.valid),
-    offset_of!(CycleInputs, sensors.camera_valid),
-    offset_of!(CycleInputs, nav.valid),
-    offset_of!(CycleInputs, scores_fresh),
-];
+use fsw::icd::{CycleInputs, CYCLE_INPUTS_BOOL_OFFSETS};
 
 /// Copies a C-filled `CycleInputs`, normalizing its `bool` bytes.
 ///
@@ -35,7 +24,7 @@ pub unsafe fn read_inputs(src: *const CycleInputs) -> CycleInputs {
     // local of the same size; an untyped byte copy carries padding along without reading it as a
     // value, and has no alignment requirement.
     unsafe { ptr::copy_nonoverlapping(src.cast::<u8>(), dst, size_of::<CycleInputs>()) };
-    for off in BOOL_OFFSETS {
+    for off in CYCLE_INPUTS_BOOL_OFFSETS {
         // SAFETY: `off` is a field offset inside the struct (from `offset_of!`), so `dst + off` is
         // in bounds, and that byte is a field the caller initialized; u8 has no alignment needs.
         unsafe {
@@ -51,8 +40,10 @@ pub unsafe fn read_inputs(src: *const CycleInputs) -> CycleInputs {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use core::mem::offset_of;
 
-    /// Pins the layout `BOOL_OFFSETS` was written against: if the ICD changes, revisit the list.
+    /// Pins the layout `CYCLE_INPUTS_BOOL_OFFSETS` was written against (the compile-time guard
+    /// beside it in `fsw::icd` catches a new field; this catches a reordering).
     #[test]
     fn fsw_085_cycle_inputs_layout_is_pinned() {
         assert_eq!(size_of::<CycleInputs>(), 288);

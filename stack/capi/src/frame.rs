@@ -10,7 +10,7 @@ use std::mem::{offset_of, size_of, MaybeUninit};
 use std::ptr;
 use std::sync::Arc;
 
-use fsw::icd::SensorFrame;
+use fsw::icd::{SensorFrame, SENSOR_FRAME_BOOL_OFFSETS};
 use stack::{LidarScan, RgbdImage, SensorInput, VoxelGrid};
 
 /// Most LiDAR points one frame may carry (the paper-preset sweep has ~29,000).
@@ -48,14 +48,13 @@ pub struct StackFrame {
     pub camera_stamp_us: u64,
 }
 
-/// Byte offsets of every `bool` in [`StackFrame`] (all inside the ICD header): C may put any
-/// byte there, and a Rust `bool` other than 0 or 1 is undefined behaviour once read.
-const BOOL_OFFSETS: [usize; 4] = [
-    offset_of!(StackFrame, sensors.imu.valid),
-    offset_of!(StackFrame, sensors.beacon.fresh),
-    offset_of!(StackFrame, sensors.radiation.valid),
-    offset_of!(StackFrame, sensors.camera_valid),
-];
+/// Byte offsets of every `bool` in [`StackFrame`]: the ICD header's (`fsw::icd`, whose
+/// compile-time guard names every field); the payload flags are `u8`.
+const BOOL_OFFSETS: [usize; 4] = {
+    let base = offset_of!(StackFrame, sensors);
+    let f = SENSOR_FRAME_BOOL_OFFSETS;
+    [base + f[0], base + f[1], base + f[2], base + f[3]]
+};
 
 /// Copies a C-filled frame, normalizing its `bool` bytes (non-zero reads as true).
 ///

@@ -30,6 +30,12 @@ pub mod abi;
 pub mod frame;
 pub mod status;
 
+/// The flight core's own C ABI (`aeronav_fsw_*`, `fsw/capi`), exported from this library as
+/// well: a program that uses both links this one staticlib, because two Rust staticlibs in one
+/// program each carry the Rust runtime and collide (`rust_eh_personality`, `rust_begin_unwind`).
+/// `libaeronav_fsw.a` stays the `no_std` build for an executive that needs the core alone.
+pub use aeronav_fsw as fsw_abi;
+
 pub use abi::{Stack, StackConfig, StackOutput, AERONAV_STACK_CONFIG_VERSION};
 pub use frame::{StackFrame, AERONAV_STACK_MAX_LIDAR_POINTS};
 pub use status::StackStatus;

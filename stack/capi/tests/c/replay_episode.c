@@ -102,6 +102,17 @@ int main(int argc, char **argv) {
   EXPECT(aeronav_stack_init(&bad, &h) == AERONAV_STACK_STATUS_BAD_CONFIG, "bad preset");
 
   EXPECT(aeronav_stack_init(&cfg, &h) == AERONAV_STACK_STATUS_OK, "init %s", argv[2]);
+
+  /* The flight core's own ABI is in this library too: a program that needs both links this one
+     staticlib (two Rust staticlibs in one program collide on the Rust runtime's symbols). */
+  EXPECT(aeronav_fsw_abi_version() == AERONAV_FSW_ABI_VERSION, "fsw ABI version");
+  AeronavFswConfig fsw_cfg;
+  EXPECT(aeronav_fsw_default_config(&fsw_cfg) == AERONAV_STATUS_OK, "fsw default config");
+  EXPECT(aeronav_fsw_init(&fsw_cfg, NULL, NULL) == AERONAV_STATUS_OK, "fsw init");
+  AeronavCycleInputs fsw_in;
+  memset(&fsw_in, 0, sizeof fsw_in);
+  AeronavCycleOutputs fsw_out;
+  EXPECT(aeronav_fsw_step(&fsw_in, &fsw_out) == AERONAV_STATUS_OK, "fsw step");
   AeronavTelemetryFrame tm;
   EXPECT(aeronav_stack_telemetry(h, &tm) == AERONAV_STACK_STATUS_NO_TELEMETRY, "telemetry before step");
 

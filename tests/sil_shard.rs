@@ -217,6 +217,14 @@ fn sil_031_merged_shards_equal_the_unsharded_report() {
     }
 }
 
+/// Marks a shard folder's manifest unfinished, as a shard killed mid-run leaves it (written
+/// through the shard's own writer, so its digest holds).
+fn mark_unfinished(dir: &Path) {
+    let mut m = shard::read_manifest(dir).expect("manifest");
+    m.complete = false;
+    shard::write_manifest(dir, &m).expect("rewritten");
+}
+
 fn merge_err(dirs: &[PathBuf]) -> String {
     match shard::merge(dirs, None) {
         Err(SilError::Merge(m)) => m,
@@ -247,11 +255,7 @@ fn sil_032_merge_refuses_foreign_overlapping_missing_and_incomplete_shards() {
     // A shard killed mid-run has complete = false in its manifest.
     let p = dirs[1].join("shard.json");
     let text = fs::read_to_string(&p).expect("manifest");
-    fs::write(
-        &p,
-        text.replace("\"complete\": true", "\"complete\": false"),
-    )
-    .expect("edit");
+    mark_unfinished(&dirs[1]);
     let m = merge_err(&dirs);
     assert!(m.contains("incomplete"), "{m}");
     fs::write(&p, text).expect("restore");
@@ -303,13 +307,7 @@ fn sil_033_interrupted_shard_resumes_to_the_straight_result() {
     fs::write(eps.join("92.json.tmp"), b"{\"format\":").expect("tmp");
     // And episode 92's record was damaged afterwards: unreadable records are flown again.
     fs::write(eps.join("92.json"), b"{\"format\": 3").expect("damage");
-    let p = dir.join("shard.json");
-    let text = fs::read_to_string(&p).expect("manifest");
-    fs::write(
-        &p,
-        text.replace("\"complete\": true", "\"complete\": false"),
-    )
-    .expect("edit");
+    mark_unfinished(&dir);
 
     let resumed =
         shard::run_shard(&s, &weights, false, 1, Shard::WHOLE, &dir, &|_| {}).expect("resumed");
@@ -430,6 +428,50 @@ fn sil_087_an_edited_stored_episode_is_refused() {
     let _ = fs::remove_dir_all(&dir);
 }
 
+/// SIL-090: a shard manifest is tied to its fields by a digest: a manifest edited to mark an
+/// unfinished shard complete, or to add a method to what flew, is refused when read, so a merge
+/// never takes it.
+#[test]
+fn sil_090_an_edited_shard_manifest_is_refused() {
+    let s = CampaignSpec {
+        methods: vec!["mpc".into()],
+        max_steps: Some(5),
+        ..CampaignSpec::new(90, 2)
+    };
+    let dir = tmp("edited-shard");
+    let _ = fs::remove_dir_all(&dir);
+    shard::run_shard(
+        &s,
+        &tmp("weights90"),
+        false,
+        1,
+        Shard::new(0, 2).expect("0/2"),
+        &dir,
+        &|_| {},
+    )
+    .expect("flies");
+    let m = shard::read_manifest(&dir).expect("intact");
+    assert!(m.complete && !m.digest.is_empty());
+    let p = dir.join(shard::MANIFEST);
+    let text = fs::read_to_string(&p).expect("manifest");
+    for (key, value) in [
+        ("complete", serde_json::json!(false)),
+        ("flew", serde_json::json!(["mpc", "ta-ppo"])),
+    ] {
+        let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
+        v[key] = value;
+        fs::write(&p, v.to_string()).expect("edit");
+        let e = shard::read_manifest(&dir)
+            .err()
+            .expect("an edited manifest is refused");
+        assert!(e.to_string().contains("digest"), "{key}: {e}");
+        assert!(shard::merge(std::slice::from_ref(&dir), None).is_err());
+    }
+    fs::write(&p, &text).expect("restore");
+    assert!(shard::read_manifest(&dir).is_ok());
+    let _ = fs::remove_dir_all(&dir);
+}
+
 /// SIL-086: counts read from files cannot size an allocation: an episode record claiming 10¹²
 /// telemetry rows is a typed record error (not an abort in the allocator), and a shard
 /// manifest whose shard is `k ≥ n` or has more than `MAX_SHARDS` shards is refused when read.
@@ -537,13 +579,7 @@ fn sil_036_episodes_of_another_build_are_flown_again() {
     let text = fs::read_to_string(&p).expect("record");
     assert!(text.contains(&kept.key), "the record stores its key");
     fs::write(&p, text.replace(&kept.key, &other)).expect("as if from another build");
-    let m = dir.join("shard.json");
-    let text = fs::read_to_string(&m).expect("manifest");
-    fs::write(
-        &m,
-        text.replace("\"complete\": true", "\"complete\": false"),
-    )
-    .expect("edit");
+    mark_unfinished(&dir);
 
     let again =
         shard::run_shard(&s, &weights, false, 1, Shard::WHOLE, &dir, &|_| {}).expect("rerun");

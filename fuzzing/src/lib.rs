@@ -68,9 +68,21 @@ pub fn episode_record(data: &[u8]) {
     }
 }
 
-/// A shard folder's `shard.json`.
+/// A shard folder's `shard.json`: as it is, then with its digest made to match (as for
+/// [`episode_record`]).
 pub fn shard_manifest(data: &[u8]) {
-    if let Ok(text) = std::str::from_utf8(data) {
-        let _ = sim_harness::sil::shard::parse_manifest(text, Path::new("shard.json"));
+    use sim_harness::sil::shard::{parse_manifest, ShardManifest};
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let path = Path::new("shard.json");
+    let _ = parse_manifest(text, path);
+    if let Ok(mut m) = serde_json::from_str::<ShardManifest>(text) {
+        if let Ok(digest) = m.digest_of() {
+            m.digest = digest;
+            if let Ok(sealed) = serde_json::to_string(&m) {
+                let _ = parse_manifest(&sealed, path);
+            }
+        }
     }
 }

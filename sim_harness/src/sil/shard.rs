@@ -23,7 +23,7 @@ use super::spec::{campaign_hash, flight_key, CampaignSpec};
 use stack::method::{Method, MethodError};
 
 /// Format tag of `shard.json`.
-pub const SHARD_FORMAT: &str = "aeronav-shard/1";
+pub const SHARD_FORMAT: &str = "aeronav-shard/2";
 /// The manifest's file name in a shard folder.
 pub const MANIFEST: &str = "shard.json";
 /// The episode records' folder in a shard folder.
@@ -134,6 +134,21 @@ pub struct ShardManifest {
     pub complete: bool,
     /// `aeronav-sim` version that flew it.
     pub version: String,
+    /// FNV-1a 64 (hex) of the manifest with this field empty: an edited manifest (a shard
+    /// marked complete, a method added to `flew`) fails it when read.
+    pub digest: String,
+}
+
+impl ShardManifest {
+    /// The digest of every other field: what `digest` must hold.
+    pub fn digest_of(&self) -> Result<String, serde_json::Error> {
+        let blank = ShardManifest {
+            digest: String::new(),
+            ..self.clone()
+        };
+        let text = serde_json::to_string(&blank)?;
+        Ok(format!("{:016x}", super::spec::fnv1a64(text.as_bytes())))
+    }
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> SilError + '_ {
@@ -164,12 +179,24 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<ShardManifest, SilError
         return Err(bad(path, format!("format `{}` unknown", m.format)));
     }
     Shard::new(m.shard.k, m.shard.n).map_err(|e| bad(path, e.to_string()))?;
+    if m.digest_of().map_err(|e| bad(path, e.to_string()))? != m.digest {
+        return Err(bad(
+            path,
+            "digest differs: the manifest was changed after it was written",
+        ));
+    }
     Ok(m)
 }
 
-fn write_manifest(dir: &Path, m: &ShardManifest) -> Result<(), SilError> {
+/// Writes a shard folder's manifest, sealed with its digest (through a temporary file and a
+/// rename, so a killed run never leaves half of one).
+pub fn write_manifest(dir: &Path, m: &ShardManifest) -> Result<(), SilError> {
     let p = dir.join(MANIFEST);
-    let text = serde_json::to_string_pretty(m).map_err(|e| bad(&p, e.to_string()))?;
+    let sealed = ShardManifest {
+        digest: m.digest_of().map_err(|e| bad(&p, e.to_string()))?,
+        ..m.clone()
+    };
+    let text = serde_json::to_string_pretty(&sealed).map_err(|e| bad(&p, e.to_string()))?;
     let tmp = p.with_extension("tmp");
     fs::write(&tmp, text).map_err(io(&tmp))?;
     fs::rename(&tmp, &p).map_err(io(&p))
@@ -216,6 +243,7 @@ pub fn run_shard(
         threads,
         complete: false,
         version: env!("CARGO_PKG_VERSION").into(),
+        digest: String::new(),
     };
     write_manifest(dir, &manifest)?;
     let result = run_campaign_part(

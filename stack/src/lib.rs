@@ -28,6 +28,7 @@ pub mod config;
 pub mod error;
 pub mod frame;
 pub mod health;
+pub mod manifest;
 pub mod method;
 pub mod monitors;
 pub mod obstacles;

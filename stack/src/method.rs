@@ -81,6 +81,28 @@ pub enum MethodError {
         /// The command that rewrites it.
         command: String,
     },
+    /// A file's digest differs from the one its manifest recorded when it was written.
+    #[error("method `{method}`: {path} is not the file its manifest records (FNV-1a {found}, the manifest says {expected}); it was changed after it was written: restore it or rewrite it with the command its manifest names")]
+    DigestMismatch {
+        /// The method's name.
+        method: &'static str,
+        /// The file.
+        path: String,
+        /// The manifest's digest.
+        expected: String,
+        /// The file's.
+        found: String,
+    },
+    /// The manifest beside the weights cannot be read (so its digests cannot be checked).
+    #[error("method `{method}`: manifest {path} is unreadable ({reason})")]
+    ManifestUnreadable {
+        /// The method's name.
+        method: &'static str,
+        /// The manifest.
+        path: String,
+        /// Why.
+        reason: String,
+    },
 }
 
 impl Method {

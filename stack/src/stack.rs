@@ -163,6 +163,7 @@ impl FlightStack {
         arming: Arming,
     ) -> Result<Self, StackError> {
         method.check_available(&cfg.weights_dir)?;
+        crate::manifest::verify(method, &cfg.weights_dir)?;
         let mut core_cfg = cfg.core;
         let (pilot, scores) = if method.needs_weights() {
             let path = method.weights_path(&cfg.weights_dir);

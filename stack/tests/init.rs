@@ -23,3 +23,65 @@ fn stk_008_a_non_unit_initial_attitude_is_refused() {
     };
     assert!(FlightStack::new(Method::Mpc, &cfg, &unit).is_ok());
 }
+
+/// STK-009: a weights folder whose manifest records its files' digests (`files`) flies only
+/// those files: a calibration or weights file changed after it was written is refused with a
+/// typed error naming the file, a manifest that is not JSON is refused, and a folder without a
+/// manifest is not checked.
+#[test]
+fn stk_009_files_that_differ_from_their_manifest_are_refused() {
+    use stack::MethodError;
+    let shipped = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights"));
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("stk-009");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    let m = Method::TaPpo;
+    let files = [
+        m.weights_path(&dir),
+        m.calibration_path(&dir),
+        stack::manifest::manifest_path(&dir, m),
+    ];
+    for f in &files {
+        let name = f.file_name().expect("a file name");
+        std::fs::copy(shipped.join(name), f).expect("copied");
+    }
+    let cfg = StackConfig::evaluation(SensorPreset::Train, &dir);
+    let init = StackInit {
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+    };
+    let build = || FlightStack::new(m, &cfg, &init).map(|_| ());
+    assert!(build().is_ok(), "the shipped files match their manifest");
+    let originals: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| std::fs::read(f).expect("read"))
+        .collect();
+    // A calibration still valid, one letter of its provenance changed.
+    let cal = String::from_utf8(originals[1].clone()).expect("utf-8");
+    std::fs::write(&files[1], cal.replacen("aeronav", "aeronaV", 1)).expect("edit");
+    match build() {
+        Err(StackError::Method(MethodError::DigestMismatch { path, .. })) => {
+            assert!(path.ends_with("ta-ppo.calibration.json"), "{path}")
+        }
+        other => panic!("an edited calibration: {other:?}"),
+    }
+    std::fs::write(&files[1], &originals[1]).expect("restore");
+    // The weights with the last byte of the last value changed (still a finite f32).
+    let mut w = originals[0].clone();
+    let last = w.len() - 1;
+    w[last] ^= 0x01;
+    std::fs::write(&files[0], &w).expect("edit");
+    match build() {
+        Err(StackError::Method(MethodError::DigestMismatch { path, .. })) => {
+            assert!(path.ends_with("ta-ppo.safetensors"), "{path}")
+        }
+        other => panic!("edited weights: {other:?}"),
+    }
+    std::fs::write(&files[2], "{ not json").expect("damage");
+    assert!(matches!(
+        build(),
+        Err(StackError::Method(MethodError::ManifestUnreadable { .. }))
+    ));
+    std::fs::remove_file(&files[2]).expect("remove");
+    assert!(build().is_ok(), "without a manifest nothing is checked");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -499,6 +499,15 @@ pub fn calibrate(
         source,
     })?;
     calibration.save(&cal_path)?;
+    // Before the flights below load them: the manifest's digests follow the files.
+    stack::manifest::record_files(method, &cfg.sil.stack.weights_dir).map_err(|source| {
+        CalibrationError::Io {
+            path: stack::manifest::manifest_path(&cfg.sil.stack.weights_dir, method)
+                .display()
+                .to_string(),
+            source,
+        }
+    })?;
 
     // Evaluation with the new calibration armed.
     let mut fa = (0usize, 0usize, 0usize);

@@ -350,6 +350,15 @@ pub fn calibrate_monitors(
     };
     let path = method.calibration_path(dir);
     calibration.save(&path)?;
+    // The manifest's digests follow the file (stack::manifest).
+    stack::manifest::record_files(method, dir).map_err(|source| {
+        stack::calibration::CalibrationError::Io {
+            path: stack::manifest::manifest_path(dir, method)
+                .display()
+                .to_string(),
+            source,
+        }
+    })?;
     let roc = Channel::ALL
         .iter()
         .map(|&c| {

@@ -104,10 +104,7 @@ pub fn write_manifest_evaluations(
     Ok(written)
 }
 
-/// `<weights_dir>/<method>.manifest.json`.
-pub fn manifest_path(weights_dir: &Path, method: Method) -> PathBuf {
-    weights_dir.join(format!("{}.manifest.json", method.name()))
-}
+pub use stack::manifest::manifest_path;
 
 /// Sets `field` of the manifest at `path` to `value`, every other field kept; `false` (and
 /// nothing written) if there is no manifest. A manifest that is not a JSON object is an error,

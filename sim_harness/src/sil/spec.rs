@@ -19,15 +19,7 @@ use crate::faults::FaultKind;
 use gnc::safe::SafeMode;
 use stack::method::Method;
 
-/// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+pub use stack::manifest::fnv1a64;
 
 /// A campaign in the user's terms (the CLI's options); serializable into shard manifests.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

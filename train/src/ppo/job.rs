@@ -14,7 +14,7 @@ use stack::Method;
 use super::checkpoint;
 use super::config::PpoSizes;
 use super::probe::{read_probe_log, Probe};
-use super::ship::{choose_shipped, write_manifest, write_without_fdrm, SeedRun};
+use super::ship::{choose_shipped, record_files, write_manifest, write_without_fdrm, SeedRun};
 use super::{EncoderTraining, Ppo, PpoConfig};
 use crate::dagger::{self, DaggerConfig};
 use crate::imitation_record::ImitationRecord;
@@ -365,6 +365,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
     });
     let mp = job.out.join(format!("{}.manifest.json", m.name()));
     write_manifest(&mp, &manifest)?;
+    record_files(m, &job.out)?;
     report.line(&format!("wrote {} and {}", weights.display(), mp.display()));
     if m == Method::TaPpo {
         write_without_fdrm(&shipped.weights, job.preset, &job.out, manifest, report)?;

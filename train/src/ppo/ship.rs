@@ -137,6 +137,17 @@ pub fn choose_shipped(
 }
 
 /// Writes a manifest as pretty JSON with a final newline.
+/// Records the digests of the files `m` just wrote into `dir` in its manifest (`files`), which
+/// a flight stack checks before loading them (`stack::manifest`).
+pub fn record_files(m: Method, dir: &Path) -> Result<()> {
+    stack::manifest::record_files(m, dir)
+        .map(|_| ())
+        .map_err(|e| TrainError::Io {
+            path: stack::manifest::manifest_path(dir, m).display().to_string(),
+            reason: e.to_string(),
+        })
+}
+
 pub fn write_manifest(path: &Path, manifest: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_string_pretty(manifest)
         .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
@@ -180,6 +191,7 @@ pub fn write_without_fdrm(
     );
     let mp = out.join(format!("{}.manifest.json", m.name()));
     write_manifest(&mp, &manifest)?;
+    record_files(m, out)?;
     report.line(&format!("wrote {} and {}", weights.display(), mp.display()));
     Ok(())
 }

@@ -253,6 +253,8 @@ pub fn run_job(
     let text =
         serde_json::to_string_pretty(&manifest).map_err(|e| TrainError::Config(e.to_string()))?;
     std::fs::write(&path, text + "\n").map_err(|e| io_err(&path, e))?;
+    stack::manifest::record_files(stack::Method::SacCnn, &job.weights_dir)
+        .map_err(|e| io_err(&path, e))?;
     Ok(summaries)
 }
 

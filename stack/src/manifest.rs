@@ -1,0 +1,139 @@
+//! The digests of the files a method flies, kept in the manifest beside its weights and checked
+//! before they load.
+//!
+//! Every writer of a weights or calibration file (`aeronav train`, `train-sac`, `calibrate`)
+//! records FNV-1a 64 digests of what it wrote in the manifest's `files` field. A flight stack
+//! built from a folder whose manifest has that field refuses files whose digests differ (a file
+//! swapped, truncated or edited after it was written) instead of flying them. Without a manifest,
+//! or a manifest without the field, nothing is checked: a folder of hand-made weights still flies.
+
+use std::path::Path;
+
+use crate::method::{Method, MethodError};
+
+/// The manifest's field that holds the digests.
+pub const FILES_FIELD: &str = "files";
+/// Its key for the weights file's digest.
+pub const WEIGHTS_KEY: &str = "weights_fnv1a64";
+/// Its key for the detector calibration's digest.
+pub const CALIBRATION_KEY: &str = "calibration_fnv1a64";
+
+/// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// FNV-1a 64 of a file's bytes, as 16 hex digits.
+pub fn file_digest(path: &Path) -> std::io::Result<String> {
+    std::fs::read(path).map(|b| format!("{:016x}", fnv1a64(&b)))
+}
+
+/// The `files` field for a manifest: the digests of `weights` and, if given, `calibration`.
+pub fn files_field(
+    weights: &Path,
+    calibration: Option<&Path>,
+) -> std::io::Result<serde_json::Value> {
+    let mut files = serde_json::Map::new();
+    files.insert(WEIGHTS_KEY.into(), file_digest(weights)?.into());
+    if let Some(c) = calibration {
+        files.insert(CALIBRATION_KEY.into(), file_digest(c)?.into());
+    }
+    Ok(files.into())
+}
+
+/// Records the digests of `method`'s weights and (if there is one) calibration in
+/// `weights_dir` in its manifest's `files` field, every other field kept; `false` (nothing
+/// written) without a manifest. Each writer of those files calls it right after writing them,
+/// before anything loads them again.
+pub fn record_files(method: Method, weights_dir: &Path) -> std::io::Result<bool> {
+    let path = manifest_path(weights_dir, method);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => return Err(e),
+    };
+    let invalid = |reason: String| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: {reason}", path.display()),
+        )
+    };
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| invalid(format!("not JSON: {e}")))?;
+    let calibration = method.calibration_path(weights_dir);
+    let files = files_field(
+        &method.weights_path(weights_dir),
+        calibration.is_file().then_some(calibration.as_path()),
+    )?;
+    doc.as_object_mut()
+        .ok_or_else(|| invalid("not a JSON object".into()))?
+        .insert(FILES_FIELD.into(), files);
+    let out = serde_json::to_string_pretty(&doc).map_err(|e| invalid(e.to_string()))?;
+    crate::calibration::write_atomic(&path, (out + "\n").as_bytes())?;
+    Ok(true)
+}
+
+/// `<weights_dir>/<method>.manifest.json`.
+pub fn manifest_path(weights_dir: &Path, method: Method) -> std::path::PathBuf {
+    weights_dir.join(format!("{}.manifest.json", method.name()))
+}
+
+/// Checks `method`'s files in `weights_dir` against the digests its manifest records, if it
+/// records any. A manifest that cannot be read as JSON is an error too: a damaged manifest must
+/// not switch the check off.
+pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
+    let path = manifest_path(weights_dir, method);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(unreadable(method, &path, e.to_string())),
+    };
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| unreadable(method, &path, e.to_string()))?;
+    let Some(files) = doc.get(FILES_FIELD) else {
+        return Ok(());
+    };
+    for (key, file) in [
+        (WEIGHTS_KEY, method.weights_path(weights_dir)),
+        (CALIBRATION_KEY, method.calibration_path(weights_dir)),
+    ] {
+        let Some(expected) = files.get(key) else {
+            continue;
+        };
+        let expected = expected.as_str().ok_or_else(|| {
+            unreadable(
+                method,
+                &path,
+                format!("`{FILES_FIELD}.{key}` is not a string"),
+            )
+        })?;
+        let found = file_digest(&file).map_err(|e| MethodError::DigestMismatch {
+            method: method.name(),
+            path: file.display().to_string(),
+            expected: expected.into(),
+            found: format!("unreadable: {e}"),
+        })?;
+        if found != expected {
+            return Err(MethodError::DigestMismatch {
+                method: method.name(),
+                path: file.display().to_string(),
+                expected: expected.into(),
+                found,
+            });
+        }
+    }
+    Ok(())
+}
+
+fn unreadable(method: Method, path: &Path, reason: String) -> MethodError {
+    MethodError::ManifestUnreadable {
+        method: method.name(),
+        path: path.display().to_string(),
+        reason,
+    }
+}

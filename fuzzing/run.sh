@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs every fuzz target (or those named) under libFuzzer with AddressSanitizer until it has
 # done RUNS executions or SECONDS seconds, whichever comes first, two targets at a time; then
-# prints one markdown row per target for docs/fuzzing.md. Needs the nightly toolchain and
+# prints one markdown row per target for docs/reliability.md. Needs the nightly toolchain and
 # cargo-fuzz (`cargo install cargo-fuzz --locked`).
 #
 #   fuzzing/run.sh [target...]          RUNS=1000000 SECONDS_EACH=600 by default

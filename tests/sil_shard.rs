@@ -461,9 +461,7 @@ fn sil_090_an_edited_shard_manifest_is_refused() {
         let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
         v[key] = value;
         fs::write(&p, v.to_string()).expect("edit");
-        let e = shard::read_manifest(&dir)
-            .err()
-            .expect("an edited manifest is refused");
+        let e = shard::read_manifest(&dir).expect_err("an edited manifest is refused");
         assert!(e.to_string().contains("digest"), "{key}: {e}");
         assert!(shard::merge(std::slice::from_ref(&dir), None).is_err());
     }

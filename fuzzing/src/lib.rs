@@ -5,15 +5,18 @@
 //! so the targets discard those. The two C ABI targets also assert what the ABIs promise for
 //! every input (a finite command within ±1 whenever a step succeeds).
 //!
-//! The same functions run under libFuzzer (`fuzzing/libfuzzer`, docs/fuzzing.md) and in the
+//! The same functions run under libFuzzer (`fuzzing/libfuzzer`, docs/reliability.md) and in the
 //! test suite over the committed corpus (`tests/corpus.rs`, FUZ-001).
 
 use std::path::Path;
 
 pub mod abi;
 
+/// A fuzz target: any bytes in, a normal return out.
+pub type Target = fn(&[u8]);
+
 /// Every target by the name of its corpus folder and libFuzzer binary.
-pub const TARGETS: [(&str, fn(&[u8])); 7] = [
+pub const TARGETS: [(&str, Target); 7] = [
     ("weights", weights),
     ("calibration", calibration),
     ("config_file", config_file),

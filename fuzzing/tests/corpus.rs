@@ -1,6 +1,6 @@
 //! FUZ-001: every committed corpus input of every fuzz target runs to its end: no panic, no
 //! abort, no hang (each target's whole corpus within its time bound). The corpus is the seeds
-//! plus what libFuzzer's runs kept (docs/fuzzing.md); a crash a fuzzer finds is added here once
+//! plus what libFuzzer's runs kept (docs/reliability.md); a crash a fuzzer finds is added here once
 //! fixed, so it stays fixed.
 
 use std::path::PathBuf;

@@ -172,6 +172,13 @@ impl ParamStore {
         &self.vars
     }
 
+    /// The inference-mode transposed copies, by their parameter's name (empty in train mode).
+    /// The layers read these in place of the parameters, so a check of what the network reads
+    /// covers both.
+    pub fn transposed(&self) -> &BTreeMap<String, Var> {
+        &self.transposed
+    }
+
     /// Every parameter as a list, in name order (what `candle_nn::AdamW::new` takes).
     pub fn all_vars(&self) -> Vec<Var> {
         self.vars.values().cloned().collect()

@@ -109,6 +109,9 @@ pub struct StackConfig {
     pub hooks: FaultHooks,
     /// Directory of the learned methods' weight files.
     pub weights_dir: PathBuf,
+    /// Scrub the learned pilot's weights in the housekeeping group (`crate::scrub`); off only to
+    /// measure what an upset does unscrubbed.
+    pub scrub_weights: bool,
 }
 
 impl StackConfig {
@@ -128,6 +131,7 @@ impl StackConfig {
             safe: SafeConfig::default(),
             hooks: FaultHooks::default(),
             weights_dir: weights_dir.into(),
+            scrub_weights: true,
         }
     }
 }

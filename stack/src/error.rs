@@ -20,4 +20,7 @@ pub enum StackError {
     /// The attitude handed over at release is not a unit quaternion (norm within 10⁻³ of 1).
     #[error("initial attitude {0:?} is not a unit quaternion (w, x, y, z)")]
     BadInitialAttitude([f32; 4]),
+    /// The weight scrubber could not digest the loaded network.
+    #[error("weight scrubber setup: {0}")]
+    Scrub(String),
 }

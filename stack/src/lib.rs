@@ -33,10 +33,11 @@ pub mod method;
 pub mod monitors;
 pub mod obstacles;
 pub mod pilot;
+pub mod scrub;
 pub mod stack;
 
 pub use config::{FaultHooks, SensorPreset, StackConfig, UnknownPreset};
 pub use error::StackError;
 pub use frame::{LidarScan, RgbdImage, SensorInput, VoxelGrid};
 pub use method::{Method, MethodError};
-pub use stack::{Arming, FlightStack, StackInit, StackOutput};
+pub use stack::{Arming, FlightStack, ScrubEvent, StackInit, StackOutput};

@@ -18,14 +18,23 @@ pub const WEIGHTS_KEY: &str = "weights_fnv1a64";
 /// Its key for the detector calibration's digest.
 pub const CALIBRATION_KEY: &str = "calibration_fnv1a64";
 
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+const FNV_PRIME: u64 = 0x0100_0000_01b3;
+
 /// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
+    bytes.iter().fold(FNV_OFFSET, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(FNV_PRIME)
+    })
+}
+
+/// [`fnv1a64`] of the values' little-endian bytes, without gathering them first.
+pub fn fnv1a64_f32(values: &[f32]) -> u64 {
+    values.iter().fold(FNV_OFFSET, |h, v| {
+        v.to_le_bytes()
+            .iter()
+            .fold(h, |h, &b| (h ^ u64::from(b)).wrapping_mul(FNV_PRIME))
+    })
 }
 
 /// FNV-1a 64 of a file's bytes, as 16 hex digits.

@@ -87,6 +87,14 @@ impl LearnedPilot {
         }
     }
 
+    /// Every tensor of the loaded network (what the weight scrubber digests).
+    pub fn store(&self) -> &models::params::ParamStore {
+        match &self.runtime {
+            Runtime::Agent(r) => r.agent().store(),
+            Runtime::Sac(r) => r.networks().store(),
+        }
+    }
+
     /// Whether the agent carries a VAE fault detector.
     pub fn has_detector(&self) -> bool {
         match &self.runtime {

@@ -8,13 +8,13 @@
 //! commands bit for bit.
 
 use std::cell::Cell;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use fsw::icd::{
     ActuatorCommand, AnomalyScores, ControllerOutputs, CycleInputs, InferenceStatus, MpcStatus,
     NavEstimate, MAJOR_FRAME_US,
 };
-use fsw::rate_groups::Clock;
+use fsw::rate_groups::{Clock, GroupId, RATE_GROUPS};
 use fsw::{FlightCore, Mode};
 use gnc::attitude::quat_from_icd;
 use gnc::mpc::{to_icd, Mpc, Obstacle};
@@ -30,6 +30,7 @@ use crate::method::{Method, MethodError};
 use crate::monitors::FrameMonitors;
 use crate::obstacles::obstacles_from_points;
 use crate::pilot::LearnedPilot;
+use crate::scrub::{flip_bit, Flip, Scrubber, Upset};
 
 /// What the stack needs to know about the episode at release.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +78,33 @@ pub struct StackOutput {
     pub nav_position_i: [f64; 3],
     /// Obstacles the MPC avoided this cycle.
     pub obstacles: usize,
+    /// What the weight scrubber did this cycle.
+    pub scrub: ScrubEvent,
+    /// The pilot's weights differ from their load-time digests and await a reload: it flies no
+    /// command until then.
+    pub weights_upset: bool,
+}
+
+/// The weight scrubber's news of one cycle (`crate::scrub`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ScrubEvent {
+    /// Nothing new (no housekeeping tick, or a clean one).
+    #[default]
+    None,
+    /// A chunk's digest differed: the pilot is unavailable from this cycle on.
+    Detected,
+    /// The weights were reloaded from their (digest-checked) file and fly again.
+    Reloaded,
+}
+
+/// The learned pilot's scrubber and what a reload needs.
+#[derive(Debug, Clone)]
+struct WeightScrub {
+    scrubber: Scrubber,
+    upset: Option<Upset>,
+    weights_dir: PathBuf,
+    camera_size: (usize, usize),
+    channel_scores: bool,
 }
 
 impl StackOutput {
@@ -137,6 +165,7 @@ pub struct FlightStack {
     clock: StepClock,
     obstacles: Vec<Obstacle>,
     prev_mode: Mode,
+    scrub: Option<WeightScrub>,
 }
 
 impl std::fmt::Debug for FlightStack {
@@ -165,6 +194,7 @@ impl FlightStack {
         method.check_available(&cfg.weights_dir)?;
         crate::manifest::verify(method, &cfg.weights_dir)?;
         let mut core_cfg = cfg.core;
+        let mut channel_scores = true;
         let (pilot, scores) = if method.needs_weights() {
             let path = method.weights_path(&cfg.weights_dir);
             let mut p = LearnedPilot::load(method, &path, cfg.camera_size)?;
@@ -173,6 +203,7 @@ impl FlightStack {
                 ScoreSource::None
             } else if method.has_frame_monitors() {
                 // The monitors give the channel evidence; the channel VAEs are not scored.
+                channel_scores = false;
                 p.set_channel_scores(false);
                 ScoreSource::Fused {
                     monitors: Box::new(FrameMonitors::new(cfg.cycle_s)),
@@ -196,6 +227,16 @@ impl FlightStack {
             .ok_or(StackError::BadInitialAttitude(init.initial_att_q_ib))?;
         let nav = NavFilter::new(cfg.nav, q0).map_err(|e| StackError::NavSetup(e.to_string()))?;
         let mpc = Mpc::new(cfg.mpc).map_err(|e| StackError::MpcSetup(e.to_string()))?;
+        let scrub = match &pilot {
+            Some(p) if cfg.scrub_weights => Some(WeightScrub {
+                scrubber: Scrubber::new(p.store()).map_err(StackError::Scrub)?,
+                upset: None,
+                weights_dir: cfg.weights_dir.clone(),
+                camera_size: cfg.camera_size,
+                channel_scores,
+            }),
+            _ => None,
+        };
         Ok(FlightStack {
             method,
             dt_s: cfg.cycle_s,
@@ -213,6 +254,7 @@ impl FlightStack {
             clock: StepClock(Cell::new(0)),
             obstacles: Vec::new(),
             prev_mode: Mode::Boot,
+            scrub,
         })
     }
 
@@ -239,7 +281,62 @@ impl FlightStack {
             clock: StepClock(Cell::new(self.clock.0.get())),
             obstacles: self.obstacles.clone(),
             prev_mode: self.prev_mode,
+            scrub: self.scrub.clone(),
         })
+    }
+
+    /// The housekeeping group's weight scrub (`crate::scrub`): a reload if an upset is pending
+    /// (the file's manifest digests checked first; a failed reload is tried again next tick),
+    /// else the next chunks' digests.
+    fn scrub_tick(&mut self) -> ScrubEvent {
+        let (Some(ws), Some(pilot)) = (self.scrub.as_mut(), self.pilot.as_mut()) else {
+            return ScrubEvent::None;
+        };
+        if ws.upset.is_none() {
+            return match ws.scrubber.tick() {
+                Ok(None) => ScrubEvent::None,
+                Ok(Some(u)) => {
+                    ws.upset = Some(u);
+                    ScrubEvent::Detected
+                }
+                Err(e) => {
+                    // Memory the scrubber cannot read is memory it cannot vouch for.
+                    ws.upset = Some(Upset {
+                        tensor: e,
+                        first_value: 0,
+                    });
+                    ScrubEvent::Detected
+                }
+            };
+        }
+        let path = self.method.weights_path(&ws.weights_dir);
+        let reloaded = crate::manifest::verify(self.method, &ws.weights_dir)
+            .and_then(|()| LearnedPilot::load(self.method, &path, ws.camera_size))
+            .ok()
+            .and_then(|mut p| {
+                p.set_channel_scores(ws.channel_scores);
+                Scrubber::new(p.store()).ok().map(|s| (p, s))
+            });
+        match reloaded {
+            Some((p, s)) => {
+                *pilot = p;
+                ws.scrubber = s;
+                ws.upset = None;
+                ScrubEvent::Reloaded
+            }
+            None => ScrubEvent::None,
+        }
+    }
+
+    /// Housekeeping ticks one scrub pass over the pilot's weights takes (`None` without one).
+    pub fn scrub_ticks_per_pass(&self) -> Option<usize> {
+        self.scrub.as_ref().map(|w| w.scrubber.ticks_per_pass())
+    }
+
+    /// Flips one bit of the learned pilot's weights (see [`crate::scrub::flip_bit`]): the SIL's
+    /// radiation upset, applied from outside the flight software. `None` without a pilot.
+    pub fn flip_weight_bit(&mut self, pick: u64) -> Option<Result<Flip, String>> {
+        self.pilot.as_ref().map(|p| flip_bit(p.store(), pick))
     }
 
     /// The method flown.
@@ -258,6 +355,14 @@ impl FlightStack {
         self.clock.0.set(time_us);
         let cycle = time_us / u64::from(MAJOR_FRAME_US);
         let t = cycle as f32 * self.dt_s;
+
+        let housekeeping = RATE_GROUPS[GroupId::Housekeeping.index()].is_due(cycle as u32);
+        let scrub = if housekeeping {
+            self.scrub_tick()
+        } else {
+            ScrubEvent::None
+        };
+        let weights_upset = self.scrub.as_ref().is_some_and(|w| w.upset.is_some());
 
         let nav_out = self.nav.step(&obs.frame);
         let est = nav_out.estimate;
@@ -291,7 +396,10 @@ impl FlightStack {
         // nulling, attitude held) until a plan exists again. Any other failed solve means no
         // policy action this cycle.
         let brake_cmd = self.brake.step(&est);
-        let (mut policy, mut policy_status) = if let Some(p) = self.pilot.as_mut() {
+        let (mut policy, mut policy_status) = if weights_upset {
+            // Upset weights fly nothing: the core sees inference unavailable (InferenceFault).
+            (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8)
+        } else if let Some(p) = self.pilot.as_mut() {
             match p.decide(obs, &est) {
                 Some(d) => {
                     match (&self.scores, scores.as_mut(), d.scores) {
@@ -358,6 +466,8 @@ impl FlightStack {
             nav: est,
             nav_position_i: [p[0], p[1], p[2]],
             obstacles: self.obstacles.len(),
+            scrub,
+            weights_upset,
         }
     }
 }

@@ -87,7 +87,7 @@ fn f32_slice<'a>(name: &str, s: &'a CpuStorage, l: &Layout) -> candle_core::Resu
 }
 
 /// Runs `f` over the contiguous f32 elements of a CPU tensor without copying them.
-fn with_f32<T>(
+pub fn with_f32<T>(
     name: &str,
     t: &Tensor,
     f: impl FnOnce(&[f32]) -> candle_core::Result<T>,

@@ -454,7 +454,7 @@ pub fn parse(
         outcome(&rec.outcome).ok_or_else(|| bad(json, format!("outcome `{}`", rec.outcome)))?;
     if digest_of(&rec, body.as_bytes(), json)? != rec.digest {
         return Err(bad(
-            &json,
+            json,
             "digest differs: the record or its telemetry was changed after it was written",
         ));
     }
@@ -474,7 +474,7 @@ pub fn parse(
     }
     if rows.len() != rec.rows || rec.latency_us.len() != rec.rows {
         return Err(bad(
-            &csv,
+            csv,
             format!(
                 "{} rows and {} latencies, the record says {}",
                 rows.len(),

@@ -9,9 +9,10 @@
 //! ```
 //!
 //! The file's flags take the place of `--config FILE` (after the subcommand) on the command line,
-//! each as one `--flag=value` argument. A flag also given on the command line keeps the command line's value, wherever it stands, so a file is a set of
-//! defaults that a run can override. The flags are then parsed as if typed, so an unknown key is
-//! clap's own error and every check of the flags applies to the file.
+//! each as one `--flag=value` argument. A flag also given on the command line keeps the command
+//! line's value, wherever it stands, so a file is a set of defaults that a run can override. The
+//! flags are then parsed as if typed, so an unknown key is clap's own error and every check of
+//! the flags applies to the file.
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};

@@ -372,6 +372,20 @@ pub const CYCLE_INPUTS_BOOL_OFFSETS: [usize; 6] = [
     core::mem::offset_of!(CycleInputs, scores_fresh),
 ];
 
+// Each list names each byte once (a copied line would normalize one field twice, another never).
+const _: () = {
+    let o = CYCLE_INPUTS_BOOL_OFFSETS;
+    let mut i = 0;
+    while i < o.len() {
+        let mut j = i + 1;
+        while j < o.len() {
+            assert!(o[i] != o[j]);
+            j += 1;
+        }
+        i += 1;
+    }
+};
+
 /// The compile-time guard of the two lists above: every field of every struct inside
 /// [`CycleInputs`] is named (no `..`) and bound to its type, so a new field, or a field that
 /// becomes a `bool`, stops the build here. Never called.
@@ -429,7 +443,9 @@ fn bool_fields_are_listed(c: CycleInputs) -> [bool; 6] {
     } = nav;
     let _: (u64, u64, u64, u32, u32) = (time_us, stamp_us, nav_stamp_us, seq, lidar_returns);
     let _: (f32, [f32; NUM_CHANNELS]) = (overall, channel);
-    let _: [ActuatorCommand; 3] = [policy, safe, mpc];
+    for ActuatorCommand { force, torque } in [policy, safe, mpc] {
+        let _: [[f32; 3]; 2] = [force, torque];
+    }
     let _: [u8; 4] = [policy_status, mpc_status, opcode, arg];
     let _: [[f32; 3]; 6] = [
         gyro_radps,

@@ -156,6 +156,11 @@ impl SacNetworks {
 
     /// [`SacNetworks::new`] with parameters in `mode` (inference: no autograd graph).
     pub fn with_mode(cfg: &SacConfig, seed: u64, mode: ParamMode) -> Result<Self> {
+        Self::build(cfg, ParamStore::with_mode(seed, mode))
+    }
+
+    /// The networks of `cfg` with their parameters registered in `store`.
+    fn build(cfg: &SacConfig, mut store: ParamStore) -> Result<Self> {
         if cfg.hidden == 0
             || cfg.action_dim == 0
             || cfg.log_std_bounds[0].partial_cmp(&cfg.log_std_bounds[1])
@@ -163,7 +168,6 @@ impl SacNetworks {
         {
             return config_err("sac: empty layer or log-std bounds not increasing");
         }
-        let mut store = ParamStore::with_mode(seed, mode);
         let encoder = CnnEncoder::new(&mut store, &cfg.encoder)?;
         let encoder_target = CnnEncoder::with_prefix(&mut store, &cfg.encoder, "cnn_target")?;
         let actor = SquashedGaussianActor::new(&mut store, cfg)?;
@@ -248,7 +252,8 @@ impl SacNetworks {
                     reason: format!("not a SAC config ({e})"),
                 })
             })?;
-        let nets = SacNetworks::with_mode(&cfg, 0, mode)?;
+        // The file's own values bound the networks its config may build (MOD-021).
+        let nets = SacNetworks::build(&cfg, ParamStore::with_limit(0, mode, file.value_count()))?;
         weights::check_against(&file, &nets.store, SAC_KIND, &nets.config_json())?;
         weights::assign(&file, &nets.store)?;
         Ok(nets)

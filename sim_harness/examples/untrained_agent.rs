@@ -34,6 +34,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(dir)?;
     let path = method.weights_path(dir);
     Agent::new(&cfg, seed)?.save(&path)?;
+    // A folder with a manifest records what is in it now (stack::manifest).
+    stack::manifest::record_files(method, dir)?;
     println!("{}", path.display());
     Ok(())
 }

@@ -60,6 +60,8 @@ pub fn files_field(
 /// written) without a manifest. Each writer of those files calls it right after writing them,
 /// before anything loads them again.
 pub fn record_files(method: Method, weights_dir: &Path) -> std::io::Result<bool> {
+    // The manifest is the method's own; a method flying another's weights (`ta-ppo-fused`)
+    // has none, and its weights are recorded in their owner's.
     let path = manifest_path(weights_dir, method);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
@@ -92,34 +94,27 @@ pub fn manifest_path(weights_dir: &Path, method: Method) -> std::path::PathBuf {
     weights_dir.join(format!("{}.manifest.json", method.name()))
 }
 
-/// Checks `method`'s files in `weights_dir` against the digests its manifest records, if it
-/// records any. A manifest that cannot be read as JSON is an error too: a damaged manifest must
-/// not switch the check off.
+/// Checks `method`'s files in `weights_dir` against the digests their manifests record, if they
+/// record any: the weights against the manifest of the method that owns them (`ta-ppo-fused`
+/// flies `ta-ppo`'s), the calibration against the method's own. A manifest that cannot be read
+/// as JSON, or whose `files` is not an object naming the weights, is an error too: a damaged
+/// manifest must not switch the check off.
 pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
-    let path = manifest_path(weights_dir, method);
-    let text = match std::fs::read_to_string(&path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(unreadable(method, &path, e.to_string())),
-    };
-    let doc: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| unreadable(method, &path, e.to_string()))?;
-    let Some(files) = doc.get(FILES_FIELD) else {
-        return Ok(());
-    };
-    for (key, file) in [
-        (WEIGHTS_KEY, method.weights_path(weights_dir)),
-        (CALIBRATION_KEY, method.calibration_path(weights_dir)),
-    ] {
+    let owner = method.weights_method();
+    let checks = [
+        (owner, WEIGHTS_KEY, method.weights_path(weights_dir)),
+        (method, CALIBRATION_KEY, method.calibration_path(weights_dir)),
+    ];
+    for (m, key, file) in checks {
+        let Some(files) = recorded_files(method, &manifest_path(weights_dir, m))? else {
+            continue;
+        };
         let Some(expected) = files.get(key) else {
             continue;
         };
+        let path = manifest_path(weights_dir, m);
         let expected = expected.as_str().ok_or_else(|| {
-            unreadable(
-                method,
-                &path,
-                format!("`{FILES_FIELD}.{key}` is not a string"),
-            )
+            unreadable(method, &path, format!("`{FILES_FIELD}.{key}` is not a string"))
         })?;
         let found = file_digest(&file).map_err(|e| MethodError::DigestMismatch {
             method: method.name(),
@@ -137,6 +132,35 @@ pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
         }
     }
     Ok(())
+}
+
+/// The `files` object of the manifest at `path`; `None` without a manifest or without the
+/// field. Anything else than an object holding the weights' digest is an error.
+fn recorded_files(
+    method: Method,
+    path: &Path,
+) -> Result<Option<serde_json::Map<String, serde_json::Value>>, MethodError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(unreadable(method, path, e.to_string())),
+    };
+    let doc: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| unreadable(method, path, e.to_string()))?;
+    let doc = doc
+        .as_object()
+        .ok_or_else(|| unreadable(method, path, "not a JSON object".into()))?;
+    match doc.get(FILES_FIELD) {
+        None => Ok(None),
+        Some(serde_json::Value::Object(files)) if files.contains_key(WEIGHTS_KEY) => {
+            Ok(Some(files.clone()))
+        }
+        Some(_) => Err(unreadable(
+            method,
+            path,
+            format!("`{FILES_FIELD}` is not an object holding `{WEIGHTS_KEY}`"),
+        )),
+    }
 }
 
 fn unreadable(method: Method, path: &Path, reason: String) -> MethodError {

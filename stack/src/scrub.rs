@@ -89,14 +89,36 @@ impl Scrubber {
         })
     }
 
+    /// Whether `other` digests the same tensors to the same chunk digests: a reload is the
+    /// network that was loaded at first, not whatever file is there now.
+    pub fn same_digests(&self, other: &Scrubber) -> bool {
+        self.names == other.names
+            && self.chunks.len() == other.chunks.len()
+            && self
+                .chunks
+                .iter()
+                .zip(&other.chunks)
+                .all(|(a, b)| (a.tensor, a.start, a.len, a.digest) == (b.tensor, b.start, b.len, b.digest))
+    }
+
     /// Values covered.
     pub fn values(&self) -> usize {
         self.chunks.iter().map(|c| c.len).sum()
     }
 
-    /// Housekeeping ticks one pass over every chunk takes.
+    /// Housekeeping ticks one pass over every chunk takes (a tick checks whole chunks while
+    /// they fit its budget, as [`Scrubber::tick`] does).
     pub fn ticks_per_pass(&self) -> usize {
-        self.values().div_ceil(VALUES_PER_TICK).max(1)
+        let mut ticks = 1;
+        let mut budget = VALUES_PER_TICK;
+        for c in &self.chunks {
+            if c.len > budget {
+                ticks += 1;
+                budget = VALUES_PER_TICK;
+            }
+            budget -= c.len;
+        }
+        ticks
     }
 
     /// One housekeeping tick: re-digests the next chunks, up to [`VALUES_PER_TICK`] values, and
@@ -133,15 +155,16 @@ pub struct Flip {
     pub index: usize,
     /// The bit, 0 (mantissa LSB) to 31 (sign).
     pub bit: u32,
-    /// The value before and after.
+    /// The value before the flip.
     pub before: f32,
-    /// After.
+    /// The value after it.
     pub after: f32,
 }
 
 /// Flips one bit of the network's memory, chosen by `pick` uniformly over every value the
-/// network reads and its 32 bits: the SIL's radiation upset. Not a flight function: the plant
-/// side of a simulation calls it.
+/// scrubber covers and its 32 bits: the SIL's radiation upset. Not a flight function: the plant
+/// side of a simulation calls it. The storage is shared with every fork of the pilot, so a
+/// fork sees the flip too.
 pub fn flip_bit(store: &ParamStore, pick: u64) -> Result<Flip, String> {
     let all = resident(store);
     let total: usize = all.iter().map(|(_, v)| v.elem_count()).sum();

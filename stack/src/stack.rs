@@ -95,6 +95,9 @@ pub enum ScrubEvent {
     Detected,
     /// The weights were reloaded from their (digest-checked) file and fly again.
     Reloaded,
+    /// A reload failed (the file missing, refused by its manifest, or not the network loaded at
+    /// first); the pilot stays unavailable and the next housekeeping tick tries again.
+    ReloadFailed,
 }
 
 /// The learned pilot's scrubber and what a reload needs.
@@ -285,9 +288,10 @@ impl FlightStack {
         })
     }
 
-    /// The housekeeping group's weight scrub (`crate::scrub`): a reload if an upset is pending
-    /// (the file's manifest digests checked first; a failed reload is tried again next tick),
-    /// else the next chunks' digests.
+    /// The housekeeping group's weight scrub (`crate::scrub`): a reload if an upset is pending,
+    /// else the next chunks' digests. A reload is a recovery action outside the per-tick bound:
+    /// it reads the file (its manifest digests checked first) and digests the whole network,
+    /// which must equal the load-time digests; a failed reload is tried again next tick.
     fn scrub_tick(&mut self) -> ScrubEvent {
         let (Some(ws), Some(pilot)) = (self.scrub.as_mut(), self.pilot.as_mut()) else {
             return ScrubEvent::None;
@@ -299,10 +303,10 @@ impl FlightStack {
                     ws.upset = Some(u);
                     ScrubEvent::Detected
                 }
-                Err(e) => {
+                Err(reason) => {
                     // Memory the scrubber cannot read is memory it cannot vouch for.
                     ws.upset = Some(Upset {
-                        tensor: e,
+                        tensor: format!("unreadable: {reason}"),
                         first_value: 0,
                     });
                     ScrubEvent::Detected
@@ -316,7 +320,8 @@ impl FlightStack {
             .and_then(|mut p| {
                 p.set_channel_scores(ws.channel_scores);
                 Scrubber::new(p.store()).ok().map(|s| (p, s))
-            });
+            })
+            .filter(|(_, s)| s.same_digests(&ws.scrubber));
         match reloaded {
             Some((p, s)) => {
                 *pilot = p;
@@ -324,7 +329,7 @@ impl FlightStack {
                 ws.upset = None;
                 ScrubEvent::Reloaded
             }
-            None => ScrubEvent::None,
+            None => ScrubEvent::ReloadFailed,
         }
     }
 

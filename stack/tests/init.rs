@@ -26,8 +26,9 @@ fn stk_008_a_non_unit_initial_attitude_is_refused() {
 
 /// STK-009: a weights folder whose manifest records its files' digests (`files`) flies only
 /// those files: a calibration or weights file changed after it was written is refused with a
-/// typed error naming the file, a manifest that is not JSON is refused, and a folder without a
-/// manifest is not checked.
+/// typed error naming the file (also for `ta-ppo-fused`, which flies `ta-ppo`'s weights), a
+/// manifest that is not JSON or whose `files` is not an object naming the weights is refused,
+/// and a folder without a manifest is not checked.
 #[test]
 fn stk_009_files_that_differ_from_their_manifest_are_refused() {
     use stack::MethodError;
@@ -75,6 +76,39 @@ fn stk_009_files_that_differ_from_their_manifest_are_refused() {
             assert!(path.ends_with("ta-ppo.safetensors"), "{path}")
         }
         other => panic!("edited weights: {other:?}"),
+    }
+    std::fs::write(&files[0], &originals[0]).expect("restore");
+    // ta-ppo-fused flies ta-ppo's weights: they are checked against ta-ppo's manifest.
+    std::fs::copy(
+        shipped.join("ta-ppo-fused.calibration.json"),
+        Method::TaPpoFused.calibration_path(&dir),
+    )
+    .expect("copied");
+    let fused = || FlightStack::new(Method::TaPpoFused, &cfg, &init).map(|_| ());
+    assert!(fused().is_ok(), "the fused method flies the shipped weights");
+    std::fs::write(&files[0], &w).expect("edit");
+    assert!(
+        matches!(
+            fused(),
+            Err(StackError::Method(MethodError::DigestMismatch { .. }))
+        ),
+        "the fused method's weights are checked too"
+    );
+    std::fs::write(&files[0], &originals[0]).expect("restore");
+    // A `files` that is not an object naming the weights does not switch the check off.
+    let manifest = String::from_utf8(originals[2].clone()).expect("utf-8");
+    let doc: serde_json::Value = serde_json::from_str(&manifest).expect("json");
+    for bad in [serde_json::json!(null), serde_json::json!([]), serde_json::json!({})] {
+        let mut d = doc.clone();
+        d["files"] = bad.clone();
+        std::fs::write(&files[2], d.to_string()).expect("edit manifest");
+        assert!(
+            matches!(
+                build(),
+                Err(StackError::Method(MethodError::ManifestUnreadable { .. }))
+            ),
+            "files = {bad}"
+        );
     }
     std::fs::write(&files[2], "{ not json").expect("damage");
     assert!(matches!(

@@ -63,11 +63,7 @@ fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
     let detected = (0..cycles_per_pass + 20)
         .map(|k| (k, step(&mut stack)))
         .find(|(_, o)| o.scrub == ScrubEvent::Detected);
-    let (k, out) = detected.expect("found within one pass");
-    assert!(
-        k < cycles_per_pass + 20,
-        "{k} cycles for {pass} ticks per pass"
-    );
+    let (_, out) = detected.expect("found within one pass");
     assert!(out.weights_upset);
     assert_eq!(out.policy_status, InferenceStatus::Unavailable as u8);
     let mut reloaded = false;
@@ -89,5 +85,30 @@ fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
             ScrubEvent::None,
             "the reloaded weights are clean"
         );
+    }
+}
+
+/// STK-010: with the scrub off (`scrub_weights = false`, the campaign's control arm) nothing is
+/// digested, so a flipped bit is never reported and the pilot keeps flying.
+#[test]
+fn stk_010_without_the_scrub_an_upset_goes_unreported() {
+    let preset = SensorPreset::Train;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
+    let mut cfg = StackConfig::evaluation(preset, dir);
+    cfg.scrub_weights = false;
+    let init = StackInit {
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+    };
+    let mut stack = FlightStack::new(Method::TaPpo, &cfg, &init).expect("ta-ppo builds");
+    assert_eq!(stack.scrub_ticks_per_pass(), None);
+    stack
+        .flip_weight_bit(0x9e37_79b9_7f4a_7c15)
+        .expect("a pilot")
+        .expect("flipped");
+    for cycle in 0..200u64 {
+        let t = cycle * u64::from(MAJOR_FRAME_US);
+        let out = stack.step(&quiet_input(preset, t), t);
+        assert_eq!(out.scrub, ScrubEvent::None);
+        assert!(!out.weights_upset);
     }
 }

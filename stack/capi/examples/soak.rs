@@ -81,18 +81,19 @@ const ATTACKS: [&str; 16] = [
     "repeated tick",
 ];
 
-/// What one attack may answer: the statuses the ABI documents for it.
-fn expected(attack: usize, status: i32) -> bool {
+/// What one attack may answer: the statuses the ABI documents for it. `fresh`: the attacked
+/// payload (LiDAR or camera, by the attack) was marked fresh, so the ABI read it.
+fn expected(attack: usize, status: i32, fresh: bool) -> bool {
     let ok = StackStatus::Ok as i32;
     let bad_frame = StackStatus::BadFrame as i32;
     match ATTACKS[attack] {
-        // Payload values the ABI validates itself: refused, or flown when the payload was not
-        // fresh this cycle (then it is never read).
+        // Payload values the ABI validates itself: refused when the payload was fresh, flown
+        // when it was not (then it is never read).
         "LiDAR point NaN"
         | "camera pixel +inf"
         | "camera size wrong"
         | "LiDAR count past the maximum"
-        | "null LiDAR points" => status == bad_frame || status == ok,
+        | "null LiDAR points" => status == if fresh { bad_frame } else { ok },
         "repeated tick" => status == StackStatus::BadTime as i32,
         // Header fields go to the flight core's input ports, which replace bad values and
         // raise events: the cycle flies.
@@ -205,8 +206,21 @@ fn episode(args: &Args, method: &str, seed: u64, t: &mut Tally) -> Result<(), St
     let major = u64::from(MAJOR_FRAME_US);
     let mut time_us = 0u64;
     let outcome = loop {
-        let attack = (rng.next_f32() < args.adversarial)
+        let mut attack = (rng.next_f32() < args.adversarial)
             .then(|| (rng.next_u64() % ATTACKS.len() as u64) as usize);
+        // A payload attack needs a payload this cycle; without one it is no attack.
+        let payload_fresh = match attack.map(|a| ATTACKS[a]) {
+            Some("LiDAR point NaN") => obs.lidar_fresh && !obs.lidar.points.is_empty(),
+            Some("camera pixel +inf") => obs.camera_fresh && obs.camera.valid,
+            Some("camera size wrong") => obs.camera_fresh,
+            Some("LiDAR count past the maximum" | "null LiDAR points") => obs.lidar_fresh,
+            _ => true,
+        };
+        if attack.is_some_and(|a| ATTACKS[a] == "LiDAR point NaN" || ATTACKS[a] == "camera pixel +inf")
+            && !payload_fresh
+        {
+            attack = None;
+        }
         let mut points = if obs.lidar_fresh {
             obs.lidar.points.clone()
         } else {
@@ -267,13 +281,18 @@ fn episode(args: &Args, method: &str, seed: u64, t: &mut Tally) -> Result<(), St
             // checked); `out` is writable.
             let status = unsafe { aeronav_stack_step(h, bytes.as_ptr().cast(), time_us, &mut out) };
             let mut status_seen = status;
-            if attack.is_some_and(|a| ATTACKS[a] == "repeated tick") && status == 0 {
+            let repeated = attack.is_some_and(|a| ATTACKS[a] == "repeated tick") && status == 0;
+            if repeated {
                 // The same tick again, as a bus that delivers a frame twice.
                 // SAFETY: as above.
                 status_seen =
                     unsafe { aeronav_stack_step(h, bytes.as_ptr().cast(), time_us, &mut out) };
             }
             *t.statuses.entry(status).or_default() += 1;
+            if repeated {
+                // The repeated tick's second call is a call too.
+                *t.statuses.entry(status_seen).or_default() += 1;
+            }
             t.decisions += 1;
             if status == StackStatus::Panicked as i32 || status_seen == StackStatus::Panicked as i32
             {
@@ -284,7 +303,7 @@ fn episode(args: &Args, method: &str, seed: u64, t: &mut Tally) -> Result<(), St
             match attack {
                 Some(a) => {
                     *t.attacks.entry((a, status_seen)).or_default() += 1;
-                    if !expected(a, status_seen) {
+                    if !expected(a, status_seen, payload_fresh) {
                         t.unexpected.push(format!(
                             "{method} seed {seed} t {time_us}: {} answered {status_seen}",
                             ATTACKS[a]

@@ -126,8 +126,9 @@ typedef struct AeronavStackOutput {
   bool fault_switch;
   // The fault latch is set.
   bool latched;
-  // Major frames skipped between the previous accepted tick and this one (0 on time): the
-  // navigation filter propagated one frame over the gap, so its estimate is that much late.
+  // Major frames skipped since the previous accepted tick (0 on time; frames skipped before a
+  // refused tick count too): the navigation filter propagated one frame per call over the
+  // gap, so its estimate is that much late.
   uint32_t missed_frames;
 } AeronavStackOutput;
 

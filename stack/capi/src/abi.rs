@@ -61,8 +61,9 @@ pub struct StackOutput {
     pub fault_switch: bool,
     /// The fault latch is set.
     pub latched: bool,
-    /// Major frames skipped between the previous accepted tick and this one (0 on time): the
-    /// navigation filter propagated one frame over the gap, so its estimate is that much late.
+    /// Major frames skipped since the previous accepted tick (0 on time; frames skipped before a
+    /// refused tick count too): the navigation filter propagated one frame per call over the
+    /// gap, so its estimate is that much late.
     pub missed_frames: u32,
 }
 
@@ -71,6 +72,9 @@ pub struct Stack {
     stack: FlightStack,
     payloads: Payloads,
     last_time_us: Option<u64>,
+    /// Frames skipped before ticks that were refused (`_BAD_FRAME`), reported with the next
+    /// accepted one.
+    missed_pending: u64,
     poisoned: bool,
 }
 
@@ -140,6 +144,7 @@ unsafe fn init(cfg: *const StackConfig) -> Result<Box<Stack>, i32> {
         stack,
         payloads: Payloads::new(w, h),
         last_time_us: None,
+        missed_pending: 0,
         poisoned: false,
     }))
 }
@@ -237,6 +242,7 @@ pub unsafe extern "C" fn aeronav_stack_step(
             // (the next tick is this one + 50 ms, as for an accepted frame). The stack keeps
             // its last good payloads and state; this cycle produces no command.
             s.last_time_us = Some(time_us);
+            s.missed_pending = s.missed_pending.saturating_add(missed);
             return fail(StackStatus::BadFrame, msg);
         }
         Err(_) => {
@@ -248,6 +254,7 @@ pub unsafe extern "C" fn aeronav_stack_step(
         }
     };
     s.last_time_us = Some(time_us);
+    let missed = missed.saturating_add(std::mem::take(&mut s.missed_pending));
     let r = StackOutput {
         command: o.command,
         scores: o.scores,

@@ -107,6 +107,16 @@ fn sil_082_a_refused_frame_does_not_lock_out_the_next_tick() {
         StackStatus::Ok as i32
     );
     assert_eq!(out.missed_frames, 0);
+    // A skipped frame whose next tick is refused is still reported, by the next accepted one.
+    assert_eq!(
+        step(h, &frame(&bad), 8 * major, &mut out),
+        StackStatus::BadFrame as i32
+    );
+    assert_eq!(
+        step(h, &frame(&good), 9 * major, &mut out),
+        StackStatus::Ok as i32
+    );
+    assert_eq!(out.missed_frames, 1, "the frame skipped before the refused tick");
     // SAFETY: `h` came from init and is not used after this.
     unsafe { aeronav_stack_free(h) };
 }

@@ -136,7 +136,6 @@ pub fn choose_shipped(
     })
 }
 
-/// Writes a manifest as pretty JSON with a final newline.
 /// Records the digests of the files `m` just wrote into `dir` in its manifest (`files`), which
 /// a flight stack checks before loading them (`stack::manifest`).
 pub fn record_files(m: Method, dir: &Path) -> Result<()> {
@@ -148,6 +147,7 @@ pub fn record_files(m: Method, dir: &Path) -> Result<()> {
         })
 }
 
+/// Writes a manifest as pretty JSON with a final newline.
 pub fn write_manifest(path: &Path, manifest: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_string_pretty(manifest)
         .map_err(|e| TrainError::Checkpoint(e.to_string()))?;

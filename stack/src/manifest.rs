@@ -21,20 +21,21 @@ pub const CALIBRATION_KEY: &str = "calibration_fnv1a64";
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 const FNV_PRIME: u64 = 0x0100_0000_01b3;
 
+/// One byte into an FNV-1a state.
+fn fnv_step(h: u64, b: &u8) -> u64 {
+    (h ^ u64::from(*b)).wrapping_mul(FNV_PRIME)
+}
+
 /// FNV-1a, 64 bit: stable across platforms and Rust versions (std's hasher promises neither).
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(FNV_OFFSET, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(FNV_PRIME)
-    })
+    bytes.iter().fold(FNV_OFFSET, fnv_step)
 }
 
 /// [`fnv1a64`] of the values' little-endian bytes, without gathering them first.
 pub fn fnv1a64_f32(values: &[f32]) -> u64 {
-    values.iter().fold(FNV_OFFSET, |h, v| {
-        v.to_le_bytes()
-            .iter()
-            .fold(h, |h, &b| (h ^ u64::from(b)).wrapping_mul(FNV_PRIME))
-    })
+    values
+        .iter()
+        .fold(FNV_OFFSET, |h, v| v.to_le_bytes().iter().fold(h, fnv_step))
 }
 
 /// FNV-1a 64 of a file's bytes, as 16 hex digits.
@@ -55,15 +56,12 @@ pub fn files_field(
     Ok(files.into())
 }
 
-/// Records the digests of `method`'s weights and (if there is one) calibration in
-/// `weights_dir` in its manifest's `files` field, every other field kept; `false` (nothing
-/// written) without a manifest. Each writer of those files calls it right after writing them,
-/// before anything loads them again.
-pub fn record_files(method: Method, weights_dir: &Path) -> std::io::Result<bool> {
-    // The manifest is the method's own; a method flying another's weights (`ta-ppo-fused`)
-    // has none, and its weights are recorded in their owner's.
-    let path = manifest_path(weights_dir, method);
-    let text = match std::fs::read_to_string(&path) {
+/// Sets `field` of the manifest at `path` to `value`, every other field kept; `false` (and
+/// nothing written) if there is no manifest. A manifest that is not a JSON object is an
+/// `InvalidData` error, and nothing is written over it. Written beside and renamed over, so an
+/// interrupted write never leaves half a manifest.
+pub fn set_field(path: &Path, field: &str, value: serde_json::Value) -> std::io::Result<bool> {
+    let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
         Err(e) => return Err(e),
@@ -75,18 +73,31 @@ pub fn record_files(method: Method, weights_dir: &Path) -> std::io::Result<bool>
         )
     };
     let mut doc: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| invalid(format!("not JSON: {e}")))?;
+        serde_json::from_str(&text).map_err(|e| invalid(format!("manifest is not JSON: {e}")))?;
+    doc.as_object_mut()
+        .ok_or_else(|| invalid("manifest is not a JSON object".into()))?
+        .insert(field.into(), value);
+    let out = serde_json::to_string_pretty(&doc).map_err(|e| invalid(e.to_string()))?;
+    crate::calibration::write_atomic(path, (out + "\n").as_bytes())?;
+    Ok(true)
+}
+
+/// Records the digests of `method`'s weights and (if there is one) calibration in
+/// `weights_dir` in its manifest's `files` field ([`set_field`]); `false` (nothing written)
+/// without a manifest. Each writer of those files calls it right after writing them, before
+/// anything loads them again. The manifest is the method's own; a method flying another's
+/// weights (`ta-ppo-fused`) has none, and its weights are recorded in their owner's.
+pub fn record_files(method: Method, weights_dir: &Path) -> std::io::Result<bool> {
+    let path = manifest_path(weights_dir, method);
+    if !path.is_file() {
+        return Ok(false);
+    }
     let calibration = method.calibration_path(weights_dir);
     let files = files_field(
         &method.weights_path(weights_dir),
         calibration.is_file().then_some(calibration.as_path()),
     )?;
-    doc.as_object_mut()
-        .ok_or_else(|| invalid("not a JSON object".into()))?
-        .insert(FILES_FIELD.into(), files);
-    let out = serde_json::to_string_pretty(&doc).map_err(|e| invalid(e.to_string()))?;
-    crate::calibration::write_atomic(&path, (out + "\n").as_bytes())?;
-    Ok(true)
+    set_field(&path, FILES_FIELD, files)
 }
 
 /// `<weights_dir>/<method>.manifest.json`.
@@ -103,7 +114,11 @@ pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
     let owner = method.weights_method();
     let checks = [
         (owner, WEIGHTS_KEY, method.weights_path(weights_dir)),
-        (method, CALIBRATION_KEY, method.calibration_path(weights_dir)),
+        (
+            method,
+            CALIBRATION_KEY,
+            method.calibration_path(weights_dir),
+        ),
     ];
     for (m, key, file) in checks {
         let Some(files) = recorded_files(method, &manifest_path(weights_dir, m))? else {
@@ -114,7 +129,11 @@ pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
         };
         let path = manifest_path(weights_dir, m);
         let expected = expected.as_str().ok_or_else(|| {
-            unreadable(method, &path, format!("`{FILES_FIELD}.{key}` is not a string"))
+            unreadable(
+                method,
+                &path,
+                format!("`{FILES_FIELD}.{key}` is not a string"),
+            )
         })?;
         let found = file_digest(&file).map_err(|e| MethodError::DigestMismatch {
             method: method.name(),

@@ -94,11 +94,9 @@ impl Scrubber {
     pub fn same_digests(&self, other: &Scrubber) -> bool {
         self.names == other.names
             && self.chunks.len() == other.chunks.len()
-            && self
-                .chunks
-                .iter()
-                .zip(&other.chunks)
-                .all(|(a, b)| (a.tensor, a.start, a.len, a.digest) == (b.tensor, b.start, b.len, b.digest))
+            && self.chunks.iter().zip(&other.chunks).all(|(a, b)| {
+                (a.tensor, a.start, a.len, a.digest) == (b.tensor, b.start, b.len, b.digest)
+            })
     }
 
     /// Values covered.

@@ -85,7 +85,10 @@ fn stk_009_files_that_differ_from_their_manifest_are_refused() {
     )
     .expect("copied");
     let fused = || FlightStack::new(Method::TaPpoFused, &cfg, &init).map(|_| ());
-    assert!(fused().is_ok(), "the fused method flies the shipped weights");
+    assert!(
+        fused().is_ok(),
+        "the fused method flies the shipped weights"
+    );
     std::fs::write(&files[0], &w).expect("edit");
     assert!(
         matches!(
@@ -98,7 +101,11 @@ fn stk_009_files_that_differ_from_their_manifest_are_refused() {
     // A `files` that is not an object naming the weights does not switch the check off.
     let manifest = String::from_utf8(originals[2].clone()).expect("utf-8");
     let doc: serde_json::Value = serde_json::from_str(&manifest).expect("json");
-    for bad in [serde_json::json!(null), serde_json::json!([]), serde_json::json!({})] {
+    for bad in [
+        serde_json::json!(null),
+        serde_json::json!([]),
+        serde_json::json!({}),
+    ] {
         let mut d = doc.clone();
         d["files"] = bad.clone();
         std::fs::write(&files[2], d.to_string()).expect("edit manifest");

@@ -7,14 +7,9 @@ use super::*;
 /// field is the training command's.
 pub const MANIFEST_EVALUATION: &str = "evaluation";
 
-/// FNV-1a 64 of a file, hex, or `absent`. The same digest as the flight key's weights part; that
-/// function is the flight code's and not reused here, because changing it would re-key every
-/// stored flight.
+/// FNV-1a 64 of a file, hex ([`stack::manifest::file_digest`]), or `absent`.
 pub fn file_digest(path: &Path) -> String {
-    fs::read(path).map_or_else(
-        |_| "absent".into(),
-        |b| format!("{:016x}", sim_harness::sil::spec::fnv1a64(&b)),
-    )
+    stack::manifest::file_digest(path).unwrap_or_else(|_| "absent".into())
 }
 
 /// What the campaign measured of one learned method's weights, in the form its manifest carries
@@ -106,35 +101,17 @@ pub fn write_manifest_evaluations(
 
 pub use stack::manifest::manifest_path;
 
-/// Sets `field` of the manifest at `path` to `value`, every other field kept; `false` (and
-/// nothing written) if there is no manifest. A manifest that is not a JSON object is an error,
-/// and nothing is written over it. Written beside and renamed over, so an interrupted write
-/// never leaves half a manifest.
+/// [`stack::manifest::set_field`] with the campaign's error type.
 pub fn set_manifest_field(
     path: &Path,
     field: &str,
     value: serde_json::Value,
 ) -> Result<bool, SilError> {
-    let text = match fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
-        Err(e) => return Err(io(path)(e)),
-    };
-    let bad = |reason: String| SilError::Record {
-        path: path.display().to_string(),
-        reason,
-    };
-    let mut doc: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| bad(format!("manifest is not JSON: {e}")))?;
-    let obj = doc
-        .as_object_mut()
-        .ok_or_else(|| bad("manifest is not a JSON object".into()))?;
-    obj.insert(field.into(), value);
-    let mut out =
-        serde_json::to_string_pretty(&doc).map_err(|e| bad(format!("cannot serialize: {e}")))?;
-    out.push('\n');
-    let tmp = path.with_extension("json.tmp");
-    fs::write(&tmp, out).map_err(io(&tmp))?;
-    fs::rename(&tmp, path).map_err(io(path))?;
-    Ok(true)
+    stack::manifest::set_field(path, field, value).map_err(|e| match e.kind() {
+        std::io::ErrorKind::InvalidData => SilError::Record {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        },
+        _ => io(path)(e),
+    })
 }

@@ -216,7 +216,8 @@ fn episode(args: &Args, method: &str, seed: u64, t: &mut Tally) -> Result<(), St
             Some("LiDAR count past the maximum" | "null LiDAR points") => obs.lidar_fresh,
             _ => true,
         };
-        if attack.is_some_and(|a| ATTACKS[a] == "LiDAR point NaN" || ATTACKS[a] == "camera pixel +inf")
+        if attack
+            .is_some_and(|a| ATTACKS[a] == "LiDAR point NaN" || ATTACKS[a] == "camera pixel +inf")
             && !payload_fresh
         {
             attack = None;

@@ -116,7 +116,10 @@ fn sil_082_a_refused_frame_does_not_lock_out_the_next_tick() {
         step(h, &frame(&good), 9 * major, &mut out),
         StackStatus::Ok as i32
     );
-    assert_eq!(out.missed_frames, 1, "the frame skipped before the refused tick");
+    assert_eq!(
+        out.missed_frames, 1,
+        "the frame skipped before the refused tick"
+    );
     // SAFETY: `h` came from init and is not used after this.
     unsafe { aeronav_stack_free(h) };
 }

@@ -206,7 +206,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut all: Vec<(usize, Result<EpisodeResult, String>)> = workers
                 .into_iter()
                 .flat_map(|w| {
-                    w.join().unwrap_or_else(|_| vec![(usize::MAX, Err("a worker panicked".into()))])
+                    w.join()
+                        .unwrap_or_else(|_| vec![(usize::MAX, Err("a worker panicked".into()))])
                 })
                 .collect();
             all.sort_by_key(|(k, _)| *k);

@@ -6,11 +6,13 @@
 //! every input (a finite command within ±1 whenever a step succeeds).
 //!
 //! The same functions run under libFuzzer (`fuzzing/libfuzzer`, docs/reliability.md) and in the
-//! test suite over the committed corpus (`tests/corpus.rs`, FUZ-001).
+//! test suite over the committed corpus (`corpus_tests.rs`, FUZ-001).
 
 use std::path::Path;
 
 pub mod abi;
+#[cfg(test)]
+mod corpus_tests;
 
 /// A fuzz target: any bytes in, a normal return out.
 pub type Target = fn(&[u8]);

@@ -1,12 +1,12 @@
 //! FUZ-001: every committed corpus input of every fuzz target runs to its end: no panic, no
 //! abort, no hang (each target's whole corpus within its time bound). The corpus is the seeds
-//! plus what libFuzzer's runs kept (docs/reliability.md); a crash a fuzzer finds is added here once
-//! fixed, so it stays fixed.
+//! plus what libFuzzer's runs kept (docs/reliability.md); a crash a fuzzer finds is added here
+//! once fixed, so it stays fixed. A unit-test module, so the crate builds one test binary.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use aeronav_fuzzing::TARGETS;
+use crate::TARGETS;
 
 fn corpus(target: &str) -> Vec<PathBuf> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -166,7 +166,7 @@ fn fuz_001_generated_seeds_are_current() {
         let on_disk = std::fs::read(&p).unwrap_or_default();
         assert!(
             on_disk == bytes,
-            "{} differs from what this build writes: AERONAV_BLESS=1 cargo test -p aeronav-fuzzing --test corpus",
+            "{} differs from what this build writes: AERONAV_BLESS=1 cargo test -p aeronav-fuzzing",
             p.display()
         );
     }

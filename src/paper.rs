@@ -47,6 +47,9 @@ pub struct PaperArgs {
     /// Latency bench page to read the breakdown from.
     #[arg(long, default_value = "docs/latency.md")]
     pub latency: PathBuf,
+    /// Reliability page to read the radiation-upset table from.
+    #[arg(long, default_value = "docs/reliability.md")]
+    pub reliability: PathBuf,
     /// Episode length in decisions instead of 2400 (120 s), for quick runs and tests.
     #[arg(long)]
     pub max_steps: Option<u32>,
@@ -140,12 +143,14 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
     let reused = result.reused();
     let cmdline: Vec<String> = std::env::args().collect();
     let latency_md = std::fs::read_to_string(&args.latency).ok();
+    let reliability_md = std::fs::read_to_string(&args.reliability).ok();
     let inputs = PaperInputs {
         result: &result,
         threads: rayon::current_num_threads().min(cfg.episodes),
         fig4: fig4.as_ref(),
         weights_dir: &args.weights,
         latency_md,
+        reliability_md,
         fig3_present: args.figures.join("fig3_convergence.png").is_file(),
         provenance: Provenance {
             machine,
@@ -156,6 +161,8 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
                     cmdline.get(1..).unwrap_or_default().join(" ")
                 ),
                 "cargo run -p aeronav-models --release --example latency   # the latency table"
+                    .into(),
+                "cargo run -p aeronav-sim --release --example seu   # the radiation-upset table"
                     .into(),
             ],
             wall_s,

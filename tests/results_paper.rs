@@ -222,6 +222,9 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
             "x\n<!-- latency-table:begin -->\n| small | 1 | 9 | 0.4 / 4.5 / 4.9 |\n<!-- latency-table:end -->\n"
                 .into(),
         ),
+        reliability_md: Some(
+            "y\n<!-- seu-table:begin -->\n| no upset | 83 |\n<!-- seu-table:end -->\nz\n".into(),
+        ),
         fig3_present: false,
         provenance: Provenance {
             machine: "test".into(),
@@ -258,6 +261,8 @@ fn res_003_results_page_tables_equal_metrics_recomputed_from_telemetry() {
         "## Latency breakdown",
         "| small | 1 | 9 | 0.4 / 4.5 / 4.9 |",
         "| paper, Jetson Orin NX, ms | 16.1 | 4.8 | 2.5 | 23.4 |",
+        "## Radiation upsets (ours)",
+        "| no upset | 83 |",
         "## What each learned row is",
         "## Detection (methods with a fault module)",
         "Seeds: the page's base is fixed",
@@ -595,6 +600,7 @@ fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
         fig4: None,
         weights_dir: &weights,
         latency_md: None,
+        reliability_md: None,
         fig3_present: false,
         provenance: Provenance {
             machine: "test".into(),

@@ -8,6 +8,7 @@
 use heapless::Deque;
 
 use crate::icd::{Channel, UnknownCode};
+use crate::integrity::Region;
 use crate::modes::{GroundCommand, Transition};
 use crate::rate_groups::GroupId;
 
@@ -97,6 +98,14 @@ pub enum EventKind {
     },
     /// Ground reset the event throttles.
     ThrottlesCleared,
+    /// The housekeeping scrub found a region of the core's memory corrupt (FSW-091..FSW-093).
+    MemoryUpset {
+        /// The region.
+        region: Region,
+        /// The other witnesses outvoted it and it was rewritten; false: a lasting memory fault,
+        /// the learned policy grounded.
+        repaired: bool,
+    },
 }
 
 /// An event stamped with the GNC cycle it happened in.

@@ -12,10 +12,12 @@ use heapless::HistoryBuf;
 use crate::events::{Event, EventKind, EventLog, Port, Throttle};
 use crate::fdir::{fdir_step, CoreConfig, FdirDecision, FdirState};
 use crate::icd::{
-    Channel, CommandSource, CycleInputs, CycleOutputs, TelemetryFrame, NO_CYCLE, NUM_RATE_GROUPS,
+    Channel, CommandSource, CycleInputs, CycleOutputs, InferenceStatus, TelemetryFrame, NO_CYCLE,
+    NUM_RATE_GROUPS,
 };
-use crate::modes::Mode;
-use crate::rate_groups::{Clock, GroupId, RateGroupHandler, Scheduler};
+use crate::integrity::{self, ConfigStore, Region, ScrubFinding};
+use crate::modes::{Mode, MODE_TABLE};
+use crate::rate_groups::{Clock, GroupId, RateGroupHandler, Scheduler, RATE_GROUP_TABLE};
 
 /// Telemetry frames kept (the newest; one per GNC cycle, so 3.2 s at 20 Hz).
 pub const TELEMETRY_CAPACITY: usize = 64;
@@ -36,7 +38,11 @@ impl GroupWork for () {}
 /// The flight core.
 #[derive(Debug, Clone)]
 pub struct FlightCore {
-    cfg: CoreConfig,
+    memory: ConfigStore,
+    /// A memory fault the scrub could not repair; while set, the policy's inference reads as
+    /// unavailable (FSW-093).
+    memory_fault: Option<Region>,
+    upsets_repaired: u32,
     fdir: FdirState,
     scheduler: Scheduler,
     events: EventLog,
@@ -53,7 +59,9 @@ impl FlightCore {
     /// A core at power-on (mode Boot, cycle 0).
     pub fn new(cfg: CoreConfig) -> Self {
         FlightCore {
-            cfg,
+            memory: ConfigStore::new(cfg),
+            memory_fault: None,
+            upsets_repaired: 0,
             fdir: FdirState::boot(0),
             scheduler: Scheduler::new(),
             events: EventLog::new(),
@@ -76,7 +84,9 @@ impl FlightCore {
     ) -> CycleOutputs {
         let cycle = self.cycle;
         let mut tick = Tick {
-            cfg: &self.cfg,
+            memory: &mut self.memory,
+            memory_fault: &mut self.memory_fault,
+            upsets_repaired: &mut self.upsets_repaired,
             state: &self.fdir,
             inputs,
             cycle,
@@ -149,7 +159,7 @@ impl FlightCore {
             source: self.last.source,
             command: self.last.command,
             scores: l.last_scores,
-            tau: self.cfg.latch.tau(),
+            tau: self.memory.active().latch.tau(),
             fault_latched: l.is_latched(),
             attributed_channel: l.attribution.map_or(255, |c: Channel| c as u8),
             fault_onset_cycle: l.onset_cycle.unwrap_or(NO_CYCLE),
@@ -176,7 +186,25 @@ impl FlightCore {
 
     /// The configuration in force.
     pub fn config(&self) -> &CoreConfig {
-        &self.cfg
+        self.memory.active()
+    }
+
+    /// The memory fault the housekeeping scrub could not repair, if any (FSW-093). It lasts until
+    /// the executive builds a new core from a good image and configuration.
+    pub fn memory_fault(&self) -> Option<Region> {
+        self.memory_fault
+    }
+
+    /// Upsets the scrub has repaired since power-on.
+    pub fn upsets_repaired(&self) -> u32 {
+        self.upsets_repaired
+    }
+
+    /// Flips one bit of a RAM region, as a radiation upset would: fault injection for tests and
+    /// the SIL's `seu` fault (see [`ConfigStore::flip_bit`]). True if what is stored changed;
+    /// false for an ignored bit or a program table, which safe code cannot write.
+    pub fn inject_upset(&mut self, region: Region, word: usize, bit: u32) -> bool {
+        self.memory.flip_bit(region, word, bit)
     }
 
     /// The FDIR state (latch and mode manager).
@@ -212,7 +240,9 @@ impl FlightCore {
 
 /// The scheduler's view of one major frame.
 struct Tick<'a, W> {
-    cfg: &'a CoreConfig,
+    memory: &'a mut ConfigStore,
+    memory_fault: &'a mut Option<Region>,
+    upsets_repaired: &'a mut u32,
     state: &'a FdirState,
     inputs: &'a CycleInputs,
     cycle: u32,
@@ -220,14 +250,67 @@ struct Tick<'a, W> {
     decision: Option<FdirDecision>,
 }
 
+impl<W> Tick<'_, W> {
+    /// The housekeeping scrub (FSW-091..FSW-093): both program tables against their compile-time
+    /// CRCs, then the configuration's three witnesses. Bounded: fixed-size data, no loop over
+    /// anything the inputs size.
+    fn scrub(&mut self, events: &mut EventLog) {
+        let findings = [
+            integrity::check_mode_table(core::hint::black_box(&MODE_TABLE)),
+            integrity::check_rate_table(core::hint::black_box(&RATE_GROUP_TABLE)),
+            self.memory.scrub(),
+        ];
+        for finding in findings {
+            match finding {
+                ScrubFinding::Clean => {}
+                ScrubFinding::Repaired(region) => {
+                    *self.upsets_repaired = self.upsets_repaired.saturating_add(1);
+                    events.raise(
+                        self.cycle,
+                        EventKind::MemoryUpset {
+                            region,
+                            repaired: true,
+                        },
+                    );
+                }
+                // A lasting fault is raised once, when it is first found.
+                ScrubFinding::Fault(region) if self.memory_fault.is_none() => {
+                    *self.memory_fault = Some(region);
+                    events.raise(
+                        self.cycle,
+                        EventKind::MemoryUpset {
+                            region,
+                            repaired: false,
+                        },
+                    );
+                }
+                ScrubFinding::Fault(_) => {}
+            }
+        }
+    }
+}
+
 impl<W: GroupWork> RateGroupHandler for Tick<'_, W> {
     fn run(&mut self, group: GroupId, tick: u32, events: &mut EventLog) {
         match group {
             GroupId::Gnc => {
-                self.decision = Some(fdir_step(self.cfg, self.state, self.cycle, self.inputs));
+                let cfg = self.memory.active();
+                let decision = if self.memory_fault.is_some() {
+                    // The trust assessment's own memory is bad: ground the learned policy, as the
+                    // mode table does for any inference fault (FSW-093).
+                    let mut inputs = *self.inputs;
+                    inputs.controllers.policy_status = InferenceStatus::Unavailable as u8;
+                    fdir_step(cfg, self.state, self.cycle, &inputs)
+                } else {
+                    fdir_step(cfg, self.state, self.cycle, self.inputs)
+                };
+                self.decision = Some(decision);
             }
             GroupId::Perception => self.work.perception(tick, events),
-            GroupId::Housekeeping => self.work.housekeeping(tick, events),
+            GroupId::Housekeeping => {
+                self.scrub(events);
+                self.work.housekeeping(tick, events);
+            }
         }
     }
 }
@@ -304,5 +387,123 @@ mod tests {
         core.step(&clock, &clear, &mut ());
         core.step(&clock, &bad, &mut ());
         assert_eq!(rejected(&core), usize::from(INPUT_EVENT_THROTTLE) + 2);
+    }
+
+    fn healthy(cycle: u32, overall: f32) -> CycleInputs {
+        let mut i = CycleInputs {
+            time_us: u64::from(cycle) * 50_000,
+            scores_fresh: true,
+            ..CycleInputs::default()
+        };
+        i.scores.overall = overall;
+        i.controllers.policy_status = InferenceStatus::Ok as u8;
+        i.controllers.policy =
+            crate::icd::ActuatorCommand::from_array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        i.controllers.mpc_status = crate::icd::MpcStatus::Solved as u8;
+        i.nav.valid = true;
+        i.nav.att_q_ib = [1.0, 0.0, 0.0, 0.0];
+        i
+    }
+
+    fn upsets(core: &FlightCore) -> heapless::Vec<(u32, Region, bool), 8> {
+        core.events()
+            .iter()
+            .filter_map(|e| match e.kind {
+                EventKind::MemoryUpset { region, repaired } => Some((e.cycle, region, repaired)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// FSW-092, FSW-093: an upset of the configuration in force (τ's exponent, so the latch would
+    /// judge by a threshold of ~10¹⁹) is repaired by the next housekeeping tick's scrub, with one
+    /// event; the core then holds the configuration it was given and flies on in Nominal.
+    #[test]
+    fn fsw_093_config_upset_repaired_at_next_housekeeping_tick() {
+        let clock = Ticking(Cell::new(0));
+        let cfg = CoreConfig::default();
+        let mut core = FlightCore::new(cfg);
+        for c in 0..30 {
+            core.step(&clock, &healthy(c, 0.0), &mut ());
+        }
+        assert_eq!(core.mode(), Mode::Nominal);
+        assert!(core.inject_upset(Region::Config, 0, 29));
+        assert!(core.config().latch.tau() > 1e19);
+        // Housekeeping runs on ticks 1, 21, 41, ... (the table's divider 20, offset 1).
+        for c in 30..41 {
+            core.step(&clock, &healthy(c, 0.0), &mut ());
+            assert!(core.config().latch.tau() > 1e19, "repaired early at {c}");
+        }
+        core.step(&clock, &healthy(41, 0.0), &mut ());
+        assert_eq!(*core.config(), cfg);
+        assert_eq!(upsets(&core).as_slice(), &[(41, Region::Config, true)]);
+        assert_eq!((core.upsets_repaired(), core.memory_fault()), (1, None));
+        assert_eq!(core.mode(), Mode::Nominal);
+    }
+
+    /// FSW-093: a memory fault the scrub cannot repair (two witnesses upset) is raised once and
+    /// grounds the learned policy for good: Nominal → SafeHold (InferenceFault) → MpcFallback,
+    /// never Nominal again, however healthy the inputs.
+    #[test]
+    fn fsw_093_unrepairable_fault_grounds_the_policy() {
+        let clock = Ticking(Cell::new(0));
+        let mut core = FlightCore::new(CoreConfig::default());
+        for c in 0..30 {
+            core.step(&clock, &healthy(c, 0.0), &mut ());
+        }
+        core.inject_upset(Region::Config, 7, 2);
+        core.inject_upset(Region::ConfigShadow, 8, 0);
+        let mut modes = heapless::Vec::<Mode, 8>::new();
+        for c in 30..400 {
+            let out = core.step(&clock, &healthy(c, 0.0), &mut ());
+            if modes.last() != Some(&core.mode()) {
+                let _ = modes.push(core.mode());
+            }
+            if c > 41 {
+                assert_ne!(
+                    out.source,
+                    CommandSource::Policy as u8,
+                    "policy flew at {c}"
+                );
+            }
+        }
+        assert_eq!(
+            modes.as_slice(),
+            &[Mode::Nominal, Mode::SafeHold, Mode::MpcFallback]
+        );
+        assert_eq!(upsets(&core).as_slice(), &[(41, Region::Config, false)]);
+        assert_eq!(core.memory_fault(), Some(Region::Config));
+    }
+
+    /// FSW-094: the core flies on whatever one upset leaves in its configuration (every bit of
+    /// every word; N and M out of range, τ NaN or negative, a zero K) without a panic, and every
+    /// command it sends is finite and within ±1 until and after the scrub repairs it.
+    #[test]
+    fn fsw_094_any_config_upset_flies_safely() {
+        let clock = Ticking(Cell::new(0));
+        let cfg = CoreConfig::default();
+        for word in 0..crate::fdir::CONFIG_WORDS {
+            for bit in 0..32 {
+                let mut core = FlightCore::new(cfg);
+                for c in 0..25 {
+                    core.step(&clock, &healthy(c, 0.0), &mut ());
+                }
+                core.inject_upset(Region::Config, word, bit);
+                for c in 25..70 {
+                    // Scores that cross τ and fall back, so the latch's whole logic runs.
+                    let score = if (30..36).contains(&c) { 9.0 } else { 0.0 };
+                    let out = core.step(&clock, &healthy(c, score), &mut ());
+                    assert!(
+                        out.command
+                            .to_array()
+                            .iter()
+                            .all(|x| x.is_finite() && x.abs() <= 1.0),
+                        "word {word} bit {bit}"
+                    );
+                }
+                assert_eq!(*core.config(), cfg, "word {word} bit {bit}");
+                assert_eq!(core.memory_fault(), None);
+            }
+        }
     }
 }

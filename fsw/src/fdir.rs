@@ -11,7 +11,7 @@ use heapless::Vec;
 use crate::events::{EventKind, Port, Rejection};
 use crate::guard::{guard, GuardReport};
 use crate::icd::{ActuatorCommand, CommandSource, CycleInputs, CycleOutputs};
-use crate::latch::{FaultLatch, LatchConfig, LatchEvent};
+use crate::latch::{FaultLatch, LatchConfig, LatchEvent, LATCH_WORDS};
 use crate::modes::{self, GroundCommand, Mode, ModeConfig, ModeInputs, ModeState};
 use crate::ports::{validate, ValidInputs, MAX_REJECTIONS};
 
@@ -26,6 +26,32 @@ pub struct CoreConfig {
     pub latch: LatchConfig,
     /// Mode manager timing.
     pub modes: ModeConfig,
+}
+
+/// Words of [`CoreConfig::to_words`].
+pub const CONFIG_WORDS: usize = LATCH_WORDS + 4;
+
+impl CoreConfig {
+    /// The configuration as the words it occupies in memory: the latch's, then the modes'
+    /// (the input of [`crate::integrity::config_crc`]).
+    pub fn to_words(&self) -> [u32; CONFIG_WORDS] {
+        let mut w = [0; CONFIG_WORDS];
+        w[..LATCH_WORDS].copy_from_slice(&self.latch.to_words());
+        w[LATCH_WORDS..].copy_from_slice(&self.modes.to_words());
+        w
+    }
+
+    /// Decodes [`Self::to_words`] without validation (fault injection: what an upset leaves).
+    pub(crate) fn from_words(w: &[u32; CONFIG_WORDS]) -> Self {
+        let mut latch = [0; LATCH_WORDS];
+        latch.copy_from_slice(&w[..LATCH_WORDS]);
+        let mut modes = [0; 4];
+        modes.copy_from_slice(&w[LATCH_WORDS..]);
+        CoreConfig {
+            latch: LatchConfig::from_words(&latch),
+            modes: ModeConfig::from_words(&modes),
+        }
+    }
 }
 
 impl Default for CoreConfig {

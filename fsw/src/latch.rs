@@ -10,6 +10,9 @@ use crate::icd::{AnomalyScores, Channel, NUM_CHANNELS};
 /// Largest debounce window the latch supports (the window is a bit mask).
 pub const MAX_WINDOW: u8 = 32;
 
+/// Words of [`LatchConfig::to_words`].
+pub const LATCH_WORDS: usize = 10;
+
 /// Why a latch configuration was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -199,6 +202,50 @@ impl LatchConfig {
         (self.n, self.m)
     }
 
+    /// The configuration as the words it occupies in memory (the CRC's input, FSW-092): τ, the
+    /// four channel thresholds, N, M, K, the decision rule's code, and the deciding channels as a
+    /// bit mask.
+    pub fn to_words(&self) -> [u32; LATCH_WORDS] {
+        let mut w = [0; LATCH_WORDS];
+        w[0] = self.tau.to_bits();
+        for (slot, t) in w[1..=NUM_CHANNELS].iter_mut().zip(self.channel_tau) {
+            *slot = t.to_bits();
+        }
+        w[5] = u32::from(self.n);
+        w[6] = u32::from(self.m);
+        w[7] = self.k_clear;
+        w[8] = self.decide_on as u32;
+        w[9] = (0..NUM_CHANNELS).fold(0, |mask, i| mask | (u32::from(self.deciding[i]) << i));
+        w
+    }
+
+    /// Decodes [`Self::to_words`] without validation: what the latch would read from memory after
+    /// an upset (fault injection only; flight code builds configurations with [`Self::new`]).
+    /// Every decoded value keeps the latch panic-free: N and M are read modulo 256 as their
+    /// bytes would be, an unknown rule code reads as [`DecideOn::Either`].
+    pub(crate) fn from_words(w: &[u32; LATCH_WORDS]) -> Self {
+        let mut channel_tau = [0.0; NUM_CHANNELS];
+        for (t, bits) in channel_tau.iter_mut().zip(&w[1..=NUM_CHANNELS]) {
+            *t = f32::from_bits(*bits);
+        }
+        let mut deciding = [false; NUM_CHANNELS];
+        for (i, d) in deciding.iter_mut().enumerate() {
+            *d = w[9] & (1 << i) != 0;
+        }
+        LatchConfig {
+            tau: f32::from_bits(w[0]),
+            channel_tau,
+            n: w[5] as u8,
+            m: w[6] as u8,
+            k_clear: w[7],
+            decide_on: DecideOn::ALL
+                .get(w[8] as usize)
+                .copied()
+                .unwrap_or(DecideOn::Either),
+            deciding,
+        }
+    }
+
     /// Defaults (ours) for a detector calibrated to μ = 0, σ = 1: 3 of 5 samples to latch,
     /// 20 clean samples (1 s at 20 Hz) to clear, k = 3.2.
     pub fn default_unit() -> Self {
@@ -313,11 +360,10 @@ impl FaultLatch {
         let mut next = *self;
         next.last_scores = *scores;
         let above = cfg.is_above(scores);
-        let mask = if cfg.m == 32 {
-            u32::MAX
-        } else {
-            (1u32 << cfg.m) - 1
-        };
+        // M ≥ 32 keeps the whole window: only an upset configuration holds M > 32 (FSW-093).
+        let mask = 1u32
+            .checked_shl(u32::from(cfg.m))
+            .map_or(u32::MAX, |b| b - 1);
         next.window = ((self.window << 1) | above as u32) & mask;
         next.window_cycles
             .copy_within(0..MAX_WINDOW as usize - 1, 1);

@@ -7,6 +7,7 @@
 //! | module | job |
 //! |---|---|
 //! | [`icd`] | every type that crosses the boundary (`#[repr(C)]`, units and frames documented) |
+//! | [`integrity`] | CRCs of the tables and the configuration, the housekeeping scrub's checks |
 //! | [`rate_groups`] | the static rate-group table and the executive with cycle-slip detection |
 //! | [`modes`] | the modes, the one transition table, the pure mode step |
 //! | [`latch`] | the fault latch: τ = μ + k·σ, N-of-M to latch, K clean to clear |
@@ -28,6 +29,7 @@ pub mod executive;
 pub mod fdir;
 pub mod guard;
 pub mod icd;
+pub mod integrity;
 pub mod latch;
 pub mod log;
 pub mod modes;

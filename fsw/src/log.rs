@@ -53,6 +53,12 @@ pub fn emit(ev: &Event) {
             clamped
         ),
         EventKind::ThrottlesCleared => defmt::info!("[{=u32}] event throttles cleared", c),
+        EventKind::MemoryUpset { region, repaired } => defmt::error!(
+            "[{=u32}] memory upset in {}: repaired={=bool}",
+            c,
+            region,
+            repaired
+        ),
     }
 }
 

@@ -187,6 +187,10 @@ pub const TRANSITIONS: [TransitionRule; 23] = [
     rule(MpcFallback, MpcFailed, SafeHold),
 ];
 
+/// The table the mode step reads: [`TRANSITIONS`] as program data, so that the housekeeping scrub
+/// checks the very bytes the step decides by (FSW-091).
+pub static MODE_TABLE: [TransitionRule; TRANSITIONS.len()] = TRANSITIONS;
+
 /// Timing of the mode logic, in GNC cycles (20 per second).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ModeConfig {
@@ -215,6 +219,28 @@ impl ModeConfig {
         escalate_after_cycles: 20,
         mpc_lockout_cycles: 200,
     };
+}
+
+impl ModeConfig {
+    /// The configuration as the words it occupies in memory (boot, dwell, escalation, lockout).
+    pub const fn to_words(&self) -> [u32; 4] {
+        [
+            self.boot_cycles,
+            self.min_dwell_cycles,
+            self.escalate_after_cycles,
+            self.mpc_lockout_cycles,
+        ]
+    }
+
+    /// Decodes [`Self::to_words`] (every value is valid).
+    pub const fn from_words(w: &[u32; 4]) -> Self {
+        ModeConfig {
+            boot_cycles: w[0],
+            min_dwell_cycles: w[1],
+            escalate_after_cycles: w[2],
+            mpc_lockout_cycles: w[3],
+        }
+    }
 }
 
 impl Default for ModeConfig {
@@ -380,7 +406,9 @@ fn next_inference_fault_run(state: &ModeState, inputs: &ModeInputs) -> u32 {
 /// One cycle of the mode manager: a pure function of (cycle, state, inputs) (FSW-020).
 pub fn step(cfg: &ModeConfig, state: &ModeState, cycle: u32, inputs: &ModeInputs) -> ModeDecision {
     let active = triggers(cfg, state, cycle, inputs);
-    let fired = TRANSITIONS
+    // Read through black_box: the compiler may not fold the table into code, so the step reads
+    // the memory the scrub checks.
+    let fired = core::hint::black_box(&MODE_TABLE)
         .iter()
         .find(|r| r.from == state.mode && active.contains(r.trigger));
 

@@ -58,7 +58,11 @@ impl RateGroupSpec {
 
     /// Whether the group runs on `tick`.
     pub const fn is_due(&self, tick: u32) -> bool {
-        tick % self.divider == self.offset
+        // A zero divider (only an upset table holds one) runs the group never, not a panic.
+        match tick.checked_rem(self.divider) {
+            Some(r) => r == self.offset,
+            None => false,
+        }
     }
 }
 
@@ -87,6 +91,10 @@ pub const RATE_GROUPS: [RateGroupSpec; NUM_RATE_GROUPS] = [
         budget_us: 4_000,
     },
 ];
+
+/// The table the scheduler reads: [`RATE_GROUPS`] as program data, so that the housekeeping scrub
+/// checks the very bytes the scheduler runs by (FSW-091).
+pub static RATE_GROUP_TABLE: [RateGroupSpec; NUM_RATE_GROUPS] = RATE_GROUPS;
 
 // The table is in `GroupId` order and fits the frame; checked at compile time.
 const _: () = {
@@ -188,7 +196,8 @@ impl Scheduler {
         events: &mut EventLog,
     ) {
         let tick = self.tick;
-        for spec in RATE_GROUPS.iter() {
+        // Read through black_box, like the mode table: the scrub checks what this loop reads.
+        for spec in core::hint::black_box(&RATE_GROUP_TABLE).iter() {
             if !spec.is_due(tick) {
                 continue;
             }

@@ -149,6 +149,8 @@ pub struct PaperInputs<'a> {
     pub weights_dir: &'a Path,
     /// `docs/latency.md`, if present.
     pub latency_md: Option<String>,
+    /// `docs/reliability.md`, if present (the radiation-upset table).
+    pub reliability_md: Option<String>,
     /// `docs/figures/fig3_convergence.png` exists.
     pub fig3_present: bool,
     /// Provenance.
@@ -348,6 +350,8 @@ pub fn render(inp: &PaperInputs, fig1: Option<&str>, fig4: Option<&str>) -> Stri
     );
     s.push_str("## Latency breakdown\n\n");
     s.push_str(&latency_section(inp.latency_md.as_deref()));
+    s.push_str("\n## Radiation upsets (ours)\n\n");
+    s.push_str(&upset_section(inp.reliability_md.as_deref()));
     s.push_str("\n## Discussion (generated from the numbers above)\n\n");
     s.push_str(&discussion(inp));
     s.push_str("\n## Provenance\n\n");

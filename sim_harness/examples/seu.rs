@@ -1,111 +1,26 @@
-//! The radiation-upset campaign: SIL episodes in which bits of the learned pilot's weights flip
-//! during flight, with the housekeeping scrub on and off; docs/reliability.md carries its table.
+//! The radiation-upset campaign (the SIL's `seu` fault, `aeronav_sim::sil::upset`): SIL
+//! episodes in which one bit flips in the flight software's memory during flight; the table goes
+//! to docs/reliability.md and from there to the results page.
 //!
 //! cargo run -p aeronav-sim --release --example seu -- \
-//!     [--method ta-ppo] [--episodes 100] [--seed 950000] [--flips 1] [--threads 2]
+//!     [--method ta-ppo] [--episodes 100] [--seed 950000] [--threads 2]
 //!
-//! Each episode flies the evaluation plant without sensor faults; at a uniform time in
-//! [10 s, 40 s] `--flips` bits flip in the pilot's memory (any value the network reads, any of
-//! its 32 bits, or only bit 30, the exponent's top bit, which turns a weight of ~0.1 into
-//! ~10³⁷). Five arms fly the same seeds: no upset, uniform bits and bit 30, each scrubbed and
-//! not. It prints one row per arm: outcomes, the scrub's detection latency, and the share of
-//! the flight after the upset spent outside Nominal.
+//! Seven arms fly the same seeds, each upset at the same time: no upset; a uniform bit of the
+//! pilot's weights and bit 30 (the exponent's top bit), each with the weights scrub on and off;
+//! a bit of the flight core's configuration memory (its own scrub is always on); a bit of the
+//! navigation estimate (no scrub covers it). It prints one row per arm: outcomes, how many upsets
+//! were reported and how fast, and the share of the flight after the upset spent outside Nominal.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use aeronav_sim::config::FaultConfig;
-use aeronav_sim::sil::{FlightStack, Method, SilConfig, StackInit};
-use aeronav_sim::{Env, EnvConfig};
-use fsw::Mode;
-use models::rng::SplitMix64;
-use stack::ScrubEvent;
-
-#[derive(Clone, Copy, PartialEq)]
-enum Bits {
-    None,
-    Uniform,
-    ExponentTop,
-}
+use aeronav_sim::sil::executive::Outcome;
+use aeronav_sim::sil::upset::UPSET_WINDOW_S;
+use aeronav_sim::sil::{fly_upset_episode, Method, SilConfig, UpsetArm, UpsetEpisode, UpsetTarget};
+use aeronav_sim::EnvConfig;
 
 struct Arm {
     name: &'static str,
-    bits: Bits,
-    scrub: bool,
-}
-
-#[derive(Default, Clone)]
-struct EpisodeResult {
-    outcome: &'static str,
-    detect_s: Option<f32>,
-    upset_cycles: usize,
-    off_nominal_after: usize,
-    after: usize,
-    non_finite_flips: usize,
-}
-
-fn episode(method: Method, arm: &Arm, seed: u64, flips: u32) -> Result<EpisodeResult, String> {
-    let mut sil = SilConfig::evaluation(EnvConfig::train());
-    sil.env.faults = FaultConfig::none();
-    sil.stack.scrub_weights = arm.scrub;
-    let mut env = Env::new(sil.env.clone()).map_err(|e| e.to_string())?;
-    let (mut obs, _) = env.reset(seed);
-    let q0 = env.plant().ok_or("no plant")?.vehicle_state().att_q_ib;
-    let mut stack = FlightStack::new(
-        method,
-        &sil.stack,
-        &StackInit {
-            initial_att_q_ib: q0,
-        },
-    )
-    .map_err(|e| e.to_string())?;
-    let dt = sil.env.dt_s;
-    let mut rng = SplitMix64::new(seed ^ 0x5e0_5e0);
-    let onset = ((10.0 + 30.0 * rng.next_f32()) / dt) as usize;
-    let mut r = EpisodeResult::default();
-    let mut cycle = 0usize;
-    loop {
-        if cycle == onset && arm.bits != Bits::None {
-            for _ in 0..flips {
-                let pick = match arm.bits {
-                    Bits::ExponentTop => (rng.next_u64() & !31) | 30,
-                    _ => rng.next_u64(),
-                };
-                let f = stack
-                    .flip_weight_bit(pick)
-                    .ok_or("the method has no learned pilot")??;
-                r.non_finite_flips += usize::from(!f.after.is_finite());
-            }
-        }
-        let t = cycle as u64 * u64::from(fsw::icd::MAJOR_FRAME_US);
-        let out = stack.step(&obs, t);
-        if cycle >= onset {
-            r.after += 1;
-            r.off_nominal_after += usize::from(out.mode != Mode::Nominal);
-            r.upset_cycles += usize::from(out.weights_upset);
-            if out.scrub == ScrubEvent::Detected && r.detect_s.is_none() {
-                r.detect_s = Some((cycle - onset) as f32 * dt);
-            }
-        }
-        let step = env
-            .step(&out.command, out.fault_switch())
-            .map_err(|e| e.to_string())?;
-        obs = step.obs;
-        cycle += 1;
-        if step.terminated || step.truncated {
-            let i = &step.info;
-            r.outcome = match (i.success, i.collided, i.out_of_workspace) {
-                (true, _, _) => "success",
-                (_, true, _) => "collision",
-                (_, _, true) => "out of workspace",
-                _ => "time limit",
-            };
-            // An episode that ended before the upset says nothing about it.
-            if cycle <= onset {
-                r.outcome = "ended before the upset";
-            }
-            return Ok(r);
-        }
-    }
+    arm: UpsetArm,
 }
 
 fn pct(v: &mut [f32], p: f32) -> f32 {
@@ -115,7 +30,7 @@ fn pct(v: &mut [f32], p: f32) -> f32 {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut method = Method::TaPpo;
-    let (mut episodes, mut seed, mut flips, mut threads) = (100usize, 950_000u64, 1u32, 2usize);
+    let (mut episodes, mut seed, mut threads) = (100usize, 950_000u64, 2usize);
     let args: Vec<String> = std::env::args().skip(1).collect();
     for pair in args.chunks(2) {
         let [flag, v] = pair else {
@@ -125,41 +40,55 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "--method" => method = Method::parse(v)?,
             "--episodes" => episodes = v.parse()?,
             "--seed" => seed = v.parse()?,
-            "--flips" => flips = v.parse()?,
             "--threads" => threads = v.parse()?,
             _ => return Err(format!("unknown flag {flag}").into()),
         }
     }
+    let arm = |name, target, scrub_weights| Arm {
+        name,
+        arm: UpsetArm {
+            target,
+            scrub_weights,
+            window_s: UPSET_WINDOW_S,
+        },
+    };
     let arms = [
-        Arm {
-            name: "no upset",
-            bits: Bits::None,
-            scrub: true,
-        },
-        Arm {
-            name: "uniform bit, scrubbed",
-            bits: Bits::Uniform,
-            scrub: true,
-        },
-        Arm {
-            name: "uniform bit, not scrubbed",
-            bits: Bits::Uniform,
-            scrub: false,
-        },
-        Arm {
-            name: "bit 30, scrubbed",
-            bits: Bits::ExponentTop,
-            scrub: true,
-        },
-        Arm {
-            name: "bit 30, not scrubbed",
-            bits: Bits::ExponentTop,
-            scrub: false,
-        },
+        arm("no upset", None, true),
+        arm(
+            "weights, any bit, scrubbed",
+            Some(UpsetTarget::Weights),
+            true,
+        ),
+        arm(
+            "weights, any bit, not scrubbed",
+            Some(UpsetTarget::Weights),
+            false,
+        ),
+        arm(
+            "weights, bit 30, scrubbed",
+            Some(UpsetTarget::WeightExponent),
+            true,
+        ),
+        arm(
+            "weights, bit 30, not scrubbed",
+            Some(UpsetTarget::WeightExponent),
+            false,
+        ),
+        arm(
+            "core configuration (core scrub)",
+            Some(UpsetTarget::CoreMemory),
+            true,
+        ),
+        arm(
+            "navigation state (no scrub)",
+            Some(UpsetTarget::NavState),
+            true,
+        ),
     ];
     println!(
-        "Run: `cargo run -p aeronav-sim --release --example seu -- --method {} --episodes {episodes} --seed {seed} --flips {flips} --threads {threads}`",
-        method.name()
+        "Run: `cargo run -p aeronav-sim --release --example seu -- --method {} --episodes {episodes} --seed {seed} --threads {threads}`; flight code digest {}.",
+        method.name(),
+        aeronav_sim::sil::spec::FLIGHT_CODE_DIGEST,
     );
     println!();
     // The scrub's cost per housekeeping tick, on this method's shipped network.
@@ -176,7 +105,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .collect();
     println!(
-        "Scrub: {} values in {} ticks per pass ({} s at 1 Hz); one tick {:.0} µs median, {:.0} µs max over 200 (the housekeeping budget is 4,000 µs).",
+        "Weights scrub: {} values in {} ticks per pass ({} s at 1 Hz); one tick {:.0} µs median, {:.0} µs max over 200 (the housekeeping budget is 4,000 µs).",
         scrubber.values(),
         scrubber.ticks_per_pass(),
         scrubber.ticks_per_pass(),
@@ -184,11 +113,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         tick_us.last().copied().unwrap_or(0.0),
     );
     println!();
-    println!("| arm | success | collision | time limit | other | scrub detection, median / p95 / max s | cycles flown with upset weights pending (mean) | after the upset, cycles outside Nominal | flips to a non-finite value |");
-    println!("|---|---:|---:|---:|---:|---|---:|---:|---:|");
-    for arm in &arms {
+    println!("| arm | success | collision | time limit | other | upsets that changed memory | reported, median / p95 / max s | cycles the pilot was grounded (mean) | after the upset, cycles outside Nominal | upsets to a non-finite value |");
+    println!("|---|---:|---:|---:|---:|---:|---|---:|---:|---:|");
+    let started = std::time::Instant::now();
+    for a in &arms {
         let next = AtomicUsize::new(0);
-        let results: Vec<Result<EpisodeResult, String>> = std::thread::scope(|s| {
+        let results: Vec<(usize, Result<UpsetEpisode, String>)> = std::thread::scope(|s| {
             let workers: Vec<_> = (0..threads)
                 .map(|_| {
                     s.spawn(|| {
@@ -198,50 +128,66 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             if k >= episodes {
                                 return out;
                             }
-                            out.push((k, episode(method, arm, seed + k as u64, flips)));
+                            let r = fly_upset_episode(method, &sil, a.arm, seed + k as u64);
+                            out.push((k, r.map_err(|e| e.to_string())));
                         }
                     })
                 })
                 .collect();
-            let mut all: Vec<(usize, Result<EpisodeResult, String>)> = workers
+            workers
                 .into_iter()
                 .flat_map(|w| {
                     w.join()
                         .unwrap_or_else(|_| vec![(usize::MAX, Err("a worker panicked".into()))])
                 })
-                .collect();
-            all.sort_by_key(|(k, _)| *k);
-            all.into_iter().map(|(_, r)| r).collect()
+                .collect()
         });
-        let results: Vec<EpisodeResult> = results.into_iter().collect::<Result<_, _>>()?;
-        let n = |o: &str| results.iter().filter(|r| r.outcome == o).count();
-        let other = results.len() - n("success") - n("collision") - n("time limit");
-        let mut lat: Vec<f32> = results.iter().filter_map(|r| r.detect_s).collect();
-        let latency = if lat.is_empty() {
-            "—".to_string()
-        } else {
-            let (a, b) = (pct(&mut lat, 0.5), pct(&mut lat, 0.95));
-            format!(
-                "{a:.2} / {b:.2} / {:.2} ({} detected)",
-                lat.last().copied().unwrap_or(0.0),
-                lat.len()
-            )
+        let mut results = results;
+        results.sort_by_key(|(k, _)| *k);
+        let results: Vec<UpsetEpisode> = results
+            .into_iter()
+            .map(|(_, r)| r)
+            .collect::<Result<_, _>>()?;
+        // An episode that ended before the upset says nothing about it: counted under "other".
+        let flown: Vec<&UpsetEpisode> = results.iter().filter(|r| !r.ended_before).collect();
+        let n = |o: Outcome| flown.iter().filter(|r| r.outcome == o).count();
+        let other =
+            results.len() - n(Outcome::Success) - n(Outcome::Collision) - n(Outcome::Truncated);
+        let effective = flown.iter().filter(|r| r.effective).count();
+        let mut lat: Vec<f32> = flown.iter().filter_map(|r| r.detect_s).collect();
+        let latency = match (a.arm.target, lat.is_empty()) {
+            (None, _) => "—".to_string(),
+            (Some(_), true) => "0".to_string(),
+            (Some(_), false) => {
+                let (m, p95) = (pct(&mut lat, 0.5), pct(&mut lat, 0.95));
+                format!(
+                    "{} — {m:.2} / {p95:.2} / {:.2}",
+                    lat.len(),
+                    lat.last().copied().unwrap_or(0.0)
+                )
+            }
         };
-        let upset: f32 =
-            results.iter().map(|r| r.upset_cycles as f32).sum::<f32>() / results.len() as f32;
-        let (off, after) = results
-            .iter()
-            .fold((0, 0), |(o, a), r| (o + r.off_nominal_after, a + r.after));
+        let grounded =
+            flown.iter().map(|r| r.grounded_cycles as f32).sum::<f32>() / flown.len().max(1) as f32;
+        let (off, after) = flown.iter().fold((0, 0), |(o, n), r| {
+            (o + r.off_nominal_after, n + r.cycles_after)
+        });
         println!(
-            "| {} | {} | {} | {} | {} | {latency} | {upset:.1} | {:.1} % | {} |",
-            arm.name,
-            n("success"),
-            n("collision"),
-            n("time limit"),
+            "| {} | {} | {} | {} | {} | {} | {latency} | {grounded:.1} | {:.1} % | {} |",
+            a.name,
+            n(Outcome::Success),
+            n(Outcome::Collision),
+            n(Outcome::Truncated),
             other,
+            if a.arm.target.is_some() {
+                effective.to_string()
+            } else {
+                "—".into()
+            },
             100.0 * off as f32 / after.max(1) as f32,
-            results.iter().map(|r| r.non_finite_flips).sum::<usize>(),
+            flown.iter().filter(|r| r.non_finite).count(),
         );
     }
+    eprintln!("flown in {:.0} s", started.elapsed().as_secs_f32());
     Ok(())
 }

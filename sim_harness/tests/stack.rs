@@ -114,3 +114,43 @@ fn sil_051_stack_driven_by_recorded_frames_matches_executive() {
         );
     }
 }
+
+/// SIL-091: the `seu` fault. An upset of the flight core's configuration memory is reported by
+/// the core's next 1 Hz scrub (≤ 1 s); an upset of the navigation estimate flies without a panic;
+/// a weights upset on a method without a learned pilot is a typed error; the same seed flies the
+/// same episode twice, bit for bit.
+#[test]
+fn sil_091_seu_fault_reported_and_deterministic() {
+    use aeronav_sim::sil::{fly_upset_episode, SilError, UpsetArm, UpsetTarget};
+    let mut cfg = SilConfig::evaluation(EnvConfig::train());
+    cfg.env.max_steps = 6 * 20;
+    let arm = |target| UpsetArm {
+        target: Some(target),
+        scrub_weights: true,
+        window_s: (1.0, 3.0),
+    };
+    let mut reported = 0;
+    for seed in 0..4 {
+        let core = fly_upset_episode(Method::MpcFdir, &cfg, arm(UpsetTarget::CoreMemory), seed)
+            .expect("mpc-fdir flies");
+        assert!(!core.ended_before, "seed {seed}");
+        if core.effective {
+            let s = core
+                .detect_s
+                .expect("an upset that changed memory is reported");
+            assert!(s <= 1.0, "reported after {s} s");
+            reported += 1;
+        }
+        let again = fly_upset_episode(Method::MpcFdir, &cfg, arm(UpsetTarget::CoreMemory), seed)
+            .expect("mpc-fdir flies");
+        assert_eq!(core, again);
+        let nav = fly_upset_episode(Method::MpcFdir, &cfg, arm(UpsetTarget::NavState), seed)
+            .expect("mpc-fdir flies");
+        assert!(nav.effective && nav.cycles_after > 0);
+    }
+    assert!(reported >= 3, "{reported} of 4 upsets changed memory");
+    match fly_upset_episode(Method::Mpc, &cfg, arm(UpsetTarget::Weights), 0) {
+        Err(SilError::InvalidParameter { field: "upset", .. }) => {}
+        other => panic!("expected a typed error, got {other:?}"),
+    }
+}

@@ -344,6 +344,26 @@ impl FlightStack {
         self.pilot.as_ref().map(|p| flip_bit(p.store(), pick))
     }
 
+    /// Flips one bit of the flight core's RAM (`region`'s word image; see
+    /// [`FlightCore::inject_upset`]): the SIL's upset of the core's configuration, repaired by
+    /// the core's own housekeeping scrub. True if what is stored changed.
+    pub fn flip_core_bit(&mut self, region: fsw::integrity::Region, word: usize, bit: u32) -> bool {
+        self.core.inject_upset(region, word, bit)
+    }
+
+    /// Flips one bit of the navigation filter's state estimate (see
+    /// [`NavFilter::flip_state_bit`]): the SIL's upset of the flight state, which no scrub covers
+    /// (the estimate changes every cycle); the filter's own innovation gate and beacon reset are
+    /// what meet it.
+    pub fn flip_nav_bit(&mut self, pick: u64) -> gnc::nav::StateFlip {
+        self.nav.flip_state_bit(pick)
+    }
+
+    /// The navigation filter's acceptance counters (its beacon resets among them).
+    pub fn nav_counters(&self) -> gnc::nav::NavCounters {
+        self.nav.counters()
+    }
+
     /// The method flown.
     pub fn method(&self) -> Method {
         self.method

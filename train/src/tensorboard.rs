@@ -8,6 +8,7 @@
 //! axis is the run's time, and a resumed run writes the same file as an uninterrupted one would
 //! from the same rows. NaN values (no finished episode yet) are left out.
 
+use fsw::integrity::crc32c;
 use std::path::{Path, PathBuf};
 
 use super::error::{io_err, Result};
@@ -137,19 +138,6 @@ pub fn write_beside(csv: &Path, bytes: &[u8]) -> Result<PathBuf> {
     }
     std::fs::write(&path, bytes).map_err(|e| io_err(&path, e))?;
     Ok(path)
-}
-
-/// CRC-32C (Castagnoli, reflected polynomial 0x82F63B78), bitwise: records are small and
-/// written once per training iteration.
-pub fn crc32c(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in data {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = (crc >> 1) ^ (0x82F6_3B78 & (crc & 1).wrapping_neg());
-        }
-    }
-    !crc
 }
 
 /// TFRecord's masked CRC: rotated right by 15 and offset, so a CRC of data holding CRCs stays

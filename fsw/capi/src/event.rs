@@ -32,6 +32,10 @@ pub enum EventId {
     CommandSanitized = 6,
     /// Ground reset the event throttles. No payload.
     ThrottlesCleared = 7,
+    /// The housekeeping scrub found the core's memory corrupt. `arg = [region code, repaired
+    /// (0/1), 0]`; regions: 0 mode table, 1 rate-group table, 2 configuration, 3 its shadow,
+    /// 4 its CRC. Not repaired: the learned policy stays grounded until the core is rebuilt.
+    MemoryUpset = 8,
 }
 
 /// Why an input was rejected (`arg[1]` of an `INPUT_REJECTED` record).
@@ -117,6 +121,11 @@ impl From<&Event> for EventRecord {
                 0.0,
             ),
             EventKind::ThrottlesCleared => (EventId::ThrottlesCleared, [0; 3], 0.0),
+            EventKind::MemoryUpset { region, repaired } => (
+                EventId::MemoryUpset,
+                [region as u32, u32::from(repaired), 0],
+                0.0,
+            ),
         };
         EventRecord {
             cycle: ev.cycle,
@@ -132,6 +141,7 @@ mod tests {
     use super::*;
     use fsw::events::Port;
     use fsw::icd::{Channel, UnknownCode};
+    use fsw::integrity::Region;
     use fsw::modes::{Mode, Transition, Trigger};
     use fsw::rate_groups::GroupId;
 
@@ -206,5 +216,11 @@ mod tests {
 
         let r = rec(EventKind::ThrottlesCleared);
         assert_eq!((r.cycle, r.id, r.arg, r.value), (42, 7, [0; 3], 0.0));
+
+        let r = rec(EventKind::MemoryUpset {
+            region: Region::ConfigCrc,
+            repaired: true,
+        });
+        assert_eq!((r.id, r.arg), (8, [4, 1, 0]));
     }
 }

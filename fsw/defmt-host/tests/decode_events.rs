@@ -13,7 +13,8 @@ use fsw::icd::{
     opcode, ActuatorCommand, Channel, CycleInputs, GroundCommandWire, InferenceStatus, MpcStatus,
     MAJOR_FRAME_US,
 };
-use fsw::rate_groups::{Clock, RATE_GROUPS};
+use fsw::integrity::Region;
+use fsw::rate_groups::{Clock, GroupId, RATE_GROUPS};
 use fsw::{CoreConfig, FlightCore};
 
 /// A flight clock that moves only when read, by `step` µs per read: the scheduler reads it before
@@ -50,6 +51,10 @@ const BAD_OPCODE_CYCLE: u32 = 95;
 const BAD_OPCODE: u8 = 200;
 /// Cycle ground inhibits the thrusters.
 const INHIBIT_CYCLE: u32 = 100;
+/// Cycle after which one bit of the configuration's shadow copy is flipped; the next housekeeping
+/// tick's scrub repairs it (the flight never reads the shadow, so nothing else changes).
+const UPSET_CYCLE: u32 = 75;
+const SCRUB_CYCLE: u32 = 81;
 
 fn inputs(cycle: u32) -> CycleInputs {
     let mut i = CycleInputs {
@@ -152,6 +157,10 @@ fn render(ev: &Event) -> (&'static str, String) {
             format!("[{c}] command sanitized: non_finite={non_finite} clamped={clamped}"),
         ),
         EventKind::ThrottlesCleared => ("info", format!("[{c}] event throttles cleared")),
+        EventKind::MemoryUpset { region, repaired } => (
+            "error",
+            format!("[{c}] memory upset in {region:?}: repaired={repaired}"),
+        ),
     }
 }
 
@@ -177,6 +186,9 @@ fn run_script(cfg: CoreConfig) -> (Vec<Event>, Vec<u8>) {
             QUIET_STEP_US
         });
         core.step(&clock, &i, &mut ());
+        if cycle == UPSET_CYCLE {
+            assert!(core.inject_upset(Region::ConfigShadow, 0, 17));
+        }
     }
     let ring: Vec<Event> = core.events().iter().copied().collect();
     // The ring is large enough to hold the whole script, so it is the complete record.
@@ -206,6 +218,10 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
     let recovered_at = clear_at.max(escalate_at + cfg.modes.min_dwell_cycles);
     assert!(escalate_at < clear_at && recovered_at > clear_at && recovered_at < INHIBIT_CYCLE);
     assert!(recovered_at < CLEAR_THROTTLES_CYCLE);
+    let housekeeping = &RATE_GROUPS[GroupId::Housekeeping.index()];
+    assert!(clear_at < UPSET_CYCLE && SCRUB_CYCLE < recovered_at);
+    assert!((UPSET_CYCLE + 1..SCRUB_CYCLE).all(|c| !housekeeping.is_due(c)));
+    assert!(housekeeping.is_due(SCRUB_CYCLE));
 
     let (ring, encoded) = run_script(cfg);
     // Simulated time and a pure core: the log itself is bit-identical from run to run, except that
@@ -271,6 +287,11 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
             format!("fault cleared after {} cycles", clear_at - latch_at),
         ),
         s(
+            SCRUB_CYCLE,
+            "error",
+            "memory upset in ConfigShadow: repaired=true".into(),
+        ),
+        s(
             recovered_at,
             "info",
             "mode MpcFallback -> Nominal on Recovered".into(),
@@ -314,7 +335,8 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
         EventKind::InputRejected { .. } => 5,
         EventKind::CommandSanitized { .. } => 6,
         EventKind::ThrottlesCleared => 7,
+        EventKind::MemoryUpset { .. } => 8,
     };
     let seen: std::collections::BTreeSet<u8> = ring.iter().map(|e| shape(&e.kind)).collect();
-    assert_eq!(seen.len(), 8, "shapes logged: {seen:?}");
+    assert_eq!(seen.len(), 9, "shapes logged: {seen:?}");
 }

@@ -485,4 +485,39 @@ impl NavFilter {
     pub fn counters(&self) -> NavCounters {
         self.counters
     }
+
+    /// Flips one bit of the state estimate, as a radiation upset would (fault injection for the
+    /// SIL's `seu` fault; flight code never calls it). `pick` chooses uniformly among the 9 × 64
+    /// bits of position, velocity and gyro bias; the attitude is left out, since a unit
+    /// quaternion with one bit flipped is no longer one and the filter stores it normalized.
+    pub fn flip_state_bit(&mut self, pick: u64) -> StateFlip {
+        let component = (pick / 64 % 9) as usize;
+        let bit = (pick % 64) as u32;
+        let slot = match component {
+            0..=2 => &mut self.p_i[component],
+            3..=5 => &mut self.v_i[component - 3],
+            _ => &mut self.b_g[component - 6],
+        };
+        let before = *slot;
+        *slot = f64::from_bits(before.to_bits() ^ (1 << bit));
+        StateFlip {
+            component,
+            bit,
+            before,
+            after: *slot,
+        }
+    }
+}
+
+/// One bit flipped in the state estimate by [`NavFilter::flip_state_bit`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateFlip {
+    /// 0–2 position, 3–5 velocity, 6–8 gyro bias (x, y, z each).
+    pub component: usize,
+    /// Bit of the f64, 0 (mantissa's lowest) to 63 (sign).
+    pub bit: u32,
+    /// The value before the flip.
+    pub before: f64,
+    /// The value after.
+    pub after: f64,
 }

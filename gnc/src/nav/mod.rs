@@ -11,4 +11,4 @@ mod filter;
 pub mod model;
 
 pub use config::{NavConfig, NavError, MAG_REF_INERTIAL};
-pub use filter::{InnovationRatios, NavCounters, NavFilter, NavOutput};
+pub use filter::{InnovationRatios, NavCounters, NavFilter, NavOutput, StateFlip};

@@ -287,6 +287,28 @@ pub(crate) fn collision_table(result: &CampaignResult) -> String {
     s
 }
 
+/// The text of `page` between `<!-- {name}:begin -->` and `<!-- {name}:end -->`, trimmed.
+fn between_markers(page: &str, name: &str) -> Option<String> {
+    let begin = format!("<!-- {name}:begin -->");
+    let a = page.find(&begin)? + begin.len();
+    let b = page[a..].find(&format!("<!-- {name}:end -->"))? + a;
+    Some(page[a..b].trim().to_string())
+}
+
+/// Radiation upsets: the `seu` campaign's table from `docs/reliability.md` (between its markers).
+pub(crate) fn upset_section(reliability_md: Option<&str>) -> String {
+    const RUN: &str = "cargo run -p aeronav-sim --release --example seu";
+    match reliability_md.and_then(|t| between_markers(t, "seu-table")) {
+        Some(t) => format!(
+            "The SIL's `seu` fault (ours; the paper names radiation as its premise but reports no upset \
+             campaign): one bit flipped during flight in the flight software's memory, the same seeds in \
+             every arm. Read from `docs/reliability.md`, where the arms and the scrubs are described \
+             (not re-run by `aeronav paper`: it flies its own campaign, `{RUN}`).\n\n{t}\n"
+        ),
+        None => format!("`docs/reliability.md` has no upset table yet: run `{RUN}`.\n"),
+    }
+}
+
 /// Latency: the bench's table from `docs/latency.md` (between its markers), beside the paper's.
 pub(crate) fn latency_section(latency_md: Option<&str>) -> String {
     let mut s = String::new();
@@ -296,16 +318,7 @@ pub(crate) fn latency_section(latency_md: Option<&str>) -> String {
         "| paper, Jetson Orin NX, ms | {} | {} | {} | {} |\n",
         PAPER_LATENCY_MS[0].1, PAPER_LATENCY_MS[1].1, PAPER_LATENCY_MS[2].1, PAPER_LATENCY_MS[3].1
     );
-    let table = latency_md.and_then(|t| {
-        let a = t.find("<!-- latency-table:begin -->")?;
-        let b = t.find("<!-- latency-table:end -->")?;
-        (a < b).then(|| {
-            t[a + "<!-- latency-table:begin -->".len()..b]
-                .trim()
-                .to_string()
-        })
-    });
-    match table {
+    match latency_md.and_then(|t| between_markers(t, "latency-table")) {
         Some(t) => {
             s.push_str(
                 "Ours, read from `docs/latency.md` (not re-run by `aeronav paper`: the full bench takes \

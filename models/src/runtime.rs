@@ -16,6 +16,7 @@ use crate::error::{ModelError, Result};
 use crate::features::{
     single_input, validate_observation, Observation, IMU_FEATURES, RADIATION_FEATURES,
 };
+use crate::params::ParamMode;
 
 /// What one decision produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,6 +74,11 @@ impl InferenceRuntime {
     /// Loads a weights file (config from its metadata) once, at init, for inference.
     pub fn load(path: &Path) -> Result<Self> {
         Self::new(Agent::load_inference(path)?)
+    }
+
+    /// [`InferenceRuntime::load`] from the file's bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        Self::new(Agent::from_bytes_with_mode(bytes, ParamMode::Inference)?)
     }
 
     /// The agent.

@@ -94,7 +94,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The scrub's cost per housekeeping tick, on this method's shipped network.
     let sil = SilConfig::evaluation(EnvConfig::train());
     let agent = models::Agent::load_inference(&method.weights_path(&sil.stack.weights_dir))?;
-    let mut scrubber = stack::scrub::Scrubber::new(agent.store())?;
+    let mut scrubber =
+        stack::scrub::Scrubber::new(agent.store(), stack::scrub::FlightTensors::All)?;
     let mut tick_us: Vec<f32> = (0..200)
         .map(|_| {
             let t = std::time::Instant::now();

@@ -18,6 +18,18 @@ pub const WEIGHTS_KEY: &str = "weights_fnv1a64";
 /// Its key for the detector calibration's digest.
 pub const CALIBRATION_KEY: &str = "calibration_fnv1a64";
 
+/// The key under which `method`'s calibration digest is kept in its weights owner's manifest:
+/// [`CALIBRATION_KEY`] for the owner itself, `<method>.calibration_fnv1a64` for a method that
+/// flies another's weights (`ta-ppo-fused`: its calibration sits in `ta-ppo`'s manifest, which
+/// is the only one its files have).
+pub fn calibration_key(method: Method) -> String {
+    if method.weights_method() == method {
+        CALIBRATION_KEY.into()
+    } else {
+        format!("{}.{CALIBRATION_KEY}", method.name())
+    }
+}
+
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 const FNV_PRIME: u64 = 0x0100_0000_01b3;
 
@@ -85,19 +97,42 @@ pub fn set_field(path: &Path, field: &str, value: serde_json::Value) -> std::io:
 /// Records the digests of `method`'s weights and (if there is one) calibration in
 /// `weights_dir` in its manifest's `files` field ([`set_field`]); `false` (nothing written)
 /// without a manifest. Each writer of those files calls it right after writing them, before
-/// anything loads them again. The manifest is the method's own; a method flying another's
-/// weights (`ta-ppo-fused`) has none, and its weights are recorded in their owner's.
+/// anything loads them again.
+///
+/// The owner of weights rewrites the whole field, so new weights drop the digests of every
+/// calibration made for the old ones. A method flying another's weights (`ta-ppo-fused`) has no
+/// manifest: its calibration's digest is added to the owner's under [`calibration_key`], every
+/// other digest kept; the owner's weights digest must be there already (they were written
+/// before anything could be calibrated on them).
 pub fn record_files(method: Method, weights_dir: &Path) -> std::io::Result<bool> {
-    let path = manifest_path(weights_dir, method);
+    let owner = method.weights_method();
+    let path = manifest_path(weights_dir, owner);
     if !path.is_file() {
         return Ok(false);
     }
     let calibration = method.calibration_path(weights_dir);
-    let files = files_field(
-        &method.weights_path(weights_dir),
-        calibration.is_file().then_some(calibration.as_path()),
-    )?;
-    set_field(&path, FILES_FIELD, files)
+    if owner == method {
+        let files = files_field(
+            &method.weights_path(weights_dir),
+            calibration.is_file().then_some(calibration.as_path()),
+        )?;
+        return set_field(&path, FILES_FIELD, files);
+    }
+    let invalid = |reason: String| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: {reason}", path.display()),
+        )
+    };
+    let mut files = recorded_files(owner, &path)
+        .map_err(|e| invalid(e.to_string()))?
+        .ok_or_else(|| {
+            invalid(format!(
+                "no `{FILES_FIELD}` with the weights' digest to add to"
+            ))
+        })?;
+    files.insert(calibration_key(method), file_digest(&calibration)?.into());
+    set_field(&path, FILES_FIELD, files.into())
 }
 
 /// `<weights_dir>/<method>.manifest.json`.
@@ -105,29 +140,68 @@ pub fn manifest_path(weights_dir: &Path, method: Method) -> std::path::PathBuf {
     weights_dir.join(format!("{}.manifest.json", method.name()))
 }
 
-/// Checks `method`'s files in `weights_dir` against the digests their manifests record, if they
-/// record any: the weights against the manifest of the method that owns them (`ta-ppo-fused`
-/// flies `ta-ppo`'s), the calibration against the method's own. A manifest that cannot be read
-/// as JSON, or whose `files` is not an object naming the weights, is an error too: a damaged
-/// manifest must not switch the check off.
-pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
-    let owner = method.weights_method();
+/// A method's files as read once from its weights folder, their digests checked: what the
+/// stack parses is the very bytes that were checked, so a file swapped between a check and a
+/// parse cannot fly.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CheckedFiles {
+    /// The weights' bytes (`None` for a method without weights).
+    pub weights: Option<Vec<u8>>,
+    /// The calibration's bytes (`None` if the method has no calibration file there).
+    pub calibration: Option<Vec<u8>>,
+}
+
+/// Reads `method`'s files in `weights_dir` once and checks them against the digests the
+/// manifest of the weights' owner records, if it records any (`ta-ppo-fused` flies `ta-ppo`'s
+/// weights, and its calibration's digest is kept there under [`calibration_key`]). A manifest
+/// that cannot be read as JSON, or whose `files` is not an object naming the weights, is an
+/// error too: a damaged manifest must not switch the check off.
+pub fn read_checked(method: Method, weights_dir: &Path) -> Result<CheckedFiles, MethodError> {
+    let weights_path = method.weights_path(weights_dir);
+    let weights = if method.needs_weights() {
+        Some(
+            std::fs::read(&weights_path).map_err(|e| MethodError::LoadFailed {
+                method: method.name(),
+                path: weights_path.display().to_string(),
+                reason: e.to_string(),
+            })?,
+        )
+    } else {
+        None
+    };
+    let calibration_path = method.calibration_path(weights_dir);
+    let calibration = match std::fs::read(&calibration_path) {
+        Ok(b) => Some(b),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            return Err(MethodError::CalibrationInvalid {
+                method: method.name(),
+                path: calibration_path.display().to_string(),
+                reason: e.to_string(),
+                command: method.calibrate_command(weights_dir),
+            })
+        }
+    };
+    let files = CheckedFiles {
+        weights,
+        calibration,
+    };
+    let path = manifest_path(weights_dir, method.weights_method());
+    let Some(recorded) = recorded_files(method, &path)? else {
+        return Ok(files);
+    };
     let checks = [
-        (owner, WEIGHTS_KEY, method.weights_path(weights_dir)),
+        (WEIGHTS_KEY.to_string(), &weights_path, &files.weights),
         (
-            method,
-            CALIBRATION_KEY,
-            method.calibration_path(weights_dir),
+            calibration_key(method),
+            &calibration_path,
+            &files.calibration,
         ),
     ];
-    for (m, key, file) in checks {
-        let Some(files) = recorded_files(method, &manifest_path(weights_dir, m))? else {
+    for (key, file, bytes) in checks {
+        let Some(expected) = recorded.get(&key) else {
             continue;
         };
-        let Some(expected) = files.get(key) else {
-            continue;
-        };
-        let path = manifest_path(weights_dir, m);
         let expected = expected.as_str().ok_or_else(|| {
             unreadable(
                 method,
@@ -135,12 +209,10 @@ pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
                 format!("`{FILES_FIELD}.{key}` is not a string"),
             )
         })?;
-        let found = file_digest(&file).map_err(|e| MethodError::DigestMismatch {
-            method: method.name(),
-            path: file.display().to_string(),
-            expected: expected.into(),
-            found: format!("unreadable: {e}"),
-        })?;
+        let found = match bytes {
+            Some(b) => format!("{:016x}", fnv1a64(b)),
+            None => "missing".into(),
+        };
         if found != expected {
             return Err(MethodError::DigestMismatch {
                 method: method.name(),
@@ -150,7 +222,7 @@ pub fn verify(method: Method, weights_dir: &Path) -> Result<(), MethodError> {
             });
         }
     }
-    Ok(())
+    Ok(files)
 }
 
 /// The `files` object of the manifest at `path`; `None` without a manifest or without the

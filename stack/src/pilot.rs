@@ -31,11 +31,28 @@ pub struct LearnedPilot {
 }
 
 impl LearnedPilot {
-    /// Loads `path` for `method` and checks that its input sizes match the sensors, whose camera
-    /// is `camera_size` (W, H) pixels.
+    /// [`LearnedPilot::from_bytes`] of the file at `path` (no manifest check: the flight stack
+    /// reads its files through `manifest::read_checked`).
     pub fn load(
         method: Method,
         path: &Path,
+        camera_size: (usize, usize),
+    ) -> Result<Self, MethodError> {
+        let bytes = std::fs::read(path).map_err(|e| MethodError::LoadFailed {
+            method: method.name(),
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_bytes(method, path, &bytes, camera_size)
+    }
+
+    /// Builds `method`'s pilot from the bytes of its weights file (`path` names it in errors) and
+    /// checks that its input sizes match the sensors, whose camera is `camera_size` (W, H)
+    /// pixels.
+    pub fn from_bytes(
+        method: Method,
+        path: &Path,
+        bytes: &[u8],
         camera_size: (usize, usize),
     ) -> Result<Self, MethodError> {
         let fail = |reason: String| MethodError::LoadFailed {
@@ -44,11 +61,11 @@ impl LearnedPilot {
             reason,
         };
         let (runtime, want) = if method == Method::SacCnn {
-            let r = SacRuntime::load(path).map_err(|e| fail(e.to_string()))?;
+            let r = SacRuntime::from_bytes(bytes).map_err(|e| fail(e.to_string()))?;
             let want = (r.lidar_len(), r.camera_len());
             (Runtime::Sac(Box::new(r)), want)
         } else {
-            let r = InferenceRuntime::load(path).map_err(|e| fail(e.to_string()))?;
+            let r = InferenceRuntime::from_bytes(bytes).map_err(|e| fail(e.to_string()))?;
             let want = (r.lidar_len(), r.camera_len());
             (Runtime::Agent(Box::new(r)), want)
         };
@@ -87,11 +104,21 @@ impl LearnedPilot {
         }
     }
 
-    /// Every tensor of the loaded network (what the weight scrubber digests).
+    /// Every tensor of the loaded network (the weight scrubber digests those of
+    /// [`Self::flight_tensors`]).
     pub fn store(&self) -> &models::params::ParamStore {
         match &self.runtime {
             Runtime::Agent(r) => r.agent().store(),
             Runtime::Sac(r) => r.networks().store(),
+        }
+    }
+
+    /// The tensors of [`Self::store`] a decision reads (what the weight scrubber digests).
+    pub fn flight_tensors(&self) -> crate::scrub::FlightTensors {
+        match &self.runtime {
+            Runtime::Agent(_) => crate::scrub::FlightTensors::All,
+            // SacRuntime::decide runs the encoder and the actor's mean only.
+            Runtime::Sac(_) => crate::scrub::FlightTensors::Prefixed(&["cnn.", "sac.actor."]),
         }
     }
 

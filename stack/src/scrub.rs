@@ -48,11 +48,38 @@ pub struct Scrubber {
     cursor: usize,
 }
 
-/// Every tensor the network reads, by name: the parameters, then the transposed copies.
-fn resident(store: &ParamStore) -> Vec<(String, &Var)> {
-    let params = store.vars().iter().map(|(n, v)| (n.clone(), v));
-    let copies = store.transposed().iter().map(|(n, v)| (format!("{n}ᵀ"), v));
-    params.chain(copies).collect()
+/// Which of a store's tensors the flight reads, and so the scrub covers and an upset can hit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightTensors {
+    /// Every tensor: the on-policy agents run encoder, actor, critic and detector each decision.
+    All,
+    /// Those whose names start with one of these prefixes: SAC flies its encoder and actor; its
+    /// critics and target networks only train, and an upset there would ground the pilot for
+    /// nothing.
+    Prefixed(&'static [&'static str]),
+}
+
+impl FlightTensors {
+    fn covers(self, name: &str) -> bool {
+        match self {
+            FlightTensors::All => true,
+            FlightTensors::Prefixed(p) => p.iter().any(|p| name.starts_with(p)),
+        }
+    }
+}
+
+/// Every tensor the flight reads, by name: the parameters, then the transposed copies.
+fn resident(store: &ParamStore, flight: FlightTensors) -> Vec<(String, &Var)> {
+    let params = store.vars().iter().map(|(n, v)| (n, n.clone(), v));
+    let copies = store
+        .transposed()
+        .iter()
+        .map(|(n, v)| (n, format!("{n}ᵀ"), v));
+    params
+        .chain(copies)
+        .filter(|(n, _, _)| flight.covers(n))
+        .map(|(_, name, v)| (name, v))
+        .collect()
 }
 
 fn digest(t: &Tensor, start: usize, len: usize) -> Result<u64, String> {
@@ -61,12 +88,13 @@ fn digest(t: &Tensor, start: usize, len: usize) -> Result<u64, String> {
 }
 
 impl Scrubber {
-    /// Digests every chunk of `store` as it is now (call right after loading the file).
-    pub fn new(store: &ParamStore) -> Result<Self, String> {
+    /// Digests every chunk of `store` the flight reads as it is now (call right after loading
+    /// the file).
+    pub fn new(store: &ParamStore, flight: FlightTensors) -> Result<Self, String> {
         let mut names = Vec::new();
         let mut tensors = Vec::new();
         let mut chunks = Vec::new();
-        for (i, (name, var)) in resident(store).into_iter().enumerate() {
+        for (i, (name, var)) in resident(store, flight).into_iter().enumerate() {
             let t = var.as_tensor().clone();
             let n = t.elem_count();
             for start in (0..n).step_by(CHUNK_VALUES) {
@@ -163,8 +191,8 @@ pub struct Flip {
 /// scrubber covers and its 32 bits: the SIL's radiation upset. Not a flight function: the plant
 /// side of a simulation calls it. The storage is shared with every fork of the pilot, so a
 /// fork sees the flip too.
-pub fn flip_bit(store: &ParamStore, pick: u64) -> Result<Flip, String> {
-    let all = resident(store);
+pub fn flip_bit(store: &ParamStore, flight: FlightTensors, pick: u64) -> Result<Flip, String> {
+    let all = resident(store, flight);
     let total: usize = all.iter().map(|(_, v)| v.elem_count()).sum();
     if total == 0 {
         return Err("the network holds no values".into());

@@ -21,7 +21,7 @@ use gnc::mpc::{to_icd, Mpc, Obstacle};
 use gnc::nav::NavFilter;
 use gnc::safe::{PiSafe, SafeConfig, SafeMode};
 
-use crate::calibration::{CalibrationError, DetectorCalibration};
+use crate::calibration::DetectorCalibration;
 use crate::config::{FaultHooks, StackConfig};
 use crate::error::StackError;
 use crate::frame::SensorInput;
@@ -195,12 +195,12 @@ impl FlightStack {
         arming: Arming,
     ) -> Result<Self, StackError> {
         method.check_available(&cfg.weights_dir)?;
-        crate::manifest::verify(method, &cfg.weights_dir)?;
+        let files = crate::manifest::read_checked(method, &cfg.weights_dir)?;
         let mut core_cfg = cfg.core;
         let mut channel_scores = true;
-        let (pilot, scores) = if method.needs_weights() {
+        let (pilot, scores) = if let Some(bytes) = &files.weights {
             let path = method.weights_path(&cfg.weights_dir);
-            let mut p = LearnedPilot::load(method, &path, cfg.camera_size)?;
+            let mut p = LearnedPilot::from_bytes(method, &path, bytes, cfg.camera_size)?;
             let armed = arming == Arming::Calibrated;
             let scores = if !(p.has_detector() && method.has_fault_module()) {
                 ScoreSource::None
@@ -216,7 +216,8 @@ impl FlightStack {
                 ScoreSource::Vae { armed }
             };
             if armed && !matches!(scores, ScoreSource::None) {
-                core_cfg.latch = load_calibration(method, &cfg.weights_dir)?;
+                core_cfg.latch =
+                    load_calibration(method, &cfg.weights_dir, files.calibration.as_deref())?;
             }
             (Some(p), scores)
         } else if method.has_fault_module() {
@@ -232,7 +233,8 @@ impl FlightStack {
         let mpc = Mpc::new(cfg.mpc).map_err(|e| StackError::MpcSetup(e.to_string()))?;
         let scrub = match &pilot {
             Some(p) if cfg.scrub_weights => Some(WeightScrub {
-                scrubber: Scrubber::new(p.store()).map_err(StackError::Scrub)?,
+                scrubber: Scrubber::new(p.store(), p.flight_tensors())
+                    .map_err(StackError::Scrub)?,
                 upset: None,
                 weights_dir: cfg.weights_dir.clone(),
                 camera_size: cfg.camera_size,
@@ -314,12 +316,23 @@ impl FlightStack {
             };
         }
         let path = self.method.weights_path(&ws.weights_dir);
-        let reloaded = crate::manifest::verify(self.method, &ws.weights_dir)
-            .and_then(|()| LearnedPilot::load(self.method, &path, ws.camera_size))
+        let reloaded = crate::manifest::read_checked(self.method, &ws.weights_dir)
+            .and_then(|files| {
+                // Invariant: a stack with a pilot flies a method that needs weights, so
+                // read_checked read them; a None is refused like any failed reload.
+                let bytes = files.weights.ok_or_else(|| MethodError::LoadFailed {
+                    method: self.method.name(),
+                    path: path.display().to_string(),
+                    reason: "no weights read".into(),
+                })?;
+                LearnedPilot::from_bytes(self.method, &path, &bytes, ws.camera_size)
+            })
             .ok()
             .and_then(|mut p| {
                 p.set_channel_scores(ws.channel_scores);
-                Scrubber::new(p.store()).ok().map(|s| (p, s))
+                Scrubber::new(p.store(), p.flight_tensors())
+                    .ok()
+                    .map(|s| (p, s))
             })
             .filter(|(_, s)| s.same_digests(&ws.scrubber));
         match reloaded {
@@ -341,7 +354,9 @@ impl FlightStack {
     /// Flips one bit of the learned pilot's weights (see [`crate::scrub::flip_bit`]): the SIL's
     /// radiation upset, applied from outside the flight software. `None` without a pilot.
     pub fn flip_weight_bit(&mut self, pick: u64) -> Option<Result<Flip, String>> {
-        self.pilot.as_ref().map(|p| flip_bit(p.store(), pick))
+        self.pilot
+            .as_ref()
+            .map(|p| flip_bit(p.store(), p.flight_tensors(), pick))
     }
 
     /// Flips one bit of the flight core's RAM (`region`'s word image; see
@@ -499,9 +514,12 @@ impl FlightStack {
 
 /// The latch of `method`'s calibration beside its weights in `weights_dir`; missing or unusable
 /// is a typed error naming the file and the command that writes it.
+/// The latch configuration from `method`'s calibration, whose bytes (`None`: no file) were read
+/// and checked by [`crate::manifest::read_checked`].
 fn load_calibration(
     method: Method,
     weights_dir: &Path,
+    bytes: Option<&[u8]>,
 ) -> Result<fsw::latch::LatchConfig, StackError> {
     let path = method.calibration_path(weights_dir);
     let command = method.calibrate_command(weights_dir);
@@ -511,16 +529,16 @@ fn load_calibration(
         reason,
         command: command.clone(),
     };
-    let cal = DetectorCalibration::load(&path).map_err(|e| match e {
-        CalibrationError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            MethodError::CalibrationMissing {
-                method: method.name(),
-                path: path.display().to_string(),
-                command: command.clone(),
-            }
+    let Some(bytes) = bytes else {
+        return Err(MethodError::CalibrationMissing {
+            method: method.name(),
+            path: path.display().to_string(),
+            command,
         }
-        other => invalid(other.to_string()),
-    })?;
+        .into());
+    };
+    let text = std::str::from_utf8(bytes).map_err(|e| invalid(e.to_string()))?;
+    let cal = DetectorCalibration::parse(text, &path).map_err(|e| invalid(e.to_string()))?;
     // The fused detector has no overall score on a failed decision, so it may only decide on its
     // channels, which the monitors score every cycle.
     if method.has_frame_monitors() && cal.decide_on != fsw::latch::DecideOn::Channels {

@@ -33,7 +33,8 @@ fn stk_008_a_non_unit_initial_attitude_is_refused() {
 
 /// STK-009: a weights folder whose manifest records its files' digests (`files`) flies only
 /// those files: a calibration or weights file changed after it was written is refused with a
-/// typed error naming the file (also for `ta-ppo-fused`, which flies `ta-ppo`'s weights), a
+/// typed error naming the file (also for `ta-ppo-fused`, which flies `ta-ppo`'s weights and
+/// whose calibration's digest `ta-ppo`'s manifest keeps under its own key), a
 /// manifest that is not JSON or whose `files` is not an object naming the weights is refused,
 /// and a folder without a manifest is not checked.
 #[test]
@@ -105,6 +106,39 @@ fn stk_009_files_that_differ_from_their_manifest_are_refused() {
         "the fused method's weights are checked too"
     );
     std::fs::write(&files[0], &originals[0]).expect("restore");
+    // Its calibration's digest is kept in ta-ppo's manifest under its own key, written by
+    // record_files and checked at build.
+    let fused_cal = Method::TaPpoFused.calibration_path(&dir);
+    assert!(stack::manifest::record_files(Method::TaPpoFused, &dir).expect("recorded"));
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&files[2]).expect("read")).expect("json");
+    let key = stack::manifest::calibration_key(Method::TaPpoFused);
+    assert_eq!(key, "ta-ppo-fused.calibration_fnv1a64");
+    let orig_doc: serde_json::Value =
+        serde_json::from_slice(&originals[2]).expect("the shipped manifest is JSON");
+    assert_eq!(
+        doc["files"]["weights_fnv1a64"],
+        orig_doc["files"]["weights_fnv1a64"]
+    );
+    assert_eq!(
+        doc["files"][&key].as_str(),
+        Some(
+            stack::manifest::file_digest(&fused_cal)
+                .expect("digest")
+                .as_str()
+        )
+    );
+    assert!(fused().is_ok());
+    let text = std::fs::read_to_string(&fused_cal).expect("read");
+    std::fs::write(&fused_cal, text.replacen("aeronav", "aeronaV", 1)).expect("edit");
+    match fused() {
+        Err(StackError::Method(MethodError::DigestMismatch { path, .. })) => {
+            assert!(path.ends_with("ta-ppo-fused.calibration.json"), "{path}")
+        }
+        other => panic!("an edited fused calibration: {other:?}"),
+    }
+    std::fs::write(&fused_cal, text).expect("restore");
+    std::fs::write(&files[2], &originals[2]).expect("restore");
     // A `files` that is not an object naming the weights does not switch the check off.
     let manifest = String::from_utf8(originals[2].clone()).expect("utf-8");
     let doc: serde_json::Value = serde_json::from_str(&manifest).expect("json");
@@ -236,4 +270,35 @@ fn stk_010_without_the_scrub_an_upset_goes_unreported() {
         assert_eq!(out.scrub, ScrubEvent::None);
         assert!(!out.weights_upset);
     }
+}
+
+/// STK-010: SAC-CNN's scrub and its upsets cover what its decision reads, the encoder and the
+/// actor, and none of the critics or target networks that only train.
+#[test]
+fn stk_010_sac_scrub_covers_the_flown_networks_only() {
+    let preset = SensorPreset::Train;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
+    let cfg = StackConfig::evaluation(preset, dir);
+    let init = StackInit {
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+    };
+    let mut stack = FlightStack::new(Method::SacCnn, &cfg, &init).expect("sac-cnn builds");
+    assert!(stack.scrub_ticks_per_pass().is_some());
+    let mut rng = models::rng::SplitMix64::new(10);
+    let mut seen = std::collections::BTreeSet::new();
+    for _ in 0..200 {
+        let f = stack
+            .flip_weight_bit(rng.next_u64())
+            .expect("a pilot")
+            .expect("flipped");
+        let name = f.tensor.trim_end_matches('ᵀ');
+        assert!(
+            name.starts_with("cnn.") || name.starts_with("sac.actor."),
+            "{}",
+            f.tensor
+        );
+        seen.insert(name.split('.').take(2).collect::<Vec<_>>().join("."));
+    }
+    assert!(seen.iter().any(|s| s.starts_with("cnn.")), "{seen:?}");
+    assert!(seen.iter().any(|s| s.starts_with("sac.actor")), "{seen:?}");
 }

@@ -23,10 +23,14 @@ pub struct CalibrateArgs {
     /// ta-ppo-no-vit-no-lstm).
     #[arg(long)]
     pub method: String,
-    /// Directory of the weight files; `<method>.safetensors` is updated in place and
-    /// `<method>.calibration.json` written beside it.
+    /// Directory the weights are read from (with their manifest).
     #[arg(long, default_value = DEFAULT_WEIGHTS_DIR)]
     pub weights: PathBuf,
+    /// Run folder the calibrated files are written to: the weights file (the VAEs are written
+    /// into it), `<method>.calibration.json` and the manifest, copied there from `--weights`
+    /// first. The shipped files are rewritten only by `--out models/weights`.
+    #[arg(long, default_value = "target/calibrate-out")]
+    pub out: PathBuf,
     /// Nominal rollouts (a third held out for τ).
     #[arg(long, default_value_t = 12)]
     pub episodes: usize,
@@ -56,9 +60,10 @@ pub struct CalibrateArgs {
     /// Plant sensor preset: train (matches `small` weights) or paper.
     #[arg(long, default_value = "train")]
     pub preset: String,
-    /// Page whose generated section receives the results.
-    #[arg(long, default_value = "docs/detector.md")]
-    pub doc: PathBuf,
+    /// Page whose generated section receives the results; unless given, `docs/detector.md` when
+    /// `--out` is the shipped folder (the page describes the shipped calibration), none otherwise.
+    #[arg(long)]
+    pub doc: Option<PathBuf>,
     /// Print the results only, write no page.
     #[arg(long)]
     pub no_doc: bool,
@@ -72,6 +77,8 @@ pub struct CalibrateArgs {
 /// Runs the command.
 pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     let cfg = config(args)?;
+    stage_run_folder(cfg.method, &args.weights, &args.out)?;
+    let doc = doc_page(args);
     if cfg.method.has_frame_monitors() {
         let rule = ::train::monitor_cal::TauRule::ALL
             .into_iter()
@@ -88,20 +95,20 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
         for f in files {
             println!("wrote {}", f.display());
         }
-        if !args.no_doc {
+        if let Some(doc) = &doc {
             write_section_between(
-                &args.doc,
+                doc,
                 &table,
                 crate::calibrate_monitors::BEGIN,
                 crate::calibrate_monitors::END,
             )
             .map_err(|source| {
                 CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
-                    path: args.doc.display().to_string(),
+                    path: doc.display().to_string(),
                     source,
                 })
             })?;
-            println!("results written to {}", args.doc.display());
+            println!("results written to {}", doc.display());
         }
         return Ok(());
     }
@@ -116,7 +123,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
         bar.set_message(p.phase);
     })?;
     bar.finish_and_clear();
-    let manifest = manifest_path(&args.weights, cfg.method);
+    let manifest = manifest_path(&args.out, cfg.method);
     let record = calibration_record(&report, &cfg.provenance, &crate::paper::utc_now());
     if set_manifest_field(&manifest, MANIFEST_CALIBRATION, record)? {
         println!("calibration recorded in {}", manifest.display());
@@ -131,14 +138,63 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     set_manifest_field(&manifest, MANIFEST_CONFIG, agent_config)?;
     let table = render(&report, &cfg.provenance, &cfg);
     print!("{table}");
-    if !args.no_doc {
-        write_section(&args.doc, &table).map_err(|source| {
+    if let Some(doc) = &doc {
+        write_section(doc, &table).map_err(|source| {
             CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
-                path: args.doc.display().to_string(),
+                path: doc.display().to_string(),
                 source,
             })
         })?;
-        println!("results written to {}", args.doc.display());
+        println!("results written to {}", doc.display());
+    }
+    println!("calibrated files in {}", args.out.display());
+    Ok(())
+}
+
+/// The page the results go to: `--doc`, else the detector page when the shipped folder is
+/// calibrated, else none; `--no-doc` writes none.
+fn doc_page(args: &CalibrateArgs) -> Option<PathBuf> {
+    if args.no_doc {
+        return None;
+    }
+    args.doc.clone().or_else(|| {
+        (args.out == Path::new(DEFAULT_WEIGHTS_DIR)).then(|| PathBuf::from("docs/detector.md"))
+    })
+}
+
+/// Copies the files calibration reads and rewrites (the weights' owner's weights and manifest)
+/// from `weights` into the run folder `out`, so that the source folder is never written; nothing
+/// to do when they are the same folder. A file the source lacks is not copied (the calibration
+/// then fails on it as it would in place, or goes without a manifest).
+fn stage_run_folder(method: Method, weights: &Path, out: &Path) -> Result<(), CalibrateError> {
+    let io = |path: &Path, source: std::io::Error| {
+        CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
+            path: path.display().to_string(),
+            source,
+        })
+    };
+    let same = match (weights.canonicalize(), out.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => weights == out,
+    };
+    if same {
+        return Ok(());
+    }
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let owner = method.weights_method();
+    let mut files = vec![owner.weights_path(weights), manifest_path(weights, owner)];
+    if owner != method {
+        // The fused calibration also reads the owner's own calibration (its VAE's τ).
+        files.push(owner.calibration_path(weights));
+    }
+    for from in files {
+        let Some(name) = from.file_name() else {
+            continue;
+        };
+        if from.is_file() {
+            let to = out.join(name);
+            std::fs::copy(&from, &to).map_err(|e| io(&to, e))?;
+        }
     }
     Ok(())
 }
@@ -187,7 +243,7 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
         })?;
     let mut sil = SilConfig::evaluation(env);
     sil.env.max_steps = args.seconds.saturating_mul(fsw::icd::GNC_RATE_HZ);
-    sil.stack.weights_dir = args.weights.clone();
+    sil.stack.weights_dir = args.out.clone();
     let mut cfg = CalibrateConfig::new(method, sil);
     cfg.episodes = args.episodes;
     cfg.fallback_episodes = args.fallback_episodes;
@@ -200,9 +256,10 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     let s = args.seconds as f32;
     cfg.fault_onset_s = (10.0f32.min(s / 4.0), (s / 2.0).max(10.0f32.min(s / 4.0)));
     cfg.provenance = format!(
-        "aeronav calibrate --method {} --weights {} --episodes {}{} --seed {} --seconds {} --epochs {} --false-alarm-episodes {} --fault-episodes {} --preset {}",
+        "aeronav calibrate --method {} --weights {} --out {} --episodes {}{} --seed {} --seconds {} --epochs {} --false-alarm-episodes {} --fault-episodes {} --preset {}",
         method.name(),
         args.weights.display(),
+        args.out.display(),
         args.episodes,
         if args.fallback_episodes > 0 {
             format!(" --fallback-episodes {}", args.fallback_episodes)
@@ -338,6 +395,71 @@ mod tests {
             format!("# head\n\n{BEGIN}\nnew\n{END}\n\n## tail\n")
         );
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// CLI-002: calibration writes into a run folder by default: the weights' owner's files are
+    /// copied there and the source folder is not written; the detector page is written by
+    /// default only when the shipped folder is calibrated.
+    #[test]
+    fn cli_002_calibration_stages_a_run_folder_and_leaves_the_source() {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: CalibrateArgs,
+        }
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["calibrate", "--method", "ta-ppo-fused"];
+            argv.extend_from_slice(extra);
+            Cli::parse_from(argv).args
+        };
+        let a = parse(&[]);
+        assert_eq!(a.out, PathBuf::from("target/calibrate-out"));
+        assert_eq!(doc_page(&a), None);
+        let shipped = parse(&["--out", DEFAULT_WEIGHTS_DIR]);
+        assert_eq!(doc_page(&shipped), Some(PathBuf::from("docs/detector.md")));
+        assert_eq!(
+            doc_page(&parse(&["--out", DEFAULT_WEIGHTS_DIR, "--no-doc"])),
+            None
+        );
+
+        let root = std::env::temp_dir().join(format!("aeronav-cli-002-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let (src, out) = (root.join("src"), root.join("run"));
+        std::fs::create_dir_all(&src).unwrap();
+        let owner = Method::TaPpo;
+        let names = [
+            owner.weights_path(&src),
+            manifest_path(&src, owner),
+            owner.calibration_path(&src),
+        ];
+        for (k, f) in names.iter().enumerate() {
+            std::fs::write(f, format!("file {k}")).unwrap();
+        }
+        let listing = |d: &Path| {
+            let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(d)
+                .unwrap()
+                .map(|e| {
+                    let e = e.unwrap();
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    (name, std::fs::read(e.path()).unwrap())
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        let before = listing(&src);
+        stage_run_folder(Method::TaPpoFused, &src, &out).unwrap();
+        assert_eq!(listing(&src), before, "the source folder is untouched");
+        assert_eq!(
+            listing(&out),
+            before,
+            "the run folder holds copies of the owner's files"
+        );
+        // The same folder twice: nothing copied onto itself.
+        stage_run_folder(Method::TaPpo, &src, &src).unwrap();
+        assert_eq!(listing(&src), before);
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     /// SIL-056: `aeronav calibrate` records itself in the method's manifest: command, build,

@@ -39,9 +39,11 @@ impl GroupWork for () {}
 #[derive(Debug, Clone)]
 pub struct FlightCore {
     memory: ConfigStore,
-    /// A memory fault the scrub could not repair; while set, the policy's inference reads as
-    /// unavailable (FSW-093).
+    /// The first memory fault the scrub could not repair; while set, the policy's inference
+    /// reads as unavailable (FSW-093).
     memory_fault: Option<Region>,
+    /// Regions whose lasting fault has been raised (bit `Region as u8`), so each is raised once.
+    faults_raised: u8,
     upsets_repaired: u32,
     fdir: FdirState,
     scheduler: Scheduler,
@@ -61,6 +63,7 @@ impl FlightCore {
         FlightCore {
             memory: ConfigStore::new(cfg),
             memory_fault: None,
+            faults_raised: 0,
             upsets_repaired: 0,
             fdir: FdirState::boot(0),
             scheduler: Scheduler::new(),
@@ -86,6 +89,7 @@ impl FlightCore {
         let mut tick = Tick {
             memory: &mut self.memory,
             memory_fault: &mut self.memory_fault,
+            faults_raised: &mut self.faults_raised,
             upsets_repaired: &mut self.upsets_repaired,
             state: &self.fdir,
             inputs,
@@ -189,8 +193,9 @@ impl FlightCore {
         self.memory.active()
     }
 
-    /// The memory fault the housekeeping scrub could not repair, if any (FSW-093). It lasts until
-    /// the executive builds a new core from a good image and configuration.
+    /// The first memory fault the housekeeping scrub could not repair, if any (FSW-093). A
+    /// configuration fault lasts until the executive builds a new core from a good
+    /// configuration, a program-table fault until the program image is reloaded.
     pub fn memory_fault(&self) -> Option<Region> {
         self.memory_fault
     }
@@ -242,6 +247,7 @@ impl FlightCore {
 struct Tick<'a, W> {
     memory: &'a mut ConfigStore,
     memory_fault: &'a mut Option<Region>,
+    faults_raised: &'a mut u8,
     upsets_repaired: &'a mut u32,
     state: &'a FdirState,
     inputs: &'a CycleInputs,
@@ -273,18 +279,21 @@ impl<W> Tick<'_, W> {
                         },
                     );
                 }
-                // A lasting fault is raised once, when it is first found.
-                ScrubFinding::Fault(region) if self.memory_fault.is_none() => {
-                    *self.memory_fault = Some(region);
-                    events.raise(
-                        self.cycle,
-                        EventKind::MemoryUpset {
-                            region,
-                            repaired: false,
-                        },
-                    );
+                // A lasting fault is raised once per region, when it is first found.
+                ScrubFinding::Fault(region) => {
+                    self.memory_fault.get_or_insert(region);
+                    let bit = 1u8 << (region as u8);
+                    if *self.faults_raised & bit == 0 {
+                        *self.faults_raised |= bit;
+                        events.raise(
+                            self.cycle,
+                            EventKind::MemoryUpset {
+                                region,
+                                repaired: false,
+                            },
+                        );
+                    }
                 }
-                ScrubFinding::Fault(_) => {}
             }
         }
     }
@@ -476,33 +485,47 @@ mod tests {
     }
 
     /// FSW-094: the core flies on whatever one upset leaves in its configuration (every bit of
-    /// every word; N and M out of range, τ NaN or negative, a zero K) without a panic, and every
-    /// command it sends is finite and within ±1 until and after the scrub repairs it.
+    /// every word, from configurations with N = 1, 2 and 3 and K = 1 and 20, so that N and K of
+    /// 0, M out of range, τ NaN or negative are all reached) without a panic, and every command
+    /// it sends is finite and within ±1 until and after the scrub repairs it.
     #[test]
     fn fsw_094_any_config_upset_flies_safely() {
         let clock = Ticking(Cell::new(0));
-        let cfg = CoreConfig::default();
-        for word in 0..crate::fdir::CONFIG_WORDS {
-            for bit in 0..32 {
-                let mut core = FlightCore::new(cfg);
-                for c in 0..25 {
-                    core.step(&clock, &healthy(c, 0.0), &mut ());
+        let unit = crate::latch::TauCalibration {
+            mu: 0.0,
+            sigma: 1.0,
+            k: 3.2,
+        };
+        let configs = [(1, 1, 1), (2, 3, 20), (3, 5, 20)].map(|(n, m, k)| CoreConfig {
+            latch: match crate::latch::LatchConfig::new(unit, [3.2; 4], n, m, k) {
+                Ok(l) => l,
+                Err(e) => panic!("{e:?}"),
+            },
+            ..CoreConfig::default()
+        });
+        for cfg in configs {
+            for word in 0..crate::fdir::CONFIG_WORDS {
+                for bit in 0..32 {
+                    let mut core = FlightCore::new(cfg);
+                    for c in 0..25 {
+                        core.step(&clock, &healthy(c, 0.0), &mut ());
+                    }
+                    core.inject_upset(Region::Config, word, bit);
+                    for c in 25..70 {
+                        // Scores that cross τ and fall back, so the latch's whole logic runs.
+                        let score = if (30..36).contains(&c) { 9.0 } else { 0.0 };
+                        let out = core.step(&clock, &healthy(c, score), &mut ());
+                        assert!(
+                            out.command
+                                .to_array()
+                                .iter()
+                                .all(|x| x.is_finite() && x.abs() <= 1.0),
+                            "word {word} bit {bit}"
+                        );
+                    }
+                    assert_eq!(*core.config(), cfg, "word {word} bit {bit}");
+                    assert_eq!(core.memory_fault(), None);
                 }
-                core.inject_upset(Region::Config, word, bit);
-                for c in 25..70 {
-                    // Scores that cross τ and fall back, so the latch's whole logic runs.
-                    let score = if (30..36).contains(&c) { 9.0 } else { 0.0 };
-                    let out = core.step(&clock, &healthy(c, score), &mut ());
-                    assert!(
-                        out.command
-                            .to_array()
-                            .iter()
-                            .all(|x| x.is_finite() && x.abs() <= 1.0),
-                        "word {word} bit {bit}"
-                    );
-                }
-                assert_eq!(*core.config(), cfg, "word {word} bit {bit}");
-                assert_eq!(core.memory_fault(), None);
             }
         }
     }

@@ -8,7 +8,8 @@
 //!   vehicle). Their CRCs are computed at compile time from the source tables; the scrub
 //!   recomputes them over the statics the mode step and the scheduler read. The core cannot
 //!   rewrite its own program image, so a mismatch is a memory fault that lasts until the
-//!   executive reloads the image (a new [`FlightCore`](crate::FlightCore)).
+//!   program image is reloaded (a new [`FlightCore`](crate::FlightCore) reads the same
+//!   statics, and would find the fault again).
 //! - **The configuration** ([`CoreConfig`]) lives in RAM with a shadow copy and the CRC taken at
 //!   init: three witnesses, so any one upset is outvoted and repaired at the next scrub
 //!   ([`ConfigStore::scrub`]).
@@ -269,7 +270,8 @@ mod tests {
         );
     }
 
-    /// FSW-091: any one-bit change of a table row is found (every field's code, every bit).
+    /// FSW-091: a change of any field of any row is found: each mode-table field to another
+    /// valid code, each rate-group id to another group, every bit of divider, offset and budget.
     #[test]
     fn fsw_091_every_table_bit_flip_is_found() {
         use crate::modes::{Mode, Trigger};
@@ -289,8 +291,21 @@ mod tests {
                 Trigger::Recovered
             };
             assert_eq!(check_mode_table(&t), ScrubFinding::Fault(Region::ModeTable));
+            let mut t = TRANSITIONS;
+            t[i].from = if t[i].from == Mode::Passive {
+                Mode::Boot
+            } else {
+                Mode::Passive
+            };
+            assert_eq!(check_mode_table(&t), ScrubFinding::Fault(Region::ModeTable));
         }
         for i in 0..RATE_GROUPS.len() {
+            let mut t = RATE_GROUPS;
+            t[i].id = RATE_GROUPS[(i + 1) % RATE_GROUPS.len()].id;
+            assert_eq!(
+                check_rate_table(&t),
+                ScrubFinding::Fault(Region::RateGroupTable)
+            );
             for bit in 0..32 {
                 let mut t = RATE_GROUPS;
                 t[i].budget_us ^= 1 << bit;
@@ -300,6 +315,12 @@ mod tests {
                 );
                 let mut t = RATE_GROUPS;
                 t[i].divider ^= 1 << bit;
+                assert_eq!(
+                    check_rate_table(&t),
+                    ScrubFinding::Fault(Region::RateGroupTable)
+                );
+                let mut t = RATE_GROUPS;
+                t[i].offset ^= 1 << bit;
                 assert_eq!(
                     check_rate_table(&t),
                     ScrubFinding::Fault(Region::RateGroupTable)

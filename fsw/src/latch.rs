@@ -221,8 +221,8 @@ impl LatchConfig {
 
     /// Decodes [`Self::to_words`] without validation: what the latch would read from memory after
     /// an upset (fault injection only; flight code builds configurations with [`Self::new`]).
-    /// Every decoded value keeps the latch panic-free: N and M are read modulo 256 as their
-    /// bytes would be, an unknown rule code reads as [`DecideOn::Either`].
+    /// N and M are read modulo 256 as their bytes would be, an unknown rule code reads as
+    /// [`DecideOn::Either`]; [`FaultLatch::step`] is panic-free on every value (FSW-094).
     pub(crate) fn from_words(w: &[u32; LATCH_WORDS]) -> Self {
         let mut channel_tau = [0.0; NUM_CHANNELS];
         for (t, bits) in channel_tau.iter_mut().zip(&w[1..=NUM_CHANNELS]) {
@@ -375,7 +375,9 @@ impl FaultLatch {
         };
 
         let mut event = None;
-        if !self.latched && next.window.count_ones() >= u32::from(cfg.n) {
+        // N is at least 1 (LatchConfig::new); an upset N of 0 is read as 1, so a latch always
+        // has an above-τ sample in its window to date its onset by (FSW-094).
+        if !self.latched && next.window.count_ones() >= u32::from(cfg.n.max(1)) {
             // Onset: the oldest above-τ sample still in the window (its highest set bit).
             let oldest = 31 - next.window.leading_zeros() as usize;
             let onset = next.window_cycles[oldest];

@@ -93,9 +93,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!();
     // The scrub's cost per housekeeping tick, on this method's shipped network.
     let sil = SilConfig::evaluation(EnvConfig::train());
-    let agent = models::Agent::load_inference(&method.weights_path(&sil.stack.weights_dir))?;
-    let mut scrubber =
-        stack::scrub::Scrubber::new(agent.store(), stack::scrub::FlightTensors::All)?;
+    let pilot = stack::pilot::LearnedPilot::load(
+        method,
+        &method.weights_path(&sil.stack.weights_dir),
+        sil.stack.camera_size,
+    )?;
+    let mut scrubber = stack::scrub::Scrubber::new(pilot.store(), pilot.flight_tensors())?;
     let mut tick_us: Vec<f32> = (0..200)
         .map(|_| {
             let t = std::time::Instant::now();

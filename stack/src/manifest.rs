@@ -147,82 +147,87 @@ pub fn manifest_path(weights_dir: &Path, method: Method) -> std::path::PathBuf {
 pub struct CheckedFiles {
     /// The weights' bytes (`None` for a method without weights).
     pub weights: Option<Vec<u8>>,
-    /// The calibration's bytes (`None` if the method has no calibration file there).
-    pub calibration: Option<Vec<u8>>,
+    /// The calibration: `None` without a file, the read's error if it could not be read (an
+    /// error only for a stack that needs it), its bytes otherwise.
+    pub calibration: Option<Result<Vec<u8>, String>>,
 }
 
 /// Reads `method`'s files in `weights_dir` once and checks them against the digests the
 /// manifest of the weights' owner records, if it records any (`ta-ppo-fused` flies `ta-ppo`'s
-/// weights, and its calibration's digest is kept there under [`calibration_key`]). A manifest
-/// that cannot be read as JSON, or whose `files` is not an object naming the weights, is an
-/// error too: a damaged manifest must not switch the check off.
+/// weights, and its calibration's digest is kept there under [`calibration_key`]). A file whose
+/// digest is recorded must be readable and match. A manifest that cannot be read as JSON, or
+/// whose `files` is not an object naming the weights, is an error too: a damaged manifest must
+/// not switch the check off; so is a borrowed calibration whose digest the owner's manifest
+/// does not hold (the owner's weights were written again after it was calibrated on them).
 pub fn read_checked(method: Method, weights_dir: &Path) -> Result<CheckedFiles, MethodError> {
     let weights_path = method.weights_path(weights_dir);
-    let weights = if method.needs_weights() {
-        Some(
-            std::fs::read(&weights_path).map_err(|e| MethodError::LoadFailed {
-                method: method.name(),
-                path: weights_path.display().to_string(),
-                reason: e.to_string(),
-            })?,
-        )
-    } else {
-        None
-    };
+    let weights = method
+        .needs_weights()
+        .then(|| std::fs::read(&weights_path).map_err(|e| e.to_string()));
     let calibration_path = method.calibration_path(weights_dir);
     let calibration = match std::fs::read(&calibration_path) {
-        Ok(b) => Some(b),
+        Ok(b) => Some(Ok(b)),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => {
+        Err(e) => Some(Err(e.to_string())),
+    };
+    let path = manifest_path(weights_dir, method.weights_method());
+    let recorded = recorded_files(method, &path)?;
+    if let Some(recorded) = &recorded {
+        let borrowed = method.weights_method() != method;
+        let key = calibration_key(method);
+        if borrowed && calibration.is_some() && !recorded.contains_key(&key) {
             return Err(MethodError::CalibrationInvalid {
                 method: method.name(),
                 path: calibration_path.display().to_string(),
-                reason: e.to_string(),
+                reason: format!(
+                    "{} records no `{FILES_FIELD}.{key}`: its weights were written after this \
+                     calibration, which may not fit them",
+                    path.display()
+                ),
                 command: method.calibrate_command(weights_dir),
-            })
-        }
-    };
-    let files = CheckedFiles {
-        weights,
-        calibration,
-    };
-    let path = manifest_path(weights_dir, method.weights_method());
-    let Some(recorded) = recorded_files(method, &path)? else {
-        return Ok(files);
-    };
-    let checks = [
-        (WEIGHTS_KEY.to_string(), &weights_path, &files.weights),
-        (
-            calibration_key(method),
-            &calibration_path,
-            &files.calibration,
-        ),
-    ];
-    for (key, file, bytes) in checks {
-        let Some(expected) = recorded.get(&key) else {
-            continue;
-        };
-        let expected = expected.as_str().ok_or_else(|| {
-            unreadable(
-                method,
-                &path,
-                format!("`{FILES_FIELD}.{key}` is not a string"),
-            )
-        })?;
-        let found = match bytes {
-            Some(b) => format!("{:016x}", fnv1a64(b)),
-            None => "missing".into(),
-        };
-        if found != expected {
-            return Err(MethodError::DigestMismatch {
-                method: method.name(),
-                path: file.display().to_string(),
-                expected: expected.into(),
-                found,
             });
         }
+        let checks = [
+            (WEIGHTS_KEY.to_string(), &weights_path, weights.as_ref()),
+            (key, &calibration_path, calibration.as_ref()),
+        ];
+        for (key, file, bytes) in checks {
+            let Some(expected) = recorded.get(&key) else {
+                continue;
+            };
+            let expected = expected.as_str().ok_or_else(|| {
+                unreadable(
+                    method,
+                    &path,
+                    format!("`{FILES_FIELD}.{key}` is not a string"),
+                )
+            })?;
+            let found = match bytes {
+                Some(Ok(b)) => format!("{:016x}", fnv1a64(b)),
+                Some(Err(e)) => format!("unreadable: {e}"),
+                None => "missing".into(),
+            };
+            if found != expected {
+                return Err(MethodError::DigestMismatch {
+                    method: method.name(),
+                    path: file.display().to_string(),
+                    expected: expected.into(),
+                    found,
+                });
+            }
+        }
     }
-    Ok(files)
+    let weights = weights
+        .transpose()
+        .map_err(|reason| MethodError::LoadFailed {
+            method: method.name(),
+            path: weights_path.display().to_string(),
+            reason,
+        })?;
+    Ok(CheckedFiles {
+        weights,
+        calibration,
+    })
 }
 
 /// The `files` object of the manifest at `path`; `None` without a manifest or without the

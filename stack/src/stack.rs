@@ -217,7 +217,7 @@ impl FlightStack {
             };
             if armed && !matches!(scores, ScoreSource::None) {
                 core_cfg.latch =
-                    load_calibration(method, &cfg.weights_dir, files.calibration.as_deref())?;
+                    load_calibration(method, &cfg.weights_dir, files.calibration.as_ref())?;
             }
             (Some(p), scores)
         } else if method.has_fault_module() {
@@ -512,14 +512,13 @@ impl FlightStack {
     }
 }
 
-/// The latch of `method`'s calibration beside its weights in `weights_dir`; missing or unusable
-/// is a typed error naming the file and the command that writes it.
-/// The latch configuration from `method`'s calibration, whose bytes (`None`: no file) were read
-/// and checked by [`crate::manifest::read_checked`].
+/// The latch of `method`'s calibration in `weights_dir`, from the file as
+/// [`crate::manifest::read_checked`] read and checked it; missing or unusable is a typed error
+/// naming the file and the command that writes it.
 fn load_calibration(
     method: Method,
     weights_dir: &Path,
-    bytes: Option<&[u8]>,
+    file: Option<&Result<Vec<u8>, String>>,
 ) -> Result<fsw::latch::LatchConfig, StackError> {
     let path = method.calibration_path(weights_dir);
     let command = method.calibrate_command(weights_dir);
@@ -529,13 +528,17 @@ fn load_calibration(
         reason,
         command: command.clone(),
     };
-    let Some(bytes) = bytes else {
-        return Err(MethodError::CalibrationMissing {
-            method: method.name(),
-            path: path.display().to_string(),
-            command,
+    let bytes = match file {
+        None => {
+            return Err(MethodError::CalibrationMissing {
+                method: method.name(),
+                path: path.display().to_string(),
+                command,
+            }
+            .into())
         }
-        .into());
+        Some(Err(reason)) => return Err(invalid(reason.clone()).into()),
+        Some(Ok(bytes)) => bytes,
     };
     let text = std::str::from_utf8(bytes).map_err(|e| invalid(e.to_string()))?;
     let cal = DetectorCalibration::parse(text, &path).map_err(|e| invalid(e.to_string()))?;

@@ -109,11 +109,29 @@ fn stk_009_files_that_differ_from_their_manifest_are_refused() {
     // Its calibration's digest is kept in ta-ppo's manifest under its own key, written by
     // record_files and checked at build.
     let fused_cal = Method::TaPpoFused.calibration_path(&dir);
+    let key = stack::manifest::calibration_key(Method::TaPpoFused);
+    assert_eq!(key, "ta-ppo-fused.calibration_fnv1a64");
+    // Without its digest in ta-ppo's manifest (ta-ppo's weights written after it was
+    // calibrated), the fused calibration is refused, not flown unchecked.
+    let mut unrecorded: serde_json::Value =
+        serde_json::from_slice(&originals[2]).expect("the shipped manifest is JSON");
+    let dropped = unrecorded["files"]
+        .as_object_mut()
+        .and_then(|f| f.remove(&key));
+    assert!(
+        dropped.is_some(),
+        "the shipped manifest records the fused calibration"
+    );
+    std::fs::write(&files[2], unrecorded.to_string()).expect("edit manifest");
+    match fused() {
+        Err(StackError::Method(MethodError::CalibrationInvalid { path, .. })) => {
+            assert!(path.ends_with("ta-ppo-fused.calibration.json"), "{path}")
+        }
+        other => panic!("an unrecorded fused calibration: {other:?}"),
+    }
     assert!(stack::manifest::record_files(Method::TaPpoFused, &dir).expect("recorded"));
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&files[2]).expect("read")).expect("json");
-    let key = stack::manifest::calibration_key(Method::TaPpoFused);
-    assert_eq!(key, "ta-ppo-fused.calibration_fnv1a64");
     let orig_doc: serde_json::Value =
         serde_json::from_slice(&originals[2]).expect("the shipped manifest is JSON");
     assert_eq!(

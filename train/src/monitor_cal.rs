@@ -353,7 +353,7 @@ pub fn calibrate_monitors(
     // The manifest's digests follow the file (stack::manifest).
     stack::manifest::record_files(method, dir).map_err(|source| {
         stack::calibration::CalibrationError::Io {
-            path: stack::manifest::manifest_path(dir, method)
+            path: stack::manifest::manifest_path(dir, method.weights_method())
                 .display()
                 .to_string(),
             source,

@@ -34,7 +34,8 @@ pub enum EventId {
     ThrottlesCleared = 7,
     /// The housekeeping scrub found the core's memory corrupt. `arg = [region code, repaired
     /// (0/1), 0]`; regions: 0 mode table, 1 rate-group table, 2 configuration, 3 its shadow,
-    /// 4 its CRC. Not repaired: the learned policy stays grounded until the core is rebuilt.
+    /// 4 its CRC. Not repaired: the learned policy stays grounded (a configuration fault until
+    /// the core is initialized again, a table fault until the program is reloaded).
     MemoryUpset = 8,
 }
 

@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::calibrate_monitors::io_err;
 use ::train::calibrate::{calibrate, CalibrateConfig, CalibrateError, CalibrateReport};
 use indicatif::{ProgressBar, ProgressStyle};
 use report::paper::{file_digest, manifest_path, set_manifest_field};
@@ -102,12 +103,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
                 crate::calibrate_monitors::BEGIN,
                 crate::calibrate_monitors::END,
             )
-            .map_err(|source| {
-                CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
-                    path: doc.display().to_string(),
-                    source,
-                })
-            })?;
+            .map_err(io_err(doc))?;
             println!("results written to {}", doc.display());
         }
         return Ok(());
@@ -139,12 +135,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     let table = render(&report, &cfg.provenance, &cfg);
     print!("{table}");
     if let Some(doc) = &doc {
-        write_section(doc, &table).map_err(|source| {
-            CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
-                path: doc.display().to_string(),
-                source,
-            })
-        })?;
+        write_section(doc, &table).map_err(io_err(doc))?;
         println!("results written to {}", doc.display());
     }
     println!("calibrated files in {}", args.out.display());
@@ -167,12 +158,6 @@ fn doc_page(args: &CalibrateArgs) -> Option<PathBuf> {
 /// to do when they are the same folder. A file the source lacks is not copied (the calibration
 /// then fails on it as it would in place, or goes without a manifest).
 fn stage_run_folder(method: Method, weights: &Path, out: &Path) -> Result<(), CalibrateError> {
-    let io = |path: &Path, source: std::io::Error| {
-        CalibrateError::Calibration(stack::calibration::CalibrationError::Io {
-            path: path.display().to_string(),
-            source,
-        })
-    };
     let same = match (weights.canonicalize(), out.canonicalize()) {
         (Ok(a), Ok(b)) => a == b,
         _ => weights == out,
@@ -180,7 +165,7 @@ fn stage_run_folder(method: Method, weights: &Path, out: &Path) -> Result<(), Ca
     if same {
         return Ok(());
     }
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    std::fs::create_dir_all(out).map_err(io_err(out))?;
     let owner = method.weights_method();
     let mut files = vec![owner.weights_path(weights), manifest_path(weights, owner)];
     if owner != method {
@@ -193,7 +178,7 @@ fn stage_run_folder(method: Method, weights: &Path, out: &Path) -> Result<(), Ca
         };
         if from.is_file() {
             let to = out.join(name);
-            std::fs::copy(&from, &to).map_err(|e| io(&to, e))?;
+            std::fs::copy(&from, &to).map_err(io_err(&to))?;
         }
     }
     Ok(())

@@ -15,7 +15,9 @@ pub const BEGIN: &str = "<!-- aeronav calibrate ta-ppo-fused: begin -->";
 /// End marker.
 pub const END: &str = "<!-- aeronav calibrate ta-ppo-fused: end -->";
 
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> CalibrateError + '_ {
+/// A file of the calibration commands' own (pages, ROC files, run folder copies) that could not
+/// be written.
+pub(crate) fn io_err(path: &Path) -> impl Fn(std::io::Error) -> CalibrateError + '_ {
     move |source| {
         CalibrateError::Calibration(CalibrationError::Io {
             path: path.display().to_string(),

@@ -103,8 +103,29 @@ impl FlightSoftware {
         let init = StackInit {
             initial_att_q_ib: truth0.att_q_ib,
         };
-        let stack =
-            FlightStack::new(self.method, &cfg.stack, &init).map_err(|e| sil_err(e.into()))?;
+        let stack = FlightStack::new(self.method, &cfg.stack, &init).map_err(|e| {
+            // A file missing from the folder: say which folder was searched and how to name
+            // another, since a relative default resolves against the current directory.
+            let missing = matches!(
+                &e,
+                stack::StackError::Method(
+                    stack::MethodError::WeightsMissing { .. }
+                        | stack::MethodError::CalibrationMissing { .. }
+                )
+            );
+            let err = sil_err(e.into());
+            if !missing {
+                return err;
+            }
+            let resolved = std::path::absolute(&self.weights_dir)
+                .unwrap_or_else(|_| PathBuf::from(&self.weights_dir));
+            AeroNavError::new_err(format!(
+                "{err}\n(weights_dir = {:?}, resolved to {}; pass FlightSoftware(method, \
+                 weights_dir=...) or set AERONAV_WEIGHTS_DIR to the folder that holds the weights)",
+                self.weights_dir,
+                resolved.display()
+            ))
+        })?;
         *self.lock()? = Some((stack, None));
         Ok(())
     }

@@ -41,14 +41,21 @@ def test_py_013_decision_carries_mode_scores_and_a_finite_command():
     assert "Nominal" in modes
 
 
-def test_py_014_flight_software_errors_are_python_exceptions(tmp_path):
+def test_py_014_flight_software_errors_are_python_exceptions(tmp_path, monkeypatch):
     with pytest.raises(aeronav.InvalidConfigError, match="unknown method"):
         aeronav.FlightSoftware("no-such-method")
     env = aeronav.make(**EPISODE)
     env.reset(seed=1)
     missing = aeronav.FlightSoftware("ta-ppo", weights_dir=str(tmp_path))
-    with pytest.raises(aeronav.AeroNavError, match="aeronav train"):
+    with pytest.raises(aeronav.AeroNavError, match="aeronav train") as raised:
         missing.reset(env)
+    # The error names the folder searched and how to name another.
+    assert str(tmp_path) in str(raised.value)
+    assert "AERONAV_WEIGHTS_DIR" in str(raised.value)
+    # Without weights_dir, $AERONAV_WEIGHTS_DIR names the folder.
+    monkeypatch.setenv("AERONAV_WEIGHTS_DIR", str(tmp_path / "elsewhere"))
+    with pytest.raises(aeronav.AeroNavError, match="elsewhere"):
+        aeronav.FlightSoftware("ta-ppo").reset(env)
     fs = aeronav.FlightSoftware("mpc")
     with pytest.raises(aeronav.NotResetError):
         fs.step(env)

@@ -1,7 +1,8 @@
 """The flight software's decision step from Python: the same flight stack ``aeronav sil`` flies.
 
 ``FlightSoftware("ta-ppo")`` loads the shipped weights (and the detector's calibration) from
-``models/weights``; each ``step(env)`` runs one 50 ms GNC cycle on the env's latest sensor frame
+``weights_dir``: given, else ``$AERONAV_WEIGHTS_DIR``, else ``models/weights`` under the current
+directory (the repository root); each ``step(env)`` runs one 50 ms GNC cycle on the env's latest sensor frame
 (navigation filter, fault module, pi_theta / pi_safe / MPC, the flight core's latch, mode manager
 and actuator guard) and returns the guarded command with the mode and the anomaly scores. The
 stack reads the plant's own frames in Rust, so a Python campaign flies exactly what the Rust SIL
@@ -9,6 +10,8 @@ flies (``tests/test_flight.py`` checks it command for command).
 """
 
 from __future__ import annotations
+
+import os
 
 from aeronav._aeronav import FlightSoftware as _RawFlightSoftware
 from aeronav._aeronav import RawEnv
@@ -36,7 +39,11 @@ class FlightSoftware:
     ``InvalidConfigError``.
     """
 
-    def __init__(self, method: str, weights_dir: str = "models/weights"):
+    def __init__(self, method: str, weights_dir: str | None = None):
+        # Unless given: $AERONAV_WEIGHTS_DIR, else models/weights under the current directory
+        # (the repository root). A missing file's error names the folder searched.
+        if weights_dir is None:
+            weights_dir = os.environ.get("AERONAV_WEIGHTS_DIR", "models/weights")
         self._fs = _RawFlightSoftware(method, weights_dir)
 
     @property

@@ -204,6 +204,18 @@ fn quiet_input(preset: SensorPreset, t_us: u64) -> SensorInput {
     }
 }
 
+/// `method`'s stack on the shipped weights, at rest, its weights scrubbed or not.
+fn shipped_stack(method: Method, preset: SensorPreset, scrub_weights: bool) -> FlightStack {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
+    let mut cfg = StackConfig::evaluation(preset, dir);
+    cfg.scrub_weights = scrub_weights;
+    let init = StackInit {
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+    };
+    FlightStack::new(method, &cfg, &init)
+        .unwrap_or_else(|e| panic!("{} builds: {e}", method.name()))
+}
+
 /// STK-010: a clean scrub pass finds nothing; after one flipped bit the scrub reports the upset
 /// within one pass (`scrub_ticks_per_pass` housekeeping ticks), the pilot flies nothing and
 /// reports inference unavailable while it is pending, and the next housekeeping tick reloads the
@@ -211,12 +223,7 @@ fn quiet_input(preset: SensorPreset, t_us: u64) -> SensorInput {
 #[test]
 fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
     let preset = SensorPreset::Train;
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
-    let cfg = StackConfig::evaluation(preset, dir);
-    let init = StackInit {
-        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
-    };
-    let mut stack = FlightStack::new(Method::TaPpo, &cfg, &init).expect("ta-ppo builds");
+    let mut stack = shipped_stack(Method::TaPpo, preset, true);
     let pass = stack
         .scrub_ticks_per_pass()
         .expect("a learned pilot is scrubbed");
@@ -270,13 +277,7 @@ fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
 #[test]
 fn stk_010_without_the_scrub_an_upset_goes_unreported() {
     let preset = SensorPreset::Train;
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
-    let mut cfg = StackConfig::evaluation(preset, dir);
-    cfg.scrub_weights = false;
-    let init = StackInit {
-        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
-    };
-    let mut stack = FlightStack::new(Method::TaPpo, &cfg, &init).expect("ta-ppo builds");
+    let mut stack = shipped_stack(Method::TaPpo, preset, false);
     assert_eq!(stack.scrub_ticks_per_pass(), None);
     stack
         .flip_weight_bit(0x9e37_79b9_7f4a_7c15)
@@ -295,12 +296,7 @@ fn stk_010_without_the_scrub_an_upset_goes_unreported() {
 #[test]
 fn stk_010_sac_scrub_covers_the_flown_networks_only() {
     let preset = SensorPreset::Train;
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
-    let cfg = StackConfig::evaluation(preset, dir);
-    let init = StackInit {
-        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
-    };
-    let mut stack = FlightStack::new(Method::SacCnn, &cfg, &init).expect("sac-cnn builds");
+    let mut stack = shipped_stack(Method::SacCnn, preset, true);
     assert!(stack.scrub_ticks_per_pass().is_some());
     let mut rng = models::rng::SplitMix64::new(10);
     let mut seen = std::collections::BTreeSet::new();

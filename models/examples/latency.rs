@@ -1,5 +1,6 @@
 //! Decision latency per module (perception, policy head, detector, total) for both presets on
-//! one and two threads, and allocations per decision; writes docs/latency.md.
+//! one and two threads, for the candle runtime and the fixed-memory one (one thread), with
+//! allocations per decision and the fixed-memory runtime's footprint; writes docs/latency.md.
 //!
 //! cargo run -p aeronav-models --release --example latency [-- --quick]
 //!
@@ -11,9 +12,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use aeronav_models::config::{AgentConfig, Preset};
-use aeronav_models::features::Observation;
+use aeronav_models::features::Observation as Obs;
 use aeronav_models::rng::SplitMix64;
-use aeronav_models::{Agent, InferenceRuntime};
+use aeronav_models::runtime::ModuleTimes;
+use aeronav_models::{Agent, Decision, FixedRuntime, InferenceRuntime};
 use fsw::icd::{ImuSample, NavEstimate, RadiationSample};
 
 struct Counting;
@@ -57,7 +59,46 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-fn child(preset: &str, n: usize, channels: bool) -> Result<String, Box<dyn std::error::Error>> {
+/// Either runtime, over the same agent.
+enum Runtime {
+    Candle(InferenceRuntime),
+    Fixed(Box<FixedRuntime>),
+}
+
+impl Runtime {
+    fn decide_timed(&mut self, obs: &Obs<'_>) -> aeronav_models::Result<(Decision, ModuleTimes)> {
+        match self {
+            Runtime::Candle(r) => r.decide_timed(obs),
+            Runtime::Fixed(r) => r.decide_timed(obs),
+        }
+    }
+
+    /// Weights + workspace + state, KB (the fixed-memory runtime's; the candle runtime's
+    /// intermediates are allocated per decision).
+    fn footprint(&self) -> String {
+        match self {
+            Runtime::Candle(_) => "–".into(),
+            Runtime::Fixed(r) => {
+                let f = r.footprint();
+                let kb = |b: usize| b as f64 / 1024.0;
+                format!(
+                    "{:.0} + {:.0} + {:.1} = {:.0}",
+                    kb(f.weights),
+                    kb(f.workspace),
+                    kb(f.state),
+                    kb(f.total())
+                )
+            }
+        }
+    }
+}
+
+fn child(
+    preset: &str,
+    n: usize,
+    channels: bool,
+    fixed: bool,
+) -> Result<String, Box<dyn std::error::Error>> {
     let p = if preset == "paper" {
         Preset::Paper
     } else {
@@ -65,12 +106,32 @@ fn child(preset: &str, n: usize, channels: bool) -> Result<String, Box<dyn std::
     };
     let mut cfg = AgentConfig::ta_ppo(p);
     cfg.channel_vae = cfg.vae.clone();
-    let mut rt = InferenceRuntime::new(Agent::new_inference(&cfg, 1)?)?;
-    rt.set_channel_scores(channels);
+    let agent = Agent::new_inference(&cfg, 1)?;
+    let mut rt = if fixed {
+        let mut r = FixedRuntime::new(&agent)?;
+        r.set_channel_scores(channels);
+        Runtime::Fixed(Box::new(r))
+    } else {
+        let mut r = InferenceRuntime::new(agent)?;
+        r.set_channel_scores(channels);
+        Runtime::Candle(r)
+    };
+    let (lidar_len, camera_len) = {
+        let c = &cfg.encoder;
+        let (grid, cam, ch) = match c {
+            aeronav_models::config::EncoderConfig::Vit(v) => {
+                (v.lidar_grid, v.camera_res, v.camera_channels)
+            }
+            aeronav_models::config::EncoderConfig::Cnn(v) => {
+                (v.lidar_grid, v.camera_res, v.camera_channels)
+            }
+        };
+        (grid.iter().product::<usize>(), cam[0] * cam[1] * ch)
+    };
     let mut rng = SplitMix64::new(2);
-    let lidar: Vec<f32> = (0..rt.lidar_len()).map(|_| rng.next_f32()).collect();
-    let camera: Vec<f32> = (0..rt.camera_len()).map(|_| rng.next_f32()).collect();
-    let obs = Observation {
+    let lidar: Vec<f32> = (0..lidar_len).map(|_| rng.next_f32()).collect();
+    let camera: Vec<f32> = (0..camera_len).map(|_| rng.next_f32()).collect();
+    let obs = Obs {
         lidar: &lidar,
         camera: &camera,
         imu: ImuSample {
@@ -90,9 +151,16 @@ fn child(preset: &str, n: usize, channels: bool) -> Result<String, Box<dyn std::
         },
     };
     for _ in 0..(n / 10).max(3) {
-        rt.decide(&obs)?;
+        rt.decide_timed(&obs)?;
     }
-    let (mut per, mut pol, mut det, mut tot, mut cpu) = (vec![], vec![], vec![], vec![], vec![]);
+    // Sized before the count starts: the bench's own pushes are not the runtime's allocations.
+    let (mut per, mut pol, mut det, mut tot, mut cpu) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+    );
     let a0 = ALLOCS.load(Ordering::Relaxed);
     for _ in 0..n {
         let (t, c) = (std::time::Instant::now(), cpu_ms());
@@ -114,7 +182,12 @@ fn child(preset: &str, n: usize, channels: bool) -> Result<String, Box<dyn std::
         ));
     }
     let cpu_col = format!("{:.3} / {:.3}", pct(&mut cpu, 0.5), pct(&mut cpu, 0.99));
-    Ok(format!("{} | {cpu_col} | {:.0}", cols.join(" | "), allocs))
+    Ok(format!(
+        "{} | {cpu_col} | {:.0} | {}",
+        cols.join(" | "),
+        allocs,
+        rt.footprint()
+    ))
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -124,7 +197,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.get(1).map(String::as_str) == Some("--child") {
         let n: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
         let channels = args.get(4).map(String::as_str) != Some("z-only");
-        println!("{}", child(&args[2], n, channels)?);
+        let fixed = args.get(5).map(String::as_str) == Some("fixed");
+        println!("{}", child(&args[2], n, channels, fixed)?);
         return Ok(());
     }
     let quick = args.iter().any(|a| a == "--quick");
@@ -134,14 +208,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("small", if quick { 200 } else { 2000 }),
         ("paper", if quick { 20 } else { 200 }),
     ] {
-        for (threads, scores) in [
-            (1, "channels"),
-            (2, "channels"),
-            (1, "z-only"),
-            (2, "z-only"),
+        for (threads, scores, runtime) in [
+            (1, "channels", "candle"),
+            (2, "channels", "candle"),
+            (1, "z-only", "candle"),
+            (2, "z-only", "candle"),
+            (1, "channels", "fixed"),
+            (1, "z-only", "fixed"),
         ] {
             let out = std::process::Command::new(&exe)
-                .args(["--child", preset, &n.to_string(), scores])
+                .args(["--child", preset, &n.to_string(), scores, runtime])
                 .env("RAYON_NUM_THREADS", threads.to_string())
                 .output()?;
             if !out.status.success() {
@@ -155,13 +231,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 "z_perct only (ta-ppo-fused)"
             };
-            let row = format!("| {preset} | {threads} | {scoring} | {n} | {line} |");
+            let runtime = if runtime == "fixed" {
+                "fixed-memory"
+            } else {
+                "candle"
+            };
+            let row = format!("| {preset} | {runtime} | {threads} | {scoring} | {n} | {line} |");
             println!("{row}");
             rows.push(row);
         }
     }
     let table = format!(
-        "| preset | threads | VAE scores | decisions | perception p50 / p99 / max ms | policy head | detector | total | total CPU time p50 / p99 ms (all threads) | allocations / decision |\n|---|---|---|---|---|---|---|---|---|---|\n{}\n",
+        "| preset | runtime | threads | VAE scores | decisions | perception p50 / p99 / max ms | policy head | detector | total | total CPU time p50 / p99 ms (all threads) | allocations / decision | footprint KB: weights + workspace + state |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     );
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/latency.md");

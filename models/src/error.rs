@@ -22,6 +22,9 @@ pub enum ModelError {
     /// An error inside candle.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
+    /// A fixed-memory runtime's buffer too small for a step (`fixed_memory`).
+    #[error(transparent)]
+    Workspace(#[from] crate::fixed_memory::WorkspaceError),
     /// A weights file problem.
     #[error(transparent)]
     Weights(#[from] crate::weights::WeightsError),

@@ -48,6 +48,16 @@ avx2_dispatch! {
 }
 
 avx2_dispatch! {
+    /// `x ← x · Φ(x)` in place: [`gelu_slice`]'s arithmetic, so its bits (the fixed-memory
+    /// runtime's MLP, which has no second buffer to write into).
+    pub(crate) fn gelu_in_place(x: &mut [f32]) {
+        for v in x.iter_mut() {
+            *v = gelu_of(*v, erf_half(*v));
+        }
+    }
+}
+
+avx2_dispatch! {
     /// `e = erf(x/√2)`.
     fn erf_half_slice(e: &mut [f32], x: &[f32]) {
         for (o, &v) in e.iter_mut().zip(x) {

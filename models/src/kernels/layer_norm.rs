@@ -62,7 +62,7 @@ fn normalize(yr: &mut [f32], xr: &[f32], (mean, rstd): (f32, f32), gamma: &[f32]
 
 avx2_dispatch! {
     /// The forward over every `d`-wide row of `x` (d = γ's width), four rows at a time.
-    fn forward_rows(y: &mut [f32], x: &[f32], gamma: &[f32], beta: &[f32], eps: f32) {
+    pub(crate) fn forward_rows(y: &mut [f32], x: &[f32], gamma: &[f32], beta: &[f32], eps: f32) {
         let d = gamma.len();
         if d == 0 {
             return;

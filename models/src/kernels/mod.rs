@@ -14,12 +14,12 @@
 
 mod attention;
 mod conv;
-mod gelu;
+pub(crate) mod gelu;
 mod grouped;
-mod layer_norm;
+pub(crate) mod layer_norm;
 mod linear;
 pub mod simd;
-mod softmax;
+pub(crate) mod softmax;
 pub mod vmath;
 
 use std::cell::Cell;

@@ -16,7 +16,7 @@ avx2_dispatch! {
     /// dependent operations; here four rows advance together, so four independent chains share
     /// the time one took (the scores of the paper preset's attention spent ~2/3 of their softmax
     /// waiting on those chains).
-    pub(super) fn softmax_rows(x: &mut [f32], d: usize) {
+    pub(crate) fn softmax_rows(x: &mut [f32], d: usize) {
         if d == 0 {
             return;
         }

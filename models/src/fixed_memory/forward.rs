@@ -1,0 +1,360 @@
+//! The decision's steps on the workspace, in the order and with the arithmetic of the candle
+//! modules they mirror (`tokenizers.rs`, `vit.rs`, `actor_critic.rs`, `vae.rs`,
+//! `channel_vae.rs`). Every buffer is taken at the length the step writes ([`take`]).
+
+use fsw::icd::{ACTION_DIM, NUM_CHANNELS};
+
+use crate::config::PerceptionConfig;
+use crate::features::{imu_features, radiation_features, Observation};
+use crate::kernels::gelu::gelu_in_place;
+use crate::kernels::layer_norm::forward_rows;
+use crate::kernels::softmax::softmax_rows;
+use crate::vit::token_ranges;
+
+use super::gemm::{matmul, pack, Operand, Panels};
+use super::net::{ChannelVaes, EncoderLayer, Heads, InputNorm, Linear, Norm, Vae, Vit};
+use super::{take, Workspace, WorkspaceError};
+
+type Step<T = ()> = Result<T, WorkspaceError>;
+
+/// `ObsNorm::apply` on one value of group `g` (0 the LiDAR, 1 + c camera channel c): the
+/// affine map, then the clip (candle's `clamp`: max, then min).
+#[inline(always)]
+fn normalized(norm: Option<&InputNorm>, g: usize, v: f32) -> f32 {
+    match norm {
+        None => v,
+        Some(n) => (v * n.scale[g] + n.shift[g]).max(-n.clip).min(n.clip),
+    }
+}
+
+/// The four modalities' tokens plus their positional embeddings into `ws.x` `[T, d]`.
+pub fn tokens(vit: &Vit, obs: &Observation<'_>, ws: &mut Workspace) -> Step {
+    let c = &vit.cfg;
+    let d = c.d_model;
+    let [la, ca, imu, rad] = token_ranges(c);
+    let x = take("tokens", &mut ws.x, c.num_tokens() * d)?;
+    let norm = vit.norm.as_ref();
+    // LiDAR: `[X, Y, Z]` cut into patches, tokens x-major, each patch's cells x-major
+    // (LidarTokenizer's reshape and permute).
+    let [_, gy, gz] = c.lidar_grid;
+    let [px, py, pz] = c.lidar_patch;
+    let (ny, nz) = (gy / py, gz / pz);
+    let plen = c.lidar_patch_len();
+    let patches = take("lidar patches", &mut ws.patches, la.len() * plen)?;
+    for (t, row) in patches.chunks_exact_mut(plen).enumerate() {
+        let (ix, iy, iz) = (t / (ny * nz), (t / nz) % ny, t % nz);
+        let mut e = 0;
+        for dx in 0..px {
+            for dy in 0..py {
+                let base = ((ix * px + dx) * gy + iy * py + dy) * gz + iz * pz;
+                // The observation holds X·Y·Z values (validate_observation).
+                for &v in &obs.lidar[base..base + pz] {
+                    row[e] = normalized(norm, 0, v);
+                    e += 1;
+                }
+            }
+        }
+    }
+    vit.lidar.forward(
+        "lidar tokens",
+        &mut x[la.start * d..la.end * d],
+        patches,
+        la.len(),
+    )?;
+    // RGB-D: p × p × C patches, row-major (CameraTokenizer's reshape and permute).
+    let (w, p, ch) = (c.camera_res[0], c.camera_patch, c.camera_channels);
+    let nw = w / p;
+    let plen = c.camera_patch_len();
+    let patches = take("camera patches", &mut ws.patches, ca.len() * plen)?;
+    for (t, row) in patches.chunks_exact_mut(plen).enumerate() {
+        let (ih, iw) = (t / nw, t % nw);
+        for dy in 0..p {
+            let base = ((ih * p + dy) * w + iw * p) * ch;
+            let src = &obs.camera[base..base + p * ch];
+            let dst = &mut row[dy * p * ch..(dy + 1) * p * ch];
+            for (i, (o, &v)) in dst.iter_mut().zip(src).enumerate() {
+                *o = normalized(norm, 1 + i % ch, v);
+            }
+        }
+    }
+    vit.camera.forward(
+        "camera tokens",
+        &mut x[ca.start * d..ca.end * d],
+        patches,
+        ca.len(),
+    )?;
+    // The vector tokens: fc1 → GELU → fc2, one row each.
+    let hidden = take("vector token hidden", &mut ws.token_hidden, d)?;
+    let imu_in = imu_features(&obs.imu, &obs.nav);
+    vector_token(
+        &vit.imu,
+        &imu_in,
+        hidden,
+        &mut x[imu.start * d..imu.end * d],
+    )?;
+    let rad_in = radiation_features(&obs.radiation);
+    vector_token(
+        &vit.radiation,
+        &rad_in,
+        hidden,
+        &mut x[rad.start * d..rad.end * d],
+    )?;
+    let pos =
+        vit.pos
+            .get(..x.len())
+            .ok_or(WorkspaceError::new("positions", x.len(), vit.pos.len()))?;
+    for (v, &p) in x.iter_mut().zip(pos) {
+        *v += p;
+    }
+    Ok(())
+}
+
+fn vector_token(fc: &[Linear; 2], input: &[f32], hidden: &mut [f32], out: &mut [f32]) -> Step {
+    fc[0].forward("vector token fc1", hidden, input, 1)?;
+    gelu_in_place(hidden);
+    fc[1].forward("vector token fc2", out, hidden, 1)
+}
+
+fn layer_norm(op: &'static str, norm: &Norm, y: &mut [f32], x: &[f32]) -> Step {
+    let d = norm.gamma.len();
+    if y.len() != x.len() || d == 0 || x.len() % d != 0 {
+        return Err(WorkspaceError::new(op, x.len(), y.len()));
+    }
+    forward_rows(y, x, &norm.gamma, &norm.beta, norm.eps);
+    Ok(())
+}
+
+/// One pre-norm layer on `ws.x`: x + MHSA(LN(x)), then x + MLP(LN(x)).
+pub fn encoder_layer(l: &EncoderLayer, c: &PerceptionConfig, ws: &mut Workspace) -> Step {
+    let (t, d) = (c.num_tokens(), c.d_model);
+    let x = take("residual", &mut ws.x, t * d)?;
+    let h = take("layer norm", &mut ws.h, t * d)?;
+    let a = take("sublayer out", &mut ws.a, t * d)?;
+    layer_norm("ln1", &l.ln1, h, x)?;
+    let qkv = take("qkv", &mut ws.qkv, t * 3 * d)?;
+    l.qkv.forward("qkv", qkv, h, t)?;
+    let ctx = take("context", &mut ws.ctx, t * d)?;
+    attention(c, qkv, ctx, &mut ws.scores, &mut ws.kt)?;
+    l.out.forward("attention out", a, ctx, t)?;
+    x.iter_mut().zip(a.iter()).for_each(|(v, &u)| *v += u);
+    layer_norm("ln2", &l.ln2, h, x)?;
+    let ff = take("mlp hidden", &mut ws.ff, t * c.d_ff)?;
+    l.fc1.forward("mlp fc1", ff, h, t)?;
+    gelu_in_place(ff);
+    l.fc2.forward("mlp fc2", a, ff, t)?;
+    x.iter_mut().zip(a.iter()).for_each(|(v, &u)| *v += u);
+    Ok(())
+}
+
+/// Each head's `softmax(Q Kᵀ / √d_k) V` into its columns of `ctx` `[T, d]`; Q, K and V are
+/// the column blocks `[0, d)`, `[d, 2d)`, `[2d, 3d)` of `qkv`, head `h` at `h·d_k` in each
+/// (the `(T, 3, heads, d_k)` layout of `kernels::attention`).
+fn attention(
+    c: &PerceptionConfig,
+    qkv: &[f32],
+    ctx: &mut [f32],
+    scores: &mut [f32],
+    kt: &mut [f32],
+) -> Step {
+    let (t, d, heads) = (c.num_tokens(), c.d_model, c.n_heads);
+    let dk = d / heads;
+    let scale = 1.0 / (dk as f32).sqrt();
+    let scores = take("attention scores", scores, t * t)?;
+    for head in 0..heads {
+        let (q0, k0, v0) = (head * dk, d + head * dk, 2 * d + head * dk);
+        let at = |col: usize| Operand {
+            data: &qkv[col..],
+            ld: 3 * d,
+        };
+        // Kᵀ `[d_k, T]`, then V `[T, d_k]`, packed into `kt` (sized for the larger).
+        pack("keys", kt, at(k0), (dk, t), true)?;
+        let keys = Panels {
+            data: kt,
+            depth: dk,
+            cols: t,
+        };
+        matmul("scores", t, scores, t, at(q0), keys, None)?;
+        scores.iter_mut().for_each(|s| *s *= scale);
+        softmax_rows(scores, t);
+        pack("values", kt, at(v0), (t, dk), false)?;
+        let p = Operand {
+            data: scores,
+            ld: t,
+        };
+        let values = Panels {
+            data: kt,
+            depth: t,
+            cols: dk,
+        };
+        matmul("context", t, &mut ctx[q0..], d, p, values, None)?;
+    }
+    Ok(())
+}
+
+/// The final norm into `ws.h`, z_perct its mean over the tokens and, when asked, each
+/// modality's latent the mean over its own tokens (`PerceptionModule::pooled_from_tokens`).
+pub fn pool(vit: &Vit, ws: &mut Workspace, channels: bool) -> Step {
+    let c = &vit.cfg;
+    let (t, d) = (c.num_tokens(), c.d_model);
+    let x = take("residual", &mut ws.x, t * d)?;
+    let h = take("final norm", &mut ws.h, t * d)?;
+    layer_norm("ln_f", &vit.ln_f, h, x)?;
+    mean_rows(h, d, 0..t, take("z_perct", &mut ws.z, d)?);
+    if channels {
+        let zc = take("channel latents", &mut ws.z_channel, NUM_CHANNELS * d)?;
+        for (r, out) in token_ranges(c).into_iter().zip(zc.chunks_exact_mut(d)) {
+            mean_rows(h, d, r, out);
+        }
+    }
+    Ok(())
+}
+
+/// `out = (Σ_rows h[r]) · (1/n)`: candle's `mean`, a sum scaled by the reciprocal count.
+fn mean_rows(h: &[f32], d: usize, rows: std::ops::Range<usize>, out: &mut [f32]) {
+    let inv = (1.0 / rows.len().max(1) as f64) as f32;
+    out.fill(0.0);
+    for row in h[rows.start * d..rows.end * d].chunks_exact(d) {
+        out.iter_mut().zip(row).for_each(|(o, &v)| *o += v);
+    }
+    out.iter_mut().for_each(|o| *o *= inv);
+}
+
+fn sigmoid(v: f32) -> f32 {
+    // candle_nn::ops::sigmoid's form.
+    1.0 / ((-v).exp() + 1.0)
+}
+
+/// The actor's mean clipped to ±1 and the critic's value; the LSTM's next state is left in
+/// `ws.h_next`, `ws.c_next` (the caller keeps it once the decision succeeds).
+pub fn policy(
+    heads: &Heads,
+    ws: &mut Workspace,
+    state_h: &[f32],
+    state_c: &[f32],
+) -> Step<([f32; ACTION_DIM], f32)> {
+    let z = &ws.z[..];
+    let ah = take(
+        "actor hidden",
+        &mut ws.actor_hidden,
+        heads.actor_fc.out_dim(),
+    )?;
+    heads.actor_fc.forward("actor fc", ah, z, 1)?;
+    ah.iter_mut().for_each(|v| *v = v.tanh());
+    let mean = take("action", &mut ws.action, ACTION_DIM)?;
+    heads.actor_mean.forward("actor mean", mean, ah, 1)?;
+    let mut action = [0.0; ACTION_DIM];
+    for (a, &m) in action.iter_mut().zip(mean.iter()) {
+        *a = m.clamp(-1.0, 1.0);
+    }
+    let ch = take(
+        "critic hidden",
+        &mut ws.critic_hidden,
+        heads.critic_fc.out_dim(),
+    )?;
+    heads.critic_fc.forward("critic fc", ch, z, 1)?;
+    ch.iter_mut().for_each(|v| *v = v.tanh());
+    let value = take("value", &mut ws.value, 1)?;
+    match &heads.lstm {
+        None => heads.critic_head.forward("critic head", value, ch, 1)?,
+        Some((ih, hh)) => {
+            let n = hh.in_dim();
+            let g = take("lstm gates", &mut ws.gates, 4 * n)?;
+            let g2 = take("lstm recurrent gates", &mut ws.gates_hh, 4 * n)?;
+            ih.forward("lstm ih", g, ch, 1)?;
+            hh.forward("lstm hh", g2, state_h, 1)?;
+            g.iter_mut().zip(g2.iter()).for_each(|(a, &b)| *a += b);
+            let h_next = take("lstm h", &mut ws.h_next, n)?;
+            let c_next = take("lstm c", &mut ws.c_next, n)?;
+            if state_c.len() != n {
+                return Err(WorkspaceError::new("lstm state", n, state_c.len()));
+            }
+            for j in 0..n {
+                let (i, f) = (sigmoid(g[j]), sigmoid(g[n + j]));
+                let (cand, o) = (g[2 * n + j].tanh(), sigmoid(g[3 * n + j]));
+                let c = f * state_c[j] + i * cand;
+                c_next[j] = c;
+                h_next[j] = o * c.tanh();
+            }
+            heads.critic_head.forward("critic head", value, h_next, 1)?;
+        }
+    }
+    Ok((action, value[0]))
+}
+
+/// Reconstruction error plus KL at w = μ (`vae::recon_and_kl` without noise) from `z`, its
+/// reconstruction and the latent's μ and log σ² (as many values as μ has).
+fn recon_plus_kl(z: &[f32], recon: &[f32], mu: &[f32], logvar: &[f32]) -> f32 {
+    let err: f32 = z.iter().zip(recon).map(|(&a, &b)| (a - b) * (a - b)).sum();
+    let kl: f32 = mu
+        .iter()
+        .zip(logvar)
+        .map(|(&m, &lv)| (m * m + lv.exp()) - 1.0 - lv)
+        .sum();
+    err + kl * 0.5
+}
+
+/// The paper VAE's score of `ws.z`.
+pub fn vae_score(vae: &Vae, ws: &mut Workspace) -> Step<f32> {
+    let (hidden, latent, zdim) = (vae.enc.out_dim(), vae.mu.out_dim(), vae.dec2.out_dim());
+    let z = take("z_perct", &mut ws.z, zdim)?;
+    let eh = take("vae hidden", &mut ws.vae_hidden, hidden)?;
+    vae.enc.forward("vae enc", eh, z, 1)?;
+    eh.iter_mut().for_each(|v| *v = v.max(0.0));
+    vae.mu
+        .forward("vae mu", take("vae mu", &mut ws.vae_mu, latent)?, eh, 1)?;
+    vae.logvar.forward(
+        "vae logvar",
+        take("vae logvar", &mut ws.vae_logvar, latent)?,
+        eh,
+        1,
+    )?;
+    let dh = take("vae dec", &mut ws.vae_dec, hidden)?;
+    vae.dec1.forward("vae dec1", dh, &ws.vae_mu[..latent], 1)?;
+    dh.iter_mut().for_each(|v| *v = v.max(0.0));
+    vae.dec2
+        .forward("vae dec2", take("vae out", &mut ws.vae_out, zdim)?, dh, 1)?;
+    Ok(recon_plus_kl(
+        &ws.z[..zdim],
+        &ws.vae_out,
+        &ws.vae_mu[..latent],
+        &ws.vae_logvar,
+    ))
+}
+
+/// Each channel VAE's score of its latent in `ws.z_channel`.
+pub fn channel_scores(v: &ChannelVaes, ws: &mut Workspace) -> Step<[f32; NUM_CHANNELS]> {
+    let (hidden, latent, zdim) = (v.enc.out_dim(), v.mu.out_dim(), v.dec2.out_dim());
+    let mut out = [0.0; NUM_CHANNELS];
+    let n = NUM_CHANNELS * zdim;
+    let have = ws.z_channel.len();
+    let zc = ws
+        .z_channel
+        .get(..n)
+        .ok_or(WorkspaceError::new("channel latents", n, have))?;
+    for (g, s) in out.iter_mut().enumerate() {
+        let z = &zc[g * zdim..(g + 1) * zdim];
+        let eh = take("vae hidden", &mut ws.vae_hidden, hidden)?;
+        v.enc.forward("channel vae enc", g, eh, z)?;
+        eh.iter_mut().for_each(|v| *v = v.max(0.0));
+        v.mu.forward(
+            "channel vae mu",
+            g,
+            take("vae mu", &mut ws.vae_mu, latent)?,
+            eh,
+        )?;
+        let lv = take("vae logvar", &mut ws.vae_logvar, latent)?;
+        v.logvar.forward("channel vae logvar", g, lv, eh)?;
+        let dh = take("vae dec", &mut ws.vae_dec, hidden)?;
+        v.dec1
+            .forward("channel vae dec1", g, dh, &ws.vae_mu[..latent])?;
+        dh.iter_mut().for_each(|v| *v = v.max(0.0));
+        v.dec2.forward(
+            "channel vae dec2",
+            g,
+            take("vae out", &mut ws.vae_out, zdim)?,
+            dh,
+        )?;
+        *s = recon_plus_kl(z, &ws.vae_out, &ws.vae_mu[..latent], &ws.vae_logvar);
+    }
+    Ok(out)
+}

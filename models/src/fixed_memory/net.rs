@@ -1,0 +1,419 @@
+//! The fixed-memory runtime's copy of an agent's parameters, read once from its candle store:
+//! every dense weight stored `[in, out]` (the layout [`super::gemm::matmul`] reads), the
+//! layer-norm scales, the positional embeddings and the input normalization folded into a scale
+//! and a shift. Names follow the candle modules they mirror (`vit.rs`, `actor_critic.rs`,
+//! `vae.rs`, `channel_vae.rs`).
+
+use fsw::icd::NUM_CHANNELS;
+
+use crate::agent::Agent;
+use crate::config::PerceptionConfig;
+use crate::encoder::EncoderNet;
+use crate::error::{ModelError, Result};
+use crate::params::ParamStore;
+
+use super::gemm::{matmul, pack, packed_len, Operand, Panels};
+use super::WorkspaceError;
+
+/// The step name a packing error reports.
+const PACK: &str = "pack weights";
+
+/// A parameter's elements, flattened row-major, with its shape.
+fn read(store: &ParamStore, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
+    let var = store.vars().get(name).ok_or_else(|| {
+        ModelError::Config(format!("fixed-memory runtime: no parameter `{name}`"))
+    })?;
+    let t = var.as_tensor();
+    Ok((t.flatten_all()?.to_vec1::<f32>()?, t.dims().to_vec()))
+}
+
+/// `y = x Wᵀ + b` with Wᵀ `[k, o]` held packed ([`Panels`]).
+#[derive(Debug, Clone)]
+pub struct Linear {
+    wt: Vec<f32>,
+    b: Vec<f32>,
+    k: usize,
+    o: usize,
+}
+
+impl Linear {
+    /// `{name}.weight` `[o, k]` and `{name}.bias` `[o]`.
+    pub fn read(store: &ParamStore, name: &str) -> Result<Self> {
+        let (w, dims) = read(store, &format!("{name}.weight"))?;
+        let (b, _) = read(store, &format!("{name}.bias"))?;
+        let [o, k] = dims[..] else {
+            return Err(ModelError::Config(format!(
+                "`{name}.weight` has shape {dims:?}"
+            )));
+        };
+        if b.len() != o {
+            return Err(ModelError::Config(format!(
+                "`{name}.bias` has {} values, not {o}",
+                b.len()
+            )));
+        }
+        // W `[o, k]` is Wᵀ `[k, o]` read transposed.
+        let mut wt = vec![0.0; packed_len(k, o)];
+        pack(PACK, &mut wt, Operand { data: &w, ld: k }, (k, o), true)?;
+        Ok(Linear { wt, b, k, o })
+    }
+
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.o
+    }
+
+    /// Input width.
+    pub fn in_dim(&self) -> usize {
+        self.k
+    }
+
+    /// `y[.. n·o] = x[.. n·k] Wᵀ + b` over `n` contiguous rows.
+    pub fn forward(
+        &self,
+        op: &'static str,
+        y: &mut [f32],
+        x: &[f32],
+        n: usize,
+    ) -> std::result::Result<(), WorkspaceError> {
+        let w = Panels {
+            data: &self.wt,
+            depth: self.k,
+            cols: self.o,
+        };
+        matmul(
+            op,
+            n,
+            y,
+            self.o,
+            Operand {
+                data: x,
+                ld: self.k,
+            },
+            w,
+            Some(&self.b),
+        )
+    }
+
+    fn bytes(&self) -> usize {
+        4 * (self.wt.len() + self.b.len())
+    }
+}
+
+/// Layer normalization's γ, β and ε.
+#[derive(Debug, Clone)]
+pub struct Norm {
+    pub gamma: Vec<f32>,
+    pub beta: Vec<f32>,
+    pub eps: f32,
+}
+
+impl Norm {
+    fn read(store: &ParamStore, name: &str, eps: f64) -> Result<Self> {
+        Ok(Norm {
+            gamma: read(store, &format!("{name}.weight"))?.0,
+            beta: read(store, &format!("{name}.bias"))?.0,
+            // The fused layer norm's ε (kernels::layer_norm takes it as f32 too).
+            eps: eps as f32,
+        })
+    }
+
+    fn bytes(&self) -> usize {
+        4 * (self.gamma.len() + self.beta.len())
+    }
+}
+
+/// One pre-norm encoder layer.
+#[derive(Debug, Clone)]
+pub struct EncoderLayer {
+    pub ln1: Norm,
+    pub qkv: Linear,
+    pub out: Linear,
+    pub ln2: Norm,
+    pub fc1: Linear,
+    pub fc2: Linear,
+}
+
+/// The input normalization as `clamp(x · scale + shift, ±clip)`, per group (LiDAR, then each
+/// camera channel); `None` where the statistics have no observation behind them, which leaves
+/// the input as it is (`ObsNorm::apply`).
+#[derive(Debug, Clone)]
+pub struct InputNorm {
+    pub scale: Vec<f32>,
+    pub shift: Vec<f32>,
+    pub clip: f32,
+}
+
+/// The TPM: tokenizers, positional embeddings, encoder layers, final norm.
+#[derive(Debug, Clone)]
+pub struct Vit {
+    pub cfg: PerceptionConfig,
+    pub norm: Option<InputNorm>,
+    pub lidar: Linear,
+    pub camera: Linear,
+    pub imu: [Linear; 2],
+    pub radiation: [Linear; 2],
+    /// `[T, d]`.
+    pub pos: Vec<f32>,
+    pub layers: Vec<EncoderLayer>,
+    pub ln_f: Norm,
+}
+
+/// The paper VAE's five layers.
+#[derive(Debug, Clone)]
+pub struct Vae {
+    pub enc: Linear,
+    pub mu: Linear,
+    pub logvar: Linear,
+    pub dec1: Linear,
+    pub dec2: Linear,
+}
+
+/// One grouped layer of the channel VAEs: `NUM_CHANNELS` independent `[in, out]` weights.
+#[derive(Debug, Clone)]
+pub struct GroupLinear {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    k: usize,
+    o: usize,
+}
+
+impl GroupLinear {
+    fn read(store: &ParamStore, name: &str) -> Result<Self> {
+        let (w, dims) = read(store, &format!("{name}.weight"))?;
+        let (b, _) = read(store, &format!("{name}.bias"))?;
+        let [NUM_CHANNELS, k, o] = dims[..] else {
+            return Err(ModelError::Config(format!(
+                "`{name}.weight` has shape {dims:?}"
+            )));
+        };
+        if b.len() != NUM_CHANNELS * o {
+            return Err(ModelError::Config(format!(
+                "`{name}.bias` has {} values",
+                b.len()
+            )));
+        }
+        let per = packed_len(k, o);
+        let mut packed = vec![0.0; NUM_CHANNELS * per];
+        for (g, dst) in packed.chunks_exact_mut(per.max(1)).enumerate() {
+            let src = Operand {
+                data: &w[g * k * o..(g + 1) * k * o],
+                ld: o,
+            };
+            pack(PACK, dst, src, (k, o), false)?;
+        }
+        Ok(GroupLinear { w: packed, b, k, o })
+    }
+
+    /// Output width of each group.
+    pub fn out_dim(&self) -> usize {
+        self.o
+    }
+
+    /// Group `g`'s `y[.. o] = x[.. k] W_g + b_g` (one row).
+    pub fn forward(
+        &self,
+        op: &'static str,
+        g: usize,
+        y: &mut [f32],
+        x: &[f32],
+    ) -> std::result::Result<(), WorkspaceError> {
+        let (k, o, per) = (self.k, self.o, packed_len(self.k, self.o));
+        let w = self.w.get(g * per..(g + 1) * per).unwrap_or(&[]);
+        let b = self.b.get(g * o..(g + 1) * o).unwrap_or(&[]);
+        let w = Panels {
+            data: w,
+            depth: k,
+            cols: o,
+        };
+        matmul(op, 1, y, o, Operand { data: x, ld: k }, w, Some(b))
+    }
+
+    fn bytes(&self) -> usize {
+        4 * (self.w.len() + self.b.len())
+    }
+}
+
+/// The four channel VAEs.
+#[derive(Debug, Clone)]
+pub struct ChannelVaes {
+    pub enc: GroupLinear,
+    pub mu: GroupLinear,
+    pub logvar: GroupLinear,
+    pub dec1: GroupLinear,
+    pub dec2: GroupLinear,
+}
+
+/// The actor's mean, the critic (with its LSTM cell if it has one) and the detectors.
+#[derive(Debug, Clone)]
+pub struct Heads {
+    pub actor_fc: Linear,
+    pub actor_mean: Linear,
+    pub critic_fc: Linear,
+    /// `(ih, hh)` of the LSTM cell.
+    pub lstm: Option<(Linear, Linear)>,
+    pub critic_head: Linear,
+    pub vae: Option<Vae>,
+    pub channel_vaes: Option<ChannelVaes>,
+}
+
+/// An agent's parameters, as the fixed-memory runtime reads them.
+#[derive(Debug, Clone)]
+pub struct FixedNet {
+    pub vit: Vit,
+    pub heads: Heads,
+}
+
+impl FixedNet {
+    /// Copies `agent`'s parameters. Only the ViT encoder is covered: the CNN baselines fly the
+    /// candle runtime.
+    pub fn read(agent: &Agent) -> Result<Self> {
+        let EncoderNet::Vit(vit) = agent.encoder.net() else {
+            return Err(ModelError::Config(
+                "fixed-memory inference covers the ViT encoder; a CNN agent flies InferenceRuntime"
+                    .into(),
+            ));
+        };
+        let (s, cfg) = (agent.store(), vit.config().clone());
+        let norm = match agent.encoder.obs_norm() {
+            None => None,
+            Some(n) => {
+                let stats = n.stats()?;
+                // ObsNorm::apply leaves the input as it is while no observation was counted.
+                let counted = stats.first().is_some_and(|r| r[0] > 0.0);
+                counted.then(|| {
+                    let (scale, shift) = stats
+                        .iter()
+                        .map(|r| {
+                            let s = 1.0 / (r[2] + n.config().eps).sqrt();
+                            (s, -r[1] * s)
+                        })
+                        .unzip();
+                    InputNorm {
+                        scale,
+                        shift,
+                        clip: n.config().clip,
+                    }
+                })
+            }
+        };
+        let dense = |name: &str| Linear::read(s, name);
+        let layers = (0..cfg.n_layers)
+            .map(|i| {
+                let p = format!("vit.layer{i}");
+                Ok(EncoderLayer {
+                    ln1: Norm::read(s, &format!("{p}.ln1"), cfg.ln_eps)?,
+                    qkv: dense(&format!("{p}.attn.qkv"))?,
+                    out: dense(&format!("{p}.attn.out"))?,
+                    ln2: Norm::read(s, &format!("{p}.ln2"), cfg.ln_eps)?,
+                    fc1: dense(&format!("{p}.mlp.fc1"))?,
+                    fc2: dense(&format!("{p}.mlp.fc2"))?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let vit = Vit {
+            norm,
+            lidar: dense("vit.tok_lidar.proj")?,
+            camera: dense("vit.tok_rgbd.proj")?,
+            imu: [dense("vit.tok_imu.fc1")?, dense("vit.tok_imu.fc2")?],
+            radiation: [
+                dense("vit.tok_radiation.fc1")?,
+                dense("vit.tok_radiation.fc2")?,
+            ],
+            pos: read(s, "vit.pos_embed")?.0,
+            layers,
+            ln_f: Norm::read(s, "vit.ln_f", cfg.ln_eps)?,
+            cfg,
+        };
+        let vae = match agent.vae {
+            None => None,
+            Some(_) => Some(Vae {
+                enc: dense("vae.enc")?,
+                mu: dense("vae.mu")?,
+                logvar: dense("vae.logvar")?,
+                dec1: dense("vae.dec1")?,
+                dec2: dense("vae.dec2")?,
+            }),
+        };
+        let channel_vaes = match agent.channel_vaes {
+            None => None,
+            Some(_) => {
+                let g = |part: &str| GroupLinear::read(s, &format!("channel_vae.{part}"));
+                Some(ChannelVaes {
+                    enc: g("enc")?,
+                    mu: g("mu")?,
+                    logvar: g("logvar")?,
+                    dec1: g("dec1")?,
+                    dec2: g("dec2")?,
+                })
+            }
+        };
+        let lstm = match agent.critic.has_lstm() {
+            true => Some((dense("critic.lstm.ih")?, dense("critic.lstm.hh")?)),
+            false => None,
+        };
+        let heads = Heads {
+            actor_fc: dense("actor.fc")?,
+            actor_mean: dense("actor.mean")?,
+            critic_fc: dense("critic.fc")?,
+            lstm,
+            critic_head: dense("critic.head")?,
+            vae,
+            channel_vaes,
+        };
+        Ok(FixedNet { vit, heads })
+    }
+
+    /// Bytes of parameters held.
+    pub fn bytes(&self) -> usize {
+        let v = &self.vit;
+        let norm = v
+            .norm
+            .as_ref()
+            .map_or(0, |n| 4 * (n.scale.len() + n.shift.len()));
+        let layers: usize = v
+            .layers
+            .iter()
+            .map(|l| {
+                l.ln1.bytes()
+                    + l.qkv.bytes()
+                    + l.out.bytes()
+                    + l.ln2.bytes()
+                    + l.fc1.bytes()
+                    + l.fc2.bytes()
+            })
+            .sum();
+        let vit = norm
+            + v.lidar.bytes()
+            + v.camera.bytes()
+            + v.imu
+                .iter()
+                .chain(&v.radiation)
+                .map(Linear::bytes)
+                .sum::<usize>()
+            + 4 * v.pos.len()
+            + layers
+            + v.ln_f.bytes();
+        let h = &self.heads;
+        let vae = h.vae.as_ref().map_or(0, |v| {
+            [&v.enc, &v.mu, &v.logvar, &v.dec1, &v.dec2]
+                .iter()
+                .map(|l| l.bytes())
+                .sum()
+        });
+        let channel = h.channel_vaes.as_ref().map_or(0, |v| {
+            [&v.enc, &v.mu, &v.logvar, &v.dec1, &v.dec2]
+                .iter()
+                .map(|l| l.bytes())
+                .sum()
+        });
+        let lstm = h.lstm.as_ref().map_or(0, |(a, b)| a.bytes() + b.bytes());
+        vit + h.actor_fc.bytes()
+            + h.actor_mean.bytes()
+            + h.critic_fc.bytes()
+            + lstm
+            + h.critic_head.bytes()
+            + vae
+            + channel
+    }
+}

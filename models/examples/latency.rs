@@ -109,6 +109,9 @@ fn child(
     let agent = Agent::new_inference(&cfg, 1)?;
     let mut rt = if fixed {
         let mut r = FixedRuntime::new(&agent)?;
+        if std::env::var("RAYON_NUM_THREADS").as_deref() == Ok("2") {
+            r = r.with_helper_thread(|| {})?;
+        }
         r.set_channel_scores(channels);
         Runtime::Fixed(Box::new(r))
     } else {
@@ -214,7 +217,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (1, "z-only", "candle"),
             (2, "z-only", "candle"),
             (1, "channels", "fixed"),
+            (2, "channels", "fixed"),
             (1, "z-only", "fixed"),
+            (2, "z-only", "fixed"),
         ] {
             let out = std::process::Command::new(&exe)
                 .args(["--child", preset, &n.to_string(), scores, runtime])

@@ -1,12 +1,15 @@
 //! The fixed-memory runtime (`fixed_memory`): it decides as the candle runtime does, within a
 //! tolerance (MOD-030), on random networks of both presets and on the shipped TA-PPO file; a
 //! workspace too small is a typed error (MOD-031); after warm-up a decision allocates nothing
-//! (MOD-032). This binary installs a counting global allocator that counts per thread, so the
-//! tests running beside each other do not see each other's allocations.
+//! (MOD-032), on one thread or with the helper thread, which gives the same bits (MOD-033).
+//! This binary installs a counting global allocator that counts per thread, so the tests
+//! running beside each other do not see each other's allocations; a helper thread started
+//! with [`mark_helper`] counts into one shared total.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::features::Observation;
@@ -20,11 +23,25 @@ struct Counting;
 
 thread_local! {
     static ALLOCS: Cell<usize> = const { Cell::new(0) };
+    static IS_HELPER: Cell<bool> = const { Cell::new(false) };
 }
+
+/// Allocations made on helper threads started with [`mark_helper`].
+static HELPER_ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
 fn count() {
     // `try_with`: a thread being torn down has no counter left, and allocates no decision.
     let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
+    if IS_HELPER.try_with(Cell::get).unwrap_or(false) {
+        HELPER_ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The helper thread's start hook in the allocation test: count what this thread allocates,
+/// starting with one allocation of its own (so the test sees that the count reaches it).
+fn mark_helper() {
+    IS_HELPER.with(|h| h.set(true));
+    drop(std::hint::black_box(Vec::<u8>::with_capacity(1)));
 }
 
 unsafe impl GlobalAlloc for Counting {
@@ -227,18 +244,56 @@ fn mod_031_a_workspace_too_small_is_a_typed_error() {
     ));
 }
 
+/// MOD-033: with the helper thread the decisions are bit for bit the one-thread runtime's, at
+/// both presets.
+#[test]
+fn mod_033_the_helper_thread_changes_no_bit() {
+    for (preset, decisions) in [(Preset::Small, 20), (Preset::Paper, 4)] {
+        let a = agent(preset, 17);
+        let mut one = FixedRuntime::new(&a).expect("a ViT agent");
+        let mut two = FixedRuntime::new(&a)
+            .and_then(|r| r.with_helper_thread(|| {}))
+            .expect("a thread");
+        assert_eq!((one.threads(), two.threads()), (1, 2));
+        let mut frames = Frames::new(one.lidar_len(), one.camera_len(), 3);
+        for i in 0..decisions {
+            let obs = frames.next(i);
+            let (x, y) = (
+                one.decide(&obs).expect("decides"),
+                two.decide(&obs).expect("decides"),
+            );
+            assert_eq!(
+                format!("{x:?}"),
+                format!("{y:?}"),
+                "{preset:?} decision {i}"
+            );
+            assert_eq!(x.value.to_bits(), y.value.to_bits());
+        }
+    }
+}
+
 /// MOD-032: after a warm-up, 1,000 decisions of either preset perform no heap allocation on
-/// the deciding thread (episode resets inside the window); the footprint counts the weights
-/// and every buffer.
+/// the deciding thread, nor (paper preset, split with the helper thread) on the helper
+/// (episode resets inside the window); the footprint counts the weights and every buffer.
 #[test]
 fn mod_032_a_decision_allocates_nothing_after_warm_up() {
-    for (preset, decisions) in [(Preset::Small, 1000), (Preset::Paper, 1000)] {
+    for (preset, decisions, helper) in [(Preset::Small, 1000, false), (Preset::Paper, 1000, true)] {
         let mut rt = FixedRuntime::new(&agent(preset, 21)).expect("a ViT agent");
+        if helper {
+            let start = HELPER_ALLOCS.load(Ordering::Relaxed);
+            rt = rt.with_helper_thread(mark_helper).expect("a thread");
+            rt.decide(&Frames::new(rt.lidar_len(), rt.camera_len(), 4).next(0))
+                .expect("decides");
+            assert!(
+                HELPER_ALLOCS.load(Ordering::Relaxed) > start,
+                "the hook ran and is counted"
+            );
+        }
         let mut frames = Frames::new(rt.lidar_len(), rt.camera_len(), 2);
         for i in 0..3 {
             rt.decide(&frames.next(i)).expect("decides");
         }
-        let before = allocations();
+        let (before, helper_before) = (allocations(), HELPER_ALLOCS.load(Ordering::Relaxed));
         for i in 0..decisions {
             if i % 250 == 0 {
                 rt.reset_episode();
@@ -247,9 +302,12 @@ fn mod_032_a_decision_allocates_nothing_after_warm_up() {
             assert!(d.action.to_array().iter().all(|v| v.abs() <= 1.0));
         }
         let allocs = allocations() - before;
+        let helper_allocs = HELPER_ALLOCS.load(Ordering::Relaxed) - helper_before;
         let f = rt.footprint();
-        println!("{preset:?}: {allocs} allocations in {decisions} decisions, footprint {f:?}");
-        assert_eq!(allocs, 0, "{preset:?}");
+        println!(
+            "{preset:?}: {allocs} allocations in {decisions} decisions ({helper_allocs} on the helper), footprint {f:?}"
+        );
+        assert_eq!((allocs, helper_allocs), (0, 0), "{preset:?}");
         assert!(f.weights > 0 && f.workspace > 0 && f.total() == f.weights + f.workspace + f.state);
     }
 }

@@ -11,7 +11,8 @@ use crate::kernels::layer_norm::forward_rows;
 use crate::kernels::softmax::softmax_rows;
 use crate::vit::token_ranges;
 
-use super::gemm::{matmul, pack, Operand, Panels};
+use super::gemm::{self, matmul, pack, Operand, Panels};
+use super::helper::Helper;
 use super::net::{ChannelVaes, EncoderLayer, Heads, InputNorm, Linear, Norm, Vae, Vit};
 use super::{take, Workspace, WorkspaceError};
 
@@ -124,70 +125,188 @@ fn layer_norm(op: &'static str, norm: &Norm, y: &mut [f32], x: &[f32]) -> Step {
     Ok(())
 }
 
-/// One pre-norm layer on `ws.x`: x + MHSA(LN(x)), then x + MLP(LN(x)).
-pub fn encoder_layer(l: &EncoderLayer, c: &PerceptionConfig, ws: &mut Workspace) -> Step {
+/// One pre-norm layer on `ws.x`: x + MHSA(LN(x)), then x + MLP(LN(x)). Everything but
+/// the attention's keys and values is row by row, so the tokens are split in two at `mid`
+/// and the halves run side by side on `helper` (or one after the other without it): LN1 and
+/// the QKV projection, then every head's keys and values packed once, then the attention of
+/// each half's queries, the output projection, the residual, LN2, the MLP and its residual.
+/// Each row is computed the same way in either half, so the split changes no bit.
+pub fn encoder_layer(
+    l: &EncoderLayer,
+    c: &PerceptionConfig,
+    ws: &mut Workspace,
+    helper: Option<&Helper>,
+) -> Step {
     let (t, d) = (c.num_tokens(), c.d_model);
+    let mid = if helper.is_some() { t.div_ceil(2) } else { t };
     let x = take("residual", &mut ws.x, t * d)?;
     let h = take("layer norm", &mut ws.h, t * d)?;
-    let a = take("sublayer out", &mut ws.a, t * d)?;
-    layer_norm("ln1", &l.ln1, h, x)?;
     let qkv = take("qkv", &mut ws.qkv, t * 3 * d)?;
-    l.qkv.forward("qkv", qkv, h, t)?;
+    {
+        let ((x0, x1), (h0, h1)) = (x.split_at(mid * d), h.split_at_mut(mid * d));
+        let (q0, q1) = qkv.split_at_mut(mid * 3 * d);
+        join(
+            helper,
+            || project_rows(l, x0, h0, q0, mid),
+            || project_rows(l, x1, h1, q1, t - mid),
+        )?;
+    }
+    let kv = take(
+        "keys and values",
+        &mut ws.kv,
+        c.n_heads * 2 * head_packed_len(c),
+    )?;
+    pack_heads(c, qkv, kv)?;
+    let a = take("sublayer out", &mut ws.a, t * d)?;
     let ctx = take("context", &mut ws.ctx, t * d)?;
-    attention(c, qkv, ctx, &mut ws.scores, &mut ws.kt)?;
-    l.out.forward("attention out", a, ctx, t)?;
-    x.iter_mut().zip(a.iter()).for_each(|(v, &u)| *v += u);
-    layer_norm("ln2", &l.ln2, h, x)?;
     let ff = take("mlp hidden", &mut ws.ff, t * c.d_ff)?;
-    l.fc1.forward("mlp fc1", ff, h, t)?;
-    gelu_in_place(ff);
-    l.fc2.forward("mlp fc2", a, ff, t)?;
-    x.iter_mut().zip(a.iter()).for_each(|(v, &u)| *v += u);
-    Ok(())
+    let s0 = take("attention scores", &mut ws.scores, mid * t)?;
+    let s1 = take("attention scores", &mut ws.scores_helper, (t - mid) * t)?;
+    let (qkv, kv) = (&*qkv, &*kv);
+    let (x0, x1) = x.split_at_mut(mid * d);
+    let (h0, h1) = h.split_at_mut(mid * d);
+    let (a0, a1) = a.split_at_mut(mid * d);
+    let (c0, c1) = ctx.split_at_mut(mid * d);
+    let (f0, f1) = ff.split_at_mut(mid * c.d_ff);
+    let first = Rows {
+        x: x0,
+        h: h0,
+        a: a0,
+        ctx: c0,
+        ff: f0,
+        scores: s0,
+    };
+    let second = Rows {
+        x: x1,
+        h: h1,
+        a: a1,
+        ctx: c1,
+        ff: f1,
+        scores: s1,
+    };
+    join(
+        helper,
+        || finish_rows(l, c, 0, qkv, kv, first),
+        || finish_rows(l, c, mid, qkv, kv, second),
+    )
 }
 
-/// Each head's `softmax(Q Kᵀ / √d_k) V` into its columns of `ctx` `[T, d]`; Q, K and V are
-/// the column blocks `[0, d)`, `[d, 2d)`, `[2d, 3d)` of `qkv`, head `h` at `h·d_k` in each
-/// (the `(T, 3, heads, d_k)` layout of `kernels::attention`).
-fn attention(
-    c: &PerceptionConfig,
-    qkv: &[f32],
-    ctx: &mut [f32],
-    scores: &mut [f32],
-    kt: &mut [f32],
+/// `a` here and `b` on the helper, or both here in turn.
+fn join(
+    helper: Option<&Helper>,
+    a: impl FnOnce() -> Step,
+    b: impl FnOnce() -> Step + Send,
 ) -> Step {
-    let (t, d, heads) = (c.num_tokens(), c.d_model, c.n_heads);
-    let dk = d / heads;
-    let scale = 1.0 / (dk as f32).sqrt();
-    let scores = take("attention scores", scores, t * t)?;
-    for head in 0..heads {
-        let (q0, k0, v0) = (head * dk, d + head * dk, 2 * d + head * dk);
+    match helper {
+        Some(helper) => {
+            let (ra, rb) = helper.join(a, b);
+            ra.and(rb)
+        }
+        None => a().and_then(|()| b()),
+    }
+}
+
+/// LN1 of `n` rows of the residual stream and their QKV projection.
+fn project_rows(l: &EncoderLayer, x: &[f32], h: &mut [f32], qkv: &mut [f32], n: usize) -> Step {
+    if n == 0 {
+        return Ok(());
+    }
+    layer_norm("ln1", &l.ln1, h, x)?;
+    l.qkv.forward("qkv", qkv, h, n)
+}
+
+/// One head's packed Kᵀ `[d_k, T]` or V `[T, d_k]`: the larger of the two.
+fn head_packed_len(c: &PerceptionConfig) -> usize {
+    let (t, dk) = (c.num_tokens(), c.d_model / c.n_heads.max(1));
+    gemm::packed_len(dk, t).max(gemm::packed_len(t, dk))
+}
+
+/// Every head's Kᵀ and V packed, head `h` at `2h · len` (keys) and `(2h + 1) · len` (values);
+/// Q, K and V are the column blocks `[0, d)`, `[d, 2d)`, `[2d, 3d)` of `qkv`, head `h` at
+/// `h·d_k` in each (the `(T, 3, heads, d_k)` layout of `kernels::attention`).
+fn pack_heads(c: &PerceptionConfig, qkv: &[f32], kv: &mut [f32]) -> Step {
+    let (t, d) = (c.num_tokens(), c.d_model);
+    let dk = d / c.n_heads.max(1);
+    let len = head_packed_len(c);
+    for (head, pair) in kv.chunks_exact_mut(2 * len).enumerate() {
+        let (keys, values) = pair.split_at_mut(len);
         let at = |col: usize| Operand {
             data: &qkv[col..],
             ld: 3 * d,
         };
-        // Kᵀ `[d_k, T]`, then V `[T, d_k]`, packed into `kt` (sized for the larger).
-        pack("keys", kt, at(k0), (dk, t), true)?;
+        pack("keys", keys, at(d + head * dk), (dk, t), true)?;
+        pack("values", values, at(2 * d + head * dk), (t, dk), false)?;
+    }
+    Ok(())
+}
+
+/// One half's rows of every buffer the second part of a layer writes.
+struct Rows<'a> {
+    x: &'a mut [f32],
+    h: &'a mut [f32],
+    a: &'a mut [f32],
+    ctx: &'a mut [f32],
+    ff: &'a mut [f32],
+    scores: &'a mut [f32],
+}
+
+/// The rows from `r0` (as many as `rows.x` holds): each head's `softmax(Q Kᵀ / √d_k) V` for
+/// these queries into their columns of `ctx`, then the output projection, the residual, LN2,
+/// the MLP and its residual.
+fn finish_rows(
+    l: &EncoderLayer,
+    c: &PerceptionConfig,
+    r0: usize,
+    qkv: &[f32],
+    kv: &[f32],
+    rows: Rows<'_>,
+) -> Step {
+    let (t, d) = (c.num_tokens(), c.d_model);
+    let n = rows.x.len() / d.max(1);
+    if n == 0 {
+        return Ok(());
+    }
+    let dk = d / c.n_heads.max(1);
+    let scale = 1.0 / (dk as f32).sqrt();
+    let len = head_packed_len(c);
+    for (head, pair) in kv.chunks_exact(2 * len).enumerate() {
+        let (keys, values) = pair.split_at(len);
+        let q = Operand {
+            data: &qkv[r0 * 3 * d + head * dk..],
+            ld: 3 * d,
+        };
         let keys = Panels {
-            data: kt,
+            data: keys,
             depth: dk,
             cols: t,
         };
-        matmul("scores", t, scores, t, at(q0), keys, None)?;
-        scores.iter_mut().for_each(|s| *s *= scale);
-        softmax_rows(scores, t);
-        pack("values", kt, at(v0), (t, dk), false)?;
+        matmul("scores", n, rows.scores, t, q, keys, None)?;
+        rows.scores.iter_mut().for_each(|s| *s *= scale);
+        softmax_rows(rows.scores, t);
         let p = Operand {
-            data: scores,
+            data: rows.scores,
             ld: t,
         };
         let values = Panels {
-            data: kt,
+            data: values,
             depth: t,
             cols: dk,
         };
-        matmul("context", t, &mut ctx[q0..], d, p, values, None)?;
+        matmul("context", n, &mut rows.ctx[head * dk..], d, p, values, None)?;
     }
+    l.out.forward("attention out", rows.a, rows.ctx, n)?;
+    rows.x
+        .iter_mut()
+        .zip(rows.a.iter())
+        .for_each(|(v, &u)| *v += u);
+    layer_norm("ln2", &l.ln2, rows.h, rows.x)?;
+    l.fc1.forward("mlp fc1", rows.ff, rows.h, n)?;
+    gelu_in_place(rows.ff);
+    l.fc2.forward("mlp fc2", rows.a, rows.ff, n)?;
+    rows.x
+        .iter_mut()
+        .zip(rows.a.iter())
+        .for_each(|(v, &u)| *v += u);
     Ok(())
 }
 

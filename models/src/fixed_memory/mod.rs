@@ -9,13 +9,15 @@
 //! crate allocates on every blocked call. So the two runtimes agree within a tolerance, not bit
 //! for bit (MOD-030), and the candle runtime stays the reference the trainers and the SIL fly.
 //!
-//! Only the ViT encoder is covered (the CNN baselines fly the candle runtime), on one thread.
+//! Only the ViT encoder is covered (the CNN baselines fly the candle runtime), on one thread or
+//! with one helper thread ([`FixedRuntime::with_helper_thread`], the same bits).
 //! Every buffer a kernel writes is taken at its length through [`take`], so a workspace smaller
 //! than the network needs is a [`WorkspaceError`] (in [`ModelError::Workspace`]) before
 //! anything is written, never an out-of-bounds access.
 
 mod forward;
 pub mod gemm;
+pub mod helper;
 pub mod net;
 
 use std::time::Instant;
@@ -26,6 +28,8 @@ use crate::agent::Agent;
 use crate::error::{ModelError, Result};
 use crate::features::{validate_observation, Observation, IMU_FEATURES, RADIATION_FEATURES};
 use crate::runtime::{Decision, ModuleTimes};
+
+use helper::Helper;
 
 pub use net::FixedNet;
 
@@ -73,10 +77,11 @@ pub struct Workspace {
     pub(crate) ctx: Vec<f32>,
     /// The MLP's hidden layer `[T, d_ff]`.
     pub(crate) ff: Vec<f32>,
-    /// One head's attention weights `[T, T]`.
+    /// One head's attention weights for the caller's rows and for the helper's, `[rows, T]`.
     pub(crate) scores: Vec<f32>,
-    /// One head's keys transposed `[d_k, T]`, then its values `[T, d_k]`, packed.
-    pub(crate) kt: Vec<f32>,
+    pub(crate) scores_helper: Vec<f32>,
+    /// Every head's keys transposed `[d_k, T]` and values `[T, d_k]`, packed.
+    pub(crate) kv: Vec<f32>,
     /// A tokenizer's patches (the LiDAR's, then the camera's).
     pub(crate) patches: Vec<f32>,
     /// The vector tokenizers' hidden layer `[d]`.
@@ -125,7 +130,8 @@ impl Workspace {
             ctx: zeros(t * d),
             ff: zeros(t * c.d_ff),
             scores: zeros(t * t),
-            kt: zeros(gemm::packed_len(dk, t).max(gemm::packed_len(t, dk))),
+            scores_helper: zeros(t.div_ceil(2) * t),
+            kv: zeros(2 * c.n_heads * gemm::packed_len(dk, t).max(gemm::packed_len(t, dk))),
             patches: zeros(
                 (c.lidar_tokens() * c.lidar_patch_len())
                     .max(c.camera_tokens() * c.camera_patch_len()),
@@ -159,7 +165,8 @@ impl Workspace {
             &self.ctx,
             &self.ff,
             &self.scores,
-            &self.kt,
+            &self.scores_helper,
+            &self.kv,
             &self.patches,
             &self.token_hidden,
             &self.z,
@@ -201,10 +208,12 @@ impl Footprint {
 }
 
 /// The fixed-memory decision runtime (see the module docs).
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct FixedRuntime {
     net: FixedNet,
     ws: Workspace,
+    /// The second thread the encoder layers split their rows with, if started.
+    helper: Option<Helper>,
     /// The critic's LSTM state `(h, c)`, carried between decisions.
     state_h: Vec<f32>,
     state_c: Vec<f32>,
@@ -242,12 +251,29 @@ impl FixedRuntime {
         Ok(FixedRuntime {
             net,
             ws,
+            helper: None,
             state_h: vec![0.0; hidden],
             state_c: vec![0.0; hidden],
             lidar_len,
             camera_len,
             channel_scores: true,
         })
+    }
+
+    /// Starts a helper thread (which runs `on_start` first: pin it, set its priority) and from
+    /// then on splits each encoder layer's tokens with it: the same bits, in about 60 % of the
+    /// one-thread time at the paper preset (docs/latency.md). Worth it only for large
+    /// networks: the small preset's products are too small to split.
+    pub fn with_helper_thread(mut self, on_start: fn()) -> Result<Self> {
+        let helper = Helper::spawn(on_start)
+            .map_err(|e| ModelError::Config(format!("fixed-memory helper thread: {e}")))?;
+        self.helper = Some(helper);
+        Ok(self)
+    }
+
+    /// Threads a decision runs on.
+    pub fn threads(&self) -> usize {
+        1 + usize::from(self.helper.is_some())
     }
 
     /// The parameters, workspace and state held (all of the runtime's memory after init).
@@ -293,7 +319,7 @@ impl FixedRuntime {
         let t0 = Instant::now();
         forward::tokens(&net.vit, obs, ws)?;
         for layer in &net.vit.layers {
-            forward::encoder_layer(layer, &net.vit.cfg, ws)?;
+            forward::encoder_layer(layer, &net.vit.cfg, ws, self.helper.as_ref())?;
         }
         let channels = match (self.channel_scores, &net.heads.vae) {
             (true, Some(_)) => net.heads.channel_vaes.as_ref(),

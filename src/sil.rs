@@ -54,6 +54,11 @@ pub struct SilArgs {
     /// default) or velocity-nulling (also brakes the translation).
     #[arg(long)]
     pub safe_law: Option<String>,
+    /// Fly the ViT agents (ta-ppo and the ablations with a ViT) on the fixed-memory runtime: its
+    /// buffers sized at init, no heap allocation per decision, within 1e-5 of the default candle
+    /// runtime but not its bits (docs/latency.md). The CNN agents and SAC fly candle either way.
+    #[arg(long)]
+    pub fixed_memory: bool,
 }
 
 /// Options of `aeronav merge`.
@@ -100,6 +105,7 @@ pub fn spec(args: &SilArgs) -> CampaignSpec {
     spec.preset = args.preset.clone();
     spec.max_steps = args.max_steps;
     spec.safe_law = args.safe_law.clone();
+    spec.fixed_memory_inference = args.fixed_memory;
     spec
 }
 

@@ -105,6 +105,11 @@ impl InferenceRuntime {
         self.channel_scores = on;
     }
 
+    /// Whether decisions score each channel ([`Self::set_channel_scores`]).
+    pub fn channel_scores(&self) -> bool {
+        self.channel_scores
+    }
+
     /// Values the LiDAR grid must hold.
     pub fn lidar_len(&self) -> usize {
         self.lidar_dims.iter().product()

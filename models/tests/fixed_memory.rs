@@ -274,7 +274,8 @@ fn mod_033_the_helper_thread_changes_no_bit() {
 
 /// MOD-032: after a warm-up, 1,000 decisions of either preset perform no heap allocation on
 /// the deciding thread, nor (paper preset, split with the helper thread) on the helper
-/// (episode resets inside the window); the footprint counts the weights and every buffer.
+/// (episode resets inside the window); the footprint counts the weights and every buffer, and
+/// the named regions (what a scrub digests) cover every parameter held.
 #[test]
 fn mod_032_a_decision_allocates_nothing_after_warm_up() {
     for (preset, decisions, helper) in [(Preset::Small, 1000, false), (Preset::Paper, 1000, true)] {
@@ -309,5 +310,11 @@ fn mod_032_a_decision_allocates_nothing_after_warm_up() {
         );
         assert_eq!((allocs, helper_allocs), (0, 0), "{preset:?}");
         assert!(f.weights > 0 && f.workspace > 0 && f.total() == f.weights + f.workspace + f.state);
+        let covered: usize = rt.regions_mut().iter().map(|(_, r)| r.len()).sum();
+        assert_eq!(
+            4 * covered,
+            f.weights,
+            "the regions are every parameter held"
+        );
     }
 }

@@ -93,16 +93,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!();
     // The scrub's cost per housekeeping tick, on this method's shipped network.
     let sil = SilConfig::evaluation(EnvConfig::train());
-    let pilot = stack::pilot::LearnedPilot::load(
+    let mut pilot = stack::pilot::LearnedPilot::load(
         method,
         &method.weights_path(&sil.stack.weights_dir),
         sil.stack.camera_size,
     )?;
-    let mut scrubber = stack::scrub::Scrubber::new(pilot.store(), pilot.flight_tensors())?;
+    let memory = pilot.memory();
+    let mut scrubber = stack::scrub::Scrubber::new(&memory)?;
     let mut tick_us: Vec<f32> = (0..200)
         .map(|_| {
             let t = std::time::Instant::now();
-            let found = scrubber.tick();
+            let found = scrubber.tick(&memory);
             let us = t.elapsed().as_secs_f32() * 1e6;
             assert!(matches!(found, Ok(None)), "the loaded network is clean");
             us

@@ -112,6 +112,10 @@ pub struct StackConfig {
     /// Scrub the learned pilot's weights in the housekeeping group (`crate::scrub`); off only to
     /// measure what an upset does unscrubbed.
     pub scrub_weights: bool,
+    /// Fly a ViT agent on the fixed-memory runtime (`models::fixed_memory`: no allocation per
+    /// decision) instead of the candle runtime; within 1e-5 of it, not its bits, so the
+    /// campaigns of the results page are the candle runtime's.
+    pub fixed_memory_inference: bool,
 }
 
 impl StackConfig {
@@ -132,6 +136,7 @@ impl StackConfig {
             hooks: FaultHooks::default(),
             weights_dir: weights_dir.into(),
             scrub_weights: true,
+            fixed_memory_inference: false,
         }
     }
 }

@@ -1,23 +1,28 @@
 //! A learned π_θ from `aeronav-models` flying: the weights are loaded once per flight, then each
 //! cycle the LiDAR grid, RGB-D frame, IMU, navigation estimate and dosimeter go through the
-//! runtime's `decide` (the on-policy agents' `InferenceRuntime`, or `SacRuntime` for SAC-CNN),
-//! converted by [`crate::bridge`] exactly as in training.
+//! runtime's `decide` (the on-policy agents' `InferenceRuntime` or, asked for, the ViT agents'
+//! allocation-free `FixedRuntime`; `SacRuntime` for SAC-CNN), converted by [`crate::bridge`]
+//! exactly as in training.
 
 use std::path::Path;
 
 use fsw::icd::NavEstimate;
-use models::{Decision, InferenceRuntime, SacRuntime};
+use models::encoder::EncoderNet;
+use models::{Decision, FixedRuntime, InferenceRuntime, SacRuntime};
 
 use crate::bridge::{fill_bulk, model_observation};
 use crate::config::SensorPreset;
 use crate::frame::SensorInput;
 use crate::method::{Method, MethodError};
+use crate::scrub::{FlightTensors, Memory};
 
 /// The runtime a method's weights file loads into.
 #[derive(Debug)]
 enum Runtime {
     /// Encoder + actor + critic (+ VAE): TA-PPO, its ablations, PPO-CNN.
     Agent(Box<InferenceRuntime>),
+    /// The same agent on buffers fixed at init (the ViT agents; `models::fixed_memory`).
+    Fixed(Box<FixedRuntime>),
     /// The SAC-CNN actor.
     Sac(Box<SacRuntime>),
 }
@@ -91,12 +96,34 @@ impl LearnedPilot {
         })
     }
 
+    /// This pilot flown by the fixed-memory runtime (`StackConfig::fixed_memory_inference`):
+    /// its weights copied once into buffers sized at init, after which a decision allocates
+    /// nothing. Only the ViT agents have that runtime: the CNN agents and SAC-CNN come back as
+    /// they are ([`Self::is_fixed_memory`] says which).
+    pub fn into_fixed_memory(self, method: Method) -> Result<Self, MethodError> {
+        let runtime = match self.runtime {
+            Runtime::Agent(r) if matches!(r.agent().encoder.net(), EncoderNet::Vit(_)) => {
+                let mut fixed =
+                    FixedRuntime::new(r.agent()).map_err(|e| MethodError::LoadFailed {
+                        method: method.name(),
+                        path: "(fixed-memory inference)".into(),
+                        reason: e.to_string(),
+                    })?;
+                fixed.set_channel_scores(r.channel_scores());
+                Runtime::Fixed(Box::new(fixed))
+            }
+            other => other,
+        };
+        Ok(LearnedPilot { runtime, ..self })
+    }
+
     /// A pilot over the same weights with this one's recurrent state and buffers (the shadow
     /// of a flight: it decides exactly as this one would from here on).
     pub fn fork(&self) -> Self {
         LearnedPilot {
             runtime: match &self.runtime {
                 Runtime::Agent(r) => Runtime::Agent(Box::new(r.fork())),
+                Runtime::Fixed(r) => Runtime::Fixed(Box::new(r.fork())),
                 Runtime::Sac(r) => Runtime::Sac(Box::new(r.fork())),
             },
             lidar: self.lidar.clone(),
@@ -104,28 +131,29 @@ impl LearnedPilot {
         }
     }
 
-    /// Every tensor of the loaded network (the weight scrubber digests those of
-    /// [`Self::flight_tensors`]).
-    pub fn store(&self) -> &models::params::ParamStore {
-        match &self.runtime {
-            Runtime::Agent(r) => r.agent().store(),
-            Runtime::Sac(r) => r.networks().store(),
+    /// The memory a decision reads: what the weight scrubber digests and an upset hits.
+    pub fn memory(&mut self) -> Memory<'_> {
+        match &mut self.runtime {
+            Runtime::Agent(r) => Memory::Store(r.agent().store(), FlightTensors::All),
+            Runtime::Fixed(r) => Memory::Buffers(r.regions_mut()),
+            // SacRuntime::decide runs the encoder and the actor's mean only.
+            Runtime::Sac(r) => Memory::Store(
+                r.networks().store(),
+                FlightTensors::Prefixed(&["cnn.", "sac.actor."]),
+            ),
         }
     }
 
-    /// The tensors of [`Self::store`] a decision reads (what the weight scrubber digests).
-    pub fn flight_tensors(&self) -> crate::scrub::FlightTensors {
-        match &self.runtime {
-            Runtime::Agent(_) => crate::scrub::FlightTensors::All,
-            // SacRuntime::decide runs the encoder and the actor's mean only.
-            Runtime::Sac(_) => crate::scrub::FlightTensors::Prefixed(&["cnn.", "sac.actor."]),
-        }
+    /// Whether decisions run in fixed memory (`models::fixed_memory`).
+    pub fn is_fixed_memory(&self) -> bool {
+        matches!(self.runtime, Runtime::Fixed(_))
     }
 
     /// Whether the agent carries a VAE fault detector.
     pub fn has_detector(&self) -> bool {
         match &self.runtime {
             Runtime::Agent(r) => r.agent().vae.is_some(),
+            Runtime::Fixed(r) => r.has_detector(),
             Runtime::Sac(_) => false,
         }
     }
@@ -133,8 +161,10 @@ impl LearnedPilot {
     /// Whether decisions score each channel with its VAE (see
     /// [`InferenceRuntime::set_channel_scores`]; SAC has no detector).
     pub fn set_channel_scores(&mut self, on: bool) {
-        if let Runtime::Agent(r) = &mut self.runtime {
-            r.set_channel_scores(on);
+        match &mut self.runtime {
+            Runtime::Agent(r) => r.set_channel_scores(on),
+            Runtime::Fixed(r) => r.set_channel_scores(on),
+            Runtime::Sac(_) => {}
         }
     }
 
@@ -147,6 +177,7 @@ impl LearnedPilot {
         let o = model_observation(obs, nav, &self.lidar, &self.camera);
         match &mut self.runtime {
             Runtime::Agent(r) => r.decide(&o).ok(),
+            Runtime::Fixed(r) => r.decide(&o).ok(),
             // SAC has no critic value in flight and no detector.
             Runtime::Sac(r) => r.decide(&o).ok().map(|action| Decision {
                 action,

@@ -43,9 +43,66 @@ struct Chunk {
 #[derive(Debug, Clone)]
 pub struct Scrubber {
     names: Vec<String>,
-    tensors: Vec<Tensor>,
     chunks: Vec<Chunk>,
     cursor: usize,
+}
+
+/// The memory a pilot flies from, as the scrub reads it and an upset hits it.
+pub enum Memory<'a> {
+    /// A candle runtime's parameter store (its tensors share storage with every layer and every
+    /// fork of the pilot), the tensors the flight reads.
+    Store(&'a ParamStore, FlightTensors),
+    /// The fixed-memory runtime's parameter buffers, by name.
+    Buffers(Vec<(String, &'a mut [f32])>),
+}
+
+impl Memory<'_> {
+    /// The regions resolved once (a store's tensors looked up by name), for a pass over many
+    /// chunks.
+    fn view(&self) -> View<'_> {
+        match self {
+            Memory::Store(store, flight) => View::Vars(resident(store, *flight)),
+            Memory::Buffers(b) => View::Buffers(b),
+        }
+    }
+}
+
+/// [`Memory`]'s regions, resolved.
+enum View<'a> {
+    Vars(Vec<(String, &'a Var)>),
+    Buffers(&'a [(String, &'a mut [f32])]),
+}
+
+impl View<'_> {
+    /// Each region's name and length, in the order the scrub walks them.
+    fn regions(&self) -> Vec<(String, usize)> {
+        match self {
+            View::Vars(v) => v.iter().map(|(n, v)| (n.clone(), v.elem_count())).collect(),
+            View::Buffers(b) => b.iter().map(|(n, r)| (n.clone(), r.len())).collect(),
+        }
+    }
+
+    /// FNV-1a 64 of values `start .. start + len` of region `i`.
+    fn digest(&self, i: usize, start: usize, len: usize) -> Result<u64, String> {
+        let range = start..start + len;
+        let short = || "a chunk past the network's memory".to_string();
+        match self {
+            View::Vars(v) => {
+                let (_, var) = v.get(i).ok_or_else(short)?;
+                models::kernels::with_f32("scrub", var.as_tensor(), |v| {
+                    v.get(range)
+                        .map(fnv1a64_f32)
+                        .ok_or_else(|| models::candle_core::Error::Msg(short()))
+                })
+                .map_err(|e| e.to_string())
+            }
+            View::Buffers(b) => b
+                .get(i)
+                .and_then(|(_, r)| r.get(range))
+                .map(fnv1a64_f32)
+                .ok_or_else(short),
+        }
+    }
 }
 
 /// Which of a store's tensors the flight reads, and so the scrub covers and an upset can hit.
@@ -82,36 +139,27 @@ fn resident(store: &ParamStore, flight: FlightTensors) -> Vec<(String, &Var)> {
         .collect()
 }
 
-fn digest(t: &Tensor, start: usize, len: usize) -> Result<u64, String> {
-    models::kernels::with_f32("scrub", t, |v| Ok(fnv1a64_f32(&v[start..start + len])))
-        .map_err(|e| e.to_string())
-}
-
 impl Scrubber {
-    /// Digests every chunk of `store` the flight reads as it is now (call right after loading
-    /// the file).
-    pub fn new(store: &ParamStore, flight: FlightTensors) -> Result<Self, String> {
+    /// Digests every chunk of the memory the flight reads as it is now (call right after
+    /// loading the file).
+    pub fn new(memory: &Memory<'_>) -> Result<Self, String> {
+        let memory = memory.view();
         let mut names = Vec::new();
-        let mut tensors = Vec::new();
         let mut chunks = Vec::new();
-        for (i, (name, var)) in resident(store, flight).into_iter().enumerate() {
-            let t = var.as_tensor().clone();
-            let n = t.elem_count();
+        for (i, (name, n)) in memory.regions().into_iter().enumerate() {
             for start in (0..n).step_by(CHUNK_VALUES) {
                 let len = CHUNK_VALUES.min(n - start);
                 chunks.push(Chunk {
                     tensor: i,
                     start,
                     len,
-                    digest: digest(&t, start, len)?,
+                    digest: memory.digest(i, start, len)?,
                 });
             }
             names.push(name);
-            tensors.push(t);
         }
         Ok(Scrubber {
             names,
-            tensors,
             chunks,
             cursor: 0,
         })
@@ -147,9 +195,10 @@ impl Scrubber {
         ticks
     }
 
-    /// One housekeeping tick: re-digests the next chunks, up to [`VALUES_PER_TICK`] values, and
-    /// returns the first that differs.
-    pub fn tick(&mut self) -> Result<Option<Upset>, String> {
+    /// One housekeeping tick: re-digests the next chunks of `memory` (the one this scrubber was
+    /// made from), up to [`VALUES_PER_TICK`] values, and returns the first that differs.
+    pub fn tick(&mut self, memory: &Memory<'_>) -> Result<Option<Upset>, String> {
+        let memory = memory.view();
         let mut budget = VALUES_PER_TICK;
         // Bounded: each step spends at least one value of the budget or ends the tick.
         for _ in 0..self.chunks.len() {
@@ -161,7 +210,7 @@ impl Scrubber {
             }
             budget -= c.len;
             self.cursor = (self.cursor + 1) % self.chunks.len();
-            if digest(&self.tensors[c.tensor], c.start, c.len)? != c.digest {
+            if memory.digest(c.tensor, c.start, c.len)? != c.digest {
                 return Ok(Some(Upset {
                     tensor: self.names[c.tensor].clone(),
                     first_value: c.start,
@@ -189,40 +238,54 @@ pub struct Flip {
 
 /// Flips one bit of the network's memory, chosen by `pick` uniformly over every value the
 /// scrubber covers and its 32 bits: the SIL's radiation upset. Not a flight function: the plant
-/// side of a simulation calls it. The storage is shared with every fork of the pilot, so a
-/// fork sees the flip too.
-pub fn flip_bit(store: &ParamStore, flight: FlightTensors, pick: u64) -> Result<Flip, String> {
-    let all = resident(store, flight);
-    let total: usize = all.iter().map(|(_, v)| v.elem_count()).sum();
+/// side of a simulation calls it. A candle store's storage is shared with every fork of the
+/// pilot, so a fork sees the flip too; a fixed-memory runtime's fork holds its own copy.
+pub fn flip_bit(memory: Memory<'_>, pick: u64) -> Result<Flip, String> {
+    let regions = memory.view().regions();
+    let total: usize = regions.iter().map(|(_, n)| n).sum();
     if total == 0 {
         return Err("the network holds no values".into());
     }
     let bit = (pick % 32) as u32;
     let mut index = ((pick / 32) % total as u64) as usize;
-    for (name, var) in all {
-        let n = var.elem_count();
-        if index >= n {
+    let Some(region) = regions.iter().position(|(_, n)| {
+        let here = index < *n;
+        if !here {
             index -= n;
-            continue;
         }
-        let t = var.as_tensor();
-        let mut values = t
-            .flatten_all()
-            .and_then(|f| f.to_vec1::<f32>())
-            .map_err(|e| e.to_string())?;
-        let before = values[index];
-        let after = f32::from_bits(before.to_bits() ^ (1 << bit));
-        values[index] = after;
-        let new = Tensor::from_vec(values, t.shape(), t.device()).map_err(|e| e.to_string())?;
-        // In place: every layer holding this storage sees the flipped value.
-        var.set(&new).map_err(|e| e.to_string())?;
-        return Ok(Flip {
-            tensor: name,
-            index,
-            bit,
-            before,
-            after,
-        });
-    }
-    Err("index past the network's values".into())
+        here
+    }) else {
+        return Err("index past the network's values".into());
+    };
+    let flipped = |v: f32| f32::from_bits(v.to_bits() ^ (1 << bit));
+    let (tensor, before, after) = match memory {
+        Memory::Store(store, flight) => {
+            let all = resident(store, flight);
+            let (name, var) = all.get(region).ok_or("a region past the network")?;
+            let t = var.as_tensor();
+            let mut values = t
+                .flatten_all()
+                .and_then(|f| f.to_vec1::<f32>())
+                .map_err(|e| e.to_string())?;
+            let before = values[index];
+            values[index] = flipped(before);
+            let new = Tensor::from_vec(values, t.shape(), t.device()).map_err(|e| e.to_string())?;
+            // In place: every layer holding this storage sees the flipped value.
+            var.set(&new).map_err(|e| e.to_string())?;
+            (name.clone(), before, flipped(before))
+        }
+        Memory::Buffers(mut b) => {
+            let (name, r) = b.get_mut(region).ok_or("a region past the network")?;
+            let before = r[index];
+            r[index] = flipped(before);
+            (name.clone(), before, r[index])
+        }
+    };
+    Ok(Flip {
+        tensor,
+        index,
+        bit,
+        before,
+        after,
+    })
 }

@@ -108,6 +108,7 @@ struct WeightScrub {
     weights_dir: PathBuf,
     camera_size: (usize, usize),
     channel_scores: bool,
+    fixed_memory: bool,
 }
 
 impl StackOutput {
@@ -198,9 +199,12 @@ impl FlightStack {
         let files = crate::manifest::read_checked(method, &cfg.weights_dir)?;
         let mut core_cfg = cfg.core;
         let mut channel_scores = true;
-        let (pilot, scores) = if let Some(bytes) = &files.weights {
+        let (mut pilot, scores) = if let Some(bytes) = &files.weights {
             let path = method.weights_path(&cfg.weights_dir);
             let mut p = LearnedPilot::from_bytes(method, &path, bytes, cfg.camera_size)?;
+            if cfg.fixed_memory_inference {
+                p = p.into_fixed_memory(method)?;
+            }
             let armed = arming == Arming::Calibrated;
             let scores = if !(p.has_detector() && method.has_fault_module()) {
                 ScoreSource::None
@@ -231,14 +235,14 @@ impl FlightStack {
             .ok_or(StackError::BadInitialAttitude(init.initial_att_q_ib))?;
         let nav = NavFilter::new(cfg.nav, q0).map_err(|e| StackError::NavSetup(e.to_string()))?;
         let mpc = Mpc::new(cfg.mpc).map_err(|e| StackError::MpcSetup(e.to_string()))?;
-        let scrub = match &pilot {
+        let scrub = match &mut pilot {
             Some(p) if cfg.scrub_weights => Some(WeightScrub {
-                scrubber: Scrubber::new(p.store(), p.flight_tensors())
-                    .map_err(StackError::Scrub)?,
+                scrubber: Scrubber::new(&p.memory()).map_err(StackError::Scrub)?,
                 upset: None,
                 weights_dir: cfg.weights_dir.clone(),
                 camera_size: cfg.camera_size,
                 channel_scores,
+                fixed_memory: cfg.fixed_memory_inference,
             }),
             _ => None,
         };
@@ -299,7 +303,7 @@ impl FlightStack {
             return ScrubEvent::None;
         };
         if ws.upset.is_none() {
-            return match ws.scrubber.tick() {
+            return match ws.scrubber.tick(&pilot.memory()) {
                 Ok(None) => ScrubEvent::None,
                 Ok(Some(u)) => {
                     ws.upset = Some(u);
@@ -325,14 +329,16 @@ impl FlightStack {
                     path: path.display().to_string(),
                     reason: "no weights read".into(),
                 })?;
-                LearnedPilot::from_bytes(self.method, &path, &bytes, ws.camera_size)
+                let p = LearnedPilot::from_bytes(self.method, &path, &bytes, ws.camera_size)?;
+                match ws.fixed_memory {
+                    true => p.into_fixed_memory(self.method),
+                    false => Ok(p),
+                }
             })
             .ok()
             .and_then(|mut p| {
                 p.set_channel_scores(ws.channel_scores);
-                Scrubber::new(p.store(), p.flight_tensors())
-                    .ok()
-                    .map(|s| (p, s))
+                Scrubber::new(&p.memory()).ok().map(|s| (p, s))
             })
             .filter(|(_, s)| s.same_digests(&ws.scrubber));
         match reloaded {
@@ -346,6 +352,11 @@ impl FlightStack {
         }
     }
 
+    /// Whether the learned pilot decides in fixed memory (`None` without a pilot).
+    pub fn pilot_in_fixed_memory(&self) -> Option<bool> {
+        self.pilot.as_ref().map(LearnedPilot::is_fixed_memory)
+    }
+
     /// Housekeeping ticks one scrub pass over the pilot's weights takes (`None` without one).
     pub fn scrub_ticks_per_pass(&self) -> Option<usize> {
         self.scrub.as_ref().map(|w| w.scrubber.ticks_per_pass())
@@ -354,9 +365,7 @@ impl FlightStack {
     /// Flips one bit of the learned pilot's weights (see [`crate::scrub::flip_bit`]): the SIL's
     /// radiation upset, applied from outside the flight software. `None` without a pilot.
     pub fn flip_weight_bit(&mut self, pick: u64) -> Option<Result<Flip, String>> {
-        self.pilot
-            .as_ref()
-            .map(|p| flip_bit(p.store(), p.flight_tensors(), pick))
+        self.pilot.as_mut().map(|p| flip_bit(p.memory(), pick))
     }
 
     /// Flips one bit of the flight core's RAM (`region`'s word image; see

@@ -206,9 +206,20 @@ fn quiet_input(preset: SensorPreset, t_us: u64) -> SensorInput {
 
 /// `method`'s stack on the shipped weights, at rest, its weights scrubbed or not.
 fn shipped_stack(method: Method, preset: SensorPreset, scrub_weights: bool) -> FlightStack {
+    shipped_stack_on(method, preset, scrub_weights, false)
+}
+
+/// [`shipped_stack`], the ViT agents on the fixed-memory runtime if `fixed_memory`.
+fn shipped_stack_on(
+    method: Method,
+    preset: SensorPreset,
+    scrub_weights: bool,
+    fixed_memory: bool,
+) -> FlightStack {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
     let mut cfg = StackConfig::evaluation(preset, dir);
     cfg.scrub_weights = scrub_weights;
+    cfg.fixed_memory_inference = fixed_memory;
     let init = StackInit {
         initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
     };
@@ -219,11 +230,20 @@ fn shipped_stack(method: Method, preset: SensorPreset, scrub_weights: bool) -> F
 /// STK-010: a clean scrub pass finds nothing; after one flipped bit the scrub reports the upset
 /// within one pass (`scrub_ticks_per_pass` housekeeping ticks), the pilot flies nothing and
 /// reports inference unavailable while it is pending, and the next housekeeping tick reloads the
-/// weights from their file, after which a whole pass is clean again.
+/// weights from their file, after which a whole pass is clean again. STK-011: the same on the
+/// fixed-memory runtime, whose own buffers the scrub digests and the upset hits, and which the
+/// reload rebuilds.
 #[test]
 fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
+    for fixed_memory in [false, true] {
+        flipped_bit_found_and_reloaded(fixed_memory);
+    }
+}
+
+fn flipped_bit_found_and_reloaded(fixed_memory: bool) {
     let preset = SensorPreset::Train;
-    let mut stack = shipped_stack(Method::TaPpo, preset, true);
+    let mut stack = shipped_stack_on(Method::TaPpo, preset, true, fixed_memory);
+    assert_eq!(stack.pilot_in_fixed_memory(), Some(fixed_memory));
     let pass = stack
         .scrub_ticks_per_pass()
         .expect("a learned pilot is scrubbed");
@@ -244,6 +264,10 @@ fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
         .expect("a pilot")
         .expect("flipped");
     assert_ne!(flip.before.to_bits(), flip.after.to_bits());
+    assert_eq!(
+        flip.tensor.ends_with("_packed"),
+        fixed_memory && flip.tensor.contains("weight")
+    );
     let detected = (0..cycles_per_pass + 20)
         .map(|k| (k, step(&mut stack)))
         .find(|(_, o)| o.scrub == ScrubEvent::Detected);
@@ -262,6 +286,7 @@ fn stk_010_a_flipped_weight_bit_is_found_within_a_pass_and_reloaded() {
         assert_eq!(out.policy_status, InferenceStatus::Unavailable as u8);
     }
     assert!(reloaded, "the next housekeeping tick reloads the weights");
+    assert_eq!(stack.pilot_in_fixed_memory(), Some(fixed_memory));
     for _ in 0..cycles_per_pass + 20 {
         let out = step(&mut stack);
         assert_eq!(
@@ -315,4 +340,30 @@ fn stk_010_sac_scrub_covers_the_flown_networks_only() {
     }
     assert!(seen.iter().any(|s| s.starts_with("cnn.")), "{seen:?}");
     assert!(seen.iter().any(|s| s.starts_with("sac.actor")), "{seen:?}");
+}
+
+/// STK-011: with `fixed_memory_inference` a ViT agent flies the fixed-memory runtime and
+/// commands what the candle runtime commands, within 1e-5, cycle by cycle on the same inputs; a
+/// CNN agent keeps the candle runtime.
+#[test]
+fn stk_011_the_fixed_memory_pilot_commands_what_the_candle_pilot_does() {
+    let preset = SensorPreset::Train;
+    let mut candle = shipped_stack_on(Method::TaPpo, preset, true, false);
+    let mut fixed = shipped_stack_on(Method::TaPpo, preset, true, true);
+    assert_eq!(fixed.pilot_in_fixed_memory(), Some(true));
+    let mut worst = 0.0f32;
+    for cycle in 0..60u64 {
+        let t = cycle * u64::from(MAJOR_FRAME_US);
+        let (a, b) = (
+            candle.step(&quiet_input(preset, t), t),
+            fixed.step(&quiet_input(preset, t), t),
+        );
+        assert_eq!(a.mode, b.mode, "cycle {cycle}");
+        for (x, y) in a.command.to_array().iter().zip(b.command.to_array()) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(worst <= 1e-5, "largest command difference {worst:e}");
+    let cnn = shipped_stack_on(Method::PpoCnn, preset, true, true);
+    assert_eq!(cnn.pilot_in_fixed_memory(), Some(false));
 }

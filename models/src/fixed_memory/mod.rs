@@ -271,6 +271,33 @@ impl FixedRuntime {
         Ok(self)
     }
 
+    /// A runtime over a copy of these weights whose recurrent state starts as this one's, on
+    /// one thread (a helper is not forked): from here on it decides exactly as this one would.
+    /// Unlike the candle runtime's fork it does not share the weights, so a later upset of one
+    /// copy is not seen by the other.
+    pub fn fork(&self) -> Self {
+        FixedRuntime {
+            net: self.net.clone(),
+            ws: self.ws.clone(),
+            helper: None,
+            state_h: self.state_h.clone(),
+            state_c: self.state_c.clone(),
+            lidar_len: self.lidar_len,
+            camera_len: self.camera_len,
+            channel_scores: self.channel_scores,
+        }
+    }
+
+    /// Every parameter buffer a decision reads, by name ([`FixedNet::regions_mut`]).
+    pub fn regions_mut(&mut self) -> Vec<(String, &mut [f32])> {
+        self.net.regions_mut()
+    }
+
+    /// Whether the agent carries the VAE detector.
+    pub fn has_detector(&self) -> bool {
+        self.net.heads.vae.is_some()
+    }
+
     /// Threads a decision runs on.
     pub fn threads(&self) -> usize {
         1 + usize::from(self.helper.is_some())

@@ -364,6 +364,79 @@ impl FixedNet {
         Ok(FixedNet { vit, heads })
     }
 
+    /// Every parameter buffer, by name (a dense weight is its packed `[in, out]` copy,
+    /// `<name>.weight_packed`): what a weight scrub digests and a radiation upset can hit.
+    pub fn regions_mut(&mut self) -> Vec<(String, &mut [f32])> {
+        fn linear<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, l: &'a mut Linear) {
+            out.push((format!("{name}.weight_packed"), &mut l.wt));
+            out.push((format!("{name}.bias"), &mut l.b));
+        }
+        fn norm<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, n: &'a mut Norm) {
+            out.push((format!("{name}.weight"), &mut n.gamma));
+            out.push((format!("{name}.bias"), &mut n.beta));
+        }
+        fn group<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, l: &'a mut GroupLinear) {
+            out.push((format!("{name}.weight_packed"), &mut l.w));
+            out.push((format!("{name}.bias"), &mut l.b));
+        }
+        let mut out = Vec::new();
+        let FixedNet { vit, heads } = self;
+        if let Some(n) = &mut vit.norm {
+            out.push(("obs_norm.scale".to_string(), &mut n.scale[..]));
+            out.push(("obs_norm.shift".to_string(), &mut n.shift[..]));
+        }
+        linear(&mut out, "vit.tok_lidar.proj", &mut vit.lidar);
+        linear(&mut out, "vit.tok_rgbd.proj", &mut vit.camera);
+        let [imu1, imu2] = &mut vit.imu;
+        linear(&mut out, "vit.tok_imu.fc1", imu1);
+        linear(&mut out, "vit.tok_imu.fc2", imu2);
+        let [rad1, rad2] = &mut vit.radiation;
+        linear(&mut out, "vit.tok_radiation.fc1", rad1);
+        linear(&mut out, "vit.tok_radiation.fc2", rad2);
+        out.push(("vit.pos_embed".to_string(), &mut vit.pos[..]));
+        for (i, l) in vit.layers.iter_mut().enumerate() {
+            let p = format!("vit.layer{i}");
+            norm(&mut out, &format!("{p}.ln1"), &mut l.ln1);
+            linear(&mut out, &format!("{p}.attn.qkv"), &mut l.qkv);
+            linear(&mut out, &format!("{p}.attn.out"), &mut l.out);
+            norm(&mut out, &format!("{p}.ln2"), &mut l.ln2);
+            linear(&mut out, &format!("{p}.mlp.fc1"), &mut l.fc1);
+            linear(&mut out, &format!("{p}.mlp.fc2"), &mut l.fc2);
+        }
+        norm(&mut out, "vit.ln_f", &mut vit.ln_f);
+        linear(&mut out, "actor.fc", &mut heads.actor_fc);
+        linear(&mut out, "actor.mean", &mut heads.actor_mean);
+        linear(&mut out, "critic.fc", &mut heads.critic_fc);
+        if let Some((ih, hh)) = &mut heads.lstm {
+            linear(&mut out, "critic.lstm.ih", ih);
+            linear(&mut out, "critic.lstm.hh", hh);
+        }
+        linear(&mut out, "critic.head", &mut heads.critic_head);
+        if let Some(v) = &mut heads.vae {
+            for (name, l) in [
+                ("vae.enc", &mut v.enc),
+                ("vae.mu", &mut v.mu),
+                ("vae.logvar", &mut v.logvar),
+                ("vae.dec1", &mut v.dec1),
+                ("vae.dec2", &mut v.dec2),
+            ] {
+                linear(&mut out, name, l);
+            }
+        }
+        if let Some(v) = &mut heads.channel_vaes {
+            for (name, l) in [
+                ("channel_vae.enc", &mut v.enc),
+                ("channel_vae.mu", &mut v.mu),
+                ("channel_vae.logvar", &mut v.logvar),
+                ("channel_vae.dec1", &mut v.dec1),
+                ("channel_vae.dec2", &mut v.dec2),
+            ] {
+                group(&mut out, name, l);
+            }
+        }
+        out
+    }
+
     /// Bytes of parameters held.
     pub fn bytes(&self) -> usize {
         let v = &self.vit;

@@ -46,6 +46,14 @@ pub struct CampaignSpec {
     /// Absent from shard manifests written before the option existed, which flew the default.
     #[serde(default)]
     pub safe_law: Option<String>,
+    /// Fly the ViT agents on the fixed-memory runtime (`StackConfig::fixed_memory_inference`).
+    /// Written only when on, so a campaign without it keeps its hash and older manifests read.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub fixed_memory_inference: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn invalid(field: &'static str, reason: String) -> SilError {
@@ -101,6 +109,7 @@ impl CampaignSpec {
             fault_duration_s: None,
             record_figures: true,
             safe_law: None,
+            fixed_memory_inference: false,
         }
     }
 
@@ -134,6 +143,7 @@ impl CampaignSpec {
         if let Some(law) = &self.safe_law {
             sil.stack.safe.mode = parse_safe_law(law)?;
         }
+        sil.stack.fixed_memory_inference = self.fixed_memory_inference;
         let cfg = CampaignConfig {
             methods,
             episodes: self.episodes,

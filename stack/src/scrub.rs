@@ -2,7 +2,8 @@
 //! of memory flipped by a particle).
 //!
 //! When the weights load, every tensor the network reads (the parameters and, in inference
-//! mode, their transposed copies) is cut into chunks of [`CHUNK_VALUES`] values and each chunk's
+//! mode, their transposed copies; on the fixed-memory runtime, its own buffers, the dense
+//! weights packed as `<parameter>_packed`) is cut into chunks of [`CHUNK_VALUES`] values and each chunk's
 //! FNV-1a 64 is kept. FNV-1a changes its state bijectively on every byte, so any change confined
 //! to one byte changes the digest with certainty; more scattered damage escapes with odds of
 //! 2⁻⁶⁴. The housekeeping group (1 Hz) re-digests the next chunks, at most [`VALUES_PER_TICK`]
@@ -25,7 +26,8 @@ pub const VALUES_PER_TICK: usize = 1 << 18;
 /// A chunk whose digest differs from the one taken at load.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Upset {
-    /// The tensor (`<parameter>` or `<parameter>ᵀ` for a transposed copy).
+    /// The tensor (`<parameter>`, `<parameter>ᵀ` for a transposed copy, `<parameter>_packed`
+    /// for a fixed-memory runtime's packed weight).
     pub tensor: String,
     /// First value of the chunk.
     pub first_value: usize,
@@ -74,6 +76,14 @@ enum View<'a> {
 }
 
 impl View<'_> {
+    /// Regions.
+    fn len(&self) -> usize {
+        match self {
+            View::Vars(v) => v.len(),
+            View::Buffers(b) => b.len(),
+        }
+    }
+
     /// Each region's name and length, in the order the scrub walks them.
     fn regions(&self) -> Vec<(String, usize)> {
         match self {
@@ -199,6 +209,13 @@ impl Scrubber {
     /// made from), up to [`VALUES_PER_TICK`] values, and returns the first that differs.
     pub fn tick(&mut self, memory: &Memory<'_>) -> Result<Option<Upset>, String> {
         let memory = memory.view();
+        if memory.len() != self.names.len() {
+            return Err(format!(
+                "{} regions where {} were digested",
+                memory.len(),
+                self.names.len()
+            ));
+        }
         let mut budget = VALUES_PER_TICK;
         // Bounded: each step spends at least one value of the budget or ends the tick.
         for _ in 0..self.chunks.len() {

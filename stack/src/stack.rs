@@ -268,8 +268,9 @@ impl FlightStack {
     }
 
     /// An exact copy of this stack's state (filter, fault latch, modes, the pilot's recurrent
-    /// state, the MPC's references), sharing the weights: fed the same frames from here on it
-    /// gives the same outputs bit for bit (SIL-058). The SIL flies one beside the real stack
+    /// state, the MPC's references), sharing the candle runtime's weights (a fixed-memory pilot
+    /// is copied, so a later upset of one is not seen by the other): fed the same frames from
+    /// here on it gives the same outputs bit for bit (SIL-058). The SIL flies one beside the real stack
     /// from a fault's onset, fed the frames the plant would have produced without the fault,
     /// to measure how long the fault disturbs the flight.
     pub fn fork(&self) -> Result<Self, StackError> {

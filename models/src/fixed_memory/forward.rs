@@ -19,12 +19,21 @@ use super::{take, Workspace, WorkspaceError};
 type Step<T = ()> = Result<T, WorkspaceError>;
 
 /// `ObsNorm::apply` on one value of group `g` (0 the LiDAR, 1 + c camera channel c): the
-/// affine map, then the clip (candle's `clamp`: max, then min).
+/// affine map, then the clip as candle's `clamp` compares (a NaN stays NaN, and the decision
+/// is then refused as non-finite, as the candle runtime refuses it).
 #[inline(always)]
 fn normalized(norm: Option<&InputNorm>, g: usize, v: f32) -> f32 {
     match norm {
         None => v,
-        Some(n) => (v * n.scale[g] + n.shift[g]).max(-n.clip).min(n.clip),
+        Some(n) => {
+            let v = v * n.scale[g] + n.shift[g];
+            let v = if v < -n.clip { -n.clip } else { v };
+            if v > n.clip {
+                n.clip
+            } else {
+                v
+            }
+        }
     }
 }
 
@@ -135,7 +144,7 @@ pub fn encoder_layer(
     l: &EncoderLayer,
     c: &PerceptionConfig,
     ws: &mut Workspace,
-    helper: Option<&Helper>,
+    mut helper: Option<&mut Helper>,
 ) -> Step {
     let (t, d) = (c.num_tokens(), c.d_model);
     let mid = if helper.is_some() { t.div_ceil(2) } else { t };
@@ -146,7 +155,7 @@ pub fn encoder_layer(
         let ((x0, x1), (h0, h1)) = (x.split_at(mid * d), h.split_at_mut(mid * d));
         let (q0, q1) = qkv.split_at_mut(mid * 3 * d);
         join(
-            helper,
+            helper.as_deref_mut(),
             || project_rows(l, x0, h0, q0, mid),
             || project_rows(l, x1, h1, q1, t - mid),
         )?;
@@ -193,7 +202,7 @@ pub fn encoder_layer(
 
 /// `a` here and `b` on the helper, or both here in turn.
 fn join(
-    helper: Option<&Helper>,
+    helper: Option<&mut Helper>,
     a: impl FnOnce() -> Step,
     b: impl FnOnce() -> Step + Send,
 ) -> Step {

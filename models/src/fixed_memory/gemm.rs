@@ -1,7 +1,8 @@
-//! The fixed-memory runtime's matrix product, `y = b + x · w` over strided row-major operands,
-//! written into a buffer the caller owns. No allocation, no threads, no packing: `gemm` (the
-//! crate the training path uses) allocates its packing buffers and a flag vector on every
-//! blocked call, which is what a fixed-memory decision cannot do.
+//! The fixed-memory runtime's matrix product, `y = b + x · w`, `x` strided row-major and `w`
+//! packed in 16-column panels ([`Panels`]: the weights once at init, an attention head's keys
+//! and values into a workspace buffer), written into a buffer the caller owns. No allocation
+//! and no threads: `gemm` (the crate the training path uses) allocates its packing buffers and
+//! a flag vector on every blocked call, which is what a fixed-memory decision cannot do.
 //!
 //! Every output element is computed the same way whatever tile it falls in: the bias (or 0),
 //! then `x[i, 0]·w[0, j]`, `x[i, 1]·w[1, j]`, … added in `k` order, each product rounded before
@@ -130,7 +131,16 @@ pub fn matmul(
             return Err(WorkspaceError::new(op, o, b.len()));
         }
     }
-    if n > 0 && o > 0 {
+    if n > 0 && o > 0 && depth == 0 {
+        // An empty product: the bias alone (no panel to walk).
+        for row in 0..n {
+            let out = &mut y[row * ldy..row * ldy + o];
+            match bias {
+                Some(b) => out.copy_from_slice(&b[..o]),
+                None => out.fill(0.0),
+            }
+        }
+    } else if n > 0 && o > 0 {
         tiles(y, ldy, x.data, x.ld, w.data, bias, n, depth, o);
     }
     Ok(())

@@ -4,8 +4,9 @@
 //! over through an atomic, the helper woken with `unpark`), which `std::thread::scope` (a new
 //! thread per call) and rayon (its queues allocate as they grow) do not give.
 //!
-//! The helper spins for a short while after each job, then parks: within a decision the next
-//! job follows in microseconds, between decisions it sleeps.
+//! The helper spins for a short while after each job (about a hundred microseconds), then
+//! parks: within a decision the next job follows in microseconds, between decisions it sleeps.
+//! `join` takes `&mut self`, so one caller at a time posts, and neither half can post again.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU8, Ordering};
@@ -18,8 +19,8 @@ const IDLE: u8 = 0;
 const POSTED: u8 = 1;
 const DONE: u8 = 2;
 const EXIT: u8 = 3;
-/// Spins before the helper parks (tens of microseconds).
-const HELPER_SPINS: u32 = 1 << 15;
+/// Spins before the helper parks (~4,000 pause instructions: about 0.1 ms).
+const HELPER_SPINS: u32 = 1 << 12;
 /// Spins before the waiting caller starts yielding its core.
 const CALLER_SPINS: u32 = 1 << 12;
 
@@ -61,8 +62,10 @@ impl Helper {
         let worker = thread::Builder::new()
             .name("fixed-memory-helper".into())
             .spawn(move || {
-                on_start();
-                work(&s);
+                // A hook that panics leaves a finished thread, which `join` reports as such.
+                if catch_unwind(on_start).is_ok() {
+                    work(&s);
+                }
             })?;
         Ok(Helper {
             shared,
@@ -71,8 +74,13 @@ impl Helper {
     }
 
     /// `a` here and `b` on the helper, side by side; both results once both are done (also
-    /// when `a` panics: the caller does not unwind past `b`'s borrows before `b` ends).
-    pub fn join<A, B>(&self, a: A, b: B) -> (Result<(), WorkspaceError>, Result<(), WorkspaceError>)
+    /// when `a` panics: the caller does not unwind past `b`'s borrows before `b` ends). A helper
+    /// thread that is gone gives `b`'s result as an error.
+    pub fn join<A, B>(
+        &mut self,
+        a: A,
+        b: B,
+    ) -> (Result<(), WorkspaceError>, Result<(), WorkspaceError>)
     where
         A: FnOnce() -> Result<(), WorkspaceError>,
         B: FnOnce() -> Result<(), WorkspaceError> + Send,
@@ -87,13 +95,15 @@ impl Helper {
                 }
             };
             let mut job: Job<'_> = &mut call;
-            let wait = WaitForHelper(&self.shared);
+            let Some(worker) = &self.worker else {
+                return (a(), Err(PANICKED));
+            };
+            self.shared.panicked.store(false, Ordering::Relaxed);
+            let wait = WaitForHelper(&self.shared, worker);
             let ptr: *mut Job<'_> = &mut job;
             self.shared.job.store(ptr.cast(), Ordering::Relaxed);
             self.shared.state.store(POSTED, Ordering::Release);
-            if let Some(w) = &self.worker {
-                w.thread().unpark();
-            }
+            worker.thread().unpark();
             ra = a();
             drop(wait);
         }
@@ -106,13 +116,19 @@ impl Helper {
     }
 }
 
-/// Waits, on drop, until the helper has finished the posted job, then marks it idle.
-struct WaitForHelper<'a>(&'a Shared);
+/// Waits, on drop, until the helper has finished the posted job (or its thread is gone: then
+/// the job never runs, and is reported as panicked), then marks it idle.
+struct WaitForHelper<'a>(&'a Shared, &'a JoinHandle<()>);
 
 impl Drop for WaitForHelper<'_> {
     fn drop(&mut self) {
         let mut spins = 0u32;
         while self.0.state.load(Ordering::Acquire) != DONE {
+            if self.1.is_finished() {
+                // Nothing will read the job now: the frame may go.
+                self.0.panicked.store(true, Ordering::Relaxed);
+                break;
+            }
             if spins < CALLER_SPINS {
                 spins += 1;
                 std::hint::spin_loop();
@@ -155,8 +171,11 @@ fn work(s: &Shared) {
         // (Release, read above with Acquire) and does not leave that frame, by return or by
         // unwind, until it reads DONE below; nothing else touches the job meanwhile.
         let ran = catch_unwind(AssertUnwindSafe(|| unsafe { (*job)() }));
-        if ran.is_err() {
+        if let Err(payload) = ran {
             s.panicked.store(true, Ordering::Relaxed);
+            // Dropped here, before DONE: a payload whose drop panics ends this thread, which
+            // the waiting caller then sees finished.
+            drop(payload);
         }
         s.state.store(DONE, Ordering::Release);
     }
@@ -170,7 +189,7 @@ mod tests {
     /// is reported as an error, and the helper keeps serving.
     #[test]
     fn mod_033_join_runs_both_halves_and_survives_a_panicking_job() {
-        let helper = Helper::spawn(|| {}).expect("a thread");
+        let mut helper = Helper::spawn(|| {}).expect("a thread");
         let (mut left, mut right) = (vec![0u32; 64], vec![0u32; 64]);
         for round in 1..=500u32 {
             let (a, b) = helper.join(
@@ -192,5 +211,30 @@ mod tests {
         assert_eq!(b, Err(PANICKED));
         let (_, b) = helper.join(|| Ok(()), || Err(WorkspaceError::new("after", 1, 0)));
         assert_eq!(b, Err(WorkspaceError::new("after", 1, 0)));
+        assert_eq!(
+            helper.join(|| Ok(()), || Ok(())),
+            (Ok(()), Ok(())),
+            "no stale panic"
+        );
+    }
+
+    /// MOD-033: a helper whose start hook panicked is a finished thread: a join runs `a`,
+    /// reports `b` as an error and does not hang.
+    #[test]
+    fn mod_033_a_helper_that_never_started_is_an_error_not_a_hang() {
+        let mut helper = Helper::spawn(|| panic!("a hook that panics")).expect("a thread");
+        let (mut ran_a, mut ran_b) = (false, false);
+        let (a, b) = helper.join(
+            || {
+                ran_a = true;
+                Ok(())
+            },
+            || {
+                ran_b = true;
+                Ok(())
+            },
+        );
+        assert_eq!((a, b), (Ok(()), Err(PANICKED)));
+        assert!(ran_a && !ran_b);
     }
 }

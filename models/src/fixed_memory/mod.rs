@@ -12,8 +12,8 @@
 //! Only the ViT encoder is covered (the CNN baselines fly the candle runtime), on one thread or
 //! with one helper thread ([`FixedRuntime::with_helper_thread`], the same bits).
 //! Every buffer a kernel writes is taken at its length through [`take`], so a workspace smaller
-//! than the network needs is a [`WorkspaceError`] (in [`ModelError::Workspace`]) before
-//! anything is written, never an out-of-bounds access.
+//! than the network needs is a [`WorkspaceError`] (in [`ModelError::Workspace`]) at the first
+//! step it does not fit, before that step writes, never an out-of-bounds access.
 
 mod forward;
 pub mod gemm;
@@ -233,6 +233,7 @@ impl FixedRuntime {
     /// A runtime over `net` with the workspace given (a decision that needs more than it holds
     /// fails with [`ModelError::Workspace`]).
     pub fn with_workspace(net: FixedNet, ws: Workspace) -> Result<Self> {
+        net.validate()?;
         let c = &net.vit.cfg;
         if c.imu_features != IMU_FEATURES || c.radiation_features != RADIATION_FEATURES {
             return Err(ModelError::Config(format!(
@@ -346,7 +347,7 @@ impl FixedRuntime {
         let t0 = Instant::now();
         forward::tokens(&net.vit, obs, ws)?;
         for layer in &net.vit.layers {
-            forward::encoder_layer(layer, &net.vit.cfg, ws, self.helper.as_ref())?;
+            forward::encoder_layer(layer, &net.vit.cfg, ws, self.helper.as_mut())?;
         }
         let channels = match (self.channel_scores, &net.heads.vae) {
             (true, Some(_)) => net.heads.channel_vaes.as_ref(),

@@ -103,9 +103,9 @@ impl Linear {
 /// Layer normalization's γ, β and ε.
 #[derive(Debug, Clone)]
 pub struct Norm {
-    pub gamma: Vec<f32>,
-    pub beta: Vec<f32>,
-    pub eps: f32,
+    pub(crate) gamma: Vec<f32>,
+    pub(crate) beta: Vec<f32>,
+    pub(crate) eps: f32,
 }
 
 impl Norm {
@@ -126,12 +126,12 @@ impl Norm {
 /// One pre-norm encoder layer.
 #[derive(Debug, Clone)]
 pub struct EncoderLayer {
-    pub ln1: Norm,
-    pub qkv: Linear,
-    pub out: Linear,
-    pub ln2: Norm,
-    pub fc1: Linear,
-    pub fc2: Linear,
+    pub(crate) ln1: Norm,
+    pub(crate) qkv: Linear,
+    pub(crate) out: Linear,
+    pub(crate) ln2: Norm,
+    pub(crate) fc1: Linear,
+    pub(crate) fc2: Linear,
 }
 
 /// The input normalization as `clamp(x · scale + shift, ±clip)`, per group (LiDAR, then each
@@ -139,34 +139,34 @@ pub struct EncoderLayer {
 /// the input as it is (`ObsNorm::apply`).
 #[derive(Debug, Clone)]
 pub struct InputNorm {
-    pub scale: Vec<f32>,
-    pub shift: Vec<f32>,
-    pub clip: f32,
+    pub(crate) scale: Vec<f32>,
+    pub(crate) shift: Vec<f32>,
+    pub(crate) clip: f32,
 }
 
 /// The TPM: tokenizers, positional embeddings, encoder layers, final norm.
 #[derive(Debug, Clone)]
 pub struct Vit {
-    pub cfg: PerceptionConfig,
-    pub norm: Option<InputNorm>,
-    pub lidar: Linear,
-    pub camera: Linear,
-    pub imu: [Linear; 2],
-    pub radiation: [Linear; 2],
+    pub(crate) cfg: PerceptionConfig,
+    pub(crate) norm: Option<InputNorm>,
+    pub(crate) lidar: Linear,
+    pub(crate) camera: Linear,
+    pub(crate) imu: [Linear; 2],
+    pub(crate) radiation: [Linear; 2],
     /// `[T, d]`.
-    pub pos: Vec<f32>,
-    pub layers: Vec<EncoderLayer>,
-    pub ln_f: Norm,
+    pub(crate) pos: Vec<f32>,
+    pub(crate) layers: Vec<EncoderLayer>,
+    pub(crate) ln_f: Norm,
 }
 
 /// The paper VAE's five layers.
 #[derive(Debug, Clone)]
 pub struct Vae {
-    pub enc: Linear,
-    pub mu: Linear,
-    pub logvar: Linear,
-    pub dec1: Linear,
-    pub dec2: Linear,
+    pub(crate) enc: Linear,
+    pub(crate) mu: Linear,
+    pub(crate) logvar: Linear,
+    pub(crate) dec1: Linear,
+    pub(crate) dec2: Linear,
 }
 
 /// One grouped layer of the channel VAEs: `NUM_CHANNELS` independent `[in, out]` weights.
@@ -237,31 +237,31 @@ impl GroupLinear {
 /// The four channel VAEs.
 #[derive(Debug, Clone)]
 pub struct ChannelVaes {
-    pub enc: GroupLinear,
-    pub mu: GroupLinear,
-    pub logvar: GroupLinear,
-    pub dec1: GroupLinear,
-    pub dec2: GroupLinear,
+    pub(crate) enc: GroupLinear,
+    pub(crate) mu: GroupLinear,
+    pub(crate) logvar: GroupLinear,
+    pub(crate) dec1: GroupLinear,
+    pub(crate) dec2: GroupLinear,
 }
 
 /// The actor's mean, the critic (with its LSTM cell if it has one) and the detectors.
 #[derive(Debug, Clone)]
 pub struct Heads {
-    pub actor_fc: Linear,
-    pub actor_mean: Linear,
-    pub critic_fc: Linear,
+    pub(crate) actor_fc: Linear,
+    pub(crate) actor_mean: Linear,
+    pub(crate) critic_fc: Linear,
     /// `(ih, hh)` of the LSTM cell.
-    pub lstm: Option<(Linear, Linear)>,
-    pub critic_head: Linear,
-    pub vae: Option<Vae>,
-    pub channel_vaes: Option<ChannelVaes>,
+    pub(crate) lstm: Option<(Linear, Linear)>,
+    pub(crate) critic_head: Linear,
+    pub(crate) vae: Option<Vae>,
+    pub(crate) channel_vaes: Option<ChannelVaes>,
 }
 
 /// An agent's parameters, as the fixed-memory runtime reads them.
 #[derive(Debug, Clone)]
 pub struct FixedNet {
-    pub vit: Vit,
-    pub heads: Heads,
+    pub(crate) vit: Vit,
+    pub(crate) heads: Heads,
 }
 
 impl FixedNet {
@@ -279,8 +279,9 @@ impl FixedNet {
             None => None,
             Some(n) => {
                 let stats = n.stats()?;
-                // ObsNorm::apply leaves the input as it is while no observation was counted.
-                let counted = stats.first().is_some_and(|r| r[0] > 0.0);
+                // ObsNorm::apply leaves the input as it is while no observation was counted
+                // (`count <= 0`; a NaN count normalizes there, so it does here).
+                let counted = stats.first().is_some_and(|r| r[0] > 0.0 || r[0].is_nan());
                 counted.then(|| {
                     let (scale, shift) = stats
                         .iter()
@@ -362,6 +363,35 @@ impl FixedNet {
             channel_vaes,
         };
         Ok(FixedNet { vit, heads })
+    }
+
+    /// Refuses a network whose config cannot describe it or whose small buffers do not have
+    /// the widths the layers read (the config's own checks, the input normalization's groups,
+    /// each norm's γ and β).
+    pub fn validate(&self) -> Result<()> {
+        let v = &self.vit;
+        v.cfg.validate()?;
+        let groups = 1 + v.cfg.camera_channels;
+        if let Some(n) = &v.norm {
+            if n.scale.len() != groups || n.shift.len() != groups {
+                return Err(ModelError::Config(format!(
+                    "fixed-memory input normalization: {} / {} values for {groups} groups",
+                    n.scale.len(),
+                    n.shift.len()
+                )));
+            }
+        }
+        let norms = v
+            .layers
+            .iter()
+            .flat_map(|l| [&l.ln1, &l.ln2])
+            .chain([&v.ln_f]);
+        for n in norms {
+            if n.gamma.len() != v.cfg.d_model || n.beta.len() != v.cfg.d_model {
+                return Err(ModelError::Config("fixed-memory layer norm width".into()));
+            }
+        }
+        Ok(())
     }
 
     /// Every parameter buffer, by name (a dense weight is its packed `[in, out]` copy,

@@ -47,6 +47,9 @@ pub struct Scrubber {
     names: Vec<String>,
     chunks: Vec<Chunk>,
     cursor: usize,
+    /// A candle store's tensors, looked up once at load (they share the store's storage, so a
+    /// tick reads what the layers read without resolving names again); empty for buffers.
+    tensors: Vec<Tensor>,
 }
 
 /// The memory a pilot flies from, as the scrub reads it and an upset hits it.
@@ -72,6 +75,7 @@ impl Memory<'_> {
 /// [`Memory`]'s regions, resolved.
 enum View<'a> {
     Vars(Vec<(String, &'a Var)>),
+    Tensors(&'a [Tensor]),
     Buffers(&'a [(String, &'a mut [f32])]),
 }
 
@@ -80,6 +84,7 @@ impl View<'_> {
     fn len(&self) -> usize {
         match self {
             View::Vars(v) => v.len(),
+            View::Tensors(t) => t.len(),
             View::Buffers(b) => b.len(),
         }
     }
@@ -88,6 +93,7 @@ impl View<'_> {
     fn regions(&self) -> Vec<(String, usize)> {
         match self {
             View::Vars(v) => v.iter().map(|(n, v)| (n.clone(), v.elem_count())).collect(),
+            View::Tensors(t) => t.iter().map(|t| (String::new(), t.elem_count())).collect(),
             View::Buffers(b) => b.iter().map(|(n, r)| (n.clone(), r.len())).collect(),
         }
     }
@@ -99,13 +105,9 @@ impl View<'_> {
         match self {
             View::Vars(v) => {
                 let (_, var) = v.get(i).ok_or_else(short)?;
-                models::kernels::with_f32("scrub", var.as_tensor(), |v| {
-                    v.get(range)
-                        .map(fnv1a64_f32)
-                        .ok_or_else(|| models::candle_core::Error::Msg(short()))
-                })
-                .map_err(|e| e.to_string())
+                digest_tensor(var.as_tensor(), range)
             }
+            View::Tensors(t) => digest_tensor(t.get(i).ok_or_else(short)?, range),
             View::Buffers(b) => b
                 .get(i)
                 .and_then(|(_, r)| r.get(range))
@@ -149,11 +151,24 @@ fn resident(store: &ParamStore, flight: FlightTensors) -> Vec<(String, &Var)> {
         .collect()
 }
 
+fn digest_tensor(t: &Tensor, range: std::ops::Range<usize>) -> Result<u64, String> {
+    models::kernels::with_f32("scrub", t, |v| {
+        v.get(range).map(fnv1a64_f32).ok_or_else(|| {
+            models::candle_core::Error::Msg("a chunk past the network's memory".into())
+        })
+    })
+    .map_err(|e| e.to_string())
+}
+
 impl Scrubber {
     /// Digests every chunk of the memory the flight reads as it is now (call right after
     /// loading the file).
     pub fn new(memory: &Memory<'_>) -> Result<Self, String> {
         let memory = memory.view();
+        let tensors = match &memory {
+            View::Vars(v) => v.iter().map(|(_, var)| var.as_tensor().clone()).collect(),
+            View::Tensors(_) | View::Buffers(_) => Vec::new(),
+        };
         let mut names = Vec::new();
         let mut chunks = Vec::new();
         for (i, (name, n)) in memory.regions().into_iter().enumerate() {
@@ -172,6 +187,7 @@ impl Scrubber {
             names,
             chunks,
             cursor: 0,
+            tensors,
         })
     }
 
@@ -208,7 +224,10 @@ impl Scrubber {
     /// One housekeeping tick: re-digests the next chunks of `memory` (the one this scrubber was
     /// made from), up to [`VALUES_PER_TICK`] values, and returns the first that differs.
     pub fn tick(&mut self, memory: &Memory<'_>) -> Result<Option<Upset>, String> {
-        let memory = memory.view();
+        let memory = match memory {
+            Memory::Store(..) => View::Tensors(&self.tensors),
+            Memory::Buffers(b) => View::Buffers(b),
+        };
         if memory.len() != self.names.len() {
             return Err(format!(
                 "{} regions where {} were digested",

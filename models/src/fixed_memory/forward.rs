@@ -13,7 +13,9 @@ use crate::vit::token_ranges;
 
 use super::gemm::{self, matmul, pack, Operand, Panels};
 use super::helper::Helper;
-use super::net::{ChannelVaes, EncoderLayer, Heads, InputNorm, Linear, Norm, Vae, Vit};
+use super::net::{
+    ChannelVaes, EncoderLayer, GroupLinear, Heads, InputNorm, Linear, Norm, Vae, Vit,
+};
 use super::{take, Workspace, WorkspaceError};
 
 type Step<T = ()> = Result<T, WorkspaceError>;
@@ -409,80 +411,127 @@ pub fn policy(
     Ok((action, value[0]))
 }
 
-/// Reconstruction error plus KL at w = μ (`vae::recon_and_kl` without noise) from `z`, its
-/// reconstruction and the latent's μ and log σ² (as many values as μ has).
-fn recon_plus_kl(z: &[f32], recon: &[f32], mu: &[f32], logvar: &[f32]) -> f32 {
-    let err: f32 = z.iter().zip(recon).map(|(&a, &b)| (a - b) * (a - b)).sum();
-    let kl: f32 = mu
+/// One layer of a VAE as its score runs it: `y` from one row `x`.
+type Layer<'a> = &'a dyn Fn(&'static str, &mut [f32], &[f32]) -> Step;
+
+/// The workspace buffers a VAE's score writes.
+struct VaeBuffers<'a> {
+    hidden: &'a mut [f32],
+    mu: &'a mut [f32],
+    logvar: &'a mut [f32],
+    dec: &'a mut [f32],
+    out: &'a mut [f32],
+}
+
+impl<'a> VaeBuffers<'a> {
+    fn of(
+        hidden: &'a mut Vec<f32>,
+        mu: &'a mut Vec<f32>,
+        logvar: &'a mut Vec<f32>,
+        dec: &'a mut Vec<f32>,
+        out: &'a mut Vec<f32>,
+    ) -> Self {
+        VaeBuffers {
+            hidden,
+            mu,
+            logvar,
+            dec,
+            out,
+        }
+    }
+}
+
+fn relu(v: &mut [f32]) {
+    v.iter_mut().for_each(|v| *v = v.max(0.0));
+}
+
+/// One VAE's score of `z` through its five layers (encoder, μ, log σ², decoder hidden,
+/// reconstruction) of widths `(hidden, latent, z)`: reconstruction error plus KL at w = μ
+/// (`vae::recon_and_kl` without noise).
+fn score(
+    [enc, mu, logvar, dec1, dec2]: [Layer<'_>; 5],
+    (hidden, latent, zdim): (usize, usize, usize),
+    z: &[f32],
+    b: VaeBuffers<'_>,
+) -> Step<f32> {
+    let h = take("vae hidden", b.hidden, hidden)?;
+    enc("vae enc", h, z)?;
+    relu(h);
+    let m = take("vae mu", b.mu, latent)?;
+    mu("vae mu", m, h)?;
+    let lv = take("vae logvar", b.logvar, latent)?;
+    logvar("vae logvar", lv, h)?;
+    let d = take("vae dec", b.dec, hidden)?;
+    dec1("vae dec1", d, m)?;
+    relu(d);
+    let out = take("vae out", b.out, zdim)?;
+    dec2("vae dec2", out, d)?;
+    let err: f32 = z
         .iter()
-        .zip(logvar)
+        .zip(out.iter())
+        .map(|(&a, &r)| (a - r) * (a - r))
+        .sum();
+    let kl: f32 = m
+        .iter()
+        .zip(lv.iter())
         .map(|(&m, &lv)| (m * m + lv.exp()) - 1.0 - lv)
         .sum();
-    err + kl * 0.5
+    Ok(err + kl * 0.5)
+}
+
+/// A dense layer applied to one row.
+fn row(l: &Linear) -> impl Fn(&'static str, &mut [f32], &[f32]) -> Step + '_ {
+    move |op, y, x| l.forward(op, y, x, 1)
+}
+
+/// Group `g` of a grouped layer applied to one row.
+fn group(l: &GroupLinear, g: usize) -> impl Fn(&'static str, &mut [f32], &[f32]) -> Step + '_ {
+    move |op, y, x| l.forward(op, g, y, x)
 }
 
 /// The paper VAE's score of `ws.z`.
 pub fn vae_score(vae: &Vae, ws: &mut Workspace) -> Step<f32> {
-    let (hidden, latent, zdim) = (vae.enc.out_dim(), vae.mu.out_dim(), vae.dec2.out_dim());
-    let z = take("z_perct", &mut ws.z, zdim)?;
-    let eh = take("vae hidden", &mut ws.vae_hidden, hidden)?;
-    vae.enc.forward("vae enc", eh, z, 1)?;
-    eh.iter_mut().for_each(|v| *v = v.max(0.0));
-    vae.mu
-        .forward("vae mu", take("vae mu", &mut ws.vae_mu, latent)?, eh, 1)?;
-    vae.logvar.forward(
-        "vae logvar",
-        take("vae logvar", &mut ws.vae_logvar, latent)?,
-        eh,
-        1,
-    )?;
-    let dh = take("vae dec", &mut ws.vae_dec, hidden)?;
-    vae.dec1.forward("vae dec1", dh, &ws.vae_mu[..latent], 1)?;
-    dh.iter_mut().for_each(|v| *v = v.max(0.0));
-    vae.dec2
-        .forward("vae dec2", take("vae out", &mut ws.vae_out, zdim)?, dh, 1)?;
-    Ok(recon_plus_kl(
-        &ws.z[..zdim],
-        &ws.vae_out,
-        &ws.vae_mu[..latent],
-        &ws.vae_logvar,
-    ))
+    let dims = (vae.enc.out_dim(), vae.mu.out_dim(), vae.dec2.out_dim());
+    let z =
+        ws.z.get(..dims.2)
+            .ok_or(WorkspaceError::new("z_perct", dims.2, ws.z.len()))?;
+    let (enc, mu, logvar) = (row(&vae.enc), row(&vae.mu), row(&vae.logvar));
+    let (dec1, dec2) = (row(&vae.dec1), row(&vae.dec2));
+    let b = VaeBuffers::of(
+        &mut ws.vae_hidden,
+        &mut ws.vae_mu,
+        &mut ws.vae_logvar,
+        &mut ws.vae_dec,
+        &mut ws.vae_out,
+    );
+    score([&enc, &mu, &logvar, &dec1, &dec2], dims, z, b)
 }
 
 /// Each channel VAE's score of its latent in `ws.z_channel`.
 pub fn channel_scores(v: &ChannelVaes, ws: &mut Workspace) -> Step<[f32; NUM_CHANNELS]> {
-    let (hidden, latent, zdim) = (v.enc.out_dim(), v.mu.out_dim(), v.dec2.out_dim());
-    let mut out = [0.0; NUM_CHANNELS];
-    let n = NUM_CHANNELS * zdim;
+    let dims = (v.enc.out_dim(), v.mu.out_dim(), v.dec2.out_dim());
+    let n = NUM_CHANNELS * dims.2;
     let have = ws.z_channel.len();
     let zc = ws
         .z_channel
         .get(..n)
         .ok_or(WorkspaceError::new("channel latents", n, have))?;
-    for (g, s) in out.iter_mut().enumerate() {
-        let z = &zc[g * zdim..(g + 1) * zdim];
-        let eh = take("vae hidden", &mut ws.vae_hidden, hidden)?;
-        v.enc.forward("channel vae enc", g, eh, z)?;
-        eh.iter_mut().for_each(|v| *v = v.max(0.0));
-        v.mu.forward(
-            "channel vae mu",
-            g,
-            take("vae mu", &mut ws.vae_mu, latent)?,
-            eh,
-        )?;
-        let lv = take("vae logvar", &mut ws.vae_logvar, latent)?;
-        v.logvar.forward("channel vae logvar", g, lv, eh)?;
-        let dh = take("vae dec", &mut ws.vae_dec, hidden)?;
-        v.dec1
-            .forward("channel vae dec1", g, dh, &ws.vae_mu[..latent])?;
-        dh.iter_mut().for_each(|v| *v = v.max(0.0));
-        v.dec2.forward(
-            "channel vae dec2",
-            g,
-            take("vae out", &mut ws.vae_out, zdim)?,
-            dh,
-        )?;
-        *s = recon_plus_kl(z, &ws.vae_out, &ws.vae_mu[..latent], &ws.vae_logvar);
+    let mut out = [0.0; NUM_CHANNELS];
+    for ((g, s), z) in out
+        .iter_mut()
+        .enumerate()
+        .zip(zc.chunks_exact(dims.2.max(1)))
+    {
+        let (enc, mu, logvar) = (group(&v.enc, g), group(&v.mu, g), group(&v.logvar, g));
+        let (dec1, dec2) = (group(&v.dec1, g), group(&v.dec2, g));
+        let b = VaeBuffers::of(
+            &mut ws.vae_hidden,
+            &mut ws.vae_mu,
+            &mut ws.vae_logvar,
+            &mut ws.vae_dec,
+            &mut ws.vae_out,
+        );
+        *s = score([&enc, &mu, &logvar, &dec1, &dec2], dims, z, b)?;
     }
     Ok(out)
 }

@@ -127,6 +127,7 @@ pub fn stack_step(data: &[u8]) {
         method: method.as_ptr(),
         weights_dir: weights.as_ptr(),
         preset: preset_name.as_ptr(),
+        flags: 0,
     };
     let mut h_stack = ptr::null_mut();
     // SAFETY: the config and its strings outlive the call; `h_stack` is writable.

@@ -195,6 +195,7 @@ fn episode(args: &Args, method: &str, seed: u64, t: &mut Tally) -> Result<(), St
         method: m.as_ptr(),
         weights_dir: w.as_ptr(),
         preset: p.as_ptr(),
+        flags: 0,
     };
     let mut h = ptr::null_mut();
     // SAFETY: the config and its strings outlive the call; `h` is writable.

@@ -14,8 +14,14 @@
 #include <stdint.h>
 #include "aeronav_fsw.h"
 
-// The layout version of [`StackConfig`]; `init` refuses any other.
-#define AERONAV_STACK_CONFIG_VERSION 1
+// The layout version of [`StackConfig`]. `init` also reads version 1, the same layout without
+// `flags` (its flags read as 0), and refuses any other.
+#define AERONAV_STACK_CONFIG_VERSION 2
+
+// `flags` bit: fly a ViT agent (ta-ppo and the ablations with a ViT) on the fixed-memory
+// runtime, whose decisions allocate nothing after init (docs/latency.md); the CNN agents and
+// SAC fly the candle runtime either way. Bits not defined here are refused.
+#define AERONAV_STACK_FLAG_FIXED_MEMORY 1
 
 // Most LiDAR points one frame may carry (the paper-preset sweep has ~29,000).
 #define AERONAV_STACK_MAX_LIDAR_POINTS (1 << 20)
@@ -68,6 +74,8 @@ typedef struct AeronavStackConfig {
   const char *weights_dir;
   // NUL-terminated sensor preset, `train` or `paper`: fixes the camera size and the rates.
   const char *preset;
+  // `AERONAV_STACK_FLAG_*` bits (version 2 on; 0 is the default flight software).
+  uint32_t flags;
 } AeronavStackConfig;
 
 // One 50 ms cycle's sensor data from the flight executive.

@@ -14,8 +14,17 @@ use stack::{FlightStack, Method, SensorPreset, StackError, StackInit};
 use crate::frame::{read_frame, Payloads, StackFrame};
 use crate::status::{fail, StackStatus};
 
-/// The layout version of [`StackConfig`]; `init` refuses any other.
-pub const AERONAV_STACK_CONFIG_VERSION: u32 = 1;
+/// The layout version of [`StackConfig`]. `init` also reads version 1, the same layout without
+/// `flags` (its flags read as 0), and refuses any other.
+pub const AERONAV_STACK_CONFIG_VERSION: u32 = 2;
+
+/// `flags` bit: fly a ViT agent (ta-ppo and the ablations with a ViT) on the fixed-memory
+/// runtime, whose decisions allocate nothing after init (docs/latency.md); the CNN agents and
+/// SAC fly the candle runtime either way. Bits not defined here are refused.
+pub const AERONAV_STACK_FLAG_FIXED_MEMORY: u32 = 1;
+
+/// Every `flags` bit this library knows.
+const KNOWN_FLAGS: u32 = AERONAV_STACK_FLAG_FIXED_MEMORY;
 
 /// What `aeronav_stack_init` needs.
 #[repr(C)]
@@ -31,6 +40,20 @@ pub struct StackConfig {
     pub weights_dir: *const c_char,
     /// NUL-terminated sensor preset, `train` or `paper`: fixes the camera size and the rates.
     pub preset: *const c_char,
+    /// `AERONAV_STACK_FLAG_*` bits (version 2 on; 0 is the default flight software).
+    pub flags: u32,
+}
+
+/// Version 1 of [`StackConfig`]: the same fields before `flags`, read from callers built
+/// against the older header (reading the longer layout would read past their struct).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+struct StackConfigV1 {
+    version: u32,
+    initial_att_q_ib: [f32; 4],
+    method: *const c_char,
+    weights_dir: *const c_char,
+    preset: *const c_char,
 }
 
 /// One cycle's result.
@@ -105,14 +128,40 @@ unsafe fn init(cfg: *const StackConfig) -> Result<Box<Stack>, i32> {
     if cfg.is_null() {
         return Err(fail(StackStatus::NullPointer, "config is null"));
     }
-    // SAFETY: non-null; the caller guarantees a readable config; read_unaligned needs no alignment.
-    let cfg = unsafe { cfg.read_unaligned() };
-    if cfg.version != AERONAV_STACK_CONFIG_VERSION {
+    // SAFETY: non-null; every version starts with its `version` field, which the caller
+    // guarantees readable; read_unaligned needs no alignment.
+    let version = unsafe { cfg.cast::<u32>().read_unaligned() };
+    let cfg = match version {
+        1 => {
+            // SAFETY: a version-1 caller's struct is a StackConfigV1, readable by its contract.
+            let v1 = unsafe { cfg.cast::<StackConfigV1>().read_unaligned() };
+            StackConfig {
+                version: v1.version,
+                initial_att_q_ib: v1.initial_att_q_ib,
+                method: v1.method,
+                weights_dir: v1.weights_dir,
+                preset: v1.preset,
+                flags: 0,
+            }
+        }
+        AERONAV_STACK_CONFIG_VERSION => {
+            // SAFETY: a version-2 caller's struct is this layout, readable by its contract.
+            unsafe { cfg.read_unaligned() }
+        }
+        other => return Err(fail(
+            StackStatus::BadConfig,
+            format!(
+                "config version {other} (this library reads 1 and {AERONAV_STACK_CONFIG_VERSION})"
+            ),
+        )),
+    };
+    if cfg.flags & !KNOWN_FLAGS != 0 {
         return Err(fail(
             StackStatus::BadConfig,
             format!(
-                "config version {} (this library reads {AERONAV_STACK_CONFIG_VERSION})",
-                cfg.version
+                "config flags {:#x}: bits {:#x} are not defined in this library",
+                cfg.flags,
+                cfg.flags & !KNOWN_FLAGS
             ),
         ));
     }
@@ -129,7 +178,8 @@ unsafe fn init(cfg: *const StackConfig) -> Result<Box<Stack>, i32> {
     let preset =
         SensorPreset::parse(&preset).map_err(|e| fail(StackStatus::BadConfig, e.to_string()))?;
     let (w, h) = preset.camera_size();
-    let stack_cfg = stack::StackConfig::evaluation(preset, PathBuf::from(weights));
+    let mut stack_cfg = stack::StackConfig::evaluation(preset, PathBuf::from(weights));
+    stack_cfg.fixed_memory_inference = cfg.flags & AERONAV_STACK_FLAG_FIXED_MEMORY != 0;
     if !cfg.initial_att_q_ib.iter().all(|q| q.is_finite()) {
         return Err(fail(
             StackStatus::BadConfig,

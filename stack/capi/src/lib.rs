@@ -36,6 +36,8 @@ pub mod status;
 /// `libaeronav_fsw.a` stays the `no_std` build for an executive that needs the core alone.
 pub use aeronav_fsw as fsw_abi;
 
-pub use abi::{Stack, StackConfig, StackOutput, AERONAV_STACK_CONFIG_VERSION};
+pub use abi::{
+    Stack, StackConfig, StackOutput, AERONAV_STACK_CONFIG_VERSION, AERONAV_STACK_FLAG_FIXED_MEMORY,
+};
 pub use frame::{StackFrame, AERONAV_STACK_MAX_LIDAR_POINTS};
 pub use status::StackStatus;

@@ -9,6 +9,7 @@ use std::ptr;
 use aeronav_stack::abi::{aeronav_stack_free, aeronav_stack_init, aeronav_stack_step};
 use aeronav_stack::{
     StackConfig, StackFrame, StackOutput, StackStatus, AERONAV_STACK_CONFIG_VERSION,
+    AERONAV_STACK_FLAG_FIXED_MEMORY,
 };
 use fsw::icd::{SensorFrame, MAJOR_FRAME_US};
 
@@ -46,6 +47,7 @@ fn sil_082_a_refused_frame_does_not_lock_out_the_next_tick() {
         method: method.as_ptr(),
         weights_dir: weights.as_ptr(),
         preset: preset.as_ptr(),
+        flags: 0,
     };
     let mut h = ptr::null_mut();
     // SAFETY: the config and its strings outlive the call; `h` is writable.
@@ -122,4 +124,86 @@ fn sil_082_a_refused_frame_does_not_lock_out_the_next_tick() {
     );
     // SAFETY: `h` came from init and is not used after this.
     unsafe { aeronav_stack_free(h) };
+}
+
+/// The version-1 layout: the fields before `flags`, as a caller built against the older header
+/// lays them out.
+#[repr(C)]
+struct ConfigV1 {
+    version: u32,
+    initial_att_q_ib: [f32; 4],
+    method: *const std::ffi::c_char,
+    weights_dir: *const std::ffi::c_char,
+    preset: *const std::ffi::c_char,
+}
+
+/// SIL-092: the C ABI's config: a version-1 struct (no `flags`) still initializes; an unknown
+/// flag bit is BAD_CONFIG with a message; `AERONAV_STACK_FLAG_FIXED_MEMORY` flies ta-ppo on the
+/// fixed-memory runtime, whose commands are the default runtime's within 1e-5 on the same ticks.
+#[test]
+fn sil_092_config_versions_and_the_fixed_memory_flag() {
+    let (method, weights, preset) = (
+        CString::new("ta-ppo").unwrap(),
+        CString::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/weights")).unwrap(),
+        CString::new("train").unwrap(),
+    );
+    let cfg = |flags| StackConfig {
+        version: AERONAV_STACK_CONFIG_VERSION,
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+        method: method.as_ptr(),
+        weights_dir: weights.as_ptr(),
+        preset: preset.as_ptr(),
+        flags,
+    };
+    let v1 = ConfigV1 {
+        version: 1,
+        initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
+        method: method.as_ptr(),
+        weights_dir: weights.as_ptr(),
+        preset: preset.as_ptr(),
+    };
+    let init = |c: *const StackConfig| {
+        let mut h = ptr::null_mut();
+        // SAFETY: `c` points to a live config of the layout its version names, whose strings
+        // outlive the call; `h` is writable.
+        let status = unsafe { aeronav_stack_init(c, &mut h) };
+        (status, h)
+    };
+    let (status, old) = init((&v1 as *const ConfigV1).cast());
+    assert_eq!(
+        status,
+        StackStatus::Ok as i32,
+        "a version-1 config still reads"
+    );
+    // SAFETY: `old` came from a successful init.
+    unsafe { aeronav_stack_free(old) };
+    let (status, _) = init(&cfg(1 << 7));
+    assert_eq!(status, StackStatus::BadConfig as i32, "an unknown flag bit");
+    let (s1, candle) = init(&cfg(0));
+    let (s2, fixed) = init(&cfg(AERONAV_STACK_FLAG_FIXED_MEMORY));
+    assert_eq!((s1, s2), (StackStatus::Ok as i32, StackStatus::Ok as i32));
+    let (mut a, mut b) = (StackOutput::default(), StackOutput::default());
+    let mut worst = 0.0f32;
+    for k in 0..40u64 {
+        let t = k * u64::from(MAJOR_FRAME_US);
+        let f = frame(&[10.0, 0.0, 0.0]);
+        // SAFETY: both handles are live, the frame's payload holds the stated point, and the
+        // outputs are writable.
+        let (ra, rb) = unsafe {
+            (
+                aeronav_stack_step(candle, &f, t, &mut a),
+                aeronav_stack_step(fixed, &f, t, &mut b),
+            )
+        };
+        assert_eq!((ra, rb), (StackStatus::Ok as i32, StackStatus::Ok as i32));
+        for (x, y) in a.command.to_array().iter().zip(b.command.to_array()) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(worst <= 1e-5, "largest command difference {worst:e}");
+    // SAFETY: both came from a successful init and are freed once.
+    unsafe {
+        aeronav_stack_free(candle);
+        aeronav_stack_free(fixed);
+    }
 }

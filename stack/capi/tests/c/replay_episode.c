@@ -98,6 +98,10 @@ int main(int argc, char **argv) {
   EXPECT(aeronav_stack_init(&bad, &h) == AERONAV_STACK_STATUS_UNAVAILABLE, "missing weights");
   EXPECT(strstr(aeronav_stack_last_error(), "aeronav train") != NULL, "message names the command");
   bad = cfg;
+  bad.flags = 0x80u;
+  EXPECT(aeronav_stack_init(&bad, &h) == AERONAV_STACK_STATUS_BAD_CONFIG, "unknown flag bit");
+  EXPECT(strstr(aeronav_stack_last_error(), "flags") != NULL, "message names the flags");
+  bad = cfg;
   bad.preset = "huge";
   EXPECT(aeronav_stack_init(&bad, &h) == AERONAV_STACK_STATUS_BAD_CONFIG, "bad preset");
 

@@ -2,16 +2,30 @@
 //! `aeronav train bench --write`) rewrite only the block between their markers, so the prose
 //! around a table is never lost and a table never lands where a reader does not expect it.
 
+/// The markers of block `name`.
+fn markers(name: &str) -> (String, String) {
+    (
+        format!("<!-- {name}:begin -->"),
+        format!("<!-- {name}:end -->"),
+    )
+}
+
 /// `doc` with the text between `<!-- {name}:begin -->` and `<!-- {name}:end -->` replaced by
 /// `body`; `None` when the markers are missing or out of order.
 pub fn splice_marked(doc: &str, name: &str, body: &str) -> Option<String> {
-    let (begin, end) = (
-        format!("<!-- {name}:begin -->"),
-        format!("<!-- {name}:end -->"),
-    );
+    let (begin, end) = markers(name);
     let a = doc.find(&begin)?;
     let b = doc.find(&end)?;
     (a < b).then(|| format!("{}{begin}\n{body}{}", &doc[..a], &doc[b..]))
+}
+
+/// The text between block `name`'s markers, trimmed (what a generated page copies from a
+/// hand-written one); `None` when the markers are missing or out of order.
+pub fn marked<'a>(doc: &'a str, name: &str) -> Option<&'a str> {
+    let (begin, end) = markers(name);
+    let a = doc.find(&begin)? + begin.len();
+    let b = doc[a..].find(&end)? + a;
+    Some(doc[a..b].trim())
 }
 
 #[cfg(test)]
@@ -32,5 +46,8 @@ mod tests {
         assert!(splice_marked("no markers", "t", "x").is_none());
         assert!(splice_marked("<!-- t:end --> <!-- t:begin -->", "t", "x").is_none());
         assert!(splice_marked(doc, "other", "x").is_none());
+        assert_eq!(marked(&new, "t"), Some("| new |"));
+        assert_eq!(marked("<!-- t:end --> <!-- t:begin -->", "t"), None);
+        assert_eq!(marked(doc, "other"), None);
     }
 }

@@ -287,18 +287,10 @@ pub(crate) fn collision_table(result: &CampaignResult) -> String {
     s
 }
 
-/// The text of `page` between `<!-- {name}:begin -->` and `<!-- {name}:end -->`, trimmed.
-fn between_markers(page: &str, name: &str) -> Option<String> {
-    let begin = format!("<!-- {name}:begin -->");
-    let a = page.find(&begin)? + begin.len();
-    let b = page[a..].find(&format!("<!-- {name}:end -->"))? + a;
-    Some(page[a..b].trim().to_string())
-}
-
 /// Radiation upsets: the `seu` campaign's table from `docs/reliability.md` (between its markers).
 pub(crate) fn upset_section(reliability_md: Option<&str>) -> String {
     const RUN: &str = "cargo run -p aeronav-sim --release --example seu";
-    match reliability_md.and_then(|t| between_markers(t, "seu-table")) {
+    match reliability_md.and_then(|t| models::doc_table::marked(t, "seu-table")) {
         Some(t) => format!(
             "The SIL's `seu` fault (ours; the paper names radiation as its premise but reports no upset \
              campaign): one bit flipped during flight in the flight software's memory, the same seeds in \
@@ -318,7 +310,7 @@ pub(crate) fn latency_section(latency_md: Option<&str>) -> String {
         "| paper, Jetson Orin NX, ms | {} | {} | {} | {} |\n",
         PAPER_LATENCY_MS[0].1, PAPER_LATENCY_MS[1].1, PAPER_LATENCY_MS[2].1, PAPER_LATENCY_MS[3].1
     );
-    match latency_md.and_then(|t| between_markers(t, "latency-table")) {
+    match latency_md.and_then(|t| models::doc_table::marked(t, "latency-table")) {
         Some(t) => {
             s.push_str(
                 "Ours, read from `docs/latency.md` (not re-run by `aeronav paper`: the full bench takes \

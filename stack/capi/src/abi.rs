@@ -148,12 +148,14 @@ unsafe fn init(cfg: *const StackConfig) -> Result<Box<Stack>, i32> {
             // SAFETY: a version-2 caller's struct is this layout, readable by its contract.
             unsafe { cfg.read_unaligned() }
         }
-        other => return Err(fail(
-            StackStatus::BadConfig,
-            format!(
+        other => {
+            return Err(fail(
+                StackStatus::BadConfig,
+                format!(
                 "config version {other} (this library reads 1 and {AERONAV_STACK_CONFIG_VERSION})"
             ),
-        )),
+            ))
+        }
     };
     if cfg.flags & !KNOWN_FLAGS != 0 {
         return Err(fail(

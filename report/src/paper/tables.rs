@@ -317,7 +317,7 @@ pub(crate) fn latency_section(latency_md: Option<&str>) -> String {
                  minutes; it was measured by `cargo run -p aeronav-models --release --example latency`, \
                  candle with this project's fused kernels (`models::kernels`) on this CPU; p50 / p99 / max ms per module):\n\n",
             );
-            s.push_str(&t);
+            s.push_str(t);
             s.push('\n');
         }
         None => s.push_str(

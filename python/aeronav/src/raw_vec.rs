@@ -79,6 +79,14 @@ impl RawVecEnv {
         self.vec.len()
     }
 
+    /// Every copy's curriculum noise scale from this many training timesteps, from its next
+    /// reset on (what `RawEnv.set_training_timesteps` does for one plant).
+    fn set_training_timesteps(&mut self, timesteps: u64) {
+        for e in self.vec.envs_mut() {
+            e.set_training_timesteps(timesteps);
+        }
+    }
+
     /// Resets copy `i` with `seeds[i]`: returns `(batched obs, [info])`.
     fn reset<'py>(
         &mut self,

@@ -52,3 +52,48 @@ def test_py_008_make_vec_through_gymnasium_and_nan_batch():
     sync = gymnasium.make_vec("AeroNav-v0", num_envs=2, vectorization_mode="sync", **KW)
     so, _ = sync.reset(seed=0)
     assert np.array_equal(so["frame"], obs["frame"])
+
+
+def test_py_015_envs_pickle_as_their_configuration_and_curriculum():
+    """PY-015: a pickled env (single or native vector) is rebuilt from its configuration and
+    curriculum and flies the same episode from the same seed; a running episode is not carried."""
+    import pickle
+
+    env = aeronav.make(**KW)
+    env.unwrapped.set_training_timesteps(250_000)
+    copy = pickle.loads(pickle.dumps(env))
+    o1, i1 = env.reset(seed=5)
+    o2, i2 = copy.reset(seed=5)
+    for k in o1:
+        assert np.array_equal(bits(o1[k]), bits(o2[k])), k
+    assert i2["params"]["noise_scale"] == pytest.approx(0.6) == i1["params"]["noise_scale"]
+    vec = aeronav.make_vec(2, **KW)
+    vec.set_training_timesteps(250_000)
+    vcopy = pickle.loads(pickle.dumps(vec))
+    assert vcopy.num_envs == 2
+    v1, _ = vec.reset(seed=7)
+    v2, _ = vcopy.reset(seed=7)
+    for k in v1:
+        assert np.array_equal(bits(v1[k]), bits(v2[k])), k
+
+
+def test_py_016_native_vector_env_curriculum_equals_sync_call():
+    """PY-016: the native vector env's curriculum hook sets every copy's noise scale for its next
+    reset exactly as SyncVectorEnv.call("set_training_timesteps", t) does over the env."""
+    n = 2
+    sync = gymnasium.vector.SyncVectorEnv([lambda: aeronav.make(**KW) for _ in range(n)])
+    native = aeronav.make_vec(n, **KW)
+    sync.call("set_training_timesteps", 250_000)
+    native.set_training_timesteps(250_000)
+    o1, i1 = sync.reset(seed=3)
+    o2, i2 = native.reset(seed=3)
+    for k in o1:
+        assert np.array_equal(bits(o1[k]), bits(o2[k])), k
+    assert np.allclose(i2["params"]["noise_scale"], 0.6)
+    assert np.array_equal(i1["params"]["noise_scale"], i2["params"]["noise_scale"])
+    _, i3 = native.reset(seed=3, options={"training_timesteps": 10**7})
+    assert np.allclose(i3["params"]["noise_scale"], 1.0)
+    with pytest.raises(ValueError):
+        native.set_training_timesteps(-1)
+    with pytest.raises(ValueError):
+        native.reset(options={"bogus": 1})

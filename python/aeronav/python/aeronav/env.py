@@ -32,6 +32,10 @@ class AeroNavEnv(gymnasium.Env):
     The episode seed is the ``seed`` given to ``reset``; without one, the next seed is drawn from
     ``self.np_random``. Set ``fault_switch = True`` before a ``step`` to charge the reward's
     1_fault term for it (your fault module switched policy this cycle); it clears after the step.
+
+    An env pickles as its configuration and curriculum (``AsyncVectorEnv`` with ``spawn`` or
+    ``forkserver``, Ray): the copy is built afresh from them and starts with ``reset``; a running
+    episode and ``np_random`` are not carried.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -48,6 +52,18 @@ class AeroNavEnv(gymnasium.Env):
         camera: bool = True,
         render_mode: str | None = None,
     ):
+        self._kwargs = dict(
+            preset=preset,
+            faults=faults,
+            randomize=randomize,
+            max_steps=max_steps,
+            step_blackout_p=step_blackout_p,
+            noise_scale=noise_scale,
+            lidar=lidar,
+            camera=camera,
+            render_mode=render_mode,
+        )
+        self._training_timesteps: int | None = None
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode={render_mode!r}: expected None or 'rgb_array'"
@@ -80,7 +96,7 @@ class AeroNavEnv(gymnasium.Env):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}")
         if "training_timesteps" in options:
-            self._raw.set_training_timesteps(int(options["training_timesteps"]))
+            self.set_training_timesteps(int(options["training_timesteps"]))
         # The episode seed is the user's seed itself, so a Rust rollout of that seed matches.
         episode_seed = (
             seed if seed is not None else int(self.np_random.integers(0, 2**63))
@@ -119,7 +135,19 @@ class AeroNavEnv(gymnasium.Env):
         if timesteps < 0:
             raise ValueError("timesteps must be >= 0")
         self._raw.set_training_timesteps(int(timesteps))
+        self._training_timesteps = int(timesteps)
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self._kwargs, self._training_timesteps))
 
     @property
     def max_steps(self) -> int:
         return self._raw.max_steps
+
+
+def _rebuild(cls, kwargs: dict, training_timesteps: int | None):
+    """An env (single or vector) built afresh from its pickled configuration and curriculum."""
+    env = cls(**kwargs)
+    if training_timesteps is not None:
+        env.set_training_timesteps(training_timesteps)
+    return env

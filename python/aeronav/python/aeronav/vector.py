@@ -16,10 +16,16 @@ from gymnasium.vector.utils import batch_space
 
 from aeronav import spaces as sp
 from aeronav._aeronav import NonFiniteActionError, RawEnv, RawVecEnv
+from aeronav.env import _rebuild
 
 
 class AeroNavVectorEnv(VectorEnv):
-    """``num_envs`` copies of ``AeroNavEnv`` (same keyword options, ``render_mode`` excepted)."""
+    """``num_envs`` copies of ``AeroNavEnv`` (same keyword options, ``render_mode`` excepted).
+
+    ``set_training_timesteps(t)`` (or ``reset(options={"training_timesteps": t})``) sets every
+    copy's curriculum for its next reset, as ``SyncVectorEnv.call("set_training_timesteps", t)``
+    does over ``AeroNavEnv``. It pickles as ``AeroNavEnv`` does: configuration and curriculum.
+    """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -36,6 +42,18 @@ class AeroNavVectorEnv(VectorEnv):
         camera: bool = True,
         **_ignored: Any,
     ):
+        self._kwargs = dict(
+            num_envs=num_envs,
+            preset=preset,
+            faults=faults,
+            randomize=randomize,
+            max_steps=max_steps,
+            step_blackout_p=step_blackout_p,
+            noise_scale=noise_scale,
+            lidar=lidar,
+            camera=camera,
+        )
+        self._training_timesteps: int | None = None
         args = (preset, faults, randomize, max_steps, step_blackout_p, noise_scale)
         self._raw = RawVecEnv(int(num_envs), *args, lidar, camera)
         # A single plant only to read the camera geometry the configuration implies.
@@ -77,8 +95,12 @@ class AeroNavVectorEnv(VectorEnv):
         options: dict[str, Any] | None = None,
     ) -> tuple[dict, dict]:
         super().reset(seed=seed if isinstance(seed, int) else None)
-        if options:
-            raise ValueError("AeroNavVectorEnv.reset takes no options")
+        options = options or {}
+        unknown = set(options) - {"training_timesteps"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}")
+        if "training_timesteps" in options:
+            self.set_training_timesteps(int(options["training_timesteps"]))
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, int):
@@ -93,6 +115,16 @@ class AeroNavVectorEnv(VectorEnv):
         self.fault_switch[:] = False
         obs = sp.view_obs(raw_obs, self.single_observation_space, self.num_envs)
         return obs, self._infos(raw_infos)
+
+    def set_training_timesteps(self, timesteps: int) -> None:
+        """Sets every copy's curriculum noise scale, from this many training timesteps, for its next reset."""
+        if timesteps < 0:
+            raise ValueError("timesteps must be >= 0")
+        self._raw.set_training_timesteps(int(timesteps))
+        self._training_timesteps = int(timesteps)
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self._kwargs, self._training_timesteps))
 
     def step(self, actions) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         a = np.ascontiguousarray(actions, dtype="<f4")

@@ -354,6 +354,19 @@ fn sigmoid(v: f32) -> f32 {
     1.0 / ((-v).exp() + 1.0)
 }
 
+/// `tanh(x Wᵀ + b)` of one row into the first `out_dim` values of `buf`.
+fn dense_tanh<'a>(
+    op: &'static str,
+    l: &Linear,
+    buf: &'a mut [f32],
+    x: &[f32],
+) -> Step<&'a mut [f32]> {
+    let y = take(op, buf, l.out_dim())?;
+    l.forward(op, y, x, 1)?;
+    y.iter_mut().for_each(|v| *v = v.tanh());
+    Ok(y)
+}
+
 /// The actor's mean clipped to ±1 and the critic's value; the LSTM's next state is left in
 /// `ws.h_next`, `ws.c_next` (the caller keeps it once the decision succeeds).
 pub fn policy(
@@ -363,26 +376,14 @@ pub fn policy(
     state_c: &[f32],
 ) -> Step<([f32; ACTION_DIM], f32)> {
     let z = &ws.z[..];
-    let ah = take(
-        "actor hidden",
-        &mut ws.actor_hidden,
-        heads.actor_fc.out_dim(),
-    )?;
-    heads.actor_fc.forward("actor fc", ah, z, 1)?;
-    ah.iter_mut().for_each(|v| *v = v.tanh());
+    let ah = dense_tanh("actor fc", &heads.actor_fc, &mut ws.actor_hidden, z)?;
     let mean = take("action", &mut ws.action, ACTION_DIM)?;
     heads.actor_mean.forward("actor mean", mean, ah, 1)?;
     let mut action = [0.0; ACTION_DIM];
     for (a, &m) in action.iter_mut().zip(mean.iter()) {
         *a = m.clamp(-1.0, 1.0);
     }
-    let ch = take(
-        "critic hidden",
-        &mut ws.critic_hidden,
-        heads.critic_fc.out_dim(),
-    )?;
-    heads.critic_fc.forward("critic fc", ch, z, 1)?;
-    ch.iter_mut().for_each(|v| *v = v.tanh());
+    let ch = dense_tanh("critic fc", &heads.critic_fc, &mut ws.critic_hidden, z)?;
     let value = take("value", &mut ws.value, 1)?;
     match &heads.lstm {
         None => heads.critic_head.forward("critic head", value, ch, 1)?,

@@ -14,7 +14,28 @@ from aeronav._aeronav import RawEnv
 _RESET_OPTIONS = {"training_timesteps"}
 
 
-class AeroNavEnv(gymnasium.Env):
+class _Curriculum:
+    """What both envs share: the curriculum hook, and pickling as configuration + curriculum.
+
+    The subclass holds its plant(s) in ``self._raw`` and its constructor's options in
+    ``self._kwargs``.
+    """
+
+    _kwargs: dict
+    _training_timesteps: int | None = None
+
+    def set_training_timesteps(self, timesteps: int) -> None:
+        """Sets the curriculum's noise scale, from this many training timesteps, for the next reset."""
+        if timesteps < 0:
+            raise ValueError("timesteps must be >= 0")
+        self._raw.set_training_timesteps(int(timesteps))
+        self._training_timesteps = int(timesteps)
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self._kwargs, self._training_timesteps))
+
+
+class AeroNavEnv(_Curriculum, gymnasium.Env):
     """The rapier3d debris-field plant (``aeronav_sim::Env``) with Gymnasium's API.
 
     Keyword options (all validated in Rust; a bad one raises ``InvalidConfigError``, a
@@ -63,7 +84,6 @@ class AeroNavEnv(gymnasium.Env):
             camera=camera,
             render_mode=render_mode,
         )
-        self._training_timesteps: int | None = None
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode={render_mode!r}: expected None or 'rgb_array'"
@@ -129,16 +149,6 @@ class AeroNavEnv(gymnasium.Env):
         if raw is None:
             return np.zeros((h, w, 3), dtype=np.uint8)
         return np.frombuffer(raw, dtype=np.uint8).reshape(h, w, 3)
-
-    def set_training_timesteps(self, timesteps: int) -> None:
-        """Sets the curriculum's noise scale, from this many training timesteps, for the next reset."""
-        if timesteps < 0:
-            raise ValueError("timesteps must be >= 0")
-        self._raw.set_training_timesteps(int(timesteps))
-        self._training_timesteps = int(timesteps)
-
-    def __reduce__(self):
-        return (_rebuild, (type(self), self._kwargs, self._training_timesteps))
 
     @property
     def max_steps(self) -> int:

@@ -16,10 +16,10 @@ from gymnasium.vector.utils import batch_space
 
 from aeronav import spaces as sp
 from aeronav._aeronav import NonFiniteActionError, RawEnv, RawVecEnv
-from aeronav.env import _rebuild
+from aeronav.env import _Curriculum
 
 
-class AeroNavVectorEnv(VectorEnv):
+class AeroNavVectorEnv(_Curriculum, VectorEnv):
     """``num_envs`` copies of ``AeroNavEnv`` (same keyword options, ``render_mode`` excepted).
 
     ``set_training_timesteps(t)`` (or ``reset(options={"training_timesteps": t})``) sets every
@@ -53,7 +53,6 @@ class AeroNavVectorEnv(VectorEnv):
             lidar=lidar,
             camera=camera,
         )
-        self._training_timesteps: int | None = None
         args = (preset, faults, randomize, max_steps, step_blackout_p, noise_scale)
         self._raw = RawVecEnv(int(num_envs), *args, lidar, camera)
         # A single plant only to read the camera geometry the configuration implies.
@@ -115,16 +114,6 @@ class AeroNavVectorEnv(VectorEnv):
         self.fault_switch[:] = False
         obs = sp.view_obs(raw_obs, self.single_observation_space, self.num_envs)
         return obs, self._infos(raw_infos)
-
-    def set_training_timesteps(self, timesteps: int) -> None:
-        """Sets every copy's curriculum noise scale, from this many training timesteps, for its next reset."""
-        if timesteps < 0:
-            raise ValueError("timesteps must be >= 0")
-        self._raw.set_training_timesteps(int(timesteps))
-        self._training_timesteps = int(timesteps)
-
-    def __reduce__(self):
-        return (_rebuild, (type(self), self._kwargs, self._training_timesteps))
 
     def step(self, actions) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
         a = np.ascontiguousarray(actions, dtype="<f4")

@@ -4,8 +4,9 @@
 //! over through an atomic, the helper woken with `unpark`), which `std::thread::scope` (a new
 //! thread per call) and rayon (its queues allocate as they grow) do not give.
 //!
-//! The helper spins for a short while after each job (about a hundred microseconds), then
-//! parks: within a decision the next job follows in microseconds, between decisions it sleeps.
+//! The helper spins for a while after each job (~32,000 pause instructions, about a
+//! millisecond), then parks: within a decision the next job follows in microseconds, and after
+//! the decision's last job it holds its core for that millisecond, then sleeps until the next.
 //! `join` takes `&mut self`, so one caller at a time posts, and neither half can post again.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -19,8 +20,8 @@ const IDLE: u8 = 0;
 const POSTED: u8 = 1;
 const DONE: u8 = 2;
 const EXIT: u8 = 3;
-/// Spins before the helper parks (~4,000 pause instructions: about 0.1 ms).
-const HELPER_SPINS: u32 = 1 << 12;
+/// Spins before the helper parks (about 1 ms: the latency bench's figures were measured so).
+const HELPER_SPINS: u32 = 1 << 15;
 /// Spins before the waiting caller starts yielding its core.
 const CALLER_SPINS: u32 = 1 << 12;
 

@@ -73,6 +73,14 @@ impl Runtime {
         }
     }
 
+    /// Values the LiDAR grid and the camera frame must hold.
+    fn input_lens(&self) -> (usize, usize) {
+        match self {
+            Runtime::Candle(r) => (r.lidar_len(), r.camera_len()),
+            Runtime::Fixed(r) => (r.lidar_len(), r.camera_len()),
+        }
+    }
+
     /// Weights + workspace + state, KB (the fixed-memory runtime's; the candle runtime's
     /// intermediates are allocated per decision).
     fn footprint(&self) -> String {
@@ -119,18 +127,7 @@ fn child(
         r.set_channel_scores(channels);
         Runtime::Candle(r)
     };
-    let (lidar_len, camera_len) = {
-        let c = &cfg.encoder;
-        let (grid, cam, ch) = match c {
-            aeronav_models::config::EncoderConfig::Vit(v) => {
-                (v.lidar_grid, v.camera_res, v.camera_channels)
-            }
-            aeronav_models::config::EncoderConfig::Cnn(v) => {
-                (v.lidar_grid, v.camera_res, v.camera_channels)
-            }
-        };
-        (grid.iter().product::<usize>(), cam[0] * cam[1] * ch)
-    };
+    let (lidar_len, camera_len) = rt.input_lens();
     let mut rng = SplitMix64::new(2);
     let lidar: Vec<f32> = (0..lidar_len).map(|_| rng.next_f32()).collect();
     let camera: Vec<f32> = (0..camera_len).map(|_| rng.next_f32()).collect();

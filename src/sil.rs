@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use ::report::budget as report_budget;
 use indicatif::{ProgressBar, ProgressStyle};
 use report::campaign as report;
 use sim_harness::sil::campaign::run_campaign_part;
@@ -59,6 +60,13 @@ pub struct SilArgs {
     /// runtime but not its bits (docs/latency.md). The CNN agents and SAC fly candle either way.
     #[arg(long)]
     pub fixed_memory: bool,
+    /// Fly in real time: one episode at a time, each 50 ms frame in 50 ms of wall time, the
+    /// flight core timing its rate groups (perception, GNC, housekeeping) by the wall clock
+    /// against their budgets; a perception run past its budget is an inference overrun that the
+    /// mode table handles (SafeHold). Ends with the latency budget report (budget.md, budget.png).
+    /// An episode takes its flight time (120 s at full length: see --max-steps).
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 /// Options of `aeronav merge`.
@@ -106,13 +114,19 @@ pub fn spec(args: &SilArgs) -> CampaignSpec {
     spec.max_steps = args.max_steps;
     spec.safe_law = args.safe_law.clone();
     spec.fixed_memory_inference = args.fixed_memory;
+    spec.realtime = args.realtime;
     spec
+}
+
+/// Whether episodes fly in parallel (never in real time: each needs a quiet machine).
+fn parallel(args: &SilArgs) -> bool {
+    !(args.sequential || args.realtime)
 }
 
 /// Builds the campaign configuration from the options: a method named twice, or seeds that
 /// would wrap past 2⁶⁴ − 1, are refused before anything flies (SIL-084).
 pub fn config(args: &SilArgs) -> Result<CampaignConfig, SilError> {
-    let cfg = spec(args).config(&args.weights, !args.sequential)?;
+    let cfg = spec(args).config(&args.weights, parallel(args))?;
     check_campaign(&cfg)?;
     Ok(cfg)
 }
@@ -205,7 +219,7 @@ fn run_shard(args: &SilArgs, shard: Shard) -> Result<(), SilError> {
     let result = sim_harness::sil::shard::run_shard(
         &spec(args),
         &args.weights,
-        !args.sequential,
+        parallel(args),
         threads(&cfg, range.len()),
         shard,
         &args.out,
@@ -250,14 +264,16 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
     // is killed (Ctrl-C) and started again with the same command flies only what is missing
     // (the flight key keeps episodes of another configuration or build from being reused).
     let store = args.out.join(EPISODE_STORE);
-    let result = run_campaign_part(&cfg, 0..cfg.episodes, Some(&store), &|m: Method| {
+    // A real-time episode's figure is its timing, which a stored episode does not keep.
+    let store = (!args.realtime).then_some(store.as_path());
+    let result = run_campaign_part(&cfg, 0..cfg.episodes, store, &|m: Method| {
         bar.set_message(m.name());
         bar.inc(1);
     })?;
     bar.finish_and_clear();
     check_something_flew(&result)?;
     let reused = result.reused();
-    if reused > 0 {
+    if let (true, Some(store)) = (reused > 0, store) {
         println!(
             "{reused} episode(s) read back from {} (an earlier run of this campaign)",
             store.display()
@@ -265,6 +281,9 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
     }
     let threads = threads(&cfg, cfg.episodes);
     print!("{}", report::terminal_table(&result));
+    if let Some(table) = report_budget::markdown(&result) {
+        println!("\nLatency budget (wall clock):\n{table}");
+    }
     let files = report::write_report(&result, &args.out, threads)?;
     println!(
         "\n{} episodes in {:.1} s; report written to {}:",

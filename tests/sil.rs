@@ -219,6 +219,7 @@ fn sil_011_overrun_escalates_to_mpc_fallback_and_mpc_failure_to_safehold() {
     cfg.stack.hooks = FaultHooks {
         overrun_s: vec![(3.0, 14.0)],
         mpc_failure_s: vec![(10.0, 10.2)],
+        ..FaultHooks::default()
     };
     let ep = run_episode(Method::MpcFdir, &cfg, 5).expect("episode flies");
     let rows = &ep.rows;

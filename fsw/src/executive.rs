@@ -1,11 +1,13 @@
 //! The flight core as a flight executive links it: [`FlightCore`] owns the rate-group scheduler,
 //! the FDIR state, the event ring and the telemetry ring, all sized at compile time.
 //!
-//! Each call of [`FlightCore::step`] is one 50 ms major frame. The GNC group runs
-//! [`fdir_step`](crate::fdir::fdir_step) on the cycle's inputs; the perception and housekeeping
-//! groups run the executive's own work through [`GroupWork`] (the ViT and the detector live outside
-//! the core, in `models`). Ports: [`CycleInputs`] in; [`CycleOutputs`], [`TelemetryFrame`]s and
-//! [`Event`]s out.
+//! Each call of [`FlightCore::step`] is one 50 ms major frame. The groups run the executive's own
+//! work through [`GroupWork`] (the ViT, the detector and the controllers live outside the core, in
+//! `models` and `gnc`): perception first, then GNC, whose work completes the cycle's inputs before
+//! [`fdir_step`](crate::fdir::fdir_step) decides on them, then housekeeping. A perception run over
+//! its budget makes the frame's policy decision late: FDIR reads it as
+//! [`InferenceStatus::Overrun`] (FSW-016). Ports: [`CycleInputs`] in; [`CycleOutputs`],
+//! [`TelemetryFrame`]s and [`Event`]s out.
 
 use heapless::HistoryBuf;
 
@@ -24,11 +26,14 @@ pub const TELEMETRY_CAPACITY: usize = 64;
 /// Events raised per port (and for sanitized commands) before the throttle holds them back.
 pub const INPUT_EVENT_THROTTLE: u16 = 5;
 
-/// Work the executive runs in the perception and housekeeping groups.
+/// Work the executive runs in the rate groups, each timed against its budget.
 pub trait GroupWork {
-    /// Perception group (10 Hz): tokenizers, ViT, detector.
+    /// Perception group (20 Hz): navigation filter, tokenizers, ViT, detector.
     fn perception(&mut self, _tick: u32, _events: &mut EventLog) {}
-    /// Housekeeping group (1 Hz): downlink, health.
+    /// GNC group (20 Hz), before FDIR: completes `inputs` (the navigation estimate, the scores,
+    /// the candidate commands) from what perception produced this frame.
+    fn gnc(&mut self, _tick: u32, _inputs: &mut CycleInputs, _events: &mut EventLog) {}
+    /// Housekeeping group (1 Hz), after the core's own scrub: downlink, health.
     fn housekeeping(&mut self, _tick: u32, _events: &mut EventLog) {}
 }
 
@@ -51,6 +56,8 @@ pub struct FlightCore {
     telemetry: HistoryBuf<TelemetryFrame, TELEMETRY_CAPACITY>,
     cycle: u32,
     last: CycleOutputs,
+    /// π_θ's status as FDIR read it in the last cycle.
+    policy_status: u8,
     inputs_rejected: u32,
     commands_sanitized: u32,
     port_throttles: [Throttle; Port::COUNT],
@@ -71,6 +78,7 @@ impl FlightCore {
             telemetry: HistoryBuf::new(),
             cycle: 0,
             last: CycleOutputs::default(),
+            policy_status: InferenceStatus::Unavailable as u8,
             inputs_rejected: 0,
             commands_sanitized: 0,
             port_throttles: [Throttle::new(INPUT_EVENT_THROTTLE); Port::COUNT],
@@ -95,11 +103,14 @@ impl FlightCore {
             inputs,
             cycle,
             work,
+            perception_late: false,
+            policy_status: InferenceStatus::Unavailable as u8,
             decision: None,
         };
         self.scheduler
             .run_tick(clock, &mut tick, cycle, &mut self.events);
         let decision = tick.decision.take();
+        self.policy_status = tick.policy_status;
 
         let outputs = match decision {
             Some(d) => self.commit(d),
@@ -178,6 +189,12 @@ impl FlightCore {
         }
     }
 
+    /// π_θ's `InferenceStatus` code as FDIR read it in the last cycle: the caller's, unless the
+    /// core made it Unavailable (a memory fault) or Overrun (a late perception, FSW-016).
+    pub fn policy_status(&self) -> u8 {
+        self.policy_status
+    }
+
     /// The current mode.
     pub fn mode(&self) -> Mode {
         self.fdir.mode.mode
@@ -253,6 +270,10 @@ struct Tick<'a, W> {
     inputs: &'a CycleInputs,
     cycle: u32,
     work: &'a mut W,
+    /// Perception went over its budget this frame.
+    perception_late: bool,
+    /// π_θ's status as FDIR read it.
+    policy_status: u8,
     decision: Option<FdirDecision>,
 }
 
@@ -303,17 +324,21 @@ impl<W: GroupWork> RateGroupHandler for Tick<'_, W> {
     fn run(&mut self, group: GroupId, tick: u32, events: &mut EventLog) {
         match group {
             GroupId::Gnc => {
-                let cfg = self.memory.active();
-                let decision = if self.memory_fault.is_some() {
+                let mut inputs = *self.inputs;
+                self.work.gnc(tick, &mut inputs, events);
+                let status = &mut inputs.controllers.policy_status;
+                if self.memory_fault.is_some() {
                     // The trust assessment's own memory is bad: ground the learned policy, as the
                     // mode table does for any inference fault (FSW-093).
-                    let mut inputs = *self.inputs;
-                    inputs.controllers.policy_status = InferenceStatus::Unavailable as u8;
-                    fdir_step(cfg, self.state, self.cycle, &inputs)
-                } else {
-                    fdir_step(cfg, self.state, self.cycle, self.inputs)
-                };
-                self.decision = Some(decision);
+                    *status = InferenceStatus::Unavailable as u8;
+                } else if self.perception_late && *status == InferenceStatus::Ok as u8 {
+                    // A decision on features that came after their deadline is not flown as
+                    // fresh: the mode table's InferenceFault row takes it (FSW-016).
+                    *status = InferenceStatus::Overrun as u8;
+                }
+                self.policy_status = *status;
+                let cfg = self.memory.active();
+                self.decision = Some(fdir_step(cfg, self.state, self.cycle, &inputs));
             }
             GroupId::Perception => self.work.perception(tick, events),
             GroupId::Housekeeping => {
@@ -321,6 +346,10 @@ impl<W: GroupWork> RateGroupHandler for Tick<'_, W> {
                 self.work.housekeeping(tick, events);
             }
         }
+    }
+
+    fn slipped(&mut self, group: GroupId) {
+        self.perception_late |= group == GroupId::Perception;
     }
 }
 
@@ -526,6 +555,88 @@ mod tests {
                     assert_eq!(*core.config(), cfg, "word {word} bit {bit}");
                     assert_eq!(core.memory_fault(), None);
                 }
+            }
+        }
+    }
+
+    /// Perception work that burns `cost_us` of the clock on the cycles in `slow`, and GNC work
+    /// that flies `policy` as π_θ's command.
+    struct SlowPerception<'a> {
+        clock: &'a Cell<u64>,
+        slow: core::ops::Range<u32>,
+        cost_us: u64,
+    }
+    impl GroupWork for SlowPerception<'_> {
+        fn perception(&mut self, tick: u32, _events: &mut EventLog) {
+            if self.slow.contains(&tick) {
+                self.clock.set(self.clock.get() + self.cost_us);
+            }
+        }
+        fn gnc(&mut self, _tick: u32, inputs: &mut CycleInputs, _events: &mut EventLog) {
+            inputs.controllers.policy_status = InferenceStatus::Ok as u8;
+        }
+    }
+    struct Held<'a>(&'a Cell<u64>);
+    impl Clock for Held<'_> {
+        fn now_us(&self) -> u64 {
+            self.0.get()
+        }
+    }
+
+    /// FSW-016: perception over its budget makes that frame's decision late: FDIR reads it as
+    /// Overrun, so the mode table leaves Nominal (InferenceFault → SafeHold); the slips are
+    /// counted and raised; a perception within budget changes nothing.
+    #[test]
+    fn fsw_016_late_perception_is_an_inference_overrun() {
+        let clock = Cell::new(0);
+        let budget = u64::from(crate::rate_groups::rate_group(GroupId::Perception).budget_us);
+        for (cost_us, late) in [(budget, false), (budget + 1, true)] {
+            let mut core = FlightCore::new(CoreConfig::default());
+            let mut work = SlowPerception {
+                clock: &clock,
+                slow: 30..33,
+                cost_us,
+            };
+            let mut modes = heapless::Vec::<Mode, 8>::new();
+            for c in 0..40 {
+                let mut inputs = healthy(c, 0.0);
+                inputs.controllers.policy_status = InferenceStatus::Unavailable as u8;
+                core.step(&Held(&clock), &inputs, &mut work);
+                if modes.last() != Some(&core.mode()) {
+                    let _ = modes.push(core.mode());
+                }
+            }
+            if late {
+                assert_eq!(
+                    core.policy_status(),
+                    InferenceStatus::Ok as u8,
+                    "on time again"
+                );
+            }
+            let slips = core.scheduler().stats()[GroupId::Perception.index()].slips;
+            let slip_events = core
+                .events()
+                .iter()
+                .filter(|e| {
+                    matches!(
+                        e.kind,
+                        EventKind::CycleSlip {
+                            group: GroupId::Perception,
+                            ..
+                        }
+                    )
+                })
+                .count();
+            if late {
+                assert_eq!((slips, slip_events), (3, 3));
+                assert_eq!(
+                    modes.as_slice(),
+                    &[Mode::Boot, Mode::Nominal, Mode::SafeHold]
+                );
+            } else {
+                // The GNC work's status (Ok) replaced the caller's (Unavailable).
+                assert_eq!((slips, slip_events), (0, 0));
+                assert_eq!(modes.as_slice(), &[Mode::Boot, Mode::Nominal]);
             }
         }
     }

@@ -15,14 +15,16 @@ pub trait Clock {
     fn now_us(&self) -> u64;
 }
 
-/// The rate groups, in table order.
+/// The rate groups. The discriminants index the per-group telemetry arrays (an ICD value, fixed);
+/// the order the groups run in within a frame is the table's ([`RATE_GROUPS`]).
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum GroupId {
-    /// 20 Hz: FDIR, mode manager, controller selection, actuator guard.
+    /// 20 Hz: π_θ's heads, π_safe, the MPC, FDIR, mode manager, controller selection, actuator
+    /// guard.
     Gnc = 0,
-    /// 10 Hz: LiDAR voxelization and tokenizers, detector scores.
+    /// 20 Hz: navigation filter, LiDAR obstacles, tokenizers, ViT, detector scores.
     Perception = 1,
     /// 1 Hz: telemetry downlink, health counters.
     Housekeeping = 2,
@@ -66,22 +68,27 @@ impl RateGroupSpec {
     }
 }
 
-/// The static rate-group table (FSW-010). Budgets add up to less than the 50 ms frame, so a tick in
-/// which no group slips always fits the frame.
+/// The static rate-group table (FSW-010), in the order the groups run within a frame. Budgets add
+/// up to less than the 50 ms frame, so a tick in which no group slips always fits the frame.
+///
+/// Perception runs at 20 Hz, before GNC in the same frame: every 50 ms decision of the paper's
+/// cycle reads a z_perct of this frame's sensors, as the policy was trained (the LiDAR sweeps at
+/// 10 Hz; between sweeps its grid tokens are encoded from the held sweep). Housekeeping runs last,
+/// in the frame's slack.
 pub const RATE_GROUPS: [RateGroupSpec; NUM_RATE_GROUPS] = [
+    RateGroupSpec {
+        id: GroupId::Perception,
+        name: "perception",
+        divider: 1,
+        offset: 0,
+        budget_us: 20_000,
+    },
     RateGroupSpec {
         id: GroupId::Gnc,
         name: "gnc",
         divider: 1,
         offset: 0,
         budget_us: 25_000,
-    },
-    RateGroupSpec {
-        id: GroupId::Perception,
-        name: "perception",
-        divider: 2,
-        offset: 0,
-        budget_us: 20_000,
     },
     RateGroupSpec {
         id: GroupId::Housekeeping,
@@ -96,18 +103,42 @@ pub const RATE_GROUPS: [RateGroupSpec; NUM_RATE_GROUPS] = [
 /// checks the very bytes the scheduler runs by (FSW-091).
 pub static RATE_GROUP_TABLE: [RateGroupSpec; NUM_RATE_GROUPS] = RATE_GROUPS;
 
-// The table is in `GroupId` order and fits the frame; checked at compile time.
+// The table names every group once, perception before GNC (GNC flies what perception produced
+// this frame), and fits the frame; checked at compile time.
 const _: () = {
     let mut i = 0;
     let mut sum = 0;
+    let mut seen = 0u32;
     while i < NUM_RATE_GROUPS {
-        assert!(RATE_GROUPS[i].id as usize == i);
+        let bit = 1u32 << RATE_GROUPS[i].id.index();
+        assert!(seen & bit == 0);
+        seen |= bit;
         assert!(RATE_GROUPS[i].divider > 0 && RATE_GROUPS[i].offset < RATE_GROUPS[i].divider);
         sum += RATE_GROUPS[i].budget_us;
         i += 1;
     }
+    assert!(seen == (1u32 << NUM_RATE_GROUPS) - 1);
+    assert!(position(GroupId::Perception) < position(GroupId::Gnc));
     assert!(sum <= MAJOR_FRAME_US);
 };
+
+/// Row of `id` in [`RATE_GROUPS`] (every group has one: checked at compile time above).
+const fn position(id: GroupId) -> usize {
+    let mut i = 0;
+    while i < NUM_RATE_GROUPS {
+        if RATE_GROUPS[i].id as u8 == id as u8 {
+            return i;
+        }
+        i += 1;
+    }
+    NUM_RATE_GROUPS
+}
+
+/// The table's row of `id`.
+pub const fn rate_group(id: GroupId) -> &'static RateGroupSpec {
+    // In range: the compile-time check above finds every group in the table.
+    &RATE_GROUPS[position(id)]
+}
 
 /// Slip events raised per group before the throttle holds them back (F Prime's default is 5).
 pub const SLIP_EVENT_THROTTLE: u16 = 5;
@@ -116,6 +147,10 @@ pub const SLIP_EVENT_THROTTLE: u16 = 5;
 pub trait RateGroupHandler {
     /// Runs `group` for major frame `tick`; events it raises go to `events`.
     fn run(&mut self, group: GroupId, tick: u32, events: &mut EventLog);
+
+    /// `group`'s run this tick went over its budget (called after its slip is counted, before
+    /// the next group runs): the later groups of the frame may treat its output as late.
+    fn slipped(&mut self, _group: GroupId) {}
 }
 
 /// Per-group statistics, as telemetry reports them.
@@ -212,6 +247,7 @@ impl Scheduler {
             st.max_exec_us = st.max_exec_us.max(exec_us);
             if exec_us > spec.budget_us {
                 st.slips = st.slips.saturating_add(1);
+                handler.slipped(spec.id);
                 if self.throttles[i].allow() {
                     events.raise(
                         cycle,
@@ -245,6 +281,8 @@ mod tests {
         clock: &'a SimClock,
         cost_us: [u64; NUM_RATE_GROUPS],
         order: heapless::Vec<(u32, GroupId), 256>,
+        /// (groups run so far, the group that slipped).
+        slipped: heapless::Vec<(usize, GroupId), 16>,
     }
     impl RateGroupHandler for Burner<'_> {
         fn run(&mut self, group: GroupId, tick: u32, _events: &mut EventLog) {
@@ -252,17 +290,26 @@ mod tests {
             c.set(c.get() + self.cost_us[group.index()]);
             let _ = self.order.push((tick, group));
         }
+        fn slipped(&mut self, group: GroupId) {
+            let _ = self.slipped.push((self.order.len(), group));
+        }
     }
 
-    /// FSW-010, FSW-011: 20 / 10 / 1 Hz from the table, in table order within a tick.
+    /// FSW-010, FSW-011: 20 / 20 / 1 Hz from the table; within a tick perception, then GNC, then
+    /// housekeeping.
     #[test]
     fn fsw_010_rates_and_order() {
-        assert_eq!(RATE_GROUPS.map(|g| g.rate_hz()), [20, 10, 1]);
+        assert_eq!(RATE_GROUPS.map(|g| g.rate_hz()), [20, 20, 1]);
+        assert_eq!(rate_group(GroupId::Perception).budget_us, 20_000);
+        for id in [GroupId::Gnc, GroupId::Perception, GroupId::Housekeeping] {
+            assert_eq!(rate_group(id).id, id);
+        }
         let clock = SimClock(Cell::new(0));
         let mut h = Burner {
             clock: &clock,
             cost_us: [10, 10, 10],
             order: heapless::Vec::new(),
+            slipped: heapless::Vec::new(),
         };
         let mut s = Scheduler::new();
         let mut ev = EventLog::new();
@@ -270,24 +317,46 @@ mod tests {
             s.run_tick(&clock, &mut h, t, &mut ev);
         }
         let runs = s.stats().map(|g| g.runs);
-        assert_eq!(runs, [40, 20, 2]);
-        // Tick 1 runs GNC then housekeeping; tick 2 runs GNC then perception.
-        let t1: heapless::Vec<GroupId, 4> = h
-            .order
-            .iter()
-            .filter(|(t, _)| *t == 1)
-            .map(|(_, g)| *g)
-            .collect();
-        assert_eq!(&t1[..], &[GroupId::Gnc, GroupId::Housekeeping]);
-        let t2: heapless::Vec<GroupId, 4> = h
-            .order
-            .iter()
-            .filter(|(t, _)| *t == 2)
-            .map(|(_, g)| *g)
-            .collect();
-        assert_eq!(&t2[..], &[GroupId::Gnc, GroupId::Perception]);
+        assert_eq!(
+            runs,
+            [40, 40, 2],
+            "indexed by GroupId: gnc, perception, housekeeping"
+        );
+        let on = |tick: u32| -> heapless::Vec<GroupId, 4> {
+            h.order
+                .iter()
+                .filter(|(t, _)| *t == tick)
+                .map(|(_, g)| *g)
+                .collect()
+        };
+        assert_eq!(
+            &on(1)[..],
+            &[GroupId::Perception, GroupId::Gnc, GroupId::Housekeeping]
+        );
+        assert_eq!(&on(2)[..], &[GroupId::Perception, GroupId::Gnc]);
         assert_eq!(s.stats()[0].slips, 0);
+        assert!(h.slipped.is_empty());
         assert!(ev.is_empty());
+    }
+
+    /// FSW-012: the handler hears of a slip before the frame's next group runs, so GNC can treat
+    /// a late perception's output as late.
+    #[test]
+    fn fsw_012_slip_reported_before_the_next_group() {
+        let clock = SimClock(Cell::new(0));
+        let over = u64::from(rate_group(GroupId::Perception).budget_us) + 1;
+        let mut h = Burner {
+            clock: &clock,
+            cost_us: [10, over, 10],
+            order: heapless::Vec::new(),
+            slipped: heapless::Vec::new(),
+        };
+        let mut s = Scheduler::new();
+        let mut ev = EventLog::new();
+        s.run_tick(&clock, &mut h, 0, &mut ev);
+        assert_eq!(&h.slipped[..], &[(1, GroupId::Perception)]);
+        assert_eq!(s.stats()[GroupId::Perception.index()].slips, 1);
+        assert_eq!(s.stats()[GroupId::Gnc.index()].slips, 0);
     }
 
     /// FSW-012, FSW-013: a forced overrun is counted, raises an event, shows in max exec time, and
@@ -299,6 +368,7 @@ mod tests {
             clock: &clock,
             cost_us: [30_000, 100, 100],
             order: heapless::Vec::new(),
+            slipped: heapless::Vec::new(),
         };
         let mut s = Scheduler::new();
         let mut ev = EventLog::new();
@@ -337,11 +407,12 @@ mod tests {
     #[test]
     fn fsw_012_budget_boundary() {
         let clock = SimClock(Cell::new(0));
-        let budget = u64::from(RATE_GROUPS[0].budget_us);
+        let budget = u64::from(rate_group(GroupId::Gnc).budget_us);
         let mut h = Burner {
             clock: &clock,
             cost_us: [budget, 0, 0],
             order: heapless::Vec::new(),
+            slipped: heapless::Vec::new(),
         };
         let mut s = Scheduler::new();
         let mut ev = EventLog::new();

@@ -28,6 +28,10 @@ pub enum ModelError {
     /// A weights file problem.
     #[error(transparent)]
     Weights(#[from] crate::weights::WeightsError),
+    /// `act` with no frame perceived since the last `act` (the flight stack's GNC group runs the
+    /// policy heads on what its perception group produced).
+    #[error("no perceived frame to act on: `perceive` must come first, once per `act`")]
+    NotPerceived,
 }
 
 /// The crate's result type.

@@ -7,6 +7,9 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use candle_core::Tensor;
+use fsw::icd::NUM_CHANNELS;
+
 use fsw::icd::{ActuatorCommand, AnomalyScores, ACTION_DIM};
 
 use crate::actor_critic::LstmState;
@@ -17,6 +20,9 @@ use crate::features::{
     single_input, validate_observation, Observation, IMU_FEATURES, RADIATION_FEATURES,
 };
 use crate::params::ParamMode;
+
+/// Each channel's latent from one encoder pass.
+type ChannelLatents = [Tensor; NUM_CHANNELS];
 
 /// What one decision produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,6 +56,8 @@ pub struct InferenceRuntime {
     camera_dims: [usize; 4],
     /// Score each channel too (its VAE on its latent from the decision's one encoder pass).
     channel_scores: bool,
+    /// z_perct of the frame [`InferenceRuntime::perceive`] encoded, until [`InferenceRuntime::act`].
+    perceived: Option<Tensor>,
 }
 
 impl InferenceRuntime {
@@ -68,6 +76,7 @@ impl InferenceRuntime {
             lidar_dims: [1, grid[0], grid[1], grid[2]],
             camera_dims: [1, cam[1], cam[0], ch],
             channel_scores: true,
+            perceived: None,
         })
     }
 
@@ -95,6 +104,7 @@ impl InferenceRuntime {
             lidar_dims: self.lidar_dims,
             camera_dims: self.camera_dims,
             channel_scores: self.channel_scores,
+            perceived: self.perceived.clone(),
         }
     }
 
@@ -126,33 +136,81 @@ impl InferenceRuntime {
         Ok(())
     }
 
-    /// One decision.
+    /// One decision: [`Self::perceive`] then [`Self::act`] in one call.
     pub fn decide(&mut self, obs: &Observation<'_>) -> Result<Decision> {
         Ok(self.decide_timed(obs)?.0)
     }
 
-    /// One decision with the time each module took.
+    /// One decision with the time each module took. The recurrent state moves only when the
+    /// decision succeeds.
     pub fn decide_timed(&mut self, obs: &Observation<'_>) -> Result<(Decision, ModuleTimes)> {
+        let t0 = Instant::now();
+        let (z, z_channel) = self.encode(obs)?;
+        let t1 = Instant::now();
+        let (action, value, next) = self.heads(&z)?;
+        let t2 = Instant::now();
+        let scores = self.detect(&z, z_channel.as_ref())?;
+        let t3 = Instant::now();
+        self.state = next;
+        Ok((
+            Decision {
+                action,
+                value,
+                scores,
+            },
+            ModuleTimes {
+                perception: t1 - t0,
+                policy: t2 - t1,
+                detector: t3 - t2,
+            },
+        ))
+    }
+
+    /// The perception half of a decision: tokenizers, encoder and detector on `obs`, z_perct held
+    /// for [`Self::act`]. Returns the detector's scores (`None` without a detector). A failure
+    /// holds nothing, so the next `act` is refused.
+    pub fn perceive(&mut self, obs: &Observation<'_>) -> Result<Option<AnomalyScores>> {
+        self.perceived = None;
+        let (z, z_channel) = self.encode(obs)?;
+        let scores = self.detect(&z, z_channel.as_ref())?;
+        self.perceived = Some(z);
+        Ok(scores)
+    }
+
+    /// The policy half: the actor's mean action and the critic's value (its LSTM stepped) on the
+    /// z_perct [`Self::perceive`] held; the same bits as [`Self::decide`] on that frame.
+    pub fn act(&mut self) -> Result<(ActuatorCommand, f32)> {
+        let z = self.perceived.take().ok_or(ModelError::NotPerceived)?;
+        let (action, value, next) = self.heads(&z)?;
+        self.state = next;
+        Ok((action, value))
+    }
+
+    /// z_perct of `obs`, and each channel's latent where a channel VAE will score it (one
+    /// encoder pass; the same z_perct bits either way).
+    fn encode(&self, obs: &Observation<'_>) -> Result<(Tensor, Option<ChannelLatents>)> {
         validate_observation(obs, self.lidar_len(), self.camera_len())?;
         let dev = self.agent.store().device().clone();
-        let t0 = Instant::now();
         let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
-        // One encoder pass; each channel's latent is pooled from it only where a channel VAE
-        // will score it (the same z_perct bits either way).
-        let channel_vaes = match (self.channel_scores, &self.agent.vae) {
+        let features = self.agent.encoder.features(&input)?;
+        if self.channel_vaes().is_some() {
+            let l = self.agent.encoder.latents_from(&features)?;
+            Ok((l.z_perct, Some(l.z_channel)))
+        } else {
+            Ok((self.agent.encoder.z_from(&features)?, None))
+        }
+    }
+
+    /// The channel VAEs a decision scores with, if any.
+    fn channel_vaes(&self) -> Option<&crate::channel_vae::ChannelVaes> {
+        match (self.channel_scores, &self.agent.vae) {
             (true, Some(_)) => self.agent.channel_vaes.as_ref(),
             _ => None,
-        };
-        let features = self.agent.encoder.features(&input)?;
-        let (z, z_channel) = match channel_vaes {
-            Some(_) => {
-                let l = self.agent.encoder.latents_from(&features)?;
-                (l.z_perct, Some(l.z_channel))
-            }
-            None => (self.agent.encoder.z_from(&features)?, None),
-        };
-        let z = &z;
-        let t1 = Instant::now();
+        }
+    }
+
+    /// Actor mean (clipped to ±1), critic value and the LSTM's next state, checked finite.
+    fn heads(&self, z: &Tensor) -> Result<(ActuatorCommand, f32, LstmState)> {
         let mean = self
             .agent
             .actor
@@ -162,13 +220,6 @@ impl InferenceRuntime {
             .to_vec1::<f32>()?;
         let (value, next) = self.agent.critic.step(z, &self.state)?;
         let value = value.flatten_all()?.to_vec1::<f32>()?;
-        let t2 = Instant::now();
-        let channels = channel_vaes.zip(z_channel.as_ref());
-        let scores = match &self.agent.vae {
-            Some(vae) => scores_from_latents(vae, z, channels)?.first().copied(),
-            None => None,
-        };
-        let t3 = Instant::now();
         let (Ok(a), [value]) = (
             <[f32; ACTION_DIM]>::try_from(mean.as_slice()),
             value.as_slice(),
@@ -185,21 +236,26 @@ impl InferenceRuntime {
         }
         // Detached: the state would otherwise hold this decision's autograd graph, and through
         // it every earlier decision's (a leak of ~360 KB per decision at the small preset).
-        self.state = LstmState {
+        let next = LstmState {
             h: next.h.detach(),
             c: next.c.detach(),
         };
-        Ok((
-            Decision {
-                action: ActuatorCommand::from_array(a),
-                value: *value,
-                scores,
-            },
-            ModuleTimes {
-                perception: t1 - t0,
-                policy: t2 - t1,
-                detector: t3 - t2,
-            },
-        ))
+        Ok((ActuatorCommand::from_array(a), *value, next))
+    }
+
+    /// The VAE's scores of z_perct (and of each channel's latent, when scored).
+    fn detect(
+        &self,
+        z: &Tensor,
+        z_channel: Option<&ChannelLatents>,
+    ) -> Result<Option<AnomalyScores>> {
+        match &self.agent.vae {
+            Some(vae) => Ok(
+                scores_from_latents(vae, z, self.channel_vaes().zip(z_channel))?
+                    .first()
+                    .copied(),
+            ),
+            None => Ok(None),
+        }
     }
 }

@@ -6,6 +6,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use candle_core::Tensor;
 use fsw::icd::{ActuatorCommand, ACTION_DIM};
 
 use crate::error::{ModelError, Result};
@@ -23,6 +24,9 @@ pub struct SacRuntime {
     nets: Arc<SacNetworks>,
     lidar_dims: [usize; 4],
     camera_dims: [usize; 4],
+    /// The encoder's features of the frame [`SacRuntime::perceive`] encoded, until
+    /// [`SacRuntime::act`].
+    perceived: Option<Tensor>,
 }
 
 impl SacRuntime {
@@ -45,6 +49,7 @@ impl SacRuntime {
         Ok(SacRuntime {
             lidar_dims: [1, g[0], g[1], g[2]],
             camera_dims: [1, h, w, c.camera_channels],
+            perceived: None,
             nets: Arc::new(nets),
         })
     }
@@ -55,6 +60,7 @@ impl SacRuntime {
             nets: Arc::clone(&self.nets),
             lidar_dims: self.lidar_dims,
             camera_dims: self.camera_dims,
+            perceived: self.perceived.clone(),
         }
     }
 
@@ -93,12 +99,27 @@ impl SacRuntime {
         Ok(())
     }
 
-    /// One decision: the deterministic action tanh(μ(z)), in [−1, 1] by construction.
+    /// One decision: [`Self::perceive`] then [`Self::act`].
     pub fn decide(&mut self, obs: &Observation<'_>) -> Result<ActuatorCommand> {
+        self.perceive(obs)?;
+        self.act()
+    }
+
+    /// The perception half: the CNN encoder's features of `obs`, held for [`Self::act`]. A
+    /// failure holds nothing.
+    pub fn perceive(&mut self, obs: &Observation<'_>) -> Result<()> {
+        self.perceived = None;
         validate_observation(obs, self.lidar_len(), self.camera_len())?;
         let dev = self.nets.store().device().clone();
         let input = single_input(obs, &self.lidar_dims, &self.camera_dims, &dev)?;
-        let z = self.nets.encoder.forward(&input)?;
+        self.perceived = Some(self.nets.encoder.forward(&input)?);
+        Ok(())
+    }
+
+    /// The policy half: the deterministic action tanh(μ(z)), in [−1, 1] by construction, of the
+    /// features [`Self::perceive`] held.
+    pub fn act(&mut self) -> Result<ActuatorCommand> {
+        let z = self.perceived.take().ok_or(ModelError::NotPerceived)?;
         let a = self
             .nets
             .actor

@@ -231,3 +231,63 @@ fn mod_020_every_score_comes_from_the_decisions_own_pass() {
         "detector {detector:.4} s against perception {perception:.4} s"
     );
 }
+
+/// MOD-034: a decision split into its perception half (`perceive`: encoder and detector) and its
+/// policy half (`act`: the heads on the held z_perct), as the flight stack's rate groups run it,
+/// is the one-call decision bit for bit, for the candle and the fixed-memory runtime, over a
+/// sequence that carries the LSTM state; `act` without a perceived frame, twice on one, or after
+/// a refused frame is `NotPerceived` and moves no state.
+#[test]
+fn mod_034_perceive_then_act_is_decide() {
+    let agent = Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 77).unwrap();
+    let mut whole = InferenceRuntime::new(agent).unwrap();
+    let mut split = whole.fork();
+    let mut fixed_whole = aeronav_models::FixedRuntime::new(whole.agent()).unwrap();
+    let mut fixed_split = fixed_whole.fork();
+    assert!(matches!(split.act(), Err(ModelError::NotPerceived)));
+    assert!(matches!(fixed_split.act(), Err(ModelError::NotPerceived)));
+    let mut rng = SplitMix64::new(5);
+    for step in 0..6 {
+        let (lidar, camera) = random_bulk(&whole, &mut rng);
+        let (imu, nav, radiation) = frame(&mut rng);
+        let obs = Observation {
+            lidar: &lidar,
+            camera: &camera,
+            imu,
+            nav,
+            radiation,
+        };
+        if step == 3 {
+            // A refused frame holds nothing to act on.
+            let short = Observation {
+                camera: &camera[1..],
+                ..obs
+            };
+            assert!(split.perceive(&short).is_err());
+            assert!(matches!(split.act(), Err(ModelError::NotPerceived)));
+            assert!(fixed_split.perceive(&short).is_err());
+            assert!(matches!(fixed_split.act(), Err(ModelError::NotPerceived)));
+        }
+        for (d, (scores, (action, value))) in [
+            (
+                whole.decide(&obs).unwrap(),
+                (split.perceive(&obs).unwrap(), split.act().unwrap()),
+            ),
+            (
+                fixed_whole.decide(&obs).unwrap(),
+                (
+                    fixed_split.perceive(&obs).unwrap(),
+                    fixed_split.act().unwrap(),
+                ),
+            ),
+        ] {
+            assert!(scores.is_some(), "ta-ppo carries its detector");
+            assert_eq!(
+                (d.action, d.value.to_bits(), d.scores),
+                (action, value.to_bits(), scores)
+            );
+        }
+        assert!(matches!(split.act(), Err(ModelError::NotPerceived)));
+        assert!(matches!(fixed_split.act(), Err(ModelError::NotPerceived)));
+    }
+}

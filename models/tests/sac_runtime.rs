@@ -46,6 +46,11 @@ fn trn_060_sac_runtime_loads_the_sac_format_and_flies_tanh_mu() {
     rt.reset_episode().unwrap();
     let a = rt.decide(&o).unwrap().to_array();
     assert_eq!(a, rt.decide(&o).unwrap().to_array(), "deterministic");
+    // MOD-034: the split decision is the same action; `act` needs a perceived frame, once.
+    assert!(matches!(rt.act(), Err(ModelError::NotPerceived)));
+    rt.perceive(&o).unwrap();
+    assert_eq!(rt.act().unwrap().to_array(), a);
+    assert!(matches!(rt.act(), Err(ModelError::NotPerceived)));
     assert!(a.iter().all(|v| v.abs() < 1.0));
     // The same action as tanh(μ) of the training networks on that input.
     let x = aeronav_models::tokenizers::PerceptionInput {

@@ -254,5 +254,6 @@ pub fn write_report(
     write_telemetry(result, &tel)?;
     files.push(tel);
     files.extend(crate::plots::write_figures(result, out)?);
+    files.extend(crate::budget::write(result, out)?);
     Ok(files)
 }

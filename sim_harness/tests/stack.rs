@@ -154,3 +154,147 @@ fn sil_091_seu_fault_reported_and_deterministic() {
         other => panic!("expected a typed error, got {other:?}"),
     }
 }
+
+/// The golden blackout episode's configuration with no fault, `hook` slowing perception.
+fn slow_config(clock: aeronav_sim::sil::ExecClock, burn_us: u32) -> SilConfig {
+    let mut cfg = golden_config(FaultKind::Blackout);
+    cfg.env.faults = FaultConfig::none();
+    cfg.stack.clock = clock;
+    cfg.stack.hooks.slow_perception = Some(aeronav_sim::sil::SlowPerception {
+        interval_s: (3.0, 3.15),
+        burn_us,
+    });
+    cfg
+}
+
+/// SIL-093: under the wall clock, perception slowed past its budget on three cycles (the
+/// slow-perception hook) is measured by the flight core: three slips, three CycleSlip events,
+/// the decision read as an inference overrun and the mode table's InferenceFault row taken
+/// (Nominal → SafeHold on the first slow cycle). Under the simulated clock the same hook changes
+/// nothing: the flight is bit for bit the one without it.
+#[test]
+fn sil_093_a_slow_perception_slips_and_is_an_inference_overrun_under_the_wall_clock() {
+    use aeronav_sim::icd::{InferenceStatus, MAJOR_FRAME_US};
+    use aeronav_sim::sil::{ExecClock, FlightStack, StackInit};
+    use aeronav_sim::Env;
+    use fsw::events::EventKind;
+    use fsw::rate_groups::{rate_group, GroupId};
+    use fsw::Mode;
+
+    let budget = rate_group(GroupId::Perception).budget_us;
+    let cfg = slow_config(ExecClock::Wall, budget + 5_000);
+    let method = Method::MpcFdir;
+    let mut env = Env::new(cfg.env.clone()).expect("valid config");
+    let (mut obs, _) = env.reset(21);
+    let init = StackInit {
+        initial_att_q_ib: env.plant().expect("reset").vehicle_state().att_q_ib,
+    };
+    let mut stack = FlightStack::new(method, &cfg.stack, &init).expect("stack builds");
+    let mut slow_cycles = Vec::new();
+    let mut modes = Vec::new();
+    for cycle in 0..100u32 {
+        let out = stack.step(&obs, u64::from(cycle) * u64::from(MAJOR_FRAME_US));
+        let perception = stack.core().scheduler().stats()[GroupId::Perception.index()];
+        if perception.last_exec_us > budget {
+            slow_cycles.push(cycle);
+            assert_eq!(
+                stack.core().policy_status(),
+                InferenceStatus::Overrun as u8,
+                "cycle {cycle}: a late decision is an overrun"
+            );
+        }
+        modes.push(out.mode);
+        obs = env
+            .step(&out.command, out.fault_switch())
+            .expect("steps")
+            .obs;
+    }
+    // The hook's cycles slip for certain; a loaded test machine may add one of its own.
+    assert!(
+        [60, 61, 62].iter().all(|c| slow_cycles.contains(c)),
+        "{slow_cycles:?}"
+    );
+    let slips = stack.core().scheduler().stats()[GroupId::Perception.index()].slips;
+    assert_eq!(slips as usize, slow_cycles.len());
+    let events = stack
+        .core()
+        .events()
+        .iter()
+        .filter(|e| {
+            matches!(
+                e.kind,
+                EventKind::CycleSlip {
+                    group: GroupId::Perception,
+                    ..
+                }
+            )
+        })
+        .count();
+    assert_eq!(
+        events,
+        slow_cycles.len().min(5),
+        "raised through the throttle"
+    );
+    assert_eq!((modes[59], modes[60]), (Mode::Nominal, Mode::SafeHold));
+
+    let plain = {
+        let mut c = slow_config(ExecClock::Simulated, 0);
+        c.stack.hooks.slow_perception = None;
+        run_episode(method, &c, 21).expect("flies")
+    };
+    let slowed = run_episode(
+        method,
+        &slow_config(ExecClock::Simulated, budget + 5_000),
+        21,
+    )
+    .expect("flies");
+    assert!(
+        slowed.same_flight(&plain),
+        "the simulated clock is not slowed"
+    );
+    assert!(slowed.budget.is_none());
+    assert!(plain.rows.iter().all(|r| r.mode != Mode::SafeHold));
+}
+
+/// SIL-094: an episode flown under the wall clock is paced in real time and logs every rate
+/// group's runs against the one table: 20 frames (1 s) take at least their 0.95 s of slots, with
+/// perception and GNC run on every frame and housekeeping once, and the budget summary counts
+/// them.
+#[test]
+fn sil_094_a_real_time_episode_is_paced_and_logs_each_group() {
+    use aeronav_sim::sil::budget::BudgetSummary;
+    use aeronav_sim::sil::ExecClock;
+    use fsw::rate_groups::GroupId;
+
+    let mut cfg = slow_config(ExecClock::Wall, 0);
+    cfg.stack.hooks.slow_perception = None;
+    cfg.env.max_steps = 20;
+    let started = std::time::Instant::now();
+    let ep = run_episode(Method::Mpc, &cfg, 4).expect("flies");
+    assert!(started.elapsed().as_secs_f64() >= 0.95, "paced");
+    let log = ep
+        .budget
+        .as_ref()
+        .expect("a real-time episode logs its groups");
+    assert_eq!(log.frames, 20);
+    let runs = |g: GroupId| log.exec_us[g.index()].len();
+    assert_eq!(
+        (
+            runs(GroupId::Perception),
+            runs(GroupId::Gnc),
+            runs(GroupId::Housekeeping)
+        ),
+        (20, 20, 1)
+    );
+    let s = BudgetSummary::of([log]).expect("one log");
+    assert_eq!(s.frames, 20);
+    assert_eq!(
+        s.groups.iter().map(|g| g.runs).collect::<Vec<_>>(),
+        [20, 20, 1]
+    );
+    assert!(s
+        .groups
+        .iter()
+        .all(|g| g.p50_us <= g.p99_us && g.p99_us <= f64::from(g.max_us)));
+    assert!(s.frames_met <= s.frames);
+}

@@ -81,6 +81,32 @@ pub struct FaultHooks {
     pub overrun_s: Vec<(f32, f32)>,
     /// The MPC solve runs out of time (status OutOfTime).
     pub mpc_failure_s: Vec<(f32, f32)>,
+    /// The perception group burns real time, as a network too heavy for its frame would.
+    pub slow_perception: Option<SlowPerception>,
+}
+
+/// The slow-perception hook: on the cycles of `interval_s` the perception group spins `burn_us`
+/// of wall time before its work. Under [`ExecClock::Wall`] that is a measured slip (and, past the
+/// budget, an inference overrun); under [`ExecClock::Simulated`] it changes nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlowPerception {
+    /// `[start, end)`, s of flight time.
+    pub interval_s: (f32, f32),
+    /// Wall time burned per cycle, µs.
+    pub burn_us: u32,
+}
+
+/// The clock the flight core times its rate groups by (`fsw::rate_groups::Clock`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ExecClock {
+    /// The frame's flight time, constant within the frame: every group takes 0 µs and nothing
+    /// slips, so a flight is a pure function of its inputs, bit for bit (SIL campaigns, replay,
+    /// the C ABI, the Python package).
+    #[default]
+    Simulated,
+    /// Wall time since the stack was built: execution times measured, budgets enforced, slips
+    /// counted and handled by the mode table (real-time runs, `aeronav sil --realtime`).
+    Wall,
 }
 
 impl FaultHooks {
@@ -116,6 +142,8 @@ pub struct StackConfig {
     /// decision) instead of the candle runtime; within 1e-5 of it, not its bits, so the
     /// campaigns of the results page are the candle runtime's.
     pub fixed_memory_inference: bool,
+    /// What the rate groups are timed by.
+    pub clock: ExecClock,
 }
 
 impl StackConfig {
@@ -137,6 +165,7 @@ impl StackConfig {
             weights_dir: weights_dir.into(),
             scrub_weights: true,
             fixed_memory_inference: false,
+            clock: ExecClock::Simulated,
         }
     }
 }

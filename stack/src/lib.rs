@@ -17,7 +17,8 @@
 //!
 //! - [`frame`]: the input types; [`config`]: [`StackConfig`], [`SensorPreset`], [`FaultHooks`].
 //! - [`method`]: the methods of Tables I/II and what each needs to fly.
-//! - [`stack`]: [`FlightStack`]; [`pilot`]: a weights file flying; [`bridge`]: the one
+//! - [`stack`]: [`FlightStack`]; `groups`: its work in each rate group of the frame (perception,
+//!   GNC, housekeeping), which `fsw::FlightCore` runs and times; [`pilot`]: a weights file flying; [`bridge`]: the one
 //!   conversion from a frame to a network's input (training uses it too).
 //! - [`health`]: the frame-health monitor (`mpc-fdir`'s fault module); [`obstacles`]: LiDAR
 //!   returns → keep-out spheres for the MPC; [`calibration`]: the detector's τ file.
@@ -27,6 +28,7 @@ pub mod calibration;
 pub mod config;
 pub mod error;
 pub mod frame;
+mod groups;
 pub mod health;
 pub mod manifest;
 pub mod method;
@@ -36,7 +38,7 @@ pub mod pilot;
 pub mod scrub;
 pub mod stack;
 
-pub use config::{FaultHooks, SensorPreset, StackConfig, UnknownPreset};
+pub use config::{ExecClock, FaultHooks, SensorPreset, SlowPerception, StackConfig, UnknownPreset};
 pub use error::StackError;
 pub use frame::{LidarScan, RgbdImage, SensorInput, VoxelGrid};
 pub use method::{Method, MethodError};

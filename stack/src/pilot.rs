@@ -1,14 +1,14 @@
 //! A learned π_θ from `aeronav-models` flying: the weights are loaded once per flight, then each
 //! cycle the LiDAR grid, RGB-D frame, IMU, navigation estimate and dosimeter go through the
-//! runtime's `decide` (the on-policy agents' `InferenceRuntime` or, asked for, the ViT agents'
+//! runtime's `perceive` (perception group) and `act` (GNC group) (the on-policy agents' `InferenceRuntime` or, asked for, the ViT agents'
 //! allocation-free `FixedRuntime`; `SacRuntime` for SAC-CNN), converted by [`crate::bridge`]
 //! exactly as in training.
 
 use std::path::Path;
 
-use fsw::icd::NavEstimate;
+use fsw::icd::{ActuatorCommand, AnomalyScores, NavEstimate};
 use models::encoder::EncoderNet;
-use models::{Decision, FixedRuntime, InferenceRuntime, SacRuntime};
+use models::{FixedRuntime, InferenceRuntime, ModelError, SacRuntime};
 
 use crate::bridge::{fill_bulk, model_observation};
 use crate::config::SensorPreset;
@@ -168,22 +168,35 @@ impl LearnedPilot {
         }
     }
 
-    /// One decision (action and, for an agent with a VAE, the anomaly scores); `None` if the
-    /// runtime refused the input or failed (the core then sees `InferenceStatus::Unavailable`).
-    pub fn decide(&mut self, obs: &SensorInput, nav: &NavEstimate) -> Option<Decision> {
+    /// The perception half of a decision (the perception group's): the frame converted exactly
+    /// as in training, then the tokenizers, the encoder and the detector, whose scores it returns
+    /// (`None` without a detector); z_perct is held for [`Self::act`].
+    pub fn perceive(
+        &mut self,
+        obs: &SensorInput,
+        nav: &NavEstimate,
+    ) -> Result<Option<AnomalyScores>, ModelError> {
         if !fill_bulk(obs, &mut self.lidar, &mut self.camera) {
-            return None;
+            return Err(ModelError::Input {
+                name: "sensor frame",
+                reason: "its LiDAR grid or camera image does not fit the network".into(),
+            });
         }
         let o = model_observation(obs, nav, &self.lidar, &self.camera);
         match &mut self.runtime {
-            Runtime::Agent(r) => r.decide(&o).ok(),
-            Runtime::Fixed(r) => r.decide(&o).ok(),
-            // SAC has no critic value in flight and no detector.
-            Runtime::Sac(r) => r.decide(&o).ok().map(|action| Decision {
-                action,
-                value: 0.0,
-                scores: None,
-            }),
+            Runtime::Agent(r) => r.perceive(&o),
+            Runtime::Fixed(r) => r.perceive(&o),
+            // SAC has no detector.
+            Runtime::Sac(r) => r.perceive(&o).map(|()| None),
+        }
+    }
+
+    /// The policy half (the GNC group's): π_θ's action on what [`Self::perceive`] held.
+    pub fn act(&mut self) -> Result<ActuatorCommand, ModelError> {
+        match &mut self.runtime {
+            Runtime::Agent(r) => r.act().map(|(action, _value)| action),
+            Runtime::Fixed(r) => r.act().map(|(action, _value)| action),
+            Runtime::Sac(r) => r.act(),
         }
     }
 }

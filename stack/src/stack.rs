@@ -8,29 +8,27 @@
 //! commands bit for bit.
 
 use std::cell::Cell;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+use std::time::Instant;
 
-use fsw::icd::{
-    ActuatorCommand, AnomalyScores, ControllerOutputs, CycleInputs, InferenceStatus, MpcStatus,
-    NavEstimate, MAJOR_FRAME_US,
-};
-use fsw::rate_groups::{Clock, GroupId, RATE_GROUPS};
+use fsw::icd::{ActuatorCommand, AnomalyScores, CycleInputs, NavEstimate, MAJOR_FRAME_US};
+use fsw::rate_groups::Clock;
 use fsw::{FlightCore, Mode};
 use gnc::attitude::quat_from_icd;
-use gnc::mpc::{to_icd, Mpc, Obstacle};
+use gnc::mpc::{Mpc, Obstacle};
 use gnc::nav::NavFilter;
 use gnc::safe::{PiSafe, SafeConfig, SafeMode};
 
 use crate::calibration::DetectorCalibration;
-use crate::config::{FaultHooks, StackConfig};
+use crate::config::{ExecClock, FaultHooks, StackConfig};
 use crate::error::StackError;
 use crate::frame::SensorInput;
+use crate::groups::{Frame, Parts, ScoreSource, WeightScrub};
 use crate::health::HealthMonitor;
 use crate::method::{Method, MethodError};
 use crate::monitors::FrameMonitors;
-use crate::obstacles::obstacles_from_points;
 use crate::pilot::LearnedPilot;
-use crate::scrub::{flip_bit, Flip, Scrubber, Upset};
+use crate::scrub::{flip_bit, Flip, Scrubber};
 
 /// What the stack needs to know about the episode at release.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -100,17 +98,6 @@ pub enum ScrubEvent {
     ReloadFailed,
 }
 
-/// The learned pilot's scrubber and what a reload needs.
-#[derive(Debug, Clone)]
-struct WeightScrub {
-    scrubber: Scrubber,
-    upset: Option<Upset>,
-    weights_dir: PathBuf,
-    camera_size: (usize, usize),
-    channel_scores: bool,
-    fixed_memory: bool,
-}
-
 impl StackOutput {
     /// The core switched into SafeHold or MpcFallback this cycle (the reward's 1_fault).
     pub fn fault_switch(&self) -> bool {
@@ -118,39 +105,30 @@ impl StackOutput {
     }
 }
 
-/// Where the per-cycle anomaly scores come from.
+/// The core's clock ([`ExecClock`]): the frame time the caller hands to [`FlightStack::step`],
+/// or wall time since `wall`.
 #[derive(Debug, Clone)]
-enum ScoreSource {
-    /// No fault module.
-    None,
-    /// The frame-health monitor (`mpc-fdir`).
-    Health(HealthMonitor),
-    /// The learned pilot's VAE; `armed` decides whether the latch sees its scores.
-    Vae { armed: bool },
-    /// The fused detector: the VAE's score of z_perct as `overall` and the frame monitors'
-    /// scores as the channels; `armed` as for `Vae`.
-    Fused {
-        monitors: Box<FrameMonitors>,
-        armed: bool,
-    },
+struct StepClock {
+    frame_us: Cell<u64>,
+    wall: Option<Instant>,
 }
 
-impl ScoreSource {
-    fn armed(&self) -> bool {
-        match self {
-            ScoreSource::None => false,
-            ScoreSource::Health(_) => true,
-            ScoreSource::Vae { armed } | ScoreSource::Fused { armed, .. } => *armed,
+impl StepClock {
+    fn new(kind: ExecClock) -> Self {
+        StepClock {
+            frame_us: Cell::new(0),
+            wall: (kind == ExecClock::Wall).then(Instant::now),
         }
     }
 }
 
-/// The core's clock: the time the caller hands to [`FlightStack::step`].
-struct StepClock(Cell<u64>);
-
 impl Clock for StepClock {
     fn now_us(&self) -> u64 {
-        self.0.get()
+        match self.wall {
+            // Saturates after 584,000 years.
+            Some(t0) => u64::try_from(t0.elapsed().as_micros()).unwrap_or(u64::MAX),
+            None => self.frame_us.get(),
+        }
     }
 }
 
@@ -260,7 +238,7 @@ impl FlightStack {
                 ..cfg.safe
             }),
             core: FlightCore::new(core_cfg),
-            clock: StepClock(Cell::new(0)),
+            clock: StepClock::new(cfg.clock),
             obstacles: Vec::new(),
             prev_mode: Mode::Boot,
             scrub,
@@ -288,69 +266,11 @@ impl FlightStack {
             safe: self.safe.clone(),
             brake: self.brake.clone(),
             core: self.core.clone(),
-            clock: StepClock(Cell::new(self.clock.0.get())),
+            clock: self.clock.clone(),
             obstacles: self.obstacles.clone(),
             prev_mode: self.prev_mode,
             scrub: self.scrub.clone(),
         })
-    }
-
-    /// The housekeeping group's weight scrub (`crate::scrub`): a reload if an upset is pending,
-    /// else the next chunks' digests. A reload is a recovery action outside the per-tick bound:
-    /// it reads the file (its manifest digests checked first) and digests the whole network,
-    /// which must equal the load-time digests; a failed reload is tried again next tick.
-    fn scrub_tick(&mut self) -> ScrubEvent {
-        let (Some(ws), Some(pilot)) = (self.scrub.as_mut(), self.pilot.as_mut()) else {
-            return ScrubEvent::None;
-        };
-        if ws.upset.is_none() {
-            return match ws.scrubber.tick(&pilot.memory()) {
-                Ok(None) => ScrubEvent::None,
-                Ok(Some(u)) => {
-                    ws.upset = Some(u);
-                    ScrubEvent::Detected
-                }
-                Err(reason) => {
-                    // Memory the scrubber cannot read is memory it cannot vouch for.
-                    ws.upset = Some(Upset {
-                        tensor: format!("unreadable: {reason}"),
-                        first_value: 0,
-                    });
-                    ScrubEvent::Detected
-                }
-            };
-        }
-        let path = self.method.weights_path(&ws.weights_dir);
-        let reloaded = crate::manifest::read_checked(self.method, &ws.weights_dir)
-            .and_then(|files| {
-                // Invariant: a stack with a pilot flies a method that needs weights, so
-                // read_checked read them; a None is refused like any failed reload.
-                let bytes = files.weights.ok_or_else(|| MethodError::LoadFailed {
-                    method: self.method.name(),
-                    path: path.display().to_string(),
-                    reason: "no weights read".into(),
-                })?;
-                let p = LearnedPilot::from_bytes(self.method, &path, &bytes, ws.camera_size)?;
-                match ws.fixed_memory {
-                    true => p.into_fixed_memory(self.method),
-                    false => Ok(p),
-                }
-            })
-            .ok()
-            .and_then(|mut p| {
-                p.set_channel_scores(ws.channel_scores);
-                Scrubber::new(&p.memory()).ok().map(|s| (p, s))
-            })
-            .filter(|(_, s)| s.same_digests(&ws.scrubber));
-        match reloaded {
-            Some((p, s)) => {
-                *pilot = p;
-                ws.scrubber = s;
-                ws.upset = None;
-                ScrubEvent::Reloaded
-            }
-            None => ScrubEvent::ReloadFailed,
-        }
     }
 
     /// Whether the learned pilot decides in fixed memory (`None` without a pilot).
@@ -399,106 +319,35 @@ impl FlightStack {
         &self.core
     }
 
-    /// One GNC cycle at flight-clock time `time_us` (a multiple of the 50 ms major frame;
-    /// scripted [`FaultHooks`] are scheduled by the cycle it falls in).
+    /// One major frame at flight-clock time `time_us` (a multiple of the 50 ms major frame;
+    /// scripted [`FaultHooks`] are scheduled by the cycle it falls in): the core runs the
+    /// frame's rate groups over this stack's parts (`crate::groups`) and decides.
     pub fn step(&mut self, obs: &SensorInput, time_us: u64) -> StackOutput {
-        self.clock.0.set(time_us);
+        self.clock.frame_us.set(time_us);
         let cycle = time_us / u64::from(MAJOR_FRAME_US);
-        let t = cycle as f32 * self.dt_s;
-
-        let housekeeping = RATE_GROUPS[GroupId::Housekeeping.index()].is_due(cycle as u32);
-        let scrub = if housekeeping {
-            self.scrub_tick()
-        } else {
-            ScrubEvent::None
-        };
         let weights_upset = self.scrub.as_ref().is_some_and(|w| w.upset.is_some());
-
-        let nav_out = self.nav.step(&obs.frame);
-        let est = nav_out.estimate;
-        let mut scores = match &mut self.scores {
-            ScoreSource::Health(h) => Some(h.score(obs, &nav_out)),
-            ScoreSource::Fused { monitors, .. } => Some(AnomalyScores {
-                overall: 0.0,
-                channel: monitors.score(obs, &est),
-            }),
-            _ => None,
+        let parts = Parts {
+            method: self.method,
+            hooks: &self.hooks,
+            pilot: self.pilot.as_mut(),
+            scores: &mut self.scores,
+            nav: &mut self.nav,
+            mpc: &mut self.mpc,
+            safe: &mut self.safe,
+            brake: &mut self.brake,
+            obstacles: &mut self.obstacles,
+            scrub: self.scrub.as_mut(),
         };
-        if obs.lidar_fresh {
-            self.obstacles = if obs.lidar.valid {
-                obstacles_from_points(&obs.lidar.points)
-            } else {
-                Vec::new()
-            };
-        }
-        if self.prev_mode != Mode::SafeHold {
-            // π_safe holds the attitude it finds on the first cycle it may be flown.
-            self.safe.reset();
-        }
-        let safe_cmd = self.safe.step(&est);
-        let mut mpc_result = self.mpc.step_nav(&est, &self.obstacles);
-        if FaultHooks::hit(&self.hooks.mpc_failure_s, t) {
-            mpc_result = Err(gnc::mpc::MpcError::OutOfTime { iterations: 0 });
-        }
-        let (mpc_cmd, mpc_status) = to_icd(&mpc_result);
-        // The MPC methods fly the MPC as π_θ. An infeasible horizon means an obstacle's keep-out
-        // row is already violated (seen late, or drifting in): the controller brakes (velocity
-        // nulling, attitude held) until a plan exists again. Any other failed solve means no
-        // policy action this cycle.
-        let brake_cmd = self.brake.step(&est);
-        let (mut policy, mut policy_status) = if weights_upset {
-            // Upset weights fly nothing: the core sees inference unavailable (InferenceFault).
-            (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8)
-        } else if let Some(p) = self.pilot.as_mut() {
-            match p.decide(obs, &est) {
-                Some(d) => {
-                    match (&self.scores, scores.as_mut(), d.scores) {
-                        (ScoreSource::Vae { .. }, _, _) => scores = d.scores,
-                        (ScoreSource::Fused { .. }, Some(s), Some(v)) => s.overall = v.overall,
-                        _ => {}
-                    }
-                    (d.action, InferenceStatus::Ok as u8)
-                }
-                None => (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8),
-            }
-        } else if mpc_status == MpcStatus::Solved as u8 {
-            self.brake.reset();
-            (mpc_cmd, InferenceStatus::Ok as u8)
-        } else if mpc_status == MpcStatus::Infeasible as u8 {
-            (brake_cmd, InferenceStatus::Ok as u8)
-        } else {
-            (ActuatorCommand::ZERO, InferenceStatus::Unavailable as u8)
-        };
-        if FaultHooks::hit(&self.hooks.overrun_s, t) {
-            policy_status = InferenceStatus::Overrun as u8;
-            policy = ActuatorCommand::ZERO;
-        }
-        // A failed decision gives no VAE sample: the latch then skips the cycle rather than
-        // counting a made-up clean score.
-        // The fused detector's monitors score every cycle; without a decision its overall score
-        // stays 0, which decides nothing: its calibration must decide on the channels
-        // (`load_calibration` refuses any other rule for it).
-        let (to_latch, scores_fresh) = match &self.scores {
-            s if !s.armed() => (AnomalyScores::default(), true),
-            ScoreSource::Vae { .. } => (scores.unwrap_or_default(), scores.is_some()),
-            _ => (scores.unwrap_or_default(), true),
-        };
+        let t_s = cycle as f32 * self.dt_s;
+        let mut frame = Frame::new(parts, obs, t_s, self.prev_mode, weights_upset);
+        // GNC's work fills the navigation, scores and commands in.
         let inputs = CycleInputs {
             time_us,
             sensors: obs.frame,
-            nav: est,
-            scores: to_latch,
-            scores_fresh,
-            controllers: ControllerOutputs {
-                policy,
-                policy_status,
-                safe: safe_cmd,
-                mpc: mpc_cmd,
-                mpc_status,
-            },
-            ground: Default::default(),
+            ..CycleInputs::default()
         };
-        let out = self.core.step(&self.clock, &inputs, &mut ());
+        let out = self.core.step(&self.clock, &inputs, &mut frame);
+        let made = frame.products;
         let mode = Mode::try_from(out.mode).unwrap_or(Mode::Passive);
         self.prev_mode = mode;
         let tele = self.core.latest_telemetry().copied().unwrap_or_default();
@@ -508,16 +357,16 @@ impl FlightStack {
             mode,
             mode_changed: out.mode_changed,
             source: out.source,
-            scores: scores.unwrap_or_default(),
+            scores: made.scores.unwrap_or_default(),
             tau: tele.tau,
             latched: out.fault_latched,
-            policy_status,
-            mpc_status,
-            nav: est,
+            policy_status: self.core.policy_status(),
+            mpc_status: made.mpc_status,
+            nav: made.nav,
             nav_position_i: [p[0], p[1], p[2]],
             obstacles: self.obstacles.len(),
-            scrub,
-            weights_upset,
+            scrub: made.scrub,
+            weights_upset: self.scrub.as_ref().is_some_and(|w| w.upset.is_some()),
         }
     }
 }

@@ -272,20 +272,21 @@ fn flipped_bit_found_and_reloaded(fixed_memory: bool) {
         .map(|k| (k, step(&mut stack)))
         .find(|(_, o)| o.scrub == ScrubEvent::Detected);
     let (_, out) = detected.expect("found within one pass");
+    // Housekeeping runs last in the frame: this frame flew, the next ones fly nothing.
     assert!(out.weights_upset);
-    assert_eq!(out.policy_status, InferenceStatus::Unavailable as u8);
     let mut reloaded = false;
     for _ in 0..20 {
         let out = step(&mut stack);
+        assert_eq!(out.policy_status, InferenceStatus::Unavailable as u8);
         if out.scrub == ScrubEvent::Reloaded {
             assert!(!out.weights_upset, "reloaded weights fly again");
             reloaded = true;
             break;
         }
         assert!(out.weights_upset);
-        assert_eq!(out.policy_status, InferenceStatus::Unavailable as u8);
     }
     assert!(reloaded, "the next housekeeping tick reloads the weights");
+    assert_eq!(step(&mut stack).policy_status, InferenceStatus::Ok as u8);
     assert_eq!(stack.pilot_in_fixed_memory(), Some(fixed_memory));
     for _ in 0..cycles_per_pass + 20 {
         let out = step(&mut stack);

@@ -220,6 +220,8 @@ pub struct FixedRuntime {
     lidar_len: usize,
     camera_len: usize,
     channel_scores: bool,
+    /// The workspace holds a frame [`FixedRuntime::perceive`] encoded, until [`FixedRuntime::act`].
+    perceived: bool,
 }
 
 impl FixedRuntime {
@@ -258,6 +260,7 @@ impl FixedRuntime {
             lidar_len,
             camera_len,
             channel_scores: true,
+            perceived: false,
         })
     }
 
@@ -286,6 +289,7 @@ impl FixedRuntime {
             lidar_len: self.lidar_len,
             camera_len: self.camera_len,
             channel_scores: self.channel_scores,
+            perceived: self.perceived,
         }
     }
 
@@ -334,7 +338,7 @@ impl FixedRuntime {
         self.state_c.fill(0.0);
     }
 
-    /// One decision.
+    /// One decision: [`Self::perceive`] then [`Self::act`] in one call.
     pub fn decide(&mut self, obs: &Observation<'_>) -> Result<Decision> {
         Ok(self.decide_timed(obs)?.0)
     }
@@ -342,51 +346,17 @@ impl FixedRuntime {
     /// One decision with the time each module took. The recurrent state moves only when the
     /// decision succeeds.
     pub fn decide_timed(&mut self, obs: &Observation<'_>) -> Result<(Decision, ModuleTimes)> {
-        validate_observation(obs, self.lidar_len, self.camera_len)?;
-        let (net, ws) = (&self.net, &mut self.ws);
         let t0 = Instant::now();
-        forward::tokens(&net.vit, obs, ws)?;
-        for layer in &net.vit.layers {
-            forward::encoder_layer(layer, &net.vit.cfg, ws, self.helper.as_mut())?;
-        }
-        let channels = match (self.channel_scores, &net.heads.vae) {
-            (true, Some(_)) => net.heads.channel_vaes.as_ref(),
-            _ => None,
-        };
-        forward::pool(&net.vit, ws, channels.is_some())?;
+        self.encode(obs)?;
         let t1 = Instant::now();
-        let (action, value) = forward::policy(&net.heads, ws, &self.state_h, &self.state_c)?;
+        let (action, value) = self.heads()?;
         let t2 = Instant::now();
-        let scores = match &net.heads.vae {
-            None => None,
-            Some(vae) => {
-                let mut s = AnomalyScores {
-                    overall: forward::vae_score(vae, ws)?,
-                    channel: [0.0; NUM_CHANNELS],
-                };
-                if let Some(ch) = channels {
-                    s.channel = forward::channel_scores(ch, ws)?;
-                }
-                Some(s)
-            }
-        };
+        let scores = self.detect()?;
         let t3 = Instant::now();
-        if !(action.iter().all(|v| v.is_finite()) && value.is_finite()) {
-            return Err(ModelError::Input {
-                name: "decision",
-                reason: "network produced a non-finite action or value".into(),
-            });
-        }
-        if net.heads.lstm.is_some() {
-            let n = self.state_h.len();
-            self.state_h
-                .copy_from_slice(take("lstm h", &mut ws.h_next, n)?);
-            self.state_c
-                .copy_from_slice(take("lstm c", &mut ws.c_next, n)?);
-        }
+        self.commit_state()?;
         Ok((
             Decision {
-                action: ActuatorCommand::from_array(action),
+                action,
                 value,
                 scores,
             },
@@ -396,5 +366,90 @@ impl FixedRuntime {
                 detector: t3 - t2,
             },
         ))
+    }
+
+    /// The perception half of a decision, as [`crate::InferenceRuntime::perceive`]: z_perct
+    /// (and the channel latents) stay in the workspace for [`Self::act`].
+    pub fn perceive(&mut self, obs: &Observation<'_>) -> Result<Option<AnomalyScores>> {
+        self.perceived = false;
+        self.encode(obs)?;
+        let scores = self.detect()?;
+        self.perceived = true;
+        Ok(scores)
+    }
+
+    /// The policy half, as [`crate::InferenceRuntime::act`].
+    pub fn act(&mut self) -> Result<(ActuatorCommand, f32)> {
+        if !std::mem::take(&mut self.perceived) {
+            return Err(ModelError::NotPerceived);
+        }
+        let (action, value) = self.heads()?;
+        self.commit_state()?;
+        Ok((action, value))
+    }
+
+    /// Tokenizers, encoder layers and pooling: z_perct (and the channel latents where they are
+    /// scored) in the workspace.
+    fn encode(&mut self, obs: &Observation<'_>) -> Result<()> {
+        validate_observation(obs, self.lidar_len, self.camera_len)?;
+        let channels = scored_channels(self.channel_scores, &self.net.heads).is_some();
+        let (net, ws) = (&self.net, &mut self.ws);
+        forward::tokens(&net.vit, obs, ws)?;
+        for layer in &net.vit.layers {
+            forward::encoder_layer(layer, &net.vit.cfg, ws, self.helper.as_mut())?;
+        }
+        forward::pool(&net.vit, ws, channels)?;
+        Ok(())
+    }
+
+    /// Actor mean and critic value from the workspace's z_perct, checked finite (the LSTM's next
+    /// state left in the workspace for [`Self::commit_state`]).
+    fn heads(&mut self) -> Result<(ActuatorCommand, f32)> {
+        let (action, value) =
+            forward::policy(&self.net.heads, &mut self.ws, &self.state_h, &self.state_c)?;
+        if !(action.iter().all(|v| v.is_finite()) && value.is_finite()) {
+            return Err(ModelError::Input {
+                name: "decision",
+                reason: "network produced a non-finite action or value".into(),
+            });
+        }
+        Ok((ActuatorCommand::from_array(action), value))
+    }
+
+    /// The VAE's scores of the workspace's latents (`None` without a detector). Reads z_perct and
+    /// writes only the VAE's own buffers, so it may run before or after [`Self::heads`].
+    fn detect(&mut self) -> Result<Option<AnomalyScores>> {
+        let Some(vae) = &self.net.heads.vae else {
+            return Ok(None);
+        };
+        let mut s = AnomalyScores {
+            overall: forward::vae_score(vae, &mut self.ws)?,
+            channel: [0.0; NUM_CHANNELS],
+        };
+        if let Some(ch) = scored_channels(self.channel_scores, &self.net.heads) {
+            s.channel = forward::channel_scores(ch, &mut self.ws)?;
+        }
+        Ok(Some(s))
+    }
+
+    /// Carries the LSTM state [`Self::heads`] computed into the next decision.
+    fn commit_state(&mut self) -> Result<()> {
+        if self.net.heads.lstm.is_some() {
+            let n = self.state_h.len();
+            let ws = &mut self.ws;
+            self.state_h
+                .copy_from_slice(take("lstm h", &mut ws.h_next, n)?);
+            self.state_c
+                .copy_from_slice(take("lstm c", &mut ws.c_next, n)?);
+        }
+        Ok(())
+    }
+}
+
+/// The channel VAEs a decision scores with, if any (channel scores on, and a detector).
+fn scored_channels(on: bool, heads: &net::Heads) -> Option<&net::ChannelVaes> {
+    match (on, &heads.vae) {
+        (true, Some(_)) => heads.channel_vaes.as_ref(),
+        _ => None,
     }
 }

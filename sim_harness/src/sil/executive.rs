@@ -11,8 +11,9 @@ use std::time::Instant;
 use fsw::icd::MAJOR_FRAME_US;
 use gnc::attitude::quat_from_icd;
 use nalgebra::{UnitQuaternion, Vector3};
-use stack::{FlightStack, Method, SensorPreset, StackConfig, StackInit};
+use stack::{ExecClock, FlightStack, Method, SensorPreset, StackConfig, StackInit};
 
+use super::budget::{BudgetLog, Pacer};
 use super::campaign::DEFAULT_WEIGHTS_DIR;
 use super::error::SilError;
 use super::telemetry::CycleRow;
@@ -110,6 +111,10 @@ pub struct EpisodeResult {
     pub latency_us: Vec<f32>,
     /// Figure data, when asked for.
     pub figures: Option<FigureData>,
+    /// The rate groups' execution times, for an episode flown in real time (under the wall
+    /// clock; `None` under the simulated clock, where every group takes 0 µs). Not
+    /// deterministic; left out of [`EpisodeResult::same_flight`].
+    pub budget: Option<BudgetLog>,
 }
 
 impl EpisodeResult {
@@ -198,14 +203,22 @@ pub fn fly(
     let mut latency_us = Vec::with_capacity(cfg.env.max_steps as usize);
     let mut total_reward = 0.0f64;
     let dt = cfg.env.dt_s;
+    // Under the wall clock the frames are paced in real time and the groups' times logged.
+    let mut pacer = (cfg.stack.clock == ExecClock::Wall).then(Pacer::start);
     let outcome = loop {
         let cycle = rows.len() as u32;
         let t = cycle as f32 * dt;
         let time_us = u64::from(cycle) * u64::from(MAJOR_FRAME_US);
 
+        if let Some(p) = pacer.as_mut() {
+            p.wait_for(cycle);
+        }
         let started = Instant::now();
         let out = stack.step(obs, time_us);
         latency_us.push(started.elapsed().as_secs_f32() * 1e6);
+        if let Some(p) = pacer.as_mut() {
+            p.frame_done(stack.core().scheduler().stats());
+        }
         // After the real decision, so the shadow never shows in the measured latency.
         let shadow_command = shadow
             .as_mut()
@@ -308,5 +321,6 @@ pub fn fly(
         total_reward,
         latency_us,
         figures,
+        budget: pacer.map(Pacer::finish),
     })
 }

@@ -7,8 +7,10 @@
 //! [`metrics`] turns an episode into SPEC §4's figures, [`campaign`] runs methods over the same
 //! episode seeds, [`record`] and [`shard`] store and merge what flew (the `report` crate writes
 //! the pages), and [`upset`] flies the `seu` fault, radiation upsets of the flight software's
-//! memory. See `docs/sil.md`.
+//! memory. [`budget`] paces a real-time run and logs what each rate group took against its
+//! budget. See `docs/sil.md`.
 
+pub mod budget;
 pub mod campaign;
 pub mod error;
 pub mod executive;
@@ -24,6 +26,9 @@ pub use error::SilError;
 pub use executive::{run_episode, EpisodeResult, SilConfig};
 pub use metrics::{EpisodeMetrics, MethodSummary};
 // The flight software the SIL flies, under the names the campaigns use.
-pub use stack::{Arming, FaultHooks, FlightStack, Method, MethodError, StackInit, StackOutput};
+pub use stack::{
+    Arming, ExecClock, FaultHooks, FlightStack, Method, MethodError, SlowPerception, StackInit,
+    StackOutput,
+};
 pub use telemetry::CycleRow;
 pub use upset::{fly_upset_episode, UpsetArm, UpsetEpisode, UpsetTarget};

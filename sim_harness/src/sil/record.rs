@@ -506,6 +506,7 @@ pub fn parse(
             outcome,
             total_reward: f64::from_bits(rec.total_reward_bits),
             latency_us: rec.latency_us.iter().map(|&x| x as f32).collect(),
+            budget: None,
             figures,
         },
     })

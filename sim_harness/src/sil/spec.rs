@@ -16,8 +16,10 @@ use super::error::SilError;
 use super::executive::SilConfig;
 use crate::config::EnvConfig;
 use crate::faults::FaultKind;
+use gnc::mpc::MpcConfig;
 use gnc::safe::SafeMode;
 use stack::method::Method;
+use stack::ExecClock;
 
 pub use stack::manifest::fnv1a64;
 
@@ -50,6 +52,10 @@ pub struct CampaignSpec {
     /// Written only when on, so a campaign without it keeps its hash and older manifests read.
     #[serde(default, skip_serializing_if = "is_false")]
     pub fixed_memory_inference: bool,
+    /// Fly in real time: frames paced at 50 ms of wall time, the rate groups timed by the wall
+    /// clock (`stack::ExecClock::Wall`), the MPC under its own time limit. Written only when on.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub realtime: bool,
 }
 
 fn is_false(b: &bool) -> bool {
@@ -110,6 +116,7 @@ impl CampaignSpec {
             record_figures: true,
             safe_law: None,
             fixed_memory_inference: false,
+            realtime: false,
         }
     }
 
@@ -144,6 +151,17 @@ impl CampaignSpec {
             sil.stack.safe.mode = parse_safe_law(law)?;
         }
         sil.stack.fixed_memory_inference = self.fixed_memory_inference;
+        if self.realtime {
+            if parallel {
+                return Err(invalid(
+                    "realtime",
+                    "a real-time run flies one episode at a time (sequential)".into(),
+                ));
+            }
+            sil.stack.clock = ExecClock::Wall;
+            // The MPC's own deadline binds again: under the wall clock a slow solve is late.
+            sil.stack.mpc.time_limit_s = MpcConfig::default().time_limit_s;
+        }
         let cfg = CampaignConfig {
             methods,
             episodes: self.episodes,

@@ -60,6 +60,11 @@ pub struct SilArgs {
     /// runtime but not its bits (docs/latency.md). The CNN agents and SAC fly candle either way.
     #[arg(long)]
     pub fixed_memory: bool,
+    /// With the ViT agents on the fixed-memory runtime (implies --fixed-memory), hold the
+    /// encoder's dense weights in int8, the activations quantized per row and the products summed
+    /// in i32 (the paper's INT8 row; its speed and error against f32 in docs/latency.md).
+    #[arg(long)]
+    pub int8: bool,
     /// Fly in real time: one episode at a time, each 50 ms frame in 50 ms of wall time, the
     /// flight core timing its rate groups (perception, GNC, housekeeping) by the wall clock
     /// against their budgets; a perception run past its budget is an inference overrun that the
@@ -113,7 +118,8 @@ pub fn spec(args: &SilArgs) -> CampaignSpec {
     spec.preset = args.preset.clone();
     spec.max_steps = args.max_steps;
     spec.safe_law = args.safe_law.clone();
-    spec.fixed_memory_inference = args.fixed_memory;
+    spec.fixed_memory_inference = args.fixed_memory || args.int8;
+    spec.int8_inference = args.int8;
     spec.realtime = args.realtime;
     spec
 }

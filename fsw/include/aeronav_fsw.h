@@ -192,15 +192,17 @@ typedef uint8_t AeronavPort;
 #endif // __STDC_VERSION__ >= 202311L
 #endif // __cplusplus
 
-// The rate groups, in table order.
+// The rate groups. The discriminants index the per-group telemetry arrays (an ICD value, fixed);
+// the order the groups run in within a frame is the table's, `RATE_GROUPS`.
 enum AeronavGroupId
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
   : uint8_t
 #endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
  {
-  // 20 Hz: FDIR, mode manager, controller selection, actuator guard.
+  // 20 Hz: π_θ's heads, π_safe, the MPC, FDIR, mode manager, controller selection, actuator
+  // guard.
   AERONAV_GROUP_ID_GNC = 0,
-  // 10 Hz: LiDAR voxelization and tokenizers, detector scores.
+  // 20 Hz: navigation filter, LiDAR obstacles, tokenizers, ViT, detector scores.
   AERONAV_GROUP_ID_PERCEPTION = 1,
   // 1 Hz: telemetry downlink, health counters.
   AERONAV_GROUP_ID_HOUSEKEEPING = 2,

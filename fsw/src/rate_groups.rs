@@ -16,7 +16,7 @@ pub trait Clock {
 }
 
 /// The rate groups. The discriminants index the per-group telemetry arrays (an ICD value, fixed);
-/// the order the groups run in within a frame is the table's ([`RATE_GROUPS`]).
+/// the order the groups run in within a frame is the table's, `RATE_GROUPS`.
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]

@@ -1,5 +1,6 @@
 //! Decision latency per module (perception, policy head, detector, total) for both presets on
-//! one and two threads, for the candle runtime and the fixed-memory one (one thread), with
+//! one and two threads, for the candle runtime and the fixed-memory one (f32, and its encoder in
+//! int8), with
 //! allocations per decision and the fixed-memory runtime's footprint; writes docs/latency.md.
 //!
 //! cargo run -p aeronav-models --release --example latency [-- --quick]
@@ -13,6 +14,7 @@ use std::time::Duration;
 
 use aeronav_models::config::{AgentConfig, Preset};
 use aeronav_models::features::Observation as Obs;
+use aeronav_models::fixed_memory::Precision;
 use aeronav_models::rng::SplitMix64;
 use aeronav_models::runtime::ModuleTimes;
 use aeronav_models::{Agent, Decision, FixedRuntime, InferenceRuntime};
@@ -105,7 +107,7 @@ fn child(
     preset: &str,
     n: usize,
     channels: bool,
-    fixed: bool,
+    runtime: &str,
 ) -> Result<String, Box<dyn std::error::Error>> {
     let p = if preset == "paper" {
         Preset::Paper
@@ -115,8 +117,12 @@ fn child(
     let mut cfg = AgentConfig::ta_ppo(p);
     cfg.channel_vae = cfg.vae.clone();
     let agent = Agent::new_inference(&cfg, 1)?;
-    let mut rt = if fixed {
-        let mut r = FixedRuntime::new(&agent)?;
+    let mut rt = if runtime != "candle" {
+        let precision = match runtime {
+            "int8" => Precision::Int8,
+            _ => Precision::F32,
+        };
+        let mut r = FixedRuntime::with_precision(&agent, precision)?;
         if std::env::var("RAYON_NUM_THREADS").as_deref() == Ok("2") {
             r = r.with_helper_thread(|| {})?;
         }
@@ -197,8 +203,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if args.get(1).map(String::as_str) == Some("--child") {
         let n: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
         let channels = args.get(4).map(String::as_str) != Some("z-only");
-        let fixed = args.get(5).map(String::as_str) == Some("fixed");
-        println!("{}", child(&args[2], n, channels, fixed)?);
+        let runtime = args.get(5).map_or("candle", String::as_str);
+        println!("{}", child(&args[2], n, channels, runtime)?);
         return Ok(());
     }
     let quick = args.iter().any(|a| a == "--quick");
@@ -217,6 +223,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (2, "channels", "fixed"),
             (1, "z-only", "fixed"),
             (2, "z-only", "fixed"),
+            (1, "channels", "int8"),
+            (2, "channels", "int8"),
         ] {
             let out = std::process::Command::new(&exe)
                 .args(["--child", preset, &n.to_string(), scores, runtime])
@@ -233,10 +241,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             } else {
                 "z_perct only (ta-ppo-fused)"
             };
-            let runtime = if runtime == "fixed" {
-                "fixed-memory"
-            } else {
-                "candle"
+            let runtime = match runtime {
+                "fixed" => "fixed-memory",
+                "int8" => "fixed-memory, int8 encoder",
+                _ => "candle",
             };
             let row = format!("| {preset} | {runtime} | {threads} | {scoring} | {n} | {line} |");
             println!("{row}");

@@ -149,7 +149,7 @@ impl PerceptionConfig {
         if self.camera_channels == 0 || self.imu_features == 0 || self.radiation_features == 0 {
             return config_err("empty modality input");
         }
-        if self.d_model == 0 || self.n_heads == 0 || self.d_model % self.n_heads != 0 {
+        if self.d_model == 0 || self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
             return config_err(format!(
                 "d_model {} not divisible by n_heads {}",
                 self.d_model, self.n_heads

@@ -161,7 +161,7 @@ impl ObsNorm {
     pub fn new(store: &mut ParamStore, cfg: &ObsNormConfig, shape: BulkShape) -> Result<Self> {
         cfg.validate()?;
         let camera_channels = shape.camera_channels;
-        if camera_channels == 0 || shape.camera_values % camera_channels != 0 {
+        if camera_channels == 0 || !shape.camera_values.is_multiple_of(camera_channels) {
             return Err(ModelError::Config(format!(
                 "obs_norm: {} camera values over {camera_channels} channels",
                 shape.camera_values

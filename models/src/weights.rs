@@ -220,7 +220,7 @@ pub fn to_bytes(
     }
     let mut head = serde_json::Value::Object(header).to_string().into_bytes();
     // Readers may map the data section as f32: pad the header to 8-byte alignment with spaces.
-    while head.len() % 8 != 0 {
+    while !head.len().is_multiple_of(8) {
         head.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + head.len() + data.len());

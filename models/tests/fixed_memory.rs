@@ -121,7 +121,7 @@ impl Frames {
                 gyro_radps: [rng.next_f32() * 0.1, 0.0, -0.02],
                 accel_mps2: [0.01, rng.next_f32() * 0.1, 0.0],
                 mag_ref_body: [1.0, 0.0, 0.0],
-                valid: i % 29 != 0,
+                valid: !i.is_multiple_of(29),
             },
             nav: NavEstimate {
                 goal_pos_body_m: [100.0 - i as f32 * 0.5, 2.0, -1.0],
@@ -132,7 +132,7 @@ impl Frames {
             },
             radiation: RadiationSample {
                 dose_rate_ugy_s: rng.next_f32() * 10.0,
-                valid: i % 31 != 0,
+                valid: !i.is_multiple_of(31),
             },
         }
     }
@@ -317,4 +317,62 @@ fn mod_032_a_decision_allocates_nothing_after_warm_up() {
             "the regions are every parameter held"
         );
     }
+}
+
+/// The int8 encoder's documented bound on each action component (of ±1) against the f32
+/// fixed-memory runtime on the same frames (docs/latency.md gives what the SIL's frames measure).
+const INT8_ACTION_BOUND: f32 = 0.01;
+
+/// MOD-036: the int8 encoder (`Precision::Int8`) on the shipped ta-ppo file decides within
+/// [`INT8_ACTION_BOUND`] of the f32 fixed-memory runtime on every action component over 200
+/// frames with the LSTM state carried; the same bits on the baseline build (its sums are
+/// integers) and with the helper thread; no allocation after warm-up; and its named regions
+/// cover every parameter it holds, the int8 weights among them.
+#[test]
+fn mod_036_int8_decides_within_its_bound_of_f32() {
+    use aeronav_models::fixed_memory::Precision;
+    use aeronav_models::kernels::simd::without_avx2;
+
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/ta-ppo.safetensors");
+    let candle = InferenceRuntime::load(&path).expect("the shipped file loads");
+    let mut f32_rt = FixedRuntime::new(candle.agent()).expect("a ViT agent");
+    let mut int8 = FixedRuntime::with_precision(candle.agent(), Precision::Int8).expect("int8");
+    let mut two = FixedRuntime::with_precision(candle.agent(), Precision::Int8)
+        .and_then(|r| r.with_helper_thread(|| {}))
+        .expect("a thread");
+    let mut base = FixedRuntime::with_precision(candle.agent(), Precision::Int8).expect("int8");
+    assert!(int8.footprint().weights < f32_rt.footprint().weights);
+    let mut frames = Frames::new(int8.lidar_len(), int8.camera_len(), 5);
+    let (mut worst, mut mean, decisions) = (0.0f32, 0.0f32, 200);
+    let mut allocs = 0;
+    for i in 0..decisions {
+        let obs = frames.next(i);
+        let reference = f32_rt.decide(&obs).expect("decides");
+        let before = allocations();
+        let d = int8.decide(&obs).expect("decides");
+        if i >= 3 {
+            allocs += allocations() - before;
+        }
+        let same = [
+            two.decide(&obs).expect("decides"),
+            without_avx2(|| base.decide(&obs)).expect("decides"),
+        ];
+        for other in same {
+            assert_eq!(format!("{d:?}"), format!("{other:?}"), "decision {i}");
+        }
+        for (a, b) in d.action.to_array().iter().zip(reference.action.to_array()) {
+            worst = worst.max((a - b).abs());
+            mean += (a - b).abs() / (6 * decisions) as f32;
+        }
+    }
+    println!("int8 vs f32 on the shipped ta-ppo: largest action gap {worst:.4}, mean {mean:.5}");
+    assert!(worst <= INT8_ACTION_BOUND, "gap {worst}");
+    assert_eq!(allocs, 0);
+    let f = int8.footprint();
+    let covered: usize = int8.regions_mut().iter().map(|(_, r)| r.len()).sum();
+    assert_eq!(4 * covered, f.weights);
+    assert!(int8
+        .regions_mut()
+        .iter()
+        .any(|(n, _)| n.ends_with("weight_int8")));
 }

@@ -57,7 +57,7 @@ fn frame(
         gyro_radps: [rng.next_f32() * 0.1, 0.0, -0.02],
         accel_mps2: [0.01, rng.next_f32() * 0.1, 0.0],
         mag_ref_body: [1.0, 0.0, 0.0],
-        valid: i % 97 != 0,
+        valid: !i.is_multiple_of(97),
     };
     let nav = NavEstimate {
         goal_pos_body_m: [100.0 - i as f32 * 0.01, 2.0, -1.0],

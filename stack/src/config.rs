@@ -8,6 +8,7 @@ use fsw::CoreConfig;
 use gnc::mpc::MpcConfig;
 use gnc::nav::NavConfig;
 use gnc::safe::SafeConfig;
+pub use models::fixed_memory::Precision;
 use thiserror::Error;
 
 /// The camera resolution the `train` sensors render at (W, H), pixels (SPEC §4: `small` keeps
@@ -116,6 +117,19 @@ impl FaultHooks {
     }
 }
 
+/// The runtime a learned pilot decides on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PilotRuntime {
+    /// candle (`models::InferenceRuntime`, `SacRuntime`): the reference the trainers and the
+    /// campaigns of the results page fly.
+    #[default]
+    Candle,
+    /// A ViT agent on `models::FixedRuntime`, its encoder at this precision: buffers sized at
+    /// init, no allocation per decision; in f32 within 1e-5 of candle (not its bits), in int8
+    /// within its measured error (docs/latency.md). The CNN agents and SAC stay on candle.
+    FixedMemory(Precision),
+}
+
 /// Everything the stack needs besides the method and the release facts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StackConfig {
@@ -138,10 +152,8 @@ pub struct StackConfig {
     /// Scrub the learned pilot's weights in the housekeeping group (`crate::scrub`); off only to
     /// measure what an upset does unscrubbed.
     pub scrub_weights: bool,
-    /// Fly a ViT agent on the fixed-memory runtime (`models::fixed_memory`: no allocation per
-    /// decision) instead of the candle runtime; within 1e-5 of it, not its bits, so the
-    /// campaigns of the results page are the candle runtime's.
-    pub fixed_memory_inference: bool,
+    /// The runtime a learned pilot decides on.
+    pub pilot_runtime: PilotRuntime,
     /// What the rate groups are timed by.
     pub clock: ExecClock,
 }
@@ -164,7 +176,7 @@ impl StackConfig {
             hooks: FaultHooks::default(),
             weights_dir: weights_dir.into(),
             scrub_weights: true,
-            fixed_memory_inference: false,
+            pilot_runtime: PilotRuntime::Candle,
             clock: ExecClock::Simulated,
         }
     }

@@ -24,7 +24,7 @@ use gnc::mpc::{to_icd, Mpc, MpcError, Obstacle};
 use gnc::nav::NavFilter;
 use gnc::safe::PiSafe;
 
-use crate::config::FaultHooks;
+use crate::config::{FaultHooks, PilotRuntime};
 use crate::frame::SensorInput;
 use crate::health::HealthMonitor;
 use crate::method::{Method, MethodError};
@@ -69,7 +69,7 @@ pub(crate) struct WeightScrub {
     pub(crate) weights_dir: PathBuf,
     pub(crate) camera_size: (usize, usize),
     pub(crate) channel_scores: bool,
-    pub(crate) fixed_memory: bool,
+    pub(crate) runtime: PilotRuntime,
 }
 
 impl WeightScrub {
@@ -106,9 +106,9 @@ impl WeightScrub {
                     reason: "no weights read".into(),
                 })?;
                 let p = LearnedPilot::from_bytes(method, &path, &bytes, self.camera_size)?;
-                match self.fixed_memory {
-                    true => p.into_fixed_memory(method),
-                    false => Ok(p),
+                match self.runtime {
+                    PilotRuntime::FixedMemory(precision) => p.into_fixed_memory(method, precision),
+                    PilotRuntime::Candle => Ok(p),
                 }
             })
             .ok()

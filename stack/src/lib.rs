@@ -38,7 +38,10 @@ pub mod pilot;
 pub mod scrub;
 pub mod stack;
 
-pub use config::{ExecClock, FaultHooks, SensorPreset, SlowPerception, StackConfig, UnknownPreset};
+pub use config::{
+    ExecClock, FaultHooks, PilotRuntime, Precision, SensorPreset, SlowPerception, StackConfig,
+    UnknownPreset,
+};
 pub use error::StackError;
 pub use frame::{LidarScan, RgbdImage, SensorInput, VoxelGrid};
 pub use method::{Method, MethodError};

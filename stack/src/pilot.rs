@@ -11,7 +11,7 @@ use models::encoder::EncoderNet;
 use models::{FixedRuntime, InferenceRuntime, ModelError, SacRuntime};
 
 use crate::bridge::{fill_bulk, model_observation};
-use crate::config::SensorPreset;
+use crate::config::{Precision, SensorPreset};
 use crate::frame::SensorInput;
 use crate::method::{Method, MethodError};
 use crate::scrub::{FlightTensors, Memory};
@@ -96,18 +96,24 @@ impl LearnedPilot {
         })
     }
 
-    /// This pilot flown by the fixed-memory runtime (`StackConfig::fixed_memory_inference`):
-    /// its weights copied once into buffers sized at init, after which a decision allocates
-    /// nothing. Only the ViT agents have that runtime: the CNN agents and SAC-CNN come back as
-    /// they are ([`Self::is_fixed_memory`] says which).
-    pub fn into_fixed_memory(self, method: Method) -> Result<Self, MethodError> {
+    /// This pilot flown by the fixed-memory runtime (`PilotRuntime::FixedMemory`), its encoder
+    /// at `precision`: its weights copied once into buffers sized at init, after which a
+    /// decision allocates nothing. Only the ViT agents have that runtime: the CNN agents and
+    /// SAC-CNN come back as they are ([`Self::is_fixed_memory`] says which).
+    pub fn into_fixed_memory(
+        self,
+        method: Method,
+        precision: Precision,
+    ) -> Result<Self, MethodError> {
         let runtime = match self.runtime {
             Runtime::Agent(r) if matches!(r.agent().encoder.net(), EncoderNet::Vit(_)) => {
                 let mut fixed =
-                    FixedRuntime::new(r.agent()).map_err(|e| MethodError::LoadFailed {
-                        method: method.name(),
-                        path: "(fixed-memory inference)".into(),
-                        reason: e.to_string(),
+                    FixedRuntime::with_precision(r.agent(), precision).map_err(|e| {
+                        MethodError::LoadFailed {
+                            method: method.name(),
+                            path: "(fixed-memory inference)".into(),
+                            reason: e.to_string(),
+                        }
                     })?;
                 fixed.set_channel_scores(r.channel_scores());
                 Runtime::Fixed(Box::new(fixed))

@@ -20,7 +20,7 @@ use gnc::nav::NavFilter;
 use gnc::safe::{PiSafe, SafeConfig, SafeMode};
 
 use crate::calibration::DetectorCalibration;
-use crate::config::{ExecClock, FaultHooks, StackConfig};
+use crate::config::{ExecClock, FaultHooks, PilotRuntime, StackConfig};
 use crate::error::StackError;
 use crate::frame::SensorInput;
 use crate::groups::{Frame, Parts, ScoreSource, WeightScrub};
@@ -180,8 +180,8 @@ impl FlightStack {
         let (mut pilot, scores) = if let Some(bytes) = &files.weights {
             let path = method.weights_path(&cfg.weights_dir);
             let mut p = LearnedPilot::from_bytes(method, &path, bytes, cfg.camera_size)?;
-            if cfg.fixed_memory_inference {
-                p = p.into_fixed_memory(method)?;
+            if let PilotRuntime::FixedMemory(precision) = cfg.pilot_runtime {
+                p = p.into_fixed_memory(method, precision)?;
             }
             let armed = arming == Arming::Calibrated;
             let scores = if !(p.has_detector() && method.has_fault_module()) {
@@ -220,7 +220,7 @@ impl FlightStack {
                 weights_dir: cfg.weights_dir.clone(),
                 camera_size: cfg.camera_size,
                 channel_scores,
-                fixed_memory: cfg.fixed_memory_inference,
+                runtime: cfg.pilot_runtime,
             }),
             _ => None,
         };

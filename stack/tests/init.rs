@@ -5,8 +5,8 @@ use std::sync::Arc;
 
 use fsw::icd::{InferenceStatus, SensorFrame, MAJOR_FRAME_US};
 use stack::{
-    FlightStack, LidarScan, Method, RgbdImage, ScrubEvent, SensorInput, SensorPreset, StackConfig,
-    StackError, StackInit, StackOutput,
+    FlightStack, LidarScan, Method, PilotRuntime, Precision, RgbdImage, ScrubEvent, SensorInput,
+    SensorPreset, StackConfig, StackError, StackInit, StackOutput,
 };
 
 /// STK-008: the attitude handed over at release must be a unit quaternion: (2, 0, 0, 0), zero
@@ -219,7 +219,9 @@ fn shipped_stack_on(
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights");
     let mut cfg = StackConfig::evaluation(preset, dir);
     cfg.scrub_weights = scrub_weights;
-    cfg.fixed_memory_inference = fixed_memory;
+    if fixed_memory {
+        cfg.pilot_runtime = PilotRuntime::FixedMemory(Precision::F32);
+    }
     let init = StackInit {
         initial_att_q_ib: [1.0, 0.0, 0.0, 0.0],
     };
@@ -343,7 +345,7 @@ fn stk_010_sac_scrub_covers_the_flown_networks_only() {
     assert!(seen.iter().any(|s| s.starts_with("sac.actor")), "{seen:?}");
 }
 
-/// STK-011: with `fixed_memory_inference` a ViT agent flies the fixed-memory runtime and
+/// STK-011: with `PilotRuntime::FixedMemory` a ViT agent flies the fixed-memory runtime and
 /// commands what the candle runtime commands, within 1e-5, cycle by cycle on the same inputs; a
 /// CNN agent keeps the candle runtime.
 #[test]

@@ -129,7 +129,7 @@ fn vector_token(fc: &[Linear; 2], input: &[f32], hidden: &mut [f32], out: &mut [
 
 fn layer_norm(op: &'static str, norm: &Norm, y: &mut [f32], x: &[f32]) -> Step {
     let d = norm.gamma.len();
-    if y.len() != x.len() || d == 0 || x.len() % d != 0 {
+    if y.len() != x.len() || d == 0 || !x.len().is_multiple_of(d) {
         return Err(WorkspaceError::new(op, x.len(), y.len()));
     }
     forward_rows(y, x, &norm.gamma, &norm.beta, norm.eps);

@@ -10,7 +10,8 @@
 //! for bit (MOD-030), and the candle runtime stays the reference the trainers and the SIL fly.
 //!
 //! Only the ViT encoder is covered (the CNN baselines fly the candle runtime), on one thread or
-//! with one helper thread ([`FixedRuntime::with_helper_thread`], the same bits).
+//! with one helper thread ([`FixedRuntime::with_helper_thread`], the same bits), in f32 or with
+//! the encoder's dense weights in int8 ([`Precision`], [`qgemm`]).
 //! Every buffer a kernel writes is taken at its length through [`take`], so a workspace smaller
 //! than the network needs is a [`WorkspaceError`] (in [`ModelError::Workspace`]) at the first
 //! step it does not fit, before that step writes, never an out-of-bounds access.
@@ -19,6 +20,7 @@ mod forward;
 pub mod gemm;
 pub mod helper;
 pub mod net;
+pub mod qgemm;
 
 use std::time::Instant;
 
@@ -31,7 +33,7 @@ use crate::runtime::{Decision, ModuleTimes};
 
 use helper::Helper;
 
-pub use net::FixedNet;
+pub use net::{FixedNet, Precision};
 
 /// A kernel's output or operand that its buffer cannot hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -227,7 +229,13 @@ pub struct FixedRuntime {
 impl FixedRuntime {
     /// Copies `agent`'s parameters and sizes the workspace for them.
     pub fn new(agent: &Agent) -> Result<Self> {
-        let net = FixedNet::read(agent)?;
+        Self::with_precision(agent, Precision::F32)
+    }
+
+    /// [`FixedRuntime::new`] with the encoder held at `precision` ([`Precision::Int8`]: the
+    /// paper's INT8 row, within its measured error of f32, docs/latency.md).
+    pub fn with_precision(agent: &Agent, precision: Precision) -> Result<Self> {
+        let net = FixedNet::read_as(agent, precision)?;
         let ws = Workspace::for_net(&net);
         Self::with_workspace(net, ws)
     }

@@ -13,6 +13,7 @@ use crate::error::{ModelError, Result};
 use crate::params::ParamStore;
 
 use super::gemm::{matmul, pack, packed_len, Operand, Panels};
+use super::qgemm::{packed_bytes, qmatmul, quantize_weights, QPanels, MAX_DEPTH};
 use super::WorkspaceError;
 
 /// The step name a packing error reports.
@@ -27,18 +28,63 @@ fn read(store: &ParamStore, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
     Ok((t.flatten_all()?.to_vec1::<f32>()?, t.dims().to_vec()))
 }
 
-/// `y = x Wᵀ + b` with Wᵀ `[k, o]` held packed ([`Panels`]).
+/// How a network's encoder layers hold their dense weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// f32, as trained ([`super::gemm`]).
+    #[default]
+    F32,
+    /// int8 per output column, the activations quantized per row, summed in i32
+    /// ([`super::qgemm`]): every encoder layer's QKV, output and MLP weights. The tokenizers
+    /// stay f32: a raw patch mixes scales (a camera patch's depth runs to 50 m, its colours to
+    /// 1), so one scale per row leaves the colours a few levels, and on the SIL's frames that
+    /// moved actions by up to 2 of their ±1 range (docs/latency.md). The heads and the
+    /// detectors stay f32 too.
+    Int8,
+}
+
+impl Precision {
+    /// The name on the command line and in reports.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Int8 => "int8",
+        }
+    }
+}
+
+/// A dense weight as the product reads it.
+#[derive(Debug, Clone)]
+enum Weights {
+    /// Wᵀ `[k, o]` packed in f32 panels ([`Panels`]).
+    F32(Vec<f32>),
+    /// Wᵀ quantized ([`QPanels`]); the packed bytes are kept four to a word, so that the weight
+    /// scrub digests (and an upset hits) them as it does every other buffer.
+    Int8 {
+        words: Vec<u32>,
+        scale: Vec<f32>,
+        colsum: Vec<i32>,
+    },
+}
+
+/// `y = x Wᵀ + b` with Wᵀ `[k, o]` held packed.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    wt: Vec<f32>,
+    w: Weights,
     b: Vec<f32>,
     k: usize,
     o: usize,
 }
 
 impl Linear {
-    /// `{name}.weight` `[o, k]` and `{name}.bias` `[o]`.
+    /// `{name}.weight` `[o, k]` and `{name}.bias` `[o]`, in f32.
     pub fn read(store: &ParamStore, name: &str) -> Result<Self> {
+        Self::read_as(store, name, Precision::F32)
+    }
+
+    /// [`Linear::read`] held at `precision` (a layer deeper than the 8-bit product's
+    /// [`MAX_DEPTH`] stays f32).
+    pub fn read_as(store: &ParamStore, name: &str, precision: Precision) -> Result<Self> {
         let (w, dims) = read(store, &format!("{name}.weight"))?;
         let (b, _) = read(store, &format!("{name}.bias"))?;
         let [o, k] = dims[..] else {
@@ -52,10 +98,24 @@ impl Linear {
                 b.len()
             )));
         }
-        // W `[o, k]` is Wᵀ `[k, o]` read transposed.
-        let mut wt = vec![0.0; packed_len(k, o)];
-        pack(PACK, &mut wt, Operand { data: &w, ld: k }, (k, o), true)?;
-        Ok(Linear { wt, b, k, o })
+        let w = if precision == Precision::Int8 && k <= MAX_DEPTH {
+            // W `[o, k]` is exactly the transposed layout the quantizer reads.
+            let mut words = vec![0u32; packed_bytes(k, o).div_ceil(4)];
+            let (mut scale, mut colsum) = (vec![0.0; o], vec![0; o]);
+            let data: &mut [i8] = bytemuck::cast_slice_mut(&mut words);
+            quantize_weights(PACK, &w, (k, o), data, &mut scale, &mut colsum)?;
+            Weights::Int8 {
+                words,
+                scale,
+                colsum,
+            }
+        } else {
+            // W `[o, k]` is Wᵀ `[k, o]` read transposed.
+            let mut wt = vec![0.0; packed_len(k, o)];
+            pack(PACK, &mut wt, Operand { data: &w, ld: k }, (k, o), true)?;
+            Weights::F32(wt)
+        };
+        Ok(Linear { w, b, k, o })
     }
 
     /// Output width.
@@ -76,27 +136,66 @@ impl Linear {
         x: &[f32],
         n: usize,
     ) -> std::result::Result<(), WorkspaceError> {
-        let w = Panels {
-            data: &self.wt,
-            depth: self.k,
-            cols: self.o,
-        };
-        matmul(
-            op,
-            n,
-            y,
-            self.o,
-            Operand {
-                data: x,
-                ld: self.k,
-            },
-            w,
-            Some(&self.b),
-        )
+        let (k, o) = (self.k, self.o);
+        match &self.w {
+            Weights::F32(wt) => {
+                let w = Panels {
+                    data: wt,
+                    depth: k,
+                    cols: o,
+                };
+                matmul(op, n, y, o, Operand { data: x, ld: k }, w, Some(&self.b))
+            }
+            Weights::Int8 {
+                words,
+                scale,
+                colsum,
+            } => {
+                let w = QPanels {
+                    data: bytemuck::cast_slice(words),
+                    scale,
+                    colsum,
+                    depth: k,
+                    cols: o,
+                };
+                qmatmul(op, n, y, o, x, k, w, &self.b)
+            }
+        }
+    }
+
+    /// The weight's buffers by name, then the bias: what the scrub digests.
+    fn regions<'a>(&'a mut self, name: &str, out: &mut Vec<(String, &'a mut [f32])>) {
+        match &mut self.w {
+            Weights::F32(wt) => out.push((format!("{name}.weight_packed"), wt)),
+            Weights::Int8 {
+                words,
+                scale,
+                colsum,
+            } => {
+                out.push((
+                    format!("{name}.weight_int8"),
+                    bytemuck::cast_slice_mut(words),
+                ));
+                out.push((format!("{name}.weight_scale"), scale));
+                out.push((
+                    format!("{name}.weight_colsum"),
+                    bytemuck::cast_slice_mut(colsum),
+                ));
+            }
+        }
+        out.push((format!("{name}.bias"), &mut self.b));
     }
 
     fn bytes(&self) -> usize {
-        4 * (self.wt.len() + self.b.len())
+        let w = match &self.w {
+            Weights::F32(wt) => 4 * wt.len(),
+            Weights::Int8 {
+                words,
+                scale,
+                colsum,
+            } => 4 * (words.len() + scale.len() + colsum.len()),
+        };
+        w + 4 * self.b.len()
     }
 }
 
@@ -265,9 +364,14 @@ pub struct FixedNet {
 }
 
 impl FixedNet {
-    /// Copies `agent`'s parameters. Only the ViT encoder is covered: the CNN baselines fly the
-    /// candle runtime.
+    /// Copies `agent`'s parameters in f32. Only the ViT encoder is covered: the CNN baselines
+    /// fly the candle runtime.
     pub fn read(agent: &Agent) -> Result<Self> {
+        Self::read_as(agent, Precision::F32)
+    }
+
+    /// [`FixedNet::read`] with the encoder layers' dense weights at `precision`.
+    pub fn read_as(agent: &Agent, precision: Precision) -> Result<Self> {
         let EncoderNet::Vit(vit) = agent.encoder.net() else {
             return Err(ModelError::Config(
                 "fixed-memory inference covers the ViT encoder; a CNN agent flies InferenceRuntime"
@@ -299,16 +403,17 @@ impl FixedNet {
             }
         };
         let dense = |name: &str| Linear::read(s, name);
+        let encoder = |name: &str| Linear::read_as(s, name, precision);
         let layers = (0..cfg.n_layers)
             .map(|i| {
                 let p = format!("vit.layer{i}");
                 Ok(EncoderLayer {
                     ln1: Norm::read(s, &format!("{p}.ln1"), cfg.ln_eps)?,
-                    qkv: dense(&format!("{p}.attn.qkv"))?,
-                    out: dense(&format!("{p}.attn.out"))?,
+                    qkv: encoder(&format!("{p}.attn.qkv"))?,
+                    out: encoder(&format!("{p}.attn.out"))?,
                     ln2: Norm::read(s, &format!("{p}.ln2"), cfg.ln_eps)?,
-                    fc1: dense(&format!("{p}.mlp.fc1"))?,
-                    fc2: dense(&format!("{p}.mlp.fc2"))?,
+                    fc1: encoder(&format!("{p}.mlp.fc1"))?,
+                    fc2: encoder(&format!("{p}.mlp.fc2"))?,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
@@ -398,8 +503,7 @@ impl FixedNet {
     /// `<name>.weight_packed`): what a weight scrub digests and a radiation upset can hit.
     pub fn regions_mut(&mut self) -> Vec<(String, &mut [f32])> {
         fn linear<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, l: &'a mut Linear) {
-            out.push((format!("{name}.weight_packed"), &mut l.wt));
-            out.push((format!("{name}.bias"), &mut l.b));
+            l.regions(name, out);
         }
         fn norm<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, n: &'a mut Norm) {
             out.push((format!("{name}.weight"), &mut n.gamma));

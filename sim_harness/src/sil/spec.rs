@@ -19,7 +19,7 @@ use crate::faults::FaultKind;
 use gnc::mpc::MpcConfig;
 use gnc::safe::SafeMode;
 use stack::method::Method;
-use stack::ExecClock;
+use stack::{ExecClock, PilotRuntime, Precision};
 
 pub use stack::manifest::fnv1a64;
 
@@ -52,6 +52,10 @@ pub struct CampaignSpec {
     /// Written only when on, so a campaign without it keeps its hash and older manifests read.
     #[serde(default, skip_serializing_if = "is_false")]
     pub fixed_memory_inference: bool,
+    /// With `fixed_memory_inference`, the encoder in int8 (`stack::Precision::Int8`). Written
+    /// only when on.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub int8_inference: bool,
     /// Fly in real time: frames paced at 50 ms of wall time, the rate groups timed by the wall
     /// clock (`stack::ExecClock::Wall`), the MPC under its own time limit. Written only when on.
     #[serde(default, skip_serializing_if = "is_false")]
@@ -116,6 +120,7 @@ impl CampaignSpec {
             record_figures: true,
             safe_law: None,
             fixed_memory_inference: false,
+            int8_inference: false,
             realtime: false,
         }
     }
@@ -150,7 +155,17 @@ impl CampaignSpec {
         if let Some(law) = &self.safe_law {
             sil.stack.safe.mode = parse_safe_law(law)?;
         }
-        sil.stack.fixed_memory_inference = self.fixed_memory_inference;
+        sil.stack.pilot_runtime = match (self.fixed_memory_inference, self.int8_inference) {
+            (false, false) => PilotRuntime::Candle,
+            (true, false) => PilotRuntime::FixedMemory(Precision::F32),
+            (true, true) => PilotRuntime::FixedMemory(Precision::Int8),
+            (false, true) => {
+                return Err(invalid(
+                    "int8",
+                    "int8 inference is the fixed-memory runtime's (fixed_memory_inference)".into(),
+                ))
+            }
+        };
         if self.realtime {
             if parallel {
                 return Err(invalid(

@@ -23,6 +23,11 @@
 // SAC fly the candle runtime either way. Bits not defined here are refused.
 #define AERONAV_STACK_FLAG_FIXED_MEMORY 1
 
+// Flag: with `AERONAV_STACK_FLAG_FIXED_MEMORY`, the fixed-memory runtime's encoder in int8 (the
+// paper's INT8 row; its error against f32 is measured in docs/latency.md). Alone it is
+// `AERONAV_STACK_BAD_CONFIG`.
+#define AERONAV_STACK_FLAG_INT8 2
+
 // Most LiDAR points one frame may carry (the paper-preset sweep has ~29,000).
 #define AERONAV_STACK_MAX_LIDAR_POINTS (1 << 20)
 

@@ -9,7 +9,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 
 use fsw::icd::{ActuatorCommand, AnomalyScores, NavEstimate, TelemetryFrame, MAJOR_FRAME_US};
-use stack::{FlightStack, Method, SensorPreset, StackError, StackInit};
+use stack::{FlightStack, Method, PilotRuntime, Precision, SensorPreset, StackError, StackInit};
 
 use crate::frame::{read_frame, Payloads, StackFrame};
 use crate::status::{fail, StackStatus};
@@ -22,9 +22,13 @@ pub const AERONAV_STACK_CONFIG_VERSION: u32 = 2;
 /// runtime, whose decisions allocate nothing after init (docs/latency.md); the CNN agents and
 /// SAC fly the candle runtime either way. Bits not defined here are refused.
 pub const AERONAV_STACK_FLAG_FIXED_MEMORY: u32 = 1;
+/// Flag: with `AERONAV_STACK_FLAG_FIXED_MEMORY`, the fixed-memory runtime's encoder in int8 (the
+/// paper's INT8 row; its error against f32 is measured in docs/latency.md). Alone it is
+/// `AERONAV_STACK_BAD_CONFIG`.
+pub const AERONAV_STACK_FLAG_INT8: u32 = 2;
 
 /// Every `flags` bit this library knows.
-const KNOWN_FLAGS: u32 = AERONAV_STACK_FLAG_FIXED_MEMORY;
+const KNOWN_FLAGS: u32 = AERONAV_STACK_FLAG_FIXED_MEMORY | AERONAV_STACK_FLAG_INT8;
 
 /// What `aeronav_stack_init` needs.
 #[repr(C)]
@@ -181,7 +185,20 @@ unsafe fn init(cfg: *const StackConfig) -> Result<Box<Stack>, i32> {
         SensorPreset::parse(&preset).map_err(|e| fail(StackStatus::BadConfig, e.to_string()))?;
     let (w, h) = preset.camera_size();
     let mut stack_cfg = stack::StackConfig::evaluation(preset, PathBuf::from(weights));
-    stack_cfg.fixed_memory_inference = cfg.flags & AERONAV_STACK_FLAG_FIXED_MEMORY != 0;
+    stack_cfg.pilot_runtime = match (
+        cfg.flags & AERONAV_STACK_FLAG_FIXED_MEMORY != 0,
+        cfg.flags & AERONAV_STACK_FLAG_INT8 != 0,
+    ) {
+        (false, false) => PilotRuntime::Candle,
+        (true, false) => PilotRuntime::FixedMemory(Precision::F32),
+        (true, true) => PilotRuntime::FixedMemory(Precision::Int8),
+        (false, true) => {
+            return Err(fail(
+                StackStatus::BadConfig,
+                "AERONAV_STACK_FLAG_INT8 needs AERONAV_STACK_FLAG_FIXED_MEMORY (int8 is the fixed-memory runtime's)",
+            ))
+        }
+    };
     if !cfg.initial_att_q_ib.iter().all(|q| q.is_finite()) {
         return Err(fail(
             StackStatus::BadConfig,

@@ -38,6 +38,7 @@ pub use aeronav_fsw as fsw_abi;
 
 pub use abi::{
     Stack, StackConfig, StackOutput, AERONAV_STACK_CONFIG_VERSION, AERONAV_STACK_FLAG_FIXED_MEMORY,
+    AERONAV_STACK_FLAG_INT8,
 };
 pub use frame::{StackFrame, AERONAV_STACK_MAX_LIDAR_POINTS};
 pub use status::StackStatus;

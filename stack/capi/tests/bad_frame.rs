@@ -9,7 +9,7 @@ use std::ptr;
 use aeronav_stack::abi::{aeronav_stack_free, aeronav_stack_init, aeronav_stack_step};
 use aeronav_stack::{
     StackConfig, StackFrame, StackOutput, StackStatus, AERONAV_STACK_CONFIG_VERSION,
-    AERONAV_STACK_FLAG_FIXED_MEMORY,
+    AERONAV_STACK_FLAG_FIXED_MEMORY, AERONAV_STACK_FLAG_INT8,
 };
 use fsw::icd::{SensorFrame, MAJOR_FRAME_US};
 
@@ -138,7 +138,8 @@ struct ConfigV1 {
 }
 
 /// SIL-092: the C ABI's config: a version-1 struct (no `flags`) still initializes; an unknown
-/// flag bit is BAD_CONFIG with a message; `AERONAV_STACK_FLAG_FIXED_MEMORY` flies ta-ppo on the
+/// flag bit, or `AERONAV_STACK_FLAG_INT8` without the fixed-memory flag, is BAD_CONFIG with a
+/// message (both flags together initialize); `AERONAV_STACK_FLAG_FIXED_MEMORY` flies ta-ppo on the
 /// fixed-memory runtime, whose commands are the default runtime's within 1e-5 on the same ticks.
 #[test]
 fn sil_092_config_versions_and_the_fixed_memory_flag() {
@@ -179,6 +180,22 @@ fn sil_092_config_versions_and_the_fixed_memory_flag() {
     unsafe { aeronav_stack_free(old) };
     let (status, _) = init(&cfg(1 << 7));
     assert_eq!(status, StackStatus::BadConfig as i32, "an unknown flag bit");
+    let (status, _) = init(&cfg(AERONAV_STACK_FLAG_INT8));
+    assert_eq!(
+        status,
+        StackStatus::BadConfig as i32,
+        "int8 without the fixed-memory runtime"
+    );
+    let (status, int8) = init(&cfg(
+        AERONAV_STACK_FLAG_FIXED_MEMORY | AERONAV_STACK_FLAG_INT8
+    ));
+    assert_eq!(
+        status,
+        StackStatus::Ok as i32,
+        "int8 on the fixed-memory runtime"
+    );
+    // SAFETY: `int8` came from a successful init.
+    unsafe { aeronav_stack_free(int8) };
     let (s1, candle) = init(&cfg(0));
     let (s2, fixed) = init(&cfg(AERONAV_STACK_FLAG_FIXED_MEMORY));
     assert_eq!((s1, s2), (StackStatus::Ok as i32, StackStatus::Ok as i32));

@@ -98,12 +98,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &method.weights_path(&sil.stack.weights_dir),
         sil.stack.camera_size,
     )?;
-    let memory = pilot.memory();
-    let mut scrubber = stack::scrub::Scrubber::new(&memory)?;
+    let mut memory = pilot.memory();
+    let mut scrubber = stack::scrub::Scrubber::new(&mut memory)?;
     let mut tick_us: Vec<f32> = (0..200)
         .map(|_| {
             let t = std::time::Instant::now();
-            let found = scrubber.tick(&memory);
+            let found = scrubber.tick(&mut memory);
             let us = t.elapsed().as_secs_f32() * 1e6;
             assert!(matches!(found, Ok(None)), "the loaded network is clean");
             us

@@ -298,3 +298,59 @@ fn sil_094_a_real_time_episode_is_paced_and_logs_each_group() {
         .all(|g| g.p50_us <= g.p99_us && g.p99_us <= f64::from(g.max_us)));
     assert!(s.frames_met <= s.frames);
 }
+
+/// MOD-036 on recorded frames: ta-ppo's f32 fixed-memory stack flies 4 s of an evaluation
+/// episode, and on each frame the same weights with the encoder in int8 decide beside an f32
+/// copy from the frame and the stack's navigation estimate: the action components differ by at
+/// most 0.01 on average and 0.25 at worst (docs/latency.md: 0.0026 and 0.15 over 32,049 frames).
+#[test]
+fn mod_036_int8_on_recorded_frames_within_its_documented_bound() {
+    use aeronav_sim::icd::MAJOR_FRAME_US;
+    use aeronav_sim::sil::{FlightStack, StackInit};
+    use aeronav_sim::Env;
+    use stack::pilot::LearnedPilot;
+    use stack::{PilotRuntime, Precision};
+
+    let mut cfg = SilConfig::evaluation(EnvConfig::train());
+    cfg.stack.weights_dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/weights");
+    cfg.stack.pilot_runtime = PilotRuntime::FixedMemory(Precision::F32);
+    let method = Method::TaPpo;
+    let path = method.weights_path(&cfg.stack.weights_dir);
+    let pilot = |p| {
+        LearnedPilot::load(method, &path, cfg.stack.camera_size)
+            .and_then(|l| l.into_fixed_memory(method, p))
+            .expect("the shipped ta-ppo loads")
+    };
+    let (mut f32_pilot, mut int8_pilot) = (pilot(Precision::F32), pilot(Precision::Int8));
+    let mut env = Env::new(cfg.env.clone()).expect("valid config");
+    let (mut obs, _) = env.reset(960_000);
+    let init = StackInit {
+        initial_att_q_ib: env.plant().expect("reset").vehicle_state().att_q_ib,
+    };
+    let mut stack = FlightStack::new(method, &cfg.stack, &init).expect("stack builds");
+    let mut gaps = Vec::new();
+    for cycle in 0..80u64 {
+        let out = stack.step(&obs, cycle * u64::from(MAJOR_FRAME_US));
+        f32_pilot.perceive(&obs, &out.nav).expect("perceives");
+        int8_pilot.perceive(&obs, &out.nav).expect("perceives");
+        let (a, b) = (
+            f32_pilot.act().expect("acts"),
+            int8_pilot.act().expect("acts"),
+        );
+        gaps.extend(
+            a.to_array()
+                .iter()
+                .zip(b.to_array())
+                .map(|(x, y)| (x - y).abs()),
+        );
+        obs = env
+            .step(&out.command, out.fault_switch())
+            .expect("steps")
+            .obs;
+    }
+    let mean = gaps.iter().sum::<f32>() / gaps.len() as f32;
+    let worst = gaps.iter().fold(0.0f32, |m, &g| m.max(g));
+    println!("int8 on 80 recorded frames: action gap mean {mean:.5}, max {worst:.4}");
+    assert!(mean <= 0.01 && worst <= 0.25, "mean {mean}, max {worst}");
+}

@@ -79,7 +79,7 @@ impl WeightScrub {
     /// the load-time digests; a failed reload is tried again next tick.
     fn tick(&mut self, method: Method, pilot: &mut LearnedPilot) -> ScrubEvent {
         if self.upset.is_none() {
-            return match self.scrubber.tick(&pilot.memory()) {
+            return match self.scrubber.tick(&mut pilot.memory()) {
                 Ok(None) => ScrubEvent::None,
                 Ok(Some(u)) => {
                     self.upset = Some(u);
@@ -114,7 +114,7 @@ impl WeightScrub {
             .ok()
             .and_then(|mut p| {
                 p.set_channel_scores(self.channel_scores);
-                Scrubber::new(&p.memory()).ok().map(|s| (p, s))
+                Scrubber::new(&mut p.memory()).ok().map(|s| (p, s))
             })
             .filter(|(_, s)| s.same_digests(&self.scrubber));
         match reloaded {

@@ -141,7 +141,7 @@ impl LearnedPilot {
     pub fn memory(&mut self) -> Memory<'_> {
         match &mut self.runtime {
             Runtime::Agent(r) => Memory::Store(r.agent().store(), FlightTensors::All),
-            Runtime::Fixed(r) => Memory::Buffers(r.regions_mut()),
+            Runtime::Fixed(r) => Memory::Fixed(r),
             // SacRuntime::decide runs the encoder and the actor's mean only.
             Runtime::Sac(r) => Memory::Store(
                 r.networks().store(),

@@ -3,8 +3,9 @@
 //!
 //! When the weights load, every tensor the network reads (the parameters and, in inference
 //! mode, their transposed copies; on the fixed-memory runtime, its own buffers, the dense
-//! weights packed as `<parameter>_packed`) is cut into chunks of [`CHUNK_VALUES`] values and each chunk's
-//! FNV-1a 64 is kept. FNV-1a changes its state bijectively on every byte, so any change confined
+//! weights packed as `<parameter>.weight_packed` or, in int8, `.weight_int8` words with their
+//! scales and sums, walked in a fixed order without allocating) is cut into chunks of
+//! [`CHUNK_VALUES`] values and each chunk's FNV-1a 64 is kept. FNV-1a changes its state bijectively on every byte, so any change confined
 //! to one byte changes the digest with certainty; more scattered damage escapes with odds of
 //! 2⁻⁶⁴. The housekeeping group (1 Hz) re-digests the next chunks, at most [`VALUES_PER_TICK`]
 //! values per tick, round-robin: the work per tick is bounded and one pass covers the network
@@ -14,6 +15,7 @@
 
 use models::candle_core::{Tensor, Var};
 use models::params::ParamStore;
+use models::FixedRuntime;
 
 use crate::manifest::fnv1a64_f32;
 
@@ -57,17 +59,18 @@ pub enum Memory<'a> {
     /// A candle runtime's parameter store (its tensors share storage with every layer and every
     /// fork of the pilot), the tensors the flight reads.
     Store(&'a ParamStore, FlightTensors),
-    /// The fixed-memory runtime's parameter buffers, by name.
-    Buffers(Vec<(String, &'a mut [f32])>),
+    /// The fixed-memory runtime, whose parameter buffers are walked in their fixed order
+    /// (`FixedRuntime::visit_regions`) without allocating.
+    Fixed(&'a mut FixedRuntime),
 }
 
 impl Memory<'_> {
     /// The regions resolved once (a store's tensors looked up by name), for a pass over many
     /// chunks.
-    fn view(&self) -> View<'_> {
+    fn view(&mut self) -> View<'_> {
         match self {
             Memory::Store(store, flight) => View::Vars(resident(store, *flight)),
-            Memory::Buffers(b) => View::Buffers(b),
+            Memory::Fixed(rt) => View::Fixed(rt),
         }
     }
 }
@@ -76,30 +79,38 @@ impl Memory<'_> {
 enum View<'a> {
     Vars(Vec<(String, &'a Var)>),
     Tensors(&'a [Tensor]),
-    Buffers(&'a [(String, &'a mut [f32])]),
+    Fixed(&'a mut FixedRuntime),
 }
 
 impl View<'_> {
     /// Regions.
-    fn len(&self) -> usize {
+    fn len(&mut self) -> usize {
         match self {
             View::Vars(v) => v.len(),
             View::Tensors(t) => t.len(),
-            View::Buffers(b) => b.len(),
+            View::Fixed(rt) => {
+                let mut n = 0;
+                rt.visit_regions(&mut |_, _| n += 1);
+                n
+            }
         }
     }
 
     /// Each region's name and length, in the order the scrub walks them.
-    fn regions(&self) -> Vec<(String, usize)> {
+    fn regions(&mut self) -> Vec<(String, usize)> {
         match self {
             View::Vars(v) => v.iter().map(|(n, v)| (n.clone(), v.elem_count())).collect(),
             View::Tensors(t) => t.iter().map(|t| (String::new(), t.elem_count())).collect(),
-            View::Buffers(b) => b.iter().map(|(n, r)| (n.clone(), r.len())).collect(),
+            View::Fixed(rt) => {
+                let mut out = Vec::new();
+                rt.visit_regions(&mut |name, r| out.push((name.to_string(), r.len())));
+                out
+            }
         }
     }
 
     /// FNV-1a 64 of values `start .. start + len` of region `i`.
-    fn digest(&self, i: usize, start: usize, len: usize) -> Result<u64, String> {
+    fn digest(&mut self, i: usize, start: usize, len: usize) -> Result<u64, String> {
         let range = start..start + len;
         let short = || "a chunk past the network's memory".to_string();
         match self {
@@ -108,11 +119,17 @@ impl View<'_> {
                 digest_tensor(var.as_tensor(), range)
             }
             View::Tensors(t) => digest_tensor(t.get(i).ok_or_else(short)?, range),
-            View::Buffers(b) => b
-                .get(i)
-                .and_then(|(_, r)| r.get(range))
-                .map(fnv1a64_f32)
-                .ok_or_else(short),
+            View::Fixed(rt) => {
+                // A walk to region `i`: a few hundred steps, no allocation.
+                let (mut k, mut digest) = (0, None);
+                rt.visit_regions(&mut |_, r| {
+                    if k == i {
+                        digest = r.get(range.clone()).map(fnv1a64_f32);
+                    }
+                    k += 1;
+                });
+                digest.ok_or_else(short)
+            }
         }
     }
 }
@@ -163,11 +180,11 @@ fn digest_tensor(t: &Tensor, range: std::ops::Range<usize>) -> Result<u64, Strin
 impl Scrubber {
     /// Digests every chunk of the memory the flight reads as it is now (call right after
     /// loading the file).
-    pub fn new(memory: &Memory<'_>) -> Result<Self, String> {
-        let memory = memory.view();
+    pub fn new(memory: &mut Memory<'_>) -> Result<Self, String> {
+        let mut memory = memory.view();
         let tensors = match &memory {
             View::Vars(v) => v.iter().map(|(_, var)| var.as_tensor().clone()).collect(),
-            View::Tensors(_) | View::Buffers(_) => Vec::new(),
+            View::Tensors(_) | View::Fixed(_) => Vec::new(),
         };
         let mut names = Vec::new();
         let mut chunks = Vec::new();
@@ -223,10 +240,10 @@ impl Scrubber {
 
     /// One housekeeping tick: re-digests the next chunks of `memory` (the one this scrubber was
     /// made from), up to [`VALUES_PER_TICK`] values, and returns the first that differs.
-    pub fn tick(&mut self, memory: &Memory<'_>) -> Result<Option<Upset>, String> {
-        let memory = match memory {
+    pub fn tick(&mut self, memory: &mut Memory<'_>) -> Result<Option<Upset>, String> {
+        let mut memory = match memory {
             Memory::Store(..) => View::Tensors(&self.tensors),
-            Memory::Buffers(b) => View::Buffers(b),
+            Memory::Fixed(rt) => View::Fixed(rt),
         };
         if memory.len() != self.names.len() {
             return Err(format!(
@@ -276,7 +293,7 @@ pub struct Flip {
 /// scrubber covers and its 32 bits: the SIL's radiation upset. Not a flight function: the plant
 /// side of a simulation calls it. A candle store's storage is shared with every fork of the
 /// pilot, so a fork sees the flip too; a fixed-memory runtime's fork holds its own copy.
-pub fn flip_bit(memory: Memory<'_>, pick: u64) -> Result<Flip, String> {
+pub fn flip_bit(mut memory: Memory<'_>, pick: u64) -> Result<Flip, String> {
     let regions = memory.view().regions();
     let total: usize = regions.iter().map(|(_, n)| n).sum();
     if total == 0 {
@@ -310,7 +327,8 @@ pub fn flip_bit(memory: Memory<'_>, pick: u64) -> Result<Flip, String> {
             var.set(&new).map_err(|e| e.to_string())?;
             (name.clone(), before, flipped(before))
         }
-        Memory::Buffers(mut b) => {
+        Memory::Fixed(rt) => {
+            let mut b = rt.regions_mut();
             let (name, r) = b.get_mut(region).ok_or("a region past the network")?;
             let before = r[index];
             r[index] = flipped(before);

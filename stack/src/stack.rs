@@ -215,7 +215,7 @@ impl FlightStack {
         let mpc = Mpc::new(cfg.mpc).map_err(|e| StackError::MpcSetup(e.to_string()))?;
         let scrub = match &mut pilot {
             Some(p) if cfg.scrub_weights => Some(WeightScrub {
-                scrubber: Scrubber::new(&p.memory()).map_err(StackError::Scrub)?,
+                scrubber: Scrubber::new(&mut p.memory()).map_err(StackError::Scrub)?,
                 upset: None,
                 weights_dir: cfg.weights_dir.clone(),
                 camera_size: cfg.camera_size,

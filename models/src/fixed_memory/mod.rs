@@ -306,6 +306,11 @@ impl FixedRuntime {
         self.net.regions_mut()
     }
 
+    /// The same buffers visited in order without allocating ([`FixedNet::visit_regions`]).
+    pub fn visit_regions<'a>(&'a mut self, f: &mut dyn FnMut(net::RegionName, &'a mut [f32])) {
+        self.net.visit_regions(f)
+    }
+
     /// Whether the agent carries the VAE detector.
     pub fn has_detector(&self) -> bool {
         self.net.heads.vae.is_some()

@@ -19,6 +19,49 @@ use super::WorkspaceError;
 /// The step name a packing error reports.
 const PACK: &str = "pack weights";
 
+/// A parameter buffer's name, written only when shown: `[vit.layer<i>.]<base>[.<part>]`
+/// (`vit.layer0.attn.qkv.weight_packed`, `obs_norm.scale`, `vit.pos_embed`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RegionName {
+    layer: Option<usize>,
+    base: &'static str,
+    part: &'static str,
+}
+
+impl RegionName {
+    fn top(base: &'static str) -> Self {
+        RegionName {
+            layer: None,
+            base,
+            part: "",
+        }
+    }
+
+    fn layer(i: usize, base: &'static str) -> Self {
+        RegionName {
+            layer: Some(i),
+            ..Self::top(base)
+        }
+    }
+
+    fn part(self, part: &'static str) -> Self {
+        RegionName { part, ..self }
+    }
+}
+
+impl std::fmt::Display for RegionName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some(i) = self.layer {
+            write!(f, "vit.layer{i}.")?;
+        }
+        f.write_str(self.base)?;
+        if !self.part.is_empty() {
+            write!(f, ".{}", self.part)?;
+        }
+        Ok(())
+    }
+}
+
 /// A parameter's elements, flattened row-major, with its shape.
 fn read(store: &ParamStore, name: &str) -> Result<(Vec<f32>, Vec<usize>)> {
     let var = store.vars().get(name).ok_or_else(|| {
@@ -163,27 +206,21 @@ impl Linear {
         }
     }
 
-    /// The weight's buffers by name, then the bias: what the scrub digests.
-    fn regions<'a>(&'a mut self, name: &str, out: &mut Vec<(String, &'a mut [f32])>) {
+    /// The weight's buffers, then the bias: what the scrub digests (names `base.<part>`).
+    fn visit<'a>(&'a mut self, name: RegionName, f: &mut dyn FnMut(RegionName, &'a mut [f32])) {
         match &mut self.w {
-            Weights::F32(wt) => out.push((format!("{name}.weight_packed"), wt)),
+            Weights::F32(wt) => f(name.part("weight_packed"), wt),
             Weights::Int8 {
                 words,
                 scale,
                 colsum,
             } => {
-                out.push((
-                    format!("{name}.weight_int8"),
-                    bytemuck::cast_slice_mut(words),
-                ));
-                out.push((format!("{name}.weight_scale"), scale));
-                out.push((
-                    format!("{name}.weight_colsum"),
-                    bytemuck::cast_slice_mut(colsum),
-                ));
+                f(name.part("weight_int8"), bytemuck::cast_slice_mut(words));
+                f(name.part("weight_scale"), scale);
+                f(name.part("weight_colsum"), bytemuck::cast_slice_mut(colsum));
             }
         }
-        out.push((format!("{name}.bias"), &mut self.b));
+        f(name.part("bias"), &mut self.b);
     }
 
     fn bytes(&self) -> usize {
@@ -219,6 +256,11 @@ impl Norm {
 
     fn bytes(&self) -> usize {
         4 * (self.gamma.len() + self.beta.len())
+    }
+
+    fn visit<'a>(&'a mut self, name: RegionName, f: &mut dyn FnMut(RegionName, &'a mut [f32])) {
+        f(name.part("weight"), &mut self.gamma);
+        f(name.part("bias"), &mut self.beta);
     }
 }
 
@@ -500,52 +542,50 @@ impl FixedNet {
     }
 
     /// Every parameter buffer, by name (a dense weight is its packed `[in, out]` copy,
-    /// `<name>.weight_packed`): what a weight scrub digests and a radiation upset can hit.
+    /// `<name>.weight_packed`, or its int8 words, scales and sums): what a weight scrub digests
+    /// and a radiation upset can hit. Collected from [`FixedNet::visit_regions`].
     pub fn regions_mut(&mut self) -> Vec<(String, &mut [f32])> {
-        fn linear<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, l: &'a mut Linear) {
-            l.regions(name, out);
-        }
-        fn norm<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, n: &'a mut Norm) {
-            out.push((format!("{name}.weight"), &mut n.gamma));
-            out.push((format!("{name}.bias"), &mut n.beta));
-        }
-        fn group<'a>(out: &mut Vec<(String, &'a mut [f32])>, name: &str, l: &'a mut GroupLinear) {
-            out.push((format!("{name}.weight_packed"), &mut l.w));
-            out.push((format!("{name}.bias"), &mut l.b));
-        }
         let mut out = Vec::new();
+        self.visit_regions(&mut |name, r| out.push((name.to_string(), r)));
+        out
+    }
+
+    /// Visits every parameter buffer in one fixed order with its name, allocating nothing (the
+    /// housekeeping scrub's walk; names are formatted only where they are shown).
+    pub fn visit_regions<'a>(&'a mut self, f: &mut dyn FnMut(RegionName, &'a mut [f32])) {
+        let top = RegionName::top;
         let FixedNet { vit, heads } = self;
         if let Some(n) = &mut vit.norm {
-            out.push(("obs_norm.scale".to_string(), &mut n.scale[..]));
-            out.push(("obs_norm.shift".to_string(), &mut n.shift[..]));
+            f(top("obs_norm").part("scale"), &mut n.scale[..]);
+            f(top("obs_norm").part("shift"), &mut n.shift[..]);
         }
-        linear(&mut out, "vit.tok_lidar.proj", &mut vit.lidar);
-        linear(&mut out, "vit.tok_rgbd.proj", &mut vit.camera);
+        vit.lidar.visit(top("vit.tok_lidar.proj"), f);
+        vit.camera.visit(top("vit.tok_rgbd.proj"), f);
         let [imu1, imu2] = &mut vit.imu;
-        linear(&mut out, "vit.tok_imu.fc1", imu1);
-        linear(&mut out, "vit.tok_imu.fc2", imu2);
+        imu1.visit(top("vit.tok_imu.fc1"), f);
+        imu2.visit(top("vit.tok_imu.fc2"), f);
         let [rad1, rad2] = &mut vit.radiation;
-        linear(&mut out, "vit.tok_radiation.fc1", rad1);
-        linear(&mut out, "vit.tok_radiation.fc2", rad2);
-        out.push(("vit.pos_embed".to_string(), &mut vit.pos[..]));
+        rad1.visit(top("vit.tok_radiation.fc1"), f);
+        rad2.visit(top("vit.tok_radiation.fc2"), f);
+        f(top("vit.pos_embed"), &mut vit.pos[..]);
         for (i, l) in vit.layers.iter_mut().enumerate() {
-            let p = format!("vit.layer{i}");
-            norm(&mut out, &format!("{p}.ln1"), &mut l.ln1);
-            linear(&mut out, &format!("{p}.attn.qkv"), &mut l.qkv);
-            linear(&mut out, &format!("{p}.attn.out"), &mut l.out);
-            norm(&mut out, &format!("{p}.ln2"), &mut l.ln2);
-            linear(&mut out, &format!("{p}.mlp.fc1"), &mut l.fc1);
-            linear(&mut out, &format!("{p}.mlp.fc2"), &mut l.fc2);
+            let at = |base| RegionName::layer(i, base);
+            l.ln1.visit(at("ln1"), f);
+            l.qkv.visit(at("attn.qkv"), f);
+            l.out.visit(at("attn.out"), f);
+            l.ln2.visit(at("ln2"), f);
+            l.fc1.visit(at("mlp.fc1"), f);
+            l.fc2.visit(at("mlp.fc2"), f);
         }
-        norm(&mut out, "vit.ln_f", &mut vit.ln_f);
-        linear(&mut out, "actor.fc", &mut heads.actor_fc);
-        linear(&mut out, "actor.mean", &mut heads.actor_mean);
-        linear(&mut out, "critic.fc", &mut heads.critic_fc);
+        vit.ln_f.visit(top("vit.ln_f"), f);
+        heads.actor_fc.visit(top("actor.fc"), f);
+        heads.actor_mean.visit(top("actor.mean"), f);
+        heads.critic_fc.visit(top("critic.fc"), f);
         if let Some((ih, hh)) = &mut heads.lstm {
-            linear(&mut out, "critic.lstm.ih", ih);
-            linear(&mut out, "critic.lstm.hh", hh);
+            ih.visit(top("critic.lstm.ih"), f);
+            hh.visit(top("critic.lstm.hh"), f);
         }
-        linear(&mut out, "critic.head", &mut heads.critic_head);
+        heads.critic_head.visit(top("critic.head"), f);
         if let Some(v) = &mut heads.vae {
             for (name, l) in [
                 ("vae.enc", &mut v.enc),
@@ -554,7 +594,7 @@ impl FixedNet {
                 ("vae.dec1", &mut v.dec1),
                 ("vae.dec2", &mut v.dec2),
             ] {
-                linear(&mut out, name, l);
+                l.visit(top(name), f);
             }
         }
         if let Some(v) = &mut heads.channel_vaes {
@@ -565,10 +605,10 @@ impl FixedNet {
                 ("channel_vae.dec1", &mut v.dec1),
                 ("channel_vae.dec2", &mut v.dec2),
             ] {
-                group(&mut out, name, l);
+                f(top(name).part("weight_packed"), &mut l.w);
+                f(top(name).part("bias"), &mut l.b);
             }
         }
-        out
     }
 
     /// Bytes of parameters held.

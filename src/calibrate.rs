@@ -58,9 +58,10 @@ pub struct CalibrateArgs {
     /// Fault episodes per fault type for the detection latency.
     #[arg(long, default_value_t = 2)]
     pub fault_episodes: usize,
-    /// Plant sensor preset: train (matches `small` weights) or paper.
-    #[arg(long, default_value = "train")]
-    pub preset: String,
+    /// Sensor suite: `train` (2° LiDAR, 96×80 camera; what the shipped `small` networks were
+    /// trained on) or `paper` (SPEC §3's full resolution). `--preset` is read as this flag.
+    #[arg(long, alias = "preset", default_value = "train")]
+    pub sensors: String,
     /// Page whose generated section receives the results; unless given, `docs/detector.md` when
     /// `--out` is the shipped folder (the page describes the shipped calibration), none otherwise.
     #[arg(long)]
@@ -220,10 +221,10 @@ fn calibration_record(r: &CalibrateReport, command: &str, date: &str) -> serde_j
 
 fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     let method = Method::parse(&args.method)?;
-    let env = stack::SensorPreset::parse(&args.preset)
+    let env = stack::SensorPreset::parse(&args.sensors)
         .map(EnvConfig::for_preset)
         .map_err(|e| CalibrateError::InvalidParameter {
-            field: "preset",
+            field: "sensors",
             reason: e.to_string(),
         })?;
     let mut sil = SilConfig::evaluation(env);
@@ -241,7 +242,7 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
     let s = args.seconds as f32;
     cfg.fault_onset_s = (10.0f32.min(s / 4.0), (s / 2.0).max(10.0f32.min(s / 4.0)));
     cfg.provenance = format!(
-        "aeronav calibrate --method {} --weights {} --out {} --episodes {}{} --seed {} --seconds {} --epochs {} --false-alarm-episodes {} --fault-episodes {} --preset {}",
+        "aeronav calibrate --method {} --weights {} --out {} --episodes {}{} --seed {} --seconds {} --epochs {} --false-alarm-episodes {} --fault-episodes {} --sensors {}",
         method.name(),
         args.weights.display(),
         args.out.display(),
@@ -256,7 +257,7 @@ fn config(args: &CalibrateArgs) -> Result<CalibrateConfig, CalibrateError> {
         args.epochs,
         args.false_alarm_episodes,
         args.fault_episodes,
-        args.preset
+        args.sensors
     );
     if method.has_frame_monitors() {
         cfg.provenance += &format!(" --tau-rule {}", args.tau_rule);

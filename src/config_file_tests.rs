@@ -153,3 +153,42 @@ fn cli_001_bad_config_files_are_errors_that_name_what_is_wrong() {
     let err = crate::Cli::try_parse_from(args).expect_err("an unknown flag is refused");
     assert!(err.to_string().contains("--episods"), "{err}");
 }
+
+/// CLI-003: one vocabulary for the two presets: `--sensors train|paper` on the flying commands
+/// and `--network small|paper` on `train`, each also read from its old spelling `--preset` (and
+/// the config key `preset`) so older commands and files still run.
+#[test]
+fn cli_003_sensors_and_network_name_the_presets() {
+    let parse = |args: &[&str]| crate::Cli::try_parse_from(os(args)).expect("parses");
+    for flag in ["--sensors", "--preset"] {
+        match parse(&["aeronav", "sil", flag, "paper"]).command {
+            crate::Command::Sil(a) => assert_eq!(a.sensors, "paper", "{flag}"),
+            other => panic!("{other:?}"),
+        }
+        match parse(&["aeronav", "calibrate", "--method", "ta-ppo", flag, "paper"]).command {
+            crate::Command::Calibrate(a) => assert_eq!(a.sensors, "paper", "{flag}"),
+            other => panic!("{other:?}"),
+        }
+    }
+    for flag in ["--network", "--preset"] {
+        match parse(&["aeronav", "train", "--method", "ta-ppo", flag, "paper"]).command {
+            crate::Command::Train(a) => assert_eq!(a.network, "paper", "{flag}"),
+            other => panic!("{other:?}"),
+        }
+    }
+    let p = file("sensors.toml", "preset = \"paper\"\n");
+    let expanded = expand(os(&[
+        "aeronav",
+        "sil",
+        "--config",
+        p.to_str().expect("utf-8"),
+    ]))
+    .expect("expands");
+    match crate::Cli::try_parse_from(expanded)
+        .expect("parses")
+        .command
+    {
+        crate::Command::Sil(a) => assert_eq!(a.sensors, "paper"),
+        other => panic!("{other:?}"),
+    }
+}

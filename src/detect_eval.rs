@@ -39,9 +39,10 @@ pub struct DetectEvalArgs {
     /// Directory of the weight and calibration files.
     #[arg(long, default_value = DEFAULT_WEIGHTS_DIR)]
     pub weights: PathBuf,
-    /// Plant sensor preset: train or paper.
-    #[arg(long, default_value = "train")]
-    pub preset: String,
+    /// Sensor suite: `train` (2° LiDAR, 96×80 camera; what the shipped `small` networks were
+    /// trained on) or `paper` (SPEC §3's full resolution). `--preset` is read as this flag.
+    #[arg(long, alias = "preset", default_value = "train")]
+    pub sensors: String,
     /// Where flown episodes are kept (resume).
     #[arg(long, default_value = "target/detect-eval")]
     pub work: PathBuf,
@@ -65,7 +66,7 @@ fn campaign(
         .split(',')
         .map(|m| m.trim().to_string())
         .collect();
-    spec.preset = args.preset.clone();
+    spec.preset = args.sensors.clone();
     spec.record_figures = false;
     let mut cfg = spec.config(&args.weights, true)?;
     if !faults {
@@ -140,8 +141,8 @@ pub fn run(args: &DetectEvalArgs) -> Result<(), SilError> {
         ));
     }
     let command = format!(
-        "aeronav detect-eval --methods {} --fault-episodes {} --nominal-episodes {} --seed {} --preset {}",
-        args.methods, args.fault_episodes, args.nominal_episodes, args.seed, args.preset
+        "aeronav detect-eval --methods {} --fault-episodes {} --nominal-episodes {} --seed {} --sensors {}",
+        args.methods, args.fault_episodes, args.nominal_episodes, args.seed, args.sensors
     );
     let body = format!(
         "Command: `{command}` ({} fault and {} fault-free flights per method, seeds {}–{} and {}–{}; build {}; {:.0} s on this machine).\n\n{}",

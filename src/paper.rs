@@ -29,9 +29,10 @@ pub struct PaperArgs {
     /// separate selection seeds).
     #[arg(long, default_value_t = sim_harness::sil::spec::RESULTS_SEED_BASE)]
     pub seed: u64,
-    /// Plant sensor preset: train or paper.
-    #[arg(long, default_value = "train")]
-    pub preset: String,
+    /// Sensor suite: `train` (2° LiDAR, 96×80 camera; what the shipped `small` networks were
+    /// trained on) or `paper` (SPEC §3's full resolution). `--preset` is read as this flag.
+    #[arg(long, alias = "preset", default_value = "train")]
+    pub sensors: String,
     /// Run folder: finished episodes are kept here and skipped on restart.
     #[arg(long, default_value = "target/paper-run")]
     pub work: PathBuf,
@@ -102,7 +103,7 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
     if let Some(m) = &args.methods {
         spec.methods = m.iter().map(|n| n.trim().to_string()).collect();
     }
-    spec.preset = args.preset.clone();
+    spec.preset = args.sensors.clone();
     spec.max_steps = args.max_steps;
     spec.safe_law = args.safe_law.clone();
     let cfg = spec.config(&args.weights, true)?;

@@ -32,9 +32,10 @@ pub struct SilArgs {
     /// Restrict the scheduled fault to one kind: blackout, bias, noise, multi.
     #[arg(long)]
     pub fault_type: Option<String>,
-    /// Plant sensor preset: train (fast) or paper (full resolution).
-    #[arg(long, default_value = "train")]
-    pub preset: String,
+    /// Sensor suite: `train` (2° LiDAR, 96×80 camera; what the shipped `small` networks were
+    /// trained on) or `paper` (SPEC §3's full resolution). `--preset` is read as this flag.
+    #[arg(long, alias = "preset", default_value = "train")]
+    pub sensors: String,
     /// Report folder.
     #[arg(long, default_value = "sil-report")]
     pub out: PathBuf,
@@ -48,7 +49,7 @@ pub struct SilArgs {
     /// shard folder `--out`; `aeronav merge` builds the report from all n shards.
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
-    /// Episode length in decisions instead of the preset's 2400 (120 s), for quick runs.
+    /// Episode length in decisions instead of the sensor suite's 2400 (120 s), for quick runs.
     #[arg(long)]
     pub max_steps: Option<u32>,
     /// π_safe's law in SafeHold: station-keeping (the paper's: zero thrust, hold attitude; the
@@ -115,7 +116,7 @@ pub fn spec(args: &SilArgs) -> CampaignSpec {
         spec.methods = m.iter().map(|n| n.trim().to_string()).collect();
     }
     spec.fault_kinds = args.fault_type.as_ref().map(|k| vec![k.clone()]);
-    spec.preset = args.preset.clone();
+    spec.preset = args.sensors.clone();
     spec.max_steps = args.max_steps;
     spec.safe_law = args.safe_law.clone();
     spec.fixed_memory_inference = args.fixed_memory || args.int8;

@@ -30,9 +30,11 @@ pub struct TrainArgs {
     /// ta-ppo-no-vit-no-lstm.
     #[arg(long)]
     pub method: Option<String>,
-    /// Network preset (small or paper).
-    #[arg(long, default_value = "small")]
-    pub preset: String,
+    /// Network size: `small` (48 tokens, 2 encoder layers, d 64: what trains on this CPU, on the
+    /// `train` sensors) or `paper` (186 tokens, the paper's encoder, on the `paper` sensors).
+    /// `--preset` is read as this flag.
+    #[arg(long, alias = "preset", default_value = "small")]
+    pub network: String,
     /// Teacher data for the behaviour-cloning warm start (`aeronav train teacher`); none: no BC.
     #[arg(long)]
     pub teacher: Option<PathBuf>,
@@ -254,7 +256,7 @@ fn preset(name: &str) -> Result<models::Preset> {
         "small" => Ok(models::Preset::Small),
         "paper" => Ok(models::Preset::Paper),
         o => Err(TrainError::Config(format!(
-            "preset `{o}` is not small or paper"
+            "--network `{o}` is not small or paper"
         ))),
     }
 }
@@ -359,7 +361,7 @@ fn proximity(radius_m: Option<f32>, weight: Option<f32>) -> Option<ProximityWeig
 fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
     Ok(PpoJob {
         method,
-        preset: preset(&args.preset)?,
+        preset: preset(&args.network)?,
         teacher: args.teacher.clone(),
         bc_epochs: args.bc_epochs,
         imitation_from: args.imitation_from.clone(),
@@ -412,7 +414,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             out,
             approach,
         }) => run_teacher(
-            &preset(&args.preset)?,
+            &preset(&args.network)?,
             &TeacherConfig {
                 episodes: *episodes,
                 stride: *stride,

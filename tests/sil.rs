@@ -636,7 +636,7 @@ fn sil_017_learned_policy_flies_from_weights_folder() {
     paper.stack.weights_dir = dir.clone();
     match run_episode(Method::PpoCnn, &paper, 4) {
         Err(sim_harness::sil::SilError::Method(MethodError::LoadFailed { reason, .. })) => {
-            assert!(reason.contains("--preset"), "{reason}")
+            assert!(reason.contains("--sensors"), "{reason}")
         }
         other => panic!("expected LoadFailed, got {:?}", other.map(|e| e.rows.len())),
     }

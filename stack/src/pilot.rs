@@ -82,7 +82,7 @@ impl LearnedPilot {
                     .map_or_else(|| "no known".to_string(), |p| format!("the `{}`", p.name()))
             };
             return Err(fail(format!(
-                "the weights were trained on {} sensor preset ({} LiDAR and {} camera values), the stack is configured for {} sensor preset ({lidar_len} and {camera_len}); pick the matching --preset",
+                "the weights were trained on {} sensor preset ({} LiDAR and {} camera values), the stack is configured for {} sensor preset ({lidar_len} and {camera_len}); pick the matching --sensors",
                 preset(want.1),
                 want.0,
                 want.1,

@@ -15,7 +15,7 @@
 use std::sync::OnceLock;
 
 use crate::fixed_memory::WorkspaceError;
-use crate::kernels::simd::avx2_in_use;
+use crate::kernels::simd::{avx2_dispatch, avx2_in_use};
 
 /// Rows per tile.
 const MR: usize = 4;
@@ -146,7 +146,7 @@ pub fn qmatmul(
     }
     let groups = depth.div_ceil(KG);
     let vnni = vnni_in_use();
-    // A tile's rows as groups of four bytes `q_x + 128` in one i32 each, the first lowest.
+    // A tile's rows as groups of four bytes `q_x + 128` in one i32 each.
     let mut q = [0i32; MR * (MAX_DEPTH / KG)];
     let mut sx = [0.0f32; MR];
     let mut acc = [[0i32; NR]; MR];
@@ -176,34 +176,31 @@ pub fn qmatmul(
     Ok(())
 }
 
-/// Quantizes one row into `groups` (four offset bytes per i32; past the row's end the offset
-/// alone, a quantized 0); returns its scale.
-fn quantize_row(row: &[f32], groups: &mut [i32]) -> f32 {
-    let amax = row.iter().fold(0.0f32, |m, v| {
-        if v.abs() > m || v.is_nan() {
-            v.abs()
-        } else {
-            m
+avx2_dispatch! {
+    /// Quantizes one row into `groups` (four offset bytes per i32, the first in the lowest
+    /// address; past the row's end the offset alone, a quantized 0); returns its scale. Written
+    /// as flat loops so the AVX2 build vectorizes them (its `round` is the same IEEE
+    /// round-half-away as the baseline's libm call: the same bytes).
+    fn quantize_row(row: &[f32], groups: &mut [i32]) -> f32 {
+        let (mut amax, mut nan) = (0.0f32, false);
+        for &v in row {
+            amax = amax.max(v.abs());
+            nan |= v.is_nan();
         }
-    });
-    if !amax.is_finite() {
-        groups.fill(0);
-        return f32::NAN;
+        if nan || !amax.is_finite() {
+            groups.fill(0);
+            return f32::NAN;
+        }
+        let inv = if amax > 0.0 { QMAX / amax } else { 0.0 };
+        let bytes: &mut [u8] = bytemuck::cast_slice_mut(groups);
+        let (head, tail) = bytes.split_at_mut(row.len().min(bytes.len()));
+        for (b, &v) in head.iter_mut().zip(row) {
+            // 1 ..= 255.
+            *b = ((v * inv).round().clamp(-QMAX, QMAX) as i32 + OFFSET) as u8;
+        }
+        tail.fill(OFFSET as u8);
+        amax / QMAX
     }
-    let inv = if amax > 0.0 { QMAX / amax } else { 0.0 };
-    let byte = |v: Option<&f32>| {
-        let q = v.map_or(0, |&v| (v * inv).round().clamp(-QMAX, QMAX) as i32);
-        // 1 ..= 255.
-        (q + OFFSET) as u32
-    };
-    for (g, four) in groups.iter_mut().zip(row.chunks(KG)) {
-        let b: [u32; KG] = std::array::from_fn(|i| byte(four.get(i)));
-        *g = (b[0] | (b[1] << 8) | (b[2] << 16) | (b[3] << 24)) as i32;
-    }
-    for g in groups.iter_mut().skip(row.len().div_ceil(KG)) {
-        *g = 0x8080_8080u32 as i32;
-    }
-    amax / QMAX
 }
 
 /// `acc[r][c] = Σ (q_x + 128) · q_w` of the tile's `m` rows against one panel.
@@ -231,8 +228,8 @@ fn tile_portable(q: &[i32], groups: usize, m: usize, panel: &[i8], acc: &mut [[i
     for (r, row) in acc.iter_mut().enumerate().take(m) {
         row.fill(0);
         let xs = &q[r * groups..(r + 1) * groups];
-        for (g, w) in panel.chunks_exact(KG * NR).take(groups).enumerate() {
-            let x = xs[g].to_le_bytes();
+        let bytes: &[u8] = bytemuck::cast_slice(xs);
+        for (x, w) in bytes.chunks_exact(KG).zip(panel.chunks_exact(KG * NR)) {
             for (c, a) in row.iter_mut().enumerate() {
                 for i in 0..KG {
                     *a += i32::from(x[i]) * i32::from(w[KG * c + i]);

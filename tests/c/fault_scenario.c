@@ -127,7 +127,8 @@ int main(void) {
         {"inhibit", 1, 0.5f, 0.1f, AERONAV_OPCODE_INHIBIT, 0.4f, 10},
         {"passive", 15, 0.5f, 0.1f, AERONAV_OPCODE_NONE, 0.4f, 10},
         {"resume", 1, 0.5f, 0.1f, AERONAV_OPCODE_RESUME, 0.4f, 10},
-        /* The first cycle here overruns the GNC budget (30 ms > 25 ms between its two clock readings). */
+        /* The first cycle here overruns the perception and GNC budgets (30 ms > 20 and 25 ms
+         * between each group's two clock readings; both run every frame, perception first). */
         {"settle", 20, 0.5f, 0.1f, AERONAV_OPCODE_NONE, 0.4f, 30000},
         {"long fault", 60, 6.0f, 8.0f, AERONAV_OPCODE_NONE, 0.4f, 10},
         {"recover 2", 30, 0.5f, 0.1f, AERONAV_OPCODE_NONE, 0.4f, 10},
@@ -237,7 +238,7 @@ int main(void) {
     CHECK(clock.reentry_tried && clock.reentry_status == AERONAV_STATUS_BUSY,
           "re-entry from the clock returned %d", clock.reentry_status);
     CHECK(latches == 2 && clears == 2, "latches %u clears %u", latches, clears);
-    CHECK(slip_events == 1, "slip events %u", slip_events);
+    CHECK(slip_events == 2, "slip events %u", slip_events);
     CHECK(rejects >= 1, "NaN policy not reported");
 
     CHECK(aeronav_fsw_telemetry(&tm) == AERONAV_STATUS_OK, "telemetry");
@@ -246,6 +247,8 @@ int main(void) {
     CHECK(tm.fault_latch_cycle != AERONAV_NO_CYCLE && tm.fault_clear_cycle > tm.fault_latch_cycle,
           "latch %u clear %u", tm.fault_latch_cycle, tm.fault_clear_cycle);
     CHECK(tm.slips[AERONAV_GROUP_ID_GNC] == 1, "gnc slips %u", tm.slips[AERONAV_GROUP_ID_GNC]);
+    CHECK(tm.slips[AERONAV_GROUP_ID_PERCEPTION] == 1, "perception slips %u",
+          tm.slips[AERONAV_GROUP_ID_PERCEPTION]);
     CHECK(tm.max_exec_us[AERONAV_GROUP_ID_GNC] == 30000, "gnc max exec %u",
           tm.max_exec_us[AERONAV_GROUP_ID_GNC]);
     CHECK(tm.events_total == events && tm.events_dropped == 0, "events total %u seen %u dropped %u",

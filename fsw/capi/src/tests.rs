@@ -279,15 +279,16 @@ fn fsw_087_clock_callback_and_null_clock() {
     clock.charge.set(30_000);
     let _ = step(&cell, &inputs(1, 0.5));
     let t = telemetry(&cell).unwrap_or_else(|s| panic!("{s:?}"));
-    assert_eq!(t.slips[0], 1, "GNC slipped once");
+    // Every reading charges 30 ms, so every group due on tick 1 slips, in table order:
+    // perception (index 1), GNC (0), housekeeping (2).
+    assert_eq!(t.slips, [1, 1, 1], "each group slipped once");
     assert_eq!(t.max_exec_us[0], 30_000);
-    let slip = drain(&cell)
+    let slips: Vec<_> = drain(&cell)
         .into_iter()
-        .find(|e| e.id == EventId::CycleSlip as u32);
-    assert_eq!(
-        slip.map(|e| (e.cycle, e.arg[0], e.arg[1])),
-        Some((1, 0, 30_000))
-    );
+        .filter(|e| e.id == EventId::CycleSlip as u32)
+        .map(|e| (e.cycle, e.arg[0], e.arg[1]))
+        .collect();
+    assert_eq!(slips, [(1, 1, 30_000), (1, 0, 30_000), (1, 2, 30_000)]);
 
     assert_eq!(init(&cell, &small_config()), Status::Ok);
     for c in 0..25 {

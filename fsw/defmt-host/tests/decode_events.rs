@@ -14,7 +14,7 @@ use fsw::icd::{
     MAJOR_FRAME_US,
 };
 use fsw::integrity::Region;
-use fsw::rate_groups::{Clock, GroupId, RATE_GROUPS};
+use fsw::rate_groups::{rate_group, Clock, GroupId};
 use fsw::{CoreConfig, FlightCore};
 
 /// A flight clock that moves only when read, by `step` µs per read: the scheduler reads it before
@@ -202,23 +202,28 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
     let (n, _) = cfg.latch.n_of_m();
     let k = cfg.latch.k_clear();
     let boot = cfg.modes.boot_cycles;
-    let gnc_budget = RATE_GROUPS[0].budget_us;
+    let gnc_budget = rate_group(GroupId::Gnc).budget_us;
+    let perception_budget = rate_group(GroupId::Perception).budget_us;
     // The script's expectations below hold for these settings (the defaults).
     assert!(
         k <= boot + 1 && boot < NAN_CYCLE,
         "boot must complete before the script starts"
     );
-    assert!(SLIP_US > u64::from(gnc_budget));
+    assert!(SLIP_US > u64::from(gnc_budget.max(perception_budget)));
     assert!(FAULT_END - FAULT_START >= u32::from(n));
     let latch_at = FAULT_START + u32::from(n) - 1;
     let clear_at = FAULT_END + k - 1;
     // The latch outlasts the escalation: SafeHold hands over to the MPC, which flies until the
     // latch has cleared and its own dwell is spent.
-    let escalate_at = latch_at + cfg.modes.escalate_after_cycles.max(cfg.modes.min_dwell_cycles);
+    let escalate_at = latch_at
+        + cfg
+            .modes
+            .escalate_after_cycles
+            .max(cfg.modes.min_dwell_cycles);
     let recovered_at = clear_at.max(escalate_at + cfg.modes.min_dwell_cycles);
     assert!(escalate_at < clear_at && recovered_at > clear_at && recovered_at < INHIBIT_CYCLE);
     assert!(recovered_at < CLEAR_THROTTLES_CYCLE);
-    let housekeeping = &RATE_GROUPS[GroupId::Housekeeping.index()];
+    let housekeeping = rate_group(GroupId::Housekeeping);
     assert!(clear_at < UPSET_CYCLE && SCRUB_CYCLE < recovered_at);
     assert!((UPSET_CYCLE + 1..SCRUB_CYCLE).all(|c| !housekeeping.is_due(c)));
     assert!(housekeeping.is_due(SCRUB_CYCLE));
@@ -261,20 +266,28 @@ fn fsw_063_events_logged_through_defmt_decode_from_own_elf() {
             "warn",
             "input rejected on Safe: NonFinite".into(),
         ),
+        // Every clock reading of the slip cycle jumps, so both 20 Hz groups slip; the late
+        // perception makes that cycle's decision an overrun (FSW-016), and SafeHold holds from
+        // there through the latch.
+        s(
+            SLIP_CYCLE,
+            "warn",
+            format!("cycle slip in Perception: {SLIP_US} us > {perception_budget} us"),
+        ),
         s(
             SLIP_CYCLE,
             "warn",
             format!("cycle slip in Gnc: {SLIP_US} us > {gnc_budget} us"),
         ),
         s(
-            latch_at,
-            "warn",
-            format!("fault latched: onset {FAULT_START}, channel Some(Radiation), score 10.0"),
+            SLIP_CYCLE,
+            "info",
+            "mode Nominal -> SafeHold on InferenceFault".into(),
         ),
         s(
             latch_at,
-            "info",
-            "mode Nominal -> SafeHold on FaultLatched".into(),
+            "warn",
+            format!("fault latched: onset {FAULT_START}, channel Some(Radiation), score 10.0"),
         ),
         s(
             escalate_at,

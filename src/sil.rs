@@ -213,6 +213,14 @@ fn threads(cfg: &CampaignConfig, episodes: usize) -> usize {
 }
 
 fn run_shard(args: &SilArgs, shard: Shard) -> Result<(), SilError> {
+    if args.realtime {
+        return Err(SilError::InvalidParameter {
+            field: "realtime",
+            reason: "a real-time run is not sharded: its figure is each episode's timing, which \
+                     the shard records do not keep"
+                .into(),
+        });
+    }
     let cfg = config(args)?;
     check_writable(&args.out)?;
     let flyable = cfg

@@ -69,12 +69,9 @@ const BINS: usize = 60;
 
 /// One histogram panel per rate group: each method's execution times, the budget as a red line.
 pub fn histogram(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
-    let err = |e: String| SilError::Plot {
-        path: path.display().to_string(),
-        reason: e,
-    };
+    let err = crate::plots::plot_err(path);
     let root = BitMapBackend::new(path, (1000, 300 * RATE_GROUPS.len() as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(format!("{e:?}")))?;
+    root.fill(&WHITE).map_err(&err)?;
     let panels = root.split_evenly((RATE_GROUPS.len(), 1));
     // No red: the budget line is red.
     let palette = [
@@ -135,13 +132,13 @@ pub fn histogram(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
             .x_label_area_size(36)
             .y_label_area_size(56)
             .build_cartesian_2d(0f64..x_max, (0.8f64..f64::from(y_max) * 1.5).log_scale())
-            .map_err(|e| err(format!("{e:?}")))?;
+            .map_err(&err)?;
         chart
             .configure_mesh()
             .x_desc("ms")
             .y_desc("runs")
             .draw()
-            .map_err(|e| err(format!("{e:?}")))?;
+            .map_err(&err)?;
         for (k, (m, c)) in counts.iter().enumerate() {
             let colour = palette[k % palette.len()];
             let pts: Vec<(f64, f64)> = c
@@ -154,7 +151,7 @@ pub fn histogram(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
                 .collect();
             chart
                 .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
-                .map_err(|e| err(format!("{e:?}")))?
+                .map_err(&err)?
                 .label(m.name())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
@@ -165,7 +162,7 @@ pub fn histogram(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
                 [(budget_ms, 0.8), (budget_ms, f64::from(y_max) * 1.5)],
                 RED.stroke_width(2),
             ))
-            .map_err(|e| err(format!("{e:?}")))?
+            .map_err(&err)?
             .label("budget")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
         chart
@@ -174,9 +171,9 @@ pub fn histogram(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
             .border_style(BLACK)
             .position(SeriesLabelPosition::UpperRight)
             .draw()
-            .map_err(|e| err(format!("{e:?}")))?;
+            .map_err(&err)?;
     }
-    root.present().map_err(|e| err(format!("{e:?}")))
+    root.present().map_err(&err)
 }
 
 /// Writes `budget.md` and `budget.png` into `out` when the campaign flew in real time; returns

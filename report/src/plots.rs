@@ -18,7 +18,8 @@ const SIZE: (u32, u32) = (1000, 900);
 /// LiDAR rays drawn at most (the sweep is subsampled evenly).
 const MAX_RAYS: usize = 400;
 
-fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> SilError + '_ {
+/// The error of a figure that could not be drawn at `path`.
+pub(crate) fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> SilError + '_ {
     move |e| SilError::Plot {
         path: path.display().to_string(),
         reason: format!("{e:?}"),

@@ -159,17 +159,18 @@ pub(crate) struct Products {
 
 /// One frame's work: the stack's parts, the frame's input and what each group leaves for the next.
 pub(crate) struct Frame<'a> {
-    pub(crate) parts: Parts<'a>,
-    pub(crate) obs: &'a SensorInput,
+    parts: Parts<'a>,
+    obs: &'a SensorInput,
     /// Flight time of the frame, s (the hooks' schedule).
-    pub(crate) t_s: f32,
+    t_s: f32,
     /// The mode the previous frame ended in.
-    pub(crate) prev_mode: Mode,
+    prev_mode: Mode,
     /// The pilot's weights await a reload (an upset found by an earlier frame's scrub): it flies
     /// nothing this frame.
-    pub(crate) weights_upset: bool,
-    /// The pilot's perception: its detector scores, or why it failed (`None`: no pilot ran).
-    perceived: Option<Result<Option<AnomalyScores>, models::ModelError>>,
+    weights_upset: bool,
+    /// The pilot's perception, when it ran and succeeded: its detector's scores (`None` without
+    /// a detector).
+    perceived: Option<Option<AnomalyScores>>,
     pub(crate) products: Products,
 }
 
@@ -228,7 +229,10 @@ impl GroupWork for Frame<'_> {
             };
         }
         if !self.weights_upset {
-            self.perceived = p.pilot.as_mut().map(|pilot| pilot.perceive(self.obs, &est));
+            self.perceived = p
+                .pilot
+                .as_mut()
+                .and_then(|pilot| pilot.perceive(self.obs, &est).ok());
         }
     }
 
@@ -257,7 +261,7 @@ impl GroupWork for Frame<'_> {
             unavailable
         } else if let Some(pilot) = p.pilot.as_mut() {
             match self.perceived.take() {
-                Some(Ok(vae)) => match pilot.act() {
+                Some(vae) => match pilot.act() {
                     Ok(action) => {
                         match (&*p.scores, scores.as_mut(), vae) {
                             (ScoreSource::Vae { .. }, _, _) => *scores = vae,
@@ -268,7 +272,7 @@ impl GroupWork for Frame<'_> {
                     }
                     Err(_) => unavailable,
                 },
-                _ => unavailable,
+                None => unavailable,
             }
         } else if mpc_status == MpcStatus::Solved as u8 {
             p.brake.reset();

@@ -1,6 +1,7 @@
 """Trains Stable-Baselines3 PPO on AeroNav-v0 for a short budget and evaluates it with our metrics.
 
-Opt-in (Stable-Baselines3 pulls PyTorch, several GB; never part of the tests or CI):
+Opt-in (Stable-Baselines3 pulls PyTorch, several GB; `tests/test_examples.py` runs it only where it
+is installed, PY-018):
 
     python/aeronav/run_tests.sh                      # builds and installs aeronav into target/pyenv
     target/pyenv/bin/pip install "stable-baselines3==2.9.2"

@@ -70,7 +70,7 @@ pub struct FlightSoftware {
 #[pymethods]
 impl FlightSoftware {
     #[new]
-    #[pyo3(signature = (method, weights_dir="models/weights"))]
+    #[pyo3(signature = (method, weights_dir))]
     fn new(method: &str, weights_dir: &str) -> PyResult<Self> {
         let method = Method::parse(method).map_err(|e| invalid(e.to_string()))?;
         Ok(FlightSoftware {
@@ -164,7 +164,7 @@ impl FlightSoftware {
 /// `method` on the same plant configuration; returns the guarded commands (`n × 6` f32 bytes),
 /// the mode names and the outcome.
 #[pyfunction]
-#[pyo3(signature = (method, seed, weights_dir="models/weights", preset="train", faults=None,
+#[pyo3(signature = (method, seed, weights_dir, preset="train", faults=None,
                     randomize=true, max_steps=None, step_blackout_p=None, noise_scale=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn rust_fly<'py>(

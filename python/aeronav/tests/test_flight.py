@@ -1,6 +1,8 @@
 """The flight software's decision step from Python: the same flight stack as
 the Rust SIL executive, command for command."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,24 @@ def test_py_014_flight_software_errors_are_python_exceptions(tmp_path, monkeypat
         fs.step(env)
     with pytest.raises(TypeError):
         fs.step(object())
+
+
+def test_py_020_shipped_weights_fly_from_any_folder(tmp_path, monkeypatch):
+    # The wheel carries the shipped weights, so a script in any folder flies them.
+    monkeypatch.delenv("AERONAV_WEIGHTS_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)
+    packaged = aeronav.resolve_weights_dir()
+    assert packaged == str(aeronav.flight.PACKAGED_WEIGHTS)
+    repo = Path(__file__).resolve().parents[3] / "models" / "weights"
+    for name in ("ta-ppo.safetensors", "ta-ppo.calibration.json", "sac-cnn.safetensors"):
+        assert (Path(packaged) / name).read_bytes() == (repo / name).read_bytes(), name
+    env = aeronav.make(**EPISODE)
+    env.reset(seed=3)
+    fs = aeronav.FlightSoftware("ta-ppo")
+    fs.reset(env)
+    d = fs.step(env)
+    assert len(d["command"]) == 6 and np.all(np.isfinite(d["command"]))
+    # An explicit folder, then $AERONAV_WEIGHTS_DIR, take precedence over the packaged one.
+    monkeypatch.setenv("AERONAV_WEIGHTS_DIR", "from-env")
+    assert aeronav.resolve_weights_dir() == "from-env"
+    assert aeronav.resolve_weights_dir(tmp_path) == str(tmp_path)

@@ -18,11 +18,10 @@ from aeronav._aeronav import (
     NonFiniteActionError,
     NotResetError,
     rust_bench,
-    rust_fly,
     rust_rollout,
 )
 from aeronav.env import AeroNavEnv
-from aeronav.flight import FlightSoftware, fly_episode
+from aeronav.flight import FlightSoftware, fly_episode, resolve_weights_dir, rust_fly
 from aeronav.vector import AeroNavVectorEnv
 
 ENV_ID = "AeroNav-v0"
@@ -41,6 +40,7 @@ __all__ = [
     "NotResetError",
     "make",
     "make_vec",
+    "resolve_weights_dir",
     "fly_episode",
     "rust_bench",
     "rust_fly",

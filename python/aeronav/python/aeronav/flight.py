@@ -1,8 +1,7 @@
 """The flight software's decision step from Python: the same flight stack ``aeronav sil`` flies.
 
 ``FlightSoftware("ta-ppo")`` loads the shipped weights (and the detector's calibration) from
-``weights_dir``: given, else ``$AERONAV_WEIGHTS_DIR``, else ``models/weights`` under the current
-directory (the repository root); each ``step(env)`` runs one 50 ms GNC cycle on the env's latest sensor frame
+``weights_dir`` (``resolve_weights_dir`` says which folder that is); each ``step(env)`` runs one 50 ms GNC cycle on the env's latest sensor frame
 (navigation filter, fault module, pi_theta / pi_safe / MPC, the flight core's latch, mode manager
 and actuator guard) and returns the guarded command with the mode and the anomaly scores. The
 stack reads the plant's own frames in Rust, so a Python campaign flies exactly what the Rust SIL
@@ -12,9 +11,33 @@ flies (``tests/test_flight.py`` checks it command for command).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 from aeronav._aeronav import FlightSoftware as _RawFlightSoftware
 from aeronav._aeronav import RawEnv
+from aeronav._aeronav import rust_fly as _raw_rust_fly
+
+#: The shipped weights, packaged in the wheel beside this file (in the source tree a link to the
+#: repository's ``models/weights``).
+PACKAGED_WEIGHTS = Path(__file__).resolve().parent / "weights"
+
+
+def resolve_weights_dir(weights_dir: str | os.PathLike | None = None) -> str:
+    """The folder the flight stack reads its weights from: ``weights_dir`` when given, else
+    ``$AERONAV_WEIGHTS_DIR`` when set, else the weights packaged with ``aeronav``. The current
+    directory plays no part, so a script flies the same weights from any folder."""
+    if weights_dir is not None:
+        return os.fspath(weights_dir)
+    env = os.environ.get("AERONAV_WEIGHTS_DIR")
+    if env:
+        return env
+    return os.fspath(PACKAGED_WEIGHTS)
+
+
+def rust_fly(method: str, seed: int, weights_dir: str | os.PathLike | None = None, **kwargs) -> dict:
+    """The Rust SIL executive flies one episode (``aeronav._aeronav.rust_fly``), with
+    ``weights_dir`` resolved as ``FlightSoftware`` resolves it."""
+    return _raw_rust_fly(method, seed, weights_dir=resolve_weights_dir(weights_dir), **kwargs)
 
 
 def _raw_env(env) -> RawEnv:
@@ -39,12 +62,9 @@ class FlightSoftware:
     ``InvalidConfigError``.
     """
 
-    def __init__(self, method: str, weights_dir: str | None = None):
-        # Unless given: $AERONAV_WEIGHTS_DIR, else models/weights under the current directory
-        # (the repository root). A missing file's error names the folder searched.
-        if weights_dir is None:
-            weights_dir = os.environ.get("AERONAV_WEIGHTS_DIR", "models/weights")
-        self._fs = _RawFlightSoftware(method, weights_dir)
+    def __init__(self, method: str, weights_dir: str | os.PathLike | None = None):
+        # A missing file's error names the folder searched and how to name another.
+        self._fs = _RawFlightSoftware(method, resolve_weights_dir(weights_dir))
 
     @property
     def method(self) -> str:

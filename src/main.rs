@@ -15,6 +15,7 @@ mod calibrate_monitors;
 mod config_file_tests;
 mod detect_eval;
 mod paper;
+mod replay;
 mod scenario;
 mod sil;
 mod train;
@@ -67,6 +68,9 @@ enum Command {
     /// The detection benchmark: fault and fault-free flights of the methods with a fault module
     /// on seeds nothing else uses; detection rate, latency, attribution and false latches.
     DetectEval(detect_eval::DetectEvalArgs),
+    /// Fly one SIL episode again and write it as an MCAP file for Foxglove: the 3-D scene,
+    /// LiDAR, camera, command, mode, anomaly scores against τ and fault events.
+    Replay(replay::ReplayArgs),
     /// Train SAC-CNN on the training plant (MPC warm start, then SAC) and write its weights.
     TrainSac(train_sac::TrainSacArgs),
     /// Train a PPO method (BC warm start from the MPC teacher, then PPO), or a side job:
@@ -126,6 +130,7 @@ fn main() -> ExitCode {
         })),
         Command::TrainSac(args) => done(train_sac::run(&args)),
         Command::DetectEval(args) => done(detect_eval::run(&args)),
+        Command::Replay(args) => done(replay::run(&args)),
     }
 }
 

@@ -483,6 +483,29 @@ pub enum CommandSource {
     Mpc = 3,
 }
 
+impl CommandSource {
+    /// The source of a telemetry code; `None` for a code no source has.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(CommandSource::Zero),
+            1 => Some(CommandSource::Policy),
+            2 => Some(CommandSource::Safe),
+            3 => Some(CommandSource::Mpc),
+            _ => None,
+        }
+    }
+
+    /// Short name for tables and logs.
+    pub const fn name(self) -> &'static str {
+        match self {
+            CommandSource::Zero => "zero",
+            CommandSource::Policy => "policy",
+            CommandSource::Safe => "safe",
+            CommandSource::Mpc => "mpc",
+        }
+    }
+}
+
 /// The core's answer for one GNC cycle.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -11,7 +11,7 @@ use std::time::Instant;
 use fsw::icd::MAJOR_FRAME_US;
 use gnc::attitude::quat_from_icd;
 use nalgebra::{UnitQuaternion, Vector3};
-use stack::{ExecClock, FlightStack, Method, SensorPreset, StackConfig, StackInit};
+use stack::{ExecClock, FlightStack, Method, SensorPreset, StackConfig, StackInit, StackOutput};
 
 use super::budget::{BudgetLog, Pacer};
 use super::campaign::DEFAULT_WEIGHTS_DIR;
@@ -145,6 +145,38 @@ pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<Episode
     fly(method, cfg, &mut env, &mut obs, reset, seed)
 }
 
+/// One cycle as an observer of the flight sees it (a replay export, a viewer): the frame the
+/// stack decided on, what it decided, the cycle's telemetry row and the plant after the step.
+pub struct CycleView<'a> {
+    /// The telemetry row recorded for the cycle.
+    pub row: &'a CycleRow,
+    /// The sensor frame the stack decided on (stamped at `row.t_s`).
+    pub seen: &'a crate::env::Observation,
+    /// The stack's decision on it.
+    pub out: &'a StackOutput,
+    /// The plant after the cycle's step (at `row.t_s` + one cycle).
+    pub plant: &'a crate::plant::Plant,
+    /// The flight core after the decision (its configuration holds the calibrated τ).
+    pub core: &'a fsw::FlightCore,
+    /// The episode's reset report (start, goal, fault schedule).
+    pub reset: &'a ResetInfo,
+}
+
+/// [`run_episode`] with `observe` called once per cycle, after the cycle's row is recorded.
+/// The observer sees the flight and cannot change it: the episode is the one `run_episode`
+/// flies, bit for bit.
+pub fn run_episode_observed(
+    method: Method,
+    cfg: &SilConfig,
+    seed: u64,
+    observe: &mut dyn FnMut(&CycleView<'_>),
+) -> Result<EpisodeResult, SilError> {
+    let mut env = Env::new(cfg.env.clone())?;
+    env.set_clean_twin(true);
+    let (mut obs, reset) = env.reset(seed);
+    fly_observed(method, cfg, &mut env, &mut obs, reset, seed, observe)
+}
+
 /// Flies one episode on an environment already reset (scripted scenarios use this).
 pub fn fly(
     method: Method,
@@ -153,6 +185,19 @@ pub fn fly(
     obs: &mut crate::env::Observation,
     reset: ResetInfo,
     seed: u64,
+) -> Result<EpisodeResult, SilError> {
+    fly_observed(method, cfg, env, obs, reset, seed, &mut |_| {})
+}
+
+/// [`fly`] with an observer of each cycle ([`run_episode_observed`]).
+pub fn fly_observed(
+    method: Method,
+    cfg: &SilConfig,
+    env: &mut Env,
+    obs: &mut crate::env::Observation,
+    reset: ResetInfo,
+    seed: u64,
+    observe: &mut dyn FnMut(&CycleView<'_>),
 ) -> Result<EpisodeResult, SilError> {
     let truth0 = env
         .plant()
@@ -299,6 +344,16 @@ pub fn fly(
             success: step.info.success,
             shadow_command,
         });
+        if let (Some(row), Some(plant)) = (rows.last(), env.plant()) {
+            observe(&CycleView {
+                row,
+                seen: obs,
+                out: &out,
+                plant,
+                core: stack.core(),
+                reset: &reset,
+            });
+        }
         *obs = step.obs;
         if step.terminated || step.truncated {
             break if step.info.success {

@@ -47,7 +47,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), Box<dyn std::error::Error>> {
         PathBuf::from("target/replay").join(format!("{}-{}.mcap", method.name(), args.seed))
     });
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     }
     eprintln!("flying {} on seed {} ...", method.name(), args.seed);
     let r = replay::record(method, &cfg.effective_sil(), args.seed, &out)?;

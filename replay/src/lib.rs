@@ -74,7 +74,12 @@ pub struct Replay {
 
 /// Flies `method` on `seed` under `sil` and writes the replay to `path`. The file appears
 /// whole or not at all: it is written beside `path` and renamed when complete.
-pub fn record(method: Method, sil: &SilConfig, seed: u64, path: &Path) -> Result<Replay, ReplayError> {
+pub fn record(
+    method: Method,
+    sil: &SilConfig,
+    seed: u64,
+    path: &Path,
+) -> Result<Replay, ReplayError> {
     let io = |source| ReplayError::Io {
         path: path.to_path_buf(),
         source,
@@ -133,7 +138,10 @@ fn write(
         ("method".to_string(), method.name().to_string()),
         ("seed".to_string(), seed.to_string()),
         ("goal_m".to_string(), format!("{:?}", episode.reset.goal_m)),
-        ("start_m".to_string(), format!("{:?}", episode.reset.start_m)),
+        (
+            "start_m".to_string(),
+            format!("{:?}", episode.reset.start_m),
+        ),
     ]);
     let messages = match recorder {
         Some(r) => r.finish(header, &episode)?,

@@ -121,13 +121,21 @@ impl<W: Write + Seek> Recorder<W> {
         v.plant.debris_views(&mut self.views);
         if row.cycle == 0 {
             let mut entities = scene::debris_entities(t_ns, v.plant.debris(), &self.views);
-            entities.extend(scene::goal_entities(t_ns, self.goal_m, self.success_radius_m));
+            entities.extend(scene::goal_entities(
+                t_ns,
+                self.goal_m,
+                self.success_radius_m,
+            ));
             self.publish(1, t_ns, &json!({ "deletions": [], "entities": entities }))?;
         }
 
         let mut transforms = vec![scene::transform(after_ns, VEHICLE, &v.plant.vehicle_pose())];
         for d in &self.views {
-            transforms.push(scene::transform(after_ns, &scene::debris_frame(d.index), &d.pose));
+            transforms.push(scene::transform(
+                after_ns,
+                &scene::debris_frame(d.index),
+                &d.pose,
+            ));
         }
         self.publish(0, after_ns, &json!({ "transforms": transforms }))?;
         self.path.push(row.position_m);
@@ -200,7 +208,11 @@ impl<W: Write + Seek> Recorder<W> {
             if was != now {
                 let what = if now { "onset" } else { "cleared" };
                 let kinds = self.fault_kinds.clone();
-                self.log(t_ns, WARNING, format!("fault {what} on {} ({kinds})", c.name()))?;
+                self.log(
+                    t_ns,
+                    WARNING,
+                    format!("fault {what} on {} ({kinds})", c.name()),
+                )?;
             }
         }
         self.last_faulted = row.faulted;
@@ -211,7 +223,14 @@ impl<W: Write + Seek> Recorder<W> {
         }
         if self.last_latched != row.latched {
             let what = if row.latched { "latched" } else { "released" };
-            self.log(t_ns, WARNING, format!("fault latch {what} (score {:.2}, tau {:.2})", row.score, row.tau))?;
+            self.log(
+                t_ns,
+                WARNING,
+                format!(
+                    "fault latch {what} (score {:.2}, tau {:.2})",
+                    row.score, row.tau
+                ),
+            )?;
             self.last_latched = row.latched;
         }
         if row.collided {
@@ -232,7 +251,14 @@ impl<W: Write + Seek> Recorder<W> {
     ) -> Result<u64, ReplayError> {
         let end_ns = episode.rows.len() as u64 * u64::from(MAJOR_FRAME_US) * 1_000;
         let outcome = episode.outcome.name();
-        self.log(end_ns, INFO, format!("episode over: {outcome}, reward {:.1}", episode.total_reward))?;
+        self.log(
+            end_ns,
+            INFO,
+            format!(
+                "episode over: {outcome}, reward {:.1}",
+                episode.total_reward
+            ),
+        )?;
         header.insert("outcome".into(), outcome.into());
         header.insert("cycles".into(), episode.rows.len().to_string());
         header.insert("total_reward".into(), format!("{}", episode.total_reward));

@@ -56,7 +56,12 @@ fn identity() -> Value {
 fn parts(p: &Pose) -> ([f64; 3], UnitQuaternion<f64>) {
     let t = p.translation;
     let r = p.rotation;
-    let q = nalgebra::Quaternion::new(f64::from(r.w), f64::from(r.x), f64::from(r.y), f64::from(r.z));
+    let q = nalgebra::Quaternion::new(
+        f64::from(r.w),
+        f64::from(r.x),
+        f64::from(r.y),
+        f64::from(r.z),
+    );
     (
         [f64::from(t.x), f64::from(t.y), f64::from(t.z)],
         UnitQuaternion::from_quaternion(q),
@@ -166,14 +171,21 @@ pub fn trajectory_entity(time_ns: u64, path: &[[f32; 3]]) -> Value {
 /// The vehicle (a 1 m cube) with the commanded force as an arrow in its frame, its length the
 /// normalized force's norm × 3 m.
 pub fn vehicle_entity(time_ns: u64, force: [f32; 3]) -> Value {
-    let f = Vector3::new(f64::from(force[0]), f64::from(force[1]), f64::from(force[2]));
+    let f = Vector3::new(
+        f64::from(force[0]),
+        f64::from(force[1]),
+        f64::from(force[2]),
+    );
     let n = f.norm();
     let arrows = if n > 1e-6 {
         // Foxglove's arrow points along +x of its pose.
-        let q = UnitQuaternion::rotation_between(&Vector3::x(), &f)
-            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI));
-        vec![json!({ "pose": pose_json([0.0; 3], q), "shaft_length": 3.0 * n, "shaft_diameter": 0.08,
-            "head_length": 0.3, "head_diameter": 0.2, "color": rgba(1.0, 0.3, 0.1, 1.0) })]
+        let q = UnitQuaternion::rotation_between(&Vector3::x(), &f).unwrap_or_else(|| {
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+        });
+        vec![
+            json!({ "pose": pose_json([0.0; 3], q), "shaft_length": 3.0 * n, "shaft_diameter": 0.08,
+            "head_length": 0.3, "head_diameter": 0.2, "color": rgba(1.0, 0.3, 0.1, 1.0) }),
+        ]
     } else {
         Vec::new()
     };

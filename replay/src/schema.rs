@@ -126,7 +126,11 @@ impl Schema {
                 ("latched", boolean()),
             ]),
             Schema::Fdir => {
-                let channel = object(&[("score", number()), ("tau", number()), ("faulted", boolean())]);
+                let channel = object(&[
+                    ("score", number()),
+                    ("tau", number()),
+                    ("faulted", boolean()),
+                ]);
                 let channels: Vec<(&str, Value)> = fsw::icd::Channel::ALL
                     .iter()
                     .map(|c| (c.name(), channel.clone()))
@@ -189,11 +193,21 @@ fn vector3() -> Value {
 }
 
 fn quaternion() -> Value {
-    object(&[("x", number()), ("y", number()), ("z", number()), ("w", number())])
+    object(&[
+        ("x", number()),
+        ("y", number()),
+        ("z", number()),
+        ("w", number()),
+    ])
 }
 
 fn color() -> Value {
-    object(&[("r", number()), ("g", number()), ("b", number()), ("a", number())])
+    object(&[
+        ("r", number()),
+        ("g", number()),
+        ("b", number()),
+        ("a", number()),
+    ])
 }
 
 fn pose() -> Value {

@@ -46,7 +46,11 @@ fn rep_001_replay_reads_back_with_every_topic_and_a_message_per_cycle() {
     let mut last_time: BTreeMap<String, u64> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
         let m = m.expect("every record reads");
-        let schema = m.channel.schema.as_ref().expect("every channel has a schema");
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
         assert_eq!(schema.encoding, "jsonschema");
         assert_eq!(m.channel.message_encoding, "json");
         let value: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON messages");
@@ -61,7 +65,10 @@ fn rep_001_replay_reads_back_with_every_topic_and_a_message_per_cycle() {
             .or_insert_with(|| (schema.name.clone(), 0))
             .1 += 1;
     }
-    assert_eq!(r.messages, per_topic.values().map(|v| v.1 as u64).sum::<u64>());
+    assert_eq!(
+        r.messages,
+        per_topic.values().map(|v| v.1 as u64).sum::<u64>()
+    );
     for (topic, schema) in TOPICS {
         let (name, _) = per_topic
             .get(topic)

@@ -19,7 +19,7 @@ use crate::errors::{invalid, to_py, AeroNavError, NotResetError};
 use crate::raw_env::RawEnv;
 
 /// The Python exception for a flight-software setup error.
-fn sil_err(e: SilError) -> PyErr {
+pub(crate) fn sil_err(e: SilError) -> PyErr {
     match e {
         SilError::Sim(s) => to_py(s),
         SilError::Method(m @ sim_harness::sil::MethodError::Unknown(_)) => invalid(m.to_string()),
@@ -27,7 +27,7 @@ fn sil_err(e: SilError) -> PyErr {
     }
 }
 
-fn sil_config(env: &sim_harness::EnvConfig, weights_dir: &str) -> SilConfig {
+pub(crate) fn sil_config(env: &sim_harness::EnvConfig, weights_dir: &str) -> SilConfig {
     // The evaluation protocol's flight software, on exactly the caller's plant configuration.
     let mut cfg = SilConfig::evaluation(env.clone());
     cfg.env = env.clone();

@@ -14,6 +14,7 @@ mod errors;
 mod flight;
 mod raw_env;
 mod raw_vec;
+mod replay;
 mod rollout;
 
 /// The extension module.
@@ -28,6 +29,7 @@ fn _aeronav(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<raw_vec::RawVecEnv>()?;
     m.add_class::<flight::FlightSoftware>()?;
     m.add_function(wrap_pyfunction!(flight::rust_fly, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::write_replay, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rust_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rust_bench, m)?)?;
     m.add("AeroNavError", py.get_type::<errors::AeroNavError>())?;

@@ -21,7 +21,13 @@ from aeronav._aeronav import (
     rust_rollout,
 )
 from aeronav.env import AeroNavEnv
-from aeronav.flight import FlightSoftware, fly_episode, resolve_weights_dir, rust_fly
+from aeronav.flight import (
+    FlightSoftware,
+    fly_episode,
+    resolve_weights_dir,
+    rust_fly,
+    write_replay,
+)
 from aeronav.vector import AeroNavVectorEnv
 
 ENV_ID = "AeroNav-v0"
@@ -45,6 +51,7 @@ __all__ = [
     "rust_bench",
     "rust_fly",
     "rust_rollout",
+    "write_replay",
 ]
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from aeronav._aeronav import FlightSoftware as _RawFlightSoftware
 from aeronav._aeronav import RawEnv
 from aeronav._aeronav import rust_fly as _raw_rust_fly
+from aeronav._aeronav import write_replay as _raw_write_replay
 
 #: The shipped weights, packaged in the wheel beside this file (in the source tree a link to the
 #: repository's ``models/weights``).
@@ -48,6 +49,22 @@ def _raw_env(env) -> RawEnv:
             f"{type(env).__name__}"
         )
     return raw
+
+
+def write_replay(
+    method: str,
+    seed: int,
+    path: str | os.PathLike,
+    weights_dir: str | os.PathLike | None = None,
+    **kwargs,
+) -> dict:
+    """Flies ``method`` on ``seed`` (the Rust SIL executive, as ``aeronav sil`` flies it) and
+    writes the episode to ``path`` as an MCAP file for Foxglove (docs/replay.md); ``kwargs`` are
+    ``preset``, ``faults``, ``randomize`` and ``max_steps``, as for ``make``. Returns ``cycles``,
+    ``outcome``, ``messages`` and ``bytes``."""
+    return _raw_write_replay(
+        method, seed, os.fspath(path), weights_dir=resolve_weights_dir(weights_dir), **kwargs
+    )
 
 
 class FlightSoftware:

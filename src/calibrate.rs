@@ -121,7 +121,8 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CalibrateError> {
     })?;
     bar.finish_and_clear();
     let manifest = manifest_path(&args.out, cfg.method);
-    let record = calibration_record(&report, &cfg.provenance, &crate::paper::utc_now());
+    let run = aeronav::config_file::invocation_record();
+    let record = calibration_record(&report, &run, &crate::paper::utc_now());
     if set_manifest_field(&manifest, MANIFEST_CALIBRATION, record)? {
         println!("calibration recorded in {}", manifest.display());
     }
@@ -190,12 +191,17 @@ const MANIFEST_CALIBRATION: &str = "calibration";
 /// The manifest's copy of the weights file's agent config, which calibration keeps current.
 const MANIFEST_CONFIG: &str = "config";
 
-/// The manifest's record of a calibration: the command, the build and the
+/// The manifest's record of a calibration: the run record (`aeronav calibrate --config
+/// <manifest>#calibration.run` reads it back), the build and the
 /// date, what it measured, and FNV-1a 64 of the weights as calibrated (the VAE is written into
 /// them) and of the calibration file, so that a reader can tell whether the files beside the
 /// manifest are the ones this calibration wrote (the campaign's `evaluation` field carries the
 /// same two digests of the files that flew).
-fn calibration_record(r: &CalibrateReport, command: &str, date: &str) -> serde_json::Value {
+fn calibration_record(
+    r: &CalibrateReport,
+    run: &serde_json::Value,
+    date: &str,
+) -> serde_json::Value {
     let c = &r.calibration;
     let detected: serde_json::Map<String, serde_json::Value> = r
         .detection
@@ -206,7 +212,7 @@ fn calibration_record(r: &CalibrateReport, command: &str, date: &str) -> serde_j
         })
         .collect();
     serde_json::json!({
-        "command": command,
+        "run": run,
         "commit": format!("{} (the binary's build)", env!("AERONAV_BUILD_COMMIT")),
         "date": date,
         "weights_fnv1a64": file_digest(&r.weights_path),
@@ -448,7 +454,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&root);
     }
 
-    /// SIL-056: `aeronav calibrate` records itself in the method's manifest: command, build,
+    /// SIL-056: `aeronav calibrate` records itself in the method's manifest: run record, build,
     /// date, τ, detections, and the digests of the weights and calibration files it wrote; every
     /// training field is kept, and a method without a manifest gets none.
     #[test]
@@ -512,7 +518,10 @@ mod tests {
             }],
         };
         let manifest = manifest_path(&dir, Method::TaPpo);
-        let record = || calibration_record(&report, "aeronav calibrate --method ta-ppo", "today");
+        let run = aeronav::config_file::run_record(
+            &["aeronav", "calibrate", "--method", "ta-ppo"].map(std::ffi::OsString::from),
+        );
+        let record = || calibration_record(&report, &run, "today");
         assert!(!set_manifest_field(&manifest, MANIFEST_CALIBRATION, record()).unwrap());
         assert!(!manifest.exists(), "no manifest, none written");
         std::fs::write(&manifest, r#"{"method": "ta-ppo", "shipped_seed": 1}"#).unwrap();
@@ -522,7 +531,8 @@ mod tests {
         assert_eq!(doc["method"], "ta-ppo");
         assert_eq!(doc["shipped_seed"], 1);
         let cal = &doc[MANIFEST_CALIBRATION];
-        assert_eq!(cal["command"], "aeronav calibrate --method ta-ppo");
+        assert_eq!(cal["run"]["subcommand"], "calibrate");
+        assert_eq!(cal["run"]["config"]["method"], "ta-ppo");
         assert_eq!(cal["date"], "today");
         assert_eq!(
             cal["weights_fnv1a64"],

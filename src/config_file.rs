@@ -8,6 +8,11 @@
 //! obs-norm = true        # --obs-norm (false: left off)
 //! ```
 //!
+//! A manifest is a config file too: `--config models/weights/ta-ppo.manifest.json` reads the run
+//! record that [`run_record`] wrote into it (`run`: the subcommand and its flags as typed), and
+//! `--config FILE.json#calibration.run` names another record by its path of keys. The record's
+//! subcommand must be the command line's.
+//!
 //! The file's flags take the place of `--config FILE` (after the subcommand) on the command line,
 //! each as one `--flag=value` argument. A flag also given on the command line keeps the command
 //! line's value, wherever it stands, so a file is a set of defaults that a run can override. The
@@ -16,6 +21,7 @@
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 /// The flag that names a config file.
 pub const FLAG: &str = "--config";
@@ -50,6 +56,70 @@ pub enum ConfigError {
     },
 }
 
+/// The key of a manifest's run record.
+pub const RECORD: &str = "run";
+
+/// The command line's subcommand path (`train`, `train teacher`): the words after the program
+/// up to the first flag.
+fn subcommand(args: &[OsString]) -> String {
+    args.iter()
+        .skip(1)
+        .map_while(|a| a.to_str().filter(|a| !a.starts_with('-')))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The run record of a command line (as [`expand`] returns it): `{"subcommand": "train",
+/// "config": {"method": "ta-ppo", "obs-norm": true, "seeds": "1,2", ...}}`, each flag as a
+/// config key with its value as typed (a switch `true`, a flag given twice its values
+/// comma-joined). `--config FILE.json` reads it back to the same arguments.
+pub fn run_record(args: &[OsString]) -> serde_json::Value {
+    let sub = subcommand(args);
+    let words = sub.split(' ').filter(|w| !w.is_empty()).count();
+    let mut config = serde_json::Map::new();
+    let mut it = args
+        .iter()
+        .skip(1 + words)
+        .filter_map(|a| a.to_str())
+        .peekable();
+    while let Some(arg) = it.next() {
+        let Some(flag) = arg.strip_prefix("--") else {
+            continue;
+        };
+        let (key, value) = match flag.split_once('=') {
+            Some((k, v)) => (k, serde_json::Value::String(v.to_string())),
+            // A value is the next word unless it is a flag; a negative number is a value.
+            None => match it.next_if(|n| !n.starts_with("--")) {
+                Some(v) => (flag, serde_json::Value::String(v.to_string())),
+                None => (flag, serde_json::Value::Bool(true)),
+            },
+        };
+        match (config.get_mut(key), value) {
+            (Some(serde_json::Value::String(old)), serde_json::Value::String(v)) => {
+                old.push(',');
+                old.push_str(&v);
+            }
+            (_, v) => {
+                config.insert(key.to_string(), v);
+            }
+        }
+    }
+    serde_json::json!({ "subcommand": sub, "config": config })
+}
+
+/// The command line this process runs, after `--config` was expanded (set once by `main`).
+static INVOCATION: OnceLock<Vec<OsString>> = OnceLock::new();
+
+/// Records the expanded command line for [`invocation_record`]; later calls change nothing.
+pub fn set_invocation(args: &[OsString]) {
+    let _ = INVOCATION.set(args.to_vec());
+}
+
+/// The run record of this process's command line (an empty one before [`set_invocation`]).
+pub fn invocation_record() -> serde_json::Value {
+    run_record(INVOCATION.get().map_or(&[][..], Vec::as_slice))
+}
+
 /// `args` with `--config FILE` (or `--config=FILE`) replaced by the file's flags, less those the
 /// command line itself gives; at most one `--config`.
 pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
@@ -73,6 +143,7 @@ pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
         .filter(|a| a.starts_with("--"))
         .map(|a| a.split('=').next().unwrap_or(a).to_string())
         .collect();
+    let sub = subcommand(&args);
     let mut out = Vec::with_capacity(args.len());
     let mut it = args.into_iter();
     while let Some(arg) = it.next() {
@@ -84,7 +155,7 @@ pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
                 continue;
             }
         };
-        for (flag, value) in flags(&path)? {
+        for (flag, value) in flags(&path, &sub)? {
             if !given.contains(&flag) {
                 // One argument, `--flag=value`, so a value that starts with `-` stays a value.
                 out.push(match value {
@@ -98,13 +169,77 @@ pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ConfigError> {
 }
 
 /// The file's (flag, value) pairs, by key (the order of flags does not matter to clap); `None`
-/// for a switch.
-fn flags(path: &Path) -> Result<Vec<(String, Option<String>)>, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+/// for a switch. A `.json` file is a manifest, `FILE.json#a.b` its record at keys `a`, `b`.
+fn flags(spec: &Path, subcommand: &str) -> Result<Vec<(String, Option<String>)>, ConfigError> {
+    let text_of = |path: &Path| {
+        std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    };
+    let name = spec.to_string_lossy();
+    let (file, record) = match name.rsplit_once('#') {
+        Some((f, r)) if f.ends_with(".json") => (PathBuf::from(f), Some(r.to_string())),
+        _ => (spec.to_path_buf(), None),
+    };
+    if file.extension().is_some_and(|e| e == "json") {
+        let text = text_of(&file)?;
+        let table = record_table(
+            &text,
+            &file,
+            record.as_deref().unwrap_or(RECORD),
+            subcommand,
+        )?;
+        return flags_of_table(&table, &file);
+    }
+    flags_of(&text_of(&file)?, &file)
+}
+
+/// A manifest's run record at the dotted `key`, for `subcommand`, as a config table.
+fn record_table(
+    text: &str,
+    path: &Path,
+    key: &str,
+    subcommand: &str,
+) -> Result<toml::Table, ConfigError> {
+    let invalid = |reason: String| ConfigError::Invalid {
         path: path.to_path_buf(),
-        source,
-    })?;
-    flags_of(&text, path)
+        reason,
+    };
+    let root: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| invalid(format!("not JSON: {e}")))?;
+    let record = key
+        .split('.')
+        .try_fold(&root, |v, k| v.get(k))
+        .ok_or_else(|| invalid(format!("no run record `{key}`")))?;
+    let recorded = record
+        .get("subcommand")
+        .and_then(|s| s.as_str())
+        .unwrap_or("");
+    if recorded != subcommand {
+        return Err(invalid(format!(
+            "`{key}` is a run of `aeronav {recorded}`, not of `aeronav {subcommand}`"
+        )));
+    }
+    let config = record
+        .get("config")
+        .and_then(|c| c.as_object())
+        .ok_or_else(|| invalid(format!("`{key}` has no `config` table")))?;
+    let mut table = toml::Table::new();
+    for (k, v) in config {
+        let value = match v {
+            serde_json::Value::Bool(b) => toml::Value::Boolean(*b),
+            serde_json::Value::String(s) => toml::Value::String(s.clone()),
+            serde_json::Value::Number(n) => toml::Value::String(n.to_string()),
+            other => {
+                return Err(invalid(format!(
+                    "`{key}.config.{k}`: {other} has no flag form"
+                )));
+            }
+        };
+        table.insert(k.clone(), value);
+    }
+    Ok(table)
 }
 
 /// The (flag, value) pairs of a config file's text; `path` only names it in errors.
@@ -116,8 +251,20 @@ pub fn flags_of(text: &str, path: &Path) -> Result<Vec<(String, Option<String>)>
     let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| invalid(e.to_string()))?;
+    flags_of_table(&table, path)
+}
+
+/// The (flag, value) pairs of a config table; `path` only names it in errors.
+fn flags_of_table(
+    table: &toml::Table,
+    path: &Path,
+) -> Result<Vec<(String, Option<String>)>, ConfigError> {
+    let invalid = |reason: String| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        reason,
+    };
     let mut out: Vec<(String, Option<String>)> = Vec::with_capacity(table.len());
-    for (key, value) in &table {
+    for (key, value) in table {
         let well_formed = key
             .chars()
             .next()

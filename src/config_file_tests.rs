@@ -192,3 +192,158 @@ fn cli_003_sensors_and_network_name_the_presets() {
         other => panic!("{other:?}"),
     }
 }
+
+/// The arguments `--config <manifest>[#record]` expands to for `sub`, parsed.
+fn from_manifest(sub: &[&str], spec: &str) -> crate::Cli {
+    let mut args = vec!["aeronav"];
+    args.extend_from_slice(sub);
+    args.extend(["--config", spec]);
+    let expanded = expand(os(&args)).unwrap_or_else(|e| panic!("{spec}: {e}"));
+    crate::Cli::try_parse_from(expanded).unwrap_or_else(|e| panic!("{spec}: {e}"))
+}
+
+/// CLI-005: a run record (`run_record`, what training, calibration and `paper` write into a
+/// manifest) read back by `--config FILE.json[#key.path]` gives the arguments typed, switches,
+/// lists and negative numbers included; a record of another subcommand, a missing record and a
+/// record without a config are errors naming the record.
+#[test]
+fn cli_005_a_manifest_run_record_reads_back_as_the_command_line() {
+    use aeronav::config_file::run_record;
+    let train = [
+        "aeronav",
+        "train",
+        "--method",
+        "ta-ppo",
+        "--obs-norm",
+        "--kl-to-start",
+        "1",
+        "--seeds",
+        "1,2",
+        "--timesteps=10240",
+        "--out",
+        "/tmp/x",
+        "--bc-near-goal-weight=-3",
+        "--bc-near-goal-m",
+        "1.5",
+    ];
+    let calibrate = [
+        "aeronav",
+        "calibrate",
+        "--method",
+        "ta-ppo-no-lstm",
+        "--episodes",
+        "9",
+    ];
+    let manifest = serde_json::json!({
+        "run": run_record(&os(&train)),
+        "calibration": { "run": run_record(&os(&calibrate)) },
+        "evaluation": { "note": "no run here" },
+    });
+    assert_eq!(manifest["run"]["subcommand"], "train");
+    assert_eq!(manifest["run"]["config"]["obs-norm"], true);
+    assert_eq!(manifest["run"]["config"]["bc-near-goal-weight"], "-3");
+    let p = file("m.manifest.json", &manifest.to_string());
+    let path = p.to_str().expect("utf-8");
+    let typed = |args: &[&str]| crate::Cli::try_parse_from(os(args)).expect("typed flags parse");
+    assert_eq!(
+        format!("{:?}", from_manifest(&["train"], path).command),
+        format!("{:?}", typed(&train).command)
+    );
+    let cal = format!("{path}#calibration.run");
+    assert_eq!(
+        format!("{:?}", from_manifest(&["calibrate"], &cal).command),
+        format!("{:?}", typed(&calibrate).command)
+    );
+    // The command line still overrides the record.
+    let over =
+        expand(os(&["aeronav", "train", "--config", path, "--seeds", "7"])).expect("expands");
+    match crate::Cli::try_parse_from(over).expect("parses").command {
+        crate::Command::Train(a) => assert_eq!(a.seeds, vec![7]),
+        other => panic!("{other:?}"),
+    }
+    let err = |args: &[&str]| expand(os(args)).expect_err("refused").to_string();
+    let wrong = err(&["aeronav", "calibrate", "--config", path]);
+    assert!(
+        wrong.contains("`aeronav train`, not of `aeronav calibrate`"),
+        "{wrong}"
+    );
+    let missing = err(&[
+        "aeronav",
+        "train",
+        "--config",
+        &format!("{path}#nothing.run"),
+    ]);
+    assert!(missing.contains("no run record `nothing.run`"), "{missing}");
+    let empty = err(&[
+        "aeronav",
+        "paper",
+        "--config",
+        &format!("{path}#evaluation"),
+    ]);
+    assert!(empty.contains("evaluation"), "{empty}");
+}
+
+/// CLI-005: every shipped manifest's records parse as the command that made its file: the
+/// training run names the manifest's method, timesteps and shipped seed (and, for PPO, its KL
+/// anchor and input normalization); the calibration run names the method; the evaluation run
+/// the page's episodes and first seed.
+#[test]
+fn cli_005_shipped_manifests_parse_from_their_run_records() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/weights");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).expect("the shipped weights") {
+        let p = entry.expect("entry").path();
+        let Some(name) = p.to_str().filter(|n| n.ends_with(".manifest.json")) else {
+            continue;
+        };
+        seen += 1;
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).expect("read")).expect("JSON");
+        assert!(
+            m.get("command").is_none(),
+            "{name}: a run record, not a command string"
+        );
+        let method = m["method"].as_str().expect("method");
+        let shipped_seed = m["shipped_seed"].as_u64().expect("shipped seed");
+        let timesteps = m["timesteps"].as_u64().expect("timesteps");
+        let sub = m["run"]["subcommand"].as_str().expect("a run record");
+        match from_manifest(&[sub], name).command {
+            crate::Command::Train(a) => {
+                // ta-ppo-no-fdrm is written by the ta-ppo run itself.
+                let trained = if m.get("derived_from").is_some() {
+                    "ta-ppo"
+                } else {
+                    method
+                };
+                assert_eq!(a.method.as_deref(), Some(trained), "{name}");
+                assert_eq!(a.timesteps, timesteps, "{name}");
+                assert!(a.seeds.contains(&shipped_seed), "{name}");
+                assert_eq!(a.kl_to_start, m["ppo"]["kl_to_start"].as_f64(), "{name}");
+                assert_eq!(a.obs_norm, !m["config"]["obs_norm"].is_null(), "{name}");
+            }
+            crate::Command::TrainSac(a) => {
+                assert_eq!(method, "sac-cnn");
+                assert_eq!(a.timesteps, timesteps, "{name}");
+                assert!(a.seeds.contains(&shipped_seed), "{name}");
+            }
+            other => panic!("{name}: {other:?}"),
+        }
+        if m["calibration"].is_object() {
+            match from_manifest(&["calibrate"], &format!("{name}#calibration.run")).command {
+                crate::Command::Calibrate(a) => assert_eq!(a.method, method, "{name}"),
+                other => panic!("{name}: {other:?}"),
+            }
+        }
+        match from_manifest(&["paper"], &format!("{name}#evaluation.run")).command {
+            crate::Command::Paper(a) => {
+                assert_eq!(
+                    Some(a.episodes as u64),
+                    m["evaluation"]["episodes"].as_u64()
+                );
+                assert_eq!(Some(a.seed), m["evaluation"]["first_seed"].as_u64());
+            }
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+    assert_eq!(seen, 7, "every shipped manifest");
+}

@@ -91,6 +91,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    config_file::set_invocation(&args);
     let cli = Cli::parse_from(args);
     if let Some(path) = &cli.config {
         // Only a `--config` that `expand` could not read as one reaches clap (not UTF-8).

@@ -174,11 +174,8 @@ pub fn run(args: &PaperArgs) -> Result<Vec<PathBuf>, SilError> {
     };
     let mut files = paper::write_results(&inputs, &args.out, &args.figures)?;
     if args.write_manifests {
-        let command = format!(
-            "cargo run --release -- {}",
-            cmdline.get(1..).unwrap_or_default().join(" ")
-        );
-        files.extend(paper::write_manifest_evaluations(&inputs, &command)?);
+        let invocation = aeronav::config_file::invocation_record();
+        files.extend(paper::write_manifest_evaluations(&inputs, &invocation)?);
     }
     println!(
         "{} episodes ({} flown now, {} read back from {}) in {wall_s:.1} s",

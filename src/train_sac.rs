@@ -163,7 +163,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), TrainError> {
         checkpoint_dir: args.checkpoints.clone(),
         resume: args.resume,
         checkpoint_every: args.checkpoint_every,
-        command: std::env::args().collect::<Vec<_>>().join(" "),
+        run_record: aeronav::config_file::invocation_record(),
         commit: env!("AERONAV_BUILD_COMMIT").to_string(),
         teacher_approach: args.teacher_approach,
         select_episodes: args.select_episodes,

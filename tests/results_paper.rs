@@ -609,7 +609,8 @@ fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
             ..Provenance::default()
         },
     };
-    let written = paper::write_manifest_evaluations(&inputs, "aeronav paper --x").expect("written");
+    let invocation = serde_json::json!({ "subcommand": "paper", "config": { "x": true } });
+    let written = paper::write_manifest_evaluations(&inputs, &invocation).expect("written");
     assert_eq!(written, vec![manifest.clone()], "mpc has no manifest");
     let bytes = fs::read(&manifest).expect("read");
     let after: serde_json::Value = serde_json::from_slice(&bytes).expect("json");
@@ -624,7 +625,7 @@ fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
     let ev = &after[paper::MANIFEST_EVALUATION];
     assert_eq!(ev["episodes"], 2);
     assert_eq!(ev["first_seed"], 21);
-    assert_eq!(ev["command"], "aeronav paper --x");
+    assert_eq!(ev["run"], invocation);
     assert_eq!(ev["commit"], "abc");
     assert_eq!(ev["collided"], n(Outcome::Collision));
     assert_eq!(ev["truncated"], n(Outcome::Truncated));
@@ -654,7 +655,7 @@ fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
         .remove(paper::MANIFEST_EVALUATION);
     assert_eq!(kept, before, "the training fields are kept");
 
-    paper::write_manifest_evaluations(&inputs, "aeronav paper --x").expect("again");
+    paper::write_manifest_evaluations(&inputs, &invocation).expect("again");
     assert_eq!(
         fs::read(&manifest).expect("read"),
         bytes,
@@ -662,7 +663,7 @@ fn res_006_manifest_evaluation_is_the_campaigns_figures_of_those_files() {
     );
 
     fs::write(&manifest, "[1, 2]").expect("write");
-    assert!(paper::write_manifest_evaluations(&inputs, "x").is_err());
+    assert!(paper::write_manifest_evaluations(&inputs, &invocation).is_err());
     assert_eq!(fs::read_to_string(&manifest).expect("read"), "[1, 2]");
     fs::remove_dir_all(&weights).ok();
 }

@@ -16,8 +16,13 @@ pub fn file_digest(path: &Path) -> String {
 /// outcome counts, success with its interval, recovery, detection per fault
 /// type, latency, and which flights and files these are: the flight key, and FNV-1a 64 of the
 /// weights and of the calibration, so that a reader can tell whether the figures belong to the
-/// files beside the manifest. `command` is the command that flew them.
-pub fn manifest_evaluation(inp: &PaperInputs, run: &MethodRun, command: &str) -> serde_json::Value {
+/// files beside the manifest. `invocation` is the run record of the command that flew them
+/// (`aeronav paper --config <manifest>#evaluation.run` reads it back).
+pub fn manifest_evaluation(
+    inp: &PaperInputs,
+    run: &MethodRun,
+    invocation: &serde_json::Value,
+) -> serde_json::Value {
     let c = &inp.result.config;
     let m = run.summary.method;
     let count = |o: Outcome| run.metrics.iter().filter(|x| x.outcome == o).count();
@@ -47,7 +52,7 @@ pub fn manifest_evaluation(inp: &PaperInputs, run: &MethodRun, command: &str) ->
             c.seed,
             c.seed.wrapping_add(c.episodes as u64).wrapping_sub(1)
         ),
-        "command": command,
+        "run": invocation,
         "commit": inp.provenance.commit,
         "machine": inp.provenance.machine,
         "date": inp.provenance.date,
@@ -79,7 +84,7 @@ pub fn manifest_evaluation(inp: &PaperInputs, run: &MethodRun, command: &str) ->
 /// it.
 pub fn write_manifest_evaluations(
     inp: &PaperInputs,
-    command: &str,
+    invocation: &serde_json::Value,
 ) -> Result<Vec<PathBuf>, SilError> {
     let mut written = Vec::new();
     for mr in &inp.result.methods {
@@ -91,7 +96,7 @@ pub fn write_manifest_evaluations(
         if set_manifest_field(
             &path,
             MANIFEST_EVALUATION,
-            manifest_evaluation(inp, run, command),
+            manifest_evaluation(inp, run, invocation),
         )? {
             written.push(path);
         }

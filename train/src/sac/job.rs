@@ -36,8 +36,9 @@ pub struct JobConfig {
     pub resume: bool,
     /// A checkpoint (and the CSV) every this many online steps.
     pub checkpoint_every: u64,
-    /// The command line, for the manifest.
-    pub command: String,
+    /// The run record of the command line (the subcommand and its flags as typed), for the
+    /// manifest: `aeronav train-sac --config <manifest>` reads it back.
+    pub run_record: serde_json::Value,
     /// The source commit, for the manifest.
     pub commit: String,
     /// The warm-start teacher MPC's final approach.
@@ -86,7 +87,8 @@ struct Manifest<'a> {
     shipped_seed: u64,
     shipped_because: &'static str,
     commit: &'a str,
-    command: &'a str,
+    #[serde(rename = "run")]
+    run_record: &'a serde_json::Value,
     timesteps_to_800: Option<u64>,
     train_wall_s: f64,
     log: Vec<String>,
@@ -241,7 +243,7 @@ pub fn run_job(
             "most successful of the candidates on the selection flights (SIL on training seeds, train::select; no evaluation seed was looked at)"
         },
         commit: &job.commit,
-        command: &job.command,
+        run_record: &job.run_record,
         timesteps_to_800: t800,
         train_wall_s: started.elapsed().as_secs_f64(),
         log: summaries.iter().map(|s| s.log.clone()).collect(),

@@ -183,16 +183,21 @@ fn flags(spec: &Path, subcommand: &str) -> Result<Vec<(String, Option<String>)>,
         _ => (spec.to_path_buf(), None),
     };
     if file.extension().is_some_and(|e| e == "json") {
-        let text = text_of(&file)?;
-        let table = record_table(
-            &text,
-            &file,
-            record.as_deref().unwrap_or(RECORD),
-            subcommand,
-        )?;
-        return flags_of_table(&table, &file);
+        let key = record.as_deref().unwrap_or(RECORD);
+        return flags_of_record(&text_of(&file)?, &file, key, subcommand);
     }
     flags_of(&text_of(&file)?, &file)
+}
+
+/// The (flag, value) pairs of a manifest's run record at the dotted `key`, which must be a run
+/// of `subcommand`; `path` only names the file in errors.
+pub fn flags_of_record(
+    text: &str,
+    path: &Path,
+    key: &str,
+    subcommand: &str,
+) -> Result<Vec<(String, Option<String>)>, ConfigError> {
+    flags_of_table(&record_table(text, path, key, subcommand)?, path)
 }
 
 /// A manifest's run record at the dotted `key`, for `subcommand`, as a config table.

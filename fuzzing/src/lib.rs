@@ -44,10 +44,12 @@ pub fn calibration(data: &[u8]) {
     }
 }
 
-/// A `--config` TOML file.
+/// A `--config` TOML file, and the same bytes as a manifest's run record.
 pub fn config_file(data: &[u8]) {
     if let Ok(text) = std::str::from_utf8(data) {
         let _ = aeronav::config_file::flags_of(text, Path::new("fuzz.toml"));
+        let manifest = Path::new("fuzz.manifest.json");
+        let _ = aeronav::config_file::flags_of_record(text, manifest, "run", "train");
     }
 }
 

@@ -73,6 +73,10 @@ pub struct SilArgs {
     /// An episode takes its flight time (120 s at full length: see --max-steps).
     #[arg(long)]
     pub realtime: bool,
+    /// The per-cycle telemetry's format: `parquet` (typed, compressed columns:
+    /// telemetry.parquet) or `csv` (the same columns as text: telemetry.csv).
+    #[arg(long, default_value = "parquet")]
+    pub telemetry: String,
 }
 
 /// Options of `aeronav merge`.
@@ -87,13 +91,17 @@ pub struct MergeArgs {
     /// Weights folder, if not the one the shards flew from.
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// The per-cycle telemetry's format: `parquet` or `csv` (as `aeronav sil --telemetry`).
+    #[arg(long, default_value = "parquet")]
+    pub telemetry: String,
 }
 
 /// Merges shard folders into the report the unsharded campaign writes.
 pub fn merge(args: &MergeArgs) -> Result<(), SilError> {
+    let format = report::TelemetryFormat::parse(&args.telemetry)?;
     let merged = sim_harness::sil::shard::merge(&args.shards, args.weights.as_deref())?;
     print!("{}", report::terminal_table(&merged.result));
-    let files = report::write_report(&merged.result, &args.out, merged.threads)?;
+    let files = report::write_report(&merged.result, &args.out, merged.threads, format)?;
     println!(
         "\nmerged {} shards of campaign {}; report written to {}:",
         merged.manifests.len(),
@@ -267,6 +275,8 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
         return run_shard(args, Shard::parse(s)?);
     }
     let cfg = config(args)?;
+    // Before anything flies: a misspelt format is no reason to lose a campaign.
+    let format = report::TelemetryFormat::parse(&args.telemetry)?;
     check_writable(&args.out)?;
     let flyable = cfg
         .methods
@@ -299,7 +309,7 @@ pub fn run(args: &SilArgs) -> Result<(), SilError> {
     if let Some(table) = report_budget::markdown(&result) {
         println!("\nLatency budget (wall clock):\n{table}");
     }
-    let files = report::write_report(&result, &args.out, threads)?;
+    let files = report::write_report(&result, &args.out, threads, format)?;
     println!(
         "\n{} episodes in {:.1} s; report written to {}:",
         flyable * cfg.episodes,

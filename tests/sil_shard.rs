@@ -136,13 +136,19 @@ fn sil_031_merged_shards_equal_the_unsharded_report() {
     let cfg = spec.config(&weights, true).expect("valid spec");
     let whole = run_campaign(&cfg, &|_| {}).expect("unsharded run");
     let a = tmp("report-whole");
-    report::write_report(&whole, &a, 2).expect("report");
+    report::write_report(&whole, &a, 2, report::TelemetryFormat::Parquet).expect("report");
 
     let dirs = run_shards(&spec, &weights, 3, "s");
     let merged = shard::merge(&dirs, None).expect("merge");
     assert_eq!(merged.threads, 2);
     let b = tmp("report-merged");
-    report::write_report(&merged.result, &b, merged.threads).expect("merged report");
+    report::write_report(
+        &merged.result,
+        &b,
+        merged.threads,
+        report::TelemetryFormat::Parquet,
+    )
+    .expect("merged report");
 
     assert_eq!(files(&a), files(&b));
     assert!(files(&a).contains(&"trajectory_mpc-fdir.png".to_string()));
@@ -205,7 +211,7 @@ fn sil_031_merged_shards_equal_the_unsharded_report() {
         }
     }
     let c = tmp("report-joined");
-    report::write_report(&joined, &c, 2).expect("joined report");
+    report::write_report(&joined, &c, 2, report::TelemetryFormat::Parquet).expect("joined report");
     for name in files(&b) {
         assert!(
             fs::read(b.join(&name)).ok() == fs::read(c.join(&name)).ok(),

@@ -10,6 +10,7 @@ use sim_harness::sil::campaign::CampaignResult;
 use sim_harness::sil::error::SilError;
 use sim_harness::sil::metrics::{MethodSummary, Recovery};
 use sim_harness::sil::telemetry::csv_header;
+use sim_harness::sil::telemetry_parquet::ParquetTelemetry;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".to_string(), |x| format!("{x:.digits$}"))
@@ -233,11 +234,49 @@ pub fn write_telemetry(result: &CampaignResult, path: &Path) -> Result<(), SilEr
     w.flush().map_err(&err)
 }
 
-/// Writes the whole report folder; returns the files written.
+/// Writes the telemetry of every cycle of every episode as Parquet: the CSV's columns, typed
+/// (`sim_harness::sil::telemetry_parquet`).
+pub fn write_telemetry_parquet(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
+    let mut w = ParquetTelemetry::create(path)?;
+    for m in &result.methods {
+        let Ok(run) = &m.status else { continue };
+        for ep in &run.episodes {
+            w.episode(m.method.name(), ep.seed, &ep.rows)?;
+        }
+    }
+    w.finish()
+}
+
+/// The per-cycle telemetry's file format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TelemetryFormat {
+    /// `telemetry.parquet`: typed columns, compressed (a tenth of the CSV's size).
+    #[default]
+    Parquet,
+    /// `telemetry.csv`: the same columns as text.
+    Csv,
+}
+
+impl TelemetryFormat {
+    /// Reads `parquet` or `csv`.
+    pub fn parse(name: &str) -> Result<Self, SilError> {
+        match name {
+            "parquet" => Ok(TelemetryFormat::Parquet),
+            "csv" => Ok(TelemetryFormat::Csv),
+            other => Err(SilError::InvalidParameter {
+                field: "telemetry",
+                reason: format!("`{other}` is not parquet or csv"),
+            }),
+        }
+    }
+}
+
+/// Writes the whole report folder, the telemetry in `format`; returns the files written.
 pub fn write_report(
     result: &CampaignResult,
     out: &Path,
     threads: usize,
+    format: TelemetryFormat,
 ) -> Result<Vec<PathBuf>, SilError> {
     fs::create_dir_all(out).map_err(io_err(out))?;
     let mut files = Vec::new();
@@ -250,8 +289,18 @@ pub fn write_report(
     let eps = out.join("episodes.csv");
     write_file(&eps, &episodes_csv(result))?;
     files.push(eps);
-    let tel = out.join("telemetry.csv");
-    write_telemetry(result, &tel)?;
+    let tel = match format {
+        TelemetryFormat::Parquet => {
+            let tel = out.join("telemetry.parquet");
+            write_telemetry_parquet(result, &tel)?;
+            tel
+        }
+        TelemetryFormat::Csv => {
+            let tel = out.join("telemetry.csv");
+            write_telemetry(result, &tel)?;
+            tel
+        }
+    };
     files.push(tel);
     files.extend(crate::plots::write_figures(result, out)?);
     files.extend(crate::budget::write(result, out)?);

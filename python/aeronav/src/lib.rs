@@ -16,6 +16,7 @@ mod raw_env;
 mod raw_vec;
 mod replay;
 mod rollout;
+mod telemetry;
 
 /// The extension module.
 #[pymodule]
@@ -30,6 +31,8 @@ fn _aeronav(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<flight::FlightSoftware>()?;
     m.add_function(wrap_pyfunction!(flight::rust_fly, m)?)?;
     m.add_function(wrap_pyfunction!(replay::write_replay, m)?)?;
+    m.add_function(wrap_pyfunction!(telemetry::write_telemetry, m)?)?;
+    m.add("TELEMETRY_COLUMNS", telemetry::column_names())?;
     m.add_function(wrap_pyfunction!(rollout::rust_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(rollout::rust_bench, m)?)?;
     m.add("AeroNavError", py.get_type::<errors::AeroNavError>())?;

@@ -19,6 +19,7 @@ pub mod record;
 pub mod shard;
 pub mod spec;
 pub mod telemetry;
+pub mod telemetry_parquet;
 pub mod upset;
 
 pub use campaign::{run_campaign, CampaignConfig, CampaignResult, MethodResult};

@@ -12,6 +12,7 @@ import gymnasium
 from aeronav._aeronav import (
     ACTION_DIM,
     FRAME_FIELDS,
+    TELEMETRY_COLUMNS,
     AeroNavError,
     EpisodeOverError,
     InvalidConfigError,
@@ -27,6 +28,7 @@ from aeronav.flight import (
     resolve_weights_dir,
     rust_fly,
     write_replay,
+    write_telemetry,
 )
 from aeronav.vector import AeroNavVectorEnv
 
@@ -36,6 +38,7 @@ __all__ = [
     "ACTION_DIM",
     "ENV_ID",
     "FRAME_FIELDS",
+    "TELEMETRY_COLUMNS",
     "AeroNavEnv",
     "AeroNavError",
     "AeroNavVectorEnv",
@@ -52,6 +55,7 @@ __all__ = [
     "rust_fly",
     "rust_rollout",
     "write_replay",
+    "write_telemetry",
 ]
 
 

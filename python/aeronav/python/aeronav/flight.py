@@ -17,6 +17,7 @@ from aeronav._aeronav import FlightSoftware as _RawFlightSoftware
 from aeronav._aeronav import RawEnv
 from aeronav._aeronav import rust_fly as _raw_rust_fly
 from aeronav._aeronav import write_replay as _raw_write_replay
+from aeronav._aeronav import write_telemetry as _raw_write_telemetry
 
 #: The shipped weights, packaged in the wheel beside this file (in the source tree a link to the
 #: repository's ``models/weights``).
@@ -63,6 +64,21 @@ def write_replay(
     ``preset``, ``faults``, ``randomize`` and ``max_steps``, as for ``make``. Returns ``cycles``,
     ``outcome``, ``messages`` and ``bytes``."""
     return _raw_write_replay(
+        method, seed, os.fspath(path), weights_dir=resolve_weights_dir(weights_dir), **kwargs
+    )
+
+
+def write_telemetry(
+    method: str,
+    seed: int,
+    path: str | os.PathLike,
+    weights_dir: str | os.PathLike | None = None,
+    **kwargs,
+) -> int:
+    """Flies ``method`` on ``seed`` (the Rust SIL executive) and writes its per-cycle telemetry
+    to ``path`` as Parquet, the columns ``aeronav sil`` writes (``TELEMETRY_COLUMNS``); returns
+    the number of cycles. ``kwargs`` as for ``write_replay``."""
+    return _raw_write_telemetry(
         method, seed, os.fspath(path), weights_dir=resolve_weights_dir(weights_dir), **kwargs
     )
 

@@ -1,0 +1,53 @@
+//! `aeronav._aeronav.write_telemetry`: one episode flown by the Rust SIL executive, its
+//! per-cycle telemetry written as the campaigns write it (Parquet, the CSV's columns typed;
+//! `sim_harness::sil::telemetry_parquet`).
+
+use std::path::PathBuf;
+
+use pyo3::prelude::*;
+use sim_harness::sil::telemetry_parquet::ParquetTelemetry;
+use sim_harness::sil::Method;
+
+use crate::config::Spec;
+use crate::errors::{invalid, AeroNavError};
+use crate::flight::{sil_config, sil_err};
+
+/// `write_telemetry(method, seed, path, weights_dir, preset=..., faults=..., ...)`: flies the
+/// episode and writes its telemetry to `path` as Parquet; returns the number of cycles.
+#[pyfunction]
+#[pyo3(signature = (method, seed, path, weights_dir, preset="train", faults=None,
+                    randomize=true, max_steps=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn write_telemetry(
+    py: Python<'_>,
+    method: &str,
+    seed: u64,
+    path: PathBuf,
+    weights_dir: &str,
+    preset: &str,
+    faults: Option<&Bound<'_, PyAny>>,
+    randomize: bool,
+    max_steps: Option<u32>,
+) -> PyResult<usize> {
+    let method = Method::parse(method).map_err(|e| invalid(e.to_string()))?;
+    let spec = Spec::new(preset, faults, randomize, max_steps, None, None)?;
+    let cfg = sil_config(&spec.cfg, weights_dir);
+    let episode = py
+        .detach(|| sim_harness::sil::run_episode(method, &cfg, seed))
+        .map_err(sil_err)?;
+    py.detach(|| {
+        let mut w = ParquetTelemetry::create(&path)?;
+        w.episode(method.name(), seed, &episode.rows)?;
+        w.finish()
+    })
+    .map_err(|e| AeroNavError::new_err(e.to_string()))?;
+    Ok(episode.rows.len())
+}
+
+/// The telemetry's column names, in order (the CSV header's).
+pub fn column_names() -> Vec<String> {
+    sim_harness::sil::telemetry_parquet::columns()
+        .into_iter()
+        .map(|(n, _)| n)
+        .collect()
+}

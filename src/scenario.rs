@@ -338,9 +338,10 @@ pub fn render(report: &ScenarioReport) -> String {
     s
 }
 
-/// Header of the telemetry CSV.
-pub const CSV_HEADER: &str = "cycle,time_s,mode,source,fault_latched,attributed_channel,score,tau,\
-score_lidar,score_rgbd,score_imu,score_radiation,fx,fy,fz,tx,ty,tz";
+/// Header of the telemetry CSV: the SIL telemetry's column names (`sim_harness::sil::telemetry`)
+/// for the same quantities, and the core's attribution, which only this one has.
+pub const CSV_HEADER: &str = "cycle,t_s,mode,source,latched,attributed_channel,score,tau,\
+score_lidar,score_rgbd,score_imu,score_radiation,cmd_fx,cmd_fy,cmd_fz,cmd_tx,cmd_ty,cmd_tz";
 
 /// One telemetry frame as a CSV row matching [`CSV_HEADER`].
 pub fn csv_row(f: &TelemetryFrame) -> String {
@@ -373,6 +374,24 @@ pub fn csv_row(f: &TelemetryFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// CLI-006: the scenario's telemetry speaks the SIL telemetry's vocabulary: every column but
+    /// the core's own attribution is a column of `aeronav sil`'s telemetry, and each row has one
+    /// value per column.
+    #[test]
+    fn cli_006_scenario_columns_are_the_sil_telemetrys() {
+        let sil = sim_harness::sil::telemetry::csv_header();
+        let sil: Vec<&str> = sil.split(',').collect();
+        for col in CSV_HEADER.split(',') {
+            assert!(col == "attributed_channel" || sil.contains(&col), "{col}");
+        }
+        let r = run(&Script::standard(), 7).expect("valid script");
+        let cols = CSV_HEADER.split(',').count();
+        assert!(r
+            .telemetry
+            .iter()
+            .all(|f| csv_row(f).split(',').count() == cols));
+    }
 
     /// The standard script visits every mode in the designed order and is deterministic.
     #[test]

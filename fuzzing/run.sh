@@ -15,7 +15,7 @@ RUNS=${RUNS:-1000000}
 SECONDS_EACH=${SECONDS_EACH:-600}
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-    targets=(weights calibration config_file episode_record shard_manifest fsw_abi stack_abi)
+    targets=(weights calibration config_file config_record episode_record shard_manifest fsw_abi stack_abi)
 fi
 cargo +nightly fuzz build --fuzz-dir fuzzing/libfuzzer -O
 mkdir -p target/fuzz

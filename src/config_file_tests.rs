@@ -299,10 +299,7 @@ fn cli_005_shipped_manifests_parse_from_their_run_records() {
         seen += 1;
         let m: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&p).expect("read")).expect("JSON");
-        assert!(
-            m.get("command").is_none(),
-            "{name}: a run record, not a command string"
-        );
+        assert!(m.get("command").is_none(), "{name}: the run is a record");
         let method = m["method"].as_str().expect("method");
         let shipped_seed = m["shipped_seed"].as_u64().expect("shipped seed");
         let timesteps = m["timesteps"].as_u64().expect("timesteps");

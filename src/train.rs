@@ -396,7 +396,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         runs: args.runs.clone(),
         fresh: args.fresh,
         stop_after: args.stop_after,
-        run: aeronav::config_file::invocation_record(),
+        run_record: aeronav::config_file::invocation_record(),
         // The code that trains: the binary's build commit (build.rs).
         commit: env!("AERONAV_BUILD_COMMIT").to_string(),
     })

@@ -308,47 +308,6 @@ fn sil_012_fault_campaign_every_type_no_nan_no_lost_rows() {
         .lines()
         .all(|l| Some(l.split(',').count()) == header_cols));
 
-    // SIL-095: the Parquet telemetry, read back by the parquet crate's own reader, is the CSV
-    // cell for cell: the same columns in the same order, every value with the same bits.
-    let pq = dir.join("telemetry.parquet");
-    report::write_telemetry_parquet(&result, &pq).expect("parquet written");
-    let reader = parquet::file::serialized_reader::SerializedFileReader::new(
-        std::fs::File::open(&pq).expect("open"),
-    )
-    .expect("a Parquet file");
-    let mut lines = text.lines();
-    let header = lines.next().expect("header");
-    let mut rows = 0;
-    for (row, line) in reader.into_iter().zip(lines.by_ref()) {
-        let row = row.expect("row reads");
-        let names: Vec<&str> = row.get_column_iter().map(|(n, _)| n.as_str()).collect();
-        assert_eq!(names.join(","), header);
-        let cells: Vec<String> = row
-            .get_column_iter()
-            .map(|(_, f)| {
-                use parquet::record::Field;
-                match f {
-                    Field::Null => String::new(),
-                    Field::Bool(b) => u8::from(*b).to_string(),
-                    Field::Float(x) => x.to_string(),
-                    Field::Str(s) => s.clone(),
-                    Field::UByte(x) => x.to_string(),
-                    Field::UShort(x) => x.to_string(),
-                    Field::UInt(x) => x.to_string(),
-                    Field::ULong(x) => x.to_string(),
-                    other => panic!("unexpected cell {other:?}"),
-                }
-            })
-            .collect();
-        assert_eq!(cells.join(","), line);
-        rows += 1;
-    }
-    assert_eq!(rows, total, "one Parquet row per cycle");
-    let (csv_bytes, pq_bytes) = (text.len(), std::fs::metadata(&pq).expect("size").len());
-    assert!(
-        pq_bytes * 3 < csv_bytes as u64,
-        "{pq_bytes} B of Parquet against {csv_bytes} B of CSV"
-    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

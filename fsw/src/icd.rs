@@ -483,18 +483,20 @@ pub enum CommandSource {
     Mpc = 3,
 }
 
-impl CommandSource {
-    /// The source of a telemetry code; `None` for a code no source has.
-    pub const fn from_code(code: u8) -> Option<Self> {
+impl TryFrom<u8> for CommandSource {
+    type Error = UnknownCode;
+    fn try_from(code: u8) -> Result<Self, Self::Error> {
         match code {
-            0 => Some(CommandSource::Zero),
-            1 => Some(CommandSource::Policy),
-            2 => Some(CommandSource::Safe),
-            3 => Some(CommandSource::Mpc),
-            _ => None,
+            0 => Ok(CommandSource::Zero),
+            1 => Ok(CommandSource::Policy),
+            2 => Ok(CommandSource::Safe),
+            3 => Ok(CommandSource::Mpc),
+            _ => Err(UnknownCode(code)),
         }
     }
+}
 
+impl CommandSource {
     /// Short name for tables and logs.
     pub const fn name(self) -> &'static str {
         match self {

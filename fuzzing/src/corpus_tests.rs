@@ -200,6 +200,10 @@ fn fuz_001_the_readers_accept_their_seeds() {
         let r = aeronav::config_file::flags_of(&text(&b), &p);
         assert!(r.is_ok(), "{}: {:?}", p.display(), r.err());
     }
+    for (b, p) in seeds("config_record") {
+        let r = aeronav::config_file::flags_of_record(&text(&b), &p, "run", "train");
+        assert!(r.is_ok(), "{}: {:?}", p.display(), r.err());
+    }
     for (b, p) in seeds("shard_manifest") {
         let r = sim_harness::sil::shard::parse_manifest(&text(&b), &p);
         assert!(r.is_ok(), "{}: {:?}", p.display(), r.err());

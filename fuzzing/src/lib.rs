@@ -18,10 +18,11 @@ mod corpus_tests;
 pub type Target = fn(&[u8]);
 
 /// Every target by the name of its corpus folder and libFuzzer binary.
-pub const TARGETS: [(&str, Target); 7] = [
+pub const TARGETS: [(&str, Target); 8] = [
     ("weights", weights),
     ("calibration", calibration),
     ("config_file", config_file),
+    ("config_record", config_record),
     ("episode_record", episode_record),
     ("shard_manifest", shard_manifest),
     ("fsw_abi", abi::fsw_step),
@@ -44,12 +45,19 @@ pub fn calibration(data: &[u8]) {
     }
 }
 
-/// A `--config` TOML file, and the same bytes as a manifest's run record.
+/// A `--config` TOML file.
 pub fn config_file(data: &[u8]) {
     if let Ok(text) = std::str::from_utf8(data) {
         let _ = aeronav::config_file::flags_of(text, Path::new("fuzz.toml"));
-        let manifest = Path::new("fuzz.manifest.json");
-        let _ = aeronav::config_file::flags_of_record(text, manifest, "run", "train");
+    }
+}
+
+/// A manifest read by `--config FILE.json`: its training run record, and its calibration's.
+pub fn config_record(data: &[u8]) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let path = Path::new("fuzz.manifest.json");
+        let _ = aeronav::config_file::flags_of_record(text, path, "run", "train");
+        let _ = aeronav::config_file::flags_of_record(text, path, "calibration.run", "calibrate");
     }
 }
 

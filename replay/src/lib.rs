@@ -1,6 +1,6 @@
 //! Episode replay for Foxglove: a SIL episode flown again from its seed, every cycle written to
 //! an MCAP file ([`record`]). Ground software, off the flight path: it observes the flight
-//! through [`sim_harness::sil::run_episode_observed`], which flies the same episode bit for bit
+//! through [`sim_harness::sil::executive::fly_observed`], which flies the same episode bit for bit
 //! as a campaign does, and none of the flight crates depends on it.
 //!
 //! What the file holds, topic by topic ([`TOPICS`]; docs/replay.md shows the panels):
@@ -29,7 +29,11 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use sim_harness::error::SimError;
+use sim_harness::sil::executive::fly_observed;
+use sim_harness::sil::record::write_whole;
 use sim_harness::sil::{EpisodeResult, Method, SilConfig, SilError};
+use sim_harness::Env;
 
 pub use recorder::{Recorder, METADATA, TOPICS};
 
@@ -73,7 +77,7 @@ pub struct Replay {
 }
 
 /// Flies `method` on `seed` under `sil` and writes the replay to `path`. The file appears
-/// whole or not at all: it is written beside `path` and renamed when complete.
+/// whole or not at all (`sim_harness::sil::record::write_whole`).
 pub fn record(
     method: Method,
     sil: &SilConfig,
@@ -84,18 +88,10 @@ pub fn record(
         path: path.to_path_buf(),
         source,
     };
-    let partial = path.with_extension("mcap.partial");
-    let file = File::create(&partial).map_err(io)?;
-    let result = write(method, sil, seed, BufWriter::new(file));
-    let (episode, messages) = match result {
-        Ok(done) => done,
-        Err(e) => {
-            // Best effort: the error that stopped the replay is the one to report.
-            let _ = std::fs::remove_file(&partial);
-            return Err(e);
-        }
-    };
-    std::fs::rename(&partial, path).map_err(io)?;
+    let (episode, messages) = write_whole(path, |partial| {
+        let file = File::create(partial).map_err(io)?;
+        write(method, sil, seed, BufWriter::new(file))
+    })?;
     let bytes = std::fs::metadata(path).map_err(io)?.len();
     Ok(Replay {
         episode,
@@ -104,31 +100,24 @@ pub fn record(
     })
 }
 
+/// Flies the episode as `run_episode` does (the same plant, clean twin and reset), the recorder
+/// seeing the reset and then every cycle.
 fn write(
     method: Method,
     sil: &SilConfig,
     seed: u64,
     out: BufWriter<File>,
 ) -> Result<(EpisodeResult, u64), ReplayError> {
-    let mut recorder: Option<Recorder<BufWriter<File>>> = None;
-    let mut out = Some(out);
+    let mut env = Env::new(sil.env.clone()).map_err(SilError::from)?;
+    env.set_clean_twin(true);
+    let (mut obs, reset) = env.reset(seed);
+    let plant = env.plant().ok_or(SilError::Sim(SimError::NotReset))?;
+    let mut recorder = Recorder::new(out, &reset, plant, sil.env.success_radius_m)?;
+    // The observer cannot stop the flight: the first error is kept and the rest skipped.
     let mut failed: Option<ReplayError> = None;
-    let episode = sim_harness::sil::run_episode_observed(method, sil, seed, &mut |view| {
-        if failed.is_some() {
-            return;
-        }
-        if recorder.is_none() {
-            if let Some(w) = out.take() {
-                match Recorder::new(w, view.reset, sil.env.success_radius_m) {
-                    Ok(r) => recorder = Some(r),
-                    Err(e) => failed = Some(e),
-                }
-            }
-        }
-        if let Some(r) = recorder.as_mut() {
-            if let Err(e) = r.cycle(view) {
-                failed = Some(e);
-            }
+    let episode = fly_observed(method, sil, &mut env, &mut obs, reset, seed, &mut |view| {
+        if failed.is_none() {
+            failed = recorder.cycle(view).err();
         }
     })?;
     if let Some(e) = failed {
@@ -143,15 +132,6 @@ fn write(
             format!("{:?}", episode.reset.start_m),
         ),
     ]);
-    let messages = match recorder {
-        Some(r) => r.finish(header, &episode)?,
-        // An episode flies at least one cycle, so the recorder exists; say so if not.
-        None => {
-            return Err(ReplayError::Sil(SilError::InvalidParameter {
-                field: "episode",
-                reason: "no cycle flew".into(),
-            }))
-        }
-    };
+    let messages = recorder.finish(header, &episode)?;
     Ok((episode, messages))
 }

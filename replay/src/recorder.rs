@@ -6,7 +6,7 @@ use std::io::{Seek, Write};
 use fsw::icd::{Channel, CommandSource, MAJOR_FRAME_US, NUM_CHANNELS};
 use fsw::modes::Mode;
 use serde_json::{json, Value};
-use sim_harness::plant::DebrisView;
+use sim_harness::plant::{DebrisView, Plant};
 use sim_harness::sil::{CycleView, EpisodeResult};
 use sim_harness::ResetInfo;
 
@@ -14,7 +14,22 @@ use crate::scene::{self, stamp, VEHICLE};
 use crate::schema::Schema;
 use crate::ReplayError;
 
-/// The replay's topics, each with its schema.
+/// The replay's topics, in [`TOPICS`] order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Topic {
+    Tf,
+    Scene,
+    Lidar,
+    CameraRgb,
+    CameraDepth,
+    Events,
+    Gnc,
+    Mode,
+    Fdir,
+    Vehicle,
+}
+
+/// The replay's topics, each with its schema, indexed by [`Topic`].
 pub const TOPICS: [(&str, Schema); 10] = [
     ("/tf", Schema::FrameTransforms),
     ("/scene", Schema::SceneUpdate),
@@ -50,16 +65,20 @@ pub struct Recorder<W: Write + Seek> {
     last_mode: Option<Mode>,
     last_latched: bool,
     last_faulted: [bool; NUM_CHANNELS],
-    goal_m: [f32; 3],
-    success_radius_m: f32,
-    /// The kinds of the scheduled faults, named in the events.
-    fault_kinds: String,
+    /// Per channel, the kinds of the scheduled faults that hit it, named in its events.
+    fault_kinds: [String; NUM_CHANNELS],
     messages: u64,
 }
 
 impl<W: Write + Seek> Recorder<W> {
-    /// A file with every channel declared.
-    pub fn new(out: W, reset: &ResetInfo, success_radius_m: f32) -> Result<Self, ReplayError> {
+    /// A file with every channel declared and the scene at the reset: every fragment's shape,
+    /// the goal and its beacon, and the vehicle's and the fragments' poses at time 0.
+    pub fn new(
+        out: W,
+        reset: &ResetInfo,
+        plant: &Plant,
+        success_radius_m: f32,
+    ) -> Result<Self, ReplayError> {
         let options = mcap::WriteOptions::new().compression(None).profile("");
         let mut mcap = options.create(out)?;
         let mut channels = [0u16; TOPICS.len()];
@@ -68,33 +87,55 @@ impl<W: Write + Seek> Recorder<W> {
             let id = mcap.add_schema(schema.name(), "jsonschema", &text)?;
             *slot = mcap.add_channel(id, topic, "json", &BTreeMap::new())?;
         }
-        let fault_kinds = reset
-            .faults
-            .iter()
-            .map(|f| f.kind.name())
-            .collect::<Vec<_>>()
-            .join(", ");
-        Ok(Recorder {
+        let fault_kinds = Channel::ALL.map(|c| {
+            let kinds: Vec<&str> = reset
+                .faults
+                .iter()
+                .filter(|f| f.components.iter().any(|k| k.channel == c))
+                .map(|f| f.kind.name())
+                .collect();
+            kinds.join(", ")
+        });
+        let mut r = Recorder {
             mcap,
             channels,
             sequence: 0,
-            path: Vec::new(),
+            path: vec![reset.start_m],
             views: Vec::new(),
             last_mode: None,
             last_latched: false,
             last_faulted: [false; NUM_CHANNELS],
-            goal_m: reset.goal_m,
-            success_radius_m,
             fault_kinds,
             messages: 0,
-        })
+        };
+        plant.debris_views(&mut r.views);
+        let mut entities = scene::debris_entities(0, plant.debris(), &r.views);
+        entities.extend(scene::goal_entities(0, reset.goal_m, success_radius_m));
+        r.publish(
+            Topic::Scene,
+            0,
+            &json!({ "deletions": [], "entities": entities }),
+        )?;
+        r.poses(0, plant)?;
+        Ok(r)
     }
 
-    fn publish(&mut self, topic: usize, time_ns: u64, message: &Value) -> Result<(), ReplayError> {
+    /// The vehicle's and every fragment's pose at `time_ns`.
+    fn poses(&mut self, time_ns: u64, plant: &Plant) -> Result<(), ReplayError> {
+        plant.debris_views(&mut self.views);
+        let mut transforms = vec![scene::transform(time_ns, VEHICLE, &plant.vehicle_pose())];
+        for d in &self.views {
+            let frame = scene::debris_frame(d.index);
+            transforms.push(scene::transform(time_ns, &frame, &d.pose));
+        }
+        self.publish(Topic::Tf, time_ns, &json!({ "transforms": transforms }))
+    }
+
+    fn publish(&mut self, topic: Topic, time_ns: u64, message: &Value) -> Result<(), ReplayError> {
         let data = serde_json::to_vec(message)?;
         self.mcap.write_to_known_channel(
             &mcap::records::MessageHeader {
-                channel_id: self.channels[topic],
+                channel_id: self.channels[topic as usize],
                 sequence: self.sequence,
                 log_time: time_ns,
                 publish_time: time_ns,
@@ -109,7 +150,7 @@ impl<W: Write + Seek> Recorder<W> {
     fn log(&mut self, time_ns: u64, level: u8, message: String) -> Result<(), ReplayError> {
         let m = json!({ "timestamp": stamp(time_ns), "level": level, "message": message,
             "name": "aeronav", "file": "", "line": 0 });
-        self.publish(5, time_ns, &m)
+        self.publish(Topic::Events, time_ns, &m)
     }
 
     /// Writes one cycle: the frame the stack saw and its decision at the cycle's start, the
@@ -118,48 +159,37 @@ impl<W: Write + Seek> Recorder<W> {
         let row = v.row;
         let t_ns = u64::from(row.cycle) * u64::from(MAJOR_FRAME_US) * 1_000;
         let after_ns = t_ns + u64::from(MAJOR_FRAME_US) * 1_000;
-        v.plant.debris_views(&mut self.views);
-        if row.cycle == 0 {
-            let mut entities = scene::debris_entities(t_ns, v.plant.debris(), &self.views);
-            entities.extend(scene::goal_entities(
-                t_ns,
-                self.goal_m,
-                self.success_radius_m,
-            ));
-            self.publish(1, t_ns, &json!({ "deletions": [], "entities": entities }))?;
-        }
-
-        let mut transforms = vec![scene::transform(after_ns, VEHICLE, &v.plant.vehicle_pose())];
-        for d in &self.views {
-            transforms.push(scene::transform(
-                after_ns,
-                &scene::debris_frame(d.index),
-                &d.pose,
-            ));
-        }
-        self.publish(0, after_ns, &json!({ "transforms": transforms }))?;
+        self.poses(after_ns, v.plant)?;
         self.path.push(row.position_m);
         if row.cycle % TRAJECTORY_EVERY == 0 {
             let line = scene::trajectory_entity(after_ns, &self.path);
-            self.publish(1, after_ns, &json!({ "deletions": [], "entities": [line] }))?;
+            self.publish(
+                Topic::Scene,
+                after_ns,
+                &json!({ "deletions": [], "entities": [line] }),
+            )?;
         }
         let vehicle = scene::vehicle_entity(t_ns, row.command.force);
-        self.publish(9, t_ns, &json!({ "deletions": [], "entities": [vehicle] }))?;
+        self.publish(
+            Topic::Vehicle,
+            t_ns,
+            &json!({ "deletions": [], "entities": [vehicle] }),
+        )?;
 
         let seen = v.seen;
         if seen.lidar_fresh && seen.lidar.valid {
-            self.publish(2, t_ns, &point_cloud(t_ns, &seen.lidar.points))?;
+            self.publish(Topic::Lidar, t_ns, &point_cloud(t_ns, &seen.lidar.points))?;
         }
         if seen.camera_fresh && seen.camera.valid {
             let (rgb, depth) = images(t_ns, &seen.camera)?;
-            self.publish(3, t_ns, &rgb)?;
-            self.publish(4, t_ns, &depth)?;
+            self.publish(Topic::CameraRgb, t_ns, &rgb)?;
+            self.publish(Topic::CameraDepth, t_ns, &depth)?;
         }
 
         let f = row.command.force;
         let q = row.command.torque;
         self.publish(
-            6,
+            Topic::Gnc,
             t_ns,
             &json!({
                 "cycle": row.cycle,
@@ -175,9 +205,9 @@ impl<W: Write + Seek> Recorder<W> {
                 "mpc_status": row.mpc_status,
             }),
         )?;
-        let source = CommandSource::from_code(row.source).map_or("unknown", CommandSource::name);
+        let source = CommandSource::try_from(row.source).map_or("unknown", CommandSource::name);
         self.publish(
-            7,
+            Topic::Mode,
             t_ns,
             &json!({ "mode": row.mode.name(), "source": source, "latched": row.latched }),
         )?;
@@ -192,7 +222,7 @@ impl<W: Write + Seek> Recorder<W> {
             })
             .collect();
         self.publish(
-            8,
+            Topic::Fdir,
             t_ns,
             &json!({ "score": row.score, "tau": row.tau, "latched": row.latched,
                 "fault_active": row.fault_active, "channels": channels }),
@@ -207,7 +237,7 @@ impl<W: Write + Seek> Recorder<W> {
             let (was, now) = (self.last_faulted[c.index()], row.faulted[c.index()]);
             if was != now {
                 let what = if now { "onset" } else { "cleared" };
-                let kinds = self.fault_kinds.clone();
+                let kinds = self.fault_kinds[c.index()].clone();
                 self.log(
                     t_ns,
                     WARNING,
@@ -233,11 +263,13 @@ impl<W: Write + Seek> Recorder<W> {
             )?;
             self.last_latched = row.latched;
         }
+        // The step's outcome shows in the poses after it.
+        let after_ns = t_ns + u64::from(MAJOR_FRAME_US) * 1_000;
         if row.collided {
-            self.log(t_ns, ERROR, "collision".into())?;
+            self.log(after_ns, ERROR, "collision".into())?;
         }
         if row.success {
-            self.log(t_ns, INFO, "goal reached".into())?;
+            self.log(after_ns, INFO, "goal reached".into())?;
         }
         Ok(())
     }
@@ -250,6 +282,13 @@ impl<W: Write + Seek> Recorder<W> {
         episode: &EpisodeResult,
     ) -> Result<u64, ReplayError> {
         let end_ns = episode.rows.len() as u64 * u64::from(MAJOR_FRAME_US) * 1_000;
+        // The whole path, its last points included.
+        let line = scene::trajectory_entity(end_ns, &self.path);
+        self.publish(
+            Topic::Scene,
+            end_ns,
+            &json!({ "deletions": [], "entities": [line] }),
+        )?;
         let outcome = episode.outcome.name();
         self.log(
             end_ns,
@@ -313,9 +352,9 @@ fn images(t_ns: u64, img: &stack::RgbdImage) -> Result<(Value, Value), ReplayErr
         let mut writer = encoder.write_header().map_err(ReplayError::Png)?;
         writer.write_image_data(&rgb).map_err(ReplayError::Png)?;
     }
-    let colour = json!({ "timestamp": stamp(t_ns), "frame_id": "camera",
+    let colour = json!({ "timestamp": stamp(t_ns), "frame_id": VEHICLE,
         "data": base64::encode(&png_bytes), "format": "png" });
-    let depth = json!({ "timestamp": stamp(t_ns), "frame_id": "camera", "width": img.width,
+    let depth = json!({ "timestamp": stamp(t_ns), "frame_id": VEHICLE, "width": img.width,
         "height": img.height, "encoding": "16UC1", "step": img.width * 2,
         "data": base64::encode(&depth) });
     Ok((colour, depth))

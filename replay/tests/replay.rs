@@ -44,6 +44,7 @@ fn rep_001_replay_reads_back_with_every_topic_and_a_message_per_cycle() {
     let mut per_topic: BTreeMap<String, (String, usize)> = BTreeMap::new();
     let mut first: BTreeMap<String, serde_json::Value> = BTreeMap::new();
     let mut last_time: BTreeMap<String, u64> = BTreeMap::new();
+    let mut first_time: BTreeMap<String, u64> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
         let m = m.expect("every record reads");
         let schema = m
@@ -60,6 +61,7 @@ fn rep_001_replay_reads_back_with_every_topic_and_a_message_per_cycle() {
         assert!(m.log_time >= *t, "{topic} out of order");
         *t = m.log_time;
         first.entry(topic.clone()).or_insert(value);
+        first_time.entry(topic.clone()).or_insert(m.log_time);
         per_topic
             .entry(topic)
             .or_insert_with(|| (schema.name.clone(), 0))
@@ -75,9 +77,13 @@ fn rep_001_replay_reads_back_with_every_topic_and_a_message_per_cycle() {
             .unwrap_or_else(|| panic!("{topic} has no message"));
         assert_eq!(name, schema.name(), "{topic}");
     }
-    for topic in ["/tf", "/vehicle", "/gnc", "/mode", "/fdir"] {
+    for topic in ["/vehicle", "/gnc", "/mode", "/fdir"] {
         assert_eq!(per_topic[topic].1, cycles, "one {topic} message a cycle");
     }
+    // The poses at the reset, then after every step.
+    assert_eq!(per_topic["/tf"].1, cycles + 1);
+    assert_eq!(first_time["/tf"], 0);
+    assert_eq!(first_time["/scene"], 0);
     let lidar = r.episode.rows.len() / 2;
     assert!(per_topic["/lidar"].1 >= lidar - 1 && per_topic["/lidar"].1 <= lidar + 1);
     assert_eq!(per_topic["/camera/rgb"].1, per_topic["/camera/depth"].1);

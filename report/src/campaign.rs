@@ -6,11 +6,11 @@ use std::fs::{self, File};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use crate::telemetry_parquet::ParquetTelemetry;
 use sim_harness::sil::campaign::CampaignResult;
 use sim_harness::sil::error::SilError;
 use sim_harness::sil::metrics::{MethodSummary, Recovery};
 use sim_harness::sil::telemetry::csv_header;
-use sim_harness::sil::telemetry_parquet::ParquetTelemetry;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".to_string(), |x| format!("{x:.digits$}"))
@@ -237,20 +237,22 @@ pub fn write_telemetry(result: &CampaignResult, path: &Path) -> Result<(), SilEr
 /// Writes the telemetry of every cycle of every episode as Parquet: the CSV's columns, typed
 /// (`sim_harness::sil::telemetry_parquet`).
 pub fn write_telemetry_parquet(result: &CampaignResult, path: &Path) -> Result<(), SilError> {
-    let mut w = ParquetTelemetry::create(path)?;
-    for m in &result.methods {
-        let Ok(run) = &m.status else { continue };
-        for ep in &run.episodes {
-            w.episode(m.method.name(), ep.seed, &ep.rows)?;
+    sim_harness::sil::record::write_whole(path, |partial| {
+        let mut w = ParquetTelemetry::create(partial)?;
+        for m in &result.methods {
+            let Ok(run) = &m.status else { continue };
+            for ep in &run.episodes {
+                w.episode(m.method.name(), ep.seed, &ep.rows)?;
+            }
         }
-    }
-    w.finish()
+        w.finish()
+    })
 }
 
 /// The per-cycle telemetry's file format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum TelemetryFormat {
-    /// `telemetry.parquet`: typed columns, compressed (a tenth of the CSV's size).
+    /// `telemetry.parquet`: typed columns, compressed (about a quarter of the CSV's size).
     #[default]
     Parquet,
     /// `telemetry.csv`: the same columns as text.

@@ -13,3 +13,4 @@ pub mod detection;
 pub mod paper;
 pub mod plots;
 pub mod stats;
+pub mod telemetry_parquet;

@@ -317,7 +317,7 @@ fn trn_034_every_shipped_method_loads_and_flies_from_the_default_folder() {
             "{}: manifest config vs the file's",
             m.name()
         );
-        for key in ["preset", "timesteps", "seeds", "commit", "command"] {
+        for key in ["preset", "timesteps", "seeds", "commit", "run"] {
             assert!(
                 !manifest[key].is_null(),
                 "{}: manifest lacks {key}",

@@ -1,11 +1,11 @@
 //! `aeronav._aeronav.write_telemetry`: one episode flown by the Rust SIL executive, its
 //! per-cycle telemetry written as the campaigns write it (Parquet, the CSV's columns typed;
-//! `sim_harness::sil::telemetry_parquet`).
+//! `report::telemetry_parquet`).
 
 use std::path::PathBuf;
 
 use pyo3::prelude::*;
-use sim_harness::sil::telemetry_parquet::ParquetTelemetry;
+use report::telemetry_parquet::ParquetTelemetry;
 use sim_harness::sil::Method;
 
 use crate::config::Spec;
@@ -36,9 +36,11 @@ pub fn write_telemetry(
         .detach(|| sim_harness::sil::run_episode(method, &cfg, seed))
         .map_err(sil_err)?;
     py.detach(|| {
-        let mut w = ParquetTelemetry::create(&path)?;
-        w.episode(method.name(), seed, &episode.rows)?;
-        w.finish()
+        sim_harness::sil::record::write_whole(&path, |partial| {
+            let mut w = ParquetTelemetry::create(partial)?;
+            w.episode(method.name(), seed, &episode.rows)?;
+            w.finish()
+        })
     })
     .map_err(|e| AeroNavError::new_err(e.to_string()))?;
     Ok(episode.rows.len())
@@ -46,7 +48,7 @@ pub fn write_telemetry(
 
 /// The telemetry's column names, in order (the CSV header's).
 pub fn column_names() -> Vec<String> {
-    sim_harness::sil::telemetry_parquet::columns()
+    report::telemetry_parquet::columns()
         .into_iter()
         .map(|(n, _)| n)
         .collect()

@@ -39,8 +39,9 @@ def test_py_021_replay_reads_back_with_the_mcap_reader(tmp_path):
         meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
     assert schemas == TOPICS
     assert sum(counts.values()) == written["messages"]
-    for topic in ("/tf", "/vehicle", "/gnc", "/mode", "/fdir"):
+    for topic in ("/vehicle", "/gnc", "/mode", "/fdir"):
         assert counts[topic] == 60, topic
+    assert counts["/tf"] == 61  # the reset, then every cycle
     assert meta["aeronav.episode"]["method"] == "ta-ppo"
     assert meta["aeronav.episode"]["outcome"] == written["outcome"]
     # The learned detector's per-channel thresholds travel with the scores.

@@ -162,21 +162,6 @@ pub struct CycleView<'a> {
     pub reset: &'a ResetInfo,
 }
 
-/// [`run_episode`] with `observe` called once per cycle, after the cycle's row is recorded.
-/// The observer sees the flight and cannot change it: the episode is the one `run_episode`
-/// flies, bit for bit.
-pub fn run_episode_observed(
-    method: Method,
-    cfg: &SilConfig,
-    seed: u64,
-    observe: &mut dyn FnMut(&CycleView<'_>),
-) -> Result<EpisodeResult, SilError> {
-    let mut env = Env::new(cfg.env.clone())?;
-    env.set_clean_twin(true);
-    let (mut obs, reset) = env.reset(seed);
-    fly_observed(method, cfg, &mut env, &mut obs, reset, seed, observe)
-}
-
 /// Flies one episode on an environment already reset (scripted scenarios use this).
 pub fn fly(
     method: Method,
@@ -189,7 +174,9 @@ pub fn fly(
     fly_observed(method, cfg, env, obs, reset, seed, &mut |_| {})
 }
 
-/// [`fly`] with an observer of each cycle ([`run_episode_observed`]).
+/// [`fly`] with `observe` called once per cycle, after the cycle's row is recorded. The
+/// observer sees the flight and cannot change it: the episode is the one `fly` flies, bit for
+/// bit (a replay export uses this).
 pub fn fly_observed(
     method: Method,
     cfg: &SilConfig,

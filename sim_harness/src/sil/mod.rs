@@ -19,12 +19,11 @@ pub mod record;
 pub mod shard;
 pub mod spec;
 pub mod telemetry;
-pub mod telemetry_parquet;
 pub mod upset;
 
 pub use campaign::{run_campaign, CampaignConfig, CampaignResult, MethodResult};
 pub use error::SilError;
-pub use executive::{run_episode, run_episode_observed, CycleView, EpisodeResult, SilConfig};
+pub use executive::{run_episode, CycleView, EpisodeResult, SilConfig};
 pub use metrics::{EpisodeMetrics, MethodSummary};
 // The flight software the SIL flies, under the names the campaigns use.
 pub use stack::{

@@ -354,12 +354,30 @@ pub fn paths(dir: &Path, seed: u64) -> (PathBuf, PathBuf) {
     )
 }
 
-/// Writes `path` through a temporary file and a rename, so a killed run never leaves half a file
-/// under the final name.
+/// Runs `write` on `<path>.partial`, then renames that to `path`: a killed run never leaves half
+/// a file under the final name, and on any error the partial file is removed, so nothing is
+/// left behind.
+pub fn write_whole<T, E: From<SilError>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<T, E>,
+) -> Result<T, E> {
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    let done = write(&partial).and_then(|v| {
+        fs::rename(&partial, path).map_err(|e| E::from(io(path)(e)))?;
+        Ok(v)
+    });
+    if done.is_err() {
+        // Best effort: the error that stopped the write is the one to report.
+        let _ = fs::remove_file(&partial);
+    }
+    done
+}
+
+/// Writes `body` to `path` whole or not at all ([`write_whole`]).
 fn write_atomic(path: &Path, body: &[u8]) -> Result<(), SilError> {
-    let tmp = PathBuf::from(format!("{}.tmp", path.display()));
-    fs::write(&tmp, body).map_err(io(&tmp))?;
-    fs::rename(&tmp, path).map_err(io(path))
+    write_whole(path, |tmp| fs::write(tmp, body).map_err(io(tmp)))
 }
 
 /// Writes the episode into `dir` (CSV first, then the JSON, which marks it complete).

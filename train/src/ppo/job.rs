@@ -94,7 +94,7 @@ pub struct PpoJob {
     pub stop_after: Option<u64>,
     /// The run record of the command line (the subcommand and its flags as typed), for the
     /// manifest: `aeronav train --config <manifest>` reads it back.
-    pub run: serde_json::Value,
+    pub run_record: serde_json::Value,
     /// The build commit of the binary that trains, for the manifest.
     pub commit: String,
 }
@@ -355,7 +355,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
         // The code that trained: the binary's build commit, not the tree's HEAD at the end of
         // a run that may outlive several commits.
         "commit": job.commit,
-        "run": job.run,
+        "run": job.run_record,
         "timesteps_to_800": timesteps_to(&curve, REWARD_THRESHOLD),
         // This invocation's wall time; a resumed seed's earlier part is not in it.
         "train_wall_s": t_start.elapsed().as_secs_f64(),

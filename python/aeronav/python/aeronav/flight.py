@@ -57,14 +57,21 @@ def write_replay(
     seed: int,
     path: str | os.PathLike,
     weights_dir: str | os.PathLike | None = None,
+    faults="evaluation",
     **kwargs,
 ) -> dict:
-    """Flies ``method`` on ``seed`` (the Rust SIL executive, as ``aeronav sil`` flies it) and
-    writes the episode to ``path`` as an MCAP file for Foxglove (docs/replay.md); ``kwargs`` are
-    ``preset``, ``faults``, ``randomize`` and ``max_steps``, as for ``make``. Returns ``cycles``,
-    ``outcome``, ``messages`` and ``bytes``."""
+    """Flies ``method`` on ``seed`` with the Rust SIL executive and writes the episode to
+    ``path`` as an MCAP file for Foxglove (docs/replay.md). The plant is the one ``make``
+    describes with the same keywords (``preset``, ``faults``, ``randomize``, ``max_steps``), its
+    faults by default the evaluation protocol's. Returns ``cycles``, ``outcome``, ``messages``
+    and ``bytes``."""
     return _raw_write_replay(
-        method, seed, os.fspath(path), weights_dir=resolve_weights_dir(weights_dir), **kwargs
+        method,
+        seed,
+        os.fspath(path),
+        weights_dir=resolve_weights_dir(weights_dir),
+        faults=faults,
+        **kwargs,
     )
 
 
@@ -73,13 +80,19 @@ def write_telemetry(
     seed: int,
     path: str | os.PathLike,
     weights_dir: str | os.PathLike | None = None,
+    faults="evaluation",
     **kwargs,
 ) -> int:
-    """Flies ``method`` on ``seed`` (the Rust SIL executive) and writes its per-cycle telemetry
-    to ``path`` as Parquet, the columns ``aeronav sil`` writes (``TELEMETRY_COLUMNS``); returns
-    the number of cycles. ``kwargs`` as for ``write_replay``."""
+    """Flies ``method`` on ``seed`` with the Rust SIL executive and writes its per-cycle
+    telemetry to ``path`` as Parquet, the columns ``aeronav sil`` writes
+    (``TELEMETRY_COLUMNS``); returns the number of cycles. The plant as for ``write_replay``."""
     return _raw_write_telemetry(
-        method, seed, os.fspath(path), weights_dir=resolve_weights_dir(weights_dir), **kwargs
+        method,
+        seed,
+        os.fspath(path),
+        weights_dir=resolve_weights_dir(weights_dir),
+        faults=faults,
+        **kwargs,
     )
 
 

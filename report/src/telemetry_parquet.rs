@@ -1,8 +1,8 @@
-//! Campaign telemetry as Parquet: the CSV's columns ([`super::telemetry::csv_header`]), the same
-//! names in the same order, each with its own type (floats stay f32, flags are booleans, the
-//! shadow command is optional), Snappy-compressed and dictionary-encoded, so a 10⁴-episode
-//! campaign is a file pyarrow, polars or DuckDB reads column by column instead of gigabytes of
-//! text.
+//! Campaign telemetry as Parquet: the CSV's columns (`sim_harness::sil::telemetry::csv_header`),
+//! the same names in the same order, each with its own type (floats stay f32, flags are
+//! booleans, the shadow command is optional), Snappy-compressed (text dictionary-encoded, floats
+//! byte-stream split), so a 10⁴-episode campaign is a file pyarrow, polars or DuckDB reads column
+//! by column, about a quarter of the CSV's size.
 
 use std::fs::File;
 use std::io::Write;
@@ -16,8 +16,8 @@ use parquet::file::properties::WriterProperties;
 use parquet::file::writer::SerializedFileWriter;
 use parquet::schema::types::ColumnPath;
 
-use super::error::SilError;
-use super::telemetry::CycleRow;
+use sim_harness::sil::telemetry::CycleRow;
+use sim_harness::sil::SilError;
 
 /// Rows per row group: a reader that wants one method or a few seeds skips the rest by the
 /// groups' statistics.
@@ -322,7 +322,7 @@ mod tests {
     #[test]
     fn sil_095_columns_are_the_csv_header_and_cells_match_their_types() {
         let names: Vec<String> = columns().into_iter().map(|(n, _)| n).collect();
-        let header = super::super::telemetry::csv_header();
+        let header = sim_harness::sil::telemetry::csv_header();
         assert_eq!(names, header.split(',').collect::<Vec<_>>());
         let mut row = CycleRow {
             cycle: 7,

@@ -49,7 +49,8 @@ enum Command {
         /// Seed of the detector-score noise.
         #[arg(long, default_value_t = 7)]
         seed: u64,
-        /// Write one telemetry row per GNC cycle to this CSV file.
+        /// Write one telemetry row per GNC cycle to this file: Parquet if it ends in `.parquet`,
+        /// else CSV (the columns of `aeronav sil`'s telemetry that the core has).
         #[arg(long)]
         telemetry: Option<PathBuf>,
     },
@@ -112,7 +113,12 @@ fn main() -> ExitCode {
             };
             print!("{}", scenario::render(&report));
             if let Some(path) = telemetry {
-                if let Err(e) = write_csv(&path, &report) {
+                let written = if path.extension().is_some_and(|e| e == "parquet") {
+                    scenario::write_parquet(&path, &report).map_err(|e| e.to_string())
+                } else {
+                    write_csv(&path, &report).map_err(|e| e.to_string())
+                };
+                if let Err(e) = written {
                     eprintln!("error: cannot write {}: {e}", path.display());
                     return ExitCode::FAILURE;
                 }

@@ -7,6 +7,7 @@
 
 use std::cell::Cell;
 use std::fmt::Write as _;
+use std::path::Path;
 
 use fsw::events::EventKind;
 use fsw::icd::{
@@ -17,6 +18,8 @@ use fsw::latch::{LatchConfig, LatchConfigError, TauCalibration};
 use fsw::modes::ModeConfig;
 use fsw::rate_groups::Clock;
 use fsw::{CoreConfig, FlightCore, Mode};
+use report::telemetry_parquet::{Cell as PqCell, Kind, ParquetTable};
+use sim_harness::sil::SilError;
 
 /// A fault the script injects: detector scores rise on `channel` from `onset_s` to `clear_s`.
 #[derive(Debug, Clone, Copy)]
@@ -342,6 +345,53 @@ pub fn render(report: &ScenarioReport) -> String {
 /// for the same quantities, and the core's attribution, which only this one has.
 pub const CSV_HEADER: &str = "cycle,t_s,mode,source,latched,attributed_channel,score,tau,\
 score_lidar,score_rgbd,score_imu,score_radiation,cmd_fx,cmd_fy,cmd_fz,cmd_tx,cmd_ty,cmd_tz";
+
+/// The telemetry's Parquet columns: [`CSV_HEADER`]'s names, each typed as the SIL telemetry
+/// types the same column (`report::telemetry_parquet::columns`).
+pub fn parquet_columns() -> Vec<(String, Kind)> {
+    CSV_HEADER
+        .split(',')
+        .map(|name| {
+            let kind = match name {
+                "cycle" => Kind::Unsigned(32),
+                "mode" => Kind::Text,
+                "source" | "attributed_channel" => Kind::Unsigned(8),
+                "latched" => Kind::Bool,
+                _ => Kind::F32,
+            };
+            (name.to_string(), kind)
+        })
+        .collect()
+}
+
+/// One telemetry frame's cells, in [`parquet_columns`] order.
+fn parquet_cells(f: &TelemetryFrame) -> Vec<PqCell<'static>> {
+    let mode = Mode::try_from(f.mode).map_or("?", |m| m.name());
+    let mut v = vec![
+        PqCell::Unsigned(f.cycle),
+        PqCell::F32((f.time_us as f64 * 1e-6) as f32),
+        PqCell::Text(mode),
+        PqCell::Unsigned(u32::from(f.source)),
+        PqCell::Bool(f.fault_latched),
+        PqCell::Unsigned(u32::from(f.attributed_channel)),
+        PqCell::F32(f.scores.overall),
+        PqCell::F32(f.tau),
+    ];
+    v.extend(f.scores.channel.map(PqCell::F32));
+    v.extend(f.command.to_array().map(PqCell::F32));
+    v
+}
+
+/// Writes the run's telemetry to `path` as Parquet, whole or not at all.
+pub fn write_parquet(path: &Path, report: &ScenarioReport) -> Result<(), SilError> {
+    sim_harness::sil::record::write_whole(path, |partial| {
+        let mut t = ParquetTable::create(partial, &parquet_columns())?;
+        for f in &report.telemetry {
+            t.row(&parquet_cells(f))?;
+        }
+        t.finish()
+    })
+}
 
 /// One telemetry frame as a CSV row matching [`CSV_HEADER`].
 pub fn csv_row(f: &TelemetryFrame) -> String {

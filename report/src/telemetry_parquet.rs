@@ -96,14 +96,20 @@ pub fn columns() -> Vec<(String, Kind)> {
 
 const AXES: [&str; 6] = ["fx", "fy", "fz", "tx", "ty", "tz"];
 
-/// One cell, in [`columns`] order.
+/// One cell of a row, of its column's [`Kind`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Cell<'a> {
+pub enum Cell<'a> {
+    /// [`Kind::Text`].
     Text(&'a str),
+    /// [`Kind::U64`].
     U64(u64),
+    /// [`Kind::Unsigned`].
     Unsigned(u32),
+    /// [`Kind::F32`].
     F32(f32),
+    /// [`Kind::OptionalF32`].
     OptionalF32(Option<f32>),
+    /// [`Kind::Bool`].
     Bool(bool),
 }
 
@@ -200,28 +206,27 @@ impl Buffer {
     }
 }
 
-/// A Parquet telemetry file being written, a row group at a time.
-pub struct ParquetTelemetry<W: Write + Send> {
+/// A Parquet file of rows with fixed, typed columns, written a row group at a time.
+pub struct ParquetTable<W: Write + Send> {
     writer: SerializedFileWriter<W>,
     buffers: Vec<Buffer>,
     rows: usize,
     path: PathBuf,
 }
 
-impl ParquetTelemetry<File> {
-    /// Creates `path`.
-    pub fn create(path: &Path) -> Result<Self, SilError> {
+impl ParquetTable<File> {
+    /// Creates `path` with these columns.
+    pub fn create(path: &Path, cols: &[(String, Kind)]) -> Result<Self, SilError> {
         let file = File::create(path).map_err(|e| io(path, e))?;
-        Self::new(file, path)
+        Self::new(file, path, cols)
     }
 }
 
-impl<W: Write + Send> ParquetTelemetry<W> {
-    /// Writes to `out`; `path` names it in errors.
-    pub fn new(out: W, path: &Path) -> Result<Self, SilError> {
-        let cols = columns();
+impl<W: Write + Send> ParquetTable<W> {
+    /// Writes to `out` with these columns; `path` names it in errors.
+    pub fn new(out: W, path: &Path, cols: &[(String, Kind)]) -> Result<Self, SilError> {
         let mut message = String::from("message telemetry {");
-        for (name, kind) in &cols {
+        for (name, kind) in cols {
             message.push_str(&kind.declaration(name));
         }
         message.push('}');
@@ -230,7 +235,7 @@ impl<W: Write + Send> ParquetTelemetry<W> {
         let mut props = WriterProperties::builder()
             .set_compression(Compression::SNAPPY)
             .set_created_by(format!("aeronav {}", env!("CARGO_PKG_VERSION")));
-        for (name, kind) in &cols {
+        for (name, kind) in cols {
             if matches!(kind, Kind::F32 | Kind::OptionalF32) {
                 // Floats byte-stream split (each byte plane together) compress where their
                 // dictionary would not: every score and position differs from the last.
@@ -243,7 +248,7 @@ impl<W: Write + Send> ParquetTelemetry<W> {
         let props = props.build();
         let writer =
             SerializedFileWriter::new(out, Arc::new(schema), Arc::new(props)).map_err(pq)?;
-        Ok(ParquetTelemetry {
+        Ok(ParquetTable {
             writer,
             buffers: cols.iter().map(|(_, k)| Buffer::new(*k)).collect(),
             rows: 0,
@@ -251,16 +256,14 @@ impl<W: Write + Send> ParquetTelemetry<W> {
         })
     }
 
-    /// Appends one episode's rows.
-    pub fn episode(&mut self, method: &str, seed: u64, rows: &[CycleRow]) -> Result<(), SilError> {
-        for r in rows {
-            for (b, c) in self.buffers.iter_mut().zip(cells(method, seed, r)) {
-                b.push(c);
-            }
-            self.rows += 1;
-            if self.rows == ROW_GROUP_ROWS {
-                self.flush()?;
-            }
+    /// Appends one row, its cells in column order.
+    pub fn row(&mut self, cells: &[Cell<'_>]) -> Result<(), SilError> {
+        for (b, c) in self.buffers.iter_mut().zip(cells) {
+            b.push(*c);
+        }
+        self.rows += 1;
+        if self.rows == ROW_GROUP_ROWS {
+            self.flush()?;
         }
         Ok(())
     }
@@ -299,6 +302,31 @@ impl<W: Write + Send> ParquetTelemetry<W> {
         let path = self.path.clone();
         self.writer.close().map_err(|e| parquet_err(&path, e))?;
         Ok(())
+    }
+}
+
+/// The SIL telemetry as Parquet: [`columns`], a row per cycle.
+pub struct ParquetTelemetry<W: Write + Send>(ParquetTable<W>);
+
+impl ParquetTelemetry<File> {
+    /// Creates `path`.
+    pub fn create(path: &Path) -> Result<Self, SilError> {
+        ParquetTable::create(path, &columns()).map(ParquetTelemetry)
+    }
+}
+
+impl<W: Write + Send> ParquetTelemetry<W> {
+    /// Appends one episode's rows.
+    pub fn episode(&mut self, method: &str, seed: u64, rows: &[CycleRow]) -> Result<(), SilError> {
+        for r in rows {
+            self.0.row(&cells(method, seed, r))?;
+        }
+        Ok(())
+    }
+
+    /// Writes the last row group and the footer.
+    pub fn finish(self) -> Result<(), SilError> {
+        self.0.finish()
     }
 }
 

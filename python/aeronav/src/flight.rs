@@ -27,7 +27,21 @@ pub(crate) fn sil_err(e: SilError) -> PyErr {
     }
 }
 
-pub(crate) fn sil_config(env: &sim_harness::EnvConfig, weights_dir: &str) -> SilConfig {
+/// The method and the SIL configuration of one Rust-flown episode on the plant `Spec` describes.
+pub(crate) fn episode_config(
+    method: &str,
+    weights_dir: &str,
+    preset: &str,
+    faults: Option<&Bound<'_, PyAny>>,
+    randomize: bool,
+    max_steps: Option<u32>,
+) -> PyResult<(Method, SilConfig)> {
+    let method = Method::parse(method).map_err(|e| invalid(e.to_string()))?;
+    let spec = Spec::new(preset, faults, randomize, max_steps, None, None)?;
+    Ok((method, sil_config(&spec.cfg, weights_dir)))
+}
+
+fn sil_config(env: &sim_harness::EnvConfig, weights_dir: &str) -> SilConfig {
     // The evaluation protocol's flight software, on exactly the caller's plant configuration.
     let mut cfg = SilConfig::evaluation(env.clone());
     cfg.env = env.clone();

@@ -5,11 +5,9 @@ use std::path::PathBuf;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use sim_harness::sil::Method;
 
-use crate::config::Spec;
-use crate::errors::{invalid, AeroNavError};
-use crate::flight::{sil_config, sil_err};
+use crate::errors::AeroNavError;
+use crate::flight::{episode_config, sil_err};
 
 /// `write_replay(method, seed, path, weights_dir, preset=..., faults=..., ...)`: flies the
 /// episode and writes its replay to `path`; returns `cycles`, `outcome`, `messages` and `bytes`.
@@ -28,9 +26,7 @@ pub fn write_replay<'py>(
     randomize: bool,
     max_steps: Option<u32>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let method = Method::parse(method).map_err(|e| invalid(e.to_string()))?;
-    let spec = Spec::new(preset, faults, randomize, max_steps, None, None)?;
-    let cfg = sil_config(&spec.cfg, weights_dir);
+    let (method, cfg) = episode_config(method, weights_dir, preset, faults, randomize, max_steps)?;
     let written = py
         .detach(|| replay::record(method, &cfg, seed, &path))
         .map_err(|e| match e {

@@ -6,11 +6,9 @@ use std::path::PathBuf;
 
 use pyo3::prelude::*;
 use report::telemetry_parquet::ParquetTelemetry;
-use sim_harness::sil::Method;
 
-use crate::config::Spec;
-use crate::errors::{invalid, AeroNavError};
-use crate::flight::{sil_config, sil_err};
+use crate::errors::AeroNavError;
+use crate::flight::{episode_config, sil_err};
 
 /// `write_telemetry(method, seed, path, weights_dir, preset=..., faults=..., ...)`: flies the
 /// episode and writes its telemetry to `path` as Parquet; returns the number of cycles.
@@ -29,9 +27,7 @@ pub fn write_telemetry(
     randomize: bool,
     max_steps: Option<u32>,
 ) -> PyResult<usize> {
-    let method = Method::parse(method).map_err(|e| invalid(e.to_string()))?;
-    let spec = Spec::new(preset, faults, randomize, max_steps, None, None)?;
-    let cfg = sil_config(&spec.cfg, weights_dir);
+    let (method, cfg) = episode_config(method, weights_dir, preset, faults, randomize, max_steps)?;
     let episode = py
         .detach(|| sim_harness::sil::run_episode(method, &cfg, seed))
         .map_err(sil_err)?;

@@ -11,7 +11,7 @@ use std::time::Instant;
 use fsw::icd::MAJOR_FRAME_US;
 use gnc::attitude::quat_from_icd;
 use nalgebra::{UnitQuaternion, Vector3};
-use stack::{ExecClock, FlightStack, Method, SensorPreset, StackConfig, StackInit, StackOutput};
+use stack::{ExecClock, FlightStack, Method, SensorPreset, StackConfig, StackInit};
 
 use super::budget::{BudgetLog, Pacer};
 use super::campaign::DEFAULT_WEIGHTS_DIR;
@@ -146,20 +146,17 @@ pub fn run_episode(method: Method, cfg: &SilConfig, seed: u64) -> Result<Episode
 }
 
 /// One cycle as an observer of the flight sees it (a replay export, a viewer): the frame the
-/// stack decided on, what it decided, the cycle's telemetry row and the plant after the step.
+/// stack decided on, the cycle's telemetry row (what it decided), the core and the plant after
+/// the step.
 pub struct CycleView<'a> {
     /// The telemetry row recorded for the cycle.
     pub row: &'a CycleRow,
     /// The sensor frame the stack decided on (stamped at `row.t_s`).
     pub seen: &'a crate::env::Observation,
-    /// The stack's decision on it.
-    pub out: &'a StackOutput,
     /// The plant after the cycle's step (at `row.t_s` + one cycle).
     pub plant: &'a crate::plant::Plant,
     /// The flight core after the decision (its configuration holds the calibrated τ).
     pub core: &'a fsw::FlightCore,
-    /// The episode's reset report (start, goal, fault schedule).
-    pub reset: &'a ResetInfo,
 }
 
 /// Flies one episode on an environment already reset (scripted scenarios use this).
@@ -335,10 +332,8 @@ pub fn fly_observed(
             observe(&CycleView {
                 row,
                 seen: obs,
-                out: &out,
                 plant,
                 core: stack.core(),
-                reset: &reset,
             });
         }
         *obs = step.obs;

@@ -2,8 +2,6 @@
 
 use aeronav::config_file;
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -113,13 +111,8 @@ fn main() -> ExitCode {
             };
             print!("{}", scenario::render(&report));
             if let Some(path) = telemetry {
-                let written = if path.extension().is_some_and(|e| e == "parquet") {
-                    scenario::write_parquet(&path, &report).map_err(|e| e.to_string())
-                } else {
-                    write_csv(&path, &report).map_err(|e| e.to_string())
-                };
-                if let Err(e) = written {
-                    eprintln!("error: cannot write {}: {e}", path.display());
+                if let Err(e) = scenario::write_telemetry(&path, &report) {
+                    eprintln!("error: {e}");
                     return ExitCode::FAILURE;
                 }
                 println!("telemetry written to {}", path.display());
@@ -149,13 +142,4 @@ fn done<E: std::fmt::Display>(r: Result<(), E>) -> ExitCode {
             ExitCode::FAILURE
         }
     }
-}
-
-fn write_csv(path: &PathBuf, report: &scenario::ScenarioReport) -> std::io::Result<()> {
-    let mut w = BufWriter::new(File::create(path)?);
-    writeln!(w, "{}", scenario::CSV_HEADER)?;
-    for f in &report.telemetry {
-        writeln!(w, "{}", scenario::csv_row(f))?;
-    }
-    w.flush()
 }

@@ -382,14 +382,27 @@ fn parquet_cells(f: &TelemetryFrame) -> Vec<PqCell<'static>> {
     v
 }
 
-/// Writes the run's telemetry to `path` as Parquet, whole or not at all.
-pub fn write_parquet(path: &Path, report: &ScenarioReport) -> Result<(), SilError> {
+/// Writes the run's telemetry to `path`, whole or not at all: Parquet if its name ends in
+/// `.parquet`, else CSV.
+pub fn write_telemetry(path: &Path, report: &ScenarioReport) -> Result<(), SilError> {
     sim_harness::sil::record::write_whole(path, |partial| {
-        let mut t = ParquetTable::create(partial, &parquet_columns())?;
-        for f in &report.telemetry {
-            t.row(&parquet_cells(f))?;
+        if path.extension().is_some_and(|e| e == "parquet") {
+            let mut t = ParquetTable::create(partial, &parquet_columns())?;
+            for f in &report.telemetry {
+                t.row(&parquet_cells(f))?;
+            }
+            return t.finish();
         }
-        t.finish()
+        let mut csv = String::from(CSV_HEADER);
+        csv.push('\n');
+        for f in &report.telemetry {
+            csv.push_str(&csv_row(f));
+            csv.push('\n');
+        }
+        std::fs::write(partial, csv).map_err(|source| SilError::Io {
+            path: partial.display().to_string(),
+            source,
+        })
     })
 }
 
@@ -425,22 +438,45 @@ pub fn csv_row(f: &TelemetryFrame) -> String {
 mod tests {
     use super::*;
 
-    /// CLI-006: the scenario's telemetry speaks the SIL telemetry's vocabulary: every column but
-    /// the core's own attribution is a column of `aeronav sil`'s telemetry, and each row has one
-    /// value per column.
+    /// CLI-006: the scenario's telemetry (the core's telemetry frames, as the C ABI gives them)
+    /// shares the SIL telemetry's schema: every column but the core's own attribution is a
+    /// column of `aeronav sil`'s telemetry, of the same Parquet type; each row has one value per
+    /// column; the Parquet file reads back with the parquet crate's reader, a row per cycle, and
+    /// the CSV file has the header and a line per cycle.
     #[test]
-    fn cli_006_scenario_columns_are_the_sil_telemetrys() {
-        let sil = sim_harness::sil::telemetry::csv_header();
-        let sil: Vec<&str> = sil.split(',').collect();
-        for col in CSV_HEADER.split(',') {
-            assert!(col == "attributed_channel" || sil.contains(&col), "{col}");
+    fn cli_006_scenario_telemetry_shares_the_sil_schema() {
+        let sil = report::telemetry_parquet::columns();
+        let cols = parquet_columns();
+        let names: Vec<&str> = cols.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, CSV_HEADER.split(',').collect::<Vec<_>>());
+        for (name, kind) in &cols {
+            match sil.iter().find(|(n, _)| n == name) {
+                Some((_, k)) => assert_eq!(k, kind, "{name}"),
+                None => assert_eq!(name, "attributed_channel"),
+            }
         }
         let r = run(&Script::standard(), 7).expect("valid script");
-        let cols = CSV_HEADER.split(',').count();
-        assert!(r
-            .telemetry
-            .iter()
-            .all(|f| csv_row(f).split(',').count() == cols));
+        assert!(r.telemetry.iter().all(|f| {
+            csv_row(f).split(',').count() == cols.len() && parquet_cells(f).len() == cols.len()
+        }));
+        let dir = std::env::temp_dir().join(format!("aeronav-scenario-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("tmp dir");
+        let pq = dir.join("telemetry.parquet");
+        write_telemetry(&pq, &r).expect("Parquet written");
+        let file = std::fs::File::open(&pq).expect("open");
+        let reader = parquet::file::serialized_reader::SerializedFileReader::new(file)
+            .expect("a Parquet file");
+        let rows: Vec<_> = reader
+            .into_iter()
+            .collect::<Result<_, _>>()
+            .expect("rows read");
+        assert_eq!(rows.len(), r.telemetry.len());
+        let csv = dir.join("telemetry.csv");
+        write_telemetry(&csv, &r).expect("CSV written");
+        let text = std::fs::read_to_string(&csv).expect("read");
+        assert_eq!(text.lines().next(), Some(CSV_HEADER));
+        assert_eq!(text.lines().count(), r.telemetry.len() + 1);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// The standard script visits every mode in the designed order and is deterministic.

@@ -310,7 +310,7 @@ fn sil_033_interrupted_shard_resumes_to_the_straight_result() {
     fs::remove_file(eps.join("91.json")).expect("rm");
     fs::remove_file(eps.join("93.json")).expect("rm");
     fs::remove_file(eps.join("93.csv")).expect("rm");
-    fs::write(eps.join("92.json.tmp"), b"{\"format\":").expect("tmp");
+    fs::write(eps.join("92.json.partial"), b"{\"format\":").expect("partial");
     // And episode 92's record was damaged afterwards: unreadable records are flown again.
     fs::write(eps.join("92.json"), b"{\"format\": 3").expect("damage");
     mark_unfinished(&dir);

@@ -227,11 +227,11 @@ impl<W: Write + Seek> Recorder<W> {
             &json!({ "score": row.score, "tau": row.tau, "latched": row.latched,
                 "fault_active": row.fault_active, "channels": channels }),
         )?;
-        self.events(t_ns, v)
+        self.events(t_ns, after_ns, v)
     }
 
     /// Fault onsets and clears per channel, mode changes and latch transitions as log entries.
-    fn events(&mut self, t_ns: u64, v: &CycleView<'_>) -> Result<(), ReplayError> {
+    fn events(&mut self, t_ns: u64, after_ns: u64, v: &CycleView<'_>) -> Result<(), ReplayError> {
         let row = v.row;
         for c in Channel::ALL {
             let (was, now) = (self.last_faulted[c.index()], row.faulted[c.index()]);
@@ -264,7 +264,6 @@ impl<W: Write + Seek> Recorder<W> {
             self.last_latched = row.latched;
         }
         // The step's outcome shows in the poses after it.
-        let after_ns = t_ns + u64::from(MAJOR_FRAME_US) * 1_000;
         if row.collided {
             self.log(after_ns, ERROR, "collision".into())?;
         }

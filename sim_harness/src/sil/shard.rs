@@ -188,8 +188,8 @@ pub fn parse_manifest(text: &str, path: &Path) -> Result<ShardManifest, SilError
     Ok(m)
 }
 
-/// Writes a shard folder's manifest, sealed with its digest (through a temporary file and a
-/// rename, so a killed run never leaves half of one).
+/// Writes a shard folder's manifest, sealed with its digest, whole or not at all
+/// ([`super::record::write_whole`]).
 pub fn write_manifest(dir: &Path, m: &ShardManifest) -> Result<(), SilError> {
     let p = dir.join(MANIFEST);
     let sealed = ShardManifest {
@@ -197,9 +197,7 @@ pub fn write_manifest(dir: &Path, m: &ShardManifest) -> Result<(), SilError> {
         ..m.clone()
     };
     let text = serde_json::to_string_pretty(&sealed).map_err(|e| bad(&p, e.to_string()))?;
-    let tmp = p.with_extension("tmp");
-    fs::write(&tmp, text).map_err(io(&tmp))?;
-    fs::rename(&tmp, &p).map_err(io(&p))
+    super::record::write_whole(&p, |tmp| fs::write(tmp, text).map_err(io(tmp)))
 }
 
 /// Flies shard `shard` of the campaign `spec` into the folder `dir` (resuming what is there).

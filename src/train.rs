@@ -56,6 +56,12 @@ pub struct TrainArgs {
     /// have been trained with it too.
     #[arg(long)]
     pub obs_norm: bool,
+    /// Asymmetric actor-critic: the critic reads z and the simulator's privileged state (the
+    /// goal, the nearest fragments, the time left: `train::privileged`); the actor, which
+    /// flies, still reads the sensors alone. The critic is not part of the imitation, so it
+    /// goes with `--imitation-from` too.
+    #[arg(long)]
+    pub asymmetric_critic: bool,
     /// Weigh the BC samples whose estimated goal distance is under this radius (m) by
     /// `--bc-near-goal-weight` (the final approach; none: every sample weighs the same).
     #[arg(long, requires = "bc_near_goal_weight")]
@@ -367,6 +373,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         imitation_from: args.imitation_from.clone(),
         bc_standardize: args.bc_standardize,
         obs_norm: args.obs_norm,
+        asymmetric_critic: args.asymmetric_critic,
         near_goal: proximity(args.bc_near_goal_m, args.bc_near_goal_weight),
         near_obstacle: proximity(args.bc_near_obstacle_m, args.bc_near_obstacle_weight),
         dagger_rounds: args.dagger_rounds,

@@ -4,6 +4,8 @@
 //!
 //! (ours) Where the LSTM sits: z_perct → fc (256 → 128) → tanh → LSTM cell (128) → head (128 → 1).
 //! With `use_lstm = false` the cell is skipped and the critic is exactly the MLP 256 → 128 → 1.
+//! With `critic_privileged = K > 0` the critic's input is z ‖ s, s the K privileged features a
+//! trainer appends (the critic never flies, so the flight stack never needs them).
 
 use candle_core::{Tensor, D};
 
@@ -130,7 +132,8 @@ pub struct Critic {
 impl Critic {
     /// Builds the critic (with the LSTM cell unless `cfg.use_lstm` is false).
     pub fn new(store: &mut ParamStore, cfg: &ActorCriticConfig) -> Result<Self> {
-        let fc = Dense::new(store, "critic.fc", cfg.z_dim, cfg.critic_hidden)?;
+        let input = cfg.z_dim + cfg.critic_privileged;
+        let fc = Dense::new(store, "critic.fc", input, cfg.critic_hidden)?;
         let (lstm, head_in) = if cfg.use_lstm {
             let cell = LstmCell::new(store, "critic.lstm", cfg.critic_hidden, cfg.lstm_hidden)?;
             (Some(cell), cfg.lstm_hidden)

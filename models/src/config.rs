@@ -233,6 +233,16 @@ pub struct ActorCriticConfig {
     pub use_lstm: bool,
     /// Initial value of the state-independent log-std.
     pub log_std_init: f32,
+    /// (ours) Width of the privileged simulator state the critic reads beside z (the
+    /// asymmetric actor-critic of Pinto et al. 2018; training only, the actor never sees it).
+    /// 0, the paper's critic on z alone, is left out of the weight file's JSON, so files
+    /// written before the field read and digest as they did.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub critic_privileged: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl ActorCriticConfig {
@@ -246,6 +256,7 @@ impl ActorCriticConfig {
             lstm_hidden: 128,
             use_lstm: true,
             log_std_init: -0.5,
+            critic_privileged: 0,
         }
     }
 

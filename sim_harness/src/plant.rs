@@ -220,6 +220,12 @@ impl Plant {
         &self.debris
     }
 
+    /// Velocity of fragment `index` in `I`, m/s (`None` past the last fragment).
+    pub fn debris_velocity(&self, index: usize) -> Option<[f32; 3]> {
+        let d = self.debris.get(index)?;
+        self.world.bodies.get(d.body).map(|rb| arr(rb.linvel()))
+    }
+
     /// Applies the body-frame force (N) and torque (N·m) for one step of `dt` and integrates.
     pub fn step(
         &mut self,

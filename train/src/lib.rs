@@ -12,6 +12,7 @@ pub mod optim;
 pub mod perception;
 pub mod plant;
 pub mod ppo;
+pub mod privileged;
 pub mod progress;
 pub mod report;
 pub mod rng;

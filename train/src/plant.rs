@@ -20,6 +20,7 @@ use nalgebra::UnitQuaternion;
 
 use super::error::{Result, TrainError};
 use super::ppo::{EnvStep, PolicyNet, TrainEnv};
+use super::privileged::{privileged_state, PRIVILEGED_FEATURES};
 use sim_harness::config::EnvConfig;
 use sim_harness::env::{Env, Observation};
 use sim_harness::randomization::Curriculum;
@@ -39,6 +40,9 @@ pub struct PlantObs {
     pub obs: Observation,
     /// The navigation filter's estimate after this frame.
     pub nav: NavEstimate,
+    /// The simulator's truth for an asymmetric critic ([`privileged_state`]); the actor never
+    /// reads it.
+    pub privileged: [f32; PRIVILEGED_FEATURES],
 }
 
 /// The plant with its navigation filter.
@@ -68,7 +72,12 @@ impl PlantEnv {
             "navigation filter used before reset".into(),
         ))?;
         let est = nav.step(&obs.frame).estimate;
-        Ok(PlantObs { obs, nav: est })
+        let privileged = privileged_state(&self.env, obs.frame.stamp_us);
+        Ok(PlantObs {
+            obs,
+            nav: est,
+            privileged,
+        })
     }
 
     /// Applies `action`, also returning the plant's full step info.
@@ -269,5 +278,20 @@ impl PolicyNet for AgentNet {
             norm.update(&m)?;
         }
         Ok(())
+    }
+
+    /// z ‖ the privileged state where the critic is asymmetric, z alone otherwise.
+    fn critic_input(&self, z: &Tensor, obs: &[&PlantObs]) -> Result<Tensor> {
+        match self.agent.config().actor_critic.critic_privileged {
+            0 => Ok(z.clone()),
+            PRIVILEGED_FEATURES => {
+                let rows: Vec<f32> = obs.iter().flat_map(|o| o.privileged).collect();
+                let s = Tensor::from_vec(rows, (obs.len(), PRIVILEGED_FEATURES), z.device())?;
+                Ok(Tensor::cat(&[z, &s], 1)?)
+            }
+            k => Err(TrainError::Config(format!(
+                "the critic reads {k} privileged features; the plant gives {PRIVILEGED_FEATURES}"
+            ))),
+        }
     }
 }

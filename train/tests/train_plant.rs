@@ -151,6 +151,51 @@ fn trn_020_one_ppo_iteration_on_the_plant() {
     assert!(ppo.finished());
 }
 
+/// TRN-081: with `critic_privileged` the critic reads z ‖ the simulator's privileged state:
+/// its value moves with that state while the actor's output does not (the actor, which flies,
+/// never reads it); a PPO iteration on the plant trains it; the weight file records the width
+/// and reads back into the same network, and a file without it carries no such key.
+#[test]
+fn trn_081_asymmetric_critic_reads_the_truth_and_the_actor_does_not() {
+    use candle_core::Tensor;
+    use train::ppo::PolicyNet;
+    use train::privileged::PRIVILEGED_FEATURES;
+    let mut ac = agent_config(Method::TaPpoNoFdrm, Preset::Small).unwrap();
+    assert!(!ac.to_json().contains("critic_privileged"));
+    ac.actor_critic.critic_privileged = PRIVILEGED_FEATURES;
+    let net = AgentNet::new(Agent::new(&ac, 3).unwrap()).unwrap();
+    let mut pe = two_plants().remove(0);
+    let o = pe.reset(4_611_686_018_427_387_904 + 9, 0).unwrap();
+    let mut moved = o.clone();
+    moved.privileged[0] += 0.5;
+    let z = net.encode(&[&o, &moved]).unwrap();
+    let x = net.critic_input(&z, &[&o, &moved]).unwrap();
+    assert_eq!(x.dims(), &[2, z.dim(1).unwrap() + PRIVILEGED_FEATURES]);
+    let start = Tensor::ones((1, 2), candle_core::DType::F32, z.device()).unwrap();
+    let init = net.critic().initial_state(2).unwrap();
+    let (v, _) = net
+        .value_sequence(&z, &[&o, &moved], 1, 2, &start, &init)
+        .unwrap();
+    let v: Vec<f32> = v.to_vec1().unwrap();
+    assert_ne!(v[0], v[1], "the critic ignores the privileged state");
+    let mean: Vec<Vec<f32>> = net.actor().mean(&z).unwrap().to_vec2().unwrap();
+    assert_eq!(mean[0], mean[1], "the actor read the privileged state");
+
+    let dir = std::env::temp_dir().join(format!("aeronav-trn081-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("asym.safetensors");
+    let mut ppo = Ppo::new(tiny_plant_ppo(8), net, two_plants()).unwrap();
+    let row = ppo.iterate().unwrap();
+    assert!(row.value_loss.is_finite() && row.policy_loss.is_finite());
+    ppo.net().agent().save(&path).unwrap();
+    let back = Agent::load(&path).unwrap();
+    assert_eq!(
+        back.config().actor_critic.critic_privileged,
+        PRIVILEGED_FEATURES
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// TRN-029: the rollout's encoder in shards (one group of environments per rayon thread)
 /// gives the batched call's z: bit for bit in one shard; in several, bit for bit for the ViT
 /// (row by row throughout) on an AVX2 host, and within 1e-6 of the largest component for the

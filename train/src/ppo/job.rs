@@ -20,6 +20,7 @@ use crate::dagger::{self, DaggerConfig};
 use crate::imitation_record::ImitationRecord;
 use crate::methods::{agent_config, plant_ppo_config};
 use crate::plant::{sil_nav_config, AgentNet, PlantEnv};
+use crate::privileged::PRIVILEGED_FEATURES;
 use crate::progress::Reporter;
 use crate::report::{read_curve, timesteps_to, write_log, REWARD_THRESHOLD};
 use crate::teacher::{self, Approach, BcConfig, ProximityWeight, TeacherData};
@@ -45,6 +46,8 @@ pub struct PpoJob {
     pub bc_standardize: bool,
     /// Normalize the unscaled inputs with running statistics saved in the weights.
     pub obs_norm: bool,
+    /// The critic also reads the simulator's privileged state (`crate::privileged`).
+    pub asymmetric_critic: bool,
     /// Weight of the BC samples near the goal.
     pub near_goal: Option<ProximityWeight>,
     /// Weight of the BC samples near an obstacle.
@@ -195,6 +198,9 @@ impl PpoJob {
         let mut cfg = agent_config(self.method, self.preset)?;
         if self.obs_norm {
             cfg.obs_norm = Some(ObsNormConfig::standard());
+        }
+        if self.asymmetric_critic {
+            cfg.actor_critic.critic_privileged = PRIVILEGED_FEATURES;
         }
         Ok(cfg)
     }

@@ -39,20 +39,30 @@ pub trait PolicyNet: Sync {
         Ok(self.actor().entropy()?)
     }
 
-    /// Values over z `[T·B, d]` time-major, the critic's state starting at `init` `[B, H]` and
-    /// reset wherever `episode_start` `[T, B]` is 1. Returns (values `[T·B]`, state after).
+    /// What the critic reads at rows of z `[N, d]` whose observations are `obs` (in z's row
+    /// order): z itself, unless the network gives its critic more (the asymmetric critic's
+    /// privileged state, `crate::privileged`).
+    fn critic_input(&self, z: &Tensor, _obs: &[&Self::Obs]) -> Result<Tensor> {
+        Ok(z.clone())
+    }
+
+    /// Values over z `[T·B, d]` time-major with its observations `obs`, the critic's state
+    /// starting at `init` `[B, H]` and reset wherever `episode_start` `[T, B]` is 1. Returns
+    /// (values `[T·B]`, state after).
     fn value_sequence(
         &self,
         z: &Tensor,
+        obs: &[&Self::Obs],
         t_len: usize,
         n_seq: usize,
         episode_start: &Tensor,
         init: &LstmState,
     ) -> Result<(Tensor, LstmState)> {
-        let d = z.dim(D::Minus1)?;
+        let x = self.critic_input(z, obs)?;
+        let d = x.dim(D::Minus1)?;
         let (v, next) =
             self.critic()
-                .forward_sequence(&z.reshape((t_len, n_seq, d))?, episode_start, init)?;
+                .forward_sequence(&x.reshape((t_len, n_seq, d))?, episode_start, init)?;
         Ok((v.flatten_all()?, next))
     }
 }
@@ -78,6 +88,7 @@ impl ToyNet {
             lstm_hidden: 16,
             use_lstm,
             log_std_init: -0.5,
+            critic_privileged: 0,
         };
         let mut store = ParamStore::new(seed);
         let actor = Actor::new(&mut store, &cfg)?;

@@ -300,7 +300,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         let z = self.net.encode(obs)?;
         let n = obs.len();
         let st = Tensor::from_slice(start, (1, n), z.device())?;
-        let (v, _) = self.net.value_sequence(&z, 1, n, &st, state)?;
+        let (v, _) = self.net.value_sequence(&z, obs, 1, n, &st, state)?;
         rows_of(&v)
     }
 

@@ -57,7 +57,8 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             let logp = rows_of(&self.net.log_prob(&z, &act_t)?)?;
             let start: Vec<f32> = self.start.iter().map(|&s| f32::from(u8::from(s))).collect();
             let st = Tensor::from_slice(&start, (1, n), z.device())?;
-            let (v, next) = self.net.value_sequence(&z, 1, n, &st, &self.state)?;
+            let here: Vec<&N::Obs> = self.obs.iter().collect();
+            let (v, next) = self.net.value_sequence(&z, &here, 1, n, &st, &self.state)?;
             ro.obs.extend(self.obs.iter().cloned());
             ro.actions.extend_from_slice(&act);
             ro.log_prob.extend_from_slice(&logp);

@@ -73,6 +73,7 @@ pub(super) fn shard_loss<N: PolicyNet>(
     let training = cfg.encoder_training;
     // z for the actor, and the z the critic reads (detached where the value loss must not
     // reach the encoder).
+    let obs: Vec<&N::Obs> = sample.iter().map(|&i| &b.ro.obs[i]).collect();
     let z = if training == EncoderTraining::Frozen {
         let rows: Vec<f32> = sample
             .iter()
@@ -80,7 +81,6 @@ pub(super) fn shard_loss<N: PolicyNet>(
             .collect();
         Tensor::from_vec(rows, (sample.len(), b.z_dim), dev)?
     } else {
-        let obs: Vec<&N::Obs> = sample.iter().map(|&i| &b.ro.obs[i]).collect();
         net.encode(&obs)?
     };
     let z_critic = if terms == Terms::CriticWarmup || training == EncoderTraining::PolicyOnly {
@@ -88,7 +88,7 @@ pub(super) fn shard_loss<N: PolicyNet>(
     } else {
         z.clone()
     };
-    let (value, _) = net.value_sequence(&z_critic, l, k, &starts, &init)?;
+    let (value, _) = net.value_sequence(&z_critic, &obs, l, k, &starts, &init)?;
     let z = if terms == Terms::CriticWarmup {
         z.detach()
     } else {

@@ -94,6 +94,7 @@ impl EncToyNet {
             lstm_hidden: 8,
             use_lstm: true,
             log_std_init: -0.5,
+            critic_privileged: 0,
         };
         let mut store = ParamStore::new(seed);
         let enc = Dense::new(&mut store, "enc.fc", TOY_OBS_DIM, 6).unwrap();

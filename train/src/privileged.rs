@@ -3,7 +3,7 @@
 //! --asymmetric-critic`).
 //!
 //! Why: on the sensors' features the critic explains 40–70 % of the return's variance at best
-//! (docs/training.md), so the advantages that move the actor are mostly noise. The value of a
+//! (docs/training_experiments.md), so the advantages that move the actor are mostly noise. The value of a
 //! state is a function of the truth (where the goal and the fragments are, how fast the vehicle
 //! closes on them, how much time is left), which the simulator knows exactly. Only the critic
 //! reads it, and the critic never flies: the actor, and so the flight software, still sees the

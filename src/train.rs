@@ -146,6 +146,10 @@ pub struct TrainArgs {
     /// PPO learning rate at the start, annealed to 0 (1e-4).
     #[arg(long)]
     pub ppo_lr: Option<f64>,
+    /// PPO's discount γ (the paper's 0.99: a 5 s horizon at 20 Hz, over which a collision
+    /// costs only the progress it forgoes within those 5 s).
+    #[arg(long)]
+    pub ppo_gamma: Option<f32>,
     /// Choose the weights to ship by flying them: each seed's final weights and the policy
     /// its PPO phase started from fly this many SIL episodes (detector unarmed, the
     /// evaluation's faults, on training seeds) and the most successful ships. 0: ship the seed
@@ -394,6 +398,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
             n_epochs: args.ppo_epochs,
             minibatch_size: args.ppo_minibatch,
             learning_rate: args.ppo_lr,
+            gamma: args.ppo_gamma,
         },
         probe_every: args.probe_every,
         probe_episodes: args.probe_episodes,

@@ -84,6 +84,8 @@ pub struct PpoSizes {
     pub minibatch_size: Option<usize>,
     /// Adam's learning rate at the start.
     pub learning_rate: Option<f64>,
+    /// The discount γ (the paper's 0.99).
+    pub gamma: Option<f32>,
 }
 
 impl PpoSizes {
@@ -95,6 +97,7 @@ impl PpoSizes {
             n_epochs: self.n_epochs.unwrap_or(cfg.n_epochs),
             minibatch_size: self.minibatch_size.unwrap_or(cfg.minibatch_size),
             learning_rate: self.learning_rate.unwrap_or(cfg.learning_rate),
+            gamma: self.gamma.unwrap_or(cfg.gamma),
             ..cfg
         }
     }

@@ -212,3 +212,42 @@ impl PpoConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// TRN-082: the command line's overrides (`--ppo-envs … --ppo-gamma`) replace exactly
+    /// their own field; γ outside [0, 1] is refused.
+    #[test]
+    fn trn_082_size_overrides_replace_their_field_alone() {
+        let base = PpoConfig::paper(1024, 3);
+        let g = PpoSizes {
+            gamma: Some(0.999),
+            ..PpoSizes::default()
+        }
+        .apply(base.clone());
+        assert_eq!(g.gamma, 0.999);
+        assert_eq!(
+            PpoConfig {
+                gamma: 0.99,
+                ..g.clone()
+            },
+            base
+        );
+        let lr = PpoSizes {
+            learning_rate: Some(1e-5),
+            n_epochs: Some(2),
+            ..PpoSizes::default()
+        }
+        .apply(base.clone());
+        assert_eq!((lr.learning_rate, lr.n_epochs, lr.gamma), (1e-5, 2, 0.99));
+        assert!(PpoSizes::default().apply(base.clone()) == base);
+        let bad = PpoSizes {
+            gamma: Some(1.5),
+            ..PpoSizes::default()
+        }
+        .apply(base);
+        assert!(bad.validate().is_err());
+    }
+}

@@ -150,6 +150,11 @@ pub struct TrainArgs {
     /// costs only the progress it forgoes within those 5 s).
     #[arg(long)]
     pub ppo_gamma: Option<f32>,
+    /// α_f (ours): the PPO phase's reward also charges this once on a collision or on leaving
+    /// the workspace (`sim_harness::reward`). Off: the paper's equation (4), which charges a
+    /// collision only the proximity penalty and the progress it forgoes.
+    #[arg(long)]
+    pub failure_penalty: Option<f32>,
     /// Choose the weights to ship by flying them: each seed's final weights and the policy
     /// its PPO phase started from fly this many SIL episodes (detector unarmed, the
     /// evaluation's faults, on training seeds) and the most successful ships. 0: ship the seed
@@ -389,6 +394,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         critic_warmup_iters: args.critic_warmup_iters,
         kl_to_start: args.kl_to_start,
         ppo_noise_start: args.ppo_noise_start,
+        failure_penalty: args.failure_penalty,
         encoder_training: parse_encoder_training(&args.encoder_training)?,
         normalize_returns: args.normalize_returns,
         grad_split_every: args.grad_split_every,

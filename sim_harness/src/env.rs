@@ -480,12 +480,15 @@ impl Env {
         let clearance = ep
             .plant
             .clearance(&ep.views, cfg.reward.safety_distance_m + 1.0);
-        let terms = cfg.reward.terms(ep.d_prev, d, clearance, &a, fault_switch);
-        ep.d_prev = d;
         let collided = phys.collided;
         let success = d <= cfg.success_radius_m && !collided;
         let h = cfg.world.half_extent_m;
         let out_of_workspace = truth.position_m.iter().any(|c| c.abs() > h);
+        let failed = collided || out_of_workspace;
+        let terms = cfg
+            .reward
+            .terms(ep.d_prev, d, clearance, &a, fault_switch, failed);
+        ep.d_prev = d;
         let terminated = success || collided || out_of_workspace;
         let truncated = !terminated && ep.step >= cfg.max_steps;
         ep.done = terminated || truncated;

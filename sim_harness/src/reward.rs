@@ -1,4 +1,8 @@
-//! Reward equation (4): R = α₁·Δd_goal − α₂·c_obs − α₃·E_t − α₄·1_fault, α = (10, 5, 0.1, 2).
+//! Reward equation (4): R = α₁·Δd_goal − α₂·c_obs − α₃·E_t − α₄·1_fault, α = (10, 5, 0.1, 2),
+//! and (ours, a training option, 0 by default) − α_f·1_failure on the step that ends an
+//! episode in a collision or outside the workspace. Equation (4) alone charges a collision only
+//! the proximity penalty on the way in and the progress it forgoes, which under γ = 0.99 is the
+//! next ~5 s of it.
 
 use crate::error::SimError;
 
@@ -13,6 +17,9 @@ pub struct RewardWeights {
     pub energy: f32,
     /// α₄, policy switch by the fault module.
     pub fault: f32,
+    /// α_f (ours), charged once on a collision or on leaving the workspace; 0, the paper's
+    /// equation (4), everywhere but in `aeronav train --failure-penalty`.
+    pub failure: f32,
     /// Safety distance d_s of c_obs, metres (5, ours).
     pub safety_distance_m: f32,
     /// c_obs uses max(d, this) so that a touching contact gives a finite penalty, metres (ours).
@@ -26,6 +33,7 @@ impl Default for RewardWeights {
             obstacle: 5.0,
             energy: 0.1,
             fault: 2.0,
+            failure: 0.0,
             safety_distance_m: 5.0,
             min_clearance_m: 0.05,
         }
@@ -35,7 +43,13 @@ impl Default for RewardWeights {
 impl RewardWeights {
     /// Checks the constants are finite, non-negative, and d_s > d_min > 0.
     pub fn validate(&self) -> Result<(), SimError> {
-        let w = [self.goal, self.obstacle, self.energy, self.fault];
+        let w = [
+            self.goal,
+            self.obstacle,
+            self.energy,
+            self.fault,
+            self.failure,
+        ];
         let ok = w.iter().all(|x| x.is_finite() && *x >= 0.0)
             && self.min_clearance_m > 0.0
             && self.safety_distance_m.is_finite()
@@ -56,7 +70,8 @@ impl RewardWeights {
         1.0 / d - 1.0 / self.safety_distance_m
     }
 
-    /// The terms and total of one step.
+    /// The terms and total of one step; `failed`: the step ends the episode in a collision or
+    /// outside the workspace.
     pub fn terms(
         &self,
         d_goal_prev_m: f32,
@@ -64,26 +79,31 @@ impl RewardWeights {
         clearance_m: f32,
         action: &[f32; fsw::icd::ACTION_DIM],
         fault_switch: bool,
+        failed: bool,
     ) -> RewardTerms {
         let delta_d_goal = d_goal_prev_m - d_goal_m;
         let c_obs = self.c_obs(clearance_m);
         let energy = action.iter().map(|a| a * a).sum::<f32>();
         let fault = if fault_switch { 1.0 } else { 0.0 };
+        let failure = if failed { 1.0 } else { 0.0 };
+        // With α_f = 0 the last term subtracts +0.0, which leaves every total's bits as they are.
         let total = self.goal * delta_d_goal
             - self.obstacle * c_obs
             - self.energy * energy
-            - self.fault * fault;
+            - self.fault * fault
+            - self.failure * failure;
         RewardTerms {
             delta_d_goal,
             c_obs,
             energy,
             fault_switch: fault,
+            failure,
             total,
         }
     }
 }
 
-/// The four terms of equation (4), unweighted, and the weighted total.
+/// The terms of equation (4) and the failure term, unweighted, and the weighted total.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RewardTerms {
     /// Δd_goal = d_{t−1} − d_t, metres (positive when closing).
@@ -94,6 +114,9 @@ pub struct RewardTerms {
     pub energy: f32,
     /// 1_fault: 1 on the cycle the fault module switched policy.
     pub fault_switch: f32,
+    /// 1_failure (ours): 1 on the step that ends the episode in a collision or outside the
+    /// workspace.
+    pub failure: f32,
     /// R, the weighted sum.
     pub total: f32,
 }

@@ -933,6 +933,56 @@ fn sim_050_reward_decomposition_matches_hand_computation() {
     assert!(saw_obs && saw_fault, "the script must exercise every term");
 }
 
+/// SIM-051: the failure term α_f (a training option) is charged once, on the step that ends
+/// the episode in a collision; with α_f = 0 (the default) and on every other step the reward is
+/// equation (4)'s, bit for bit.
+#[test]
+fn sim_051_failure_term_is_charged_once_on_the_collision() {
+    let run = |failure: f32| {
+        let mut cfg = quiet_cfg();
+        cfg.reward.failure = failure;
+        let mut env = Env::new(cfg).expect("config");
+        let goal = [30.0, 0.0, 0.0];
+        // A ball on the straight line to the goal: full thrust along +x hits it.
+        env.reset_scenario(
+            1,
+            &scenario([0.0; 3], goal, vec![ball(1.0, [8.0, 0.0, 0.0], [0.0; 3])]),
+        )
+        .expect("scenario");
+        let mut steps = Vec::new();
+        for _ in 0..400 {
+            let s = env
+                .step(&cmd([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), false)
+                .expect("step");
+            let end = s.terminated || s.truncated;
+            steps.push((s.reward, s.info.reward_terms.failure, s.info.collided));
+            if end {
+                break;
+            }
+        }
+        steps
+    };
+    let paper = run(0.0);
+    let charged = run(100.0);
+    assert_eq!(paper.len(), charged.len());
+    let (last_p, last_c) = (paper[paper.len() - 1], charged[charged.len() - 1]);
+    assert!(last_p.2 && last_c.2, "the script must collide");
+    assert_eq!((last_p.1, last_c.1), (1.0, 1.0));
+    assert!((last_c.0 - (last_p.0 - 100.0)).abs() < 1e-3);
+    for (p, c) in paper.iter().zip(&charged).take(paper.len() - 1) {
+        assert_eq!(p.0.to_bits(), c.0.to_bits());
+        assert_eq!((p.1, c.1), (0.0, 0.0));
+    }
+    assert!(Env::new(EnvConfig {
+        reward: aeronav_sim::reward::RewardWeights {
+            failure: -1.0,
+            ..Default::default()
+        },
+        ..quiet_cfg()
+    })
+    .is_err());
+}
+
 #[test]
 fn sim_060_bad_actions_are_rejected_or_clipped_never_panic() {
     let mut cfg = EnvConfig::train();

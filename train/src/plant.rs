@@ -126,10 +126,17 @@ impl TrainEnv for PlantEnv {
         Ok(self.step_full(action)?.0)
     }
 
-    /// The curriculum: `aeronav train --ppo-noise-start` moves it, so a resume with another
-    /// start is refused rather than silently mixing two schedules in one run.
+    /// The curriculum and the reward's failure term: `aeronav train --ppo-noise-start` and
+    /// `--failure-penalty` move them, so a resume with other values is refused rather than
+    /// silently mixing two schedules or two rewards in one run.
     fn identity(&self) -> String {
-        curriculum_identity(&self.env.config().curriculum)
+        let cfg = self.env.config();
+        let mut id = curriculum_identity(&cfg.curriculum);
+        // Only a non-zero α_f is named, so checkpoints of equation (4) keep their identity.
+        if cfg.reward.failure != 0.0 {
+            id.push_str(&format!(" failure_penalty={}", cfg.reward.failure));
+        }
+        id
     }
 
     /// Checkpoints before the record all started at the default scale (there was no flag then).

@@ -60,6 +60,9 @@ pub struct PpoJob {
     pub dagger_stride: usize,
     /// BC epochs over the aggregate after each DAgger round.
     pub dagger_epochs: usize,
+    /// α_f of the PPO phase's reward, charged on a collision or on leaving the workspace
+    /// (`sim_harness::reward`); `None`: the paper's equation (4).
+    pub failure_penalty: Option<f32>,
     /// Exploration σ of the DAgger flights.
     pub dagger_sigma: f32,
     /// PPO environment timesteps per seed.
@@ -145,6 +148,22 @@ fn ppo_env(env: &EnvConfig, noise_start: Option<f32>) -> Result<EnvConfig> {
     Ok(e)
 }
 
+/// `env` with the failure term α_f in its reward if given (the PPO phase's plant only: the
+/// teacher, DAgger and every flight keep equation (4)).
+fn with_failure_penalty(env: EnvConfig, penalty: Option<f32>) -> Result<EnvConfig> {
+    let Some(p) = penalty else {
+        return Ok(env);
+    };
+    if !(p.is_finite() && p >= 0.0) {
+        return Err(TrainError::Config(format!(
+            "--failure-penalty {p}: a penalty is finite and non-negative"
+        )));
+    }
+    let mut e = env;
+    e.reward.failure = p;
+    Ok(e)
+}
+
 /// `n` plants of `cfg` with the SIL's navigation filter.
 pub fn make_envs(cfg: &EnvConfig, n: usize) -> Result<Vec<PlantEnv>> {
     (0..n)
@@ -222,7 +241,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
     let m = job.method;
     let cfg = job.agent_config()?;
     let env = train_env(job.preset);
-    let ppo_env = ppo_env(&env, job.ppo_noise_start)?;
+    let ppo_env = with_failure_penalty(ppo_env(&env, job.ppo_noise_start)?, job.failure_penalty)?;
     // The teacher file, read once: its replay for BC, its approach for DAgger's labels (without
     // a teacher there is no DAgger and the approach is moot).
     let teacher_data = job.teacher.as_deref().map(TeacherData::load).transpose()?;
@@ -358,6 +377,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
             "end_scale": ppo_env.curriculum.end_scale,
             "ramp_timesteps": ppo_env.curriculum.ramp_timesteps,
         },
+        "ppo_failure_penalty": ppo_env.reward.failure,
         // The code that trained: the binary's build commit, not the tree's HEAD at the end of
         // a run that may outlive several commits.
         "commit": job.commit,

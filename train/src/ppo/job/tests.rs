@@ -88,3 +88,36 @@ fn trn_067_imitation_from_carries_and_checks_the_input_statistics() {
     assert!(adopt_imitation(&net(&plain_cfg), &normed_path).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// TRN-083: `--failure-penalty` puts α_f into the PPO phase's reward only, names it in the
+/// plant's identity (so a resume with another α_f is refused), leaves the identity of a run
+/// without it as it was, and refuses a negative or non-finite penalty.
+#[test]
+fn trn_083_failure_penalty_is_the_ppo_plant_s_and_part_of_its_identity() {
+    let env = train_env(Preset::Small);
+    assert_eq!(with_failure_penalty(env.clone(), None).unwrap(), env);
+    let charged = with_failure_penalty(env.clone(), Some(500.0)).unwrap();
+    assert_eq!(charged.reward.failure, 500.0);
+    assert_eq!(
+        EnvConfig {
+            reward: env.reward.clone(),
+            ..charged.clone()
+        },
+        env
+    );
+    let plant = |cfg: &EnvConfig| PlantEnv::new(cfg.clone(), sil_nav_config()).unwrap();
+    let (plain, with) = (plant(&env), plant(&charged));
+    assert!(!plain.identity().contains("failure"));
+    assert!(
+        with.identity().ends_with(" failure_penalty=500"),
+        "{}",
+        with.identity()
+    );
+    assert!(with.identity().starts_with(&plain.identity()));
+    for bad in [-1.0, f32::NAN, f32::INFINITY] {
+        assert!(
+            with_failure_penalty(env.clone(), Some(bad)).is_err(),
+            "{bad}"
+        );
+    }
+}

@@ -155,6 +155,12 @@ pub struct TrainArgs {
     /// collision only the proximity penalty and the progress it forgoes.
     #[arg(long)]
     pub failure_penalty: Option<f32>,
+    /// The actor's exploration σ at the PPO start, one value or one per action component
+    /// (force x, y, z, torque x, y, z; comma-separated). The imitation's is 0.3 for each, ten
+    /// times the spread of the clone's torque commands over the states it flies. A resumed run
+    /// keeps its checkpoint's σ.
+    #[arg(long, value_delimiter = ',')]
+    pub ppo_init_std: Option<Vec<f32>>,
     /// Choose the weights to ship by flying them: each seed's final weights and the policy
     /// its PPO phase started from fly this many SIL episodes (detector unarmed, the
     /// evaluation's faults, on training seeds) and the most successful ships. 0: ship the seed
@@ -395,6 +401,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         kl_to_start: args.kl_to_start,
         ppo_noise_start: args.ppo_noise_start,
         failure_penalty: args.failure_penalty,
+        ppo_init_std: args.ppo_init_std.clone(),
         encoder_training: parse_encoder_training(&args.encoder_training)?,
         normalize_returns: args.normalize_returns,
         grad_split_every: args.grad_split_every,

@@ -60,6 +60,9 @@ pub struct PpoJob {
     pub dagger_stride: usize,
     /// BC epochs over the aggregate after each DAgger round.
     pub dagger_epochs: usize,
+    /// The actor's σ at the PPO start (one value, or one per action component); `None`: the
+    /// imitation's (or a fresh network's). A resumed run keeps its checkpoint's σ.
+    pub ppo_init_std: Option<Vec<f32>>,
     /// α_f of the PPO phase's reward, charged on a collision or on leaving the workspace
     /// (`sim_harness::reward`); `None`: the paper's equation (4).
     pub failure_penalty: Option<f32>,
@@ -276,7 +279,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
             if let (Some(src), false) = (&job.imitation_from, kept) {
                 let start = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
                 adopt_imitation(&start, src)?;
-                keep_ppo_start(&start, &run_dir)?;
+                keep_ppo_start(&start, &run_dir, job.ppo_init_std.as_deref())?;
             }
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
             checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
@@ -289,7 +292,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
                     m.name(),
                     src.display()
                 ));
-                keep_ppo_start(&net, &run_dir)?;
+                keep_ppo_start(&net, &run_dir, job.ppo_init_std.as_deref())?;
             } else if let Some(data) = &teacher_data {
                 let ctx = SeedContext {
                     job,
@@ -299,6 +302,8 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
                     teacher_approach,
                 };
                 imitate(&ctx, &net, data, &mut imitation, report)?;
+            } else if let Some(std) = &job.ppo_init_std {
+                set_action_std(&net, std)?;
             }
             Ppo::new(ppo_cfg.clone(), net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
         };
@@ -378,6 +383,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
             "ramp_timesteps": ppo_env.curriculum.ramp_timesteps,
         },
         "ppo_failure_penalty": ppo_env.reward.failure,
+        "ppo_init_std": job.ppo_init_std,
         // The code that trained: the binary's build commit, not the tree's HEAD at the end of
         // a run that may outlive several commits.
         "commit": job.commit,
@@ -502,7 +508,7 @@ fn imitate(
         }));
     }
     imitation.bc_samples = imitation.bc_samples.max(data.len());
-    keep_ppo_start(net, ctx.run_dir)?;
+    keep_ppo_start(net, ctx.run_dir, ctx.job.ppo_init_std.as_deref())?;
     let wall_s = started.elapsed().as_secs_f64();
     imitation.wall_s += wall_s;
     ImitationRecord {
@@ -638,9 +644,34 @@ fn mkdir(dir: &Path) -> Result<()> {
 
 /// Keeps `net`, the policy before PPO, in `run_dir`: it shows what fine-tuning changed, and it
 /// is a candidate of the selection by flights.
-fn keep_ppo_start(net: &AgentNet, run_dir: &Path) -> Result<()> {
+/// Sets the actor's σ to `init_std` if given (the PPO phase explores with it; the imitation
+/// file keeps its own), then keeps the PPO start in `run_dir`.
+fn keep_ppo_start(net: &AgentNet, run_dir: &Path, init_std: Option<&[f32]>) -> Result<()> {
+    if let Some(std) = init_std {
+        set_action_std(net, std)?;
+    }
     mkdir(run_dir)?;
     net.agent().save(&run_dir.join(PPO_START_FILE))?;
+    Ok(())
+}
+
+/// Sets the actor's state-independent σ: one value for every action component, or one each.
+pub fn set_action_std(net: &AgentNet, std: &[f32]) -> Result<()> {
+    let log_std = net.agent().actor.log_std();
+    let dim = log_std.dim(0)?;
+    if !(std.len() == 1 || std.len() == dim) || std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(TrainError::Config(format!(
+            "--ppo-init-std {std:?}: one or {dim} finite positive values"
+        )));
+    }
+    let ln: Vec<f32> = (0..dim).map(|j| std[j.min(std.len() - 1)].ln()).collect();
+    let var = net
+        .agent()
+        .store()
+        .vars()
+        .get("actor.log_std")
+        .ok_or_else(|| TrainError::Config("the actor has no `actor.log_std`".into()))?;
+    var.set(&candle_core::Tensor::from_vec(ln, dim, log_std.device())?)?;
     Ok(())
 }
 

@@ -121,3 +121,34 @@ fn trn_083_failure_penalty_is_the_ppo_plant_s_and_part_of_its_identity() {
         );
     }
 }
+
+/// TRN-084: `--ppo-init-std` sets the actor's σ per action component (one value: all of them)
+/// and refuses a list of another length or a value that is not finite and positive.
+#[test]
+fn trn_084_ppo_init_std_sets_sigma_per_component() {
+    let cfg = crate::methods::agent_config(Method::TaPpo, Preset::Small).unwrap();
+    let net = AgentNet::new(models::Agent::new(&cfg, 1).unwrap()).unwrap();
+    let sigma = |net: &AgentNet| -> Vec<f32> {
+        net.agent()
+            .actor
+            .log_std()
+            .exp()
+            .unwrap()
+            .to_vec1()
+            .unwrap()
+    };
+    let want = [0.3, 0.3, 0.3, 0.03, 0.03, 0.03];
+    set_action_std(&net, &want).unwrap();
+    for (g, w) in sigma(&net).iter().zip(want) {
+        assert!((g - w).abs() < 1e-6, "{g} vs {w}");
+    }
+    set_action_std(&net, &[0.2]).unwrap();
+    assert!(sigma(&net).iter().all(|g| (g - 0.2).abs() < 1e-6));
+    for bad in [vec![0.1, 0.2], vec![0.0], vec![f32::NAN], vec![-0.1]] {
+        assert!(set_action_std(&net, &bad).is_err(), "{bad:?}");
+    }
+    assert!(
+        sigma(&net).iter().all(|g| (g - 0.2).abs() < 1e-6),
+        "a refused call changed σ"
+    );
+}

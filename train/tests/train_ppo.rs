@@ -343,13 +343,14 @@ fn trn_016_lstm_sequence_resets_at_episode_starts() {
         h: Tensor::full(0.7f32, (1, 16), &dev).unwrap(),
         c: Tensor::full(-0.4f32, (1, 16), &dev).unwrap(),
     };
-    let (v, _) = net.value_sequence(&z, 6, 1, &starts, &junk).unwrap();
+    // The toy critic reads z alone: the observations only matter to an asymmetric critic.
+    let (v, _) = net.value_sequence(&z, &[], 6, 1, &starts, &junk).unwrap();
     let v: Vec<f32> = v.to_vec1().unwrap();
     let tail = z.narrow(0, 3, 3).unwrap();
     let fresh_starts = Tensor::new(&[[1.0f32], [0.0], [0.0]], &dev).unwrap();
     let zeros = LstmState::zeros(1, 16, &dev).unwrap();
     let (w, _) = net
-        .value_sequence(&tail, 3, 1, &fresh_starts, &zeros)
+        .value_sequence(&tail, &[], 3, 1, &fresh_starts, &zeros)
         .unwrap();
     let w: Vec<f32> = w.to_vec1().unwrap();
     // After the start nothing of the earlier episode (inputs or initial state) leaks in.
@@ -360,6 +361,7 @@ fn trn_016_lstm_sequence_resets_at_episode_starts() {
     let (u, _) = net
         .value_sequence(
             &z,
+            &[],
             6,
             1,
             &Tensor::zeros((6, 1), candle_core::DType::F32, &dev).unwrap(),

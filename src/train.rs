@@ -105,6 +105,11 @@ pub struct TrainArgs {
     /// each minibatch's states. Needs an imitation phase (--teacher or --imitation-from).
     #[arg(long)]
     pub kl_to_start: Option<f64>,
+    /// The KL anchor's weight per action component (force x, y, z, torque x, y, z;
+    /// comma-separated): β·Σⱼ wⱼ·KLⱼ. `0,0,0,1,1,1` holds the torque commands, whose policy
+    /// gradient is mostly noise, and leaves the force free. Needs --kl-to-start.
+    #[arg(long, value_delimiter = ',')]
+    pub kl_weights: Option<Vec<f64>>,
     /// The sensor-noise scale the PPO phase's curriculum starts from (the plant's: 0.2, ramping
     /// to 1.0 over 5·10⁵ timesteps, so a 10,240-step fine-tuning flies at ~0.22). 1.0: the
     /// PPO phase flies at the evaluation's noise throughout. The imitation phase is not changed.
@@ -399,6 +404,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         timesteps: args.timesteps,
         critic_warmup_iters: args.critic_warmup_iters,
         kl_to_start: args.kl_to_start,
+        kl_weights: args.kl_weights.clone(),
         ppo_noise_start: args.ppo_noise_start,
         failure_penalty: args.failure_penalty,
         ppo_init_std: args.ppo_init_std.clone(),

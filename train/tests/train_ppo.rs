@@ -583,6 +583,87 @@ fn trn_066_kl_to_start_keeps_ppo_near_its_start() {
     }
 }
 
+/// TRN-085: the per-component anchor weighs each component's KL term by its wⱼ (against the
+/// hand-computed terms of TRN-066's pair); weights of 1 are the unweighted anchor and weights of
+/// 0 are plain PPO, bit for bit on the toy task; weights without β, negative ones, or a list of
+/// another length than the actions are refused.
+#[test]
+fn trn_085_kl_weights_weigh_each_component() {
+    use train::ppo::loss::{gaussian_kl, weighted_gaussian_kl};
+    let dev = Device::Cpu;
+    let mean = Tensor::new(&[[1.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
+    let mean0 = Tensor::new(&[[0.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
+    let log_std = Tensor::new(&[0.0f32, 2.0f32.ln()], &dev).unwrap();
+    let log_std0 = Tensor::new(&[0.0f32, 0.0], &dev).unwrap();
+    let kl = |w: [f32; 2]| -> Vec<f32> {
+        let w = Tensor::new(&w, &dev).unwrap();
+        weighted_gaussian_kl(&mean, &log_std, &mean0, &log_std0, &w)
+            .unwrap()
+            .to_vec1()
+            .unwrap()
+    };
+    // Component 0's term is ½ on the first row, 0 on the second; component 1's is 1.5 − ln 2.
+    let d1 = 1.5 - 2.0f32.ln();
+    let second = kl([0.0, 1.0]);
+    assert!(close(second[0], d1) && close(second[1], d1), "{second:?}");
+    let scaled = kl([3.0, 0.0]);
+    assert!(close(scaled[0], 1.5) && scaled[1] == 0.0, "{scaled:?}");
+    let all: Vec<f32> = gaussian_kl(&mean, &log_std, &mean0, &log_std0)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(kl([1.0, 1.0]), all);
+
+    let run = |beta: Option<f64>, w: Option<Vec<f64>>| {
+        let cfg = PpoConfig {
+            kl_to_start: beta,
+            kl_weights: w,
+            ..toy_cfg(85)
+        };
+        let mut ppo = toy_run(cfg, true, 85);
+        if beta.is_some() {
+            let anchor = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 85).unwrap();
+            ppo = ppo.with_anchor(anchor).unwrap();
+        }
+        for _ in 0..3 {
+            ppo.iterate().unwrap();
+        }
+        ppo.net().params().bits_under("").unwrap()
+    };
+    let ones = vec![1.0; TOY_ACTION_DIM];
+    let zeros = vec![0.0; TOY_ACTION_DIM];
+    assert_eq!(run(Some(10.0), Some(ones)), run(Some(10.0), None));
+    let (free, plain) = (run(Some(10.0), Some(zeros)), run(None, None));
+    assert_eq!(free, plain);
+    assert_ne!(free, run(Some(10.0), None), "the anchor changes nothing");
+
+    for (beta, w) in [
+        (None, vec![1.0; TOY_ACTION_DIM]),
+        (Some(1.0), vec![-1.0; TOY_ACTION_DIM]),
+        (Some(1.0), vec![f64::NAN; TOY_ACTION_DIM]),
+        (Some(1.0), vec![]),
+    ] {
+        let cfg = PpoConfig {
+            kl_to_start: beta,
+            kl_weights: Some(w.clone()),
+            ..toy_cfg(85)
+        };
+        let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 85).unwrap();
+        assert!(
+            Ppo::new(cfg, net, vec![ToyEnv::default(); 8]).is_err(),
+            "{beta:?} {w:?}"
+        );
+    }
+    let cfg = PpoConfig {
+        kl_to_start: Some(1.0),
+        kl_weights: Some(vec![1.0; TOY_ACTION_DIM + 1]),
+        ..toy_cfg(85)
+    };
+    let anchor = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 85).unwrap();
+    let mut ppo = toy_run(cfg, true, 85).with_anchor(anchor).unwrap();
+    assert!(ppo.iterate().is_err(), "a list of another length");
+}
+
 /// TRN-066: a run with the KL penalty, checkpointed and restored with its anchor again, equals
 /// the uninterrupted run bit for bit.
 #[test]

@@ -55,6 +55,11 @@ pub struct PpoConfig {
     /// (plain PPO) for files written before it.
     #[serde(default)]
     pub kl_to_start: Option<f64>,
+    /// Weights wⱼ of the anchor's per-component terms, one per action component: the loss
+    /// gains β·E[Σⱼ wⱼ·KLⱼ]. None: every component weighs 1 (absent from files written
+    /// without it, which read and resume as they did).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kl_weights: Option<Vec<f64>>,
     /// What trains the encoder both heads read. `both` (the paper's shared encoder) for files
     /// written before it.
     #[serde(default)]
@@ -163,6 +168,7 @@ impl PpoConfig {
             grad_shards: 1,
             critic_warmup_iters: 0,
             kl_to_start: None,
+            kl_weights: None,
             encoder_training: EncoderTraining::Both,
             normalize_returns: false,
             grad_split_every: 0,
@@ -208,6 +214,14 @@ impl PpoConfig {
         }
         if self.kl_to_start.is_some_and(|b| !non_neg(b)) {
             return bad("kl_to_start must be finite and non-negative");
+        }
+        if let Some(w) = &self.kl_weights {
+            if self.kl_to_start.is_none() {
+                return bad("kl_weights weigh the KL anchor: they need kl_to_start");
+            }
+            if w.is_empty() || w.iter().any(|&x| !non_neg(x)) {
+                return bad("kl_weights must be finite and non-negative, one per action component");
+            }
         }
         Ok(())
     }

@@ -74,6 +74,8 @@ pub struct PpoJob {
     pub critic_warmup_iters: u64,
     /// β of the KL penalty toward the PPO start.
     pub kl_to_start: Option<f64>,
+    /// The anchor's weight per action component (`None`: 1 each).
+    pub kl_weights: Option<Vec<f64>>,
     /// The sensor-noise scale the PPO phase's curriculum starts from.
     pub ppo_noise_start: Option<f32>,
     /// What trains the encoder during the PPO phase.
@@ -180,6 +182,7 @@ impl PpoJob {
         PpoConfig {
             critic_warmup_iters: self.critic_warmup_iters,
             kl_to_start: self.kl_to_start,
+            kl_weights: self.kl_weights.clone(),
             encoder_training: self.encoder_training,
             normalize_returns: self.normalize_returns,
             grad_split_every: self.grad_split_every,

@@ -52,10 +52,34 @@ pub fn gaussian_kl(
     mean0: &Tensor,
     log_std0: &Tensor,
 ) -> Result<Tensor> {
+    Ok(gaussian_kl_per_dim(mean, log_std, mean0, log_std0)?.sum(1)?)
+}
+
+/// Σⱼ wⱼ·KLⱼ per sample, [`gaussian_kl`]'s terms weighted per action component by `weights`
+/// (`[A]`): an anchor that holds some components (the torque commands, whose policy gradient
+/// is mostly noise) and leaves the others free. Returns `[N]`.
+pub fn weighted_gaussian_kl(
+    mean: &Tensor,
+    log_std: &Tensor,
+    mean0: &Tensor,
+    log_std0: &Tensor,
+    weights: &Tensor,
+) -> Result<Tensor> {
+    let per_dim = gaussian_kl_per_dim(mean, log_std, mean0, log_std0)?;
+    Ok(per_dim.broadcast_mul(weights)?.sum(1)?)
+}
+
+/// The per-component terms of [`gaussian_kl`], `[N, A]`.
+fn gaussian_kl_per_dim(
+    mean: &Tensor,
+    log_std: &Tensor,
+    mean0: &Tensor,
+    log_std0: &Tensor,
+) -> Result<Tensor> {
     let two_var0 = ((log_std0 * 2.0)?.exp()? * 2.0)?;
     let per_dim = (((log_std0 - log_std)? + ((log_std * 2.0)?.exp()? / &two_var0)?)? - 0.5)?;
     let shift = (mean - mean0)?.sqr()?.broadcast_div(&two_var0)?;
-    Ok(shift.broadcast_add(&per_dim)?.sum(1)?)
+    Ok(shift.broadcast_add(&per_dim)?)
 }
 
 /// (clip fraction, approx-KL) of the probability ratios `r` and their logarithms `log_r`.

@@ -17,7 +17,7 @@ use super::config::{EncoderTraining, PpoConfig};
 use super::diagnostics::{explained_variance, GroupNorms, ReturnScale};
 use super::env::{EnvStep, TrainEnv};
 use super::gae::{gae, normalize};
-use super::loss::{clipped_surrogate, gaussian_kl, ratio_diagnostics};
+use super::loss::{clipped_surrogate, gaussian_kl, ratio_diagnostics, weighted_gaussian_kl};
 use super::net::PolicyNet;
 use crate::error::{Result, TrainError};
 use crate::optim::{Adam, AdamConfig};

@@ -122,7 +122,23 @@ pub(super) fn shard_loss<N: PolicyNet>(
         }
         let mean0 = Tensor::from_vec(mean0, (sample.len(), b.a_dim), dev)?;
         let mean = net.actor().mean(&z)?;
-        let kl = gaussian_kl(&mean, net.actor().log_std(), &mean0, log_std0)?.mean_all()?;
+        let log_std = net.actor().log_std();
+        let kl = match &cfg.kl_weights {
+            None => gaussian_kl(&mean, log_std, &mean0, log_std0)?,
+            Some(w) => {
+                if w.len() != b.a_dim {
+                    return Err(TrainError::Config(format!(
+                        "kl_weights has {} values for {} action components",
+                        w.len(),
+                        b.a_dim
+                    )));
+                }
+                let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
+                let w = Tensor::from_vec(w, b.a_dim, dev)?;
+                weighted_gaussian_kl(&mean, log_std, &mean0, log_std0, &w)?
+            }
+        }
+        .mean_all()?;
         kl_share = f64::from(kl.to_scalar::<f32>()?) * share;
         loss = (loss + (kl * (beta * share))?)?;
     }

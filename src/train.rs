@@ -160,6 +160,11 @@ pub struct TrainArgs {
     /// collision only the proximity penalty and the progress it forgoes.
     #[arg(long)]
     pub failure_penalty: Option<f32>,
+    /// α_s (ours): the PPO phase's reward also pays this once on reaching the goal. Off: the
+    /// paper's equation (4), under which the last 0.5 m of a success is worth 5 points, no more
+    /// than any other 0.5 m of progress, so a policy that stops short loses almost nothing.
+    #[arg(long)]
+    pub success_bonus: Option<f32>,
     /// The actor's exploration σ at the PPO start, one value or one per action component
     /// (force x, y, z, torque x, y, z; comma-separated). The imitation's is 0.3 for each, ten
     /// times the spread of the clone's torque commands over the states it flies. A resumed run
@@ -407,6 +412,7 @@ fn job(args: &TrainArgs, method: Method) -> Result<PpoJob> {
         kl_weights: args.kl_weights.clone(),
         ppo_noise_start: args.ppo_noise_start,
         failure_penalty: args.failure_penalty,
+        success_bonus: args.success_bonus,
         ppo_init_std: args.ppo_init_std.clone(),
         encoder_training: parse_encoder_training(&args.encoder_training)?,
         normalize_returns: args.normalize_returns,

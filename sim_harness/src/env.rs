@@ -21,7 +21,7 @@ use crate::error::SimError;
 use crate::faults::{self, ActiveFaults, FaultEffect, FaultEvent};
 use crate::plant::{DebrisView, Plant, VehicleState};
 use crate::randomization::EpisodeParams;
-use crate::reward::RewardTerms;
+use crate::reward::{RewardTerms, StepEnd};
 use crate::rng::{SimRng, Stream};
 use crate::sensors::beacon::Beacon;
 use crate::sensors::camera::{Camera, CameraNoise, Lighting, RgbdImage};
@@ -484,10 +484,16 @@ impl Env {
         let success = d <= cfg.success_radius_m && !collided;
         let h = cfg.world.half_extent_m;
         let out_of_workspace = truth.position_m.iter().any(|c| c.abs() > h);
-        let failed = collided || out_of_workspace;
+        let end = if collided || out_of_workspace {
+            StepEnd::Failure
+        } else if success {
+            StepEnd::Success
+        } else {
+            StepEnd::Continues
+        };
         let terms = cfg
             .reward
-            .terms(ep.d_prev, d, clearance, &a, fault_switch, failed);
+            .terms(ep.d_prev, d, clearance, &a, fault_switch, end);
         ep.d_prev = d;
         let terminated = success || collided || out_of_workspace;
         let truncated = !terminated && ep.step >= cfg.max_steps;

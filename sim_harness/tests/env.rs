@@ -983,6 +983,53 @@ fn sim_051_failure_term_is_charged_once_on_the_collision() {
     .is_err());
 }
 
+/// SIM-052: the success bonus α_s (a training option) is paid once, on the step that reaches
+/// the goal, and 1_success marks that step alone; with α_s = 0 (the default) and on every other
+/// step the reward is equation (4)'s, bit for bit; a negative bonus is refused.
+#[test]
+fn sim_052_success_bonus_is_paid_once_on_reaching_the_goal() {
+    let run = |bonus: f32| {
+        let mut cfg = quiet_cfg();
+        cfg.reward.success = bonus;
+        let mut env = Env::new(cfg).expect("config");
+        // Nothing in the way: full thrust along +x passes through the 0.5 m goal sphere.
+        env.reset_scenario(1, &scenario([0.0; 3], [30.0, 0.0, 0.0], vec![]))
+            .expect("scenario");
+        let mut steps = Vec::new();
+        for _ in 0..600 {
+            let s = env
+                .step(&cmd([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), false)
+                .expect("step");
+            let end = s.terminated || s.truncated;
+            let t = s.info.reward_terms;
+            steps.push((s.reward, t.success, t.failure, s.info.success));
+            if end {
+                break;
+            }
+        }
+        steps
+    };
+    let paper = run(0.0);
+    let paid = run(100.0);
+    assert_eq!(paper.len(), paid.len());
+    let (last_p, last_b) = (paper[paper.len() - 1], paid[paid.len() - 1]);
+    assert!(last_p.3 && last_b.3, "the script must reach the goal");
+    assert_eq!((last_p.1, last_b.1, last_b.2), (1.0, 1.0, 0.0));
+    assert!((last_b.0 - (last_p.0 + 100.0)).abs() < 1e-3);
+    for (p, b) in paper.iter().zip(&paid).take(paper.len() - 1) {
+        assert_eq!(p.0.to_bits(), b.0.to_bits());
+        assert_eq!((p.1, b.1), (0.0, 0.0));
+    }
+    assert!(Env::new(EnvConfig {
+        reward: aeronav_sim::reward::RewardWeights {
+            success: -1.0,
+            ..Default::default()
+        },
+        ..quiet_cfg()
+    })
+    .is_err());
+}
+
 #[test]
 fn sim_060_bad_actions_are_rejected_or_clipped_never_panic() {
     let mut cfg = EnvConfig::train();

@@ -126,15 +126,18 @@ impl TrainEnv for PlantEnv {
         Ok(self.step_full(action)?.0)
     }
 
-    /// The curriculum and the reward's failure term: `aeronav train --ppo-noise-start` and
-    /// `--failure-penalty` move them, so a resume with other values is refused rather than
-    /// silently mixing two schedules or two rewards in one run.
+    /// The curriculum and the reward's terminal terms: `aeronav train --ppo-noise-start`,
+    /// `--failure-penalty` and `--success-bonus` move them, so a resume with other values is
+    /// refused rather than silently mixing two schedules or two rewards in one run.
     fn identity(&self) -> String {
         let cfg = self.env.config();
         let mut id = curriculum_identity(&cfg.curriculum);
-        // Only a non-zero α_f is named, so checkpoints of equation (4) keep their identity.
+        // Only non-zero terms are named, so checkpoints of equation (4) keep their identity.
         if cfg.reward.failure != 0.0 {
             id.push_str(&format!(" failure_penalty={}", cfg.reward.failure));
+        }
+        if cfg.reward.success != 0.0 {
+            id.push_str(&format!(" success_bonus={}", cfg.reward.success));
         }
         id
     }

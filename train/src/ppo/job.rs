@@ -66,6 +66,8 @@ pub struct PpoJob {
     /// α_f of the PPO phase's reward, charged on a collision or on leaving the workspace
     /// (`sim_harness::reward`); `None`: the paper's equation (4).
     pub failure_penalty: Option<f32>,
+    /// α_s of the PPO phase's reward, paid on reaching the goal; `None`: equation (4).
+    pub success_bonus: Option<f32>,
     /// Exploration σ of the DAgger flights.
     pub dagger_sigma: f32,
     /// PPO environment timesteps per seed.
@@ -153,19 +155,27 @@ fn ppo_env(env: &EnvConfig, noise_start: Option<f32>) -> Result<EnvConfig> {
     Ok(e)
 }
 
-/// `env` with the failure term α_f in its reward if given (the PPO phase's plant only: the
-/// teacher, DAgger and every flight keep equation (4)).
-fn with_failure_penalty(env: EnvConfig, penalty: Option<f32>) -> Result<EnvConfig> {
-    let Some(p) = penalty else {
-        return Ok(env);
-    };
-    if !(p.is_finite() && p >= 0.0) {
-        return Err(TrainError::Config(format!(
-            "--failure-penalty {p}: a penalty is finite and non-negative"
-        )));
-    }
+/// `env` with the terminal terms in its reward where given: the failure penalty α_f and the
+/// success bonus α_s (the PPO phase's plant only: the teacher, DAgger and every flight keep
+/// equation (4)).
+fn with_terminal_terms(
+    env: EnvConfig,
+    failure_penalty: Option<f32>,
+    success_bonus: Option<f32>,
+) -> Result<EnvConfig> {
     let mut e = env;
-    e.reward.failure = p;
+    for (value, flag, weight) in [
+        (failure_penalty, "--failure-penalty", &mut e.reward.failure),
+        (success_bonus, "--success-bonus", &mut e.reward.success),
+    ] {
+        let Some(v) = value else { continue };
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(TrainError::Config(format!(
+                "{flag} {v}: a terminal term is finite and non-negative"
+            )));
+        }
+        *weight = v;
+    }
     Ok(e)
 }
 
@@ -247,7 +257,11 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
     let m = job.method;
     let cfg = job.agent_config()?;
     let env = train_env(job.preset);
-    let ppo_env = with_failure_penalty(ppo_env(&env, job.ppo_noise_start)?, job.failure_penalty)?;
+    let ppo_env = with_terminal_terms(
+        ppo_env(&env, job.ppo_noise_start)?,
+        job.failure_penalty,
+        job.success_bonus,
+    )?;
     // The teacher file, read once: its replay for BC, its approach for DAgger's labels (without
     // a teacher there is no DAgger and the approach is moot).
     let teacher_data = job.teacher.as_deref().map(TeacherData::load).transpose()?;
@@ -386,6 +400,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
             "ramp_timesteps": ppo_env.curriculum.ramp_timesteps,
         },
         "ppo_failure_penalty": ppo_env.reward.failure,
+        "ppo_success_bonus": ppo_env.reward.success,
         "ppo_init_std": job.ppo_init_std,
         // The code that trained: the binary's build commit, not the tree's HEAD at the end of
         // a run that may outlive several commits.

@@ -95,8 +95,8 @@ fn trn_067_imitation_from_carries_and_checks_the_input_statistics() {
 #[test]
 fn trn_083_failure_penalty_is_the_ppo_plant_s_and_part_of_its_identity() {
     let env = train_env(Preset::Small);
-    assert_eq!(with_failure_penalty(env.clone(), None).unwrap(), env);
-    let charged = with_failure_penalty(env.clone(), Some(500.0)).unwrap();
+    assert_eq!(with_terminal_terms(env.clone(), None, None).unwrap(), env);
+    let charged = with_terminal_terms(env.clone(), Some(500.0), None).unwrap();
     assert_eq!(charged.reward.failure, 500.0);
     assert_eq!(
         EnvConfig {
@@ -116,7 +116,43 @@ fn trn_083_failure_penalty_is_the_ppo_plant_s_and_part_of_its_identity() {
     assert!(with.identity().starts_with(&plain.identity()));
     for bad in [-1.0, f32::NAN, f32::INFINITY] {
         assert!(
-            with_failure_penalty(env.clone(), Some(bad)).is_err(),
+            with_terminal_terms(env.clone(), Some(bad), None).is_err(),
+            "{bad}"
+        );
+    }
+}
+
+/// TRN-086: `--success-bonus` puts α_s into the PPO phase's reward only, beside α_f, names it
+/// in the plant's identity after the failure term (so a resume with another α_s is refused),
+/// and refuses a negative or non-finite bonus.
+#[test]
+fn trn_086_success_bonus_is_the_ppo_plant_s_and_part_of_its_identity() {
+    let env = train_env(Preset::Small);
+    let paid = with_terminal_terms(env.clone(), None, Some(300.0)).unwrap();
+    assert_eq!((paid.reward.success, paid.reward.failure), (300.0, 0.0));
+    assert_eq!(
+        EnvConfig {
+            reward: env.reward.clone(),
+            ..paid.clone()
+        },
+        env
+    );
+    let both = with_terminal_terms(env.clone(), Some(200.0), Some(300.0)).unwrap();
+    assert_eq!((both.reward.success, both.reward.failure), (300.0, 200.0));
+    let plant = |cfg: &EnvConfig| PlantEnv::new(cfg.clone(), sil_nav_config()).unwrap();
+    let plain = plant(&env).identity();
+    assert!(!plain.contains("success"));
+    assert_eq!(
+        plant(&paid).identity(),
+        format!("{plain} success_bonus=300")
+    );
+    assert_eq!(
+        plant(&both).identity(),
+        format!("{plain} failure_penalty=200 success_bonus=300")
+    );
+    for bad in [-1.0, f32::NAN, f32::INFINITY] {
+        assert!(
+            with_terminal_terms(env.clone(), None, Some(bad)).is_err(),
             "{bad}"
         );
     }

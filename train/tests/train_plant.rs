@@ -196,6 +196,42 @@ fn trn_081_asymmetric_critic_reads_the_truth_and_the_actor_does_not() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// TRN-081: the `ta-ppo-no-fdrm` file written beside an asymmetric `ta-ppo` keeps the critic's
+/// width and every parameter of the encoder, actor and critic.
+#[test]
+fn trn_081_the_no_fdrm_copy_keeps_the_asymmetric_critic() {
+    use train::privileged::PRIVILEGED_FEATURES;
+    let mut ac = agent_config(Method::TaPpo, Preset::Small).unwrap();
+    ac.actor_critic.critic_privileged = PRIVILEGED_FEATURES;
+    let full = Agent::new(&ac, 4).unwrap();
+    let dir = std::env::temp_dir().join(format!("aeronav-trn081-nofdrm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let trained = dir.join("trained.safetensors");
+    full.save(&trained).unwrap();
+    train::ppo::ship::write_without_fdrm(
+        &trained,
+        Preset::Small,
+        &dir,
+        serde_json::json!({}),
+        &train::progress::Silent,
+    )
+    .unwrap();
+    let copy = Agent::load(&Method::TaPpoNoFdrm.weights_path(&dir)).unwrap();
+    assert_eq!(
+        copy.config().actor_critic.critic_privileged,
+        PRIVILEGED_FEATURES
+    );
+    for (name, var) in copy.store().vars() {
+        let src = full.store().vars().get(name).unwrap();
+        let (a, b): (Vec<f32>, Vec<f32>) = (
+            var.as_tensor().flatten_all().unwrap().to_vec1().unwrap(),
+            src.as_tensor().flatten_all().unwrap().to_vec1().unwrap(),
+        );
+        assert_eq!(a, b, "{name}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// TRN-029: the rollout's encoder in shards (one group of environments per rayon thread)
 /// gives the batched call's z: bit for bit in one shard; in several, bit for bit for the ViT
 /// (row by row throughout) on an AVX2 host, and within 1e-6 of the largest component for the

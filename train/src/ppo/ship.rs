@@ -169,10 +169,12 @@ pub fn write_without_fdrm(
     report: &dyn Reporter,
 ) -> Result<()> {
     let full = models::Agent::load(trained)?;
-    let cfg = models::AgentConfig {
+    let mut cfg = models::AgentConfig {
         obs_norm: full.config().obs_norm,
         ..agent_config(Method::TaPpoNoFdrm, p)?
     };
+    // An asymmetric critic's input is wider than z: the copy keeps the trained width.
+    cfg.actor_critic.critic_privileged = full.config().actor_critic.critic_privileged;
     let bare = models::Agent::new(&cfg, 0)?;
     for (name, var) in bare.store().vars() {
         let src = full.store().vars().get(name).ok_or_else(|| {

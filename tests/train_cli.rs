@@ -180,3 +180,38 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
     assert_eq!(manifest(&adopted)["dagger"], serde_json::Value::Null);
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// TRN-081: `--asymmetric-critic` with `--select-episodes` is refused before any training,
+/// naming the reason (such a file does not fly, MOD-037), and writes nothing.
+#[test]
+fn trn_081_asymmetric_critic_with_selection_is_refused_before_training() {
+    let dir = tmp("asym-select");
+    let (out, runs) = (dir.join("out"), dir.join("runs"));
+    let result = Command::new(env!("CARGO_BIN_EXE_aeronav"))
+        .args([
+            "train",
+            "--method",
+            "ta-ppo",
+            "--timesteps",
+            "512",
+            "--seeds",
+            "1",
+            "--asymmetric-critic",
+            "--select-episodes",
+            "4",
+            "--out",
+            out.to_str().expect("utf-8 path"),
+            "--runs",
+            runs.to_str().expect("utf-8 path"),
+        ])
+        .output()
+        .expect("aeronav runs");
+    assert!(!result.status.success());
+    let err = String::from_utf8_lossy(&result.stderr);
+    assert!(
+        err.contains("--asymmetric-critic with --select-episodes"),
+        "{err}"
+    );
+    assert!(!runs.exists() && !out.exists(), "a refused run wrote files");
+    let _ = std::fs::remove_dir_all(&dir);
+}

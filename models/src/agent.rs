@@ -107,6 +107,22 @@ impl Agent {
         &self.cfg
     }
 
+    /// Refuses an agent no flight can run: a decision steps the critic (its LSTM state and
+    /// value), and an asymmetric critic (`critic_privileged > 0`, `aeronav train
+    /// --asymmetric-critic`) reads plant state that only the simulator has. Without this check
+    /// the decision fails every cycle and the flight core flies the MPC fallback instead, so a
+    /// campaign would report the MPC's flight as the policy's.
+    pub fn check_flyable(&self) -> Result<()> {
+        let k = self.cfg.actor_critic.critic_privileged;
+        if k > 0 {
+            return Err(ModelError::Config(format!(
+                "the critic reads {k} privileged plant features that no flight has (an \
+                 --asymmetric-critic file): it trains and probes on the plant, it does not fly"
+            )));
+        }
+        Ok(())
+    }
+
     /// Every parameter.
     pub fn store(&self) -> &ParamStore {
         &self.store

@@ -63,6 +63,7 @@ pub struct InferenceRuntime {
 impl InferenceRuntime {
     /// Wraps an agent (its weights already in place).
     pub fn new(agent: Agent) -> Result<Self> {
+        agent.check_flyable()?;
         let (grid, cam, ch, imu, rad) = agent.encoder.input_shape();
         if imu != IMU_FEATURES || rad != RADIATION_FEATURES {
             return Err(ModelError::Config(format!(

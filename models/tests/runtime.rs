@@ -291,3 +291,26 @@ fn mod_034_perceive_then_act_is_decide() {
         assert!(matches!(fixed_split.act(), Err(ModelError::NotPerceived)));
     }
 }
+
+/// MOD-037: neither flight runtime takes an agent whose critic reads privileged plant state
+/// (an asymmetric critic): each refuses it with a configuration error at construction instead
+/// of failing every decision, which the flight core would answer with the MPC fallback.
+#[test]
+fn mod_037_runtimes_refuse_an_asymmetric_critic() {
+    let mut cfg = AgentConfig::ta_ppo(Preset::Small);
+    cfg.actor_critic.critic_privileged = 44;
+    let agent = Agent::new_inference(&cfg, 5).unwrap();
+    assert!(matches!(agent.check_flyable(), Err(ModelError::Config(_))));
+    assert!(matches!(
+        aeronav_models::FixedRuntime::new(&agent),
+        Err(ModelError::Config(_))
+    ));
+    assert!(matches!(
+        InferenceRuntime::new(agent),
+        Err(ModelError::Config(_))
+    ));
+    let plain = Agent::new_inference(&AgentConfig::ta_ppo(Preset::Small), 5).unwrap();
+    assert!(plain.check_flyable().is_ok());
+    assert!(aeronav_models::FixedRuntime::new(&plain).is_ok());
+    assert!(InferenceRuntime::new(plain).is_ok());
+}

@@ -255,6 +255,16 @@ struct Imitation {
 pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
     let t_start = Instant::now();
     let m = job.method;
+    if job.asymmetric_critic && job.select_episodes > 0 {
+        // Refused before training rather than after it: the selection flies each candidate
+        // through the flight stack, whose runtimes refuse a critic that reads the plant.
+        return Err(TrainError::Config(
+            "--asymmetric-critic with --select-episodes: an asymmetric critic's file does not \
+             fly (models::Agent::check_flyable), so its candidates cannot be selected by \
+             flights; measure it by --probe-every"
+                .into(),
+        ));
+    }
     let cfg = job.agent_config()?;
     let env = train_env(job.preset);
     let ppo_env = with_terminal_terms(

@@ -3,8 +3,9 @@
 //! imitation phase did. Tiny budget: a 200-decision teacher episode, one BC epoch, one DAgger
 //! episode, two PPO iterations.
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("aeronav-train-cli-{}-{name}", std::process::id()));
@@ -13,15 +14,19 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-fn aeronav(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_aeronav"))
+fn run(args: &[impl AsRef<OsStr>]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aeronav"))
         .args(args)
         .output()
-        .expect("aeronav runs");
+        .expect("aeronav runs")
+}
+
+fn aeronav(args: &[impl AsRef<OsStr>]) {
+    let out = run(args);
     assert!(
         out.status.success(),
-        "aeronav {}: {}\n{}",
-        args.join(" "),
+        "aeronav {:?}: {}\n{}",
+        args.iter().map(|a| a.as_ref()).collect::<Vec<_>>(),
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
@@ -46,8 +51,13 @@ fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
 
 /// Two PPO iterations, with the imitation given in `extra`.
 fn train_ppo(dir: &Path, extra: &[&str]) {
+    aeronav(&ppo_args(dir, extra));
+}
+
+/// `aeronav train`'s arguments for two PPO iterations into `dir`, then `extra`.
+fn ppo_args(dir: &Path, extra: &[&str]) -> Vec<String> {
     let (out, runs) = (dir.join("out"), dir.join("runs"));
-    let mut args = vec![
+    let mut args: Vec<String> = [
         "train",
         "--method",
         "ta-ppo",
@@ -55,13 +65,15 @@ fn train_ppo(dir: &Path, extra: &[&str]) {
         "512",
         "--seeds",
         "1",
-        "--out",
-        out.to_str().expect("utf-8 path"),
-        "--runs",
-        runs.to_str().expect("utf-8 path"),
-    ];
-    args.extend_from_slice(extra);
-    aeronav(&args);
+    ]
+    .map(String::from)
+    .into();
+    for (flag, path) in [("--out", &out), ("--runs", &runs)] {
+        args.push(flag.into());
+        args.push(path.to_str().expect("utf-8 path").into());
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
 }
 
 fn manifest(dir: &Path) -> serde_json::Value {
@@ -187,25 +199,10 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
 fn trn_081_asymmetric_critic_with_selection_is_refused_before_training() {
     let dir = tmp("asym-select");
     let (out, runs) = (dir.join("out"), dir.join("runs"));
-    let result = Command::new(env!("CARGO_BIN_EXE_aeronav"))
-        .args([
-            "train",
-            "--method",
-            "ta-ppo",
-            "--timesteps",
-            "512",
-            "--seeds",
-            "1",
-            "--asymmetric-critic",
-            "--select-episodes",
-            "4",
-            "--out",
-            out.to_str().expect("utf-8 path"),
-            "--runs",
-            runs.to_str().expect("utf-8 path"),
-        ])
-        .output()
-        .expect("aeronav runs");
+    let result = run(&ppo_args(
+        &dir,
+        &["--asymmetric-critic", "--select-episodes", "4"],
+    ));
     assert!(!result.status.success());
     let err = String::from_utf8_lossy(&result.stderr);
     assert!(

@@ -461,16 +461,24 @@ fn trn_031_critic_warmup_trains_the_critic_alone() {
     );
 }
 
+/// Two 2-D policies over two states, [μ, ln σ, μ₀, ln σ₀]: on the first state the means differ
+/// by 1 in component 0; σ is 2 in component 1 and 1 elsewhere.
+fn kl_pair() -> [Tensor; 4] {
+    let dev = Device::Cpu;
+    [
+        Tensor::new(&[[1.0f32, 0.0], [0.0, 0.0]], &dev).unwrap(),
+        Tensor::new(&[0.0f32, 2.0f32.ln()], &dev).unwrap(),
+        Tensor::new(&[[0.0f32, 0.0], [0.0, 0.0]], &dev).unwrap(),
+        Tensor::new(&[0.0f32, 0.0], &dev).unwrap(),
+    ]
+}
+
 /// TRN-066: the KL of two diagonal Gaussians with state-independent log-stds, against values
 /// worked out by hand.
 #[test]
 fn trn_066_gaussian_kl_matches_hand_computed() {
     use train::ppo::loss::gaussian_kl;
-    let dev = Device::Cpu;
-    let mean = Tensor::new(&[[1.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
-    let mean0 = Tensor::new(&[[0.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
-    let log_std = Tensor::new(&[0.0f32, 2.0f32.ln()], &dev).unwrap();
-    let log_std0 = Tensor::new(&[0.0f32, 0.0], &dev).unwrap();
+    let [mean, log_std, mean0, log_std0] = kl_pair();
     let kl: Vec<f32> = gaussian_kl(&mean, &log_std, &mean0, &log_std0)
         .unwrap()
         .to_vec1()
@@ -591,10 +599,7 @@ fn trn_066_kl_to_start_keeps_ppo_near_its_start() {
 fn trn_085_kl_weights_weigh_each_component() {
     use train::ppo::loss::{gaussian_kl, weighted_gaussian_kl};
     let dev = Device::Cpu;
-    let mean = Tensor::new(&[[1.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
-    let mean0 = Tensor::new(&[[0.0f32, 0.0], [0.0, 0.0]], &dev).unwrap();
-    let log_std = Tensor::new(&[0.0f32, 2.0f32.ln()], &dev).unwrap();
-    let log_std0 = Tensor::new(&[0.0f32, 0.0], &dev).unwrap();
+    let [mean, log_std, mean0, log_std0] = kl_pair();
     let kl = |w: [f32; 2]| -> Vec<f32> {
         let w = Tensor::new(&w, &dev).unwrap();
         weighted_gaussian_kl(&mean, &log_std, &mean0, &log_std0, &w)

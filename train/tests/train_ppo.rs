@@ -664,9 +664,11 @@ fn trn_085_kl_weights_weigh_each_component() {
         kl_weights: Some(vec![1.0; TOY_ACTION_DIM + 1]),
         ..toy_cfg(85)
     };
-    let anchor = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 85).unwrap();
-    let mut ppo = toy_run(cfg, true, 85).with_anchor(anchor).unwrap();
-    assert!(ppo.iterate().is_err(), "a list of another length");
+    let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 85).unwrap();
+    assert!(
+        Ppo::new(cfg, net, vec![ToyEnv::default(); 8]).is_err(),
+        "a list of another length"
+    );
 }
 
 /// TRN-066: a run with the KL penalty, checkpointed and restored with its anchor again, equals

@@ -187,6 +187,13 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
     /// A fresh run: every environment reset with its first episode seed.
     pub fn new(cfg: PpoConfig, net: N, mut envs: Vec<E>) -> Result<Self> {
         cfg.validate()?;
+        let a_dim = net.actor().log_std().dim(0)?;
+        if let Some(w) = cfg.kl_weights.as_ref().filter(|w| w.len() != a_dim) {
+            return Err(TrainError::Config(format!(
+                "kl_weights has {} values for {a_dim} action components",
+                w.len()
+            )));
+        }
         if envs.len() != cfg.n_envs {
             return Err(TrainError::Config(format!(
                 "{} environments given, config says {}",

@@ -125,14 +125,8 @@ pub(super) fn shard_loss<N: PolicyNet>(
         let log_std = net.actor().log_std();
         let kl = match &cfg.kl_weights {
             None => gaussian_kl(&mean, log_std, &mean0, log_std0)?,
+            // One weight per component (`Ppo::new` checked the length).
             Some(w) => {
-                if w.len() != b.a_dim {
-                    return Err(TrainError::Config(format!(
-                        "kl_weights has {} values for {} action components",
-                        w.len(),
-                        b.a_dim
-                    )));
-                }
                 let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
                 let w = Tensor::from_vec(w, b.a_dim, dev)?;
                 weighted_gaussian_kl(&mean, log_std, &mean0, log_std0, &w)?

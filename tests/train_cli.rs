@@ -32,9 +32,9 @@ fn aeronav(args: &[impl AsRef<OsStr>]) {
     );
 }
 
-/// The tiny budget from the teacher file `teacher`.
-fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
-    let imitation = [
+/// The tiny imitation budget from the teacher file `teacher`.
+fn imitation(teacher: &Path) -> [&str; 10] {
+    [
         "--teacher",
         teacher.to_str().expect("utf-8 path"),
         "--bc-epochs",
@@ -45,8 +45,12 @@ fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
         "1",
         "--dagger-epochs",
         "1",
-    ];
-    train_ppo(dir, &[&imitation[..], extra].concat());
+    ]
+}
+
+/// The tiny budget from the teacher file `teacher`.
+fn train(teacher: &Path, dir: &Path, extra: &[&str]) {
+    train_ppo(dir, &[&imitation(teacher)[..], extra].concat());
 }
 
 /// Two PPO iterations, with the imitation given in `extra`.
@@ -84,7 +88,8 @@ fn manifest(dir: &Path) -> serde_json::Value {
 /// TRN-036: `aeronav train --stop-after 1`, then the same command again, gives the straight
 /// run's weights bit for bit (the plant's episodes in progress replayed from the checkpoint), and
 /// the resumed manifest keeps the imitation phase's DAgger log and sample count (from
-/// `imitation.json` in the run folder) and names the resumed seed.
+/// `imitation.json` in the run folder) and names the resumed seed; a resume with other PPO
+/// flags is refused and leaves the checkpoint as it was.
 ///
 /// TRN-042 (the same runs, to fly the plant once): with `--select-episodes` both candidates, the
 /// seed's final weights and its PPO start, fly the selection episodes; the one the manifest
@@ -116,6 +121,18 @@ fn trn_036_resumed_training_equals_the_straight_run_and_keeps_its_imitation_reco
         "stopped before shipping"
     );
     assert!(resumed.join("runs/ta-ppo-seed1/imitation.json").is_file());
+    // A resume whose PPO flags differ from the checkpoint's is refused and changes nothing.
+    let state = resumed.join("runs/ta-ppo-seed1/checkpoint/state.json");
+    let before = std::fs::read(&state).expect("checkpoint state");
+    let other = [&imitation(&teacher)[..], &["--ppo-lr", "0.001"], &select].concat();
+    let refused = run(&ppo_args(&resumed, &other));
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("the checkpoint's PPO settings differ"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&state).expect("checkpoint state"), before);
     train(&teacher, &resumed, &select);
 
     let bytes = |p: PathBuf| std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
@@ -210,5 +227,21 @@ fn trn_081_asymmetric_critic_with_selection_is_refused_before_training() {
         "{err}"
     );
     assert!(!runs.exists() && !out.exists(), "a refused run wrote files");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// TRN-085: `--kl-weights` of another length than the action is refused before any training,
+/// and writes nothing.
+#[test]
+fn trn_085_kl_weights_of_another_length_are_refused_before_training() {
+    let dir = tmp("kl-weights");
+    let result = run(&ppo_args(
+        &dir,
+        &["--kl-to-start", "1", "--kl-weights", "1,1"],
+    ));
+    assert!(!result.status.success());
+    let err = String::from_utf8_lossy(&result.stderr);
+    assert!(err.contains("--kl-weights has 2 values for 6"), "{err}");
+    assert!(!dir.join("runs").exists() && !dir.join("out").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

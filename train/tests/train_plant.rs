@@ -210,7 +210,6 @@ fn trn_081_the_no_fdrm_copy_keeps_the_asymmetric_critic() {
     full.save(&trained).unwrap();
     train::ppo::ship::write_without_fdrm(
         &trained,
-        Preset::Small,
         &dir,
         serde_json::json!({}),
         &train::progress::Silent,

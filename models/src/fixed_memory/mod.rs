@@ -235,7 +235,6 @@ impl FixedRuntime {
     /// [`FixedRuntime::new`] with the encoder held at `precision` ([`Precision::Int8`]: the
     /// paper's INT8 row, within its measured error of f32, docs/latency.md).
     pub fn with_precision(agent: &Agent, precision: Precision) -> Result<Self> {
-        agent.check_flyable()?;
         let net = FixedNet::read_as(agent, precision)?;
         let ws = Workspace::for_net(&net);
         Self::with_workspace(net, ws)

@@ -414,6 +414,7 @@ impl FixedNet {
 
     /// [`FixedNet::read`] with the encoder layers' dense weights at `precision`.
     pub fn read_as(agent: &Agent, precision: Precision) -> Result<Self> {
+        agent.check_flyable()?;
         let EncoderNet::Vit(vit) = agent.encoder.net() else {
             return Err(ModelError::Config(
                 "fixed-memory inference covers the ViT encoder; a CNN agent flies InferenceRuntime"

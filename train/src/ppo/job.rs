@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use fsw::icd::ACTION_DIM;
+
 use models::obs_norm::ObsNormConfig;
 use models::{AgentConfig, Preset};
 use sim_harness::EnvConfig;
@@ -266,6 +268,15 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
         ));
     }
     let cfg = job.agent_config()?;
+    // The PPO settings are judged before any imitation runs, so a bad flag costs nothing.
+    let first = job.ppo_config(0, cfg.actor_critic.use_lstm);
+    first.validate()?;
+    if let Some(w) = first.kl_weights.as_ref().filter(|w| w.len() != ACTION_DIM) {
+        return Err(TrainError::Config(format!(
+            "--kl-weights has {} values for {ACTION_DIM} action components",
+            w.len()
+        )));
+    }
     let env = train_env(job.preset);
     let ppo_env = with_terminal_terms(
         ppo_env(&env, job.ppo_noise_start)?,
@@ -309,7 +320,28 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
                 keep_ppo_start(&start, &run_dir, job.ppo_init_std.as_deref())?;
             }
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
-            checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?
+            let resumed = checkpoint::load(&ckpt, net, make_envs(&ppo_env, ppo_cfg.n_envs)?)?;
+            // The run goes on with the checkpoint's settings; a command whose PPO flags differ
+            // (the run length aside) would otherwise be recorded in the manifest untrained.
+            let (had, want) = (
+                PpoConfig {
+                    total_timesteps: 0,
+                    ..resumed.config().clone()
+                },
+                PpoConfig {
+                    total_timesteps: 0,
+                    ..ppo_cfg.clone()
+                },
+            );
+            if had != want {
+                return Err(TrainError::Config(format!(
+                    "{}: the checkpoint's PPO settings differ from this command's (checkpoint \
+                     {had:?}, command {want:?}); resume with the command that started it, or \
+                     pass --fresh",
+                    ckpt.display()
+                )));
+            }
+            resumed
         } else {
             let net = AgentNet::new(models::Agent::new(&cfg, seed)?)?;
             if let Some(src) = &job.imitation_from {
@@ -429,7 +461,7 @@ pub fn run_job(job: &PpoJob, report: &dyn Reporter) -> Result<JobEnd> {
     record_files(m, &job.out)?;
     report.line(&format!("wrote {} and {}", weights.display(), mp.display()));
     if m == Method::TaPpo {
-        write_without_fdrm(&shipped.weights, job.preset, &job.out, manifest, report)?;
+        write_without_fdrm(&shipped.weights, &job.out, manifest, report)?;
     }
     Ok(JobEnd::Shipped {
         weights,

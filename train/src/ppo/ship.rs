@@ -4,13 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use models::Preset;
 use sim_harness::sil::SilConfig;
 use sim_harness::EnvConfig;
 use stack::Method;
 
 use super::job::{PpoJob, PPO_START_FILE};
-use crate::methods::agent_config;
 use crate::progress::Reporter;
 use crate::select::{self, Candidate, Stage};
 use crate::{Result, TrainError};
@@ -67,7 +65,8 @@ pub fn choose_shipped(
         })
         .collect();
     // With an adopted imitation every seed starts from the same encoder and actor (only the
-    // critic differs, and it never flies), so the first seed's start stands for all of them.
+    // critic differs, which a flight steps but never acts on), so the first seed's start
+    // stands for all of them.
     let starts = if job.imitation_from.is_some() {
         &finals[..1]
     } else {
@@ -163,18 +162,17 @@ pub fn write_manifest(path: &Path, manifest: &serde_json::Value) -> Result<()> {
 /// fault module. Any difference in the campaign is then the detector's.
 pub fn write_without_fdrm(
     trained: &Path,
-    p: Preset,
     out: &Path,
     mut manifest: serde_json::Value,
     report: &dyn Reporter,
 ) -> Result<()> {
     let full = models::Agent::load(trained)?;
-    let mut cfg = models::AgentConfig {
-        obs_norm: full.config().obs_norm,
-        ..agent_config(Method::TaPpoNoFdrm, p)?
+    // `ta-ppo-no-fdrm` is `ta-ppo` without the VAE (`methods::agent_config`); everything else,
+    // the input statistics and an asymmetric critic's width included, is the trained file's.
+    let cfg = models::AgentConfig {
+        vae: None,
+        ..full.config().clone()
     };
-    // An asymmetric critic's input is wider than z: the copy keeps the trained width.
-    cfg.actor_critic.critic_privileged = full.config().actor_critic.critic_privileged;
     let bare = models::Agent::new(&cfg, 0)?;
     for (name, var) in bare.store().vars() {
         let src = full.store().vars().get(name).ok_or_else(|| {

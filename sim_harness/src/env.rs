@@ -495,7 +495,7 @@ impl Env {
             .reward
             .terms(ep.d_prev, d, clearance, &a, fault_switch, end);
         ep.d_prev = d;
-        let terminated = success || collided || out_of_workspace;
+        let terminated = end != StepEnd::Continues;
         let truncated = !terminated && ep.step >= cfg.max_steps;
         ep.done = terminated || truncated;
         Ok(Step {

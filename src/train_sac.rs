@@ -60,6 +60,21 @@ pub struct TrainSacArgs {
     /// it detached (none: the critic's TD loss trains it).
     #[arg(long)]
     pub frozen_encoder: bool,
+    /// Keep the frozen encoder's z of every transition once the imitation is over, so a SAC
+    /// update reads z instead of encoding its minibatch twice (needs --frozen-encoder; the
+    /// bootstrap then reads the online encoder's z′, which a frozen encoder's target equals
+    /// up to rounding).
+    #[arg(long, requires = "frozen_encoder")]
+    pub cache_features: bool,
+    /// The share of every SAC minibatch drawn from the teacher's transitions, the rest from
+    /// the online ones (RLPD's symmetric sampling: 0.5). 0: uniform over the buffer.
+    #[arg(long, default_value_t = 0.0)]
+    pub teacher_fraction: f64,
+    /// Start from these SAC networks (a `sac-cnn.safetensors`, e.g. a run's SAC start) instead
+    /// of cloning: the teacher still flies --teacher-samples steps into the buffer, and no
+    /// behaviour cloning or DAgger runs.
+    #[arg(long, conflicts_with_all = ["bc_updates", "dagger_rounds"])]
+    pub sac_from: Option<PathBuf>,
     /// Critic-only updates after cloning.
     #[arg(long, default_value_t = 300)]
     pub critic_warmup: u64,
@@ -79,6 +94,14 @@ pub struct TrainSacArgs {
     /// evicted; give it explicitly when resuming with more --timesteps).
     #[arg(long)]
     pub replay_capacity: Option<usize>,
+    /// Target entropy H̄ of the temperature's tuning (default −6, −dim A). Lower keeps the
+    /// exploration narrower: a squashed Gaussian of σ in each of the 6 components has about
+    /// 6·(1.42 + ln σ) nats before the squash.
+    #[arg(long, allow_hyphen_values = true)]
+    pub target_entropy: Option<f64>,
+    /// The actor's learning rate (default 3·10⁻⁴).
+    #[arg(long)]
+    pub lr_actor: Option<f64>,
     /// Initial entropy temperature α.
     #[arg(long, default_value_t = 0.02)]
     pub init_alpha: f64,
@@ -119,15 +142,18 @@ fn parse_bc_loss(s: &str) -> Result<BcLoss, String> {
 
 /// Runs the job.
 pub fn run(args: &TrainSacArgs) -> Result<(), TrainError> {
+    let standard = SacHyper::standard(fsw::icd::ACTION_DIM);
     let hyper = SacHyper {
         init_alpha: args.init_alpha,
         frozen_encoder: args.frozen_encoder,
-        ..SacHyper::standard(fsw::icd::ACTION_DIM)
+        target_entropy: args.target_entropy.unwrap_or(standard.target_entropy),
+        lr_actor: args.lr_actor.unwrap_or(standard.lr_actor),
+        ..standard
     };
     let run = SacRunConfig {
         seed: 0,
         teacher_samples: args.teacher_samples,
-        bc_updates: if args.teacher_samples > 0 {
+        bc_updates: if args.teacher_samples > 0 && args.sac_from.is_none() {
             args.bc_updates
         } else {
             0
@@ -135,7 +161,11 @@ pub fn run(args: &TrainSacArgs) -> Result<(), TrainError> {
         bc_batch: args.batch,
         bc_loss: args.bc_loss,
         dagger: SacDagger {
-            rounds: args.dagger_rounds,
+            rounds: if args.sac_from.is_none() {
+                args.dagger_rounds
+            } else {
+                0
+            },
             episodes: args.dagger_episodes,
             stride: args.dagger_stride,
             max_steps: args.dagger_max_steps,
@@ -155,6 +185,9 @@ pub fn run(args: &TrainSacArgs) -> Result<(), TrainError> {
         learning_starts: if args.teacher_samples > 0 { 0 } else { 1_000 },
         log_every: 500,
         hyper,
+        cache_features: args.cache_features,
+        teacher_fraction: args.teacher_fraction,
+        start_from: args.sac_from.clone(),
     };
     let job = JobConfig {
         run,

@@ -124,3 +124,122 @@ fn trn_064_train_sac_with_dagger_selects_by_flights_and_extends_a_finished_run()
     );
     std::fs::remove_dir_all(&d).ok();
 }
+
+fn tensors(p: &Path) -> std::collections::HashMap<String, Vec<u32>> {
+    models::candle_core::safetensors::load(p, &models::candle_core::Device::Cpu)
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .into_iter()
+        .map(|(k, t)| {
+            let v = t
+                .flatten_all()
+                .and_then(|t| t.to_vec1::<f32>())
+                .expect("f32");
+            (k, v.iter().map(|x| x.to_bits()).collect())
+        })
+        .collect()
+}
+
+fn same_under(
+    a: &std::collections::HashMap<String, Vec<u32>>,
+    b: &std::collections::HashMap<String, Vec<u32>>,
+    prefix: &str,
+) -> bool {
+    let keys: Vec<_> = a.keys().filter(|k| k.starts_with(prefix)).collect();
+    !keys.is_empty() && keys.iter().all(|k| a.get(*k) == b.get(*k))
+}
+
+/// TRN-089 (with TRN-087/088 on the plant): `--sac-from` starts from the shipped networks and
+/// clones nothing: the teacher's steps only fill the buffer (the manifest counts them alone),
+/// the SAC start keeps the file's encoder and actor bit for bit, and the online updates, read
+/// from the feature cache with half of each minibatch the teacher's, move the actor and
+/// leave the frozen encoder as it was.
+#[test]
+fn trn_089_train_sac_from_given_networks_clones_nothing_and_trains_on_cached_features() {
+    let d = tmp("from");
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/weights/sac-cnn.safetensors");
+    let (out, ck) = (d.join("out"), d.join("ck"));
+    let args = [
+        "train-sac",
+        "--seeds",
+        "1",
+        "--teacher-samples",
+        "200",
+        "--sac-from",
+        source.to_str().expect("utf-8 path"),
+        "--frozen-encoder",
+        "--cache-features",
+        "--teacher-fraction",
+        "0.5",
+        "--actor-bc",
+        "2.5",
+        "--critic-warmup",
+        "4",
+        "--timesteps",
+        "64",
+        "--update-every",
+        "8",
+        "--updates-per-round",
+        "4",
+        "--batch",
+        "16",
+        "--checkpoint-every",
+        "32",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--checkpoints",
+        ck.to_str().expect("utf-8 path"),
+    ];
+    let o = Command::new(env!("CARGO_BIN_EXE_aeronav"))
+        .args(args)
+        .output()
+        .expect("aeronav runs");
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let m: serde_json::Value =
+        serde_json::from_slice(&bytes(out.join("sac-cnn.manifest.json"))).expect("manifest json");
+    assert_eq!(m["bc_samples"].as_u64(), Some(200));
+    assert_eq!(m["config"]["run"]["bc_updates"], 0);
+    assert_eq!(m["config"]["run"]["cache_features"], true);
+    assert_eq!(m["config"]["run"]["teacher_fraction"], 0.5);
+    assert_eq!(
+        m["config"]["run"]["start_from"],
+        source.to_str().expect("utf-8 path")
+    );
+    let given = tensors(&source);
+    let start = tensors(&ck.join("sac-cnn-seed1.sac-start.safetensors"));
+    let fin = tensors(&ck.join("sac-cnn-seed1.safetensors"));
+    assert!(
+        same_under(&given, &start, "cnn."),
+        "the start's encoder is the file's"
+    );
+    assert!(
+        same_under(&given, &start, "sac.actor."),
+        "the start's actor is the file's"
+    );
+    assert!(
+        same_under(&given, &fin, "cnn."),
+        "the frozen encoder did not move"
+    );
+    assert!(
+        !same_under(&start, &fin, "sac.actor."),
+        "the online updates moved the actor"
+    );
+
+    // Cloning flags beside it are refused by the command line.
+    let o = Command::new(env!("CARGO_BIN_EXE_aeronav"))
+        .args([
+            "train-sac",
+            "--sac-from",
+            "x.safetensors",
+            "--dagger-rounds",
+            "2",
+        ])
+        .output()
+        .expect("aeronav runs");
+    assert!(!o.status.success());
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -148,6 +148,13 @@ pub struct ActorBc<'a, B> {
     pub kappa: f64,
 }
 
+/// [`ActorBc`] less its observations, once the update knows how to get their z.
+struct BcTerm<'a> {
+    action: &'a Tensor,
+    weights: &'a Tensor,
+    kappa: f64,
+}
+
 /// Which parts an update trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum UpdateParts {
@@ -224,7 +231,19 @@ impl<N: SacNets> SacLearner<N> {
 
     /// One exploratory action tanh(μ + σ ε) for a single observation.
     pub fn act(&self, obs: &N::Obs, rng: &mut TrainRng) -> Result<Vec<f32>> {
-        let z = self.nets.encode(&self.nets.batch(&[obs])?)?.detach();
+        self.act_on_features(&self.features(obs)?, rng)
+    }
+
+    /// The online encoder's z of one observation. The feature cache keeps exactly these:
+    /// an encode of one observation, so a resume that recomputes them gets the same bits.
+    pub fn features(&self, obs: &N::Obs) -> Result<Vec<f32>> {
+        let z = self.nets.encode(&self.nets.batch(&[obs])?)?;
+        Ok(z.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// [`Self::act`] on the z of the observation ([`Self::features`]).
+    pub fn act_on_features(&self, z: &[f32], rng: &mut TrainRng) -> Result<Vec<f32>> {
+        let z = Tensor::from_slice(z, (1, z.len()), self.nets.store().device())?;
         let (a, _) = self.nets.actor().sample(&z, &self.noise(rng, 1)?)?;
         Ok(a.flatten_all()?.to_vec1::<f32>()?)
     }
@@ -250,23 +269,85 @@ impl<N: SacNets> SacLearner<N> {
         parts: UpdateParts,
         bc: Option<ActorBc<'_, N::Batch>>,
     ) -> Result<UpdateStats> {
-        let rows = batch.action.dim(0)?;
-        let eps_next = self.noise(rng, rows)?;
-        let eps_pi = self.noise(rng, rows)?;
-        let alpha = self.alpha()? as f64;
-        let h = &self.hyper;
-
-        // Critic: y = r + γ (1 − d) (min Q̄(z̄′, a′) − α log π(a′|z̄′)), a′ ~ π(·|z̄′). z̄′ comes
-        // from the target encoder (one encoder pass fewer than reading the online one too).
-        // The two encoder passes share nothing, so they run side by side (the same bits as one
-        // after the other: each pass is the same computation on its own thread).
+        // z̄′ comes from the target encoder (one encoder pass fewer than reading the online
+        // one too). The two encoder passes share nothing, so they run side by side (the same
+        // bits as one after the other: each pass is the same computation on its own thread).
         let nets = &self.nets;
         let (z_next, z) = rayon::join(
             || nets.encode_target(&batch.next_obs),
             || nets.encode(&batch.obs),
         );
         let z_next = z_next?.detach();
-        let z = if h.frozen_encoder { z?.detach() } else { z? };
+        let z = if self.hyper.frozen_encoder {
+            z?.detach()
+        } else {
+            z?
+        };
+        // The teacher's states are encoded after the critic step, by the encoder it left.
+        let bc = bc.map(|b| {
+            let term = BcTerm {
+                action: b.action,
+                weights: b.weights,
+                kappa: b.kappa,
+            };
+            (term, move |n: &N| Ok(n.encode(b.obs)?.detach()))
+        });
+        self.update_on_features(z, z_next, batch, rng, parts, bc)
+    }
+
+    /// [`Self::update`] over a minibatch whose observations are already the frozen encoder's
+    /// features (the trainer's feature cache): `batch.obs` is z `[B, Z]`, `batch.next_obs` is
+    /// z′, and `bc.obs` the teacher states' z. The bootstrap reads z′ of the online encoder,
+    /// which a frozen encoder's Polyak target equals up to rounding. Refused unless the
+    /// encoder is frozen: a trained encoder would make the cached features stale.
+    pub fn update_cached(
+        &mut self,
+        batch: &TransitionBatch<Tensor>,
+        rng: &mut TrainRng,
+        parts: UpdateParts,
+        bc: Option<ActorBc<'_, Tensor>>,
+    ) -> Result<UpdateStats> {
+        if !self.hyper.frozen_encoder {
+            return Err(TrainError::Config(
+                "cached features need a frozen encoder".into(),
+            ));
+        }
+        let bc = bc.map(|b| {
+            let term = BcTerm {
+                action: b.action,
+                weights: b.weights,
+                kappa: b.kappa,
+            };
+            (term, move |_: &N| Ok(b.obs.clone()))
+        });
+        self.update_on_features(
+            batch.obs.clone(),
+            batch.next_obs.clone(),
+            batch,
+            rng,
+            parts,
+            bc,
+        )
+    }
+
+    /// The update once z (tracked or detached, as the encoder trains or not) and the detached
+    /// z̄′ are known; `bc` carries the TD3+BC term and how to get its states' z.
+    fn update_on_features<B>(
+        &mut self,
+        z: Tensor,
+        z_next: Tensor,
+        batch: &TransitionBatch<B>,
+        rng: &mut TrainRng,
+        parts: UpdateParts,
+        bc: Option<(BcTerm<'_>, impl FnOnce(&N) -> Result<Tensor>)>,
+    ) -> Result<UpdateStats> {
+        let rows = batch.action.dim(0)?;
+        let eps_next = self.noise(rng, rows)?;
+        let eps_pi = self.noise(rng, rows)?;
+        let alpha = self.alpha()? as f64;
+        let h = &self.hyper;
+
+        // Critic: y = r + γ (1 − d) (min Q̄(z̄′, a′) − α log π(a′|z̄′)), a′ ~ π(·|z̄′).
         let (a_next, logp_next) = self.nets.actor().sample(&z_next, &eps_next)?;
         let (q1t, q2t) = self.nets.q_target(&z_next, &a_next.detach())?;
         let soft = (q1t.minimum(&q2t)? - (logp_next.detach() * alpha)?)?;
@@ -292,10 +373,10 @@ impl<N: SacNets> SacLearner<N> {
             let sac_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
             let actor_loss = match bc {
                 None => sac_loss,
-                Some(bc) => {
+                Some((bc, teacher_z)) => {
                     // λ is read out as a number, so no gradient flows through it.
                     let lambda = bc.kappa / f64::from(scalar(&q_pi.abs()?.mean_all()?)?).max(1e-6);
-                    let zt = self.nets.encode(bc.obs)?.detach();
+                    let zt = teacher_z(&self.nets)?;
                     let l_bc = (self.nets.actor().mean_action(&zt)? - bc.action)?
                         .sqr()?
                         .broadcast_mul(bc.weights)?

@@ -159,7 +159,12 @@ pub fn run_job(
             NavConfig::default(),
             job.teacher_approach,
         )?;
-        let nets = SacNetworks::new(&sac_config(), seed)?;
+        let mut nets = SacNetworks::new(&sac_config(), seed)?;
+        if let Some(from) = &cfg.start_from {
+            // A resume overwrites these with the checkpoint's.
+            let bytes = std::fs::read(from).map_err(|e| io_err(from, e))?;
+            nets.load_bytes_into(&bytes)?;
+        }
         let ckpt = job
             .checkpoint_dir
             .join(format!("{METHOD}-seed{seed}.ckpt.safetensors"));

@@ -17,6 +17,8 @@ pub mod toy_env;
 pub mod trainer;
 
 #[cfg(test)]
+mod cache_tests;
+#[cfg(test)]
 mod tests;
 
 pub use self::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};

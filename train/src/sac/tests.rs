@@ -39,6 +39,9 @@ fn toy_cfg(seed: u64) -> SacRunConfig {
             lr_alpha: 1e-3,
             ..SacHyper::standard(TOY_ACTION_DIM)
         },
+        cache_features: false,
+        teacher_fraction: 0.0,
+        start_from: None,
     }
 }
 
@@ -178,6 +181,7 @@ fn toy_replay(n: usize) -> Replay<Vec<f32>> {
             terminated: false,
             next_obs: vec![o[0] * 0.9, o[1] * 0.9],
             teacher: false,
+            features: None,
         });
     }
     r
@@ -501,6 +505,7 @@ fn trn_058_dagger_clones_on_the_teacher_transitions_and_the_labels() {
             terminated: false,
             next_obs: o,
             teacher: true,
+            features: None,
         });
     }
     let labelled = vec![(vec![10.0, 1.0], vec![-0.5]), (vec![11.0, 1.0], vec![0.5])];

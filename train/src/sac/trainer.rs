@@ -7,6 +7,7 @@
 //! and the open episode exactly, from ~24 bytes a step instead of ~25 KB.
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use models::candle_core::{DType, Device, Tensor};
@@ -15,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
 use super::dagger::{aggregate_batch, fly_round, SacDagger, SacDaggerRound};
 use super::nets::SacNets;
-use super::replay::{Replay, Transition};
+use super::replay::{Features, Replay, Transition};
 use crate::error::{io_err, Result, TrainError};
 use crate::rng::{hashed_episode_seed as episode_seed, TrainRng};
 
@@ -102,6 +103,21 @@ pub struct SacRunConfig {
     pub log_every: u64,
     /// SAC hyperparameters.
     pub hyper: SacHyper,
+    /// Keep the frozen encoder's z of every transition once the imitation is over, so an
+    /// update reads z instead of encoding its minibatch twice (needs `hyper.frozen_encoder`).
+    /// Each z is one encode of one observation, made when the step is flown.
+    #[serde(default)]
+    pub cache_features: bool,
+    /// The share of every SAC minibatch drawn from the teacher's transitions, the rest from
+    /// the online ones (RLPD's symmetric sampling is 0.5). 0: uniform over the whole buffer,
+    /// what runs before this field did.
+    #[serde(default)]
+    pub teacher_fraction: f64,
+    /// The networks the run starts from, in place of its own imitation (`aeronav train-sac
+    /// --sac-from`): a run with it clones nothing, and its teacher's transitions only fill
+    /// the buffer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_from: Option<std::path::PathBuf>,
 }
 
 impl SacRunConfig {
@@ -144,8 +160,72 @@ impl SacRunConfig {
                     .into(),
             ));
         }
+        if self.cache_features && !self.hyper.frozen_encoder {
+            return Err(TrainError::Config(
+                "cached features are the frozen encoder's: they need a frozen encoder".into(),
+            ));
+        }
+        if self.cache_features && self.actor_bc_labels {
+            return Err(TrainError::Config(
+                "DAgger's labels are not in the feature cache: cached features and the labels \
+                 in the TD3+BC term do not go together"
+                    .into(),
+            ));
+        }
+        let f = self.teacher_fraction;
+        if !(f.is_finite() && (0.0..1.0).contains(&f)) {
+            return Err(TrainError::Config(format!(
+                "the teacher's share of a minibatch is in [0, 1), not {f}"
+            )));
+        }
+        if f > 0.0 && self.teacher_samples == 0 {
+            return Err(TrainError::Config(
+                "a teacher share of the minibatch needs teacher samples".into(),
+            ));
+        }
+        if self.start_from.is_some() && (self.bc_updates > 0 || self.dagger.rounds > 0) {
+            return Err(TrainError::Config(
+                "a run that starts from given networks does no behaviour cloning or DAgger".into(),
+            ));
+        }
         self.dagger.validate()
     }
+}
+
+/// The TD3+BC term over a (teacher states, actions, weights) minibatch and its κ.
+fn actor_bc<B>(teacher: &Option<((B, Tensor, Tensor), f64)>) -> Option<ActorBc<'_, B>> {
+    teacher
+        .as_ref()
+        .map(|((obs, action, weights), kappa)| ActorBc {
+            obs,
+            action,
+            weights,
+            kappa: *kappa,
+        })
+}
+
+/// Minibatch indices over a buffer of `n` transitions whose first `n_teacher` are the
+/// teacher's: with `teacher_fraction` f > 0 and both parts non-empty, round(f·`batch`) drawn
+/// from the teacher's and the rest from the online ones; otherwise `batch` uniform over all
+/// (the same draws as before the option).
+pub fn draw_minibatch(
+    rng: &mut TrainRng,
+    n_teacher: usize,
+    n: usize,
+    batch: usize,
+    teacher_fraction: f64,
+) -> Vec<usize> {
+    if teacher_fraction <= 0.0 || n_teacher == 0 || n_teacher >= n {
+        return Replay::<()>::draw(rng, n, batch);
+    }
+    let from_teacher = ((teacher_fraction * batch as f64).round() as usize).min(batch);
+    let mut idx = Replay::<()>::draw(rng, n_teacher, from_teacher);
+    idx.extend(
+        Replay::<()>::draw(rng, n - n_teacher, batch - from_teacher)
+            .into_iter()
+            .map(|i| n_teacher + i),
+    );
+    idx
 }
 
 /// What the progress callback sees.
@@ -194,6 +274,8 @@ pub struct SacTrainer<E: SacEnv, N: SacNets<Obs = E::Obs>> {
     episodes_started: u64,
     log: Vec<EpisodeLog>,
     open: Option<(E::Obs, f64)>,
+    /// z of the open episode's observation, once computed (feature cache only).
+    open_z: Option<Arc<[f32]>>,
     returns: Vec<(f32, bool)>,
     acc: Acc,
     rows: Vec<LogRow>,
@@ -230,6 +312,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             episodes_started: 0,
             log: Vec::new(),
             open: None,
+            open_z: None,
             returns: Vec::new(),
             acc: Acc::default(),
             rows: Vec::new(),
@@ -293,6 +376,11 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         self.replay.len()
     }
 
+    /// Transitions in the buffer that carry the frozen encoder's cached z.
+    pub fn replay_with_features(&self) -> usize {
+        self.replay.with_features()
+    }
+
     fn start_episode(&mut self, teacher: bool) -> Result<()> {
         let seed = episode_seed(self.cfg.seed, self.episodes_started);
         self.episodes_started += 1;
@@ -304,7 +392,35 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             actions: Vec::new(),
         });
         self.open = Some((obs, 0.0));
+        self.open_z = None;
         Ok(())
+    }
+
+    /// The feature cache is on and the encoder fixed: the imitation is over.
+    fn caching(&self) -> bool {
+        self.cfg.cache_features && matches!(self.phase, Phase::Warmup | Phase::Online | Phase::Done)
+    }
+
+    fn encode_one(&self, obs: &E::Obs) -> Result<Arc<[f32]>> {
+        Ok(self.learner.features(obs)?.into())
+    }
+
+    /// The exploratory action for the open episode's observation (through its cached z when
+    /// the cache is on, which the step then stores).
+    fn online_action(&mut self) -> Result<Vec<f32>> {
+        let Some((obs, _)) = &self.open else {
+            return Err(TrainError::Config("no open episode".into()));
+        };
+        if !self.caching() {
+            return self.learner.act(obs, &mut self.rng);
+        }
+        let z = match self.open_z.take() {
+            Some(z) => z,
+            None => self.encode_one(obs)?,
+        };
+        let a = self.learner.act_on_features(&z, &mut self.rng)?;
+        self.open_z = Some(z);
+        Ok(a)
     }
 
     /// Steps the open episode with `action`; bookkeeping for online episodes.
@@ -317,6 +433,19 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             ep.actions.extend_from_slice(&action);
         }
         let ret = ret + f64::from(s.reward);
+        let features = if self.caching() {
+            let z = match self.open_z.take() {
+                Some(z) => z,
+                None => self.encode_one(&obs)?,
+            };
+            Some(Features {
+                z,
+                z_next: self.encode_one(&s.obs)?,
+            })
+        } else {
+            None
+        };
+        self.open_z = features.as_ref().map(|f| f.z_next.clone());
         self.replay.push(Transition {
             obs,
             action,
@@ -324,8 +453,10 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             terminated: s.terminated,
             next_obs: s.obs.clone(),
             teacher,
+            features,
         });
         if s.terminated || s.truncated {
+            self.open_z = None;
             if !teacher {
                 self.finish_online_episode(ret as f32, s.success);
             }
@@ -359,21 +490,37 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
     }
 
     fn sac_update(&mut self, parts: UpdateParts) -> Result<UpdateStats> {
-        let n = self.replay.len();
-        let idx = Replay::<E::Obs>::draw(&mut self.rng, n, self.cfg.batch_size);
+        let idx = draw_minibatch(
+            &mut self.rng,
+            self.replay.teacher_len(),
+            self.replay.len(),
+            self.cfg.batch_size,
+            self.cfg.teacher_fraction,
+        );
         let dev: Device = self.learner.nets.store().device().clone();
-        let batch = self.replay.batch(&self.learner.nets, &idx, &dev)?;
-        let teacher = match (parts, self.cfg.actor_bc_kappa) {
-            (UpdateParts::All, Some(kappa)) => Some((self.actor_bc_batch(&dev)?, kappa)),
-            _ => None,
+        let with_bc = match parts {
+            UpdateParts::All => self.cfg.actor_bc_kappa,
+            UpdateParts::CriticOnly => None,
         };
-        let bc = teacher.as_ref().map(|((obs, action, w), kappa)| ActorBc {
-            obs,
-            action,
-            weights: w,
-            kappa: *kappa,
-        });
-        let s = self.learner.update(&batch, &mut self.rng, parts, bc)?;
+        let s = if self.caching() {
+            let batch = self
+                .replay
+                .feature_batch(&idx, self.learner.nets.action_dim(), &dev)?;
+            let teacher = match with_bc {
+                Some(kappa) => Some((self.actor_bc_features(&dev)?, kappa)),
+                None => None,
+            };
+            self.learner
+                .update_cached(&batch, &mut self.rng, parts, actor_bc(&teacher))?
+        } else {
+            let batch = self.replay.batch(&self.learner.nets, &idx, &dev)?;
+            let teacher = match with_bc {
+                Some(kappa) => Some((self.actor_bc_batch(&dev)?, kappa)),
+                None => None,
+            };
+            self.learner
+                .update(&batch, &mut self.rng, parts, actor_bc(&teacher))?
+        };
         if parts == UpdateParts::All {
             self.acc.pi += f64::from(s.actor_loss);
         }
@@ -420,6 +567,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 Phase::Teacher => {
                     if self.teacher_steps >= self.cfg.teacher_samples {
                         self.open = None;
+                        self.open_z = None;
                         self.phase = Phase::Clone;
                         continue;
                     }
@@ -498,10 +646,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                     if self.open.is_none() {
                         self.start_episode(false)?;
                     }
-                    let a = match &self.open {
-                        Some((o, _)) => self.learner.act(o, &mut self.rng)?,
-                        None => return Err(TrainError::Config("no open episode".into())),
-                    };
+                    let a = self.online_action()?;
                     self.env_step(a, false)?;
                     self.timesteps += 1;
                     let t = self.timesteps;

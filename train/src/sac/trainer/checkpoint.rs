@@ -247,6 +247,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 actions: Vec::with_capacity(len),
             });
             self.open = Some((obs, 0.0));
+            self.open_z = None;
             for a in acts.chunks_exact(a_dim) {
                 if self.open.is_none() {
                     return Err(TrainError::Checkpoint(
@@ -261,8 +262,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             let is_last = i + 1 == entries.len();
             if !(is_last && last_open) {
                 self.open = None;
+                self.open_z = None;
             }
         }
-        Ok(())
+        self.cache_replay_features()
     }
 }

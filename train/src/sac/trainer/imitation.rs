@@ -9,6 +9,14 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
     /// are 1 / label variance over all of it, recomputed only once eviction has shortened the
     /// teacher's prefix.
     pub(super) fn actor_bc_batch(&mut self, dev: &Device) -> Result<(N::Batch, Tensor, Tensor)> {
+        let (n_teacher, w) = self.actor_bc_weights()?;
+        let (obs, action) = self.cloning_minibatch(n_teacher, dev)?;
+        Ok((obs, action, w))
+    }
+
+    /// (the teacher's transitions still in the replay, the TD3+BC term's weights over them
+    /// and DAgger's labels).
+    fn actor_bc_weights(&mut self) -> Result<(usize, Tensor)> {
         let n_teacher = self.replay.teacher_len();
         let n = n_teacher + self.labelled.len();
         if n_teacher == 0 {
@@ -26,8 +34,18 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
                 w
             }
         };
-        let (obs, action) = self.cloning_minibatch(n_teacher, dev)?;
-        Ok((obs, action, w))
+        Ok((n_teacher, w))
+    }
+
+    /// [`Self::actor_bc_batch`] from the feature cache: the teacher states' z in place of the
+    /// observations (the cache holds no DAgger labels; the config refuses them together).
+    pub(super) fn actor_bc_features(&mut self, dev: &Device) -> Result<(Tensor, Tensor, Tensor)> {
+        let (n_teacher, w) = self.actor_bc_weights()?;
+        let idx = Replay::<E::Obs>::draw(&mut self.rng, n_teacher, self.cfg.bc_batch);
+        let b = self
+            .replay
+            .feature_batch(&idx, self.learner.nets.action_dim(), dev)?;
+        Ok((b.obs, b.action, w))
     }
 
     /// A minibatch (observations, teacher actions) drawn from the cloning set: the replay's
@@ -149,6 +167,17 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             self.labelled = Vec::new();
         }
         self.phase = Phase::Warmup;
-        Ok(())
+        self.cache_replay_features()
+    }
+
+    /// With the feature cache on, gives every transition still without z (the teacher's,
+    /// flown while the imitation trained the encoder) its z under the encoder it left.
+    pub(super) fn cache_replay_features(&mut self) -> Result<()> {
+        if !self.caching() {
+            return Ok(());
+        }
+        let learner = &self.learner;
+        self.replay
+            .cache_features(|o| Ok(learner.features(o)?.into()))
     }
 }

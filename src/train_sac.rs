@@ -52,6 +52,12 @@ pub struct TrainSacArgs {
     /// κ / E|Q| (2.5 in Fujimoto & Gu 2021; larger leans on the critic).
     #[arg(long)]
     pub actor_bc: Option<f64>,
+    /// λ of an advantage-weighted regression in place of SAC's actor objective (AWAC, CRR):
+    /// the actor fits tanh μ to the buffer's own actions, each weighted min(exp(A/λ), 20) by
+    /// the critic's advantage over the actor's action, the components weighted as the
+    /// standardized clone. α and the log-std head stay as the start has them.
+    #[arg(long, conflicts_with = "actor_bc")]
+    pub actor_awr: Option<f64>,
     /// The TD3+BC term also fits DAgger's labels (the actor's own states), kept in memory:
     /// such a run cannot resume once its imitation is over.
     #[arg(long, requires = "actor_bc")]
@@ -187,6 +193,7 @@ pub fn run(args: &TrainSacArgs) -> Result<(), TrainError> {
         hyper,
         cache_features: args.cache_features,
         teacher_fraction: args.teacher_fraction,
+        actor_awr: args.actor_awr,
         start_from: args.sac_from.clone(),
     };
     let job = JobConfig {

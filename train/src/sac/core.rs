@@ -148,11 +148,47 @@ pub struct ActorBc<'a, B> {
     pub kappa: f64,
 }
 
+/// Advantage-weighted regression of the actor onto the minibatch's own actions (AWAC, Nair
+/// et al. 2020; CRR, Wang et al. 2020), in place of SAC's objective: the actor fits tanh μ(z)
+/// to each transition's action a by the standardized squared error, weighted
+/// min(exp(A/λ), 20) with A = min Q(z, a) − min Q(z, tanh μ(z)). It can only move toward
+/// actions the buffer holds, and toward those the critic values above the actor's own, so a
+/// critic that overrates actions nobody flew cannot pull it away. α and the log-std head's
+/// weights do not move (σ follows the trunk the mean shares).
+#[derive(Debug, Clone, Copy)]
+pub struct Awr<'a> {
+    /// λ: the advantage's temperature (small: only the best actions count).
+    pub lambda: f64,
+    /// Per-component weights `[1, A]` (1 / label variance, as [`BcLoss::StandardizedMse`]).
+    pub weights: &'a Tensor,
+}
+
+/// The actor's objective in an update that trains it.
+#[derive(Debug)]
+pub enum ActorTerm<'a, B> {
+    /// SAC's E[α log π − min Q].
+    Sac,
+    /// SAC's with the TD3+BC term.
+    Td3Bc(ActorBc<'a, B>),
+    /// Advantage-weighted regression.
+    Awr(Awr<'a>),
+}
+
+/// Weight of a transition in [`Awr`] at most (AWAC's and CRR's clip).
+pub const AWR_MAX_WEIGHT: f64 = 20.0;
+
 /// [`ActorBc`] less its observations, once the update knows how to get their z.
 struct BcTerm<'a> {
     action: &'a Tensor,
     weights: &'a Tensor,
     kappa: f64,
+}
+
+/// [`ActorTerm`] with the teacher states' encoding deferred to `F` (run after the critic step).
+enum Term<'a, F> {
+    Sac,
+    Td3Bc(BcTerm<'a>, F),
+    Awr(Awr<'a>),
 }
 
 /// Which parts an update trains.
@@ -260,14 +296,14 @@ impl<N: SacNets> SacLearner<N> {
             .to_vec1::<f32>()?)
     }
 
-    /// One SAC update on `batch` with the minibatch noise drawn from `rng`; `bc` adds the
-    /// TD3+BC term to the actor's loss (read only when `parts` trains the actor).
+    /// One SAC update on `batch` with the minibatch noise drawn from `rng`; `actor` is the
+    /// actor's objective (read only when `parts` trains the actor).
     pub fn update(
         &mut self,
         batch: &TransitionBatch<N::Batch>,
         rng: &mut TrainRng,
         parts: UpdateParts,
-        bc: Option<ActorBc<'_, N::Batch>>,
+        actor: ActorTerm<'_, N::Batch>,
     ) -> Result<UpdateStats> {
         // z̄′ comes from the target encoder (one encoder pass fewer than reading the online
         // one too). The two encoder passes share nothing, so they run side by side (the same
@@ -284,15 +320,19 @@ impl<N: SacNets> SacLearner<N> {
             z?
         };
         // The teacher's states are encoded after the critic step, by the encoder it left.
-        let bc = bc.map(|b| {
-            let term = BcTerm {
-                action: b.action,
-                weights: b.weights,
-                kappa: b.kappa,
-            };
-            (term, move |n: &N| Ok(n.encode(b.obs)?.detach()))
-        });
-        self.update_on_features(z, z_next, batch, rng, parts, bc)
+        let term = match actor {
+            ActorTerm::Sac => Term::Sac,
+            ActorTerm::Awr(a) => Term::Awr(a),
+            ActorTerm::Td3Bc(b) => Term::Td3Bc(
+                BcTerm {
+                    action: b.action,
+                    weights: b.weights,
+                    kappa: b.kappa,
+                },
+                move |n: &N| Ok(n.encode(b.obs)?.detach()),
+            ),
+        };
+        self.update_on_features(z, z_next, batch, rng, parts, term)
     }
 
     /// [`Self::update`] over a minibatch whose observations are already the frozen encoder's
@@ -305,28 +345,32 @@ impl<N: SacNets> SacLearner<N> {
         batch: &TransitionBatch<Tensor>,
         rng: &mut TrainRng,
         parts: UpdateParts,
-        bc: Option<ActorBc<'_, Tensor>>,
+        actor: ActorTerm<'_, Tensor>,
     ) -> Result<UpdateStats> {
         if !self.hyper.frozen_encoder {
             return Err(TrainError::Config(
                 "cached features need a frozen encoder".into(),
             ));
         }
-        let bc = bc.map(|b| {
-            let term = BcTerm {
-                action: b.action,
-                weights: b.weights,
-                kappa: b.kappa,
-            };
-            (term, move |_: &N| Ok(b.obs.clone()))
-        });
+        let term = match actor {
+            ActorTerm::Sac => Term::Sac,
+            ActorTerm::Awr(a) => Term::Awr(a),
+            ActorTerm::Td3Bc(b) => Term::Td3Bc(
+                BcTerm {
+                    action: b.action,
+                    weights: b.weights,
+                    kappa: b.kappa,
+                },
+                move |_: &N| Ok(b.obs.clone()),
+            ),
+        };
         self.update_on_features(
             batch.obs.clone(),
             batch.next_obs.clone(),
             batch,
             rng,
             parts,
-            bc,
+            term,
         )
     }
 
@@ -339,7 +383,7 @@ impl<N: SacNets> SacLearner<N> {
         batch: &TransitionBatch<B>,
         rng: &mut TrainRng,
         parts: UpdateParts,
-        bc: Option<(BcTerm<'_>, impl FnOnce(&N) -> Result<Tensor>)>,
+        actor: Term<'_, impl FnOnce(&N) -> Result<Tensor>>,
     ) -> Result<UpdateStats> {
         let rows = batch.action.dim(0)?;
         let eps_next = self.noise(rng, rows)?;
@@ -364,41 +408,65 @@ impl<N: SacNets> SacLearner<N> {
             alpha: alpha as f32,
             ..UpdateStats::default()
         };
-        if parts == UpdateParts::All {
-            // Actor: E[α log π(ã|z) − min Q(z, ã)] over the detached encoder output.
-            let zd = z.detach();
-            let (a_pi, logp) = self.nets.actor().sample(&zd, &eps_pi)?;
-            let (q1p, q2p) = self.nets.q(&zd, &a_pi)?;
-            let q_pi = q1p.minimum(&q2p)?;
-            let sac_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
-            let actor_loss = match bc {
-                None => sac_loss,
-                Some((bc, teacher_z)) => {
-                    // λ is read out as a number, so no gradient flows through it.
-                    let lambda = bc.kappa / f64::from(scalar(&q_pi.abs()?.mean_all()?)?).max(1e-6);
-                    let zt = teacher_z(&self.nets)?;
-                    let l_bc = (self.nets.actor().mean_action(&zt)? - bc.action)?
-                        .sqr()?
-                        .broadcast_mul(bc.weights)?
-                        .mean_all()?;
-                    stats.actor_bc_loss = Some(scalar(&l_bc)?);
-                    ((sac_loss * lambda)? + l_bc)?
-                }
-            };
-            stats.actor_loss = scalar(&actor_loss)?;
-            self.actor_opt
-                .step_unclipped(&actor_loss.backward()?, self.hyper.lr_actor)?;
-            // α: minimize −log α · (log π + H̄), i.e. raise α while the entropy is below H̄.
-            let logp = logp.detach();
-            stats.entropy = -scalar(&logp.mean_all()?)?;
-            let gap = (logp + h.target_entropy)?.mean_all()?;
-            let alpha_loss = (self.log_alpha.as_tensor().squeeze(0)? * gap)?.neg()?;
-            self.alpha_opt
-                .step_unclipped(&alpha_loss.backward()?, self.hyper.lr_alpha)?;
-            stats.alpha = self.alpha()?;
-        } else {
-            let (_, logp) = self.nets.actor().sample(&z.detach(), &eps_pi)?;
-            stats.entropy = -scalar(&logp.mean_all()?)?;
+        let zd = z.detach();
+        match (parts, actor) {
+            (UpdateParts::All, Term::Awr(awr)) => {
+                let mean = self.nets.actor().mean_action(&zd)?;
+                let (q1b, q2b) = self.nets.q(&zd, &batch.action)?;
+                let (q1m, q2m) = self.nets.q(&zd, &mean.detach())?;
+                let adv = (q1b.minimum(&q2b)? - q1m.minimum(&q2m)?)?.detach();
+                let w = (adv / awr.lambda)?
+                    .exp()?
+                    .clamp(0.0, AWR_MAX_WEIGHT)?
+                    .unsqueeze(1)?;
+                let loss = (mean - &batch.action)?
+                    .sqr()?
+                    .broadcast_mul(awr.weights)?
+                    .broadcast_mul(&w)?
+                    .mean_all()?;
+                stats.actor_loss = scalar(&loss)?;
+                self.actor_opt
+                    .step_unclipped(&loss.backward()?, self.hyper.lr_actor)?;
+                let (_, logp) = self.nets.actor().sample(&zd, &eps_pi)?;
+                stats.entropy = -scalar(&logp.mean_all()?)?;
+            }
+            (UpdateParts::All, actor) => {
+                // Actor: E[α log π(ã|z) − min Q(z, ã)] over the detached encoder output.
+                let (a_pi, logp) = self.nets.actor().sample(&zd, &eps_pi)?;
+                let (q1p, q2p) = self.nets.q(&zd, &a_pi)?;
+                let q_pi = q1p.minimum(&q2p)?;
+                let sac_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
+                let actor_loss = match actor {
+                    Term::Td3Bc(bc, teacher_z) => {
+                        // λ is read out as a number, so no gradient flows through it.
+                        let lambda =
+                            bc.kappa / f64::from(scalar(&q_pi.abs()?.mean_all()?)?).max(1e-6);
+                        let zt = teacher_z(&self.nets)?;
+                        let l_bc = (self.nets.actor().mean_action(&zt)? - bc.action)?
+                            .sqr()?
+                            .broadcast_mul(bc.weights)?
+                            .mean_all()?;
+                        stats.actor_bc_loss = Some(scalar(&l_bc)?);
+                        ((sac_loss * lambda)? + l_bc)?
+                    }
+                    Term::Sac | Term::Awr(_) => sac_loss,
+                };
+                stats.actor_loss = scalar(&actor_loss)?;
+                self.actor_opt
+                    .step_unclipped(&actor_loss.backward()?, self.hyper.lr_actor)?;
+                // α: minimize −log α · (log π + H̄), i.e. raise α while the entropy is below H̄.
+                let logp = logp.detach();
+                stats.entropy = -scalar(&logp.mean_all()?)?;
+                let gap = (logp + h.target_entropy)?.mean_all()?;
+                let alpha_loss = (self.log_alpha.as_tensor().squeeze(0)? * gap)?.neg()?;
+                self.alpha_opt
+                    .step_unclipped(&alpha_loss.backward()?, self.hyper.lr_alpha)?;
+                stats.alpha = self.alpha()?;
+            }
+            (UpdateParts::CriticOnly, _) => {
+                let (_, logp) = self.nets.actor().sample(&zd, &eps_pi)?;
+                stats.entropy = -scalar(&logp.mean_all()?)?;
+            }
         }
         self.nets.update_targets(h.tau)?;
         Ok(stats)

@@ -17,10 +17,12 @@ pub mod toy_env;
 pub mod trainer;
 
 #[cfg(test)]
-mod cache_tests;
+mod online_tests;
 #[cfg(test)]
 mod tests;
 
-pub use self::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
+pub use self::core::{
+    ActorBc, ActorTerm, Awr, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats,
+};
 pub use dagger::{SacDagger, SacDaggerRound};
 pub use trainer::{LogRow, Phase, Progress, SacEnv, SacRunConfig, SacTrainer, CSV_HEADER};

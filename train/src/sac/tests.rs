@@ -2,7 +2,7 @@ use models::candle_core::{Device, Tensor};
 use models::params::ParamStore;
 use models::sac::SquashedGaussianActor;
 
-use super::core::{BcLoss, SacHyper, SacLearner, UpdateParts};
+use super::core::{ActorTerm, BcLoss, SacHyper, SacLearner, UpdateParts};
 use super::dagger::SacDagger;
 use super::nets::{SacNets, ToyNets};
 use super::replay::{Replay, Transition};
@@ -41,6 +41,7 @@ fn toy_cfg(seed: u64) -> SacRunConfig {
         },
         cache_features: false,
         teacher_fraction: 0.0,
+        actor_awr: None,
         start_from: None,
     }
 }
@@ -204,7 +205,9 @@ fn trn_052_entropy_temperature_moves_toward_the_target() {
         for _ in 0..20 {
             let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
             let b = replay.batch(&l.nets, &idx, &Device::Cpu).unwrap();
-            let s = l.update(&b, &mut rng, UpdateParts::All, None).unwrap();
+            let s = l
+                .update(&b, &mut rng, UpdateParts::All, ActorTerm::Sac)
+                .unwrap();
             // Entropy above the target lowers α, below raises it, every single step.
             assert_eq!(
                 s.alpha > last,
@@ -685,7 +688,14 @@ fn trn_065_the_td3_bc_term_weighs_sac_by_kappa_and_fits_the_teacher() {
                         weights: &w,
                         kappa,
                     });
-                    let s = l.update(&b, &mut rng, UpdateParts::All, bc).unwrap();
+                    let s = l
+                        .update(
+                            &b,
+                            &mut rng,
+                            UpdateParts::All,
+                            bc.map_or(ActorTerm::Sac, ActorTerm::Td3Bc),
+                        )
+                        .unwrap();
                     assert_eq!(s.actor_bc_loss.is_some(), kappa.is_some());
                     bc_losses.extend(s.actor_bc_loss);
                 }
@@ -883,7 +893,8 @@ fn trn_068_a_frozen_encoder_takes_no_sac_step() {
             next_obs: l.nets.batch(&refs[3..]).unwrap(),
         };
         let mut urng = TrainRng::keyed(2);
-        l.update(&batch, &mut urng, UpdateParts::All, None).unwrap();
+        l.update(&batch, &mut urng, UpdateParts::All, ActorTerm::Sac)
+            .unwrap();
         assert_ne!(bits_under(&l.nets, "sac.q1."), q0, "frozen {frozen}");
         assert_ne!(bits_under(&l.nets, "sac.actor."), actor0, "frozen {frozen}");
         assert_eq!(

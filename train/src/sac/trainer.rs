@@ -13,7 +13,9 @@ use std::time::Instant;
 use models::candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::core::{ActorBc, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats};
+use super::core::{
+    ActorBc, ActorTerm, Awr, BcLoss, SacHyper, SacLearner, UpdateParts, UpdateStats,
+};
 use super::dagger::{aggregate_batch, fly_round, SacDagger, SacDaggerRound};
 use super::nets::SacNets;
 use super::replay::{Features, Replay, Transition};
@@ -115,6 +117,10 @@ pub struct SacRunConfig {
     /// what runs before this field did.
     #[serde(default)]
     pub teacher_fraction: f64,
+    /// λ of an advantage-weighted regression ([`Awr`]) in place of SAC's actor objective, its
+    /// per-component weights those of the teacher's labels (none: SAC's objective).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actor_awr: Option<f64>,
     /// The networks the run starts from, in place of its own imitation (`aeronav train-sac
     /// --sac-from`): a run with it clones nothing, and its teacher's transitions only fill
     /// the buffer.
@@ -161,6 +167,21 @@ impl SacRunConfig {
                 "the DAgger labels join the TD3+BC term's data: they need the term and DAgger"
                     .into(),
             ));
+        }
+        if let Some(l) = self.actor_awr {
+            if !(l.is_finite() && l > 0.0) {
+                return Err(TrainError::Config(format!(
+                    "the advantage weighting's λ must be finite and > 0, not {l}"
+                )));
+            }
+            if self.actor_bc_kappa.is_some() || self.teacher_samples == 0 {
+                return Err(TrainError::Config(
+                    "the advantage-weighted actor takes its weights from the teacher's labels \
+                     and replaces the TD3+BC objective: it needs teacher samples and no \
+                     --actor-bc"
+                        .into(),
+                ));
+            }
         }
         if self.cache_features && !self.hyper.frozen_encoder {
             return Err(TrainError::Config(

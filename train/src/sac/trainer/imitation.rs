@@ -16,7 +16,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
 
     /// (the teacher's transitions still in the replay, the TD3+BC term's weights over them
     /// and DAgger's labels).
-    fn actor_bc_weights(&mut self) -> Result<(usize, Tensor)> {
+    pub(super) fn actor_bc_weights(&mut self) -> Result<(usize, Tensor)> {
         let n_teacher = self.replay.teacher_len();
         let n = n_teacher + self.labelled.len();
         if n_teacher == 0 {

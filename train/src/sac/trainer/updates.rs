@@ -4,16 +4,30 @@
 
 use super::*;
 
-/// The TD3+BC term over a (teacher states, actions, weights) minibatch and its κ.
-fn actor_bc<B>(teacher: &Option<((B, Tensor, Tensor), f64)>) -> Option<ActorBc<'_, B>> {
-    teacher
-        .as_ref()
-        .map(|((obs, action, weights), kappa)| ActorBc {
-            obs,
-            action,
-            weights,
-            kappa: *kappa,
-        })
+/// What the actor's objective reads: the TD3+BC term's teacher minibatch (states, actions,
+/// weights) and κ, or the advantage-weighted regression's λ and weights.
+enum ActorData<B> {
+    Sac,
+    Td3Bc((B, Tensor, Tensor), f64),
+    Awr(f64, Tensor),
+}
+
+impl<B> ActorData<B> {
+    fn term(&self) -> ActorTerm<'_, B> {
+        match self {
+            ActorData::Sac => ActorTerm::Sac,
+            ActorData::Td3Bc((obs, action, weights), kappa) => ActorTerm::Td3Bc(ActorBc {
+                obs,
+                action,
+                weights,
+                kappa: *kappa,
+            }),
+            ActorData::Awr(lambda, weights) => ActorTerm::Awr(Awr {
+                lambda: *lambda,
+                weights,
+            }),
+        }
+    }
 }
 
 /// Minibatch indices over a buffer of `n` transitions whose first `n_teacher` are the
@@ -77,28 +91,27 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             self.cfg.teacher_fraction,
         );
         let dev: Device = self.learner.nets.store().device().clone();
-        let with_bc = match parts {
-            UpdateParts::All => self.cfg.actor_bc_kappa,
-            UpdateParts::CriticOnly => None,
-        };
+        let trains_actor = parts == UpdateParts::All;
         let s = if self.caching() {
             let batch = self
                 .replay
                 .feature_batch(&idx, self.learner.nets.action_dim(), &dev)?;
-            let teacher = match with_bc {
-                Some(kappa) => Some((self.actor_bc_features(&dev)?, kappa)),
-                None => None,
+            let actor = match (trains_actor, self.cfg.actor_bc_kappa, self.cfg.actor_awr) {
+                (true, Some(kappa), _) => ActorData::Td3Bc(self.actor_bc_features(&dev)?, kappa),
+                (true, None, Some(lambda)) => ActorData::Awr(lambda, self.actor_bc_weights()?.1),
+                _ => ActorData::Sac,
             };
             self.learner
-                .update_cached(&batch, &mut self.rng, parts, actor_bc(&teacher))?
+                .update_cached(&batch, &mut self.rng, parts, actor.term())?
         } else {
             let batch = self.replay.batch(&self.learner.nets, &idx, &dev)?;
-            let teacher = match with_bc {
-                Some(kappa) => Some((self.actor_bc_batch(&dev)?, kappa)),
-                None => None,
+            let actor = match (trains_actor, self.cfg.actor_bc_kappa, self.cfg.actor_awr) {
+                (true, Some(kappa), _) => ActorData::Td3Bc(self.actor_bc_batch(&dev)?, kappa),
+                (true, None, Some(lambda)) => ActorData::Awr(lambda, self.actor_bc_weights()?.1),
+                _ => ActorData::Sac,
             };
             self.learner
-                .update(&batch, &mut self.rng, parts, actor_bc(&teacher))?
+                .update(&batch, &mut self.rng, parts, actor.term())?
         };
         if parts == UpdateParts::All {
             self.acc.pi += f64::from(s.actor_loss);

@@ -1,13 +1,16 @@
-//! The feature cache, the teacher's share of a minibatch and a run from given networks, on
-//! the toy task (whose "encoder" is the identity, so a cached run must equal the plain one).
+//! The online phase's options on the toy task: the feature cache (the toy's "encoder" is the
+//! identity, so a cached run must equal the plain one), the teacher's share of a minibatch, a
+//! run from given networks, and the advantage-weighted actor.
 
-use super::core::SacHyper;
+use super::core::{ActorTerm, Awr, SacHyper, SacLearner, UpdateParts};
 use super::nets::{SacNets, ToyNets};
 use super::replay::Replay;
+use super::replay::Transition;
 use super::toy_env::ToySacEnv;
 use super::trainer::{draw_minibatch, SacRunConfig, SacTrainer};
 use crate::rng::TrainRng;
 use crate::toy::{TOY_ACTION_DIM, TOY_OBS_DIM};
+use models::candle_core::{Device, Tensor};
 use models::params::ParamStore;
 
 fn bits(store: &ParamStore) -> Vec<(String, Vec<u32>)> {
@@ -55,6 +58,7 @@ fn cfg(cache: bool) -> SacRunConfig {
         },
         cache_features: cache,
         teacher_fraction: 0.0,
+        actor_awr: None,
         start_from: None,
     }
 }
@@ -208,4 +212,161 @@ fn trn_088_a_run_with_a_teacher_share_is_deterministic_and_differs() {
         bits(a.learner.nets.store()),
         bits(uniform.learner.nets.store())
     );
+}
+
+/// 64 toy transitions with random states and a smooth law of them as actions.
+fn random_replay() -> Replay<Vec<f32>> {
+    let mut rng = TrainRng::keyed(11);
+    let mut r = Replay::new(64);
+    for _ in 0..64 {
+        let o = vec![rng.normal(), rng.normal()];
+        r.push(Transition {
+            obs: o.clone(),
+            action: vec![0.9 * (0.8 * o[0] - 0.5 * o[1]).tanh()],
+            reward: -o[0] * o[0],
+            terminated: false,
+            next_obs: vec![o[0] * 0.9, o[1] * 0.9],
+            teacher: false,
+            features: None,
+        });
+    }
+    r
+}
+
+/// A toy learner; `other_critic` scales its critics by 3.
+fn learner(other_critic: bool) -> SacLearner<ToyNets> {
+    let nets = ToyNets::new(2, 1, 16, 7).unwrap();
+    if other_critic {
+        for (k, v) in nets.store().vars() {
+            if k.starts_with("sac.q") {
+                v.set(&(v.as_tensor() * 3.0).unwrap()).unwrap();
+            }
+        }
+    }
+    let hyper = SacHyper {
+        lr_actor: 1e-2,
+        ..SacHyper::standard(1)
+    };
+    SacLearner::new(nets, hyper).unwrap()
+}
+
+fn under(l: &SacLearner<ToyNets>, prefix: &str) -> Vec<(String, Vec<u32>)> {
+    bits(l.nets.store())
+        .into_iter()
+        .filter(|(k, _)| k.starts_with(prefix))
+        .collect()
+}
+
+/// TRN-090: the advantage-weighted actor loss equals the one worked on the host from the
+/// critic it read (min(exp(A/λ), 20) per transition, A = min Q(z, a) − min Q(z, tanh μ(z)),
+/// times the component weight and the squared error); with λ so large that every weight is 1
+/// the actor's step does not depend on the critic, with λ = 0.1 it does; α and the log-std
+/// head do not move; repeated steps fit the buffer's actions.
+#[test]
+fn trn_090_the_advantage_weighted_actor_matches_its_formula_and_reads_the_critic() {
+    let replay = random_replay();
+    let dev = Device::Cpu;
+    let w = Tensor::new(&[[2.0f32]], &dev).unwrap();
+    let idx: Vec<usize> = (0..64).collect();
+    let b = replay.batch(&learner(false).nets, &idx, &dev).unwrap();
+    let step = |l: &mut SacLearner<ToyNets>, lambda: f64| {
+        let awr = ActorTerm::Awr(Awr {
+            lambda,
+            weights: &w,
+        });
+        l.update(&b, &mut TrainRng::keyed(5), UpdateParts::All, awr)
+            .unwrap()
+    };
+
+    // By hand: the critic step alone (same noise), then the formula over the actor as it was.
+    let lambda = 0.1;
+    let mut moved = learner(false);
+    let loss = step(&mut moved, lambda).actor_loss;
+    let mut critic_only = learner(false);
+    critic_only
+        .update(
+            &b,
+            &mut TrainRng::keyed(5),
+            UpdateParts::CriticOnly,
+            ActorTerm::Sac,
+        )
+        .unwrap();
+    let n = &critic_only.nets;
+    let col = |t: Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let mean = n.actor().mean_action(&b.obs).unwrap();
+    let (q1b, q2b) = n.q(&b.obs, &b.action).unwrap();
+    let (q1m, q2m) = n.q(&b.obs, &mean).unwrap();
+    let (q1b, q2b, q1m, q2m) = (col(q1b), col(q2b), col(q1m), col(q2m));
+    let (mean, act) = (col(mean), col(b.action.clone()));
+    let mut hand = 0.0f64;
+    for i in 0..64 {
+        let adv = f64::from(q1b[i].min(q2b[i])) - f64::from(q1m[i].min(q2m[i]));
+        let wt = (adv / lambda).exp().min(20.0);
+        hand += wt * 2.0 * (f64::from(mean[i]) - f64::from(act[i])).powi(2);
+    }
+    hand /= 64.0;
+    assert!(
+        (f64::from(loss) - hand).abs() < 1e-5 * hand.max(1.0),
+        "{loss} vs {hand}"
+    );
+    assert!(hand > 0.0);
+
+    // All weights 1: the step is the regression alone, whatever the critic.
+    let (mut a, mut c) = (learner(false), learner(true));
+    step(&mut a, 1e12);
+    step(&mut c, 1e12);
+    assert_eq!(under(&a, "sac.actor."), under(&c, "sac.actor."));
+    let (mut a, mut c) = (learner(false), learner(true));
+    step(&mut a, lambda);
+    step(&mut c, lambda);
+    assert_ne!(under(&a, "sac.actor."), under(&c, "sac.actor."));
+
+    let mut l = learner(false);
+    let (head, alpha) = (under(&l, "sac.actor.log_std."), l.alpha().unwrap());
+    let first = step(&mut l, 1e12).actor_loss;
+    let mut last = first;
+    for _ in 0..100 {
+        last = step(&mut l, 1e12).actor_loss;
+    }
+    assert_eq!(head, under(&l, "sac.actor.log_std."));
+    assert_eq!(alpha.to_bits(), l.alpha().unwrap().to_bits());
+    assert!(last < first / 3.0, "{first} -> {last}");
+}
+
+/// TRN-090: a run with the advantage-weighted actor is deterministic and differs from SAC's;
+/// a λ that is not finite and positive, one beside the TD3+BC term, or one without teacher
+/// samples, is refused.
+#[test]
+fn trn_090_an_advantage_weighted_run_is_deterministic_and_bad_settings_are_refused() {
+    let c = SacRunConfig {
+        actor_bc_kappa: None,
+        actor_awr: Some(1.0),
+        ..cfg(true)
+    };
+    let a = run(c.clone());
+    let b = run(c.clone());
+    assert_eq!(bits(a.learner.nets.store()), bits(b.learner.nets.store()));
+    let sac = run(SacRunConfig {
+        actor_bc_kappa: None,
+        ..cfg(true)
+    });
+    assert_ne!(bits(a.learner.nets.store()), bits(sac.learner.nets.store()));
+    for l in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(trainer(SacRunConfig {
+            actor_awr: Some(l),
+            ..c.clone()
+        })
+        .is_err());
+    }
+    assert!(trainer(SacRunConfig {
+        actor_bc_kappa: Some(1.0),
+        ..c.clone()
+    })
+    .is_err());
+    assert!(trainer(SacRunConfig {
+        teacher_samples: 0,
+        bc_updates: 0,
+        ..c
+    })
+    .is_err());
 }

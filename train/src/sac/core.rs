@@ -191,6 +191,26 @@ enum Term<'a, F> {
     Awr(Awr<'a>),
 }
 
+/// `actor` with its teacher states' z left to `encode`, which the update calls after the
+/// critic step.
+fn defer<'a, B, N>(
+    actor: ActorTerm<'a, B>,
+    encode: impl FnOnce(&N, &'a B) -> Result<Tensor> + 'a,
+) -> Term<'a, impl FnOnce(&N) -> Result<Tensor> + 'a> {
+    match actor {
+        ActorTerm::Sac => Term::Sac,
+        ActorTerm::Awr(a) => Term::Awr(a),
+        ActorTerm::Td3Bc(b) => Term::Td3Bc(
+            BcTerm {
+                action: b.action,
+                weights: b.weights,
+                kappa: b.kappa,
+            },
+            move |n: &N| encode(n, b.obs),
+        ),
+    }
+}
+
 /// Which parts an update trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum UpdateParts {
@@ -320,24 +340,13 @@ impl<N: SacNets> SacLearner<N> {
             z?
         };
         // The teacher's states are encoded after the critic step, by the encoder it left.
-        let term = match actor {
-            ActorTerm::Sac => Term::Sac,
-            ActorTerm::Awr(a) => Term::Awr(a),
-            ActorTerm::Td3Bc(b) => Term::Td3Bc(
-                BcTerm {
-                    action: b.action,
-                    weights: b.weights,
-                    kappa: b.kappa,
-                },
-                move |n: &N| Ok(n.encode(b.obs)?.detach()),
-            ),
-        };
+        let term = defer(actor, |n: &N, obs| Ok(n.encode(obs)?.detach()));
         self.update_on_features(z, z_next, batch, rng, parts, term)
     }
 
     /// [`Self::update`] over a minibatch whose observations are already the frozen encoder's
     /// features (the trainer's feature cache): `batch.obs` is z `[B, Z]`, `batch.next_obs` is
-    /// z′, and `bc.obs` the teacher states' z. The bootstrap reads z′ of the online encoder,
+    /// z′, and a TD3+BC term's `obs` the teacher states' z. The bootstrap reads z′ of the online encoder,
     /// which a frozen encoder's Polyak target equals up to rounding. Refused unless the
     /// encoder is frozen: a trained encoder would make the cached features stale.
     pub fn update_cached(
@@ -352,18 +361,7 @@ impl<N: SacNets> SacLearner<N> {
                 "cached features need a frozen encoder".into(),
             ));
         }
-        let term = match actor {
-            ActorTerm::Sac => Term::Sac,
-            ActorTerm::Awr(a) => Term::Awr(a),
-            ActorTerm::Td3Bc(b) => Term::Td3Bc(
-                BcTerm {
-                    action: b.action,
-                    weights: b.weights,
-                    kappa: b.kappa,
-                },
-                move |_: &N| Ok(b.obs.clone()),
-            ),
-        };
+        let term = defer(actor, |_: &N, z: &Tensor| Ok(z.clone()));
         self.update_on_features(
             batch.obs.clone(),
             batch.next_obs.clone(),
@@ -375,7 +373,8 @@ impl<N: SacNets> SacLearner<N> {
     }
 
     /// The update once z (tracked or detached, as the encoder trains or not) and the detached
-    /// z̄′ are known; `bc` carries the TD3+BC term and how to get its states' z.
+    /// z̄′ are known; `actor` is the actor's objective (with the TD3+BC term, how to get its
+    /// teacher states' z).
     fn update_on_features<B>(
         &mut self,
         z: Tensor,

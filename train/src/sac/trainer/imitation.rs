@@ -14,8 +14,9 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         Ok((obs, action, w))
     }
 
-    /// (the teacher's transitions still in the replay, the TD3+BC term's weights over them
-    /// and DAgger's labels).
+    /// How many of the teacher's transitions the replay still holds, and the per-component
+    /// weights over them and DAgger's labels (1 / label variance, recomputed only when that
+    /// data changes); an error once eviction has taken every teacher transition.
     pub(super) fn actor_bc_weights(&mut self) -> Result<(usize, Tensor)> {
         let n_teacher = self.replay.teacher_len();
         let n = n_teacher + self.labelled.len();

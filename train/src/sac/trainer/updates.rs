@@ -60,6 +60,7 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         self.cfg.cache_features && matches!(self.phase, Phase::Warmup | Phase::Online | Phase::Done)
     }
 
+    /// One observation's z, as the cache keeps it.
     pub(super) fn encode_one(&self, obs: &E::Obs) -> Result<Arc<[f32]>> {
         Ok(self.learner.features(obs)?.into())
     }

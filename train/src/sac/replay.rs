@@ -33,8 +33,8 @@ pub struct Transition<O> {
     pub features: Option<Features>,
 }
 
-/// z of a transition's o and o′ (one encode each, [`super::core::SacLearner::features`]). o′'s
-/// is the next step's o's, shared by reference.
+/// z of a transition's o and o′ (one encode each, [`super::core::SacLearner::features`]). In
+/// an episode flown with the cache on, o′'s is shared by reference as the next step's o's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Features {
     /// z of o.

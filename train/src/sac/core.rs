@@ -137,13 +137,13 @@ pub struct UpdateStats {
 /// head mapping the teacher's states to the teacher's actions under the encoder the critic
 /// keeps training.
 #[derive(Debug)]
-pub struct ActorBc<'a, B> {
+pub struct ActorBc<B> {
     /// The teacher's observations.
-    pub obs: &'a B,
+    pub obs: B,
     /// The teacher's actions `[B, A]`.
-    pub action: &'a Tensor,
+    pub action: Tensor,
     /// Per-component weights `[1, A]` (1 / label variance, as [`BcLoss::StandardizedMse`]).
-    pub weights: &'a Tensor,
+    pub weights: Tensor,
     /// κ: the SAC term's weight relative to the cloning term (2.5 in TD3+BC).
     pub kappa: f64,
 }
@@ -155,59 +155,62 @@ pub struct ActorBc<'a, B> {
 /// actions the buffer holds, and toward those the critic values above the actor's own, so a
 /// critic that overrates actions nobody flew cannot pull it away. α and the log-std head's
 /// weights do not move (σ follows the trunk the mean shares).
-#[derive(Debug, Clone, Copy)]
-pub struct Awr<'a> {
+#[derive(Debug, Clone)]
+pub struct Awr {
     /// λ: the advantage's temperature (small: only the best actions count).
     pub lambda: f64,
     /// Per-component weights `[1, A]` (1 / label variance, as [`BcLoss::StandardizedMse`]).
-    pub weights: &'a Tensor,
+    pub weights: Tensor,
 }
 
 /// The actor's objective in an update that trains it.
 #[derive(Debug)]
-pub enum ActorTerm<'a, B> {
+pub enum ActorTerm<B> {
     /// SAC's E[α log π − min Q].
     Sac,
     /// SAC's with the TD3+BC term.
-    Td3Bc(ActorBc<'a, B>),
+    Td3Bc(ActorBc<B>),
     /// Advantage-weighted regression.
-    Awr(Awr<'a>),
+    Awr(Awr),
 }
 
 /// Weight of a transition in [`Awr`] at most (AWAC's and CRR's clip).
 pub const AWR_MAX_WEIGHT: f64 = 20.0;
 
 /// [`ActorBc`] less its observations, once the update knows how to get their z.
-struct BcTerm<'a> {
-    action: &'a Tensor,
-    weights: &'a Tensor,
+struct BcTerm {
+    action: Tensor,
+    weights: Tensor,
     kappa: f64,
 }
 
 /// [`ActorTerm`] with the teacher states' encoding deferred to `F` (run after the critic step).
-enum Term<'a, F> {
+enum Term<F> {
     Sac,
-    Td3Bc(BcTerm<'a>, F),
-    Awr(Awr<'a>),
+    Td3Bc(BcTerm, F),
+    Awr(Awr),
 }
 
 /// `actor` with its teacher states' z left to `encode`, which the update calls after the
 /// critic step.
-fn defer<'a, B, N>(
-    actor: ActorTerm<'a, B>,
-    encode: impl FnOnce(&N, &'a B) -> Result<Tensor> + 'a,
-) -> Term<'a, impl FnOnce(&N) -> Result<Tensor> + 'a> {
+fn defer<B, N>(
+    actor: ActorTerm<B>,
+    encode: impl FnOnce(&N, &B) -> Result<Tensor>,
+) -> Term<impl FnOnce(&N) -> Result<Tensor>> {
     match actor {
         ActorTerm::Sac => Term::Sac,
         ActorTerm::Awr(a) => Term::Awr(a),
-        ActorTerm::Td3Bc(b) => Term::Td3Bc(
-            BcTerm {
-                action: b.action,
-                weights: b.weights,
-                kappa: b.kappa,
-            },
-            move |n: &N| encode(n, b.obs),
-        ),
+        ActorTerm::Td3Bc(b) => {
+            let obs = b.obs;
+            Term::Td3Bc(
+                BcTerm {
+                    action: b.action,
+                    weights: b.weights,
+                    kappa: b.kappa,
+                },
+                move |n: &N| encode(n, &obs),
+            )
+        }
     }
 }
 
@@ -323,7 +326,7 @@ impl<N: SacNets> SacLearner<N> {
         batch: &TransitionBatch<N::Batch>,
         rng: &mut TrainRng,
         parts: UpdateParts,
-        actor: ActorTerm<'_, N::Batch>,
+        actor: ActorTerm<N::Batch>,
     ) -> Result<UpdateStats> {
         // z̄′ comes from the target encoder (one encoder pass fewer than reading the online
         // one too). The two encoder passes share nothing, so they run side by side (the same
@@ -354,7 +357,7 @@ impl<N: SacNets> SacLearner<N> {
         batch: &TransitionBatch<Tensor>,
         rng: &mut TrainRng,
         parts: UpdateParts,
-        actor: ActorTerm<'_, Tensor>,
+        actor: ActorTerm<Tensor>,
     ) -> Result<UpdateStats> {
         if !self.hyper.frozen_encoder {
             return Err(TrainError::Config(
@@ -382,7 +385,7 @@ impl<N: SacNets> SacLearner<N> {
         batch: &TransitionBatch<B>,
         rng: &mut TrainRng,
         parts: UpdateParts,
-        actor: Term<'_, impl FnOnce(&N) -> Result<Tensor>>,
+        actor: Term<impl FnOnce(&N) -> Result<Tensor>>,
     ) -> Result<UpdateStats> {
         let rows = batch.action.dim(0)?;
         let eps_next = self.noise(rng, rows)?;
@@ -420,7 +423,7 @@ impl<N: SacNets> SacLearner<N> {
                     .unsqueeze(1)?;
                 let loss = (mean - &batch.action)?
                     .sqr()?
-                    .broadcast_mul(awr.weights)?
+                    .broadcast_mul(&awr.weights)?
                     .broadcast_mul(&w)?
                     .mean_all()?;
                 stats.actor_loss = scalar(&loss)?;
@@ -441,9 +444,9 @@ impl<N: SacNets> SacLearner<N> {
                         let lambda =
                             bc.kappa / f64::from(scalar(&q_pi.abs()?.mean_all()?)?).max(1e-6);
                         let zt = teacher_z(&self.nets)?;
-                        let l_bc = (self.nets.actor().mean_action(&zt)? - bc.action)?
+                        let l_bc = (self.nets.actor().mean_action(&zt)? - &bc.action)?
                             .sqr()?
-                            .broadcast_mul(bc.weights)?
+                            .broadcast_mul(&bc.weights)?
                             .mean_all()?;
                         stats.actor_bc_loss = Some(scalar(&l_bc)?);
                         ((sac_loss * lambda)? + l_bc)?

@@ -6,28 +6,12 @@ use super::core::{ActorTerm, Awr, SacHyper, SacLearner, UpdateParts};
 use super::nets::{SacNets, ToyNets};
 use super::replay::Replay;
 use super::replay::Transition;
+use super::tests::param_bits as bits;
 use super::toy_env::ToySacEnv;
 use super::trainer::{draw_minibatch, SacRunConfig, SacTrainer};
 use crate::rng::TrainRng;
 use crate::toy::{TOY_ACTION_DIM, TOY_OBS_DIM};
 use models::candle_core::{Device, Tensor};
-use models::params::ParamStore;
-
-fn bits(store: &ParamStore) -> Vec<(String, Vec<u32>)> {
-    store
-        .vars()
-        .iter()
-        .map(|(k, v)| {
-            let x = v
-                .as_tensor()
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap();
-            (k.clone(), x.iter().map(|f| f.to_bits()).collect())
-        })
-        .collect()
-}
 
 /// Imitation, critic warm-up and online SAC with eviction (150 teacher steps, 400 online,
 /// capacity 500), the toy's encoder "frozen".
@@ -272,7 +256,7 @@ fn trn_090_the_advantage_weighted_actor_matches_its_formula_and_reads_the_critic
     let step = |l: &mut SacLearner<ToyNets>, lambda: f64| {
         let awr = ActorTerm::Awr(Awr {
             lambda,
-            weights: &w,
+            weights: w.clone(),
         });
         l.update(&b, &mut TrainRng::keyed(5), UpdateParts::All, awr)
             .unwrap()

@@ -59,7 +59,7 @@ fn toy_return(nets: &ToyNets) -> f32 {
     )
 }
 
-fn param_bits(store: &ParamStore) -> Vec<(String, Vec<u32>)> {
+pub(super) fn param_bits(store: &ParamStore) -> Vec<(String, Vec<u32>)> {
     store
         .vars()
         .iter()
@@ -683,9 +683,9 @@ fn trn_065_the_td3_bc_term_weighs_sac_by_kappa_and_fits_the_teacher() {
                     let idx = Replay::<Vec<f32>>::draw(&mut rng, replay.len(), 32);
                     let b = replay.batch(&l.nets, &idx, &Device::Cpu).unwrap();
                     let bc = kappa.map(|kappa| ActorBc {
-                        obs: &t_obs,
-                        action: &t_act,
-                        weights: &w,
+                        obs: t_obs.clone(),
+                        action: t_act.clone(),
+                        weights: w.clone(),
                         kappa,
                     });
                     let s = l

@@ -4,32 +4,6 @@
 
 use super::*;
 
-/// What the actor's objective reads: the TD3+BC term's teacher minibatch (states, actions,
-/// weights) and κ, or the advantage-weighted regression's λ and weights.
-enum ActorData<B> {
-    Sac,
-    Td3Bc((B, Tensor, Tensor), f64),
-    Awr(f64, Tensor),
-}
-
-impl<B> ActorData<B> {
-    fn term(&self) -> ActorTerm<'_, B> {
-        match self {
-            ActorData::Sac => ActorTerm::Sac,
-            ActorData::Td3Bc((obs, action, weights), kappa) => ActorTerm::Td3Bc(ActorBc {
-                obs,
-                action,
-                weights,
-                kappa: *kappa,
-            }),
-            ActorData::Awr(lambda, weights) => ActorTerm::Awr(Awr {
-                lambda: *lambda,
-                weights,
-            }),
-        }
-    }
-}
-
 /// Minibatch indices over a buffer of `n` transitions whose first `n_teacher` are the
 /// teacher's: with `teacher_fraction` f > 0 and both parts non-empty, round(f·`batch`) drawn
 /// from the teacher's and the rest from the online ones; otherwise `batch` uniform over all
@@ -83,6 +57,35 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
         Ok(a)
     }
 
+    /// The actor's objective in an update of `parts`: SAC's, the TD3+BC term over the
+    /// teacher minibatch (states, actions, weights) that `teacher` draws, or the
+    /// advantage-weighted regression.
+    fn actor_term<B>(
+        &mut self,
+        parts: UpdateParts,
+        teacher: impl FnOnce(&mut Self) -> Result<(B, Tensor, Tensor)>,
+    ) -> Result<ActorTerm<B>> {
+        if parts != UpdateParts::All {
+            return Ok(ActorTerm::Sac);
+        }
+        Ok(match (self.cfg.actor_bc_kappa, self.cfg.actor_awr) {
+            (Some(kappa), _) => {
+                let (obs, action, weights) = teacher(self)?;
+                ActorTerm::Td3Bc(ActorBc {
+                    obs,
+                    action,
+                    weights,
+                    kappa,
+                })
+            }
+            (None, Some(lambda)) => ActorTerm::Awr(Awr {
+                lambda,
+                weights: self.actor_bc_weights()?.1,
+            }),
+            (None, None) => ActorTerm::Sac,
+        })
+    }
+
     pub(super) fn sac_update(&mut self, parts: UpdateParts) -> Result<UpdateStats> {
         let idx = draw_minibatch(
             &mut self.rng,
@@ -92,27 +95,17 @@ impl<E: SacEnv, N: SacNets<Obs = E::Obs>> SacTrainer<E, N> {
             self.cfg.teacher_fraction,
         );
         let dev: Device = self.learner.nets.store().device().clone();
-        let trains_actor = parts == UpdateParts::All;
         let s = if self.caching() {
             let batch = self
                 .replay
                 .feature_batch(&idx, self.learner.nets.action_dim(), &dev)?;
-            let actor = match (trains_actor, self.cfg.actor_bc_kappa, self.cfg.actor_awr) {
-                (true, Some(kappa), _) => ActorData::Td3Bc(self.actor_bc_features(&dev)?, kappa),
-                (true, None, Some(lambda)) => ActorData::Awr(lambda, self.actor_bc_weights()?.1),
-                _ => ActorData::Sac,
-            };
+            let actor = self.actor_term(parts, |t| t.actor_bc_features(&dev))?;
             self.learner
-                .update_cached(&batch, &mut self.rng, parts, actor.term())?
+                .update_cached(&batch, &mut self.rng, parts, actor)?
         } else {
             let batch = self.replay.batch(&self.learner.nets, &idx, &dev)?;
-            let actor = match (trains_actor, self.cfg.actor_bc_kappa, self.cfg.actor_awr) {
-                (true, Some(kappa), _) => ActorData::Td3Bc(self.actor_bc_batch(&dev)?, kappa),
-                (true, None, Some(lambda)) => ActorData::Awr(lambda, self.actor_bc_weights()?.1),
-                _ => ActorData::Sac,
-            };
-            self.learner
-                .update(&batch, &mut self.rng, parts, actor.term())?
+            let actor = self.actor_term(parts, |t| t.actor_bc_batch(&dev))?;
+            self.learner.update(&batch, &mut self.rng, parts, actor)?
         };
         if parts == UpdateParts::All {
             self.acc.pi += f64::from(s.actor_loss);

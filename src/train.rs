@@ -540,9 +540,11 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                     rayon::current_num_threads()
                 );
                 println!(
-                    "  rollout {:.2} s ({:.0} %), update {:.2} s ({:.0} %)",
+                    "  rollout {:.2} s ({:.0} %: plant {:.2} s, KL anchor {:.2} s), update {:.2} s ({:.0} %)",
                     r.rollout_s,
                     100.0 * r.rollout_s / r.secs,
+                    r.plant_s,
+                    r.anchor_s,
                     r.update_s,
                     100.0 * r.update_s / r.secs
                 );

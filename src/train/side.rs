@@ -133,8 +133,8 @@ pub(super) fn write_bench(
     let mut table = format!(
         "Run: `cargo run --release -- train bench --method {} --encoder-training {ways} --iterations {iterations} --write {}`, \
          commit {}; {}. Input normalization on and the KL anchor (β = 1) as in the shipped runs.\n\n\
-         | method | encoder | env steps | s | env steps/s | rollout s | update s | rollout | update |\n\
-         |---|---|---:|---:|---:|---:|---:|---|---|\n",
+         | method | encoder | env steps | s | env steps/s | rollout s | of it plant s | of it KL anchor s | update s | rollout | update |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|---:|---|---|\n",
         methods.join(","),
         path.display(),
         env!("AERONAV_BUILD_COMMIT"),
@@ -143,13 +143,15 @@ pub(super) fn write_bench(
     for r in rows {
         let c = &r.cfg;
         table.push_str(&format!(
-            "| {} | {} | {} | {:.2} | **{:.1}** | {:.2} | {:.2} | {} envs × {} steps | {} epochs, minibatch {} (sequences of {}) in {} shard(s) |\n",
+            "| {} | {} | {} | {:.2} | **{:.1}** | {:.2} | {:.2} | {:.2} | {:.2} | {} envs × {} steps | {} epochs, minibatch {} (sequences of {}) in {} shard(s) |\n",
             r.method.name(),
             r.encoder_training.name(),
             r.steps,
             r.secs,
             r.steps_per_s(),
             r.rollout_s,
+            r.plant_s,
+            r.anchor_s,
             r.update_s,
             c.n_envs,
             c.n_steps,

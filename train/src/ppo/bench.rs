@@ -28,6 +28,10 @@ pub struct Throughput {
     pub secs: f64,
     /// Of which rollouts, s.
     pub rollout_s: f64,
+    /// Of the rollouts, the plant's steps and resets, s.
+    pub plant_s: f64,
+    /// Of the rollouts, the KL anchor's mean actions, s.
+    pub anchor_s: f64,
     /// Of which updates, s.
     pub update_s: f64,
     /// The PPO settings timed.
@@ -62,11 +66,14 @@ pub fn measure(m: Method, training: EncoderTraining, iterations: u64) -> Result<
     ppo.iterate()?;
     let t0 = Instant::now();
     let start = ppo.timesteps();
-    let (mut rollout_s, mut update_s) = (0.0, 0.0);
+    let (mut rollout_s, mut plant_s, mut anchor_s, mut update_s) = (0.0, 0.0, 0.0, 0.0);
     for _ in 0..iterations {
         ppo.iterate()?;
-        rollout_s += ppo.last_stats().rollout_s;
-        update_s += ppo.last_stats().update_s;
+        let s = ppo.last_stats();
+        rollout_s += s.rollout_s;
+        plant_s += s.plant_s;
+        anchor_s += s.anchor_s;
+        update_s += s.update_s;
     }
     Ok(Throughput {
         method: m,
@@ -74,6 +81,8 @@ pub fn measure(m: Method, training: EncoderTraining, iterations: u64) -> Result<
         steps: ppo.timesteps() - start,
         secs: t0.elapsed().as_secs_f64(),
         rollout_s,
+        plant_s,
+        anchor_s,
         update_s,
         cfg: ppo_cfg,
     })

@@ -46,6 +46,10 @@ pub struct UpdateStats {
     pub max_grad_norm_seen: f64,
     /// Wall seconds of the rollout (policy, critic and environment steps).
     pub rollout_s: f64,
+    /// Of the rollout, the environments' steps and resets.
+    pub plant_s: f64,
+    /// Of the rollout, the KL anchor's mean actions.
+    pub anchor_s: f64,
     /// Wall seconds of the update (the epochs of minibatch gradient steps).
     pub update_s: f64,
     /// Mean KL(π_θ ‖ π₀) toward the PPO start over the update's minibatches (0 without
@@ -355,7 +359,7 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
     pub fn iterate(&mut self) -> Result<LogRow> {
         let t0 = Instant::now();
         let lr = self.learning_rate();
-        let (ro, last) = self.collect()?;
+        let (ro, last, times) = self.collect()?;
         let rollout_s = t0.elapsed().as_secs_f64();
         let (adv, ret) = gae(
             &ro.rewards,
@@ -433,6 +437,8 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
         }
         self.iterations += 1;
         stats.rollout_s = rollout_s;
+        stats.plant_s = times.plant_s;
+        stats.anchor_s = times.anchor_s;
         stats.update_s = t0.elapsed().as_secs_f64() - rollout_s;
         let c = f64::from(sums.count.max(1));
         stats.kl_to_start = sums.kl0 / c;

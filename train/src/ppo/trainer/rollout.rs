@@ -3,9 +3,23 @@
 
 use super::*;
 
+/// Observations per batch of the KL anchor's pass over a rollout: large enough that the
+/// encoder's GEMMs run full rows, small enough that its activations stay a few MiB.
+pub(super) const ANCHOR_BATCH: usize = 256;
+
+/// Where a rollout's wall time went besides the policy's own forward passes.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct RolloutTimes {
+    /// Environment steps and resets, s.
+    pub plant_s: f64,
+    /// The KL anchor's mean actions, s.
+    pub anchor_s: f64,
+}
+
 impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
-    /// Collects one rollout; also returns the bootstrap values of the last observations.
-    pub(super) fn collect(&mut self) -> Result<(Rollout<N::Obs>, Vec<f32>)> {
+    /// Collects one rollout; also returns the bootstrap values of the last observations and
+    /// where the time went.
+    pub(super) fn collect(&mut self) -> Result<(Rollout<N::Obs>, Vec<f32>, RolloutTimes)> {
         let (n, t_len) = (self.cfg.n_envs, self.cfg.n_steps);
         let a_dim = self.net.actor().log_std().dim(0)?;
         let h_dim = self.state.h.dim(D::Minus1)?;
@@ -34,17 +48,13 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             }
         };
         let std: Vec<f32> = rows_of(&self.net.actor().log_std().exp()?)?;
+        let mut times = RolloutTimes::default();
         for _ in 0..t_len {
             let z = encode_in_shards(&self.net, &self.obs, self.cfg.grad_shards)?.detach();
             let mean = rows_of(&self.net.actor().mean(&z)?)?;
-            if let Some(a) = anchor {
+            if let (Some(a), true) = (anchor, frozen) {
                 // A frozen encoder is the anchor's (`with_anchor` checks it): the same z.
-                let z0 = if frozen {
-                    z.clone()
-                } else {
-                    encode_in_shards(a, &self.obs, self.cfg.grad_shards)?.detach()
-                };
-                ro.anchor_mean.extend(rows_of(&a.actor().mean(&z0)?)?);
+                ro.anchor_mean.extend(rows_of(&a.actor().mean(&z)?)?);
             }
             if frozen {
                 ro.z.extend(rows_of(&z)?);
@@ -71,12 +81,14 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 c: next.c.detach(),
             };
 
+            let t_plant = Instant::now();
             let steps: Vec<Result<EnvStep<N::Obs>>> = self
                 .envs
                 .par_iter_mut()
                 .zip(act.par_chunks(a_dim))
                 .map(|(env, a)| env.step(a))
                 .collect();
+            times.plant_s += t_plant.elapsed().as_secs_f64();
             let mut rewards = Vec::with_capacity(n);
             let mut done = Vec::with_capacity(n);
             let mut finals: Vec<usize> = Vec::new();
@@ -133,12 +145,14 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
                 .enumerate()
                 .map(|(e, &d)| d.then(|| (episode_seed(seed, e, self.traces[e].index + 1), ts)))
                 .collect();
+            let t_reset = Instant::now();
             let fresh: Vec<Option<Result<N::Obs>>> = self
                 .envs
                 .par_iter_mut()
                 .zip(resets.par_iter())
                 .map(|(env, r)| r.map(|(s, t)| env.reset(s, t)))
                 .collect();
+            times.plant_s += t_reset.elapsed().as_secs_f64();
             for (e, f) in fresh.into_iter().enumerate() {
                 if let Some(o) = f {
                     self.obs[e] = o?;
@@ -158,9 +172,28 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
             self.start = done;
             self.state = next;
         }
+        if let (Some(a), false) = (anchor, frozen) {
+            let t_anchor = Instant::now();
+            ro.anchor_mean = anchor_means(a, &ro.obs, self.cfg.grad_shards)?;
+            times.anchor_s = t_anchor.elapsed().as_secs_f64();
+        }
         let refs: Vec<&N::Obs> = self.obs.iter().collect();
         let start: Vec<f32> = self.start.iter().map(|&s| f32::from(u8::from(s))).collect();
         let last = self.batch_values(&refs, &self.state, &start)?;
-        Ok((ro, last))
+        Ok((ro, last, times))
     }
+}
+
+/// π₀'s mean action at each of `obs` `[·, A]`, in their order: batches of [`ANCHOR_BATCH`]
+/// after the rollout instead of one encode per step inside it. The anchor is frozen, so when
+/// its means are taken changes nothing, while a batch of one leaves most of each GEMM idle
+/// (the anchor's encode was half of a rollout). On an AVX2 host the ViT's z does not depend on
+/// the batch (TRN-029), so the means are bit for bit the per-step ones.
+fn anchor_means<N: PolicyNet>(anchor: &N, obs: &[N::Obs], shards: usize) -> Result<Vec<f32>> {
+    let mut out = Vec::new();
+    for batch in obs.chunks(ANCHOR_BATCH) {
+        let z0 = encode_in_shards(anchor, batch, shards)?.detach();
+        out.extend(rows_of(&anchor.actor().mean(&z0)?)?);
+    }
+    Ok(out)
 }

@@ -35,7 +35,7 @@ fn trn_027_sharded_minibatch_gradient_is_the_one_pass_gradient() {
     };
     let net = ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, true, 27).unwrap();
     let mut ppo = Ppo::new(cfg, net, vec![ToyEnv::default(); 5]).unwrap();
-    let (ro, last) = ppo.collect().unwrap();
+    let (ro, last, _) = ppo.collect().unwrap();
     let (adv, ret) = gae(&ro.rewards, &ro.values, &ro.done, &last, 0.99, 0.95);
     let mb: Vec<(usize, usize)> = (0..5).map(|e| (e, 0)).collect();
     let (g1, f1) = ppo
@@ -141,7 +141,7 @@ fn toy_gradient(training: EncoderTraining, vf_coef: f64, terms: Terms) -> Vec<(S
         ..PpoConfig::paper(1000, 31)
     };
     let mut ppo = Ppo::new(cfg, EncToyNet::new(31), vec![ToyEnv::default(); 4]).unwrap();
-    let (ro, last) = ppo.collect().unwrap();
+    let (ro, last, _) = ppo.collect().unwrap();
     let (adv, ret) = gae(&ro.rewards, &ro.values, &ro.done, &last, 0.99, 0.95);
     let mb: Vec<(usize, usize)> = (0..4).map(|e| (e, 0)).collect();
     let (g, _) = ppo
@@ -218,8 +218,8 @@ fn trn_074_normalized_returns_scale_the_rollout_rewards() {
     let net = || ToyNet::new(TOY_OBS_DIM, TOY_ACTION_DIM, false, 5).unwrap();
     let mut scaled = Ppo::new(cfg, net(), vec![ToyEnv::default(); 2]).unwrap();
     let mut raw = Ppo::new(raw_cfg, net(), vec![ToyEnv::default(); 2]).unwrap();
-    let (ro_s, _) = scaled.collect().unwrap();
-    let (ro_r, _) = raw.collect().unwrap();
+    let (ro_s, _, _) = scaled.collect().unwrap();
+    let (ro_r, _, _) = raw.collect().unwrap();
     // Replay the scale over the raw rewards: the same figures.
     let mut scale = ReturnScale::new(2);
     for t in 0..20 {
@@ -231,4 +231,54 @@ fn trn_074_normalized_returns_scale_the_rollout_rewards() {
     let kept = scaled.state().unwrap().return_scale.unwrap();
     assert_eq!(kept, scale);
     assert!(kept.divisor() != 1.0);
+}
+
+/// TRN-091: with the encoder trained, the KL anchor's means are taken in batches after the
+/// rollout, yet each row is π₀'s mean at that step's observation, in the rollout's order (more
+/// rows than one batch, so the batches join too); with the encoder frozen the rollout's own z
+/// gives them. The rollout's plant time is measured, and only a trained encoder spends any on
+/// the anchor's pass.
+#[test]
+fn trn_091_the_anchor_means_are_the_anchors_at_each_step() {
+    for training in [EncoderTraining::Both, EncoderTraining::Frozen] {
+        let cfg = PpoConfig {
+            n_envs: 3,
+            n_steps: 100,
+            seq_len: 10,
+            n_epochs: 1,
+            minibatch_size: 30,
+            kl_to_start: Some(1.0),
+            encoder_training: training,
+            ..PpoConfig::paper(10_000, 91)
+        };
+        // A frozen encoder must be the anchor's; a trained one here is not, so a row read
+        // from the policy's z instead of the anchor's would show.
+        let anchor_seed = if training == EncoderTraining::Frozen {
+            91
+        } else {
+            92
+        };
+        let mut ppo = Ppo::new(cfg, EncToyNet::new(91), vec![ToyEnv::default(); 3])
+            .unwrap()
+            .with_anchor(EncToyNet::new(anchor_seed))
+            .unwrap();
+        let (ro, _, times) = ppo.collect().unwrap();
+        assert!(ro.obs.len() > rollout::ANCHOR_BATCH);
+        let anchor = ppo.anchor.as_ref().unwrap();
+        let a_dim = TOY_ACTION_DIM;
+        assert_eq!(ro.anchor_mean.len(), ro.obs.len() * a_dim);
+        for (i, o) in ro.obs.iter().enumerate() {
+            let z0 = anchor.encode(&[o]).unwrap();
+            let want = rows_of(&anchor.actor().mean(&z0).unwrap()).unwrap();
+            let got = &ro.anchor_mean[i * a_dim..(i + 1) * a_dim];
+            for (g, w) in got.iter().zip(&want) {
+                assert!(
+                    (g - w).abs() <= 1e-6 * w.abs().max(1.0),
+                    "{training:?} row {i}"
+                );
+            }
+        }
+        assert!(times.plant_s > 0.0);
+        assert_eq!(times.anchor_s > 0.0, training == EncoderTraining::Both);
+    }
 }

@@ -186,8 +186,8 @@ impl<N: PolicyNet, E: TrainEnv<Obs = N::Obs>> Ppo<N, E> {
 
 /// π₀'s mean action at each of `obs` `[·, A]`, in their order: batches of [`ANCHOR_BATCH`]
 /// after the rollout instead of one encode per step inside it. The anchor is frozen, so when
-/// its means are taken changes nothing, while a batch of one leaves most of each GEMM idle
-/// (the anchor's encode was half of a rollout). On an AVX2 host the ViT's z does not depend on
+/// its means are taken changes nothing, while a per-step encode of one observation per
+/// environment leaves most of each GEMM idle. On an AVX2 host the ViT's z does not depend on
 /// the batch (TRN-029), so the means are bit for bit the per-step ones.
 fn anchor_means<N: PolicyNet>(anchor: &N, obs: &[N::Obs], shards: usize) -> Result<Vec<f32>> {
     let mut out = Vec::new();

@@ -202,11 +202,15 @@ where
     DB: DrawingBackend + 'a,
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
-    chart
-        .configure_mesh()
-        .x_desc("timesteps")
-        .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
-        .draw()?;
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc("timesteps")
+        .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0));
+    if log {
+        // The log axis's ticks are powers of ten computed in floating point (9.99…e-5 for
+        // 10⁻⁴); the default label prints every digit of them.
+        mesh.y_label_formatter(&|y| log_tick(*y));
+    }
+    mesh.draw()?;
     for (i, (name, pts)) in series.iter().enumerate() {
         let c = Palette99::pick(i).to_rgba();
         for run in finite_runs(pts, log) {
@@ -227,6 +231,27 @@ where
         .border_style(BLACK)
         .draw()?;
     Ok(())
+}
+
+/// A log axis's tick label: three significant digits, the trailing zeros dropped, and powers of
+/// ten below 10⁻³ or from 10⁴ up in scientific notation (`1e-4`).
+fn log_tick(y: f64) -> String {
+    if y == 0.0 || !y.is_finite() {
+        return format!("{y}");
+    }
+    let e = y.abs().log10().floor();
+    if (-3.0..4.0).contains(&e) {
+        // `e` is an integer in -3..=3 here, so the cast is exact and the count 0..=5.
+        let decimals = (2.0 - e).max(0.0) as usize;
+        let s = format!("{y:.decimals$}");
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    } else {
+        format!("{y:.0e}")
+    }
 }
 
 /// The stretches of `pts` between non-finite values (or non-positive ones on a log axis), so a
@@ -258,6 +283,18 @@ mod tests {
         assert_eq!(moving_median(&x, 2, 3), 5.0);
         assert_eq!(moving_median(&x, 4, 3), 5.0);
         assert!(moving_median(&[f64::NAN], 0, 1).is_nan());
+    }
+
+    #[test]
+    fn log_ticks_print_the_power_of_ten_not_its_rounding() {
+        assert_eq!(log_tick(9.999999999999999e-5), "1e-4");
+        assert_eq!(log_tick(9.999999999999999e-6), "1e-5");
+        assert_eq!(log_tick(0.0010000000000000002), "0.001");
+        assert_eq!(log_tick(0.1), "0.1");
+        assert_eq!(log_tick(1.0), "1");
+        assert_eq!(log_tick(250.0), "250");
+        assert_eq!(log_tick(2.5e3), "2500");
+        assert_eq!(log_tick(1e4), "1e4");
     }
 
     #[test]

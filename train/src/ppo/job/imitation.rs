@@ -12,7 +12,7 @@ use crate::dagger;
 use crate::imitation_record::ImitationRecord;
 use crate::plant::{sil_nav_config, AgentNet};
 use crate::progress::Reporter;
-use crate::teacher::{self, Approach, BcConfig, TeacherData};
+use crate::teacher::{self, Approach, BcConfig, ProximityWeight, TeacherData};
 use crate::{Result, TrainError};
 
 /// What the imitation phases of all seeds did, for the manifest.
@@ -65,31 +65,23 @@ pub(super) fn imitate(
         m.name(),
         s.len()
     ));
-    if let Some(n) = job.near_goal {
-        let k = s
-            .iter()
-            .filter(|x| teacher::is_near_goal(x, n.radius_m))
-            .count();
+    // What share of the samples each proximity band (`--bc-near-goal-m`, `--bc-near-obstacle-m`)
+    // weighs up.
+    let band = |n: ProximityWeight, near: fn(&teacher::Sample, f32) -> bool, what: &str| {
+        let k = s.iter().filter(|x| near(x, n.radius_m)).count();
         report.line(&format!(
-            "{} seed {seed}: {k} of {} samples within {} m of the goal weigh {}",
+            "{} seed {seed}: {k} of {} samples within {} m {what} weigh {}",
             m.name(),
             s.len(),
             n.radius_m,
             n.weight
         ));
+    };
+    if let Some(n) = job.near_goal {
+        band(n, teacher::is_near_goal, "of the goal");
     }
     if let Some(n) = job.near_obstacle {
-        let k = s
-            .iter()
-            .filter(|x| teacher::is_near_obstacle(x, n.radius_m))
-            .count();
-        report.line(&format!(
-            "{} seed {seed}: {k} of {} samples with a LiDAR return within {} m weigh {}",
-            m.name(),
-            s.len(),
-            n.radius_m,
-            n.weight
-        ));
+        band(n, teacher::is_near_obstacle, "of a LiDAR return");
     }
     let dcfg = job.dagger_config(seed, ctx.teacher_approach);
     let mut data = s.to_vec();
